@@ -1,0 +1,24 @@
+"""advisor: will this training job's power swing resonate with the grid, and what makes it safe?
+
+The library behind the ``advisor`` command. ``advisor.screen(case)`` screens every job of a case
+against every mode at every observed area (the paper's criterion, harmonic-extended); the same
+results come from ``advisor screen CASE``.
+"""
+
+from __future__ import annotations
+
+from .case import Case, load_case, packaged_cases
+from .errors import CaseError
+from .screen import ScreenResult, screen
+
+__all__ = [
+    "Case",
+    "CaseError",
+    "ScreenResult",
+    "__version__",
+    "load_case",
+    "packaged_cases",
+    "screen",
+]
+
+__version__ = "0.1.0"

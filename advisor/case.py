@@ -1,0 +1,341 @@
+"""Case files: the schema, loading by path or packaged name, and errors with field paths.
+
+A case is a YAML file (schema v1, documented in ``docs/case-format.md``). Loading validates every
+field with pydantic (unknown keys are errors, so a typo is never ignored), then checks that every
+name a field refers to exists. Any problem is raised as :class:`advisor.errors.CaseError` naming
+the file, the field path and the value. This module knows no physics.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+)
+
+from .errors import CaseError, Problem
+from .forcing import GPU_CATALOGUE, GpuModel
+
+__all__ = [
+    "Area",
+    "Case",
+    "GpuModelSpec",
+    "Job",
+    "Mode",
+    "Site",
+    "load_case",
+    "packaged_cases",
+]
+
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+OpenUnit = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
+Name = Annotated[str, Field(min_length=1)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class Area(_Strict):
+    """An area (a coherent group of machines, or part of one)."""
+
+    kinetic_energy_gws: Positive = Field(description="Stored kinetic energy H·S [GW s].")
+
+
+class Mode(_Strict):
+    """An electromechanical mode reduced to two coherent groups of areas."""
+
+    name: Name
+    frequency_hz: Positive = Field(description="Modal frequency f_k [Hz].")
+    damping_ratio: OpenUnit = Field(description="Modal damping ratio ζ_k in (0, 1) [-].")
+    between: list[list[Name]] = Field(
+        min_length=2, max_length=2, description="[[areas of group 1], [areas of group 2]]."
+    )
+
+    @field_validator("between")
+    @classmethod
+    def _groups_not_empty(cls, v: list[list[str]]) -> list[list[str]]:
+        if any(len(g) == 0 for g in v):
+            msg = "each of the two groups needs at least one area"
+            raise ValueError(msg)
+        return v
+
+
+class GpuModelSpec(_Strict):
+    """A GPU model a case defines (or overrides)."""
+
+    tdp_w: Positive = Field(description="Compute-phase board power [W].")
+    idle_w: NonNegative = Field(description="Communication-phase board power [W].")
+
+
+class Site(_Strict):
+    """A data-centre site: where its power enters the grid."""
+
+    area: Name
+    efficiency: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
+        0.9, description="Power-chain efficiency grid intake to GPU board in (0, 1] [-]."
+    )
+
+
+class Job(_Strict):
+    """A synchronous training job as requested."""
+
+    name: Name
+    site: Name
+    gpu_model: Name = "H100"
+    gpus: Annotated[int, Field(ge=1)] = Field(description="Cluster size [GPUs].")
+    iteration_period_s: Positive = Field(description="Training iteration period T_iter [s].")
+    duty: OpenUnit = Field(description="Compute duty t_comp / T_iter in (0, 1) [-].")
+
+
+class Case(_Strict):
+    """A screening case (schema v1)."""
+
+    name: Name = "case"
+    nominal_frequency_hz: Positive = 60.0
+    max_deviation_mhz: Positive = 50.0
+    rule: Literal["line", "envelope"] = "envelope"
+    harmonics: Annotated[int, Field(ge=1, le=1000)] = 10
+    scan_periods_s: list[Positive] = Field(default=[1.0, 10.0], min_length=2, max_length=2)
+    areas: dict[Name, Area] = Field(min_length=1)
+    modes: list[Mode] = Field(min_length=1)
+    observe: list[Name] | None = None
+    gpu_models: dict[Name, GpuModelSpec] = Field(default_factory=dict)
+    sites: dict[Name, Site] = Field(min_length=1)
+    jobs: list[Job] = Field(min_length=1)
+    _source: str = PrivateAttr("")
+
+    @property
+    def source(self) -> str:
+        """The file (or name) the case was read from; used in messages."""
+        return self._source or self.name
+
+    @field_validator("scan_periods_s")
+    @classmethod
+    def _increasing(cls, v: list[float]) -> list[float]:
+        if not v[0] < v[1]:
+            msg = "must be [shortest, longest] with shortest < longest"
+            raise ValueError(msg)
+        return v
+
+    # ---- derived views (no physics) -------------------------------------------------------
+    @property
+    def observed_areas(self) -> list[str]:
+        """Areas where the limit is checked: ``observe``, or every area hosting a site."""
+        if self.observe is not None:
+            return list(self.observe)
+        hosting = {s.area for s in self.sites.values()}
+        return [a for a in self.areas if a in hosting]
+
+    def gpu(self, name: str) -> GpuModel:
+        """The GPU model of that name: the case's own, else the built-in catalogue."""
+        if name in self.gpu_models:
+            spec = self.gpu_models[name]
+            return GpuModel(spec.tdp_w, spec.idle_w, f"case {self.name!r}")
+        return GPU_CATALOGUE[name]
+
+
+# ---- reference checks -----------------------------------------------------------------------
+def _duplicates(items: list[str]) -> list[tuple[int, str]]:
+    seen: set[str] = set()
+    out = []
+    for i, x in enumerate(items):
+        if x in seen:
+            out.append((i, x))
+        seen.add(x)
+    return out
+
+
+def _reference_problems(case: Case) -> list[Problem]:
+    """Every dangling name, duplicate name and inconsistent grouping in a validated case."""
+    problems: list[Problem] = []
+    areas = set(case.areas)
+    for i, dup in _duplicates([m.name for m in case.modes]):
+        problems.append(Problem(f"modes[{i}].name", "duplicate mode name", dup))
+    for i, mode in enumerate(case.modes):
+        for g, group in enumerate(mode.between):
+            for j, area in enumerate(group):
+                if area not in areas:
+                    problems.append(Problem(f"modes[{i}].between[{g}][{j}]", "no such area", area))
+        both = set(mode.between[0]) & set(mode.between[1])
+        for area in sorted(both):
+            problems.append(Problem(f"modes[{i}].between", "area is in both groups", area))
+        for g, group in enumerate(mode.between):
+            for j, dup in _duplicates(group):
+                problems.append(Problem(f"modes[{i}].between[{g}][{j}]", "area listed twice", dup))
+    if case.observe is not None:
+        for i, area in enumerate(case.observe):
+            if area not in areas:
+                problems.append(Problem(f"observe[{i}]", "no such area", area))
+        for i, dup in _duplicates(case.observe):
+            problems.append(Problem(f"observe[{i}]", "area listed twice", dup))
+    for name, site in case.sites.items():
+        if site.area not in areas:
+            problems.append(Problem(f"sites.{name}.area", "no such area", site.area))
+    for name, spec in case.gpu_models.items():
+        if spec.idle_w > spec.tdp_w:
+            problems.append(
+                Problem(f"gpu_models.{name}.idle_w", "idle power exceeds tdp_w", spec.idle_w)
+            )
+    known_gpus = set(GPU_CATALOGUE) | set(case.gpu_models)
+    for i, dup in _duplicates([j.name for j in case.jobs]):
+        problems.append(Problem(f"jobs[{i}].name", "duplicate job name", dup))
+    for i, job in enumerate(case.jobs):
+        if job.site not in case.sites:
+            problems.append(Problem(f"jobs[{i}].site", "no such site", job.site))
+        if job.gpu_model not in known_gpus:
+            problems.append(
+                Problem(
+                    f"jobs[{i}].gpu_model",
+                    f"no such GPU model (known: {', '.join(sorted(known_gpus))})",
+                    job.gpu_model,
+                )
+            )
+    return problems
+
+
+# ---- loading --------------------------------------------------------------------------------
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A SafeLoader that refuses a key given twice in one mapping."""
+
+
+def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep=False):
+    seen: dict[Any, yaml.Node] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            mark = key_node.start_mark
+            msg = f"duplicate key {key!r} (line {mark.line + 1}, column {mark.column + 1})"
+            raise yaml.constructor.ConstructorError(None, None, msg, mark)
+        seen[key] = key_node
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(
+    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_unique_mapping
+)
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _pydantic_problems(err: ValidationError) -> list[Problem]:
+    problems = []
+    for e in err.errors(include_url=False):
+        loc = tuple(e["loc"])
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            problems.append(Problem(_field_path(loc), "unknown key (not in the case schema)"))
+        elif e["type"] == "missing":
+            problems.append(Problem(_field_path(loc), "required field is missing"))
+        else:
+            msg = msg[0].lower() + msg[1:] if msg else msg
+            msg = msg.removeprefix("value error, ")
+            problems.append(Problem(_field_path(loc), msg, e.get("input")))
+    return problems
+
+
+def packaged_cases() -> dict[str, Path]:
+    """The case files shipped with the package, by name (file stem)."""
+    roots = [resources.files("advisor") / "cases", Path(__file__).resolve().parents[1] / "cases"]
+    for root in roots:
+        root = Path(str(root))
+        if root.is_dir():
+            return {p.stem: p for p in sorted(root.glob("*.yaml"))}
+    return {}
+
+
+def _resolve(case: str | Path) -> Path:
+    path = Path(case)
+    if path.is_file():
+        return path
+    packaged = packaged_cases()
+    if isinstance(case, str) and case in packaged:
+        return packaged[case]
+    if path.exists():
+        raise CaseError.single(str(case), "", "is not a file")
+    names = ", ".join(packaged) or "none"
+    raise CaseError.single(
+        str(case), "", f"no such file, and no packaged case of that name (packaged: {names})"
+    )
+
+
+def case_from_dict(data: Any, source: str = "<dict>") -> Case:
+    """Validate a case given as plain data (as parsed from YAML).
+
+    Raises
+    ------
+    CaseError
+        Naming ``source``, each field path and value that is wrong.
+    """
+    if not isinstance(data, dict):
+        raise CaseError.single(source, "", "a case file must hold a mapping of fields", data)
+    try:
+        case = Case.model_validate(data)
+    except ValidationError as err:
+        raise CaseError(source, _pydantic_problems(err)) from None
+    problems = _reference_problems(case)
+    if problems:
+        raise CaseError(source, problems)
+    case._source = source
+    return case
+
+
+def load_case(case: str | Path | Case) -> Case:
+    """Load and validate a case from a YAML file or by packaged name.
+
+    Parameters
+    ----------
+    case : str, pathlib.Path or Case
+        A path to a YAML case file, the name of a packaged case (``"ieee39"``), or a case
+        already loaded (returned as it is).
+
+    Returns
+    -------
+    Case
+        The validated case.
+
+    Raises
+    ------
+    CaseError
+        For a missing file, a YAML syntax error, a wrong type, an out-of-range value, an unknown
+        key or a name that refers to nothing; the message names the file, field and value.
+
+    Examples
+    --------
+    >>> load_case("ieee39").jobs[0].gpus
+    100000
+    """
+    if isinstance(case, Case):
+        return case
+    path = _resolve(case)
+    source = str(case) if not Path(case).is_file() else str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise CaseError.single(source, "", f"cannot read the file: {err}") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        what = getattr(err, "problem", None) or str(err)
+        raise CaseError.single(source, "", f"{where}YAML syntax error: {what}") from None
+    return case_from_dict(data, source)

@@ -1,0 +1,397 @@
+r"""The pre-dispatch criterion: N*, its resonant floor, the rules, danger bands.
+
+A job of :math:`N` GPUs passes on mode :math:`k` at observed area :math:`o` when its deviation
+under the case's rule stays within :math:`\Delta f_\max`:
+
+``line``
+    the paper's harmonic-extended screen (Sec. III-D): every spectral line on its own,
+    :math:`\max_n N c_n \le \Delta f_\max`, so :math:`N^* = \min_n N^*_n`. Lines of several
+    jobs at the same frequency add.
+``envelope`` (the default)
+    the sum of all line amplitudes, :math:`N \sum_n c_n \le \Delta f_\max`. It bounds the true
+    peak of the periodic response whatever the phases of the lines, so it is what a compliance
+    verdict should rest on; it is never below the ``line`` deviation.
+
+The closed forms are the paper's eq. (8) (``eq:Nstar``) and eq. (9) (``eq:Nstar_min``); the danger
+band is eq. (10) (``eq:danger_band``), here found for either rule with its harmonic bands, each
+edge by bracketing on a scan and bisection to :data:`BAND_XTOL_S`.
+
+References
+----------
+.. [1] C. Chaudhary et al., "A Pre-Dispatch Resonance Safety Criterion for AI Training
+   Clusters", Sec. III-B to III-D (``../shared/paper``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize_scalar
+
+from .coefficients import Study, line_coefficients_hz
+from .grid import frequency_gain_hz_per_w
+
+__all__ = [
+    "BAND_XTOL_S",
+    "RULES",
+    "danger_bands",
+    "fleet_deviation_hz",
+    "job_danger_bands",
+    "n_star",
+    "n_star_gpus",
+    "n_star_min",
+    "resonant_floors_gpus",
+    "rule_deviation_per_gpu_hz",
+    "scan_grid_s",
+]
+
+RULES = ("line", "envelope")
+#: Band edges are bisected until their bracket is narrower than this [s].
+BAND_XTOL_S = 1e-9
+#: Lines of different jobs whose frequencies agree to this relative tolerance coincide.
+COINCIDENT_RTOL = 1e-9
+
+
+def n_star_gpus(limit_hz: ArrayLike, deviation_per_gpu_hz: ArrayLike) -> NDArray:
+    r"""Largest cluster within the limit, :math:`\Delta f_\max / c` [GPUs].
+
+    Parameters
+    ----------
+    limit_hz : array_like
+        :math:`\Delta f_\max` [Hz].
+    deviation_per_gpu_hz : array_like
+        Deviation of one GPU of the job under the rule, :math:`c \ge 0` [Hz].
+
+    Returns
+    -------
+    numpy.ndarray
+        :math:`N^*` as a real number of GPUs (the largest whole size is its floor); ``inf``
+        where the job does not reach the mode (:math:`c = 0`).
+    """
+    c = np.asarray(deviation_per_gpu_hz, float)
+    with np.errstate(divide="ignore"):
+        return np.where(c > 0, np.asarray(limit_hz, float) / c, np.inf)
+
+
+def n_star(
+    f_hz: ArrayLike,
+    mode_frequency_hz: ArrayLike,
+    damping_ratio: ArrayLike,
+    equivalent_energy_j: ArrayLike,
+    b_injection: ArrayLike,
+    b_observed: ArrayLike,
+    amplitude_w: ArrayLike,
+    limit_hz: ArrayLike,
+    nominal_frequency_hz: float = 60.0,
+) -> NDArray:
+    r"""The criterion at one line, the paper's eq. (8) (``eq:Nstar``) [GPUs].
+
+    .. math::
+
+        N^* = \frac{4\pi E_\mathrm{eq} \Delta f_\max
+        \sqrt{(f_k^2 - f^2)^2 + (2\zeta_k f_k f)^2}}{|b_a b_o| f_s f a}
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Line frequency, :math:`f_c = 1/T` for the fundamental [Hz].
+    mode_frequency_hz, damping_ratio, equivalent_energy_j : array_like
+        :math:`f_k` [Hz], :math:`\zeta_k` [-], :math:`E_\mathrm{eq}` [J].
+    b_injection, b_observed : array_like
+        Participations of the site's and the observed area [-] (:math:`B` and :math:`B` for the
+        paper's area-1 result).
+    amplitude_w : array_like
+        Per-GPU amplitude of the line [W] (:math:`a` = 249 W for an H100 at d = 0.8).
+    limit_hz : array_like
+        :math:`\Delta f_\max` [Hz].
+    nominal_frequency_hz : float
+        :math:`f_s` [Hz].
+
+    Examples
+    --------
+    Paper Sec. IV-C: at T = 2.0 s and ζ = 0.05 the criterion allows about 423 600 GPUs
+    (printed as 423 500):
+
+    >>> B, Eeq = 50.0 / 78.27, 28.27e9 * 50.0e9 / 78.27e9
+    >>> round(float(n_star(0.5, 0.6, 0.05, Eeq, B, B, 249.4638, 0.050)), -2)
+    423600.0
+    """
+    gain = frequency_gain_hz_per_w(
+        f_hz,
+        mode_frequency_hz,
+        damping_ratio,
+        equivalent_energy_j,
+        b_injection,
+        b_observed,
+        nominal_frequency_hz,
+    )
+    return n_star_gpus(limit_hz, gain * np.asarray(amplitude_w, float))
+
+
+def n_star_min(
+    mode_frequency_hz: ArrayLike,
+    damping_ratio: ArrayLike,
+    equivalent_energy_j: ArrayLike,
+    b_injection: ArrayLike,
+    b_observed: ArrayLike,
+    amplitude_w: ArrayLike,
+    limit_hz: ArrayLike,
+    nominal_frequency_hz: float = 60.0,
+) -> NDArray:
+    r"""The resonant floor, eq. (9) (``eq:Nstar_min``): eq. (8) at :math:`f = f_k` [GPUs].
+
+    .. math::
+
+        N^*_\min = \frac{8\pi E_\mathrm{eq} \Delta f_\max \zeta_k f_k}{|b_a b_o| f_s a}
+
+    Examples
+    --------
+    >>> B, Eeq = 50.0 / 78.27, 28.27e9 * 50.0e9 / 78.27e9
+    >>> round(float(n_star_min(0.6, 0.03, Eeq, B, B, 249.4638, 0.050)), -2)
+    66900.0
+    """
+    return n_star(
+        mode_frequency_hz,
+        mode_frequency_hz,
+        damping_ratio,
+        equivalent_energy_j,
+        b_injection,
+        b_observed,
+        amplitude_w,
+        limit_hz,
+        nominal_frequency_hz,
+    )
+
+
+def rule_deviation_per_gpu_hz(c_hz: ArrayLike, rule: str) -> NDArray:
+    """Reduce per-line deviations (harmonics on the last axis) to one job's under a rule [Hz].
+
+    ``line`` takes the largest line, ``envelope`` the sum of the lines.
+    """
+    c = np.asarray(c_hz, float)
+    if rule == "line":
+        return c.max(axis=-1)
+    if rule == "envelope":
+        return c.sum(axis=-1)
+    msg = f"unknown rule {rule!r}; expected one of {RULES}"
+    raise ValueError(msg)
+
+
+def fleet_deviation_hz(f_hz: ArrayLike, c_hz: ArrayLike, n_gpu: ArrayLike, rule: str) -> NDArray:
+    """Deviation of all jobs together, per mode and observed area [Hz].
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Line frequencies, shape (J, N) or broadcasting to ``c_hz`` [Hz].
+    c_hz : array_like
+        Per-GPU line deviations, shape (K, O, J, N) [Hz per GPU].
+    n_gpu : array_like
+        Sizes, shape (J,) [GPUs].
+    rule : str
+        ``envelope``: the sum of every line of every job. ``line``: lines at the same frequency
+        (to :data:`COINCIDENT_RTOL`) add, and the largest such sum is the deviation.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (K, O) [Hz].
+    """
+    c = np.asarray(c_hz, float)
+    amp = c * np.asarray(n_gpu, float)[:, None]
+    if rule == "envelope":
+        return amp.sum(axis=(-1, -2))
+    if rule != "line":
+        msg = f"unknown rule {rule!r}; expected one of {RULES}"
+        raise ValueError(msg)
+    k, o, j, n = c.shape
+    f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0].reshape(j * n)
+    order = np.argsort(f, kind="stable")
+    fs = f[order]
+    new = np.r_[True, np.diff(fs) > COINCIDENT_RTOL * fs[1:]]
+    group = np.cumsum(new) - 1
+    sums = np.zeros((k * o, int(group[-1]) + 1))
+    np.add.at(sums.T, group, amp.reshape(k * o, j * n)[:, order].T)
+    return sums.max(axis=1).reshape(k, o)
+
+
+def resonant_floors_gpus(study: Study) -> NDArray:
+    r""":math:`N^*_n` with harmonic ``n`` on resonance (T = n/f_k), per line [GPUs].
+
+    Sec. III-D: :math:`N^*_n = [n\sin(\pi d)/|\sin(n\pi d)|]\,N^*_\min`, which is 1.24, 1.85
+    and 4 times :math:`N^*_\min` for n = 2, 3, 4 at d = 0.8; ``inf`` for a vanished harmonic.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (K, O, J, N).
+    """
+    fk = study.grid.frequency_hz[:, None, None]
+    floors = np.empty(study.shape)
+    for i, n in enumerate(study.harmonics):
+        _, c = study.coefficients(iteration_period_s=n / fk, harmonics=[n])
+        floors[..., i] = n_star_gpus(study.limit_hz, c[..., 0])
+    return floors
+
+
+def scan_grid_s(
+    shortest_s: float,
+    longest_s: float,
+    damping_ratio: ArrayLike,
+    peak_periods_s: ArrayLike = (),
+    max_relative_step: float = 1e-3,
+) -> NDArray:
+    """Periods to bracket band edges on: geometric, finer than any resonance peak.
+
+    The relative step is at most ``min(max_relative_step, min ζ / 8)``; a line's response falls
+    by less than 0.2 % within half a step of its peak, so a grid sample sits close to every peak
+    (and the peaks themselves, ``peak_periods_s``, are added exactly).
+    """
+    step = min(max_relative_step, float(np.min(damping_ratio)) / 8.0)
+    count = int(np.ceil(np.log(longest_s / shortest_s) / step)) + 1
+    grid = np.geomspace(shortest_s, longest_s, max(count, 2))
+    peaks = np.asarray(peak_periods_s, float).ravel()
+    peaks = peaks[(peaks > shortest_s) & (peaks < longest_s)]
+    return np.unique(np.concatenate([grid, peaks]))
+
+
+def danger_bands(
+    periods_s: NDArray,
+    excess_hz: NDArray,
+    excess_at: Callable[[NDArray, NDArray], NDArray],
+    near_hz: float,
+    xtol_s: float = BAND_XTOL_S,
+) -> list[list[list[float]]]:
+    """Intervals of period where a row's deviation exceeds the limit (eq. 10, any rule).
+
+    Parameters
+    ----------
+    periods_s : numpy.ndarray
+        Increasing scan grid, shape (P,) [s]; its ends bound the bands.
+    excess_hz : numpy.ndarray
+        Deviation minus limit on the grid, shape (P, R), for R independent rows [Hz].
+    excess_at : callable
+        ``excess_at(periods (M,), rows (M,)) -> (M,)``: the same quantity anywhere [Hz].
+    near_hz : float
+        A local maximum of the samples within this of the limit is refined by a bounded scalar
+        maximisation, so a band narrower than the grid step is not missed [Hz].
+    xtol_s : float
+        Bisection tolerance of each edge [s].
+
+    Returns
+    -------
+    list
+        For each row, its bands as ``[[lo, hi], ...]`` in increasing order [s].
+    """
+    p, r = excess_hz.shape
+    extra: dict[int, list[tuple[float, float]]] = {}
+    if p >= 3:
+        mid = excess_hz[1:-1]
+        is_peak = (mid >= excess_hz[:-2]) & (mid >= excess_hz[2:]) & (mid <= 0) & (mid > -near_hz)
+        for i, row in zip(*np.nonzero(is_peak), strict=True):
+            lo, hi = periods_s[i], periods_s[i + 2]
+            res = minimize_scalar(
+                lambda t, row=row: -float(excess_at(np.array([t]), np.array([row]))[0]),
+                bounds=(lo, hi),
+                method="bounded",
+                options={"xatol": xtol_s},
+            )
+            if -res.fun > 0:
+                extra.setdefault(int(row), []).append((float(res.x), float(-res.fun)))
+
+    # brackets of every crossing, per row
+    samples: list[tuple[NDArray, NDArray]] = []
+    a_list, b_list, row_list, up_list = [], [], [], []
+    for row in range(r):
+        t, v = periods_s, excess_hz[:, row]
+        if row in extra:
+            xt, xv = zip(*extra[row], strict=True)
+            t = np.concatenate([t, xt])
+            v = np.concatenate([v, xv])
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+        samples.append((t, v))
+        inside = v > 0
+        idx = np.nonzero(inside[1:] != inside[:-1])[0]
+        a_list.append(t[idx])
+        b_list.append(t[idx + 1])
+        row_list.append(np.full(idx.size, row))
+        up_list.append(~inside[idx])
+    a = np.concatenate(a_list) if a_list else np.empty(0)
+    b = np.concatenate(b_list) if b_list else np.empty(0)
+    rows = np.concatenate(row_list).astype(int) if row_list else np.empty(0, int)
+    up = np.concatenate(up_list).astype(bool) if up_list else np.empty(0, bool)
+
+    # vectorised bisection: keep excess(a) <= 0 < excess(b) for up-crossings, reversed for down
+    for _ in range(200):
+        if a.size == 0 or np.max(b - a) <= xtol_s:
+            break
+        m = 0.5 * (a + b)
+        pos = excess_at(m, rows) > 0
+        to_b = pos == up  # the midpoint lies on b's side
+        b = np.where(to_b, m, b)
+        a = np.where(to_b, a, m)
+    edges = 0.5 * (a + b)
+
+    out: list[list[list[float]]] = []
+    for row in range(r):
+        t, v = samples[row]
+        mine = rows == row
+        row_edges, row_up = edges[mine], up[mine]
+        bands: list[list[float]] = []
+        start = float(t[0]) if v[0] > 0 else None
+        for edge, is_up in zip(row_edges, row_up, strict=True):
+            if is_up:
+                start = float(edge)
+            else:
+                bands.append([start, float(edge)])
+                start = None
+        if start is not None:
+            bands.append([start, float(t[-1])])
+        out.append(bands)
+    return out
+
+
+def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[list[float]]]:
+    """Danger bands of every job alone, per mode and observed area, under the case's rule.
+
+    The band holds the periods T in the scan range at which the job, at size ``n_gpu`` (default
+    its request) and its own duty, exceeds the limit: eq. (10) with harmonic bands included.
+
+    Returns
+    -------
+    list
+        Indexed by the flat row ``(k, o, j)`` in C order over ``study.shape[:3]``.
+    """
+    k, o, j, n = study.shape
+    fl = study.fleet
+    size = fl.n_gpu if n_gpu is None else np.asarray(n_gpu, float)
+    lo, hi = study.scan_periods_s
+    peaks = study.harmonics[None, :] / study.grid.frequency_hz[:, None]
+    periods = scan_grid_s(lo, hi, study.grid.damping_ratio, peaks)
+
+    chunk = max(1, 2_000_000 // max(1, k * o * j * n))
+    excess = np.empty((periods.size, k * o * j))
+    for s in range(0, periods.size, chunk):
+        t = periods[s : s + chunk, None, None, None]
+        _, c = study.coefficients(iteration_period_s=t)
+        dev = rule_deviation_per_gpu_hz(c, study.rule) * size
+        excess[s : s + chunk] = dev.reshape(-1, k * o * j) - study.limit_hz
+
+    def excess_at(t: NDArray, rows: NDArray) -> NDArray:
+        km, om, jm = np.unravel_index(rows, (k, o, j))
+        _, c = line_coefficients_hz(
+            study.grid,
+            study.harmonics,
+            km,
+            fl.area_index[jm],
+            study.observed[om],
+            t,
+            fl.duty[jm],
+            fl.swing_w[jm],
+        )
+        return rule_deviation_per_gpu_hz(c, study.rule) * size[jm] - study.limit_hz
+
+    return danger_bands(periods, excess, excess_at, near_hz=0.02 * study.limit_hz)

@@ -1,0 +1,203 @@
+"""The screen: every job against every mode at every observed area, and the fleet together.
+
+``advisor.screen(case)`` and ``advisor screen CASE`` are the same thing. The job table has one row
+per job × mode × observed area, the fleet table one row per mode × observed area; both are
+pandas DataFrames, and :meth:`ScreenResult.to_dict` gives the JSON form (``inf`` and ``nan`` as
+``null``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .case import Case, load_case
+from .coefficients import Study
+from .criterion import (
+    fleet_deviation_hz,
+    job_danger_bands,
+    n_star_gpus,
+    rule_deviation_per_gpu_hz,
+)
+from .forcing import harmonic_amplitude_w
+from .grid import crossing_time_s, tie_line_swing_w
+
+__all__ = ["FLEET_COLUMNS", "JOB_COLUMNS", "ScreenResult", "screen"]
+
+#: Columns of :attr:`ScreenResult.jobs`, in order.
+JOB_COLUMNS = [
+    "job",
+    "mode",
+    "area",
+    "n_gpu",
+    "iteration_period_s",
+    "duty",
+    "n_star",
+    "n_star_harmonic",
+    "n_star_min",
+    "deviation_mhz",
+    "margin_mhz",
+    "verdict",
+    "danger_bands",
+    "crossing_time_s",
+    "tie_line_mw",
+]
+#: Columns of :attr:`ScreenResult.fleet`, in order.
+FLEET_COLUMNS = ["mode", "area", "deviation_mhz", "margin_mhz", "verdict"]
+
+
+@dataclass(frozen=True)
+class ScreenResult:
+    """What the screen found.
+
+    Attributes
+    ----------
+    case : Case
+        The case screened.
+    jobs : pandas.DataFrame
+        One row per job × mode × observed area (:data:`JOB_COLUMNS`). ``n_star`` is eq. (8) at
+        the fundamental, ``n_star_min`` eq. (9) at the job's duty, ``n_star_harmonic`` the
+        largest size passing under the case's rule [GPUs, real; ``inf`` where the job does not
+        reach the mode]; ``deviation_mhz`` is the job alone at its requested size under the
+        rule; ``danger_bands`` the periods [s] where that size fails; ``crossing_time_s`` eq. (7)
+        with that deviation as the steady amplitude (``inf`` if within the limit);
+        ``tie_line_mw`` the fundamental's tie-line swing.
+    fleet : pandas.DataFrame
+        One row per mode × observed area (:data:`FLEET_COLUMNS`): every job together at its
+        requested schedule, under the rule.
+    """
+
+    case: Case
+    jobs: pd.DataFrame
+    fleet: pd.DataFrame
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form: ``jobs`` and ``fleet`` as lists of rows, non-finite numbers as None."""
+        return {
+            "case": self.case.name,
+            "source": self.case.source,
+            "rule": self.case.rule,
+            "max_deviation_mhz": self.case.max_deviation_mhz,
+            "harmonics": self.case.harmonics,
+            "jobs": [_clean(r) for r in self.jobs.to_dict(orient="records")],
+            "fleet": [_clean(r) for r in self.fleet.to_dict(orient="records")],
+        }
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """:meth:`to_dict` as JSON text."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    @property
+    def safe(self) -> bool:
+        """True when every job row and every fleet row is within the limit."""
+        return bool(
+            (self.jobs["verdict"] == "safe").all() and (self.fleet["verdict"] == "safe").all()
+        )
+
+
+def _clean(row: dict[str, Any]) -> dict[str, Any]:
+    out = {}
+    for key, value in row.items():
+        if isinstance(value, (float, np.floating)):
+            value = float(value)
+            out[key] = value if math.isfinite(value) else None
+        elif isinstance(value, np.integer):
+            out[key] = int(value)
+        else:
+            out[key] = value
+    return out
+
+
+def _verdict(deviation_hz: np.ndarray, limit_hz: float) -> np.ndarray:
+    return np.where(deviation_hz <= limit_hz, "safe", "unsafe")
+
+
+def screen(case: str | Path | Case) -> ScreenResult:
+    """Screen a case: each job alone and the fleet together, on every mode and observed area.
+
+    Parameters
+    ----------
+    case : str, pathlib.Path or Case
+        A case file, a packaged case name (``"ieee39"``) or a loaded case.
+
+    Returns
+    -------
+    ScreenResult
+        With the ``jobs`` and ``fleet`` tables.
+
+    Raises
+    ------
+    CaseError
+        If the case cannot be loaded.
+
+    Examples
+    --------
+    >>> res = screen("ieee39")
+    >>> res.jobs.loc[0, ["mode", "verdict"]].tolist()
+    ['inter-area-z0.03', 'unsafe']
+    """
+    case = load_case(case)
+    study = Study.from_case(case)
+    grid, fl, lim = study.grid, study.fleet, study.limit_hz
+    k, o, j, _ = study.shape
+
+    f_hz, c = study.coefficients()  # (K, O, J, N)
+    per_gpu = rule_deviation_per_gpu_hz(c, study.rule)  # (K, O, J)
+    deviation = per_gpu * fl.n_gpu
+    n_star_fund = n_star_gpus(lim, c[..., 0])
+    # resonant floor: the fundamental on the mode, f = f_k
+    fk = grid.frequency_hz
+    _, c_res = study.coefficients(iteration_period_s=1.0 / fk[:, None, None], harmonics=[1])
+    n_star_floor = n_star_gpus(lim, c_res[..., 0])
+    bands = job_danger_bands(study)
+
+    zeta = grid.damping_ratio[:, None, None]
+    crossing = crossing_time_s(deviation, lim, fk[:, None, None], zeta)
+    fundamental_w = harmonic_amplitude_w(1, fl.duty, fl.swing_w) * fl.n_gpu
+    b_site = grid.participation[:, fl.area_index]  # (K, J)
+    tie_w = tie_line_swing_w(
+        1.0 / fl.iteration_period_s, fk[:, None], grid.damping_ratio[:, None], b_site, fundamental_w
+    )
+    tie_w = np.broadcast_to(tie_w[:, None, :], (k, o, j))
+
+    kk, oo, jj = np.meshgrid(np.arange(k), np.arange(o), np.arange(j), indexing="ij")
+    jobs = pd.DataFrame(
+        {
+            "job": np.array(fl.names, dtype=object)[jj.ravel()],
+            "mode": np.array(grid.mode_names, dtype=object)[kk.ravel()],
+            "area": np.array(grid.area_names, dtype=object)[study.observed[oo.ravel()]],
+            "n_gpu": fl.n_gpu[jj.ravel()].astype(int),
+            "iteration_period_s": fl.iteration_period_s[jj.ravel()],
+            "duty": fl.duty[jj.ravel()],
+            "n_star": n_star_fund.ravel(),
+            "n_star_harmonic": n_star_gpus(lim, per_gpu).ravel(),
+            "n_star_min": n_star_floor.ravel(),
+            "deviation_mhz": deviation.ravel() * 1e3,
+            "margin_mhz": (lim - deviation.ravel()) * 1e3,
+            "verdict": _verdict(deviation.ravel(), lim),
+            "danger_bands": bands,
+            "crossing_time_s": crossing.ravel(),
+            "tie_line_mw": tie_w.ravel() / 1e6,
+        }
+    )
+    order = np.lexsort((oo.ravel(), kk.ravel(), jj.ravel()))  # job, then mode, then area
+    jobs = jobs.iloc[order].reset_index(drop=True)[JOB_COLUMNS]
+
+    fleet_dev = fleet_deviation_hz(f_hz, c, fl.n_gpu, study.rule)  # (K, O)
+    km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
+    fleet = pd.DataFrame(
+        {
+            "mode": np.array(grid.mode_names, dtype=object)[km.ravel()],
+            "area": np.array(grid.area_names, dtype=object)[study.observed[om.ravel()]],
+            "deviation_mhz": fleet_dev.ravel() * 1e3,
+            "margin_mhz": (lim - fleet_dev.ravel()) * 1e3,
+            "verdict": _verdict(fleet_dev.ravel(), lim),
+        }
+    )[FLEET_COLUMNS]
+    return ScreenResult(case=case, jobs=jobs, fleet=fleet)
