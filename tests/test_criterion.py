@@ -1,0 +1,264 @@
+"""Criterion: N*, the rules, danger bands and the fleet, as properties over random cases.
+
+The reference for band edges under the ``line`` rule is derived here in closed form. For one
+line n of per-GPU coefficient c_n(f) = K_n f / sqrt((f_k² - f²)² + (2ζ f_k f)²), a job of N GPUs
+exceeds the limit L when (f_k²/f - f)² < X² with X² = (N K_n / L)² - (2ζ f_k)²; if X² > 0 that is
+f in (f_lo, f_hi), the roots of f² ± X f - f_k² = 0, i.e. T = n/f in (n/f_hi, n/f_lo).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from advisor.case import case_from_dict
+from advisor.coefficients import Study
+from advisor.criterion import (
+    danger_bands,
+    fleet_deviation_hz,
+    job_danger_bands,
+    n_star_gpus,
+    rule_deviation_per_gpu_hz,
+    scan_grid_s,
+)
+from advisor.screen import screen
+
+from .conftest import two_area_data
+
+cases = st.fixed_dictionaries(
+    {
+        "fk": st.floats(0.1, 1.0),
+        "zeta": st.floats(0.01, 0.3),
+        "e1": st.floats(5.0, 100.0),
+        "e2": st.floats(5.0, 100.0),
+        "period": st.floats(1.0, 10.0),
+        "duty": st.floats(0.05, 0.95),
+        "gpus": st.integers(1_000, 400_000),
+        "rule": st.sampled_from(["line", "envelope"]),
+        "observe_other": st.booleans(),
+    }
+)
+
+
+def data_for(p: dict, **extra) -> dict:
+    data = two_area_data(
+        rule=p["rule"],
+        areas={
+            "area1": {"kinetic_energy_gws": p["e1"]},
+            "area2": {"kinetic_energy_gws": p["e2"]},
+        },
+        modes=[
+            {
+                "name": "m",
+                "frequency_hz": p["fk"],
+                "damping_ratio": p["zeta"],
+                "between": [["area1"], ["area2"]],
+            }
+        ],
+        observe=["area2"] if p["observe_other"] else ["area1"],
+    )
+    data["jobs"][0].update(gpus=p["gpus"], iteration_period_s=p["period"], duty=p["duty"])
+    data.update(extra)
+    return data
+
+
+def study_for(p: dict, **extra) -> Study:
+    return Study.from_case(case_from_dict(data_for(p, **extra)))
+
+
+def job_n_star(study: Study, period: float) -> float:
+    _, c = study.coefficients(iteration_period_s=[period])
+    return float(n_star_gpus(study.limit_hz, rule_deviation_per_gpu_hz(c, study.rule))[0, 0, 0])
+
+
+@given(cases)
+def test_n_star_inverts_the_deviation(p):
+    study = study_for(p)
+    _, c = study.coefficients()
+    per_gpu = rule_deviation_per_gpu_hz(c, study.rule)
+    n = n_star_gpus(study.limit_hz, per_gpu)[0, 0, 0]
+    assert float(n * per_gpu[0, 0, 0]) == pytest.approx(study.limit_hz, rel=1e-14)
+    # and through the screen: the floor of N* passes, one more GPU fails
+    whole = math.floor(float(n))
+    for size, verdict in ((whole, "safe"), (whole + 1, "unsafe")):
+        data = data_for(p)
+        if size < 1:
+            continue
+        data["jobs"][0]["gpus"] = size
+        assert screen(case_from_dict(data)).jobs.iloc[0]["verdict"] == verdict
+
+
+@given(cases, st.floats(0.2, 5.0))
+def test_n_star_is_linear_in_energy_limit_and_inverse_amplitude(p, s):
+    base = job_n_star(study_for(p), p["period"])
+    # E_eq: scale both group energies (B unchanged)
+    scaled = dict(p, e1=p["e1"] * s, e2=p["e2"] * s)
+    assert job_n_star(study_for(scaled), p["period"]) == pytest.approx(base * s, rel=1e-12)
+    # Δf_max
+    limit = study_for(p, max_deviation_mhz=50.0 * s)
+    assert job_n_star(limit, p["period"]) == pytest.approx(base * s, rel=1e-12)
+    # a: scale the per-GPU swing through a GPU model of s times the H100's swing
+    gpu = {"X": {"tdp_w": 100.0 + 600.0 * s, "idle_w": 100.0}}
+    data = data_for(p, gpu_models=gpu)
+    data["jobs"][0]["gpu_model"] = "X"
+    n = job_n_star(Study.from_case(case_from_dict(data)), p["period"])
+    assert n == pytest.approx(base / s, rel=1e-12)
+
+
+@given(cases)
+def test_envelope_never_below_line(p):
+    study = study_for(p)
+    _, c = study.coefficients(iteration_period_s=np.geomspace(1, 10, 200)[:, None, None, None])
+    env = rule_deviation_per_gpu_hz(c, "envelope")
+    line = rule_deviation_per_gpu_hz(c, "line")
+    assert np.all(env >= line)
+    assert np.all(env <= line * len(study.harmonics) * (1 + 1e-15))
+
+
+@settings(max_examples=60, deadline=None)
+@given(cases)
+def test_band_edges_satisfy_n_star_equals_plan(p):
+    study = study_for(p)
+    bands = job_danger_bands(study)[0]
+    lo, hi = study.scan_periods_s
+    plan = study.fleet.n_gpu[0]
+    for b_lo, b_hi in bands:
+        assert lo <= b_lo < b_hi <= hi
+        for edge in (b_lo, b_hi):
+            if edge in (lo, hi):
+                continue  # a band open at the end of the scan
+            assert job_n_star(study, edge) == pytest.approx(plan, rel=1e-6)
+        assert job_n_star(study, 0.5 * (b_lo + b_hi)) < plan  # inside: fails
+    # between and outside the bands: passes
+    edges = [lo, *[e for b in bands for e in b], hi]
+    for gap_lo, gap_hi in zip(edges[0::2], edges[1::2], strict=True):
+        if gap_hi - gap_lo > 1e-6:
+            assert job_n_star(study, 0.5 * (gap_lo + gap_hi)) >= plan
+
+
+def closed_form_line_bands(study: Study) -> list[list[float]]:
+    """Danger bands of job 0 under the line rule, derived in the module docstring."""
+    lo, hi = study.scan_periods_s
+    fk, z = study.grid.frequency_hz[0], study.grid.damping_ratio[0]
+    n_plan = study.fleet.n_gpu[0]
+    bands = []
+    for n in study.harmonics:
+        # K_n = c_n(f) sqrt(...) / f, read off the tensor at any period
+        t = 1.234
+        _, c = study.coefficients(iteration_period_s=[t], harmonics=[n])
+        f = n / t
+        k_n = c[0, 0, 0, 0] * math.hypot(fk**2 - f**2, 2 * z * fk * f) / f
+        x2 = (n_plan * k_n / study.limit_hz) ** 2 - (2 * z * fk) ** 2
+        if x2 <= 0:
+            continue
+        x = math.sqrt(x2)
+        f_lo = (-x + math.sqrt(x2 + 4 * fk**2)) / 2
+        f_hi = (x + math.sqrt(x2 + 4 * fk**2)) / 2
+        t_lo, t_hi = max(n / f_hi, lo), min(n / f_lo, hi)
+        if t_lo < t_hi:
+            bands.append([t_lo, t_hi])
+    bands.sort()
+    merged: list[list[float]] = []
+    for b in bands:
+        if merged and b[0] <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b[1])
+        else:
+            merged.append(b)
+    return merged
+
+
+@settings(max_examples=80, deadline=None)
+@given(cases)
+def test_line_bands_match_closed_form(p):
+    study = study_for(dict(p, rule="line"))
+    got = job_danger_bands(study)[0]
+    want = closed_form_line_bands(study)
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        assert g == pytest.approx(w, abs=1e-6)  # edges to 1e-6 s, as the issue asks
+
+
+def test_band_narrower_than_grid_step_is_found():
+    # a single peak just above the limit, narrower than one grid cell: the local-maximum
+    # refinement must find it. excess(T) = 1e-3 - (T - 2.00037)^2 * 1e4 peaks between samples.
+    periods = np.linspace(1.0, 3.0, 201)  # step 0.01 s
+
+    def excess_at(t, rows):
+        return 1e-3 - (t - 2.00037) ** 2 * 1e4
+
+    excess = excess_at(periods, None)[:, None]
+    assert np.all(excess <= 0)  # the grid alone sees nothing
+    (bands,) = danger_bands(periods, excess, excess_at, near_hz=1.0)
+    half = math.sqrt(1e-3 / 1e4)
+    assert bands == [pytest.approx([2.00037 - half, 2.00037 + half], abs=1e-8)]
+
+
+def test_band_open_at_scan_ends():
+    periods = np.linspace(1.0, 3.0, 101)
+
+    def excess_at(t, rows):
+        return -np.cos(np.pi * t)  # > 0 on [1, 1.5) and (2.5, 3]: both bands touch a scan end
+
+    excess = excess_at(periods, None)[:, None]
+    (bands,) = danger_bands(periods, excess, excess_at, near_hz=0.0)
+    assert bands == [
+        pytest.approx([1.0, 1.5], abs=1e-8),
+        pytest.approx([2.5, 3.0], abs=1e-8),
+    ]
+
+
+def test_scan_grid_resolves_damping_and_holds_peaks():
+    g = scan_grid_s(1.0, 10.0, [0.004, 0.1], peak_periods_s=[1 / 0.61, 20.0])
+    assert g[0] == 1.0
+    assert g[-1] == pytest.approx(10.0)
+    assert np.max(np.diff(np.log(g))) <= 0.004 / 8 * (1 + 1e-9)
+    assert 1 / 0.61 in g
+    assert 20.0 not in g
+
+
+def fleet_study(rule: str, jobs: list[dict]) -> Study:
+    data = two_area_data(rule=rule)
+    data["jobs"] = jobs
+    return Study.from_case(case_from_dict(data))
+
+
+def job(name, period, duty=0.8, gpus=10_000):
+    return {"name": name, "site": "bus12", "gpus": gpus, "iteration_period_s": period, "duty": duty}
+
+
+def test_fleet_line_rule_adds_coincident_lines_only():
+    # job b at 2T: its 2nd harmonic coincides with job a's fundamental and they add;
+    # job c's lines fall elsewhere and stay apart
+    study = fleet_study("line", [job("a", 2.0), job("b", 4.0), job("c", 2.7)])
+    f, c = study.coefficients()
+    got = fleet_deviation_hz(f, c, study.fleet.n_gpu, "line")[0, 0]
+    amp = c[0, 0] * study.fleet.n_gpu[:, None]  # (J, N)
+    # every coincidence of a's line n (n/2 Hz) with b's line 2n (2n/4 Hz)
+    sums = [amp[0, i] + amp[1, 2 * i + 1] for i in range(4)] + [amp[0, i] for i in range(4, 10)]
+    others = list(amp[1, 0::2]) + list(amp[2])
+    assert got == pytest.approx(max([*sums, *others]), rel=1e-12)
+    assert got > max(amp.max(axis=1))  # more than any job's largest line alone
+
+
+def test_fleet_envelope_is_the_sum_of_the_jobs():
+    study = fleet_study("envelope", [job("a", 2.0), job("b", 3.1, 0.5), job("c", 1.7, 0.3)])
+    f, c = study.coefficients()
+    got = fleet_deviation_hz(f, c, study.fleet.n_gpu, "envelope")
+    each = rule_deviation_per_gpu_hz(c, "envelope") * study.fleet.n_gpu
+    assert got == pytest.approx(each.sum(axis=-1), rel=1e-13)
+
+
+def test_fleet_line_rule_of_identical_jobs_is_their_sum():
+    study = fleet_study("line", [job("a", 2.0), job("b", 2.0, gpus=30_000)])
+    f, c = study.coefficients()
+    got = fleet_deviation_hz(f, c, study.fleet.n_gpu, "line")[0, 0]
+    assert got == pytest.approx(4 * rule_deviation_per_gpu_hz(c, "line")[0, 0, 0] * 10_000)
+
+
+def test_unknown_rule_is_an_error():
+    with pytest.raises(ValueError, match="unknown rule"):
+        rule_deviation_per_gpu_hz(np.ones((1, 3)), "peak")

@@ -1,0 +1,187 @@
+"""The screen's tables and its JSON, CSV and table output through the command line."""
+
+from __future__ import annotations
+
+import csv
+import doctest
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import advisor
+from advisor import coefficients, criterion, forcing, grid, load_case, screen
+from advisor.cli import app
+from advisor.screen import FLEET_COLUMNS, JOB_COLUMNS
+
+runner = CliRunner()
+
+REQUIRED_JOB_KEYS = {
+    "job",
+    "mode",
+    "area",
+    "n_gpu",
+    "iteration_period_s",
+    "duty",
+    "n_star",
+    "n_star_harmonic",
+    "n_star_min",
+    "deviation_mhz",
+    "verdict",
+    "danger_bands",
+    "crossing_time_s",
+    "tie_line_mw",
+}
+
+
+def run_json(*args: str) -> dict:
+    res = runner.invoke(app, ["screen", *args, "--format", "json"])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def test_default_command_screens_ieee39():
+    out = run_json()
+    assert out["case"] == "IEEE 39-bus, seed case study"
+    assert {r["mode"] for r in out["jobs"]} == {
+        "inter-area-z0.03",
+        "inter-area-z0.05",
+        "inter-area-z0.10",
+    }
+
+
+@pytest.mark.parametrize("name", ["ieee39", "three-area"])
+def test_json_contract(name):
+    out = run_json(name)
+    case = load_case(name)
+    n_rows = len(case.jobs) * len(case.modes) * len(case.observed_areas)
+    assert len(out["jobs"]) == n_rows
+    assert len(out["fleet"]) == len(case.modes) * len(case.observed_areas)
+    for row in out["jobs"]:
+        assert set(row) >= REQUIRED_JOB_KEYS
+        assert row["verdict"] in ("safe", "unsafe")
+        assert (row["verdict"] == "safe") == (row["deviation_mhz"] <= case.max_deviation_mhz)
+        assert all(lo < hi for lo, hi in row["danger_bands"])
+    for row in out["fleet"]:
+        assert {"mode", "area", "deviation_mhz", "verdict"} <= set(row)
+
+
+def test_area_outside_a_mode_gives_null_not_a_huge_number():
+    out = run_json("three-area")
+    # the coastal area takes no part in the north-south mode
+    rows = [r for r in out["jobs"] if r["mode"] == "north-south" and r["area"] == "coastal"]
+    assert rows
+    for r in rows:
+        assert r["n_star"] is None
+        assert r["n_star_harmonic"] is None
+        assert r["n_star_min"] is None
+        assert r["deviation_mhz"] == 0.0
+        assert r["verdict"] == "safe"
+        assert r["danger_bands"] == []
+        assert r["crossing_time_s"] is None
+    # a job whose site is outside a mode drives no tie-line swing on it
+    delta = [r for r in out["jobs"] if r["job"] == "delta" and r["mode"] == "north-south"]
+    assert all(r["tie_line_mw"] == 0.0 for r in delta)
+
+
+def test_participation_on_both_sides_of_a_mode():
+    # three-area: atlas at north (group 1 of north-south, 45 GW s against 108 GW s).
+    # Observed at north the deviation carries b_north² ; at central b_north·|b_central|:
+    # the ratio is b_north/|b_central| = (108/153)/(45/153) = 2.4.
+    res = screen("three-area").jobs.set_index(["job", "mode", "area"])
+    north = res.loc[("atlas", "north-south", "north"), "deviation_mhz"]
+    central = res.loc[("atlas", "north-south", "central"), "deviation_mhz"]
+    assert north / central == pytest.approx(108 / 45, rel=1e-12)
+
+
+def test_fleet_envelope_is_sum_of_jobs_and_can_fail_when_every_job_passes():
+    res = screen("three-area")
+    jobs, fleet = res.jobs, res.fleet.set_index(["mode", "area"])
+    by = jobs.groupby(["mode", "area"])["deviation_mhz"].sum()
+    for key, dev in by.items():
+        assert fleet.loc[key, "deviation_mhz"] == pytest.approx(dev, rel=1e-12)
+    # every job alone passes on the coastal mode at the coastal area; together they do not
+    coastal = jobs[(jobs["mode"] == "coastal") & (jobs["area"] == "coastal")]
+    assert (coastal["verdict"] == "safe").all()
+    assert fleet.loc[("coastal", "coastal"), "verdict"] == "unsafe"
+    assert not res.safe
+
+
+def test_screen_accepts_path_name_and_case(tmp_path):
+    copy = tmp_path / "copy.yaml"
+    copy.write_text(advisor.packaged_cases()["ieee39"].read_text())
+    by_name = screen("ieee39")
+    assert by_name.jobs.equals(screen(load_case("ieee39")).jobs)
+    by_path = screen(copy)
+    assert by_path.case.source == str(copy)
+    assert by_path.jobs.drop(columns="danger_bands").equals(
+        by_name.jobs.drop(columns="danger_bands")
+    )
+    assert list(by_path.jobs.columns) == JOB_COLUMNS
+    assert list(by_path.fleet.columns) == FLEET_COLUMNS
+
+
+def flat(bands):
+    return [edge for band in bands for edge in band]
+
+
+def test_csv_round_trips():
+    res = runner.invoke(app, ["screen", "three-area", "--format", "csv"])
+    assert res.exit_code == 0
+    rows = list(csv.DictReader(io.StringIO(res.stdout)))
+    assert list(rows[0]) == JOB_COLUMNS
+    table = screen("three-area").jobs
+    assert len(rows) == len(table)
+    for got, want in zip(rows, table.itertuples(index=False), strict=True):
+        assert flat(json.loads(got["danger_bands"])) == pytest.approx(flat(want.danger_bands))
+        assert float(got["deviation_mhz"]) == pytest.approx(want.deviation_mhz, rel=1e-9)
+    fleet = runner.invoke(app, ["screen", "three-area", "--format", "csv", "--table", "fleet"])
+    assert list(next(csv.DictReader(io.StringIO(fleet.stdout)))) == FLEET_COLUMNS
+
+
+def test_table_output_names_the_verdicts():
+    res = runner.invoke(app, ["screen", "ieee39"])
+    assert res.exit_code == 0
+    assert "UNSAFE" in res.stdout
+    assert "safe" in res.stdout
+    assert "[1.612, 1.723]" in res.stdout  # the fundamental band of Table III
+
+
+def test_check_flag_sets_exit_code():
+    assert runner.invoke(app, ["screen", "ieee39", "--check"]).exit_code == 1
+    assert runner.invoke(app, ["screen", "ieee39"]).exit_code == 0
+
+
+def test_json_has_no_nan_or_infinity():
+    res = runner.invoke(app, ["screen", "three-area", "--format", "json"])
+    assert "NaN" not in res.stdout
+    assert "Infinity" not in res.stdout
+    out = json.loads(res.stdout)
+    for row in out["jobs"]:
+        for v in row.values():
+            assert not (isinstance(v, float) and not math.isfinite(v))
+
+
+def test_screen_is_vectorised_over_jobs_consistently():
+    # the job table row of each job equals screening that job alone
+    case = load_case("three-area")
+    together = screen(case).jobs
+    for i, job in enumerate(case.jobs):
+        data = case.model_dump()
+        data["jobs"] = [data["jobs"][i]]
+        alone = screen(advisor.case.case_from_dict(data)).jobs
+        mine = together[together["job"] == job.name].reset_index(drop=True)
+        for col in ("n_star", "n_star_harmonic", "n_star_min", "deviation_mhz", "tie_line_mw"):
+            assert np.allclose(mine[col], alone[col], rtol=1e-13, equal_nan=True), col
+        for b_mine, b_alone in zip(mine["danger_bands"], alone["danger_bands"], strict=True):
+            # edges are bisected to 1e-9 s, so they agree to that, not to the last bit
+            assert flat(b_mine) == pytest.approx(flat(b_alone), abs=2e-9)
+
+
+@pytest.mark.parametrize("module", [forcing, grid, criterion, coefficients, advisor.case])
+def test_docstring_examples(module):
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0
