@@ -15,6 +15,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     PrivateAttr,
@@ -35,6 +36,24 @@ __all__ = [
     "load_case",
     "packaged_cases",
 ]
+
+
+def _whole_number(v: Any) -> Any:
+    """Accept 100000.0 for 100000 (YAML writers emit both); 1.5 and True stay errors."""
+    if isinstance(v, float) and v.is_integer():
+        if v < 1:
+            msg = "input should be greater than or equal to 1"
+            raise ValueError(msg)
+        return int(v)
+    return v
+
+
+def _group(v: Any) -> Any:
+    """Accept a bare area name for a group of one: ``between: [north, south]``."""
+    if isinstance(v, list):
+        return [[g] if isinstance(g, str) else g for g in v]
+    return v
+
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -58,7 +77,7 @@ class Mode(_Strict):
     name: Name
     frequency_hz: Positive = Field(description="Modal frequency f_k [Hz].")
     damping_ratio: OpenUnit = Field(description="Modal damping ratio ζ_k in (0, 1) [-].")
-    between: list[list[Name]] = Field(
+    between: Annotated[list[list[Name]], BeforeValidator(_group)] = Field(
         min_length=2, max_length=2, description="[[areas of group 1], [areas of group 2]]."
     )
 
@@ -93,7 +112,9 @@ class Job(_Strict):
     name: Name
     site: Name
     gpu_model: Name = "H100"
-    gpus: Annotated[int, Field(ge=1)] = Field(description="Cluster size [GPUs].")
+    gpus: Annotated[int, Field(ge=1, le=10**9), BeforeValidator(_whole_number)] = Field(
+        description="Cluster size [GPUs]."
+    )
     iteration_period_s: Positive = Field(description="Training iteration period T_iter [s].")
     duty: OpenUnit = Field(description="Compute duty t_comp / T_iter in (0, 1) [-].")
 
@@ -109,7 +130,7 @@ class Case(_Strict):
     scan_periods_s: list[Positive] = Field(default=[1.0, 10.0], min_length=2, max_length=2)
     areas: dict[Name, Area] = Field(min_length=1)
     modes: list[Mode] = Field(min_length=1)
-    observe: list[Name] | None = None
+    observe: list[Name] | None = Field(None, min_length=1)
     gpu_models: dict[Name, GpuModelSpec] = Field(default_factory=dict)
     sites: dict[Name, Site] = Field(min_length=1)
     jobs: list[Job] = Field(min_length=1)
@@ -210,14 +231,18 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 
 
 def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep=False):
-    seen: dict[Any, yaml.Node] = {}
+    seen: set[Any] = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            mark = key_node.start_mark
-            msg = f"duplicate key {key!r} (line {mark.line + 1}, column {mark.column + 1})"
-            raise yaml.constructor.ConstructorError(None, None, msg, mark)
-        seen[key] = key_node
+        mark = key_node.start_mark
+        try:
+            duplicate = key in seen
+        except TypeError:  # a list or mapping used as a key
+            msg = f"a key must be a name, not {type(key).__name__} {key!r}"
+            raise yaml.constructor.ConstructorError(None, None, msg, mark) from None
+        if duplicate:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", mark)
+        seen.add(key)
     return loader.construct_mapping(node, deep=deep)
 
 
@@ -252,6 +277,24 @@ def _pydantic_problems(err: ValidationError) -> list[Problem]:
     return problems
 
 
+def _key_problems(data: Any, path: str):
+    """Mapping keys that are not strings (YAML reads unquoted 12, no, on as int or bool)."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            if not isinstance(key, str):
+                yield Problem(
+                    path,
+                    f"key {key!r} is not a name (YAML reads unquoted numbers and yes/no/on/off "
+                    f"as numbers and booleans; quote it)",
+                    key,
+                )
+                continue
+            yield from _key_problems(value, f"{path}.{key}" if path else key)
+    elif isinstance(data, list):
+        for i, item in enumerate(data):
+            yield from _key_problems(item, f"{path}[{i}]")
+
+
 def packaged_cases() -> dict[str, Path]:
     """The case files shipped with the package, by name (file stem)."""
     roots = [resources.files("advisor") / "cases", Path(__file__).resolve().parents[1] / "cases"]
@@ -272,6 +315,8 @@ def _resolve(case: str | Path) -> Path:
     if path.exists():
         raise CaseError.single(str(case), "", "is not a file")
     names = ", ".join(packaged) or "none"
+    if path.suffix in (".yaml", ".yml") or len(path.parts) > 1:
+        raise CaseError.single(str(case), "", "no such file")
     raise CaseError.single(
         str(case), "", f"no such file, and no packaged case of that name (packaged: {names})"
     )
@@ -287,6 +332,9 @@ def case_from_dict(data: Any, source: str = "<dict>") -> Case:
     """
     if not isinstance(data, dict):
         raise CaseError.single(source, "", "a case file must hold a mapping of fields", data)
+    problems = list(_key_problems(data, ""))
+    if problems:
+        raise CaseError(source, problems)
     try:
         case = Case.model_validate(data)
     except ValidationError as err:
@@ -333,9 +381,25 @@ def load_case(case: str | Path | Case) -> Case:
         raise CaseError.single(source, "", f"cannot read the file: {err}") from None
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.constructor.ConstructorError as err:
+        # a duplicate or unhashable key (ours), or a tag a safe loader refuses
+        raise CaseError.single(source, "", f"{_where(err.problem_mark)}{err.problem}") from None
+    except yaml.reader.ReaderError as err:
+        where = _where_offset(text, err.position)
+        raise CaseError.single(source, "", f"{where}YAML syntax error: {err.reason}") from None
     except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        what = getattr(err, "problem", None) or str(err)
+        what = getattr(err, "problem", None) or str(err).replace("\n", " ")
+        where = _where(getattr(err, "problem_mark", None))
         raise CaseError.single(source, "", f"{where}YAML syntax error: {what}") from None
     return case_from_dict(data, source)
+
+
+def _where(mark: Any) -> str:
+    return f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+
+
+def _where_offset(text: str, position: int) -> str:
+    before = text[:position]
+    line = before.count("\n") + 1
+    column = position - (before.rfind("\n") + 1) + 1
+    return f"line {line}, column {column}: "

@@ -53,7 +53,8 @@ def handles_bad_input(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except CaseError as err:
-            print(f"error: {err}", file=sys.stderr)
+            for line in str(err).splitlines():
+                print(f"error: {line}", file=sys.stderr)
             raise typer.Exit(EXIT_BAD_INPUT) from None
 
     return wrapper  # type: ignore[return-value]

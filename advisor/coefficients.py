@@ -68,22 +68,27 @@ def line_coefficients_hz(
         harmonic and for an area outside the mode.
     """
     n = np.asarray(harmonics, dtype=float)
-    mode, inj, obs, period, duty, swing = np.broadcast_arrays(
-        *(np.asarray(x) for x in (mode, injection_area, observed_area)),
-        *(np.asarray(x, dtype=float) for x in (iteration_period_s, duty, swing_w)),
+    mode, inj, obs = (np.asarray(x) for x in (mode, injection_area, observed_area))
+    period = np.asarray(iteration_period_s, dtype=float)[..., None]
+    # each factor is computed over the axes it depends on; only the product is full size
+    f_hz = n / period
+    amplitude_w = harmonic_amplitude_w(
+        n, np.asarray(duty, float)[..., None], np.asarray(swing_w, float)[..., None]
     )
-    f_hz = n / period[..., None]
-    amplitude_w = harmonic_amplitude_w(n, duty[..., None], swing[..., None])
-    gain = frequency_gain_hz_per_w(
+    # the gain is linear in |b_a b_o|: evaluate it with unit participations over (period, mode)
+    # and weight it by the participations and amplitudes over (mode, areas, job)
+    unit_gain = frequency_gain_hz_per_w(
         f_hz,
         grid.frequency_hz[mode][..., None],
         grid.damping_ratio[mode][..., None],
         grid.equivalent_energy_j[mode][..., None],
-        grid.participation[mode, inj][..., None],
-        grid.participation[mode, obs][..., None],
+        1.0,
+        1.0,
         grid.nominal_frequency_hz,
     )
-    return f_hz, gain * amplitude_w
+    weight = np.abs(grid.participation[mode, inj] * grid.participation[mode, obs])[..., None]
+    c_hz = unit_gain * (weight * amplitude_w)
+    return np.broadcast_to(f_hz, c_hz.shape), c_hz
 
 
 @dataclass(frozen=True)

@@ -122,7 +122,7 @@ def frequency_gain_hz_per_w(
     b = np.abs(np.asarray(b_injection, float) * np.asarray(b_observed, float))
     f = np.asarray(f_hz, float)
     denom = _resonance_denominator_hz2(f, mode_frequency_hz, damping_ratio)
-    return b * nominal_frequency_hz * f / (4.0 * np.pi * np.asarray(equivalent_energy_j) * denom)
+    return b * (nominal_frequency_hz * f / (4.0 * np.pi * np.asarray(equivalent_energy_j) * denom))
 
 
 def angle_amplitude_rad(
