@@ -181,13 +181,14 @@ def _reference_problems(case: Case) -> list[Problem]:
     """Every dangling name, duplicate name and inconsistent grouping in a validated case."""
     problems: list[Problem] = []
     areas = set(case.areas)
+    no_area = f"no such area (known: {', '.join(case.areas)})"
     for i, dup in _duplicates([m.name for m in case.modes]):
         problems.append(Problem(f"modes[{i}].name", "duplicate mode name", dup))
     for i, mode in enumerate(case.modes):
         for g, group in enumerate(mode.between):
             for j, area in enumerate(group):
                 if area not in areas:
-                    problems.append(Problem(f"modes[{i}].between[{g}][{j}]", "no such area", area))
+                    problems.append(Problem(f"modes[{i}].between[{g}][{j}]", no_area, area))
         both = set(mode.between[0]) & set(mode.between[1])
         for area in sorted(both):
             problems.append(Problem(f"modes[{i}].between", "area is in both groups", area))
@@ -197,12 +198,12 @@ def _reference_problems(case: Case) -> list[Problem]:
     if case.observe is not None:
         for i, area in enumerate(case.observe):
             if area not in areas:
-                problems.append(Problem(f"observe[{i}]", "no such area", area))
+                problems.append(Problem(f"observe[{i}]", no_area, area))
         for i, dup in _duplicates(case.observe):
             problems.append(Problem(f"observe[{i}]", "area listed twice", dup))
     for name, site in case.sites.items():
         if site.area not in areas:
-            problems.append(Problem(f"sites.{name}.area", "no such area", site.area))
+            problems.append(Problem(f"sites.{name}.area", no_area, site.area))
     for name, spec in case.gpu_models.items():
         if spec.idle_w > spec.tdp_w:
             problems.append(
@@ -213,7 +214,8 @@ def _reference_problems(case: Case) -> list[Problem]:
         problems.append(Problem(f"jobs[{i}].name", "duplicate job name", dup))
     for i, job in enumerate(case.jobs):
         if job.site not in case.sites:
-            problems.append(Problem(f"jobs[{i}].site", "no such site", job.site))
+            known = ", ".join(case.sites)
+            problems.append(Problem(f"jobs[{i}].site", f"no such site (known: {known})", job.site))
         if job.gpu_model not in known_gpus:
             problems.append(
                 Problem(
@@ -261,6 +263,13 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     return out
 
 
+_FRACTIONS = {"duty", "damping_ratio", "efficiency"}
+
+
+def _looks_like_percent(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and 1 < value <= 100
+
+
 def _pydantic_problems(err: ValidationError) -> list[Problem]:
     problems = []
     for e in err.errors(include_url=False):
@@ -273,7 +282,10 @@ def _pydantic_problems(err: ValidationError) -> list[Problem]:
         else:
             msg = msg[0].lower() + msg[1:] if msg else msg
             msg = msg.removeprefix("value error, ")
-            problems.append(Problem(_field_path(loc), msg, e.get("input")))
+            value = e.get("input")
+            if loc and loc[-1] in _FRACTIONS and _looks_like_percent(value):
+                msg += f"; {loc[-1]} is a fraction, so {value:g} % is {value / 100:g}"
+            problems.append(Problem(_field_path(loc), msg, value))
     return problems
 
 
@@ -389,6 +401,8 @@ def load_case(case: str | Path | Case) -> Case:
         raise CaseError.single(source, "", f"{where}YAML syntax error: {err.reason}") from None
     except yaml.YAMLError as err:
         what = getattr(err, "problem", None) or str(err).replace("\n", " ")
+        if "'\\t'" in what:
+            what += " (indent with spaces, not tabs)"
         where = _where(getattr(err, "problem_mark", None))
         raise CaseError.single(source, "", f"{where}YAML syntax error: {what}") from None
     return case_from_dict(data, source)

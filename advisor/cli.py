@@ -31,6 +31,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 EXIT_BAD_INPUT = 2
@@ -77,40 +78,69 @@ def _fmt(value: float, digits: int = 1, thousands: bool = False) -> str:
     return f"{value:,.{digits}f}" if thousands else f"{value:.{digits}f}"
 
 
-def _bands_text(bands: list[list[float]]) -> str:
-    return ", ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in bands) or "—"
+def _edge_digits(lo: float, hi: float) -> int:
+    """Enough decimals that a band's two edges read apart (3 at least)."""
+    width = hi - lo
+    return 3 if width >= 0.01 else min(9, 3 + math.ceil(-math.log10(max(width, 1e-9)) - 2))
+
+
+def _bands_text(bands: list[list[float]], scan: tuple[float, float]) -> str:
+    parts = []
+    for lo, hi in bands:
+        d = _edge_digits(lo, hi)
+        left = "*" if lo <= scan[0] else ""
+        right = "*" if hi >= scan[1] else ""
+        parts.append(f"[{left}{lo:.{d}f}, {hi:.{d}f}{right}]")
+    return ", ".join(parts) or "—"
 
 
 def _verdict_text(verdict: str) -> str:
     return "[green]safe[/]" if verdict == "safe" else "[bold red]UNSAFE[/]"
 
 
-def _print_screen_table(result: ScreenResult) -> None:
+#: Job-table columns: header, justification; numbers never wrap, names and bands fold.
+_JOB_TABLE = [
+    ("job", "left"),
+    ("mode", "left"),
+    ("area", "left"),
+    ("GPUs", "right"),
+    ("T_iter s", "right"),
+    ("duty", "right"),
+    ("N* fund.", "right"),
+    ("N* rule", "right"),
+    ("N*_min", "right"),
+    ("Δf mHz", "right"),
+    ("verdict", "left"),
+    ("danger bands s", "left"),
+    ("t_cross s", "right"),
+    ("tie MW", "right"),
+]
+
+
+def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     con = _console()
     case = result.case
+    scan = result.scan_periods_s
     con.print(
         f"[bold]{case.name}[/]  ({case.source})  rule: [bold]{case.rule}[/], "
-        f"{case.harmonics} harmonics, limit {case.max_deviation_mhz:g} mHz"
+        f"{case.harmonics} harmonics, limit {case.max_deviation_mhz:g} mHz, "
+        f"periods scanned {scan[0]:g}-{scan[1]:g} s"
     )
+    jobs = result.jobs
+    reaches = jobs["deviation_mhz"] > 0
+    hidden = int((~reaches).sum())
+    if not show_all:
+        jobs = jobs[reaches]
     t = Table(title="Jobs, each alone at its requested schedule", title_justify="left")
-    for col, justify in [
-        ("job", "left"),
-        ("mode", "left"),
-        ("area", "left"),
-        ("GPUs", "right"),
-        ("T_iter s", "right"),
-        ("duty", "right"),
-        ("N* fund.", "right"),
-        ("N* rule", "right"),
-        ("N*_min", "right"),
-        ("Δf mHz", "right"),
-        ("verdict", "left"),
-        ("danger bands s", "left"),
-        ("t_cross s", "right"),
-        ("tie MW", "right"),
-    ]:
-        t.add_column(col, justify=justify)
-    for r in result.jobs.itertuples(index=False):
+    for col, justify in _JOB_TABLE:
+        number = justify == "right"
+        t.add_column(
+            col, justify=justify, no_wrap=number, overflow="ellipsis" if number else "fold"
+        )
+    open_band = False
+    for r in jobs.itertuples(index=False):
+        bands = _bands_text(r.danger_bands, scan)
+        open_band |= "*" in bands
         t.add_row(
             r.job,
             r.mode,
@@ -123,14 +153,27 @@ def _print_screen_table(result: ScreenResult) -> None:
             _fmt(r.n_star_min, 0, True),
             _fmt(r.deviation_mhz, 2),
             _verdict_text(r.verdict),
-            _bands_text(r.danger_bands),
+            bands,
             _fmt(r.crossing_time_s, 1),
             _fmt(r.tie_line_mw, 1),
         )
     con.print(t)
+    notes = []
+    if hidden and not show_all:
+        notes.append(
+            f"{hidden} rows where the job does not reach the mode at that area (0 mHz) "
+            "are hidden; --all shows them."
+        )
+    if open_band:
+        notes.append(
+            f"* the band runs to the end of the periods scanned ({scan[0]:g}-{scan[1]:g} s)."
+        )
+    for note in notes:
+        con.print(note, style="dim")
     f = Table(title="Fleet, all jobs together", title_justify="left")
     for col in ("mode", "area", "Δf mHz", "margin mHz", "verdict"):
-        f.add_column(col, justify="left" if col in ("mode", "area", "verdict") else "right")
+        number = col not in ("mode", "area", "verdict")
+        f.add_column(col, justify="right" if number else "left", no_wrap=number, overflow="fold")
     for r in result.fleet.itertuples(index=False):
         f.add_row(
             r.mode,
@@ -140,6 +183,23 @@ def _print_screen_table(result: ScreenResult) -> None:
             _verdict_text(r.verdict),
         )
     con.print(f)
+    bad_jobs = result.jobs[result.jobs["verdict"] != "safe"]
+    bad_fleet = result.fleet[result.fleet["verdict"] != "safe"]
+    if bad_jobs.empty and bad_fleet.empty:
+        con.print("[green]Every job and the fleet are within the limit on every mode and area.[/]")
+        return
+    con.print(
+        f"[bold red]UNSAFE[/]: {len(bad_jobs)} of {len(result.jobs)} job rows, "
+        f"{len(bad_fleet)} of {len(result.fleet)} fleet rows."
+    )
+    for r in bad_jobs.itertuples(index=False):
+        con.print(
+            f"  {r.job} on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz at {r.n_gpu:,d} GPUs; "
+            f"N* rule {_fmt(r.n_star_harmonic, 0, True)}; "
+            f"outside {_bands_text(r.danger_bands, scan)} s"
+        )
+    for r in bad_fleet.itertuples(index=False):
+        con.print(f"  fleet on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz")
 
 
 def _csv(result: ScreenResult, which: CsvTable) -> str:
@@ -159,10 +219,13 @@ def screen_command(
     ] = DEFAULT_CASE,
     fmt: Annotated[Format, typer.Option("--format", "-f", help="Output format.")] = Format.table,
     table: Annotated[
-        CsvTable, typer.Option("--table", help="Which table --format csv prints.")
+        CsvTable, typer.Option("--table", help="With --format csv: which table to print.")
     ] = CsvTable.jobs,
     check: Annotated[
         bool, typer.Option("--check", help="Exit with code 1 when any row is unsafe.")
+    ] = False,
+    show_all: Annotated[
+        bool, typer.Option("--all", help="Table: also the rows where a job does not reach a mode.")
     ] = False,
 ) -> None:
     """Screen every job against every mode at every observed area, and the fleet together."""
@@ -172,7 +235,7 @@ def screen_command(
     elif fmt is Format.csv:
         sys.stdout.write(_csv(result, table))
     else:
-        _print_screen_table(result)
+        _print_screen_table(result, show_all)
     if check and not result.safe:
         raise typer.Exit(1)
 

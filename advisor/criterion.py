@@ -45,6 +45,7 @@ __all__ = [
     "resonant_floors_gpus",
     "rule_deviation_per_gpu_hz",
     "scan_grid_s",
+    "study_scan_grid_s",
 ]
 
 RULES = ("line", "envelope")
@@ -52,6 +53,10 @@ RULES = ("line", "envelope")
 BAND_XTOL_S = 1e-9
 #: Lines of different jobs whose frequencies agree to this relative tolerance coincide.
 COINCIDENT_RTOL = 1e-9
+#: A scan range that does not hold a requested period T is widened to T / 1.25 or 1.25 T.
+SCAN_WIDEN = 1.25
+#: Danger-band scans hold about this many floats at once.
+_BLOCK_ELEMENTS = 2_000_000
 
 
 def n_star_gpus(limit_hz: ArrayLike, deviation_per_gpu_hz: ArrayLike) -> NDArray:
@@ -179,8 +184,14 @@ def rule_deviation_per_gpu_hz(c_hz: ArrayLike, rule: str) -> NDArray:
     raise ValueError(msg)
 
 
-def fleet_deviation_hz(f_hz: ArrayLike, c_hz: ArrayLike, n_gpu: ArrayLike, rule: str) -> NDArray:
-    """Deviation of all jobs together, per mode and observed area [Hz].
+def fleet_deviation_hz(
+    f_hz: ArrayLike,
+    c_hz: ArrayLike,
+    n_gpu: ArrayLike,
+    rule: str,
+    coincidence_hz: ArrayLike = 0.0,
+) -> NDArray:
+    r"""Deviation of all jobs together, per mode and observed area [Hz].
 
     Parameters
     ----------
@@ -191,8 +202,14 @@ def fleet_deviation_hz(f_hz: ArrayLike, c_hz: ArrayLike, n_gpu: ArrayLike, rule:
     n_gpu : array_like
         Sizes, shape (J,) [GPUs].
     rule : str
-        ``envelope``: the sum of every line of every job. ``line``: lines at the same frequency
-        (to :data:`COINCIDENT_RTOL`) add, and the largest such sum is the deviation.
+        ``envelope``: the sum of every line of every job. ``line``: lines that coincide add, and
+        the largest such sum is the deviation.
+    coincidence_hz : array_like
+        Per mode, shape (K,) or scalar: under ``line``, lines closer than this (chained, after
+        sorting) count as one line [Hz]. The screen uses the mode's half-power half-bandwidth
+        :math:`\zeta_k f_k`: lines inside one resonance peak beat to the sum of their amplitudes
+        within a few of their beat periods, so the mode cannot tell them apart. Lines within
+        :data:`COINCIDENT_RTOL` always coincide.
 
     Returns
     -------
@@ -207,14 +224,19 @@ def fleet_deviation_hz(f_hz: ArrayLike, c_hz: ArrayLike, n_gpu: ArrayLike, rule:
         msg = f"unknown rule {rule!r}; expected one of {RULES}"
         raise ValueError(msg)
     k, o, j, n = c.shape
+    tol = np.broadcast_to(np.asarray(coincidence_hz, float), (k,))
     f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0].reshape(j * n)
     order = np.argsort(f, kind="stable")
     fs = f[order]
-    new = np.r_[True, np.diff(fs) > COINCIDENT_RTOL * fs[1:]]
-    group = np.cumsum(new) - 1
-    sums = np.zeros((k * o, int(group[-1]) + 1))
-    np.add.at(sums.T, group, amp.reshape(k * o, j * n)[:, order].T)
-    return sums.max(axis=1).reshape(k, o)
+    gaps = np.diff(fs)
+    out = np.empty((k, o))
+    for m in range(k):
+        new = np.r_[True, (gaps > tol[m]) & (gaps > COINCIDENT_RTOL * fs[1:])]
+        group = np.cumsum(new) - 1
+        sums = np.zeros((int(group[-1]) + 1, o))
+        np.add.at(sums, group, amp[m].reshape(o, j * n)[:, order].T)
+        out[m] = sums.max(axis=0)
+    return out
 
 
 def resonant_floors_gpus(study: Study) -> NDArray:
@@ -357,8 +379,10 @@ def danger_bands(
 def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[list[float]]]:
     """Danger bands of every job alone, per mode and observed area, under the case's rule.
 
-    The band holds the periods T in the scan range at which the job, at size ``n_gpu`` (default
-    its request) and its own duty, exceeds the limit: eq. (10) with harmonic bands included.
+    The band holds the periods T in the scan range (the case's ``scan_periods_s`` widened to hold
+    every requested period, :func:`study_scan_grid_s`) at which the job, at size ``n_gpu``
+    (default its request) and its own duty, exceeds the limit: eq. (10) with harmonic bands
+    included. A band that reaches an end of the scan range stops there.
 
     Returns
     -------
@@ -368,22 +392,12 @@ def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[
     k, o, j, n = study.shape
     fl = study.fleet
     size = fl.n_gpu if n_gpu is None else np.asarray(n_gpu, float)
-    lo, hi = study.scan_periods_s
-    peaks = study.harmonics[None, :] / study.grid.frequency_hz[:, None]
-    periods = scan_grid_s(lo, hi, study.grid.damping_ratio, peaks)
+    periods = study_scan_grid_s(study)
+    grid_ = study.grid
 
-    chunk = max(1, 2_000_000 // max(1, k * o * j * n))
-    excess = np.empty((periods.size, k * o * j))
-    for s in range(0, periods.size, chunk):
-        t = periods[s : s + chunk, None, None, None]
-        _, c = study.coefficients(iteration_period_s=t)
-        dev = rule_deviation_per_gpu_hz(c, study.rule) * size
-        excess[s : s + chunk] = dev.reshape(-1, k * o * j) - study.limit_hz
-
-    def excess_at(t: NDArray, rows: NDArray) -> NDArray:
-        km, om, jm = np.unravel_index(rows, (k, o, j))
+    def excess_rows(t: NDArray, km, om, jm) -> NDArray:
         _, c = line_coefficients_hz(
-            study.grid,
+            grid_,
             study.harmonics,
             km,
             fl.area_index[jm],
@@ -394,4 +408,36 @@ def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[
         )
         return rule_deviation_per_gpu_hz(c, study.rule) * size[jm] - study.limit_hz
 
-    return danger_bands(periods, excess, excess_at, near_hz=0.02 * study.limit_hz)
+    # Rows are scanned in blocks of jobs, and each block in chunks of periods, so that memory
+    # stays bounded by about _BLOCK_ELEMENTS floats whatever the fleet and the damping.
+    jobs_per_block = max(1, _BLOCK_ELEMENTS // max(1, periods.size * k * o))
+    out: list[list[list[float]]] = [[] for _ in range(k * o * j)]
+    for j0 in range(0, j, jobs_per_block):
+        jb = np.arange(j0, min(j, j0 + jobs_per_block))
+        rows = k * o * jb.size
+        chunk = max(1, _BLOCK_ELEMENTS // max(1, rows * n))
+        excess = np.empty((periods.size, rows))
+        kk, oo, jj = np.arange(k)[:, None, None], np.arange(o)[None, :, None], jb[None, None, :]
+        for s in range(0, periods.size, chunk):
+            t = periods[s : s + chunk, None, None, None]
+            excess[s : s + chunk] = excess_rows(t, kk, oo, jj).reshape(-1, rows)
+
+        def excess_at(t: NDArray, r: NDArray, jb=jb) -> NDArray:
+            km, om, jl = np.unravel_index(r, (k, o, jb.size))
+            return excess_rows(t, km, om, jb[jl])
+
+        bands = danger_bands(periods, excess, excess_at, near_hz=0.02 * study.limit_hz)
+        for r, b in enumerate(bands):
+            km, om, jl = np.unravel_index(r, (k, o, jb.size))
+            out[np.ravel_multi_index((km, om, jb[jl]), (k, o, j))] = b
+    return out
+
+
+def study_scan_grid_s(study: Study) -> NDArray:
+    """The scan grid of a study: its ``scan_periods_s``, widened where needed to hold every
+    requested period with a quarter to spare (:data:`SCAN_WIDEN`), plus every line's resonance
+    period n/f_k [s]."""
+    lo = min(study.scan_periods_s[0], SCAN_WIDEN**-1 * float(study.fleet.iteration_period_s.min()))
+    hi = max(study.scan_periods_s[1], SCAN_WIDEN * float(study.fleet.iteration_period_s.max()))
+    peaks = study.harmonics[None, :] / study.grid.frequency_hz[:, None]
+    return scan_grid_s(lo, hi, study.grid.damping_ratio, peaks)

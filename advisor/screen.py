@@ -24,6 +24,7 @@ from .criterion import (
     job_danger_bands,
     n_star_gpus,
     rule_deviation_per_gpu_hz,
+    study_scan_grid_s,
 )
 from .forcing import harmonic_amplitude_w
 from .grid import crossing_time_s, tie_line_swing_w
@@ -71,11 +72,15 @@ class ScreenResult:
     fleet : pandas.DataFrame
         One row per mode × observed area (:data:`FLEET_COLUMNS`): every job together at its
         requested schedule, under the rule.
+    scan_periods_s : tuple of float
+        The periods the danger bands were sought over [s]: the case's ``scan_periods_s``,
+        widened to hold every requested period.
     """
 
     case: Case
     jobs: pd.DataFrame
     fleet: pd.DataFrame
+    scan_periods_s: tuple[float, float]
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form: ``jobs`` and ``fleet`` as lists of rows, non-finite numbers as None."""
@@ -85,6 +90,7 @@ class ScreenResult:
             "rule": self.case.rule,
             "max_deviation_mhz": self.case.max_deviation_mhz,
             "harmonics": self.case.harmonics,
+            "scan_periods_s": list(self.scan_periods_s),
             "jobs": [_clean(r) for r in self.jobs.to_dict(orient="records")],
             "fleet": [_clean(r) for r in self.fleet.to_dict(orient="records")],
         }
@@ -189,7 +195,10 @@ def screen(case: str | Path | Case) -> ScreenResult:
     order = np.lexsort((oo.ravel(), kk.ravel(), jj.ravel()))  # job, then mode, then area
     jobs = jobs.iloc[order].reset_index(drop=True)[JOB_COLUMNS]
 
-    fleet_dev = fleet_deviation_hz(f_hz, c, fl.n_gpu, study.rule)  # (K, O)
+    # lines inside one resonance peak (closer than ζ_k f_k) coincide under the line rule
+    fleet_dev = fleet_deviation_hz(
+        f_hz, c, fl.n_gpu, study.rule, coincidence_hz=grid.damping_ratio * fk
+    )  # (K, O)
     km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
     fleet = pd.DataFrame(
         {
@@ -200,4 +209,7 @@ def screen(case: str | Path | Case) -> ScreenResult:
             "verdict": _verdict(fleet_dev.ravel(), lim),
         }
     )[FLEET_COLUMNS]
-    return ScreenResult(case=case, jobs=jobs, fleet=fleet)
+    scan = study_scan_grid_s(study)
+    return ScreenResult(
+        case=case, jobs=jobs, fleet=fleet, scan_periods_s=(float(scan[0]), float(scan[-1]))
+    )

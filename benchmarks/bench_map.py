@@ -77,7 +77,7 @@ from advisor.coefficients import Study
 from advisor.criterion import job_danger_bands, n_star_gpus, rule_deviation_per_gpu_hz
 from advisor.forcing import SIN_VANISHED
 
-DEFAULT_CASES = ("ieee39", "three-area")
+DEFAULT_CASES = ("ieee39", "three-area", str(Path(__file__).parent / "cases" / "fleet100.yaml"))
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "map.json"
 #: Relative tolerance of the loop against the vectorised map.
 RTOL = 1e-12
@@ -221,7 +221,8 @@ def bench_case(ref: str, args: argparse.Namespace) -> dict[str, Any]:
     periods = period_grid(study, args.periods)
     vec_s, vec = best_of(lambda: vectorised_map(study, periods), args.repeats)
 
-    idx = loop_indices(periods.size, args.loop_periods)
+    # the loop runs on fewer periods for a large fleet (at most ~200 000 line evaluations)
+    idx = loop_indices(periods.size, min(args.loop_periods, max(10, 200_000 // (rows * n))))
     loop_periods = periods[idx].tolist()
     loop_s, loop_flat = best_of(lambda: loop_map(study, loop_periods), args.loop_repeats)
     loop = np.array(loop_flat, dtype=float).reshape(len(loop_periods), k, o, j)

@@ -24,6 +24,7 @@ from advisor.criterion import (
     n_star_gpus,
     rule_deviation_per_gpu_hz,
     scan_grid_s,
+    study_scan_grid_s,
 )
 from advisor.screen import screen
 
@@ -124,7 +125,8 @@ def test_envelope_never_below_line(p):
 def test_band_edges_satisfy_n_star_equals_plan(p):
     study = study_for(p)
     bands = job_danger_bands(study)[0]
-    lo, hi = study.scan_periods_s
+    scan = study_scan_grid_s(study)
+    lo, hi = scan[0], scan[-1]
     plan = study.fleet.n_gpu[0]
     for b_lo, b_hi in bands:
         assert lo <= b_lo < b_hi <= hi
@@ -142,7 +144,8 @@ def test_band_edges_satisfy_n_star_equals_plan(p):
 
 def closed_form_line_bands(study: Study) -> list[list[float]]:
     """Danger bands of job 0 under the line rule, derived in the module docstring."""
-    lo, hi = study.scan_periods_s
+    scan = study_scan_grid_s(study)
+    lo, hi = scan[0], scan[-1]
     fk, z = study.grid.frequency_hz[0], study.grid.damping_ratio[0]
     n_plan = study.fleet.n_gpu[0]
     bands = []
@@ -262,3 +265,94 @@ def test_fleet_line_rule_of_identical_jobs_is_their_sum():
 def test_unknown_rule_is_an_error():
     with pytest.raises(ValueError, match="unknown rule"):
         rule_deviation_per_gpu_hz(np.ones((1, 3)), "peak")
+
+
+low_damping_cases = cases | st.fixed_dictionaries(
+    {
+        "fk": st.floats(0.1, 1.0),
+        "zeta": st.floats(0.001, 0.01),
+        "e1": st.floats(5.0, 100.0),
+        "e2": st.floats(5.0, 100.0),
+        "period": st.floats(1.0, 10.0),
+        "duty": st.floats(0.05, 0.95),
+        "gpus": st.integers(1_000, 100_000),
+        "rule": st.sampled_from(["line", "envelope"]),
+        "observe_other": st.booleans(),
+    }
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(low_damping_cases)
+def test_bands_agree_with_a_dense_scan(p):
+    # an independent reference: the excess on 400 001 geometric periods, far finer than the
+    # library's scan grid; every sample inside a band must lie in a library band and every
+    # library band edge must sit within one dense step of a sign change
+    study = study_for(p)
+    bands = job_danger_bands(study)[0]
+    scan = study_scan_grid_s(study)
+    dense = np.geomspace(scan[0], scan[-1], 400_001)
+    _, c = study.coefficients(iteration_period_s=dense[:, None, None, None])
+    excess = rule_deviation_per_gpu_hz(c, study.rule)[:, 0, 0, 0] * p["gpus"] - study.limit_hz
+    inside = excess > 0
+    step = dense * (dense[1] / dense[0] - 1)
+    in_lib = np.zeros(dense.size, bool)
+    for lo, hi in bands:
+        in_lib |= (dense >= lo) & (dense <= hi)
+    near_edge = np.zeros(dense.size, bool)
+    for lo, hi in bands:
+        near_edge |= (np.abs(dense - lo) <= 2 * step) | (np.abs(dense - hi) <= 2 * step)
+    assert np.all(in_lib[inside] | near_edge[inside])  # no band missed
+    assert np.all(~in_lib[~inside] | near_edge[~inside])  # no band invented
+    for lo, hi in bands:
+        assert np.any(inside[(dense >= lo) & (dense <= hi)]) or hi - lo < 4 * step.max()
+
+
+def test_scan_widens_to_hold_the_requested_period():
+    # a job on resonance at T = 2.0 s with a scan of [3, 10] s: its unsafe verdict must come
+    # with the band around its own period
+    data = two_area_data(scan_periods_s=[3.0, 10.0], rule="envelope")
+    data["modes"][0]["frequency_hz"] = 0.5
+    data["jobs"][0].update(iteration_period_s=2.0, gpus=200_000)
+    res = screen(case_from_dict(data))
+    row = res.jobs.iloc[0]
+    assert row["verdict"] == "unsafe"
+    assert any(lo < 2.0 < hi for lo, hi in row["danger_bands"])
+    assert res.scan_periods_s == pytest.approx((1.6, 10.0))  # widened to T / 1.25
+
+
+@pytest.mark.parametrize("rule", ["line", "envelope"])
+def test_one_harmonic_makes_the_rule_the_fundamental(rule):
+    res = screen(case_from_dict(two_area_data(harmonics=1, rule=rule)))
+    row = res.jobs.iloc[0]
+    assert row["n_star_harmonic"] == pytest.approx(row["n_star"], rel=1e-15)
+
+
+def two_job_data(rule, t_a, t_b, area_b="area1"):
+    data = two_area_data(rule=rule)
+    data["sites"]["other"] = {"area": area_b, "efficiency": 0.9}
+    data["jobs"] = [job("a", t_a), {**job("b", t_b), "site": "other"}]
+    return data
+
+
+def test_fleet_line_rule_sites_on_opposite_sides_add_in_magnitude():
+    # job b in the other group drives the mode in antiphase; with unknown phases the
+    # amplitudes add in magnitude (the conservative choice)
+    res = screen(case_from_dict(two_job_data("line", 2.0, 2.0, area_b="area2")))
+    each = res.jobs.groupby("job")["deviation_mhz"].first()
+    assert res.fleet.loc[0, "deviation_mhz"] == pytest.approx(each.sum(), rel=1e-12)
+    # b's site is in group 2: observed in area 1 its deviation carries b_2·b_1 = (E1/E)(E2/E)
+    # instead of b_1² = (E2/E)², a ratio E1/E2
+    assert each["b"] / each["a"] == pytest.approx(28.27 / 50.0, rel=1e-12)
+
+
+def test_fleet_line_rule_lines_within_the_mode_bandwidth_coincide():
+    # ζ f_k = 0.018 Hz: 1/1.6666667 and 1/1.668 Hz are 4.8e-4 Hz apart, one resonance peak, and
+    # beat to the sum of their amplitudes (every ~35 min): they count as one line
+    near = screen(case_from_dict(two_job_data("line", 1.6666667, 1.668)))
+    each = near.jobs.groupby("job")["deviation_mhz"].first()
+    assert near.fleet.loc[0, "deviation_mhz"] == pytest.approx(each.sum(), rel=1e-12)
+    # 1/1.6666667 and 1/2.0 Hz are 0.1 Hz apart: separate lines, the larger one binds
+    far = screen(case_from_dict(two_job_data("line", 1.6666667, 2.0)))
+    each = far.jobs.groupby("job")["deviation_mhz"].first()
+    assert far.fleet.loc[0, "deviation_mhz"] == pytest.approx(each.max(), rel=1e-12)

@@ -33,6 +33,7 @@ from advisor.grid import (
     equivalent_energy_j,
     group_participation,
     threshold_angle_rad,
+    tie_line_swing_w,
     time_constant_s,
 )
 
@@ -75,11 +76,16 @@ def test_table1_cluster_swing_fundamental_peak_floor():
 
 
 def test_sec2_efficiency_range_shifts_bound_by_at_most_6_percent():
-    # "an η_PS anywhere in 0.85-0.95 shifts the bound by no more than 6 %" (N* ∝ η via 1/a)
-    worst = max(abs(0.85 / 0.9 - 1), abs(0.95 / 0.9 - 1))
-    assert worst < 0.06
-    a = [float(harmonic_amplitude_w(1, 0.8, swing_per_gpu_w(700, 100, eta))) for eta in (0.85, 0.9)]
-    assert a[1] / a[0] == pytest.approx(0.85 / 0.9, rel=1e-12)
+    # "an η_PS anywhere in 0.85-0.95 shifts the bound by no more than 6 %"
+    def floor(eta):
+        data = load_case("ieee39").model_dump()
+        data["sites"]["bus12"]["efficiency"] = eta
+        return screen(case_from_dict(data)).jobs.loc[0, "n_star_min"]
+
+    base = floor(0.9)
+    shifts = [abs(floor(eta) / base - 1) for eta in (0.85, 0.95)]
+    assert max(shifts) < 0.06
+    assert round(max(shifts), 3) == 0.056  # 1 - 0.85/0.9: N* ∝ η through 1/a
 
 
 def test_sec3d_second_harmonic_is_081_of_fundamental_and_fifth_vanishes():
@@ -92,8 +98,9 @@ def test_sec3d_second_harmonic_is_081_of_fundamental_and_fifth_vanishes():
 def test_table2_equivalent_energy_participation_quality_factor():
     assert round(float(equivalent_energy_j(E1, E2)) / 1e9, 2) == 18.06
     assert round(float(group_participation(E1, E2)), 3) == 0.639
-    assert [round(1 / (2 * z), 1) for z in ZETAS] == [16.7, 10.0, 5.0]
-    assert round(1 / F_K, 2) == 1.67  # T_k
+    # Q_k = 1/(2ζ_k) is the resonant gain of the tie-line swing per unit injection
+    q = [float(tie_line_swing_w(F_K, F_K, z, 1.0, 1.0)) for z in ZETAS]
+    assert [round(x, 1) for x in q] == [16.7, 10.0, 5.0]
 
 
 # ---- Table III and Sec. IV-B/C: floors, deviations, bands ------------------------------------
@@ -109,9 +116,11 @@ def test_table3_resonant_floor(ieee39):
 def test_sec4c_floor_at_even_duty():
     # "a communication-heavy job at d = 0.5 tightens every floor by 1/sin(0.8π) = 1.70,
     #  to 39 300 GPUs at light damping"
-    assert round(1 / math.sin(0.8 * math.pi), 2) == 1.70
     res = screen(case_from_dict(ieee39_with_job(duty=0.5)))
     rows = rows_by_zeta(res)
+    at_08 = rows_by_zeta(screen("ieee39"))
+    for z in ZETAS:
+        assert round(at_08[z]["n_star_min"] / rows[z]["n_star_min"], 2) == 1.70
     assert round(rows[0.03]["n_star_min"], -2) == 39_300
     # Sec. IV-D: at d = 0.5 both ζ = 0.03 and 0.05 exceed the threshold at 100 000 GPUs
     assert [rows[z]["verdict"] for z in ZETAS] == ["unsafe", "unsafe", "safe"]
@@ -152,8 +161,15 @@ def test_sec4c_harmonic_floors():
     ratios = floors / floors[0]
     assert [round(r, 2) for r in ratios[1:4]] == [1.24, 1.85, 4.0]
     assert math.isinf(floors[4])
-    # the notches sit at 2T_k = 3.3 s, 3T_k = 5.0 s and 4T_k = 6.7 s
-    assert [round(n / F_K, 1) for n in (2, 3, 4)] == [3.3, 5.0, 6.7]
+    # the secondary notches of the harmonic-extended N* sit at 2T_k = 3.3 s, 3T_k = 5.0 s and
+    # 4T_k = 6.7 s: find the local minima of the line-rule N*(T) on a fine scan
+    periods = np.linspace(2.5, 7.5, 50_001)
+    _, c = study.coefficients(iteration_period_s=periods[:, None, None, None])
+    n_star_t = 0.05 / c[:, 0, 0, 0].max(axis=-1)
+    interior = (n_star_t[1:-1] < n_star_t[:-2]) & (n_star_t[1:-1] < n_star_t[2:])
+    notches = periods[1:-1][interior]
+    assert [round(t, 1) for t in notches] == [3.3, 5.0, 6.7]
+    assert notches == pytest.approx([2 / F_K, 3 / F_K, 4 / F_K], abs=1e-4)
 
 
 def test_sec4c_release_at_2s():
@@ -166,9 +182,18 @@ def test_sec4c_release_at_2s():
     n = rows_by_zeta(res)[0.05]["n_star"]
     assert round(n) == 423_617
     assert n == pytest.approx(423_500, rel=5e-4)
-    b, e = float(group_participation(E1, E2)), float(equivalent_energy_j(E1, E2))
-    assert round(float(n_star(0.5, F_K, 0.05, e, b, b, 249.0, 0.05))) == 424_407
-    assert round(float(n_star(0.5, F_K, 0.05, e, 0.639, 0.639, 249.4638, 0.05))) == 423_371
+
+    # the rounded-input alternatives, from eq. (8) written out
+    def eq8(a, b, fc=0.5, z=0.05):
+        e = E1 * E2 / (E1 + E2)
+        radical = math.hypot(F_K**2 - fc**2, 2 * z * F_K * fc)
+        return 4 * math.pi * e * 0.05 * radical / (b * b * 60 * fc * a)
+
+    a_exact = (2 / math.pi) * 600 * math.sin(0.8 * math.pi) / 0.9
+    b = E2 / (E1 + E2)
+    assert round(eq8(a_exact, b)) == 423_617
+    assert round(eq8(249.0, b)) == 424_407
+    assert round(eq8(a_exact, 0.639)) == 423_371
 
 
 def test_sec4c_cluster_scale():

@@ -7,6 +7,7 @@ import doctest
 import io
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,3 +186,45 @@ def test_screen_is_vectorised_over_jobs_consistently():
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.failed == 0
+
+
+@pytest.mark.parametrize("name", ["ieee39", "three-area"])
+def test_committed_example_reports_are_current(name):
+    # reports/ holds generated example reports (reports/README.md); they must match the code
+    path = Path(__file__).resolve().parents[1] / "reports" / f"{name}-screen.json"
+    committed = json.loads(path.read_text())
+    current = screen(name).to_dict()
+    assert committed.keys() == current.keys()
+    assert len(committed["jobs"]) == len(current["jobs"])
+    rows = zip(
+        committed["jobs"] + committed["fleet"], current["jobs"] + current["fleet"], strict=True
+    )
+    for old, new in rows:
+        assert old.keys() == new.keys()
+        for key, value in old.items():
+            if isinstance(value, float):
+                assert new[key] == pytest.approx(value, rel=1e-9), key
+            elif key == "danger_bands":
+                assert flat(new[key]) == pytest.approx(flat(value), abs=1e-8)
+            else:
+                assert new[key] == value, key
+
+
+def test_table_hides_rows_outside_a_mode_unless_all():
+    short = runner.invoke(app, ["screen", "three-area"]).stdout
+    full = runner.invoke(app, ["screen", "three-area", "--all"]).stdout
+    hidden = int((screen("three-area").jobs["deviation_mhz"] == 0).sum())
+    assert hidden > 0
+    assert f"{hidden} rows where the job does not reach the mode" in short
+    assert full.count("│ atlas ") == 8  # 2 modes × 4 areas
+    assert short.count("│ atlas ") == 3  # north-south at north, central, south
+    # the summary names every unsafe row
+    assert "atlas on north-south at north" in short
+    assert "fleet on coastal at coastal" in short
+
+
+def test_narrow_band_is_printed_with_enough_digits():
+    from advisor.cli import _bands_text
+
+    assert _bands_text([[1.666474, 1.666860]], (1.0, 10.0)) == "[1.66647, 1.66686]"
+    assert _bands_text([[2.951, 10.0]], (1.0, 10.0)) == "[2.951, 10.000*]"
