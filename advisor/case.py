@@ -27,25 +27,33 @@ from .errors import CaseError, Problem
 from .forcing import GPU_CATALOGUE, GpuModel
 
 __all__ = [
+    "AccumulationSchedule",
     "Area",
     "Case",
     "GpuModelSpec",
     "Job",
     "Mode",
+    "OptionsSchedule",
+    "PaddingSchedule",
+    "ScheduleOption",
     "Site",
     "load_case",
     "packaged_cases",
 ]
 
 
-def _whole_number(v: Any) -> Any:
+def _whole_number(minimum: int):
     """Accept 100000.0 for 100000 (YAML writers emit both); 1.5 and True stay errors."""
-    if isinstance(v, float) and v.is_integer():
-        if v < 1:
-            msg = "input should be greater than or equal to 1"
-            raise ValueError(msg)
-        return int(v)
-    return v
+
+    def check(v: Any) -> Any:
+        if isinstance(v, float) and v.is_integer():
+            if v < minimum:
+                msg = f"input should be greater than or equal to {minimum}"
+                raise ValueError(msg)
+            return int(v)
+        return v
+
+    return BeforeValidator(check)
 
 
 def _group(v: Any) -> Any:
@@ -106,17 +114,102 @@ class Site(_Strict):
     )
 
 
+class ScheduleOption(_Strict):
+    """One admissible schedule of an ``options`` job."""
+
+    iteration_period_s: Positive = Field(description="Iteration period T_iter [s].")
+    duty: OpenUnit = Field(description="Compute duty in (0, 1) [-].")
+    throughput: Positive = Field(description="Throughput relative to the request θ [-].")
+
+
+class OptionsSchedule(_Strict):
+    """An explicit list of schedules; the request is option 0 with θ = 1."""
+
+    kind: Literal["options"]
+    options: list[ScheduleOption] = Field(min_length=1)
+
+
+class AccumulationSchedule(_Strict):
+    """Gradient accumulation: T = g·micro_batch_s + allreduce_s, d = g·micro_batch_s / T."""
+
+    kind: Literal["accumulation"]
+    micro_batch_s: Positive = Field(description="Compute time of one micro-batch [s].")
+    allreduce_s: Positive = Field(description="Communication (AllReduce) time per step [s].")
+    steps: list[Annotated[int, Field(ge=1, le=100_000)]] = Field(
+        min_length=2, max_length=2, description="[fewest, most] accumulation steps, inclusive."
+    )
+    requested_steps: Annotated[int, Field(ge=1)] = Field(description="Steps of the request.")
+
+    @field_validator("steps")
+    @classmethod
+    def _ordered(cls, v: list[int]) -> list[int]:
+        if v[0] > v[1]:
+            msg = "must be [fewest, most] with fewest <= most"
+            raise ValueError(msg)
+        return v
+
+    def period_s(self, steps: int | float) -> float:
+        """Iteration period at ``steps`` accumulation steps [s]."""
+        return steps * self.micro_batch_s + self.allreduce_s
+
+    def duty(self, steps: int | float) -> float:
+        """Compute duty at ``steps`` accumulation steps [-]."""
+        return steps * self.micro_batch_s / self.period_s(steps)
+
+
+class PaddingSchedule(_Strict):
+    """Slowed by padding the communication phase: T in [request, max], t_comp fixed."""
+
+    kind: Literal["padding"]
+    max_iteration_period_s: Positive = Field(description="Longest admissible period [s].")
+
+
+Schedule = Annotated[
+    OptionsSchedule | AccumulationSchedule | PaddingSchedule, Field(discriminator="kind")
+]
+
+
 class Job(_Strict):
-    """A synchronous training job as requested."""
+    """A synchronous training job as requested, and what its owner can change."""
 
     name: Name
     site: Name
     gpu_model: Name = "H100"
-    gpus: Annotated[int, Field(ge=1, le=10**9), BeforeValidator(_whole_number)] = Field(
-        description="Cluster size [GPUs]."
+    gpus: Annotated[int, Field(ge=1, le=10**9), _whole_number(1)] = Field(
+        description="Requested cluster size [GPUs]."
     )
-    iteration_period_s: Positive = Field(description="Training iteration period T_iter [s].")
-    duty: OpenUnit = Field(description="Compute duty t_comp / T_iter in (0, 1) [-].")
+    iteration_period_s: Positive | None = Field(
+        None, description="Training iteration period T_iter [s] (derived for accumulation)."
+    )
+    duty: OpenUnit | None = Field(
+        None, description="Compute duty t_comp / T_iter in (0, 1) [-] (derived for accumulation)."
+    )
+    min_gpus: Annotated[int, Field(ge=0, le=10**9), _whole_number(0)] | None = Field(
+        None, description="Smallest acceptable size [GPUs]; 0 = may be deferred."
+    )
+    priority: Positive = Field(1.0, description="Weight of this job's throughput [-].")
+    schedule: Schedule | None = Field(None, description="What the owner can change.")
+
+    @property
+    def requested_period_s(self) -> float:
+        """The requested iteration period [s], derived for an accumulation schedule."""
+        if isinstance(self.schedule, AccumulationSchedule):
+            return self.schedule.period_s(self.schedule.requested_steps)
+        assert self.iteration_period_s is not None  # checked on loading
+        return self.iteration_period_s
+
+    @property
+    def requested_duty(self) -> float:
+        """The requested duty [-], derived for an accumulation schedule."""
+        if isinstance(self.schedule, AccumulationSchedule):
+            return self.schedule.duty(self.schedule.requested_steps)
+        assert self.duty is not None  # checked on loading
+        return self.duty
+
+    @property
+    def smallest_gpus(self) -> int:
+        """``min_gpus``, defaulting to the requested size [GPUs]."""
+        return self.gpus if self.min_gpus is None else self.min_gpus
 
 
 class Case(_Strict):
@@ -209,6 +302,8 @@ def _reference_problems(case: Case) -> list[Problem]:
             problems.append(
                 Problem(f"gpu_models.{name}.idle_w", "idle power exceeds tdp_w", spec.idle_w)
             )
+    for i, job in enumerate(case.jobs):
+        problems.extend(_job_problems(i, job))
     known_gpus = set(GPU_CATALOGUE) | set(case.gpu_models)
     for i, dup in _duplicates([j.name for j in case.jobs]):
         problems.append(Problem(f"jobs[{i}].name", "duplicate job name", dup))
@@ -225,6 +320,63 @@ def _reference_problems(case: Case) -> list[Problem]:
                 )
             )
     return problems
+
+
+def _missing_schedule_fields(data: dict[str, Any]) -> list[Problem]:
+    """Jobs without a period or duty where their knob does not derive them (raw data)."""
+    out = []
+    jobs = data.get("jobs")
+    if not isinstance(jobs, list):
+        return out
+    for i, job in enumerate(jobs):
+        if not isinstance(job, dict):
+            continue
+        sched = job.get("schedule")
+        if isinstance(sched, dict) and sched.get("kind") == "accumulation":
+            continue
+        for name in ("iteration_period_s", "duty"):
+            if name not in job:
+                out.append(Problem(f"jobs[{i}].{name}", "required field is missing"))
+    return out
+
+
+def _job_problems(i: int, job: Job) -> list[Problem]:
+    """A job's schedule fields against its knob."""
+    out: list[Problem] = []
+    here = f"jobs[{i}]"
+    sched = job.schedule
+    if isinstance(sched, AccumulationSchedule):
+        for name in ("iteration_period_s", "duty"):
+            value = getattr(job, name)
+            if value is not None:
+                msg = "is derived from the accumulation schedule; remove it"
+                out.append(Problem(f"{here}.{name}", msg, value))
+        lo, hi = sched.steps
+        if not lo <= sched.requested_steps <= hi:
+            out.append(
+                Problem(
+                    f"{here}.schedule.requested_steps",
+                    f"must lie within steps [{lo}, {hi}]",
+                    sched.requested_steps,
+                )
+            )
+    if (
+        isinstance(sched, PaddingSchedule)
+        and job.iteration_period_s is not None
+        and sched.max_iteration_period_s < job.iteration_period_s
+    ):
+        out.append(
+            Problem(
+                f"{here}.schedule.max_iteration_period_s",
+                f"must be at least the requested iteration_period_s {job.iteration_period_s:g}",
+                sched.max_iteration_period_s,
+            )
+        )
+    if job.min_gpus is not None and job.min_gpus > job.gpus:
+        out.append(
+            Problem(f"{here}.min_gpus", f"exceeds the requested gpus {job.gpus}", job.min_gpus)
+        )
+    return out
 
 
 # ---- loading --------------------------------------------------------------------------------
@@ -347,11 +499,12 @@ def case_from_dict(data: Any, source: str = "<dict>") -> Case:
     problems = list(_key_problems(data, ""))
     if problems:
         raise CaseError(source, problems)
+    missing = _missing_schedule_fields(data)
     try:
         case = Case.model_validate(data)
     except ValidationError as err:
-        raise CaseError(source, _pydantic_problems(err)) from None
-    problems = _reference_problems(case)
+        raise CaseError(source, _pydantic_problems(err) + missing) from None
+    problems = missing + _reference_problems(case)
     if problems:
         raise CaseError(source, problems)
     case._source = source

@@ -240,6 +240,125 @@ def screen_command(
         raise typer.Exit(1)
 
 
+class OptFormat(str, enum.Enum):
+    table = "table"
+    json = "json"
+
+
+EXIT_INFEASIBLE = 1
+EXIT_FAILED = 3
+DEFAULT_FLEET = "fleet"
+
+
+def _windows_text(windows: list[list[float]]) -> str:
+    return ", ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in windows) or "none"
+
+
+def _print_optimize_table(result) -> None:
+    con = _console()
+    case = result.case
+    con.print(f"[bold]{case.name}[/]  ({case.source})  rule: [bold]{case.rule}[/]")
+    colour = {"optimal": "green", "feasible": "yellow"}.get(result.status, "bold red")
+    head = f"status: [{colour}]{result.status}[/]"
+    if result.objective is not None:
+        head += f"   objective {result.objective:,.1f}"
+        head += f" (request {result.requested_objective:,.1f})"
+    if result.upper_bound is not None:
+        head += f"   upper bound {result.upper_bound:,.1f}   gap {100 * result.gap:.3f} %"
+    head += f"   {result.solve_seconds:.2f} s"
+    con.print(head)
+    for note in result.notes:
+        con.print(f"  {note}", style="dim")
+    if not result.plan.empty:
+        t = Table(title="Plan", title_justify="left")
+        for col in ("job", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
+            t.add_column(col, justify="left" if col in ("job", "changed") else "right")
+        for r in result.plan.itertuples(index=False):
+            steps = "—" if r.steps is None or r.steps != r.steps else f"{int(r.steps)}"
+            t.add_row(
+                r.job,
+                f"{r.n_gpu:,d}",
+                f"{r.requested_gpus:,d}",
+                f"{r.iteration_period_s:.3f}",
+                f"{r.duty:.2f}",
+                f"{r.throughput:.3f}",
+                steps,
+                "[yellow]yes[/]" if r.changed else "no",
+            )
+        con.print(t)
+    if not result.instructions.empty:
+        t = Table(title="Instructions (1 = recommended; then alternatives)", title_justify="left")
+        for col in ("job", "rank", "action", "detail", "throughput", "margin mHz", "binding"):
+            t.add_column(
+                col,
+                justify="right" if col in ("rank", "throughput", "margin mHz") else "left",
+                overflow="fold",
+            )
+        for r in result.instructions.itertuples(index=False):
+            t.add_row(
+                r.job,
+                str(r.rank),
+                r.action,
+                r.detail,
+                f"{100 * r.throughput_change:+.1f} %",
+                _fmt(r.margin_mhz, 3),
+                r.binding,
+            )
+        con.print(t)
+    if result.windows:
+        t = Table(
+            title="Safe windows of T_iter (s) given the rest of the plan", title_justify="left"
+        )
+        t.add_column("job")
+        t.add_column("windows", overflow="fold")
+        for job, windows in result.windows.items():
+            t.add_row(job, _windows_text(windows))
+        con.print(t)
+    if result.diagnosis:
+        d = result.diagnosis
+        con.print(f"[bold red]{d.get('message', '')}[/]")
+        for b in d.get("binding", []):
+            jobs = ", ".join(f"{x['job']} {x['deviation_mhz']:.2f} mHz" for x in b["jobs"][:5])
+            con.print(
+                f"  {b['mode']} at {b['area']}: +{b['excess_mhz']:.2f} mHz over the "
+                f"limit; at min_gpus: {jobs}"
+            )
+        for c in d.get("changes", []):
+            con.print(f"  fix: {c['detail']}")
+
+
+@app.command("optimize")
+@handles_bad_input
+def optimize_command(
+    case: Annotated[
+        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+    ] = DEFAULT_FLEET,
+    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
+        OptFormat.table
+    ),
+    time_limit: Annotated[
+        float | None,
+        typer.Option("--time-limit", min=0.0, help="Time limit of the mixed-integer solve [s]."),
+    ] = None,
+) -> None:
+    """Plan the fleet: schedules and sizes with the most throughput within every mode's limit.
+
+    Exit code 0 with a plan, 1 when no plan fits (infeasible), 2 on bad input, 3 when the
+    solvers fail.
+    """
+    from .optimize import optimize
+
+    result = optimize(case, time_limit_s=time_limit)
+    if fmt is OptFormat.json:
+        sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
+    else:
+        _print_optimize_table(result)
+    if result.status == "infeasible":
+        raise typer.Exit(EXIT_INFEASIBLE)
+    if result.status == "failed":
+        raise typer.Exit(EXIT_FAILED)
+
+
 @app.command("cases")
 def cases_command() -> None:
     """List the packaged cases."""

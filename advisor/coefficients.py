@@ -171,8 +171,8 @@ class Study:
         fleet = Fleet(
             names=tuple(j.name for j in case.jobs),
             n_gpu=np.array([j.gpus for j in case.jobs], dtype=float),
-            iteration_period_s=np.array([j.iteration_period_s for j in case.jobs]),
-            duty=np.array([j.duty for j in case.jobs]),
+            iteration_period_s=np.array([j.requested_period_s for j in case.jobs]),
+            duty=np.array([j.requested_duty for j in case.jobs]),
             swing_w=swing_per_gpu_w(tdp, idle, eff),
             tdp_w=tdp,
             idle_w=idle,

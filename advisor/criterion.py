@@ -311,7 +311,8 @@ def danger_bands(
     extra: dict[int, list[tuple[float, float]]] = {}
     if p >= 3:
         mid = excess_hz[1:-1]
-        is_peak = (mid >= excess_hz[:-2]) & (mid >= excess_hz[2:]) & (mid <= 0) & (mid > -near_hz)
+        # a strict rise into the sample, so that a flat stretch is not refined point by point
+        is_peak = (mid > excess_hz[:-2]) & (mid >= excess_hz[2:]) & (mid <= 0) & (mid > -near_hz)
         for i, row in zip(*np.nonzero(is_peak), strict=True):
             lo, hi = periods_s[i], periods_s[i + 2]
             res = minimize_scalar(

@@ -1,0 +1,210 @@
+"""The discrete plan as a mixed-integer linear programme, and its convex relaxation.
+
+Columns are schedule options x (each of one job j(x)); rows r are (mode, observed area) pairs.
+
+.. math::
+
+    \\max \\sum_x v_x m_x \\quad \\text{s.t.} \\quad
+    \\sum_{x \\in j} z_x = 1,\\;
+    \\underline N_j z_x \\le m_x \\le \\overline N_j z_x,\\;
+    \\sum_x C_{r x} m_x \\le \\Delta f_\\max \\;\\forall r,
+
+with :math:`z_x \\in \\{0, 1\\}` the choice of option, :math:`m_x` the GPUs at it (whole
+numbers), :math:`v_x = p_j \\min(1, \\theta_x)` and :math:`C_{rx}` the per-GPU deviation of the
+option under the case's rule. Solved through cvxpy: HiGHS for the mixed-integer programme,
+Clarabel for the relaxation (:math:`z \\in [0, 1]`, :math:`m` real), whose optimum is an upper
+bound of the integer one. Statuses go through :mod:`advisor.optimize.status`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from . import status as st
+
+__all__ = ["Programme", "Solution", "quiet_stdout"]
+
+
+@contextlib.contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence the process's standard output at the file-descriptor level.
+
+    HiGHS and IPOPT print banners from C++ straight to descriptor 1, past ``sys.stdout``;
+    the command's JSON must not be mixed with them. cvxpy's warnings about inaccurate solutions
+    are silenced too: the status says so, and :mod:`advisor.optimize.status` maps it.
+    """
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # not a real file (a test runner's buffer)
+        fd = 1
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull, warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            os.dup2(devnull.fileno(), fd)
+            try:
+                yield
+            finally:
+                os.dup2(saved, fd)
+    finally:
+        os.close(saved)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """The outcome of one solve.
+
+    Attributes
+    ----------
+    status : str
+        An advisor status (:mod:`advisor.optimize.status`).
+    objective : float or None
+        Objective value at the returned point.
+    bound : float or None
+        A proven upper bound of the programme solved (the relaxation's optimum, or HiGHS's MIP
+        dual bound), None when there is none.
+    z, m : numpy.ndarray or None
+        Option choice (0/1, or fractional for a relaxation) and GPUs per option.
+    seconds : float
+        Wall time of the solve [s].
+    detail : str
+        The solver's own status, for the record.
+    """
+
+    status: str
+    objective: float | None
+    bound: float | None
+    z: NDArray | None
+    m: NDArray | None
+    seconds: float
+    detail: str
+
+
+@dataclass(frozen=True)
+class Programme:
+    """The data of the plan's programme.
+
+    Attributes
+    ----------
+    deviation : numpy.ndarray
+        :math:`C`, per-GPU deviation of each option on each row, shape (R, X) [Hz].
+    limit_hz : float
+        :math:`\\Delta f_\\max` [Hz].
+    value : numpy.ndarray
+        :math:`v_x`, objective weight of one GPU at each option, shape (X,).
+    job : numpy.ndarray of int
+        Job of each option, shape (X,).
+    smallest, largest : numpy.ndarray
+        Size bounds of each job, shape (J,) [GPUs].
+    """
+
+    deviation: NDArray
+    limit_hz: float
+    value: NDArray
+    job: NDArray
+    smallest: NDArray
+    largest: NDArray
+
+    @property
+    def n_jobs(self) -> int:
+        return int(self.smallest.size)
+
+    def _model(self, relaxed: bool):
+        x = self.job.size
+        z = cp.Variable(x, name="z", nonneg=True) if relaxed else cp.Variable(x, boolean=True)
+        m = cp.Variable(x, name="m", nonneg=True) if relaxed else cp.Variable(x, integer=True)
+        assign = sp.csr_matrix((np.ones(x), (self.job, np.arange(x))), shape=(self.n_jobs, x))
+        lo, hi = self.smallest[self.job], self.largest[self.job]
+        # rows scaled by the limit: deviations become fractions of the limit, near 1
+        rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
+        scaled = self.deviation[rows] / self.limit_hz
+        cons = [assign @ z == 1, m >= cp.multiply(lo, z), m <= cp.multiply(hi, z)]
+        if relaxed:
+            cons.append(z <= 1)
+        if rows.size:
+            cons.append(scaled @ m <= 1.0)
+        return z, m, cons
+
+    def solve(
+        self,
+        time_limit_s: float | None = None,
+        move_cost: NDArray | None = None,
+        value_at_least: float | None = None,
+    ) -> Solution:
+        """Solve the mixed-integer programme with HiGHS.
+
+        Parameters
+        ----------
+        time_limit_s : float, optional
+            Wall-time limit of the solver [s].
+        move_cost, value_at_least : optional
+            The tie-break stage: minimise ``move_cost @ z`` among the plans whose value is at
+            least ``value_at_least``.
+        """
+        z, m, cons = self._model(relaxed=False)
+        if move_cost is not None:
+            cons.append(self.value @ m >= value_at_least)
+            problem = cp.Problem(cp.Minimize(move_cost @ z), cons)
+        else:
+            problem = cp.Problem(cp.Maximize(self.value @ m), cons)
+        opts = {"mip_rel_gap": st.MIP_REL_GAP, "output_flag": False, "log_to_console": False}
+        if time_limit_s is not None:
+            opts["time_limit"] = float(max(time_limit_s, 0.01))
+        start = time.perf_counter()
+        try:
+            with quiet_stdout():
+                problem.solve(solver=cp.HIGHS, **opts)
+        except cp.SolverError as err:
+            return Solution(
+                st.FAILED, None, None, None, None, time.perf_counter() - start, str(err)
+            )
+        seconds = time.perf_counter() - start
+        info = problem.solver_stats.extra_stats if problem.solver_stats else None
+        gap = getattr(info, "mip_gap", None)
+        proven = gap is not None and np.isfinite(gap) and gap <= st.MIP_REL_GAP * 1.0001
+        status = st.from_cvxpy(problem.status, proven=proven)
+        if not st.has_solution(status) or z.value is None or m.value is None:
+            return Solution(status, None, None, None, None, seconds, str(problem.status))
+        zv = np.round(z.value)
+        mv = np.round(m.value)
+        bound = None
+        if move_cost is None and info is not None:
+            dual = getattr(info, "mip_dual_bound", None)  # of the minimised negative objective
+            if dual is not None and np.isfinite(dual):
+                bound = float(-dual)
+        objective = float(self.value @ mv)
+        return Solution(status, objective, bound, zv, mv, seconds, str(problem.status))
+
+    def relax(self) -> Solution:
+        """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`."""
+        z, m, cons = self._model(relaxed=True)
+        problem = cp.Problem(cp.Maximize(self.value @ m), cons)
+        start = time.perf_counter()
+        try:
+            with quiet_stdout():
+                problem.solve(solver=cp.CLARABEL)
+        except cp.SolverError as err:
+            return Solution(
+                st.FAILED, None, None, None, None, time.perf_counter() - start, str(err)
+            )
+        seconds = time.perf_counter() - start
+        status = st.from_cvxpy(problem.status)
+        if status != st.OPTIMAL:
+            # an inaccurate relaxation is no bound; an infeasible one proves the MILP infeasible
+            return Solution(status, None, None, None, None, seconds, str(problem.status))
+        value = float(problem.value)
+        # an interior-point optimum is accurate to its tolerances: pad the bound by them
+        bound = value * (1 + 1e-7) + 1e-6
+        return Solution(status, value, bound, z.value, m.value, seconds, str(problem.status))

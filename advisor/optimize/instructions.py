@@ -1,0 +1,224 @@
+"""What to tell each job's owner: ranked instructions, safe windows, and why a fleet cannot fit.
+
+Everything here is computed *given the rest of the plan*: for job j the other jobs stay as
+planned, which leaves each (mode, observed area) row a budget
+:math:`\\Delta f_\\max - \\sum_{i \\ne j} N_i c_{r i}`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..case import AccumulationSchedule, Case, PaddingSchedule
+from ..coefficients import Study
+from ..criterion import danger_bands, scan_grid_s, study_scan_grid_s
+from .options import Options, option_coefficients_hz
+
+__all__ = ["Alternative", "describe_schedule", "instructions", "safe_windows"]
+
+
+@dataclass(frozen=True)
+class Alternative:
+    """One change for one job."""
+
+    job: str
+    action: str
+    detail: str
+    throughput_change: float
+    margin_mhz: float
+    recommended: bool
+    binding: str = ""
+
+
+def describe_schedule(case: Case, opts: Options, x: int) -> str:
+    """The owner's own words for option ``x``."""
+    j = int(opts.job[x])
+    job = case.jobs[j]
+    t, d = opts.period_s[x], opts.duty[x]
+    knob = opts.knob[j]
+    if knob == "accumulation":
+        return (
+            f"set gradient accumulation to {opts.steps[x]} steps (T_iter {t:.3f} s, duty {d:.2f})"
+        )
+    if knob == "padding":
+        return f"pad the communication phase to T_iter {t:.3f} s (duty {d:.2f})"
+    if knob == "options":
+        i = int(x - opts.of(j)[0])
+        return f"switch to schedule option {i} (T_iter {t:.3f} s, duty {d:.2f})"
+    return f"keep T_iter {job.requested_period_s:.3f} s"
+
+
+def _budget(deviation: NDArray, limit_hz: float, choice: NDArray, gpus: NDArray, j: int):
+    """Row budgets left for job j by the rest of the plan [Hz], shape (R,)."""
+    used = deviation[:, choice] @ gpus - deviation[:, choice[j]] * gpus[j]
+    return limit_hz - used
+
+
+def _largest_size(c: NDArray, budget: NDArray, cap: int) -> int:
+    """Largest whole size with ``size * c <= budget`` on every row, at most ``cap``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(c > 0, budget / c, np.inf)
+    best = float(np.min(room)) if room.size else math.inf
+    if best < 0:
+        return -1
+    return int(min(cap, math.floor(best * (1 + 1e-12))))
+
+
+def instructions(
+    case: Case,
+    opts: Options,
+    deviation: NDArray,
+    limit_hz: float,
+    choice: NDArray,
+    gpus: NDArray,
+    row_names: list[tuple[str, str]],
+    alternatives: int = 2,
+) -> list[Alternative]:
+    """Ranked changes for every job whose request the plan does not keep.
+
+    Per job: the plan's change first (``recommended``), then alternatives ranked by
+    throughput lost: another schedule at the full size, a cap of the size at the requested
+    schedule (N* given the rest of the plan), deferral. Each with the job's throughput change
+    relative to its request and the margin it leaves on its binding row: the (mode, area) the
+    job reaches (at its requested schedule or at this one) with the least margin left.
+    """
+    rows: list[Alternative] = []
+    for j, job in enumerate(case.jobs):
+        xs = opts.of(j)
+        request = xs[0]
+        x_plan, n_plan = int(choice[j]), int(gpus[j])
+        if x_plan == request and n_plan == job.gpus:
+            continue
+        budget = _budget(deviation, limit_hz, choice, gpus, j)
+
+        reach = (deviation[:, xs] > 0).any(axis=1)
+
+        def margin(x: int, n: int, budget=budget, reach=reach) -> tuple[float, str]:
+            rows_ = np.flatnonzero(reach | (deviation[:, x] > 0))
+            if rows_.size == 0:
+                return math.inf, ""
+            left = budget[rows_] - deviation[rows_, x] * n
+            r = int(rows_[np.argmin(left)])
+            return float(left.min()) * 1e3, f"{row_names[r][0]} at {row_names[r][1]}"
+
+        def alt(action: str, detail: str, x: int, n: int, recommended: bool = False, job=job):
+            left, where = margin(x, n)
+            change = n * min(1.0, float(opts.throughput[x])) / job.gpus - 1.0
+            return Alternative(job.name, action, detail, change, left, recommended, where)
+
+        plan_text = _plan_text(case, opts, x_plan, n_plan, request)
+        rec = alt(_action(x_plan, n_plan, request, job.gpus), plan_text, x_plan, n_plan, True)
+        # another schedule at the full size
+        shifts: list[Alternative] = []
+        for x in map(int, xs[1:]):
+            if x == x_plan and n_plan == job.gpus:
+                continue
+            if _largest_size(deviation[:, x], budget, job.gpus) >= job.gpus:
+                shifts.append(alt("reschedule", describe_schedule(case, opts, x), x, job.gpus))
+        # the best other schedules: most throughput, then most margin
+        shifts.sort(key=lambda a: (-a.throughput_change, -a.margin_mhz))
+        cands = shifts[:alternatives]
+        # cap at the requested schedule
+        cap = _largest_size(deviation[:, request], budget, job.gpus)
+        if cap >= 1 and not (x_plan == request and cap == n_plan):
+            note = (
+                "" if cap >= job.smallest_gpus else f" (below its min_gpus {job.smallest_gpus:,})"
+            )
+            text = f"cap the job at {cap:,} GPUs of {job.gpus:,} at its requested schedule{note}"
+            cands.append(alt("resize", text, int(request), cap))
+        if n_plan > 0:
+            note = "" if job.smallest_gpus == 0 else f" (its min_gpus is {job.smallest_gpus:,})"
+            cands.append(alt("defer", f"defer the job{note}", int(request), 0))
+        cands.sort(key=lambda a: -a.throughput_change)
+        rows.append(rec)
+        rows.extend(cands)
+    return rows
+
+
+def _action(x: int, n: int, request: int, requested: int) -> str:
+    if n == 0:
+        return "defer"
+    if x != request and n != requested:
+        return "reschedule+resize"
+    return "reschedule" if x != request else "resize"
+
+
+def _plan_text(case: Case, opts: Options, x: int, n: int, request: int) -> str:
+    j = int(opts.job[x])
+    job = case.jobs[j]
+    if n == 0:
+        return "defer the job"
+    parts = []
+    if x != request:
+        parts.append(describe_schedule(case, opts, x))
+    if n != job.gpus:
+        parts.append(f"run {n:,} GPUs of {job.gpus:,}")
+    return ", and ".join(parts)
+
+
+def _duty_model(job, duty_plan: float):
+    """Duty as the period moves along the job's knob: t_comp or all-reduce fixed, else held."""
+    sched = job.schedule
+    if isinstance(sched, PaddingSchedule):
+        t_comp = job.requested_duty * job.requested_period_s
+        return (lambda t: t_comp / t), t_comp
+    if isinstance(sched, AccumulationSchedule):
+        ar = sched.allreduce_s
+        return (lambda t: (t - ar) / t), ar
+    return (lambda t: np.full_like(np.asarray(t, float), duty_plan)), 0.0
+
+
+def safe_windows(
+    case: Case,
+    study: Study,
+    opts: Options,
+    deviation: NDArray,
+    limit_hz: float,
+    choice: NDArray,
+    gpus: NDArray,
+) -> list[list[list[float]]]:
+    """Per job, the intervals of T_iter at which it fits beside the rest of the plan [s].
+
+    The job is taken at its planned size (its requested size if the plan defers it), with the
+    duty its knob implies as the period moves (padding: t_comp fixed; accumulation: the
+    all-reduce time fixed; otherwise the planned duty), over the scan range of the screen.
+    """
+    scan = study_scan_grid_s(study)
+    out = []
+    for j, job in enumerate(case.jobs):
+        n = float(gpus[j] if gpus[j] > 0 else job.gpus)
+        budget = _budget(deviation, limit_hz, choice, gpus, j)
+        duty_of, floor_s = _duty_model(job, float(opts.duty[choice[j]]))
+        lo = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
+        hi = float(scan[-1])
+        if not lo < hi:
+            out.append([])
+            continue
+        peaks = study.harmonics[None, :] / study.grid.frequency_hz[:, None]
+        periods = scan_grid_s(lo, hi, study.grid.damping_ratio, peaks)
+
+        # only the rows the job reaches can bind it (its site and the area both in the mode)
+        k_idx, o_idx = np.divmod(np.arange(budget.size), len(study.observed))
+        part = study.grid.participation
+        reach = part[k_idx, study.fleet.area_index[j]] * part[k_idx, study.observed[o_idx]] != 0
+        if not reach.any():
+            out.append([[lo, hi]])
+            continue
+
+        def excess_at(
+            t: NDArray, rows=None, j=j, n=n, budget=budget[reach], duty_of=duty_of, reach=reach
+        ):
+            t = np.asarray(t, float)
+            c = option_coefficients_hz(study, np.full(t.size, j), t, duty_of(t))
+            return np.max(n * c.reshape(-1, t.size)[reach] - budget[:, None], axis=0)
+
+        excess = excess_at(periods)[:, None]
+        (bands,) = danger_bands(periods, excess, excess_at, near_hz=0.02 * limit_hz)
+        edges = [lo, *[e for b in bands for e in b], hi]
+        windows = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
+        out.append(windows)
+    return out

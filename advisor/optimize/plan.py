@@ -1,0 +1,457 @@
+"""The fleet optimiser: the plan with the most throughput that keeps every mode within the limit.
+
+.. math::
+
+    \\max \\sum_j p_j N_j \\min(1, \\theta_j(x_j)) \\quad\\text{s.t.}\\quad
+    \\sum_j N_j c_{kjo}(x_j) \\le \\Delta f_\\max \\;\\forall k, o, \\qquad
+    \\underline N_j \\le N_j \\le \\overline N_j,\\ N_j \\in \\mathbb Z,
+
+with :math:`c_{kjo}(x)` the per-GPU deviation of job j's lines at schedule x under the case's
+rule (``envelope``: the sum over its harmonics; ``line``: its largest line, so the fleet's lines
+are summed across jobs whatever their frequencies, which is conservative against the screen's
+fleet check). Steps:
+
+1. schedule options from each job's knob (:mod:`advisor.optimize.options`);
+2. an upper bound: the LP relaxation with Clarabel, over padding *cells* (rigorous bounds);
+3. the exact discrete optimum with HiGHS, and a tie-break among plans of equal value that keeps
+   requested schedules and moves jobs least; a rounding of the relaxation if the time runs out;
+4. for padding jobs, continuous refinement with casadi and IPOPT (:mod:`advisor.optimize.refine`);
+5. a re-check of the plan by the screening core; instructions, safe windows, or a diagnosis.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from ..case import Case, PaddingSchedule, load_case
+from ..coefficients import Study
+from . import status as st
+from .discrete import Programme, Solution
+from .instructions import instructions, safe_windows
+from .options import (
+    Options,
+    fleet_options,
+    option_coefficients_hz,
+    padding_cell_bounds,
+    padding_grid_s,
+)
+
+__all__ = ["OptimizeResult", "optimize"]
+
+PLAN_COLUMNS = [
+    "job",
+    "n_gpu",
+    "iteration_period_s",
+    "duty",
+    "throughput",
+    "changed",
+    "steps",
+    "requested_gpus",
+    "requested_period_s",
+]
+INSTRUCTION_COLUMNS = [
+    "rank",
+    "job",
+    "action",
+    "detail",
+    "throughput_change",
+    "margin_mhz",
+    "binding",
+]
+
+
+@dataclass
+class OptimizeResult:
+    """What the optimiser found.
+
+    Attributes
+    ----------
+    status : str
+        ``optimal`` (proven), ``feasible`` (a checked plan, no proof), ``infeasible`` or
+        ``failed``.
+    objective : float or None
+        :math:`\\sum_j p_j N_j \\min(1, \\theta_j)` of the plan [priority-weighted GPUs].
+    upper_bound : float or None
+        A proven upper bound of the objective over every admissible plan.
+    gap : float or None
+        ``(upper_bound - objective) / upper_bound``.
+    plan, instructions : pandas.DataFrame
+        The plan (one row per job) and the ranked instructions.
+    windows : dict
+        Per job, the safe intervals of T_iter given the rest of the plan [s].
+    diagnosis : dict or None
+        Why no plan fits, when infeasible.
+    """
+
+    case: Case
+    status: str
+    objective: float | None
+    upper_bound: float | None
+    gap: float | None
+    solve_seconds: float
+    plan: pd.DataFrame
+    instructions: pd.DataFrame
+    windows: dict[str, list[list[float]]]
+    diagnosis: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+    requested_objective: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (non-finite numbers as None)."""
+        return _clean(
+            {
+                "case": self.case.name,
+                "status": self.status,
+                "objective": self.objective,
+                "upper_bound": self.upper_bound,
+                "gap": self.gap,
+                "solve_seconds": self.solve_seconds,
+                "requested_objective": self.requested_objective,
+                "plan": self.plan.to_dict(orient="records"),
+                "instructions": self.instructions.to_dict(orient="records"),
+                "safe_windows": self.windows,
+                "diagnosis": self.diagnosis,
+                "notes": self.notes,
+            }
+        )
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+@dataclass(frozen=True)
+class _Problem:
+    case: Case
+    study: Study
+    opts: Options
+    deviation: NDArray  # (R, X)
+    programme: Programme
+    row_names: list[tuple[str, str]]
+
+
+def _build(case: Case) -> _Problem:
+    study = Study.from_case(case)
+    opts = fleet_options(case)
+    k, o, _, _ = study.shape
+    c = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty)
+    deviation = c.reshape(k * o, -1)
+    priority = np.array([j.priority for j in case.jobs])
+    value = priority[opts.job] * np.minimum(1.0, opts.throughput)
+    prog = Programme(
+        deviation=deviation,
+        limit_hz=study.limit_hz,
+        value=value,
+        job=opts.job,
+        smallest=np.array([j.smallest_gpus for j in case.jobs], dtype=float),
+        largest=np.array([j.gpus for j in case.jobs], dtype=float),
+    )
+    names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
+    return _Problem(case, study, opts, deviation, prog, names)
+
+
+def _relaxation(p: _Problem) -> Programme:
+    """The programme whose LP relaxation bounds every admissible plan, padding cells included."""
+    cols_dev, cols_val, cols_job = [], [], []
+    k, o, _, _ = p.study.shape
+    for j, job in enumerate(p.case.jobs):
+        xs = p.opts.of(j)
+        if isinstance(job.schedule, PaddingSchedule):
+            t0 = job.requested_period_s
+            grid = padding_grid_s(t0, job.schedule.max_iteration_period_s, 4 * xs.size)
+            if grid.size < 2:
+                grid = np.array([t0, t0])
+            c_low, theta_high = padding_cell_bounds(
+                p.study, j, grid[:-1], grid[1:], job.requested_duty * t0, t0
+            )
+            cols_dev.append(c_low.reshape(k * o, -1))
+            cols_val.append(job.priority * np.minimum(1.0, theta_high))
+            cols_job.append(np.full(grid.size - 1, j))
+        else:
+            cols_dev.append(p.deviation[:, xs])
+            cols_val.append(p.programme.value[xs])
+            cols_job.append(np.full(xs.size, j))
+    return Programme(
+        deviation=np.concatenate(cols_dev, axis=1),
+        limit_hz=p.programme.limit_hz,
+        value=np.concatenate(cols_val),
+        job=np.concatenate(cols_job),
+        smallest=p.programme.smallest,
+        largest=p.programme.largest,
+    )
+
+
+def _move_cost(opts: Options) -> NDArray:
+    """Cost of leaving the request: 1 per moved job, plus how far it moves (log period)."""
+    j = opts.job
+    req_t = np.zeros(j.max() + 1)
+    req_d = np.zeros(j.max() + 1)
+    req_t[j[opts.is_request]] = opts.period_s[opts.is_request]
+    req_d[j[opts.is_request]] = opts.duty[opts.is_request]
+    far = np.abs(np.log(opts.period_s / req_t[j])) + np.abs(opts.duty - req_d[j])
+    return np.where(opts.is_request, 0.0, 1.0 + far)
+
+
+def _round(p: _Problem, relaxed: Solution) -> Solution | None:
+    """A feasible plan from a relaxation: each job's heaviest option, sizes fitted and floored."""
+    prog = p.programme
+    weight = relaxed.m if relaxed.m is not None else relaxed.z
+    choice = np.array([xs[np.argmax(weight[xs])] for xs in map(p.opts.of, range(prog.n_jobs))])
+    fixed = Programme(
+        prog.deviation[:, choice],
+        prog.limit_hz,
+        prog.value[choice],
+        np.arange(prog.n_jobs),
+        prog.smallest,
+        prog.largest,
+    )
+    sizes = fixed.relax()
+    if sizes.m is None:
+        return None
+    m = np.floor(np.asarray(sizes.m) * (1 + 1e-12))
+    m = np.clip(m, prog.smallest, prog.largest)
+    if np.any(prog.deviation[:, choice] @ m > prog.limit_hz * (1 + 1e-12)):
+        return None
+    z = np.zeros(prog.job.size)
+    z[choice] = 1
+    mm = np.zeros(prog.job.size)
+    mm[choice] = m
+    return Solution(
+        st.FEASIBLE, float(prog.value @ mm), None, z, mm, sizes.seconds, "rounded relaxation"
+    )
+
+
+def _plan_arrays(p: _Problem, sol: Solution) -> tuple[NDArray, NDArray]:
+    choice = np.array([xs[np.argmax(sol.z[xs])] for xs in map(p.opts.of, range(len(p.case.jobs)))])
+    gpus = np.round(sol.m[choice]).astype(int)
+    return choice, gpus
+
+
+def _check(p: _Problem, choice: NDArray, gpus: NDArray, periods: NDArray, duties: NDArray):
+    """Re-check a plan with the screening core's tensor: deviation per row [Hz], shape (R,)."""
+    jobs = np.arange(len(p.case.jobs))
+    c = option_coefficients_hz(p.study, jobs, periods, duties)
+    k, o, _, _ = p.study.shape
+    return c.reshape(k * o, -1) @ gpus.astype(float)
+
+
+def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> OptimizeResult:
+    """Choose each job's schedule and size for the most throughput within every mode's limit.
+
+    Parameters
+    ----------
+    case : str, pathlib.Path or Case
+        A case file, packaged case name or loaded case (jobs may carry ``schedule``,
+        ``min_gpus`` and ``priority``).
+    time_limit_s : float, optional
+        Wall-time limit of the mixed-integer solve [s]; past it the best plan found (or a rounding
+        of the relaxation) is returned as ``feasible`` with its gap.
+
+    Returns
+    -------
+    OptimizeResult
+    """
+    case = load_case(case)
+    start = time.perf_counter()
+    p = _build(case)
+    prog = p.programme
+    notes: list[str] = []
+    requested = float(sum(j.priority * j.gpus for j in case.jobs))
+    has_padding = any(isinstance(j.schedule, PaddingSchedule) for j in case.jobs)
+
+    bound = _relaxation(p).relax()
+    upper = bound.bound if bound.status == st.OPTIMAL else None
+    if bound.status == st.INFEASIBLE:
+        return _infeasible(p, start, requested, "the relaxation is infeasible")
+    if upper is None:
+        notes.append(f"no upper bound: the relaxation ended {bound.detail}")
+
+    sol = prog.solve(time_limit_s=time_limit_s)
+    if sol.status == st.INFEASIBLE and not has_padding:
+        return _infeasible(p, start, requested, "the mixed-integer programme is infeasible")
+    if not st.has_solution(sol.status):
+        relaxed = prog.relax()
+        rounded = _round(p, relaxed) if st.has_solution(relaxed.status) else None
+        if rounded is None:
+            if sol.status == st.INFEASIBLE:
+                return _infeasible(p, start, requested, "no plan on the padding grid fits")
+            return _failed(p, start, requested, f"the mixed-integer solve ended {sol.detail}")
+        notes.append(f"the mixed-integer solve ended {sol.detail}; plan from a rounding")
+        sol = rounded
+    elif sol.status == st.OPTIMAL and not has_padding and sol.bound is not None:
+        upper = sol.bound if upper is None else min(upper, sol.bound)
+
+    # among plans of equal value, keep requests and move least
+    if sol.status == st.OPTIMAL and sol.objective is not None:
+        left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - start)
+        if left is None or left > 0.5 * time_limit_s:
+            tol = 1e-9 * max(1.0, abs(sol.objective))
+            tie = prog.solve(
+                time_limit_s=left, move_cost=_move_cost(p.opts), value_at_least=sol.objective - tol
+            )
+            if st.has_solution(tie.status) and tie.objective >= sol.objective - tol:
+                sol = Solution(
+                    sol.status,
+                    tie.objective,
+                    sol.bound,
+                    tie.z,
+                    tie.m,
+                    sol.seconds + tie.seconds,
+                    sol.detail,
+                )
+
+    choice, gpus = _plan_arrays(p, sol)
+    periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
+    thetas = p.opts.throughput[choice]
+    status = sol.status
+    if has_padding:
+        from .refine import refine_padding
+
+        better = refine_padding(p, choice, gpus, periods, duties, upper)
+        if better is not None:
+            periods, duties, thetas, gpus, note = better
+            notes.append(note)
+        if status == st.OPTIMAL:
+            status = st.FEASIBLE  # the grid optimum is not proven for the continuum
+
+    used = _check(p, choice, gpus, periods, duties)
+    if np.any(used > prog.limit_hz * (1 + 1e-9)):
+        return _failed(p, start, requested, "the plan failed the screening core's re-check")
+    priority = np.array([j.priority for j in case.jobs])
+    objective = float(np.sum(priority * gpus * np.minimum(1.0, thetas)))
+    if upper is not None and upper < objective:
+        upper = objective  # round-off between the solvers: the plan itself bounds from below
+    gap = None if upper is None else (0.0 if upper <= 0 else max(0.0, (upper - objective) / upper))
+    if status == st.FEASIBLE and gap is not None and gap <= st.MIP_REL_GAP and not has_padding:
+        status = st.OPTIMAL
+
+    plan = _plan_table(p, choice, gpus, periods, duties, thetas)
+    opts, deviation, choice = _with_plan_columns(p, choice, periods, duties, thetas)
+    inst = instructions(case, opts, deviation, prog.limit_hz, choice, gpus, p.row_names)
+    inst_df = pd.DataFrame(
+        [
+            {
+                "rank": 0,
+                "job": a.job,
+                "action": a.action,
+                "detail": a.detail,
+                "throughput_change": a.throughput_change,
+                "margin_mhz": a.margin_mhz,
+                "binding": a.binding,
+            }
+            for a in inst
+        ],
+        columns=INSTRUCTION_COLUMNS,
+    )
+    if not inst_df.empty:
+        inst_df["rank"] = inst_df.groupby("job", sort=False).cumcount() + 1
+    windows = safe_windows(case, p.study, opts, deviation, prog.limit_hz, choice, gpus)
+    return OptimizeResult(
+        case=case,
+        status=status,
+        objective=objective,
+        upper_bound=upper,
+        gap=gap,
+        solve_seconds=time.perf_counter() - start,
+        plan=plan,
+        instructions=inst_df,
+        windows={j.name: w for j, w in zip(case.jobs, windows, strict=True)},
+        notes=notes,
+        requested_objective=requested,
+    )
+
+
+def _with_plan_columns(p: _Problem, choice, periods, duties, thetas):
+    """Options and deviations with the refined schedules of the plan added as columns."""
+    opts = p.opts
+    moved = np.flatnonzero(
+        ~np.isclose(opts.period_s[choice], periods, rtol=1e-12, atol=0)
+        | ~np.isclose(opts.duty[choice], duties, rtol=1e-12, atol=0)
+    )
+    if moved.size == 0:
+        return opts, p.deviation, choice
+    k, o, _, _ = p.study.shape
+    extra = option_coefficients_hz(p.study, moved, periods[moved], duties[moved])
+    new = Options(
+        job=np.concatenate([opts.job, moved]),
+        period_s=np.concatenate([opts.period_s, periods[moved]]),
+        duty=np.concatenate([opts.duty, duties[moved]]),
+        throughput=np.concatenate([opts.throughput, thetas[moved]]),
+        steps=np.concatenate([opts.steps, opts.steps[choice[moved]]]),
+        is_request=np.concatenate([opts.is_request, np.zeros(moved.size, bool)]),
+        knob=opts.knob,
+    )
+    choice = choice.copy()
+    choice[moved] = opts.job.size + np.arange(moved.size)
+    return new, np.concatenate([p.deviation, extra.reshape(k * o, -1)], axis=1), choice
+
+
+def _plan_table(p, choice, gpus, periods, duties, thetas) -> pd.DataFrame:
+    rows = []
+    for j, job in enumerate(p.case.jobs):
+        moved = not (
+            math.isclose(periods[j], job.requested_period_s, rel_tol=1e-12)
+            and math.isclose(duties[j], job.requested_duty, rel_tol=1e-12)
+        )
+        steps = int(p.opts.steps[choice[j]]) if p.opts.knob[j] == "accumulation" else None
+        rows.append(
+            {
+                "job": job.name,
+                "n_gpu": int(gpus[j]),
+                "iteration_period_s": float(periods[j]),
+                "duty": float(duties[j]),
+                "throughput": float(thetas[j]),
+                "changed": bool(moved or gpus[j] != job.gpus),
+                "steps": steps,
+                "requested_gpus": job.gpus,
+                "requested_period_s": job.requested_period_s,
+            }
+        )
+    table = pd.DataFrame(rows, columns=PLAN_COLUMNS)
+    table["steps"] = pd.Series([r["steps"] for r in rows], dtype=object)
+    return table
+
+
+def _empty(p: _Problem, start: float, requested: float, status: str, notes, diagnosis=None):
+    return OptimizeResult(
+        case=p.case,
+        status=status,
+        objective=None,
+        upper_bound=None,
+        gap=None,
+        solve_seconds=time.perf_counter() - start,
+        plan=pd.DataFrame(columns=PLAN_COLUMNS),
+        instructions=pd.DataFrame(columns=INSTRUCTION_COLUMNS),
+        windows={},
+        diagnosis=diagnosis,
+        notes=notes,
+        requested_objective=requested,
+    )
+
+
+def _failed(p: _Problem, start: float, requested: float, why: str) -> OptimizeResult:
+    return _empty(p, start, requested, st.FAILED, [why])
+
+
+def _infeasible(p: _Problem, start: float, requested: float, why: str) -> OptimizeResult:
+    from .diagnosis import diagnose
+
+    return _empty(p, start, requested, st.INFEASIBLE, [why], diagnose(p))

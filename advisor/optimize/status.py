@@ -1,0 +1,101 @@
+"""One map from every solver's status to the advisor's own.
+
+The advisor reports four statuses:
+
+``optimal``
+    the solver proved the plan optimal (for a mixed-integer solve: within the relative MIP gap
+    :data:`MIP_REL_GAP`); only then.
+``feasible``
+    a plan that passes every constraint (re-checked by the screening core) without a proof of
+    optimality: a time limit, a rounding, an inaccurate solve whose point still checks out.
+``infeasible``
+    the solver proved that no plan meets the constraints.
+``failed``
+    anything else: a solver error, an unbounded or unknown status, an inaccurate infeasibility.
+
+Solvers: cvxpy's statuses (HiGHS for the mixed-integer programme, Clarabel for the convex
+relaxation) and IPOPT's return statuses (through casadi).
+"""
+
+from __future__ import annotations
+
+import cvxpy.settings as cp
+
+__all__ = [
+    "FAILED",
+    "FEASIBLE",
+    "INFEASIBLE",
+    "MIP_REL_GAP",
+    "OPTIMAL",
+    "STATUSES",
+    "from_cvxpy",
+    "from_ipopt",
+    "has_solution",
+]
+
+OPTIMAL = "optimal"
+FEASIBLE = "feasible"
+INFEASIBLE = "infeasible"
+FAILED = "failed"
+STATUSES = (OPTIMAL, FEASIBLE, INFEASIBLE, FAILED)
+
+#: Relative MIP gap at which HiGHS may call a mixed-integer solve optimal.
+MIP_REL_GAP = 1e-7
+
+#: cvxpy status -> advisor status, when the point returned is taken at face value.
+_CVXPY = {
+    cp.OPTIMAL: OPTIMAL,
+    cp.OPTIMAL_INACCURATE: FEASIBLE,  # a point, no proof: must pass the re-check to be used
+    cp.USER_LIMIT: FEASIBLE,  # a time or iteration limit with an incumbent
+    cp.INFEASIBLE: INFEASIBLE,
+    cp.INFEASIBLE_INACCURATE: FAILED,  # not proven: never reported as infeasible
+    cp.UNBOUNDED: FAILED,  # the plan is bounded by the sizes: unbounded is a modelling error
+    cp.UNBOUNDED_INACCURATE: FAILED,
+    cp.INFEASIBLE_OR_UNBOUNDED: FAILED,
+    cp.SOLVER_ERROR: FAILED,
+}
+
+#: IPOPT return status (casadi ``stats()["return_status"]``) -> advisor status.
+_IPOPT = {
+    "Solve_Succeeded": OPTIMAL,  # a local optimum: callers report at most "feasible"
+    "Solved_To_Acceptable_Level": FEASIBLE,
+    "Feasible_Point_Found": FEASIBLE,
+    "Infeasible_Problem_Detected": INFEASIBLE,
+    "Maximum_Iterations_Exceeded": FAILED,
+    "Maximum_CpuTime_Exceeded": FAILED,
+    "Maximum_WallTime_Exceeded": FAILED,
+    "Restoration_Failed": FAILED,
+    "Error_In_Step_Computation": FAILED,
+    "Not_Enough_Degrees_Of_Freedom": FAILED,
+    "Invalid_Number_Detected": FAILED,
+    "Search_Direction_Becomes_Too_Small": FAILED,
+    "Diverging_Iterates": FAILED,
+    "User_Requested_Stop": FAILED,
+}
+
+
+def from_cvxpy(status: str | None, *, proven: bool = True) -> str:
+    """Map a cvxpy problem status.
+
+    Parameters
+    ----------
+    status : str or None
+        ``problem.status`` after a solve (None if the solve raised).
+    proven : bool
+        For a mixed-integer solve, whether the reported gap is within :data:`MIP_REL_GAP`;
+        an ``optimal`` status without it is only ``feasible``.
+    """
+    mapped = _CVXPY.get(status, FAILED) if status is not None else FAILED
+    if mapped == OPTIMAL and not proven:
+        return FEASIBLE
+    return mapped
+
+
+def from_ipopt(return_status: str) -> str:
+    """Map an IPOPT return status; anything unknown is ``failed``."""
+    return _IPOPT.get(return_status, FAILED)
+
+
+def has_solution(status: str) -> bool:
+    """Whether a solve with this advisor status returned a point worth re-checking."""
+    return status in (OPTIMAL, FEASIBLE)

@@ -1,0 +1,396 @@
+"""The fleet optimiser against small fleets whose optimum is found by enumeration.
+
+Reference: for a fleet of options and accumulation jobs, every combination of one option per job
+is enumerated, and for each the best sizes come from an LP in the sizes (scipy's linprog, no
+cvxpy): real sizes, so the enumerated optimum E bounds the whole-GPU optimum from above, and
+flooring each size loses less than one GPU per job, so the whole-GPU optimum is at least
+E - sum_j p_j. The optimiser must land in [E - sum_j p_j, E].
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+from typer.testing import CliRunner
+
+from advisor import screen
+from advisor.case import case_from_dict, load_case
+from advisor.cli import app
+from advisor.coefficients import Study
+from advisor.optimize import optimize
+from advisor.optimize import status as status_map
+from advisor.optimize.options import (
+    fleet_options,
+    option_coefficients_hz,
+    padding_cell_bounds,
+)
+from advisor.optimize.plan import _build, _relaxation
+
+runner = CliRunner()
+
+
+def grid_data(rule: str = "envelope", limit: float = 30.0) -> dict:
+    return {
+        "name": "small fleet",
+        "max_deviation_mhz": limit,
+        "rule": rule,
+        "harmonics": 6,
+        "areas": {
+            "a": {"kinetic_energy_gws": 20.0},
+            "b": {"kinetic_energy_gws": 35.0},
+            "c": {"kinetic_energy_gws": 12.0},
+        },
+        "modes": [
+            {"name": "m1", "frequency_hz": 0.3, "damping_ratio": 0.05, "between": [["a"], ["b"]]},
+            {"name": "m2", "frequency_hz": 0.6, "damping_ratio": 0.04, "between": [["c"], ["b"]]},
+        ],
+        "observe": ["a", "b", "c"],
+        "sites": {
+            "sa": {"area": "a", "efficiency": 0.9},
+            "sb": {"area": "b", "efficiency": 0.9},
+            "sc": {"area": "c", "efficiency": 0.9},
+        },
+        "jobs": [],
+    }
+
+
+option = st.fixed_dictionaries(
+    {
+        "iteration_period_s": st.floats(1.2, 8.0),
+        "duty": st.floats(0.3, 0.9),
+        "throughput": st.floats(0.7, 1.1),
+    }
+)
+job_spec = st.fixed_dictionaries(
+    {
+        "site": st.sampled_from(["sa", "sb", "sc"]),
+        "gpus": st.integers(5_000, 60_000),
+        "min_frac": st.sampled_from([0.0, 0.5, 1.0]),
+        "period": st.floats(1.2, 8.0),
+        "duty": st.floats(0.3, 0.9),
+        "priority": st.sampled_from([0.5, 1.0, 2.0]),
+        "options": st.lists(option, min_size=0, max_size=3),
+        "accumulation": st.booleans(),
+    }
+)
+
+
+def fleet_data(specs: list[dict], rule: str = "envelope", limit: float = 30.0) -> dict:
+    data = grid_data(rule, limit)
+    for i, s in enumerate(specs):
+        job = {
+            "name": f"j{i}",
+            "site": s["site"],
+            "gpus": s["gpus"],
+            "min_gpus": math.floor(s["min_frac"] * s["gpus"]),
+            "priority": s["priority"],
+        }
+        if s["accumulation"]:
+            job["schedule"] = {
+                "kind": "accumulation",
+                "micro_batch_s": 0.3,
+                "allreduce_s": 0.5,
+                "steps": [2, 6],
+                "requested_steps": 4,
+            }
+        else:
+            job.update(iteration_period_s=s["period"], duty=s["duty"])
+            if s["options"]:
+                job["schedule"] = {"kind": "options", "options": s["options"]}
+        data["jobs"].append(job)
+    return data
+
+
+def enumerate_optimum(case) -> float | None:
+    """Best objective over every combination of options, sizes from an LP (see module doc)."""
+    study = Study.from_case(case)
+    opts = fleet_options(case)
+    k, o, _, _ = study.shape
+    dev = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty).reshape(k * o, -1)
+    jobs = case.jobs
+    best = None
+    for combo in itertools.product(*[opts.of(j) for j in range(len(jobs))]):
+        combo = np.array(combo)
+        value = np.array(
+            [jobs[j].priority * min(1.0, opts.throughput[x]) for j, x in enumerate(combo)]
+        )
+        res = linprog(
+            -value,
+            A_ub=dev[:, combo],
+            b_ub=np.full(k * o, study.limit_hz),
+            bounds=[(jb.smallest_gpus, jb.gpus) for jb in jobs],
+            method="highs",
+        )
+        if res.status == 0 and (best is None or -res.fun > best):
+            best = -res.fun
+    return best
+
+
+def plan_passes_screen(case, result) -> bool:
+    """Screen the plan itself: every job at its planned schedule and size, the fleet together."""
+    data = case.model_dump()
+    jobs = []
+    for job, row in zip(data["jobs"], result.plan.itertuples(index=False), strict=True):
+        if row.n_gpu == 0:
+            continue
+        job = dict(
+            job,
+            gpus=int(row.n_gpu),
+            iteration_period_s=float(row.iteration_period_s),
+            duty=float(row.duty),
+            schedule=None,
+            min_gpus=None,
+        )
+        jobs.append(job)
+    if not jobs:
+        return True
+    data["jobs"] = jobs
+    res = screen(case_from_dict(data))
+    return bool((res.fleet["verdict"] == "safe").all())
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(job_spec, min_size=1, max_size=3), st.sampled_from(["envelope", "line"]))
+def test_optimiser_matches_enumeration(specs, rule):
+    case = case_from_dict(fleet_data(specs, rule))
+    best = enumerate_optimum(case)
+    result = optimize(case)
+    if best is None:
+        assert result.status == "infeasible"
+        assert result.diagnosis["binding"]
+        return
+    slack = sum(j.priority for j in case.jobs)  # less than one GPU per job lost to flooring
+    assert result.status == "optimal"
+    assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
+    # the bound is a true bound, and the plan passes the screening core
+    assert result.upper_bound >= result.objective
+    assert result.upper_bound >= best - slack
+    assert plan_passes_screen(case, result)
+    # sizes within their bounds, schedules admissible
+    opts = fleet_options(case)
+    for j, (job, row) in enumerate(zip(case.jobs, result.plan.itertuples(), strict=True)):
+        assert job.smallest_gpus <= row.n_gpu <= job.gpus
+        xs = opts.of(j)
+        assert np.any(np.isclose(opts.period_s[xs], row.iteration_period_s, rtol=1e-12))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(job_spec, min_size=1, max_size=4))
+def test_relaxation_bound_is_never_below_the_optimum(specs):
+    case = case_from_dict(fleet_data(specs))
+    p = _build(case)
+    exact = p.programme.solve()
+    bound = _relaxation(p).relax()
+    if exact.status == "optimal":
+        assert bound.status == "optimal"
+        assert bound.bound >= exact.objective * (1 - 1e-9)
+
+
+def test_request_kept_when_it_fits():
+    # a fleet that fits as requested: the plan is the request and there is nothing to say
+    specs = [
+        {
+            "site": "sa",
+            "gpus": 2000,
+            "min_frac": 1.0,
+            "period": 5.0,
+            "duty": 0.8,
+            "priority": 1.0,
+            "options": [{"iteration_period_s": 6.0, "duty": 0.8, "throughput": 1.0}],
+            "accumulation": False,
+        },
+    ]
+    res = optimize(case_from_dict(fleet_data(specs)))
+    assert res.status == "optimal"
+    assert not res.plan["changed"].any()
+    assert res.instructions.empty
+    assert res.objective == pytest.approx(2000)
+
+
+def test_equal_value_plans_keep_the_request():
+    # option 1 has the same throughput (capped at 1) as the request: both fit; keep the request
+    specs = [
+        {
+            "site": "sb",
+            "gpus": 3000,
+            "min_frac": 1.0,
+            "period": 5.0,
+            "duty": 0.8,
+            "priority": 1.0,
+            "options": [{"iteration_period_s": 5.5, "duty": 0.8, "throughput": 1.05}],
+            "accumulation": False,
+        },
+    ]
+    res = optimize(case_from_dict(fleet_data(specs)))
+    assert res.plan.loc[0, "iteration_period_s"] == 5.0
+
+
+def test_packaged_fleet_plan():
+    case = load_case("fleet")
+    before = screen(case)
+    assert not before.safe  # the request violates the limit
+    res = optimize(case)
+    assert res.status in ("optimal", "feasible")
+    assert plan_passes_screen(case, res)
+    assert res.objective <= res.upper_bound
+    assert res.gap < 0.01
+    # atlas moves its accumulation steps, delta pads: both get a recommended instruction first
+    first = res.instructions[res.instructions["rank"] == 1].set_index("job")
+    assert "gradient accumulation" in first.loc["atlas", "detail"]
+    assert "pad the communication phase" in first.loc["delta", "detail"]
+    # the safe windows of each job hold its planned period
+    for row in res.plan.itertuples(index=False):
+        windows = res.windows[row.job]
+        assert any(lo - 1e-6 <= row.iteration_period_s <= hi + 1e-6 for lo, hi in windows)
+
+
+def test_accumulation_options_follow_the_knob():
+    # T = g·micro_batch_s + allreduce_s, d = g·micro_batch_s / T, θ = d(g) / d(requested)
+    case = load_case("fleet")
+    opts = fleet_options(case)
+    xs = opts.of(0)  # atlas: micro_batch 0.45 s, allreduce 0.75 s, steps 3..14, requested 7
+    g = opts.steps[xs]
+    assert sorted(g.tolist()) == list(range(3, 15))
+    assert g[0] == 7  # the request first
+    assert np.allclose(opts.period_s[xs], g * 0.45 + 0.75)
+    assert np.allclose(opts.duty[xs], g * 0.45 / (g * 0.45 + 0.75))
+    assert np.allclose(opts.throughput[xs], opts.duty[xs] / (7 * 0.45 / (7 * 0.45 + 0.75)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(1.2, 6.0), st.floats(1.01, 2.0), st.floats(0.3, 0.9), st.integers(2, 30))
+def test_padding_cell_bounds_are_rigorous(t0, stretch, duty, cells):
+    # sample each cell densely: the true deviation never falls below the bound, nor θ above it
+    data = grid_data()
+    data["jobs"] = [
+        {
+            "name": "p",
+            "site": "sc",
+            "gpus": 1000,
+            "iteration_period_s": t0,
+            "duty": duty,
+            "schedule": {"kind": "padding", "max_iteration_period_s": t0 * stretch},
+        }
+    ]
+    study = Study.from_case(case_from_dict(data))
+    edges = np.geomspace(t0, t0 * stretch, cells + 1)
+    t_comp = duty * t0
+    c_low, theta_high = padding_cell_bounds(study, 0, edges[:-1], edges[1:], t_comp, t0)
+    for i in range(cells):
+        t = np.linspace(edges[i], edges[i + 1], 200)
+        c = option_coefficients_hz(study, np.zeros(t.size, int), t, t_comp / t)
+        assert np.all(c >= c_low[:, :, i : i + 1] * (1 - 1e-12))
+        assert np.all(t0 / t <= theta_high[i] * (1 + 1e-15))
+
+
+def test_padding_refinement_beats_the_grid_and_fits():
+    case = load_case("fleet")
+    res = optimize(case)
+    delta = res.plan.set_index("job").loc["delta"]
+    p = _build(case)
+    grid = p.opts.period_s[p.opts.of(3)]
+    assert not np.any(np.isclose(grid, delta["iteration_period_s"], rtol=1e-9))  # off the grid
+    assert any("IPOPT" in n for n in res.notes)
+    assert plan_passes_screen(case, res)
+
+
+def test_infeasible_fleet_is_diagnosed():
+    # one job whose minimum size alone exceeds the limit on m1 at area a, at every schedule
+    specs = [
+        {
+            "site": "sa",
+            "gpus": 400_000,
+            "min_frac": 1.0,
+            "period": 3.333,
+            "duty": 0.5,
+            "priority": 1.0,
+            "options": [],
+            "accumulation": False,
+        },
+        {
+            "site": "sb",
+            "gpus": 1000,
+            "min_frac": 0.0,
+            "period": 5.0,
+            "duty": 0.8,
+            "priority": 1.0,
+            "options": [],
+            "accumulation": False,
+        },
+    ]
+    data = fleet_data(specs)
+    res = optimize(case_from_dict(data))
+    assert res.status == "infeasible"
+    d = res.diagnosis
+    assert d["binding"]
+    assert {(b["mode"], b["area"]) for b in d["binding"]} >= {("m1", "a")}
+    assert d["binding"][0]["jobs"][0]["job"] == "j0"
+    fix = d["changes"][0]
+    assert fix["job"] == "j0"
+    assert 0 < fix["min_gpus_that_fits"] < 400_000
+    # the proposed fix works: with that min_gpus the fleet is feasible, and one more is not
+    for extra, want in ((0, "optimal"), (50, "infeasible")):
+        data["jobs"][0]["min_gpus"] = fix["min_gpus_that_fits"] + extra
+        assert optimize(case_from_dict(data)).status == want
+    out = runner.invoke(app, ["optimize", "--format", "json", "/dev/null"])
+    assert out.exit_code == 2
+
+
+def test_cli_json_contract_and_exit_codes(tmp_path):
+    res = runner.invoke(app, ["optimize", "--format", "json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert {
+        "status",
+        "objective",
+        "upper_bound",
+        "gap",
+        "solve_seconds",
+        "plan",
+        "instructions",
+    } <= set(out)
+    assert out["status"] in ("optimal", "feasible")
+    for row in out["plan"]:
+        assert {"job", "n_gpu", "iteration_period_s", "duty", "throughput", "changed"} <= set(row)
+    for row in out["instructions"]:
+        assert {"rank", "job", "action", "detail", "throughput_change", "margin_mhz"} <= set(row)
+    # infeasible: exit code 1, with a diagnosis
+    data = load_case("fleet").model_dump()
+    data["jobs"][0]["min_gpus"] = 60_000
+    data["jobs"][0]["gpus"] = 60_000
+    data["max_deviation_mhz"] = 5.0
+    path = tmp_path / "tight.yaml"
+    import yaml
+
+    path.write_text(yaml.safe_dump(data))
+    res = runner.invoke(app, ["optimize", str(path), "--format", "json"])
+    assert res.exit_code == 1
+    assert json.loads(res.stdout)["diagnosis"]["binding"]
+
+
+def test_time_limit_still_returns_a_checked_plan():
+    res = optimize("fleet", time_limit_s=0.01)
+    assert res.status in ("optimal", "feasible")
+    assert plan_passes_screen(load_case("fleet"), res)
+
+
+def test_status_map_never_calls_an_unproven_solve_optimal():
+    assert status_map.from_cvxpy("optimal") == "optimal"
+    assert status_map.from_cvxpy("optimal", proven=False) == "feasible"
+    assert status_map.from_cvxpy("optimal_inaccurate") == "feasible"
+    assert status_map.from_cvxpy("user_limit") == "feasible"
+    assert status_map.from_cvxpy("infeasible") == "infeasible"
+    assert status_map.from_cvxpy("infeasible_inaccurate") == "failed"
+    assert status_map.from_cvxpy("unbounded") == "failed"
+    assert status_map.from_cvxpy(None) == "failed"
+    assert status_map.from_cvxpy("something new") == "failed"
+    assert status_map.from_ipopt("Solve_Succeeded") == "optimal"
+    assert status_map.from_ipopt("Maximum_Iterations_Exceeded") == "failed"
+    assert status_map.from_ipopt("Anything_Else") == "failed"
