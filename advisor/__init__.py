@@ -2,21 +2,25 @@
 
 The library behind the ``advisor`` command. ``advisor.screen(case)`` screens every job of a case
 against every mode at every observed area (the paper's criterion, harmonic-extended); the same
-results come from ``advisor screen CASE``.
+results come from ``advisor screen CASE``. ``advisor.optimize(case)`` plans the fleet: schedules
+and sizes with the most throughput within every limit (``advisor optimize CASE``).
 """
 
 from __future__ import annotations
 
 from .case import Case, load_case, packaged_cases
 from .errors import CaseError
+from .optimizer import OptimizeResult, optimize
 from .screen import ScreenResult, screen
 
 __all__ = [
     "Case",
     "CaseError",
+    "OptimizeResult",
     "ScreenResult",
     "__version__",
     "load_case",
+    "optimize",
     "packaged_cases",
     "screen",
 ]

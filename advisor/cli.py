@@ -346,7 +346,7 @@ def optimize_command(
     Exit code 0 with a plan, 1 when no plan fits (infeasible), 2 on bad input, 3 when the
     solvers fail.
     """
-    from .optimize import optimize
+    from .optimizer import optimize
 
     result = optimize(case, time_limit_s=time_limit)
     if fmt is OptFormat.json:

@@ -20,18 +20,17 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 from typer.testing import CliRunner
 
-from advisor import screen
+from advisor import optimize, screen
 from advisor.case import case_from_dict, load_case
 from advisor.cli import app
 from advisor.coefficients import Study
-from advisor.optimize import optimize
-from advisor.optimize import status as status_map
-from advisor.optimize.options import (
+from advisor.optimizer import status as status_map
+from advisor.optimizer.options import (
     fleet_options,
     option_coefficients_hz,
     padding_cell_bounds,
 )
-from advisor.optimize.plan import _build, _relaxation
+from advisor.optimizer.plan import _build, _relaxation
 
 runner = CliRunner()
 
@@ -186,11 +185,14 @@ def test_optimiser_matches_enumeration(specs, rule):
 def test_relaxation_bound_is_never_below_the_optimum(specs):
     case = case_from_dict(fleet_data(specs))
     p = _build(case)
-    exact = p.programme.solve()
     bound = _relaxation(p).relax()
-    if exact.status == "optimal":
+    result = optimize(case)
+    if result.status == "optimal":
         assert bound.status == "optimal"
-        assert bound.bound >= exact.objective * (1 - 1e-9)
+        assert bound.bound >= result.objective
+        # and the bound from the LP's multipliers is at least the LP's own optimum, up to the
+        # interior-point tolerance
+        assert bound.bound >= bound.objective * (1 - 1e-6)
 
 
 def test_request_kept_when_it_fits():

@@ -2,7 +2,7 @@
 
 A padding job may take any period in [T_request, max_iteration_period_s]; its deviation is
 nonconvex in T (resonance peaks of every harmonic, and duty zeros of |sin(nπ t_c/T)|). Starting
-from the best discrete plan (periods on the grid of :mod:`advisor.optimize.options`), the NLP
+from the best discrete plan (periods on the grid of :mod:`advisor.optimizer.options`), the NLP
 
 .. math::
 
@@ -13,7 +13,7 @@ from the best discrete plan (periods on the grid of :mod:`advisor.optimize.optio
 is solved by IPOPT from several starts, the sizes of the other jobs free at their planned
 schedules. The per-GPU deviation :math:`c_r(j, T)` is not written again for casadi: a
 :class:`casadi.Callback` evaluates the screening core's own tensor
-(:func:`advisor.optimize.options.option_coefficients_hz`), with derivatives by central finite
+(:func:`advisor.optimizer.options.option_coefficients_hz`), with derivatives by central finite
 differences and a limited-memory Hessian. A result is kept only if, with whole GPUs, the
 screening core re-checks it feasible and it beats the discrete plan.
 """
@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from ..case import PaddingSchedule
 from . import status as st
-from .discrete import quiet_stdout
+from .discrete import fit_sizes, quiet_stdout
 from .options import option_coefficients_hz
 
 if TYPE_CHECKING:
@@ -174,16 +174,7 @@ def _whole_and_checked(p: _Problem, choice, pad, t_pad, n_real, t_comp):
     sizes = np.clip(np.floor(n_real + 1e-9), prog.smallest, prog.largest)
     k, o, _, _ = p.study.shape
     c = option_coefficients_hz(p.study, jobs, periods, duties).reshape(k * o, -1)
-    for _ in range(200):
-        excess = c @ sizes - prog.limit_hz
-        if np.all(excess <= 0):
-            return periods, duties, thetas, sizes.astype(int)
-        worst = int(np.argmax(excess))
-        # shed GPUs of the job that loads the worst row most among those that may shrink
-        room = (sizes > prog.smallest) & (c[worst] > 0)
-        if not room.any():
-            return None
-        j = int(np.argmax(np.where(room, c[worst] * sizes, -np.inf)))
-        need = np.ceil(excess[worst] / c[worst, j])
-        sizes[j] = max(prog.smallest[j], sizes[j] - max(need, 1.0))
-    return None
+    fitted = fit_sizes(c, sizes, prog.smallest, prog.limit_hz)
+    if fitted is None:
+        return None
+    return periods, duties, thetas, fitted

@@ -13,7 +13,7 @@ with :math:`z_x \\in \\{0, 1\\}` the choice of option, :math:`m_x` the GPUs at i
 numbers), :math:`v_x = p_j \\min(1, \\theta_x)` and :math:`C_{rx}` the per-GPU deviation of the
 option under the case's rule. Solved through cvxpy: HiGHS for the mixed-integer programme,
 Clarabel for the relaxation (:math:`z \\in [0, 1]`, :math:`m` real), whose optimum is an upper
-bound of the integer one. Statuses go through :mod:`advisor.optimize.status`.
+bound of the integer one. Statuses go through :mod:`advisor.optimizer.status`.
 """
 
 from __future__ import annotations
@@ -33,7 +33,46 @@ from numpy.typing import NDArray
 
 from . import status as st
 
-__all__ = ["Programme", "Solution", "quiet_stdout"]
+__all__ = ["Programme", "Solution", "fit_sizes", "quiet_stdout"]
+
+
+def fit_sizes(
+    deviation: NDArray, sizes: NDArray, smallest: NDArray, limit_hz: float
+) -> NDArray | None:
+    """Whole sizes that meet every row exactly, shedding as few GPUs as needed.
+
+    Solvers meet constraints to their tolerances (HiGHS: 1e-7 of the limit); a plan is only
+    reported once it meets them in exact arithmetic of the screening core's numbers. While a row
+    is over, the job loading it most among those above their smallest size sheds just enough.
+
+    Parameters
+    ----------
+    deviation : numpy.ndarray
+        Per-GPU deviation of each job at its planned schedule, shape (R, J) [Hz].
+    sizes, smallest : numpy.ndarray
+        Planned and smallest admissible sizes, shape (J,) [GPUs].
+    limit_hz : float
+        The limit [Hz].
+
+    Returns
+    -------
+    numpy.ndarray or None
+        The fitted whole sizes, or None if shedding down to the smallest sizes cannot fit.
+    """
+    sizes = np.floor(np.asarray(sizes, float) + 1e-9)
+    sizes = np.maximum(sizes, smallest)
+    for _ in range(10 * sizes.size + 10):
+        excess = deviation @ sizes - limit_hz
+        if np.all(excess <= 0):
+            return sizes.astype(int)
+        worst = int(np.argmax(excess))
+        room = (sizes > smallest) & (deviation[worst] > 0)
+        if not room.any():
+            return None
+        j = int(np.argmax(np.where(room, deviation[worst] * sizes, -np.inf)))
+        need = max(1.0, np.ceil(excess[worst] / deviation[worst, j]))
+        sizes[j] = max(smallest[j], sizes[j] - need)
+    return None
 
 
 @contextlib.contextmanager
@@ -42,7 +81,7 @@ def quiet_stdout() -> Iterator[None]:
 
     HiGHS and IPOPT print banners from C++ straight to descriptor 1, past ``sys.stdout``;
     the command's JSON must not be mixed with them. cvxpy's warnings about inaccurate solutions
-    are silenced too: the status says so, and :mod:`advisor.optimize.status` maps it.
+    are silenced too: the status says so, and :mod:`advisor.optimizer.status` maps it.
     """
     try:
         fd = sys.stdout.fileno()
@@ -69,7 +108,7 @@ class Solution:
     Attributes
     ----------
     status : str
-        An advisor status (:mod:`advisor.optimize.status`).
+        An advisor status (:mod:`advisor.optimizer.status`).
     objective : float or None
         Objective value at the returned point.
     bound : float or None
@@ -205,6 +244,28 @@ class Programme:
             # an inaccurate relaxation is no bound; an infeasible one proves the MILP infeasible
             return Solution(status, None, None, None, None, seconds, str(problem.status))
         value = float(problem.value)
-        # an interior-point optimum is accurate to its tolerances: pad the bound by them
-        bound = value * (1 + 1e-7) + 1e-6
+        rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
+        dual = cons[-1].dual_value if rows.size else np.zeros(0)
+        bound = self.lagrangian_bound(np.zeros(0) if dual is None else np.asarray(dual))
         return Solution(status, value, bound, z.value, m.value, seconds, str(problem.status))
+
+    def lagrangian_bound(self, y: NDArray) -> float:
+        r"""An upper bound from any multipliers ``y >= 0`` of the (scaled) deviation rows.
+
+        Weak duality, evaluated exactly in floating point: with the rows priced at ``y``, each
+        job takes its best option alone, at its largest size if the priced value is positive
+        and at its smallest otherwise, so
+        :math:`\sum_r y_r + \sum_j \max_x (v_x - w_x) N_x` bounds every plan, integer or not,
+        whatever the accuracy of the solver that produced ``y`` (the interior-point optimum
+        itself is only accurate to its tolerances, and is not used as the bound).
+        """
+        rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
+        y = np.clip(np.asarray(y, float), 0.0, None)
+        w = (self.deviation[rows] / self.limit_hz).T @ y if rows.size else 0.0
+        priced = self.value - w
+        lo, hi = self.smallest[self.job], self.largest[self.job]
+        best_per_option = np.where(priced > 0, priced * hi, priced * lo)
+        best = np.full(self.n_jobs, -np.inf)
+        np.maximum.at(best, self.job, best_per_option)
+        total = float(np.sum(y) + np.sum(best))
+        return total + 1e-12 * abs(total)

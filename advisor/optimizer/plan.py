@@ -11,11 +11,11 @@ rule (``envelope``: the sum over its harmonics; ``line``: its largest line, so t
 are summed across jobs whatever their frequencies, which is conservative against the screen's
 fleet check). Steps:
 
-1. schedule options from each job's knob (:mod:`advisor.optimize.options`);
+1. schedule options from each job's knob (:mod:`advisor.optimizer.options`);
 2. an upper bound: the LP relaxation with Clarabel, over padding *cells* (rigorous bounds);
 3. the exact discrete optimum with HiGHS, and a tie-break among plans of equal value that keeps
    requested schedules and moves jobs least; a rounding of the relaxation if the time runs out;
-4. for padding jobs, continuous refinement with casadi and IPOPT (:mod:`advisor.optimize.refine`);
+4. for padding jobs, continuous refinement with casadi and IPOPT (:mod:`advisor.optimizer.refine`);
 5. a re-check of the plan by the screening core; instructions, safe windows, or a diagnosis.
 """
 
@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study
 from . import status as st
-from .discrete import Programme, Solution
+from .discrete import Programme, Solution, fit_sizes
 from .instructions import instructions, safe_windows
 from .options import (
     Options,
@@ -320,6 +320,10 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
 
     choice, gpus = _plan_arrays(p, sol)
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
+    fitted = fit_sizes(p.deviation[:, choice], gpus, prog.smallest, prog.limit_hz)
+    if fitted is None:
+        return _failed(p, start, requested, "the solver's plan cannot be fitted within the limit")
+    gpus = fitted
     thetas = p.opts.throughput[choice]
     status = sol.status
     if has_padding:
@@ -333,12 +337,16 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
             status = st.FEASIBLE  # the grid optimum is not proven for the continuum
 
     used = _check(p, choice, gpus, periods, duties)
-    if np.any(used > prog.limit_hz * (1 + 1e-9)):
+    if np.any(used > prog.limit_hz):
         return _failed(p, start, requested, "the plan failed the screening core's re-check")
     priority = np.array([j.priority for j in case.jobs])
     objective = float(np.sum(priority * gpus * np.minimum(1.0, thetas)))
     if upper is not None and upper < objective:
-        upper = objective  # round-off between the solvers: the plan itself bounds from below
+        if upper < objective * (1 - 1e-7):
+            notes.append(f"bound {upper:,.3f} below the plan's value: no bound reported")
+            upper = None
+        else:  # HiGHS's MIP bound is proven to its own tolerance (MIP_REL_GAP)
+            upper = objective
     gap = None if upper is None else (0.0 if upper <= 0 else max(0.0, (upper - objective) / upper))
     if status == st.FEASIBLE and gap is not None and gap <= st.MIP_REL_GAP and not has_padding:
         status = st.OPTIMAL
