@@ -214,17 +214,32 @@ class Programme:
         gap = getattr(info, "mip_gap", None)
         proven = gap is not None and np.isfinite(gap) and gap <= st.MIP_REL_GAP * 1.0001
         status = st.from_cvxpy(problem.status, proven=proven)
-        if not st.has_solution(status) or z.value is None or m.value is None:
-            return Solution(status, None, None, None, None, seconds, str(problem.status))
+        # a time limit before any incumbent still returns a (meaningless) point: HiGHS says so in
+        # its primal solution status (2 = feasible)
+        has_point = getattr(info, "primal_solution_status", 2) == 2
+        if not st.has_solution(status) or not has_point or z.value is None or m.value is None:
+            detail = str(problem.status) + ("" if has_point else ", no incumbent")
+            status = status if status == st.INFEASIBLE else st.FAILED
+            return Solution(
+                status, None, self._dual_bound(info, move_cost), None, None, seconds, detail
+            )
         zv = np.round(z.value)
         mv = np.round(m.value)
-        bound = None
-        if move_cost is None and info is not None:
-            dual = getattr(info, "mip_dual_bound", None)  # of the minimised negative objective
-            if dual is not None and np.isfinite(dual):
-                bound = float(-dual)
+        if not np.allclose(np.bincount(self.job, weights=zv, minlength=self.n_jobs), 1.0):
+            return Solution(st.FAILED, None, None, None, None, seconds, "malformed point")
         objective = float(self.value @ mv)
+        bound = self._dual_bound(info, move_cost)
         return Solution(status, objective, bound, zv, mv, seconds, str(problem.status))
+
+    @staticmethod
+    def _dual_bound(info, move_cost) -> float | None:
+        """HiGHS's proven MIP bound of the objective (it minimises the negative value)."""
+        if move_cost is not None or info is None:
+            return None
+        dual = getattr(info, "mip_dual_bound", None)
+        if dual is None or not np.isfinite(dual):
+            return None
+        return float(-dual)
 
     def relax(self) -> Solution:
         """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`."""

@@ -239,6 +239,32 @@ def _round(p: _Problem, relaxed: Solution) -> Solution | None:
     )
 
 
+def _elapsed(start: float) -> float:
+    return time.perf_counter() - start
+
+
+def _keep_requests(p: _Problem, choice: NDArray, gpus: NDArray) -> NDArray:
+    """Greedy tie-break: move a job back towards its request where that loses no value."""
+    prog = p.programme
+    cost = _move_cost(p.opts)
+    choice = choice.copy()
+    used = prog.deviation[:, choice] @ gpus
+    for j in np.argsort(-cost[choice]):
+        x = choice[j]
+        if cost[x] == 0 or gpus[j] == 0:
+            continue
+        for y in sorted(p.opts.of(j), key=lambda y: cost[y]):
+            if cost[y] >= cost[x]:
+                break
+            if prog.value[y] < prog.value[x] * (1 - 1e-12):
+                continue
+            trial = used + (prog.deviation[:, y] - prog.deviation[:, x]) * gpus[j]
+            if np.all(trial <= prog.limit_hz):
+                choice[j], used = y, trial
+                break
+    return choice
+
+
 def _plan_arrays(p: _Problem, sol: Solution) -> tuple[NDArray, NDArray]:
     choice = np.array([xs[np.argmax(sol.z[xs])] for xs in map(p.opts.of, range(len(p.case.jobs)))])
     gpus = np.round(sol.m[choice]).astype(int)
@@ -284,9 +310,13 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
     if upper is None:
         notes.append(f"no upper bound: the relaxation ended {bound.detail}")
 
-    sol = prog.solve(time_limit_s=time_limit_s)
+    mip_limit = None if time_limit_s is None else max(0.01, time_limit_s - _elapsed(start))
+    sol = prog.solve(time_limit_s=mip_limit)
     if sol.status == st.INFEASIBLE and not has_padding:
         return _infeasible(p, start, requested, "the mixed-integer programme is infeasible")
+    if not has_padding and sol.bound is not None:
+        # HiGHS's MIP bound holds for the discrete problem, which is the whole problem here
+        upper = sol.bound if upper is None else min(upper, sol.bound)
     if not st.has_solution(sol.status):
         relaxed = prog.relax()
         rounded = _round(p, relaxed) if st.has_solution(relaxed.status) else None
@@ -296,16 +326,17 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
             return _failed(p, start, requested, f"the mixed-integer solve ended {sol.detail}")
         notes.append(f"the mixed-integer solve ended {sol.detail}; plan from a rounding")
         sol = rounded
-    elif sol.status == st.OPTIMAL and not has_padding and sol.bound is not None:
-        upper = sol.bound if upper is None else min(upper, sol.bound)
 
-    # among plans of equal value, keep requests and move least
+    # among plans of equal value, keep requests and move least: a second solve, given at most
+    # half the time of the first (and what is left of the limit), then a greedy pass
     if sol.status == st.OPTIMAL and sol.objective is not None:
-        left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - start)
-        if left is None or left > 0.5 * time_limit_s:
-            tol = 1e-9 * max(1.0, abs(sol.objective))
+        cap = max(0.5, 0.5 * sol.seconds)
+        if time_limit_s is not None:
+            cap = min(cap, time_limit_s - _elapsed(start))
+        tol = 1e-9 * max(1.0, abs(sol.objective))
+        if cap > 0.05:
             tie = prog.solve(
-                time_limit_s=left, move_cost=_move_cost(p.opts), value_at_least=sol.objective - tol
+                time_limit_s=cap, move_cost=_move_cost(p.opts), value_at_least=sol.objective - tol
             )
             if st.has_solution(tie.status) and tie.objective >= sol.objective - tol:
                 sol = Solution(
@@ -319,10 +350,13 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
                 )
 
     choice, gpus = _plan_arrays(p, sol)
+    choice = _keep_requests(p, choice, gpus)
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
     fitted = fit_sizes(p.deviation[:, choice], gpus, prog.smallest, prog.limit_hz)
     if fitted is None:
         return _failed(p, start, requested, "the solver's plan cannot be fitted within the limit")
+    if np.any(fitted != gpus):
+        notes.append(f"{int(np.sum(gpus - fitted))} GPUs shed to meet the limit exactly")
     gpus = fitted
     thetas = p.opts.throughput[choice]
     status = sol.status
@@ -348,8 +382,9 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
         else:  # HiGHS's MIP bound is proven to its own tolerance (MIP_REL_GAP)
             upper = objective
     gap = None if upper is None else (0.0 if upper <= 0 else max(0.0, (upper - objective) / upper))
-    if status == st.FEASIBLE and gap is not None and gap <= st.MIP_REL_GAP and not has_padding:
-        status = st.OPTIMAL
+    proven = gap is not None and gap <= st.MIP_REL_GAP and not has_padding
+    if status in (st.OPTIMAL, st.FEASIBLE):
+        status = st.OPTIMAL if proven else st.FEASIBLE
 
     plan = _plan_table(p, choice, gpus, periods, duties, thetas)
     opts, deviation, choice = _with_plan_columns(p, choice, periods, duties, thetas)
