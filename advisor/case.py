@@ -135,10 +135,12 @@ class AccumulationSchedule(_Strict):
     kind: Literal["accumulation"]
     micro_batch_s: Positive = Field(description="Compute time of one micro-batch [s].")
     allreduce_s: Positive = Field(description="Communication (AllReduce) time per step [s].")
-    steps: list[Annotated[int, Field(ge=1, le=100_000)]] = Field(
+    steps: list[Annotated[int, Field(ge=1, le=100_000), _whole_number(1)]] = Field(
         min_length=2, max_length=2, description="[fewest, most] accumulation steps, inclusive."
     )
-    requested_steps: Annotated[int, Field(ge=1)] = Field(description="Steps of the request.")
+    requested_steps: Annotated[int, Field(ge=1), _whole_number(1)] = Field(
+        description="Steps of the request."
+    )
 
     @field_validator("steps")
     @classmethod
@@ -405,9 +407,14 @@ _UniqueKeyLoader.add_constructor(
 )
 
 
+_SCHEDULE_TAGS = {"options", "accumulation", "padding"}
+
+
 def _field_path(loc: tuple[Any, ...]) -> str:
     out = ""
-    for part in loc:
+    for i, part in enumerate(loc):
+        if i and loc[i - 1] == "schedule" and part in _SCHEDULE_TAGS:
+            continue  # pydantic's discriminated-union tag, not a key of the file
         if isinstance(part, int):
             out += f"[{part}]"
         else:

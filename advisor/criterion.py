@@ -202,11 +202,14 @@ def fleet_deviation_hz(
     n_gpu : array_like
         Sizes, shape (J,) [GPUs].
     rule : str
-        ``envelope``: the sum of every line of every job. ``line``: lines that coincide add, and
-        the largest such sum is the deviation.
+        ``envelope``: the sum of every line of every job. ``line``: around each line, the
+        largest line of every *other* job that coincides with it adds to it, and the largest such
+        sum is the deviation; a job's own harmonics never merge (they are distinct lines of a
+        periodic wave), so a fleet of one job gives that job's own ``line`` deviation, and the
+        result never exceeds the sum over jobs of each job's largest line.
     coincidence_hz : array_like
-        Per mode, shape (K,) or scalar: under ``line``, lines closer than this (chained, after
-        sorting) count as one line [Hz]. The screen uses the mode's half-power half-bandwidth
+        Per mode, shape (K,) or scalar: under ``line``, lines of different jobs closer than this
+        coincide [Hz]. The screen uses the mode's half-power half-bandwidth
         :math:`\zeta_k f_k`: lines inside one resonance peak beat to the sum of their amplitudes
         within a few of their beat periods, so the mode cannot tell them apart. Lines within
         :data:`COINCIDENT_RTOL` always coincide.
@@ -225,17 +228,19 @@ def fleet_deviation_hz(
         raise ValueError(msg)
     k, o, j, n = c.shape
     tol = np.broadcast_to(np.asarray(coincidence_hz, float), (k,))
-    f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0].reshape(j * n)
-    order = np.argsort(f, kind="stable")
-    fs = f[order]
-    gaps = np.diff(fs)
+    f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0]  # (J, N)
+    flat = f.reshape(j * n)
+    owner = np.repeat(np.arange(j), n)
     out = np.empty((k, o))
     for m in range(k):
-        new = np.r_[True, (gaps > tol[m]) & (gaps > COINCIDENT_RTOL * fs[1:])]
-        group = np.cumsum(new) - 1
-        sums = np.zeros((int(group[-1]) + 1, o))
-        np.add.at(sums, group, amp[m].reshape(o, j * n)[:, order].T)
-        out[m] = sums.max(axis=0)
+        window = np.maximum(tol[m], COINCIDENT_RTOL * flat)
+        # near[a, i, q]: line q of job i lies within the window of anchor line a
+        near = np.abs(flat[:, None, None] - f[None, :, :]) <= window[:, None, None]
+        near &= owner[:, None, None] != np.arange(j)[None, :, None]  # other jobs only
+        for q in range(o):
+            a = amp[m, q]  # (J, N)
+            best_other = np.where(near, a[None, :, :], 0.0).max(axis=-1)  # (L, J)
+            out[m, q] = (a.reshape(j * n) + best_other.sum(axis=-1)).max()
     return out
 
 

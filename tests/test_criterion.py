@@ -356,3 +356,26 @@ def test_fleet_line_rule_lines_within_the_mode_bandwidth_coincide():
     far = screen(case_from_dict(two_job_data("line", 1.6666667, 2.0)))
     each = far.jobs.groupby("job")["deviation_mhz"].first()
     assert far.fleet.loc[0, "deviation_mhz"] == pytest.approx(each.max(), rel=1e-12)
+
+
+def test_fleet_line_rule_never_merges_a_jobs_own_harmonics():
+    # a slow job on a well-damped mode: its harmonics are 1/7.5 Hz apart, closer than
+    # ζ f_k = 0.15 Hz, yet they are distinct lines of one periodic wave; alone in the fleet it
+    # must deviate exactly as its own row says
+    data = two_area_data(rule="line")
+    data["modes"][0].update(frequency_hz=1.0, damping_ratio=0.15)
+    data["jobs"][0].update(iteration_period_s=7.5, gpus=2_000_000)
+    res = screen(case_from_dict(data))
+    assert res.fleet.loc[0, "deviation_mhz"] == pytest.approx(res.jobs.loc[0, "deviation_mhz"])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(1.0, 10.0), st.floats(0.1, 0.9)), min_size=1, max_size=6))
+def test_fleet_line_rule_is_bounded_by_the_sum_of_largest_lines(jobs):
+    # the optimiser's line-rule constraint (each job's largest line, summed) is conservative
+    study = fleet_study("line", [job(f"j{i}", t, d) for i, (t, d) in enumerate(jobs)])
+    f, c = study.coefficients()
+    fleet = fleet_deviation_hz(f, c, study.fleet.n_gpu, "line", coincidence_hz=0.05)
+    largest = (rule_deviation_per_gpu_hz(c, "line") * study.fleet.n_gpu).sum(axis=-1)
+    assert np.all(fleet <= largest * (1 + 1e-12))
+    assert np.all(fleet >= (rule_deviation_per_gpu_hz(c, "line") * study.fleet.n_gpu).max(-1))

@@ -396,3 +396,123 @@ def test_status_map_never_calls_an_unproven_solve_optimal():
     assert status_map.from_ipopt("Solve_Succeeded") == "optimal"
     assert status_map.from_ipopt("Maximum_Iterations_Exceeded") == "failed"
     assert status_map.from_ipopt("Anything_Else") == "failed"
+
+
+def test_line_rule_plans_pass_the_screen_fleet_check():
+    # one slow job on a well-damped mode (harmonics closer than ζ f_k): the optimiser's plan
+    # and the screen's fleet check must agree
+    data = grid_data(rule="line", limit=50.0)
+    data["modes"][0].update(frequency_hz=1.0, damping_ratio=0.15)
+    data["jobs"] = [
+        {
+            "name": "slow",
+            "site": "sa",
+            "gpus": 2_000_000,
+            "min_gpus": 0,
+            "iteration_period_s": 7.5,
+            "duty": 0.8,
+        }
+    ]
+    case = case_from_dict(data)
+    res = optimize(case)
+    assert res.status == "optimal"
+    assert plan_passes_screen(case, res)
+
+
+def test_time_limit_without_incumbent_falls_back_to_rounding():
+    rng = np.random.default_rng(3)
+    specs = []
+    for _ in range(60):
+        opts = [
+            {
+                "iteration_period_s": float(rng.uniform(1.2, 9)),
+                "duty": float(rng.uniform(0.3, 0.9)),
+                "throughput": float(rng.uniform(0.85, 1.0)),
+            }
+            for _ in range(11)
+        ]
+        specs.append(
+            {
+                "site": str(rng.choice(["sa", "sb", "sc"])),
+                "gpus": int(rng.integers(5, 40)) * 1000,
+                "min_frac": 0.0,
+                "period": float(rng.uniform(1.2, 9)),
+                "duty": float(rng.uniform(0.3, 0.9)),
+                "priority": float(rng.choice([0.5, 1, 2])),
+                "options": opts,
+                "accumulation": False,
+            }
+        )
+    case = case_from_dict(fleet_data(specs, limit=10.0))
+    res = optimize(case, time_limit_s=0.01)
+    assert res.status in ("feasible", "optimal")
+    # 0.01 s is too short for HiGHS to find a plan on this fleet: the rounding must step in
+    assert any("no incumbent" in n for n in res.notes)
+    assert "plan from a rounding of the relaxation" in res.notes
+    assert res.gap is not None
+    assert plan_passes_screen(case, res)
+
+
+def test_tie_break_moves_the_fewest_jobs_first():
+    # the move cost is lexicographic: one more moved job costs more than any distances
+    from advisor.optimizer.plan import _move_cost
+
+    case = load_case("fleet")
+    opts = fleet_options(case)
+    cost = _move_cost(opts)
+    far = np.zeros(opts.job.size)
+    for j in range(len(case.jobs)):
+        xs = opts.of(j)
+        far[xs] = np.abs(np.log(opts.period_s[xs] / opts.period_s[xs[0]])) + np.abs(
+            opts.duty[xs] - opts.duty[xs[0]]
+        )
+    total_far = sum(far[opts.of(j)].max() for j in range(len(case.jobs)))
+    assert np.all(cost[opts.is_request] == 0)
+    assert cost[~opts.is_request].min() > total_far
+    assert np.allclose(cost[~opts.is_request] - far[~opts.is_request], 1 + total_far)
+
+
+def test_diagnosis_lowers_several_minima_when_no_single_job_can():
+    # three identical jobs, each alone fits, no two fit at their minimum: no single job's
+    # min_gpus change suffices if every pair exceeds, so the diagnosis lowers several together
+    job = {
+        "site": "sa",
+        "gpus": 30_000,
+        "min_frac": 1.0,
+        "period": 3.333,
+        "duty": 0.5,
+        "priority": 1.0,
+        "options": [],
+        "accumulation": False,
+    }
+    data = fleet_data([job, job, job])
+    study = Study.from_case(case_from_dict(data))
+    one = float(option_coefficients_hz(study, [0], [3.333], [0.5])[0, 0, 0]) * 30_000
+    data["max_deviation_mhz"] = one * 1e3 * 1.6  # one job fits, two at full size do not
+    res = optimize(case_from_dict(data))
+    assert res.status == "infeasible"
+    changes = res.diagnosis["changes"]
+    assert changes
+    for c in changes:
+        i = int(c["job"][1:])
+        data["jobs"][i]["min_gpus"] = c["min_gpus_that_fits"]
+    assert optimize(case_from_dict(data)).status == "optimal"
+
+
+def test_extreme_priorities_do_not_crash():
+    specs = [
+        {
+            "site": "sa",
+            "gpus": 10_000,
+            "min_frac": 0.0,
+            "period": 3.333,
+            "duty": 0.5,
+            "priority": 1.0,
+            "options": [],
+            "accumulation": False,
+        },
+    ]
+    data = fleet_data(specs)
+    data["jobs"][0]["priority"] = 1e20
+    res = optimize(case_from_dict(data))
+    assert res.status in ("optimal", "feasible")

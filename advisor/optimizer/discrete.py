@@ -33,7 +33,11 @@ from numpy.typing import NDArray
 
 from . import status as st
 
-__all__ = ["Programme", "Solution", "fit_sizes", "quiet_stdout"]
+__all__ = ["FIT_RTOL", "Programme", "Solution", "fit_sizes", "quiet_stdout"]
+
+#: A plan meets a row when its deviation is within this relative round-off of the limit: the
+#: floating-point error of summing the screening core's numbers, nothing more.
+FIT_RTOL = 1e-12
 
 
 def fit_sizes(
@@ -59,11 +63,11 @@ def fit_sizes(
     numpy.ndarray or None
         The fitted whole sizes, or None if shedding down to the smallest sizes cannot fit.
     """
-    sizes = np.floor(np.asarray(sizes, float) + 1e-9)
+    sizes = np.floor(np.asarray(sizes, float) + 1e-6)
     sizes = np.maximum(sizes, smallest)
     for _ in range(10 * sizes.size + 10):
         excess = deviation @ sizes - limit_hz
-        if np.all(excess <= 0):
+        if np.all(excess <= FIT_RTOL * limit_hz):
             return sizes.astype(int)
         worst = int(np.argmax(excess))
         room = (sizes > smallest) & (deviation[worst] > 0)
@@ -194,11 +198,19 @@ class Programme:
         """
         z, m, cons = self._model(relaxed=False)
         if move_cost is not None:
-            cons.append(self.value @ m >= value_at_least)
+            cons.append((self.value / self.value_scale) @ m >= value_at_least / self.value_scale)
             problem = cp.Problem(cp.Minimize(move_cost @ z), cons)
         else:
-            problem = cp.Problem(cp.Maximize(self.value @ m), cons)
-        opts = {"mip_rel_gap": st.MIP_REL_GAP, "output_flag": False, "log_to_console": False}
+            problem = cp.Problem(cp.Maximize((self.value / self.value_scale) @ m), cons)
+        opts = {
+            "mip_rel_gap": st.MIP_REL_GAP,
+            # rows are fractions of the limit: meet them to 1e-9, so that whole sizes rarely
+            # need fitting afterwards (fit_sizes)
+            "mip_feasibility_tolerance": 1e-9,
+            "primal_feasibility_tolerance": 1e-9,
+            "output_flag": False,
+            "log_to_console": False,
+        }
         if time_limit_s is not None:
             opts["time_limit"] = float(max(time_limit_s, 0.01))
         start = time.perf_counter()
@@ -231,25 +243,31 @@ class Programme:
         bound = self._dual_bound(info, move_cost)
         return Solution(status, objective, bound, zv, mv, seconds, str(problem.status))
 
-    @staticmethod
-    def _dual_bound(info, move_cost) -> float | None:
+    @property
+    def value_scale(self) -> float:
+        """Objective weights are divided by this (their largest) inside the solvers."""
+        top = float(np.max(np.abs(self.value))) if self.value.size else 1.0
+        return top if top > 0 else 1.0
+
+    def _dual_bound(self, info, move_cost) -> float | None:
         """HiGHS's proven MIP bound of the objective (it minimises the negative value)."""
+        scale = self.value_scale
         if move_cost is not None or info is None:
             return None
         dual = getattr(info, "mip_dual_bound", None)
         if dual is None or not np.isfinite(dual):
             return None
-        return float(-dual)
+        return float(-dual) * scale
 
     def relax(self) -> Solution:
         """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`."""
         z, m, cons = self._model(relaxed=True)
-        problem = cp.Problem(cp.Maximize(self.value @ m), cons)
+        problem = cp.Problem(cp.Maximize((self.value / self.value_scale) @ m), cons)
         start = time.perf_counter()
         try:
             with quiet_stdout():
                 problem.solve(solver=cp.CLARABEL)
-        except cp.SolverError as err:
+        except (cp.SolverError, ValueError, ArithmeticError) as err:
             return Solution(
                 st.FAILED, None, None, None, None, time.perf_counter() - start, str(err)
             )
@@ -258,10 +276,11 @@ class Programme:
         if status != st.OPTIMAL:
             # an inaccurate relaxation is no bound; an infeasible one proves the MILP infeasible
             return Solution(status, None, None, None, None, seconds, str(problem.status))
-        value = float(problem.value)
+        value = float(problem.value) * self.value_scale
         rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
         dual = cons[-1].dual_value if rows.size else np.zeros(0)
-        bound = self.lagrangian_bound(np.zeros(0) if dual is None else np.asarray(dual))
+        y = np.zeros(0) if dual is None else np.asarray(dual) * self.value_scale
+        bound = self.lagrangian_bound(y)
         return Solution(status, value, bound, z.value, m.value, seconds, str(problem.status))
 
     def lagrangian_bound(self, y: NDArray) -> float:

@@ -124,7 +124,7 @@ def instructions(
         cands = shifts[:alternatives]
         # cap at the requested schedule
         cap = _largest_size(deviation[:, request], budget, job.gpus)
-        if cap >= 1 and not (x_plan == request and cap == n_plan):
+        if 1 <= cap < job.gpus and not (x_plan == request and cap == n_plan):
             note = (
                 "" if cap >= job.smallest_gpus else f" (below its min_gpus {job.smallest_gpus:,})"
             )

@@ -32,11 +32,13 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from ..case import Case, PaddingSchedule, load_case
-from ..coefficients import Study
+from ..coefficients import Study, line_coefficients_hz
+from ..criterion import fleet_deviation_hz
 from . import status as st
-from .discrete import Programme, Solution, fit_sizes
+from .discrete import FIT_RTOL, Programme, Solution, fit_sizes
 from .instructions import instructions, safe_windows
 from .options import (
+    PADDING_GRID_POINTS,
     Options,
     fleet_options,
     option_coefficients_hz,
@@ -44,7 +46,11 @@ from .options import (
     padding_grid_s,
 )
 
-__all__ = ["OptimizeResult", "optimize"]
+__all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
+
+#: Columns the padding grids of all padding jobs may take together in the mixed-integer
+#: programme (each padding job gets between 25 and 400 periods).
+PADDING_COLUMNS = 4000
 
 PLAN_COLUMNS = [
     "job",
@@ -148,9 +154,9 @@ class _Problem:
     row_names: list[tuple[str, str]]
 
 
-def _build(case: Case) -> _Problem:
+def _build(case: Case, padding_points: int = PADDING_GRID_POINTS) -> _Problem:
     study = Study.from_case(case)
-    opts = fleet_options(case)
+    opts = fleet_options(case, padding_points)
     k, o, _, _ = study.shape
     c = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty)
     deviation = c.reshape(k * o, -1)
@@ -174,7 +180,7 @@ def _relaxation(p: _Problem) -> Programme:
     k, o, _, _ = p.study.shape
     for j, job in enumerate(p.case.jobs):
         xs = p.opts.of(j)
-        if isinstance(job.schedule, PaddingSchedule):
+        if _pads(job):
             t0 = job.requested_period_s
             grid = padding_grid_s(t0, job.schedule.max_iteration_period_s, 4 * xs.size)
             if grid.size < 2:
@@ -200,14 +206,18 @@ def _relaxation(p: _Problem) -> Programme:
 
 
 def _move_cost(opts: Options) -> NDArray:
-    """Cost of leaving the request: 1 per moved job, plus how far it moves (log period)."""
+    """Cost of leaving the request, lexicographic: first the number of jobs moved, then how far
+    they move (log period and duty). One move costs more than every distance together."""
     j = opts.job
     req_t = np.zeros(j.max() + 1)
     req_d = np.zeros(j.max() + 1)
     req_t[j[opts.is_request]] = opts.period_s[opts.is_request]
     req_d[j[opts.is_request]] = opts.duty[opts.is_request]
     far = np.abs(np.log(opts.period_s / req_t[j])) + np.abs(opts.duty - req_d[j])
-    return np.where(opts.is_request, 0.0, 1.0 + far)
+    per_job = np.zeros(j.max() + 1)
+    np.maximum.at(per_job, j, far)
+    one_move = 1.0 + float(per_job.sum())
+    return np.where(opts.is_request, 0.0, one_move + far)
 
 
 def _round(p: _Problem, relaxed: Solution) -> Solution | None:
@@ -243,6 +253,54 @@ def _elapsed(start: float) -> float:
     return time.perf_counter() - start
 
 
+def _left(time_limit_s: float | None, start: float) -> float | None:
+    """What is left of the time limit [s] (None: no limit)."""
+    return None if time_limit_s is None else max(0.01, time_limit_s - _elapsed(start))
+
+
+def _pads(job) -> bool:
+    """A padding job with a period range to move in (max above the request)."""
+    sched = job.schedule
+    return isinstance(sched, PaddingSchedule) and (
+        sched.max_iteration_period_s > job.requested_period_s
+    )
+
+
+def _fit(p: _Problem, sol: Solution):
+    """A solver's point as a plan that meets every row exactly: (choice, gpus, value, sol)."""
+    choice, gpus = _plan_arrays(p, sol)
+    prog = p.programme
+    fitted = fit_sizes(p.deviation[:, choice], gpus, prog.smallest, prog.limit_hz)
+    if fitted is None:
+        return None
+    return choice, fitted, float(prog.value[choice] @ fitted), sol
+
+
+def _passes_screen(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray) -> bool:
+    """The plan through the screening core: the optimiser's rows and the screen's fleet rule."""
+    jobs = np.arange(len(p.case.jobs))
+    k, o, _, _ = p.study.shape
+    limit = p.programme.limit_hz * (1 + FIT_RTOL)
+    c = option_coefficients_hz(p.study, jobs, periods, duties).reshape(k * o, -1)
+    if np.any(c @ gpus.astype(float) > limit):
+        return False
+    f_hz, lines = line_coefficients_hz(
+        p.study.grid,
+        p.study.harmonics,
+        np.arange(k)[:, None, None],
+        p.study.fleet.area_index[None, None, :],
+        p.study.observed[None, :, None],
+        periods,
+        duties,
+        p.study.fleet.swing_w,
+    )
+    grid = p.study.grid
+    fleet = fleet_deviation_hz(
+        f_hz, lines, gpus, p.study.rule, coincidence_hz=grid.damping_ratio * grid.frequency_hz
+    )
+    return bool(np.all(fleet <= limit))
+
+
 def _keep_requests(p: _Problem, choice: NDArray, gpus: NDArray) -> NDArray:
     """Greedy tie-break: move a job back towards its request where that loses no value."""
     prog = p.programme
@@ -271,14 +329,6 @@ def _plan_arrays(p: _Problem, sol: Solution) -> tuple[NDArray, NDArray]:
     return choice, gpus
 
 
-def _check(p: _Problem, choice: NDArray, gpus: NDArray, periods: NDArray, duties: NDArray):
-    """Re-check a plan with the screening core's tensor: deviation per row [Hz], shape (R,)."""
-    jobs = np.arange(len(p.case.jobs))
-    c = option_coefficients_hz(p.study, jobs, periods, duties)
-    k, o, _, _ = p.study.shape
-    return c.reshape(k * o, -1) @ gpus.astype(float)
-
-
 def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> OptimizeResult:
     """Choose each job's schedule and size for the most throughput within every mode's limit.
 
@@ -296,70 +346,84 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
     OptimizeResult
     """
     case = load_case(case)
+    if time_limit_s is not None and not math.isfinite(time_limit_s):
+        time_limit_s = None
     start = time.perf_counter()
-    p = _build(case)
+    n_pad = sum(_pads(j) for j in case.jobs)
+    has_padding = n_pad > 0
+    # as fine a padding grid as a budget of columns allows
+    points = int(np.clip(PADDING_COLUMNS // max(1, n_pad), PADDING_GRID_POINTS, 400))
+    p = _build(case, padding_points=points)
     prog = p.programme
     notes: list[str] = []
     requested = float(sum(j.priority * j.gpus for j in case.jobs))
-    has_padding = any(isinstance(j.schedule, PaddingSchedule) for j in case.jobs)
 
     bound = _relaxation(p).relax()
     upper = bound.bound if bound.status == st.OPTIMAL else None
-    if bound.status == st.INFEASIBLE:
-        return _infeasible(p, start, requested, "the relaxation is infeasible")
+    if bound.status == st.INFEASIBLE:  # a relaxation of every admissible plan, padding included
+        return _infeasible(p, start, requested, "the relaxation is infeasible", time_limit_s)
     if upper is None:
         notes.append(f"no upper bound: the relaxation ended {bound.detail}")
 
-    mip_limit = None if time_limit_s is None else max(0.01, time_limit_s - _elapsed(start))
-    sol = prog.solve(time_limit_s=mip_limit)
+    sol = prog.solve(time_limit_s=_left(time_limit_s, start))
     if sol.status == st.INFEASIBLE and not has_padding:
-        return _infeasible(p, start, requested, "the mixed-integer programme is infeasible")
+        why = "the mixed-integer programme is infeasible"
+        return _infeasible(p, start, requested, why, time_limit_s)
     if not has_padding and sol.bound is not None:
         # HiGHS's MIP bound holds for the discrete problem, which is the whole problem here
         upper = sol.bound if upper is None else min(upper, sol.bound)
-    if not st.has_solution(sol.status):
+    candidates = [sol] if st.has_solution(sol.status) else []
+    if sol.status != st.OPTIMAL and sol.status != st.INFEASIBLE:
+        notes.append(f"the mixed-integer solve ended {sol.detail} (time limit)")
         relaxed = prog.relax()
         rounded = _round(p, relaxed) if st.has_solution(relaxed.status) else None
-        if rounded is None:
-            if sol.status == st.INFEASIBLE:
-                return _infeasible(p, start, requested, "no plan on the padding grid fits")
-            return _failed(p, start, requested, f"the mixed-integer solve ended {sol.detail}")
-        notes.append(f"the mixed-integer solve ended {sol.detail}; plan from a rounding")
-        sol = rounded
+        if rounded is not None:
+            candidates.append(rounded)
+    if not candidates and has_padding:
+        # nothing on the padding grid; the relaxation over cells does not rule a plan out, so
+        # look again on a grid eight times finer before giving up
+        p = _build(case, padding_points=8 * points)
+        prog = p.programme
+        retry = prog.solve(time_limit_s=_left(time_limit_s, start))
+        if st.has_solution(retry.status):
+            candidates.append(retry)
+            notes.append("no plan on the padding grid; found on a grid eight times finer")
+    if not candidates:
+        if sol.status == st.INFEASIBLE:
+            return _failed(
+                p,
+                start,
+                requested,
+                "no plan found on a fine padding grid, but the "
+                "relaxation over the whole period range does not prove infeasibility",
+            )
+        return _failed(p, start, requested, f"the mixed-integer solve ended {sol.detail}")
+
+    fitted = [f for f in (_fit(p, c) for c in candidates) if f is not None]
+    if not fitted:
+        return _failed(p, start, requested, "the solver's plan cannot be fitted within the limit")
+    choice, gpus, value, source = max(fitted, key=lambda f: f[2])
+    if source is not sol and source.detail == "rounded relaxation":
+        notes.append("plan from a rounding of the relaxation")
 
     # among plans of equal value, keep requests and move least: a second solve, given at most
     # half the time of the first (and what is left of the limit), then a greedy pass
-    if sol.status == st.OPTIMAL and sol.objective is not None:
+    if source is sol and sol.status == st.OPTIMAL:
         cap = max(0.5, 0.5 * sol.seconds)
         if time_limit_s is not None:
             cap = min(cap, time_limit_s - _elapsed(start))
-        tol = 1e-9 * max(1.0, abs(sol.objective))
+        tol = 1e-9 * max(1.0, abs(value))
         if cap > 0.05:
             tie = prog.solve(
-                time_limit_s=cap, move_cost=_move_cost(p.opts), value_at_least=sol.objective - tol
+                time_limit_s=cap, move_cost=_move_cost(p.opts), value_at_least=value - tol
             )
-            if st.has_solution(tie.status) and tie.objective >= sol.objective - tol:
-                sol = Solution(
-                    sol.status,
-                    tie.objective,
-                    sol.bound,
-                    tie.z,
-                    tie.m,
-                    sol.seconds + tie.seconds,
-                    sol.detail,
-                )
-
-    choice, gpus = _plan_arrays(p, sol)
+            tied = _fit(p, tie) if st.has_solution(tie.status) else None
+            if tied is not None and tied[2] >= value - tol:
+                choice, gpus, value, _ = tied
     choice = _keep_requests(p, choice, gpus)
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
-    fitted = fit_sizes(p.deviation[:, choice], gpus, prog.smallest, prog.limit_hz)
-    if fitted is None:
-        return _failed(p, start, requested, "the solver's plan cannot be fitted within the limit")
-    if np.any(fitted != gpus):
-        notes.append(f"{int(np.sum(gpus - fitted))} GPUs shed to meet the limit exactly")
-    gpus = fitted
     thetas = p.opts.throughput[choice]
-    status = sol.status
+    status = st.FEASIBLE
     if has_padding:
         from .refine import refine_padding
 
@@ -367,11 +431,8 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
         if better is not None:
             periods, duties, thetas, gpus, note = better
             notes.append(note)
-        if status == st.OPTIMAL:
-            status = st.FEASIBLE  # the grid optimum is not proven for the continuum
 
-    used = _check(p, choice, gpus, periods, duties)
-    if np.any(used > prog.limit_hz):
+    if not _passes_screen(p, gpus, periods, duties):
         return _failed(p, start, requested, "the plan failed the screening core's re-check")
     priority = np.array([j.priority for j in case.jobs])
     objective = float(np.sum(priority * gpus * np.minimum(1.0, thetas)))
@@ -494,7 +555,9 @@ def _failed(p: _Problem, start: float, requested: float, why: str) -> OptimizeRe
     return _empty(p, start, requested, st.FAILED, [why])
 
 
-def _infeasible(p: _Problem, start: float, requested: float, why: str) -> OptimizeResult:
+def _infeasible(
+    p: _Problem, start: float, requested: float, why: str, time_limit_s: float | None = None
+) -> OptimizeResult:
     from .diagnosis import diagnose
 
-    return _empty(p, start, requested, st.INFEASIBLE, [why], diagnose(p))
+    return _empty(p, start, requested, st.INFEASIBLE, [why], diagnose(p, time_limit_s))

@@ -27,7 +27,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..case import PaddingSchedule
-from . import status as st
 from .discrete import fit_sizes, quiet_stdout
 from .options import option_coefficients_hz
 
@@ -81,7 +80,12 @@ def refine_padding(
     """
     case, study, prog = p.case, p.study, p.programme
     jobs = case.jobs
-    pad = [j for j, job in enumerate(jobs) if isinstance(job.schedule, PaddingSchedule)]
+    pad = [
+        j
+        for j, job in enumerate(jobs)
+        if isinstance(job.schedule, PaddingSchedule)
+        and job.schedule.max_iteration_period_s > job.requested_period_s
+    ]
     if not pad:
         return None
     rows = prog.deviation.shape[0]
@@ -136,17 +140,37 @@ def refine_padding(
 
     base = float(np.sum(priority * gpus * theta_fixed))
     best = None
+    # a dense one-dimensional search per padding job first (the others held), a few rounds of
+    # coordinate ascent: the global structure of the resonance peaks, which IPOPT alone misses
+    dense_t, dense_n = _coordinate_ascent(p, pad, periods, duties, gpus, t_comp, t_max)
+    cand = _whole_and_checked(p, choice, pad, dense_t[pad], dense_n, t_comp)
+    if cand is not None:
+        value = float(np.sum(priority * cand[3] * np.minimum(1.0, cand[2])))
+        if value > base * (1 + 1e-9):
+            best = (value, cand)
     rng = np.random.default_rng(0)
-    for s in range(starts):
-        t0 = periods[pad].copy() if s == 0 else rng.uniform(t_req[pad], t_max)
-        x0 = np.concatenate([t0, gpus / np.maximum(hi_n, 1)])
+    for s in range(starts + 1):
+        if s == 0:
+            t0 = dense_t[pad].copy()
+        elif s == 1:
+            t0 = periods[pad].copy()
+        else:
+            t0 = rng.uniform(t_req[pad], t_max)
+        sizes0 = dense_n if s == 0 else gpus
+        x0 = np.concatenate([t0, sizes0 / np.maximum(hi_n, 1)])
         with quiet_stdout():
             # a hair inside the limit, so that round-off in the finite differences cannot
             # leave the point just outside it
             sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=-np.inf, ubg=1.0 - 1e-7)
-        if not st.has_solution(st.from_ipopt(solver.stats()["return_status"])):
-            continue
+        # any iterate is a candidate, converged or not: the re-check below is the arbiter
         x = np.asarray(sol["x"]).ravel()
+        if not np.all(np.isfinite(x)):
+            continue
+        x = np.clip(x, lbx, ubx)  # IPOPT relaxes bounds by its tolerance
+        t = x[: len(pad)]
+        # a move below round-off is no move
+        t = np.where(np.isclose(t, t_req[pad], rtol=1e-9, atol=0), t_req[pad], t)
+        x[: len(pad)] = t
         cand = _whole_and_checked(p, choice, pad, x[: len(pad)], x[len(pad) :] * hi_n, t_comp)
         if cand is None:
             continue
@@ -158,6 +182,47 @@ def refine_padding(
     value, (periods, duties, thetas, sizes) = best
     note = f"padding periods refined by IPOPT: objective {base:,.1f} -> {value:,.1f}"
     return periods, duties, thetas, sizes, note
+
+
+#: Periods per padding job in the dense search.
+DENSE_POINTS = 2000
+
+
+def _coordinate_ascent(p, pad, periods, duties, gpus, t_comp, t_max, rounds: int = 3):
+    """Each padding job in turn takes its best period on a dense grid, the rest of the plan held:
+    its size is the largest the rows' budgets allow there, its value p·θ(T)·N."""
+    prog = p.programme
+    k, o, _, _ = p.study.shape
+    periods = periods.astype(float).copy()
+    duties = duties.astype(float).copy()
+    sizes = gpus.astype(float).copy()
+    jobs = np.arange(len(p.case.jobs))
+    for _ in range(rounds):
+        moved = False
+        for i, j in enumerate(pad):
+            duties[pad] = t_comp[pad] / periods[pad]
+            c_now = option_coefficients_hz(p.study, jobs, periods, duties).reshape(k * o, -1)
+            others = c_now @ sizes - c_now[:, j] * sizes[j]
+            budget = prog.limit_hz - others
+            t0 = p.case.jobs[j].requested_period_s
+            grid = np.geomspace(t0, t_max[i], DENSE_POINTS)
+            grid = np.unique(np.concatenate([grid, [periods[j]]]))
+            c = option_coefficients_hz(p.study, np.full(grid.size, j), grid, t_comp[j] / grid)
+            c = c.reshape(k * o, -1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                room = np.where(c > 0, budget[:, None] / c, np.inf).min(axis=0)
+            n = np.floor(np.clip(room, 0, prog.largest[j]))
+            ok = n >= prog.smallest[j]
+            if not ok.any():
+                continue
+            value = np.where(ok, t0 / grid * n, -np.inf)
+            b = int(np.argmax(value))
+            current = t0 / periods[j] * sizes[j]
+            if value[b] > current * (1 + 1e-12):
+                periods[j], sizes[j], moved = grid[b], n[b], True
+        if not moved:
+            break
+    return periods, sizes
 
 
 def _whole_and_checked(p: _Problem, choice, pad, t_pad, n_real, t_comp):
