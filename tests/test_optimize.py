@@ -516,3 +516,21 @@ def test_extreme_priorities_do_not_crash():
     data["jobs"][0]["priority"] = 1e20
     res = optimize(case_from_dict(data))
     assert res.status in ("optimal", "feasible")
+
+
+def test_committed_fleet_report_is_current():
+    # reports/fleet-optimize.json is generated (reports/README.md); it must match the code
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "reports" / "fleet-optimize.json"
+    committed = json.loads(path.read_text())
+    current = optimize("fleet").to_dict()
+    assert committed["status"] == current["status"]
+    assert current["objective"] == pytest.approx(committed["objective"], rel=1e-9)
+    assert current["upper_bound"] == pytest.approx(committed["upper_bound"], rel=1e-6)
+    for old, new in zip(committed["plan"], current["plan"], strict=True):
+        assert old["n_gpu"] == new["n_gpu"]
+        assert new["iteration_period_s"] == pytest.approx(old["iteration_period_s"], rel=1e-6)
+    assert [r["detail"] for r in committed["instructions"]] == [
+        r["detail"] for r in current["instructions"]
+    ]
