@@ -61,8 +61,6 @@ import datetime as dt
 import gc
 import json
 import math
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -70,6 +68,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from machine import machine_facts
 from numpy.typing import NDArray
 
 import advisor
@@ -262,25 +261,6 @@ def bench_case(ref: str, args: argparse.Namespace) -> dict[str, Any]:
             "rows": len(bands),
             "bands": sum(len(b) for b in bands),
         },
-    }
-
-
-def machine_facts() -> dict[str, Any]:
-    """What the numbers were measured on."""
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = None
-    return {
-        "python": platform.python_version(),
-        "python_implementation": platform.python_implementation(),
-        "numpy": np.__version__,
-        "advisor": advisor.__version__,
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "processor": platform.processor(),
-        "cpu_count": os.cpu_count(),
-        "cpu_usable": usable,
     }
 
 

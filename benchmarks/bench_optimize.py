@@ -61,16 +61,14 @@ import argparse
 import datetime as dt
 import json
 import math
-import os
-import platform
 import sys
 import time
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from machine import machine_facts
 from make_fleet import fleet_case
 from numpy.typing import NDArray
 
@@ -340,32 +338,6 @@ def bench_size(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
 
 
 # ---- reporting --------------------------------------------------------------------------------
-def machine_facts() -> dict[str, Any]:
-    """What the numbers were measured on."""
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        usable = None
-    versions = {}
-    for dist in ("numpy", "scipy", "cvxpy", "highspy", "clarabel", "casadi"):
-        try:
-            versions[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            versions[dist] = None
-    return {
-        "python": platform.python_version(),
-        "python_implementation": platform.python_implementation(),
-        "advisor": advisor.__version__,
-        **versions,
-        "platform": platform.platform(),
-        "machine": platform.machine(),
-        "processor": platform.processor(),
-        "cpu_count": os.cpu_count(),
-        "cpu_usable": usable,
-        "load_average_at_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
-    }
-
-
 def growth(sizes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Exponent a of wall seconds ~ N^a: between successive sizes, and fitted over all."""
     ns = np.array([s["jobs"] for s in sizes], dtype=float)
