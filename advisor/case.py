@@ -190,6 +190,12 @@ class Job(_Strict):
         None, description="Smallest acceptable size [GPUs]; 0 = may be deferred."
     )
     priority: Positive = Field(1.0, description="Weight of this job's throughput [-].")
+    start_s: NonNegative = Field(
+        0.0, description="Start time in a simulation; idle floor before it [s]."
+    )
+    phase_s: NonNegative = Field(
+        0.0, description="Where in its cycle the job starts (0: a compute phase) [s]."
+    )
     schedule: Schedule | None = Field(None, description="What the owner can change.")
 
     @property

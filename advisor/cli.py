@@ -359,6 +359,49 @@ def optimize_command(
         raise typer.Exit(EXIT_FAILED)
 
 
+@app.command("simulate")
+@handles_bad_input
+def simulate_command(
+    case: Annotated[
+        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+    ] = DEFAULT_CASE,
+    plan: Annotated[
+        bool, typer.Option("--plan", help="Simulate the optimiser's plan, not the request.")
+    ] = False,
+    duration: Annotated[
+        float | None, typer.Option("--duration", min=1.0, help="Simulated time [s].")
+    ] = None,
+    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
+        OptFormat.table
+    ),
+) -> None:
+    """Simulate the jobs' square waves exactly; peak deviation per mode and observed area."""
+    from .simulate import simulate
+
+    result = simulate(case, duration_s=duration, plan=plan)
+    if fmt is OptFormat.json:
+        sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
+        return
+    con = _console()
+    con.print(
+        f"[bold]{result.case.name}[/]  simulated {result.duration_s:g} s"
+        + ("  (the optimiser's plan)" if plan else "")
+    )
+    t = Table()
+    for col in ("mode", "area", "peak mHz", "steady peak mHz", "crossing s", "overshoot"):
+        t.add_column(col, justify="left" if col in ("mode", "area") else "right")
+    for r in result.results.itertuples(index=False):
+        t.add_row(
+            r.mode,
+            r.area,
+            _fmt(r.peak_mhz, 2),
+            _fmt(r.steady_peak_mhz, 2),
+            _fmt(r.crossing_time_s, 2),
+            _fmt(r.startup_overshoot, 3),
+        )
+    con.print(t)
+
+
 @app.command("cases")
 def cases_command() -> None:
     """List the packaged cases."""

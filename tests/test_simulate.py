@@ -1,0 +1,178 @@
+"""Time-domain simulation: the paper's Sec. IV-D and checks against an independent integrator.
+
+Sec. IV-D, resonance (100 000 GPUs, ζ = 0.03, d = 0.8, T = 1/f_k): the exact response crosses
+50 mHz at 9.8 s and its steady peak agrees with the analytic 74.8 mHz fundamental (eq. 6) to
+within 1 %. The exact ideal-square-wave figure is about 75.2 mHz: the harmonics 2..10 are off
+resonance and add 0.4 mHz at the instant of the fundamental's peak. The paper prints 74.4 mHz for
+its numerically integrated steady state, 1 % below the exact value, which we take as the error of
+its fixed-step integration. At T = 2.5 s the steady peak is 10.1 mHz, below the 11.6 mHz sum of
+the fundamental and second harmonic (the two lines do not peak together).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+from typer.testing import CliRunner
+
+from advisor import screen
+from advisor.case import case_from_dict, load_case
+from advisor.cli import app
+from advisor.coefficients import Study
+from advisor.simulate import simulate, square_wave_switches
+
+runner = CliRunner()
+
+
+def ieee39_with(**job) -> dict:
+    data = load_case("ieee39").model_dump()
+    data["jobs"][0].update(job)
+    return data
+
+
+def z03(result):
+    return result.results.set_index("mode").loc["inter-area-z0.03"]
+
+
+def test_sec4d_resonant_crossing_and_steady_peak():
+    res = simulate(case_from_dict(ieee39_with(iteration_period_s=1 / 0.6)), duration_s=300)
+    row = z03(res)
+    assert round(row["crossing_time_s"], 1) == 9.8
+    assert row["steady_peak_mhz"] == pytest.approx(74.76, rel=0.01)  # eq. (6) fundamental
+    assert round(row["steady_peak_mhz"], 1) == 75.2  # the exact ideal square wave
+
+
+def test_sec4d_crossing_depends_on_the_starting_phase():
+    # starting in the communication phase gives 10.1 s (issue 4): the mean arrives later
+    t = 1 / 0.6
+    res = simulate(case_from_dict(ieee39_with(iteration_period_s=t, phase_s=0.8 * t)), 300)
+    assert round(z03(res)["crossing_time_s"], 1) == 10.1
+
+
+def test_sec4d_off_resonance_steady_peak():
+    res = simulate(case_from_dict(ieee39_with(iteration_period_s=2.5)), duration_s=400)
+    row = z03(res)
+    assert round(row["steady_peak_mhz"], 1) == 10.1
+    assert row["steady_peak_mhz"] < 11.6
+    assert math.isnan(row["crossing_time_s"])
+    assert row["startup_overshoot"] > 1.0  # the start-up beats above the steady state
+
+
+def reference_peak(case, duration_s: float) -> tuple[float, float]:
+    """Peak |Δf| of mode 0 at observed area 0 by scipy's solve_ivp (tight tolerances)."""
+    study = Study.from_case(case)
+    g = study.grid
+    wk = 2 * math.pi * g.frequency_hz[0]
+    z = g.damping_ratio[0]
+    gain = 2 * math.pi * g.nominal_frequency_hz / (2 * g.equivalent_energy_j[0])
+    fl = study.fleet
+    b = g.participation[0, fl.area_index]
+    switches = [
+        square_wave_switches(fl.iteration_period_s[j], fl.duty[j], 0.0, 0.0, duration_s)
+        for j in range(len(case.jobs))
+    ]
+    edges = np.unique(np.concatenate([s[0] for s in switches] + [[duration_s]]))
+
+    def u(t):
+        total = 0.0
+        for j, (times, levels) in enumerate(switches):
+            i = np.searchsorted(times, t, side="right") - 1
+            if i >= 0:
+                total += levels[i] * b[j] * fl.n_gpu[j] * fl.swing_w[j]
+        return total
+
+    x = np.zeros(2)
+    peak, steady = 0.0, 0.0
+    for a, c in itertools.pairwise(edges):
+        uu = u(0.5 * (a + c))
+        sol = solve_ivp(
+            lambda t, x, uu=uu: [x[1], -2 * z * wk * x[1] - wk * wk * x[0] + gain * uu],
+            (a, c),
+            x,
+            rtol=1e-10,
+            atol=1e-14,
+            dense_output=True,
+        )
+        tt = np.linspace(a, c, 200)
+        v = np.abs(sol.sol(tt)[1])
+        peak = max(peak, v.max())
+        if c >= 0.75 * duration_s:
+            steady = max(steady, v[tt >= 0.75 * duration_s].max(initial=0))
+        x = sol.y[:, -1]
+    scale = abs(g.participation[0, study.observed[0]]) / (2 * math.pi)
+    return peak * scale * 1e3, steady * scale * 1e3
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(1.2, 6.0), st.floats(0.2, 0.9), st.floats(1.2, 6.0), st.floats(0.2, 0.9))
+def test_two_jobs_agree_with_solve_ivp(t1, d1, t2, d2):
+    data = ieee39_with(iteration_period_s=t1, duty=d1)
+    data["modes"] = data["modes"][:1]
+    data["sites"]["other"] = {"area": "new_york", "efficiency": 0.9}
+    data["jobs"].append(
+        {"name": "b", "site": "other", "gpus": 80_000, "iteration_period_s": t2, "duty": d2}
+    )
+    case = case_from_dict(data)
+    res = simulate(case, duration_s=60).results.iloc[0]
+    peak, steady = reference_peak(case, 60)
+    assert res["peak_mhz"] == pytest.approx(peak, rel=2e-3)
+    assert res["steady_peak_mhz"] == pytest.approx(steady, rel=2e-3)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(1.0, 10.0), st.floats(0.05, 0.95), st.floats(0.02, 0.2))
+def test_steady_peak_never_exceeds_the_envelope(period, duty, zeta):
+    data = ieee39_with(iteration_period_s=period, duty=duty)
+    data["modes"] = [dict(data["modes"][0], damping_ratio=zeta)]
+    data["rule"] = "envelope"
+    data["harmonics"] = 200  # the envelope of every line that matters
+    case = case_from_dict(data)
+    envelope = screen(case).jobs.iloc[0]["deviation_mhz"]
+    steady = simulate(case, duration_s=max(200.0, 12 / (zeta * 2 * math.pi * 0.6))).results
+    assert steady.iloc[0]["steady_peak_mhz"] <= envelope * (1 + 1e-9)
+
+
+def test_job_before_its_start_draws_only_its_floor():
+    res = simulate(case_from_dict(ieee39_with(start_s=50.0)), duration_s=49.0)
+    assert res.results["peak_mhz"].max() == 0.0
+    late = simulate(case_from_dict(ieee39_with(start_s=50.0)), duration_s=300)
+    assert z03(late)["crossing_time_s"] == pytest.approx(50 + 9.8038, abs=0.01)
+
+
+def test_switches_of_a_square_wave():
+    t, level = square_wave_switches(2.0, 0.75, 1.0, 0.0, 6.0)
+    assert t.tolist() == pytest.approx([1.0, 2.5, 3.0, 4.5, 5.0])
+    assert level.tolist() == [1, 0, 1, 0, 1]
+    t, level = square_wave_switches(2.0, 0.75, 0.0, 1.6, 3.0)  # starts idle, 0.4 s to go
+    assert t.tolist() == pytest.approx([0.0, 0.4, 1.9, 2.4])
+    assert level.tolist() == [0, 1, 0, 1]
+
+
+def test_cli_json_contract():
+    res = runner.invoke(app, ["simulate", "--format", "json", "--duration", "60"])
+    assert res.exit_code == 0, res.output
+    import json
+
+    out = json.loads(res.stdout)
+    assert len(out["results"]) == 3
+    for row in out["results"]:
+        assert {
+            "mode",
+            "area",
+            "peak_mhz",
+            "steady_peak_mhz",
+            "crossing_time_s",
+            "startup_overshoot",
+        } <= set(row)
+
+
+def test_simulating_the_plan_stays_within_the_limit_in_steady_state():
+    res = simulate("fleet", plan=True, duration_s=400)
+    limit = load_case("fleet").max_deviation_mhz
+    assert (res.results["steady_peak_mhz"] <= limit).all()
