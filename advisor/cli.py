@@ -374,11 +374,31 @@ def simulate_command(
     fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
         OptFormat.table
     ),
+    ramp: Annotated[
+        float, typer.Option("--ramp", min=0.0, help="Transition ramp of every edge [s].")
+    ] = 0.0,
+    comm_power: Annotated[
+        float | None,
+        typer.Option("--comm-power", min=0.0, help="Communication-phase board power [W/GPU]."),
+    ] = None,
+    soft_start: Annotated[
+        float, typer.Option("--soft-start", min=0.0, help="Ramp every job in over this [s].")
+    ] = 0.0,
 ) -> None:
     """Simulate the jobs' square waves exactly; peak deviation per mode and observed area."""
     from .simulate import simulate
 
-    result = simulate(case, duration_s=duration, plan=plan)
+    try:
+        result = simulate(
+            case,
+            duration_s=duration,
+            plan=plan,
+            ramp_s=ramp,
+            comm_power_w=comm_power,
+            soft_start_s=soft_start,
+        )
+    except ValueError as err:  # a ramp longer than a phase, no plan to simulate
+        raise CaseError.single(str(case), "", str(err)) from None
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
         return

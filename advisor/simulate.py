@@ -40,7 +40,14 @@ from .case import Case, load_case
 from .coefficients import Study
 from .grid import time_constant_s
 
-__all__ = ["RESULT_COLUMNS", "SimulationResult", "simulate", "square_wave_switches"]
+__all__ = [
+    "RESULT_COLUMNS",
+    "SimulationResult",
+    "job_breakpoints",
+    "modal_speed",
+    "simulate",
+    "square_wave_switches",
+]
 
 RESULT_COLUMNS = [
     "mode",
@@ -49,6 +56,9 @@ RESULT_COLUMNS = [
     "steady_peak_mhz",
     "crossing_time_s",
     "startup_overshoot",
+    "startup_violation",
+    "soft_start_s",
+    "soft_start_peak_mhz",
 ]
 
 
@@ -100,7 +110,9 @@ class SimulationResult:
         One row per mode × observed area (:data:`RESULT_COLUMNS`): ``peak_mhz`` the largest
         :math:`|\\Delta f|` over the run, ``steady_peak_mhz`` over its last quarter,
         ``crossing_time_s`` the first time :math:`|\\Delta f|` exceeds the limit (``nan`` if
-        never), ``startup_overshoot`` the peak over the steady peak.
+        never), ``startup_overshoot`` the peak over the steady peak, ``startup_violation``
+        whether the start-up exceeds the limit although the steady state does not, and then
+        ``soft_start_s`` and ``soft_start_peak_mhz``: the peak left by ramping the jobs in.
     traces : dict
         Per mode: ``time_s`` and ``speed_rad_s`` (:math:`\\dot\\delta`) sampled at the switching
         instants and extrema, for plots.
@@ -115,66 +127,147 @@ class SimulationResult:
         """The JSON form (non-finite numbers as None)."""
         rows = []
         for r in self.results.to_dict(orient="records"):
-            rows.append(
-                {
-                    k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                    for k, v in r.items()
-                }
-            )
+            clean = {}
+            for k, v in r.items():
+                if isinstance(v, (bool, np.bool_)):
+                    clean[k] = bool(v)
+                elif isinstance(v, (float, np.floating)):
+                    clean[k] = float(v) if math.isfinite(v) else None
+                else:
+                    clean[k] = v
+            rows.append(clean)
         return {"case": self.case.name, "duration_s": self.duration_s, "results": rows}
 
 
-def _input_steps(study: Study, case: Case, end_s: float) -> tuple[NDArray, NDArray]:
-    """Instants where any job switches, and the modal input after each, shape (S,), (S, K) [W]."""
+def job_breakpoints(
+    period_s: float,
+    duty: float,
+    start_s: float,
+    phase_s: float,
+    end_s: float,
+    swing_w: float,
+    ramp_s: float = 0.0,
+    soft_start_s: float = 0.0,
+) -> tuple[NDArray, NDArray, NDArray]:
+    """One job's power deviation from its floor as breakpoints of a piecewise-linear signal.
+
+    The ideal square wave (``ramp_s = 0``) jumps by ±``swing_w``; with a transition ramp each
+    edge is a linear ramp of ``ramp_s`` seconds starting at the nominal instant. A soft start
+    raises the swing cycle by cycle, to ``(c + 1) T / soft_start_s`` of full in cycle c.
+
+    Returns
+    -------
+    times, jumps, slope_changes : numpy.ndarray
+        Instants [s], the jump of the power there [W] and the change of its slope [W/s].
+    """
+    if end_s <= start_s:
+        return np.empty(0), np.empty(0), np.empty(0)
+    t_on = duty * period_s
+    if ramp_s > 0 and ramp_s >= min(t_on, period_s - t_on):
+        msg = f"ramp_s {ramp_s:g} s must be shorter than both phases of the cycle"
+        raise ValueError(msg)
+    p = phase_s % period_s
+    cycle0 = start_s - p
+    n = math.ceil((end_s - cycle0) / period_s) + 1
+    k = np.arange(n)
+    ons = cycle0 + k * period_s
+    offs = ons + t_on
+    if soft_start_s > 0:
+        amp = swing_w * np.minimum(1.0, (k + 1) * period_s / soft_start_s)
+    else:
+        amp = np.full(n, float(swing_w))
+    # the cycle the job starts in: enters at its start as if an edge were there
+    ons = np.maximum(ons, start_s)
+    keep_on = (ons < offs) & (ons < end_s) & (offs > start_s)
+    keep_off = (offs > start_s) & (offs < end_s) & keep_on
+    if ramp_s == 0:
+        times = np.concatenate([ons[keep_on], offs[keep_off]])
+        jumps = np.concatenate([amp[keep_on], -amp[keep_off]])
+        slopes = np.zeros(times.size)
+    else:
+        r = amp / ramp_s
+        times = np.concatenate(
+            [ons[keep_on], ons[keep_on] + ramp_s, offs[keep_off], offs[keep_off] + ramp_s]
+        )
+        slopes = np.concatenate([r[keep_on], -r[keep_on], -r[keep_off], r[keep_off]])
+        jumps = np.zeros(times.size)
+    order = np.argsort(times, kind="stable")
+    return times[order], jumps[order], slopes[order]
+
+
+def _modal_input(study: Study, case: Case, end_s: float, ramp_s: float, comm_power_w, soft_s):
+    """Breakpoints of every mode's input and its value and slope after each [W], [W/s]."""
     fl = study.fleet
     b = study.grid.participation[:, fl.area_index]  # (K, J)
-    all_t, all_du = [], []
+    ts, jumps, slopes = [], [], []
     for j, job in enumerate(case.jobs):
         swing = fl.n_gpu[j] * fl.swing_w[j]
-        t, level = square_wave_switches(
-            fl.iteration_period_s[j], fl.duty[j], job.start_s, job.phase_s, end_s
+        if comm_power_w is not None:
+            board = fl.tdp_w[j] - fl.idle_w[j]
+            swing *= max(0.0, fl.tdp_w[j] - max(comm_power_w, fl.idle_w[j])) / board
+        t, jump, slope = job_breakpoints(
+            fl.iteration_period_s[j],
+            fl.duty[j],
+            job.start_s,
+            job.phase_s,
+            end_s,
+            swing,
+            ramp_s,
+            soft_s,
         )
-        if t.size == 0:
-            continue
-        dlevel = np.diff(np.concatenate([[0.0], level]))
-        all_t.append(t)
-        all_du.append(dlevel[:, None] * swing * b[None, :, j])
-    if not all_t:
-        return np.zeros(1), np.zeros((1, b.shape[0]))
-    t = np.concatenate(all_t)
-    du = np.concatenate(all_du)
+        ts.append(t)
+        jumps.append(jump[:, None] * b[None, :, j])
+        slopes.append(slope[:, None] * b[None, :, j])
+    k = b.shape[0]
+    t = np.concatenate(ts) if ts else np.empty(0)
+    if t.size == 0:
+        return np.zeros(1), np.zeros((1, k)), np.zeros((1, k))
     uniq, inverse = np.unique(t, return_inverse=True)
-    steps = np.zeros((uniq.size, du.shape[1]))
-    np.add.at(steps, inverse, du)
-    return uniq, np.cumsum(steps, axis=0)
+    dj = np.zeros((uniq.size, k))
+    ds = np.zeros((uniq.size, k))
+    np.add.at(dj, inverse, np.concatenate(jumps))
+    np.add.at(ds, inverse, np.concatenate(slopes))
+    slope = np.cumsum(ds, axis=0)
+    h = np.diff(uniq)
+    # value after each breakpoint: previous value, plus the ramp over the segment, plus the jump
+    ramp = np.vstack([np.zeros((1, k)), slope[:-1] * h[:, None]])
+    value = np.cumsum(ramp + dj, axis=0)
+    return uniq, value, slope
 
 
-def _propagate(t: NDArray, accel: NDArray, end_s: float, wk: float, zeta: float):
-    """State at every switching instant of one mode (exact), and each segment's data.
+def _propagate(t: NDArray, accel: NDArray, slope: NDArray, end_s: float, wk: float, zeta: float):
+    """State at every breakpoint of one mode (exact), and each segment's data.
 
-    ``accel`` is the forcing :math:`\\omega_s b P / (2 E_\\mathrm{eq})` after each instant
-    [rad/s²]; before ``t[0]`` it is 0 and the oscillator is at rest.
+    ``accel`` and ``slope`` are the forcing :math:`\\omega_s b P / (2 E_\\mathrm{eq})` after
+    each breakpoint [rad/s²] and its rate [rad/s³]; before ``t[0]`` the oscillator is at rest.
+    On a segment the forcing is a + r τ, whose particular solution is
+    :math:`\\delta_p = (a + r\tau)/\\omega_k^2 - 2\\sigma r/\\omega_k^4`,
+    :math:`\\dot\\delta_p = r/\\omega_k^2`; the rest decays as a free damped oscillation.
+    Returns the homogeneous parts (y0, vh0) at each segment start and the particular speed.
     """
     edges = np.concatenate([t, [end_s]])
     h = np.diff(edges)
     sigma = zeta * wk
     wd = wk * math.sqrt(1.0 - zeta * zeta)
+    w2 = wk * wk
     e = np.exp(-sigma * h)
     c, s = np.cos(wd * h), np.sin(wd * h)
-    y_eq = accel / (wk * wk)
+    dp0 = accel / w2 - 2.0 * sigma * slope / (w2 * w2)  # particular displacement at start
+    vp = slope / w2  # particular speed (constant on a segment)
+    dp1 = dp0 + vp * h  # particular displacement at the end
     n = t.size
-    y0 = np.empty(n)  # displacement from the segment's equilibrium at its start
-    v0 = np.empty(n)
-    delta, v = 0.0, 0.0  # at rest before the first switch
-    ee, cc, ss, yq = e.tolist(), c.tolist(), s.tolist(), y_eq.tolist()
-    w2 = wk * wk
+    y0 = np.empty(n)
+    vh0 = np.empty(n)
+    delta, v = 0.0, 0.0  # at rest before the first breakpoint
+    ee, cc, ss = e.tolist(), c.tolist(), s.tolist()
+    d0, d1, vv = dp0.tolist(), dp1.tolist(), vp.tolist()
     for i in range(n):  # the recurrence is sequential; each step is a few flops
-        y = delta - yq[i]
-        y0[i], v0[i] = y, v
-        yy = ee[i] * (y * cc[i] + (v + sigma * y) / wd * ss[i])
-        v = ee[i] * (v * cc[i] - (w2 * y + sigma * v) / wd * ss[i])
-        delta = yy + yq[i]
-    return edges, h, y0, v0, sigma, wd
+        y, vh = delta - d0[i], v - vv[i]
+        y0[i], vh0[i] = y, vh
+        yy = ee[i] * (y * cc[i] + (vh + sigma * y) / wd * ss[i])
+        v = ee[i] * (vh * cc[i] - (w2 * y + sigma * vh) / wd * ss[i]) + vv[i]
+        delta = yy + d1[i]
+    return edges, h, y0, vh0, vp, sigma, wd
 
 
 def _speed(tau: NDArray, y0: NDArray, v0: NDArray, sigma: float, wd: float, wk: float):
@@ -198,10 +291,50 @@ def _extrema(h, y0, v0, sigma, wd, wk):
     return seg[inside], tau[inside]
 
 
+def modal_speed(
+    t: NDArray, accel: NDArray, slope: NDArray, end_s: float, wk: float, zeta: float
+) -> tuple[NDArray, NDArray, tuple]:
+    r""":math:`\dot\delta` of one mode at every breakpoint and every extremum in between.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Breakpoints of the piecewise-linear forcing [s].
+    accel, slope : numpy.ndarray
+        Forcing after each breakpoint [rad/s²] and its rate of change [rad/s³].
+    end_s : float
+        End of the run [s].
+    wk, zeta : float
+        Modal angular frequency [rad/s] and damping ratio [-].
+
+    Returns
+    -------
+    times : numpy.ndarray
+        Increasing instants [s]; between two of them the speed is monotone.
+    speed : numpy.ndarray
+        :math:`\dot\delta` there [rad/s] (signed).
+    segments : tuple
+        The segment data, for locating crossings.
+    """
+    edges, h, y0, v0, vp, sigma, wd = _propagate(t, accel, slope, end_s, wk, zeta)
+    seg, tau = _extrema(h, y0, v0, sigma, wd, wk)
+    at_start = v0 + vp
+    at_end = _speed(h, y0, v0, sigma, wd, wk) + vp
+    at_ext = _speed(tau, y0[seg], v0[seg], sigma, wd, wk) + vp[seg]
+    times = np.concatenate([edges[:-1], edges[1:], edges[seg] + tau])
+    signed = np.concatenate([at_start, at_end, at_ext])
+    order = np.argsort(times, kind="stable")
+    return times[order], signed[order], (edges, y0, v0, vp, sigma, wd, wk)
+
+
 def simulate(
     case: str | Path | Case,
     duration_s: float | None = None,
     plan: bool = False,
+    ramp_s: float = 0.0,
+    comm_power_w: float | None = None,
+    soft_start_s: float = 0.0,
+    soft_start_check_s: float | None = None,
 ) -> SimulationResult:
     """Simulate the case's jobs (or the optimiser's plan) exactly; peaks per mode and area.
 
@@ -212,6 +345,20 @@ def simulate(
         Simulated time [s]; default ten times the slowest modal time constant, at least 120 s.
     plan : bool
         Simulate the plan of :func:`advisor.optimize` instead of the request.
+    ramp_s : float
+        Non-ideal forcing: every transition a linear ramp of this length [s].
+    comm_power_w : float, optional
+        Non-ideal forcing: board power in the communication phase above idle [W per GPU].
+    soft_start_s : float
+        Ramp every job in over this time, cycle by cycle [s].
+    soft_start_check_s : float, optional
+        Where the start-up transient exceeds the limit although the steady state does not
+        (``startup_violation``), the run is repeated with every job ramped in over this time
+        (default five of the slowest modal time constants) and ``soft_start_peak_mhz`` says what
+        the soft start leaves.
+
+    Both non-ideal options lower the spectral lines: the ideal square wave is the upper bound
+    the screen rests on.
     """
     case = load_case(case)
     if plan:
@@ -222,34 +369,23 @@ def simulate(
     if duration_s is None:
         duration_s = float(max(120.0, 10.0 * float(np.max(taus))))
     end = float(duration_s)
-    t, u = _input_steps(study, case, end)
+    t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, soft_start_s)
     rows, traces = [], {}
     limit = study.limit_hz
     for k, mode in enumerate(grid.mode_names):
         wk = 2.0 * math.pi * grid.frequency_hz[k]
         zeta = float(grid.damping_ratio[k])
         gain = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j[k])
-        edges, h, y0, v0, sigma, wd = _propagate(t, gain * u[:, k], end, wk, zeta)
-        seg, tau = _extrema(h, y0, v0, sigma, wd, wk)
-        # candidate points: every segment start and end, every extremum
-        at_start = v0
-        at_end = _speed(h, y0, v0, sigma, wd, wk)
-        at_ext = _speed(tau, y0[seg], v0[seg], sigma, wd, wk)
-        times = np.concatenate([edges[:-1], edges[1:], edges[seg] + tau])
-        speeds = np.abs(np.concatenate([at_start, at_end, at_ext]))
-        order = np.argsort(times, kind="stable")
-        times, speeds = times[order], speeds[order]
-        traces[mode] = {
-            "time_s": times,
-            "speed_rad_s": np.concatenate([at_start, at_end, at_ext])[order],
-        }
+        times, signed, segs = modal_speed(t, gain * u[:, k], gain * du[:, k], end, wk, zeta)
+        speeds = np.abs(signed)
+        traces[mode] = {"time_s": times, "speed_rad_s": signed}
         steady = times >= 0.75 * end
         for o in study.observed:
             b = abs(grid.participation[k, o])
             scale = b / (2.0 * math.pi)
             peak = float(speeds.max()) * scale if speeds.size else 0.0
             steady_peak = float(speeds[steady].max()) * scale if steady.any() else 0.0
-            crossing = _crossing(times, speeds * scale, limit, edges, y0, v0, sigma, wd, wk, scale)
+            crossing = _crossing(times, speeds * scale, limit, segs, scale) if b else math.nan
             rows.append(
                 {
                     "mode": mode,
@@ -260,11 +396,26 @@ def simulate(
                     "startup_overshoot": peak / steady_peak if steady_peak > 0 else math.nan,
                 }
             )
-    return SimulationResult(case, end, pd.DataFrame(rows, columns=RESULT_COLUMNS), traces)
+    table = pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    lim_mhz = limit * 1e3
+    table["startup_violation"] = (table["peak_mhz"] > lim_mhz) & (
+        table["steady_peak_mhz"] <= lim_mhz
+    )
+    table["soft_start_s"] = math.nan
+    table["soft_start_peak_mhz"] = math.nan
+    if table["startup_violation"].any() and soft_start_s == 0:
+        # how much a soft start removes: ramp every job in over five of the slowest modal time
+        # constants, and simulate again
+        soft = soft_start_check_s or 5.0 * float(np.max(taus))
+        again = simulate(case, end, False, ramp_s, comm_power_w, soft).results
+        table["soft_start_s"] = soft
+        table["soft_start_peak_mhz"] = again["peak_mhz"].to_numpy()
+    return SimulationResult(case, end, table, traces)
 
 
-def _crossing(times, dev, limit, edges, y0, v0, sigma, wd, wk, scale) -> float:
+def _crossing(times, dev, limit, segs, scale) -> float:
     """First instant |Δf| exceeds the limit: bracketed between candidate points, then brentq."""
+    edges, y0, v0, vp, sigma, wd, wk = segs
     over = np.flatnonzero(dev > limit)
     if over.size == 0:
         return math.nan
@@ -272,13 +423,14 @@ def _crossing(times, dev, limit, edges, y0, v0, sigma, wd, wk, scale) -> float:
     if i == 0:
         return float(times[0])
     lo, hi = float(times[i - 1]), float(times[i])
-    # consecutive candidates never straddle a switching instant (every instant is a candidate)
+    # consecutive candidates never straddle a breakpoint (every breakpoint is a candidate)
     seg = int(np.searchsorted(edges, lo, side="right") - 1)
     seg = min(max(seg, 0), y0.size - 1)
 
     def f(t: float) -> float:
         tau = np.array([t - edges[seg]])
-        return float(abs(_speed(tau, y0[seg], v0[seg], sigma, wd, wk)[0]) * scale) - limit
+        v = _speed(tau, y0[seg], v0[seg], sigma, wd, wk)[0] + vp[seg]
+        return float(abs(v) * scale) - limit
 
     if f(lo) > 0:
         return lo

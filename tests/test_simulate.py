@@ -128,14 +128,24 @@ def test_two_jobs_agree_with_solve_ivp(t1, d1, t2, d2):
 @settings(max_examples=20, deadline=None)
 @given(st.floats(1.0, 10.0), st.floats(0.05, 0.95), st.floats(0.02, 0.2))
 def test_steady_peak_never_exceeds_the_envelope(period, duty, zeta):
+    # the envelope of the first N = 1000 lines, plus a bound of the rest: for n f >> f_k the
+    # gain is at most 2 C / (n f) with C = |b_a b_o| f_s / (4π E_eq), and a_n <= (2/π) ΔP / n,
+    # so the lines beyond N add at most (4/π) ΔP C / (f N)
+    n_max = 1000
     data = ieee39_with(iteration_period_s=period, duty=duty)
     data["modes"] = [dict(data["modes"][0], damping_ratio=zeta)]
     data["rule"] = "envelope"
-    data["harmonics"] = 200  # the envelope of every line that matters
+    data["harmonics"] = n_max
     case = case_from_dict(data)
-    envelope = screen(case).jobs.iloc[0]["deviation_mhz"]
+    envelope_mhz = screen(case).jobs.iloc[0]["deviation_mhz"]
+    study = Study.from_case(case)
+    g = study.grid
+    b = abs(g.participation[0, 0]) ** 2
+    c = b * g.nominal_frequency_hz / (4 * math.pi * g.equivalent_energy_j[0])
+    swing = study.fleet.n_gpu[0] * study.fleet.swing_w[0]
+    tail_mhz = 4 / math.pi * swing * c / ((1 / period) * n_max) * 1e3
     steady = simulate(case, duration_s=max(200.0, 12 / (zeta * 2 * math.pi * 0.6))).results
-    assert steady.iloc[0]["steady_peak_mhz"] <= envelope * (1 + 1e-9)
+    assert steady.iloc[0]["steady_peak_mhz"] <= envelope_mhz + tail_mhz
 
 
 def test_job_before_its_start_draws_only_its_floor():
@@ -176,3 +186,62 @@ def test_simulating_the_plan_stays_within_the_limit_in_steady_state():
     res = simulate("fleet", plan=True, duration_s=400)
     limit = load_case("fleet").max_deviation_mhz
     assert (res.results["steady_peak_mhz"] <= limit).all()
+
+
+def test_a_sinusoid_reproduces_eq5():
+    # a single sinusoidal injection P sin(2π f t), as a piecewise-linear input of 4 000 points
+    # per period (interpolation error ~ (2π/4000)²/8 = 3e-7, filtered further by the mode):
+    # the steady speed amplitude gives eq. (5) to 1e-6
+    from advisor.grid import frequency_gain_hz_per_w
+    from advisor.simulate import modal_speed
+
+    fk, zeta, f, e_eq, b, p = 0.6, 0.05, 0.45, 18e9, 0.64, 25e6
+    wk = 2 * math.pi * fk
+    gain = 2 * math.pi * 60 / (2 * e_eq)
+    end = 160.0
+    t = np.linspace(0.0, end, int(end * f * 4000) + 1)
+    force = gain * b * p * np.sin(2 * math.pi * f * t)
+    slope = np.diff(force) / np.diff(t)
+    times, speed, _ = modal_speed(t[:-1], force[:-1], slope, t[-1], wk, zeta)
+    steady = np.abs(speed[times >= 0.75 * end]).max()
+    simulated = b * steady / (2 * math.pi)
+    expected = float(frequency_gain_hz_per_w(f, fk, zeta, e_eq, b, b) * p)
+    assert simulated == pytest.approx(expected, rel=1e-6)
+
+
+def test_non_ideal_forcing_lowers_the_response():
+    case = case_from_dict(ieee39_with(iteration_period_s=1 / 0.6))
+    ideal = z03(simulate(case, duration_s=300))["steady_peak_mhz"]
+    # communication-phase power above idle scales every line by (TDP - P_comm)/(TDP - P_idle)
+    comm = z03(simulate(case, duration_s=300, comm_power_w=250.0))["steady_peak_mhz"]
+    assert comm == pytest.approx(ideal * (700 - 250) / (700 - 100), rel=1e-9)
+    # a transition ramp of t_r multiplies harmonic n by sinc(n t_r / T): the fundamental, on
+    # resonance, dominates, and the ideal square wave is the upper bound
+    t_r, period = 0.2, 1 / 0.6
+    ramped = z03(simulate(case, duration_s=300, ramp_s=t_r))["steady_peak_mhz"]
+    assert ramped < ideal
+    assert ramped == pytest.approx(ideal * np.sinc(t_r / period), rel=0.01)
+    with pytest.raises(ValueError, match="ramp_s"):
+        simulate(case, duration_s=10, ramp_s=0.5)  # longer than the 0.33 s communication phase
+
+
+def test_soft_start_delays_the_crossing_and_keeps_the_steady_state():
+    case = case_from_dict(ieee39_with(iteration_period_s=1 / 0.6))
+    hard = z03(simulate(case, duration_s=300))
+    soft = z03(simulate(case, duration_s=300, soft_start_s=30.0))
+    assert soft["crossing_time_s"] > hard["crossing_time_s"] + 5
+    assert soft["steady_peak_mhz"] == pytest.approx(hard["steady_peak_mhz"], rel=1e-6)
+
+
+def test_startup_transient_is_flagged_with_what_a_soft_start_removes():
+    # off resonance at T = 1.75 s the start-up beats above the steady state; at a size where the
+    # steady state passes and the start-up does not, the row is flagged and re-run soft
+    case0 = case_from_dict(ieee39_with(iteration_period_s=1.75))
+    r0 = z03(simulate(case0, duration_s=300))
+    gpus = int(100_000 * 50.0 / (0.5 * (r0["peak_mhz"] + r0["steady_peak_mhz"])))
+    case = case_from_dict(ieee39_with(iteration_period_s=1.75, gpus=gpus))
+    row = z03(simulate(case, duration_s=300))
+    assert row["steady_peak_mhz"] <= 50.0 < row["peak_mhz"]
+    assert bool(row["startup_violation"])
+    assert row["soft_start_peak_mhz"] < row["peak_mhz"]
+    assert row["soft_start_s"] > 0
