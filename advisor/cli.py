@@ -422,6 +422,42 @@ def simulate_command(
     con.print(t)
 
 
+class PlotKind(str, enum.Enum):
+    map = "map"
+    floor = "floor"
+    response = "response"
+
+
+@app.command("plot")
+@handles_bad_input
+def plot_command(
+    kind: Annotated[PlotKind, typer.Argument(help="map, floor or response.")],
+    case: Annotated[
+        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+    ] = DEFAULT_CASE,
+    out: Annotated[str, typer.Option("--out", "-o", help="Figure file, .png or .svg.")] = "",
+    plan: Annotated[
+        bool, typer.Option("--plan", help="map: mark the optimiser's plan too.")
+    ] = False,
+) -> None:
+    """Draw the resonance map (Fig. 3), the floor chart (Fig. 5) or the response (Fig. 4)."""
+    from pathlib import Path
+
+    from . import plots
+
+    if not out or Path(out).suffix.lower() not in (".png", ".svg"):
+        raise CaseError.single("--out", "", "give the figure file, ending .png or .svg", out)
+    if kind is PlotKind.map:
+        from .optimizer import optimize
+
+        fig = plots.resonance_map(case, plan=optimize(case) if plan else None)
+    elif kind is PlotKind.floor:
+        fig = plots.floor_chart(case)
+    else:
+        fig = plots.response(case)
+    print(plots.save(fig, out))
+
+
 @app.command("cases")
 def cases_command() -> None:
     """List the packaged cases."""

@@ -123,6 +123,19 @@ class SimulationResult:
     results: pd.DataFrame
     traces: dict[str, dict[str, NDArray]]
 
+    def deviation_mhz(self, mode: str, area: str, times_s: NDArray) -> NDArray:
+        """The signed frequency deviation of ``area`` on ``mode`` at any instants [mHz]."""
+        edges, y0, v0, vp, sigma, wd, wk = self.traces[mode]["segments"]
+        study = Study.from_case(self.case)
+        k = study.grid.mode_names.index(mode)
+        o = study.grid.area_names.index(area)
+        t = np.asarray(times_s, float)
+        seg = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, y0.size - 1)
+        v = _speed(t - edges[seg], y0[seg], v0[seg], sigma, wd, wk) + vp[seg]
+        before = t < edges[0]
+        v = np.where(before, 0.0, v)
+        return study.grid.participation[k, o] * v / (2.0 * math.pi) * 1e3
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
         rows = []
@@ -378,7 +391,7 @@ def simulate(
         gain = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j[k])
         times, signed, segs = modal_speed(t, gain * u[:, k], gain * du[:, k], end, wk, zeta)
         speeds = np.abs(signed)
-        traces[mode] = {"time_s": times, "speed_rad_s": signed}
+        traces[mode] = {"time_s": times, "speed_rad_s": signed, "segments": segs}
         steady = times >= 0.75 * end
         for o in study.observed:
             b = abs(grid.participation[k, o])

@@ -1,0 +1,178 @@
+"""Figures: the resonance map (paper Fig. 3), the floor chart (Fig. 5), the response (Fig. 4).
+
+Each function draws on a new matplotlib figure and returns it; :func:`save` writes PNG or SVG.
+They only draw what the library computed (the coefficient tensor, the danger bands, the
+simulation): no physics here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+
+from .case import Case, load_case
+from .coefficients import Study
+from .criterion import (
+    job_danger_bands,
+    n_star_gpus,
+    n_star_min,
+    rule_deviation_per_gpu_hz,
+    study_scan_grid_s,
+)
+from .forcing import harmonic_amplitude_w
+
+__all__ = ["KINDS", "floor_chart", "resonance_map", "response", "save"]
+
+KINDS = ("map", "floor", "response")
+_STYLE = {"figure.dpi": 110, "font.size": 10, "axes.grid": True, "grid.alpha": 0.3}
+
+
+def resonance_map(case: str | Path | Case, plan=None, max_jobs: int = 6) -> Figure:
+    """N*(T_iter) of each job on each mode: the fundamental (eq. 8) and the case's rule.
+
+    The worst observed area is taken at every period. Danger bands at the requested size are
+    shaded; the request is marked, and the plan's (T, N) too when an optimiser result is given.
+    """
+    case = load_case(case)
+    study = Study.from_case(case)
+    scan = study_scan_grid_s(study)
+    periods = np.geomspace(scan[0], scan[-1], 4000)
+    _, c = study.coefficients(iteration_period_s=periods[:, None, None, None])
+    fund = n_star_gpus(study.limit_hz, c[..., 0]).min(axis=2)  # (P, K, J) worst area
+    rule = n_star_gpus(study.limit_hz, rule_deviation_per_gpu_hz(c, study.rule)).min(axis=2)
+    bands = job_danger_bands(study)
+    k, o, j, _ = study.shape
+    jobs = list(range(min(j, max_jobs)))
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(
+            len(jobs), 1, figsize=(7.5, 3.2 * len(jobs)), squeeze=False, sharex=True
+        )
+        for ax, jj in zip(axes[:, 0], jobs, strict=True):
+            job = case.jobs[jj]
+            for m, mode in enumerate(study.grid.mode_names):
+                (line,) = ax.plot(periods, rule[:, m, jj], lw=1.6, label=f"{mode} ({case.rule})")
+                ax.plot(
+                    periods,
+                    fund[:, m, jj],
+                    lw=0.9,
+                    ls="--",
+                    color=line.get_color(),
+                    label=f"{mode} (fundamental)",
+                )
+                for oo in range(o):
+                    for lo, hi in bands[np.ravel_multi_index((m, oo, jj), (k, o, j))]:
+                        ax.axvspan(lo, hi, color=line.get_color(), alpha=0.12, lw=0)
+            ax.plot(job.requested_period_s, job.gpus, "o", color="k", label="request")
+            if plan is not None and not plan.plan.empty:
+                row = plan.plan.iloc[jj]
+                ax.plot(
+                    row.iteration_period_s,
+                    max(row.n_gpu, 1),
+                    "D",
+                    mfc="none",
+                    color="k",
+                    label="plan",
+                )
+            ax.set_yscale("log")
+            ax.set_xscale("log")
+            ax.set_ylabel("largest safe cluster N* [GPUs]")
+            ax.set_title(
+                f"{job.name}: {job.gpus:,} {job.gpu_model} at duty "
+                f"{job.requested_duty:.2f}, site {job.site}",
+                fontsize=10,
+            )
+            ax.legend(fontsize=7, loc="lower right", ncol=2)
+        axes[-1, 0].set_xlabel("iteration period T_iter [s]")
+        fig.suptitle(
+            f"Resonance map: {case.name} (limit {case.max_deviation_mhz:g} mHz; "
+            "shaded: danger bands)",
+            fontsize=11,
+        )
+        fig.tight_layout()
+    return fig
+
+
+def floor_chart(case: str | Path | Case) -> Figure:
+    """Contours of the resonant floor N*_min (eq. 9) over (f_k, ζ_k) at the case's energy.
+
+    Uses the first mode's E_eq, the first job's site and amplitude and the first observed area
+    it reaches (paper Fig. 5); the case's modes are marked.
+    """
+    case = load_case(case)
+    study = Study.from_case(case)
+    g, fl = study.grid, study.fleet
+    b_in = g.participation[0, fl.area_index[0]]
+    reached = [o for o in study.observed if g.participation[0, o] != 0]
+    b_obs = g.participation[0, reached[0]] if reached else 0.0
+    a = float(harmonic_amplitude_w(1, fl.duty[0], fl.swing_w[0]))
+    fk = np.linspace(0.1, 1.0, 200)
+    zeta = np.linspace(0.01, 0.2, 200)
+    ff, zz = np.meshgrid(fk, zeta)
+    floor = n_star_min(
+        ff, zz, g.equivalent_energy_j[0], b_in, b_obs, a, study.limit_hz, g.nominal_frequency_hz
+    )
+    with plt.rc_context(_STYLE):
+        fig, ax = plt.subplots(figsize=(6.5, 4.8))
+        levels = np.array([10, 20, 50, 100, 200, 500, 1000, 2000]) * 1e3
+        cs = ax.contour(ff, zz, floor, levels=levels, colors="k", linewidths=0.8)
+        ax.clabel(cs, fmt=lambda v: f"{v / 1e3:g}k", fontsize=8)
+        ax.contourf(ff, zz, np.log10(floor), levels=30, cmap="viridis", alpha=0.6)
+        ax.plot(g.frequency_hz, g.damping_ratio, "r*", ms=10, label="case modes")
+        ax.set_xlabel("modal frequency f_k [Hz]")
+        ax.set_ylabel("damping ratio ζ_k [-]")
+        ax.set_title(
+            f"Resonant floor N*_min [GPUs]: E_eq {g.equivalent_energy_j[0] / 1e9:.2f} "
+            f"GW s, a = {a:.0f} W/GPU, limit {case.max_deviation_mhz:g} mHz",
+            fontsize=9,
+        )
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+    return fig
+
+
+def response(case: str | Path | Case, duration_s: float | None = None, plan: bool = True):
+    """The simulated deviation at the binding mode and area: the request against the plan."""
+    from .simulate import simulate
+
+    case = load_case(case)
+    req = simulate(case, duration_s=duration_s)
+    worst = req.results.sort_values("peak_mhz", ascending=False).iloc[0]
+    mode, area = worst["mode"], worst["area"]
+    t = np.linspace(0.0, req.duration_s, 20_000)
+    with plt.rc_context(_STYLE):
+        fig, ax = plt.subplots(figsize=(7.5, 3.8))
+        ax.plot(t, req.deviation_mhz(mode, area, t), lw=0.8, label="request")
+        if plan:
+            try:
+                planned = simulate(case, duration_s=req.duration_s, plan=True)
+            except ValueError:
+                planned = None
+            if planned is not None:
+                ax.plot(t, planned.deviation_mhz(mode, area, t), lw=0.8, label="plan")
+        lim = case.max_deviation_mhz
+        ax.axhline(lim, color="r", ls="--", lw=0.8, label=f"±{lim:g} mHz limit")
+        ax.axhline(-lim, color="r", ls="--", lw=0.8)
+        ax.set_xlabel("time since the jobs start [s]")
+        ax.set_ylabel(f"Δf at {area} [mHz]")
+        ax.set_title(f"{case.name}: mode {mode}, observed at {area}", fontsize=10)
+        ax.legend(fontsize=8, loc="lower right")
+        fig.tight_layout()
+    return fig
+
+
+def save(fig: Figure, out: str | Path) -> Path:
+    """Write a figure to ``out`` (.png or .svg) and close it."""
+    out = Path(out)
+    if out.suffix.lower() not in (".png", ".svg"):
+        msg = f"{out}: the figure must be a .png or .svg file"
+        raise ValueError(msg)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, bbox_inches="tight")
+    plt.close(fig)
+    return out
