@@ -458,6 +458,25 @@ def plot_command(
     print(plots.save(fig, out))
 
 
+@app.command("report")
+@handles_bad_input
+def report_command(
+    case: Annotated[
+        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+    ] = DEFAULT_CASE,
+    out: Annotated[str, typer.Option("--out", "-o", help="Folder to write (replaced whole).")] = "",
+    plan: Annotated[
+        bool, typer.Option("--plan", help="Include the optimiser's plan and instructions.")
+    ] = False,
+) -> None:
+    """Write a compliance report: report.html (self-contained), report.json, CSV tables."""
+    from .report import report
+
+    if not out:
+        raise CaseError.single("--out", "", "give the folder to write the report into")
+    print(report(case, out, plan=plan))
+
+
 @app.command("cases")
 def cases_command() -> None:
     """List the packaged cases."""

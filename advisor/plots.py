@@ -136,7 +136,12 @@ def floor_chart(case: str | Path | Case) -> Figure:
     return fig
 
 
-def response(case: str | Path | Case, duration_s: float | None = None, plan: bool = True):
+def response(
+    case: str | Path | Case,
+    duration_s: float | None = None,
+    plan: bool = True,
+    points: int = 20_000,
+):
     """The simulated deviation at the binding mode and area: the request against the plan."""
     from .simulate import simulate
 
@@ -144,7 +149,7 @@ def response(case: str | Path | Case, duration_s: float | None = None, plan: boo
     req = simulate(case, duration_s=duration_s)
     worst = req.results.sort_values("peak_mhz", ascending=False).iloc[0]
     mode, area = worst["mode"], worst["area"]
-    t = np.linspace(0.0, req.duration_s, 20_000)
+    t = np.linspace(0.0, req.duration_s, points)
     with plt.rc_context(_STYLE):
         fig, ax = plt.subplots(figsize=(7.5, 3.8))
         ax.plot(t, req.deviation_mhz(mode, area, t), lw=0.8, label="request")
