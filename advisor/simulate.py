@@ -249,13 +249,13 @@ def _modal_input(study: Study, case: Case, end_s: float, ramp_s: float, comm_pow
 
 
 def _propagate(t: NDArray, accel: NDArray, slope: NDArray, end_s: float, wk: float, zeta: float):
-    """State at every breakpoint of one mode (exact), and each segment's data.
+    r"""State at every breakpoint of one mode (exact), and each segment's data.
 
-    ``accel`` and ``slope`` are the forcing :math:`\\omega_s b P / (2 E_\\mathrm{eq})` after
+    ``accel`` and ``slope`` are the forcing :math:`\omega_s b P / (2 E_\mathrm{eq})` after
     each breakpoint [rad/s²] and its rate [rad/s³]; before ``t[0]`` the oscillator is at rest.
-    On a segment the forcing is a + r τ, whose particular solution is
-    :math:`\\delta_p = (a + r\tau)/\\omega_k^2 - 2\\sigma r/\\omega_k^4`,
-    :math:`\\dot\\delta_p = r/\\omega_k^2`; the rest decays as a free damped oscillation.
+    On a segment the forcing is :math:`a + r\tau`, whose particular solution is
+    :math:`\delta_p = (a + r\tau)/\omega_k^2 - 2\sigma r/\omega_k^4`,
+    :math:`\dot\delta_p = r/\omega_k^2`; the rest decays as a free damped oscillation.
     Returns the homogeneous parts (y0, vh0) at each segment start and the particular speed.
     """
     edges = np.concatenate([t, [end_s]])
@@ -263,23 +263,39 @@ def _propagate(t: NDArray, accel: NDArray, slope: NDArray, end_s: float, wk: flo
     sigma = zeta * wk
     wd = wk * math.sqrt(1.0 - zeta * zeta)
     w2 = wk * wk
-    e = np.exp(-sigma * h)
-    c, s = np.cos(wd * h), np.sin(wd * h)
     dp0 = accel / w2 - 2.0 * sigma * slope / (w2 * w2)  # particular displacement at start
     vp = slope / w2  # particular speed (constant on a segment)
     dp1 = dp0 + vp * h  # particular displacement at the end
+    # In complex form z = v_h - conj(p) y, p = -σ + iω_d, the free oscillation is z' = p z, so
+    # from one segment to the next z[i+1] = exp(p h[i]) z[i] + c[i], where c carries the jump of
+    # the particular solution at the breakpoint (δ and its rate are continuous). The linear
+    # recurrence is solved with cumulative sums, in blocks short enough (σ·span <= 300) that the
+    # growing factors exp(-p T) stay finite.
+    p = complex(-sigma, wd)
+    pc = p.conjugate()
     n = t.size
-    y0 = np.empty(n)
-    vh0 = np.empty(n)
-    delta, v = 0.0, 0.0  # at rest before the first breakpoint
-    ee, cc, ss = e.tolist(), c.tolist(), s.tolist()
-    d0, d1, vv = dp0.tolist(), dp1.tolist(), vp.tolist()
-    for i in range(n):  # the recurrence is sequential; each step is a few flops
-        y, vh = delta - d0[i], v - vv[i]
-        y0[i], vh0[i] = y, vh
-        yy = ee[i] * (y * cc[i] + (vh + sigma * y) / wd * ss[i])
-        v = ee[i] * (vh * cc[i] - (w2 * y + sigma * vh) / wd * ss[i]) + vv[i]
-        delta = yy + d1[i]
+    dy = np.append(dp1[:-1] - dp0[1:], 0.0)  # jump of y across each breakpoint
+    dv = np.append(vp[:-1] - vp[1:], 0.0)  # jump of v_h
+    c_next = dv - pc * dy  # carried into segment i + 1
+    z = np.empty(n, dtype=complex)
+    z_start = (0.0 - vp[0]) - pc * (0.0 - dp0[0])  # at rest before the first breakpoint
+    cum = np.concatenate([[0.0], np.cumsum(h)])  # time from t[0] to each segment start
+    b = 0
+    while b < n:
+        limit = cum[b] + 300.0 / max(sigma, 1e-12)
+        e_ = int(np.searchsorted(cum, limit, side="right"))
+        e_ = max(b + 1, min(n, e_ - 1))
+        tau = cum[b:e_] - cum[b]  # (e_-b,) from the block start
+        # z[n] = exp(p τ_n) (z_b + Σ_{m<n} c_m exp(-p τ_{m+1}))
+        grow = np.exp(-p * (cum[b + 1 : e_ + 1] - cum[b]))
+        terms = c_next[b:e_] * grow
+        partial = np.concatenate([[0.0], np.cumsum(terms[:-1])])
+        z[b:e_] = np.exp(p * tau) * (z_start + partial)
+        # the state entering the next block
+        z_start = np.exp(p * h[e_ - 1]) * z[e_ - 1] + c_next[e_ - 1]
+        b = e_
+    y0 = z.imag / wd
+    vh0 = z.real - sigma * y0
     return edges, h, y0, vh0, vp, sigma, wd
 
 
@@ -355,7 +371,9 @@ def simulate(
     ----------
     case : str, pathlib.Path or Case
     duration_s : float, optional
-        Simulated time [s]; default ten times the slowest modal time constant, at least 120 s.
+        Simulated time [s]; default ten times the slowest modal time constant or thirty of the
+        longest iteration periods, at least 120 s. With many unsynchronised jobs the lines beat
+        and the peak keeps growing with the run towards the envelope deviation of the screen.
     plan : bool
         Simulate the plan of :func:`advisor.optimize` instead of the request.
     ramp_s : float
@@ -367,8 +385,8 @@ def simulate(
     soft_start_check_s : float, optional
         Where the start-up transient exceeds the limit although the steady state does not
         (``startup_violation``), the run is repeated with every job ramped in over this time
-        (default five of the slowest modal time constants) and ``soft_start_peak_mhz`` says what
-        the soft start leaves.
+        (default five of the slowest modal time constants, at most half the run) and
+        ``soft_start_peak_mhz`` says what the soft start leaves.
 
     Both non-ideal options lower the spectral lines: the ideal square wave is the upper bound
     the screen rests on.
@@ -380,7 +398,8 @@ def simulate(
     grid = study.grid
     taus = time_constant_s(grid.frequency_hz, grid.damping_ratio)
     if duration_s is None:
-        duration_s = float(max(120.0, 10.0 * float(np.max(taus))))
+        longest = float(study.fleet.iteration_period_s.max())
+        duration_s = float(max(120.0, 10.0 * float(np.max(taus)), 30.0 * longest))
     end = float(duration_s)
     t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, soft_start_s)
     rows, traces = [], {}
@@ -419,7 +438,7 @@ def simulate(
     if table["startup_violation"].any() and soft_start_s == 0:
         # how much a soft start removes: ramp every job in over five of the slowest modal time
         # constants, and simulate again
-        soft = soft_start_check_s or 5.0 * float(np.max(taus))
+        soft = soft_start_check_s or min(5.0 * float(np.max(taus)), 0.5 * end)
         again = simulate(case, end, False, ramp_s, comm_power_w, soft).results
         table["soft_start_s"] = soft
         table["soft_start_peak_mhz"] = again["peak_mhz"].to_numpy()

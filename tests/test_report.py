@@ -101,9 +101,12 @@ def test_committed_reports_are_current(tmp_path, name, plan):
     assert old.keys() == new.keys()
     assert new["screen"] == old["screen"]
     assert new["summary"] == old["summary"]
-    assert json.dumps(new["simulation"], sort_keys=True) == json.dumps(
-        old["simulation"], sort_keys=True
-    )
+    for a, b in zip(old["simulation"]["results"], new["simulation"]["results"], strict=True):
+        for key, value in a.items():
+            if isinstance(value, float):
+                assert b[key] == pytest.approx(value, rel=1e-9), key
+            else:
+                assert b[key] == value, key
     if plan:
         assert new["optimize"]["plan"] == old["optimize"]["plan"]
         assert new["optimize"]["objective"] == pytest.approx(old["optimize"]["objective"])
