@@ -51,7 +51,7 @@ def resonance_map(case: str | Path | Case, plan=None, max_jobs: int = 6) -> Figu
     jobs = list(range(min(j, max_jobs)))
     with plt.rc_context(_STYLE):
         fig, axes = plt.subplots(
-            len(jobs), 1, figsize=(7.5, 3.2 * len(jobs)), squeeze=False, sharex=True
+            len(jobs), 1, figsize=(10.0, 3.2 * len(jobs) + 0.6), squeeze=False, sharex=True
         )
         for ax, jj in zip(axes[:, 0], jobs, strict=True):
             job = case.jobs[jj]
@@ -87,7 +87,7 @@ def resonance_map(case: str | Path | Case, plan=None, max_jobs: int = 6) -> Figu
                 f"{job.requested_duty:.2f}, site {job.site}",
                 fontsize=10,
             )
-            ax.legend(fontsize=7, loc="lower right", ncol=2)
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
         axes[-1, 0].set_xlabel("iteration period T_iter [s]")
         fig.suptitle(
             f"Resonance map: {case.name} (limit {case.max_deviation_mhz:g} mHz; "
@@ -123,7 +123,7 @@ def floor_chart(case: str | Path | Case) -> Figure:
         cs = ax.contour(ff, zz, floor, levels=levels, colors="k", linewidths=0.8)
         ax.clabel(cs, fmt=lambda v: f"{v / 1e3:g}k", fontsize=8)
         ax.contourf(ff, zz, np.log10(floor), levels=30, cmap="viridis", alpha=0.6)
-        ax.plot(g.frequency_hz, g.damping_ratio, "r*", ms=10, label="case modes")
+        ax.plot(g.frequency_hz[0], g.damping_ratio[0], "r*", ms=10, label=f"mode {g.mode_names[0]}")
         ax.set_xlabel("modal frequency f_k [Hz]")
         ax.set_ylabel("damping ratio ζ_k [-]")
         ax.set_title(
@@ -151,7 +151,7 @@ def response(
     mode, area = worst["mode"], worst["area"]
     t = np.linspace(0.0, req.duration_s, points)
     with plt.rc_context(_STYLE):
-        fig, ax = plt.subplots(figsize=(7.5, 3.8))
+        fig, ax = plt.subplots(figsize=(9.0, 3.8))
         ax.plot(t, req.deviation_mhz(mode, area, t), lw=0.8, label="request")
         if plan:
             try:
@@ -166,7 +166,7 @@ def response(
         ax.set_xlabel("time since the jobs start [s]")
         ax.set_ylabel(f"Δf at {area} [mHz]")
         ax.set_title(f"{case.name}: mode {mode}, observed at {area}", fontsize=10)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
         fig.tight_layout()
     return fig
 

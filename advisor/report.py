@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from . import __version__
@@ -31,6 +32,18 @@ from .screen import screen
 __all__ = ["report"]
 
 
+def _versions() -> str:
+    from importlib import metadata
+
+    out = []
+    for dist in ("numpy", "scipy", "pandas", "cvxpy", "highspy", "clarabel", "casadi"):
+        try:
+            out.append(f"{dist} {metadata.version(dist)}")
+        except metadata.PackageNotFoundError:
+            continue
+    return ", ".join(out)
+
+
 def _sha256(path: str) -> str | None:
     try:
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -38,11 +51,22 @@ def _sha256(path: str) -> str | None:
         return None
 
 
+def _csv(df: pd.DataFrame, path: Path) -> None:
+    """One convention in every CSV: no value is an empty cell, booleans are true/false."""
+    out = df.copy()
+    for col in out.columns:
+        if out[col].dtype == bool:
+            out[col] = out[col].map({True: "true", False: "false"})
+        elif pd.api.types.is_float_dtype(out[col]):
+            out[col] = out[col].where(np.isfinite(out[col]))
+    out.to_csv(path, index=False, float_format="%.10g", na_rep="")
+
+
 def _svg(fig) -> str:
     from .plots import plt
 
     buf = io.StringIO()
-    fig.savefig(buf, format="svg", bbox_inches="tight")
+    fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None, "Creator": None})
     plt.close(fig)
     text = buf.getvalue()
     return text[text.index("<svg") :]
@@ -74,6 +98,10 @@ def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
                     if v
                     else "<td>—</td>"
                 )
+            elif isinstance(v, str):
+                cells.append(f'<td class="t">{html.escape(v)}</td>')
+            elif isinstance(v, (bool, np.bool_)):
+                cells.append(f"<td>{'yes' if v else 'no'}</td>")
             else:
                 cells.append(f"<td>{_num(v, digits.get(col, 2))}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
@@ -92,6 +120,7 @@ th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
 .verdict{font-size:1.15em;padding:.6em 1em;border-radius:4px;display:inline-block}
 .verdict.ok{background:#e6f4ea}.verdict.bad{background:#fde7ea}
 figure{margin:1em 0}figure svg{max-width:100%;height:auto}
+.wide{overflow-x:auto;max-width:100%}td.t,th.t{text-align:left;white-space:nowrap}
 code{background:#f5f5f5;padding:0 .2em}
 """
 
@@ -147,34 +176,45 @@ def _modal_data(case: Case) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _assumptions(case: Case, sim: pd.DataFrame) -> list[str]:
+def _assumptions(case: Case, scr, sim: pd.DataFrame, plain: bool = False) -> list[str]:
+    """The assumptions of the screen and their check on this case (HTML, or plain text)."""
     study = Study.from_case(case)
     g = study.grid
-    out = []
-    worst_angle = 0.0
-    for k in range(len(g.mode_names)):
-        for o in study.observed:
-            b = g.participation[k, o]
-            if b:
-                angle = float(threshold_angle_rad(study.limit_hz, b, g.frequency_hz[k]))
-                worst_angle = max(worst_angle, angle)
-    out.append(
-        f"<b>Linear range.</b> At the limit the largest relative angle swing of any mode is "
-        f"{worst_angle:.3f} rad (|δ| = Δf_max/(|b_o| f_k)); the linearised swing equations hold "
-        f"well below about 0.5 rad: {'checked' if worst_angle < 0.5 else 'NOT within it'}."
-    )
-    out.append(
+    # the relative angle swing at the deviations screened: |δ| = Δf/(|b_o| f_k) for the
+    # fleet's rows, and at the limit
+    angle_now, angle_limit = 0.0, 0.0
+    for row in scr.fleet.itertuples(index=False):
+        k, o = g.mode_names.index(row.mode), g.area_names.index(row.area)
+        b = g.participation[k, o]
+        if b:
+            f = g.frequency_hz[k]
+            angle_now = max(angle_now, float(threshold_angle_rad(row.deviation_mhz / 1e3, b, f)))
+            angle_limit = max(angle_limit, float(threshold_angle_rad(study.limit_hz, b, f)))
+    ok = angle_now < 0.5
+    out = [
+        f"<b>Linear range.</b> The relative angle swing |δ| = Δf/(|b_o| f_k) of the fleet as "
+        f"requested reaches {angle_now:.3f} rad ({angle_limit:.3f} rad at the limit); the "
+        f"linearised swing equations hold well below about 0.5 rad: "
+        + (
+            "checked."
+            if ok
+            else "<span class='bad'>NOT within it: treat the verdicts with care.</span>"
+        ),
         "<b>One mode per reduction.</b> Each mode is its own two-group reduction and is checked "
         "on its own (paper Sec. III-D); the response of one mode does not include the others, "
-        f"and the case lists {len(case.modes)} mode(s)."
-    )
+        f"and the case lists {len(case.modes)} mode(s) (modes of the same name stem may be "
+        "alternative damping assumptions of one mode, as in the paper's study).",
+    ]
     steady_ok = bool((sim["steady_peak_mhz"] <= case.max_deviation_mhz + 1e-9).all())
     out.append(
-        "<b>Ideal forcing as the bound.</b> The jobs are ideal TDP-to-idle square waves; "
-        "communication power above idle, transition ramps and jitter only lower the lines. "
-        "The exact simulation of the ideal waves "
+        "<b>Ideal forcing as the bound; envelope against one run.</b> The jobs are ideal "
+        "TDP-to-idle square waves; communication power above idle, transition ramps and jitter "
+        "only lower the lines. The screen's envelope rule bounds the peak over every relative "
+        "phase of the lines; the simulation is one run from rest with every job starting in its "
+        "compute phase, so its peak may be lower than the envelope (lines of different jobs align "
+        "only over long times). The simulation of the request "
         + ("stays within" if steady_ok else "exceeds")
-        + " the limit in steady state."
+        + " the limit in its last quarter."
     )
     flagged = sim[sim["startup_violation"]]
     if not flagged.empty:
@@ -190,7 +230,33 @@ def _assumptions(case: Case, sim: pd.DataFrame) -> list[str]:
             "<b>Start-up.</b> No start-up transient exceeds the limit where the steady "
             "state does not."
         )
+    if plain:
+        import re
+
+        return [re.sub(r"<[^>]+>", "", a) for a in out]
     return out
+
+
+def _job_inputs(case: Case) -> pd.DataFrame:
+    rows = []
+    for j in case.jobs:
+        gpu = case.gpu(j.gpu_model)
+        site = case.sites[j.site]
+        rows.append(
+            {
+                "job": j.name,
+                "site (area)": f"{j.site} ({site.area})",
+                "GPU (TDP/idle W)": f"{j.gpu_model} ({gpu.tdp_w:g}/{gpu.idle_w:g})",
+                "efficiency": site.efficiency,
+                "gpus": j.gpus,
+                "min_gpus": j.smallest_gpus,
+                "priority": j.priority,
+                "T_iter [s]": j.requested_period_s,
+                "duty": j.requested_duty,
+                "knob": j.schedule.kind if j.schedule is not None else "fixed",
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> Path:
@@ -204,12 +270,19 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     scr = screen(case)
     sim = simulate(case)
     opt = optimize(case) if plan else None
+    planned = None  # the plan screened and simulated, when there is one
+    if opt is not None and not opt.plan.empty:
+        from .simulate import _planned_case
+
+        planned_case = _planned_case(case)
+        planned = (screen(planned_case), simulate(planned_case, duration_s=sim.duration_s))
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     inputs = {
         "case": case.name,
         "case_file": case.source,
         "case_sha256": _sha256(case.source) if Path(case.source).is_file() else None,
         "advisor_version": __version__,
+        "libraries": _versions(),
         "generated_utc": now,
         "command": f"advisor report {case.source}{' --plan' if plan else ''} --out {out_dir}",
     }
@@ -227,13 +300,17 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         "summary": json.loads(summary.to_json(orient="records")),
         "simulation": sim.to_dict(),
         "optimize": opt.to_dict() if opt is not None else None,
+        "planned_screen": planned[0].to_dict() if planned else None,
+        "planned_simulation": planned[1].to_dict() if planned else None,
+        "modal_data": json.loads(_modal_data(case).to_json(orient="records")),
+        "assumptions": _assumptions(case, scr, sim.results, plain=True),
     }
     figures = {
         "map": _svg(plots.resonance_map(case, plan=opt)),
         "response": _svg(plots.response(case, plan=plan, points=6000)),
         "floor": _svg(plots.floor_chart(case)),
     }
-    page = _page(case, scr, summary, sim, opt, figures, inputs)
+    page = _page(case, scr, summary, sim, opt, planned, figures, inputs)
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
@@ -245,12 +322,12 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         )
         jobs = scr.jobs.copy()
         jobs["danger_bands"] = jobs["danger_bands"].map(json.dumps)
-        jobs.to_csv(tmp / "jobs.csv", index=False, float_format="%.10g")
-        scr.fleet.to_csv(tmp / "fleet.csv", index=False, float_format="%.10g")
-        sim.results.to_csv(tmp / "simulation.csv", index=False, float_format="%.10g")
+        _csv(jobs, tmp / "jobs.csv")
+        _csv(scr.fleet, tmp / "fleet.csv")
+        _csv(sim.results, tmp / "simulation.csv")
         if opt is not None:
-            opt.plan.to_csv(tmp / "plan.csv", index=False, float_format="%.10g")
-            opt.instructions.to_csv(tmp / "instructions.csv", index=False, float_format="%.10g")
+            _csv(opt.plan, tmp / "plan.csv")
+            _csv(opt.instructions, tmp / "instructions.csv")
         old = None
         if out_dir.exists():
             old = out_dir.with_name(f".{out_dir.name}-old")
@@ -266,71 +343,144 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     return out_dir
 
 
-def _page(case, scr, summary, sim, opt, figures, inputs) -> str:
+def _wide(table_html: str) -> str:
+    return f'<div class="wide">{table_html}</div>'
+
+
+def _plan_section(case, opt, planned) -> list[str]:
+    parts = ["<h2>2. The plan, ranked instructions and safe windows</h2>"]
+    if opt.status in ("infeasible", "failed") or opt.plan.empty:
+        parts.append(
+            f'<p class="verdict bad">No plan fits: the optimiser ended <b>{opt.status}</b>.</p>'
+        )
+        d = opt.diagnosis or {}
+        if d:
+            parts.append(f"<p>{html.escape(d.get('message', ''))}</p>")
+            for b in d.get("binding", []):
+                jobs = ", ".join(f"{x['job']} {x['deviation_mhz']:.2f} mHz" for x in b["jobs"])
+                parts.append(
+                    f"<p>{html.escape(b['mode'])} at {html.escape(b['area'])}: "
+                    f"{b['excess_mhz']:.2f} mHz over the limit; at their min_gpus: "
+                    f"{html.escape(jobs)}.</p>"
+                )
+            if d.get("changes"):
+                parts.append(_table(pd.DataFrame(d["changes"])))
+        for note in opt.notes:
+            parts.append(f"<p>{html.escape(note)}</p>")
+        return parts
+    p_scr, p_sim = planned
+    worst = p_scr.fleet.sort_values("margin_mhz").iloc[0]
+    ok = bool(p_scr.safe)
+    cls = "ok" if ok else "bad"
+    parts.append(
+        f'<p class="verdict {cls}">As planned: '
+        + ("every job and the fleet are within the limit" if ok else "NOT within the limit")
+        + f"; binding {html.escape(worst['mode'])} at {html.escape(worst['area'])}, margin "
+        f"{worst['margin_mhz']:.3f} mHz.</p>"
+    )
+    if worst["margin_mhz"] < 0.01 * case.max_deviation_mhz:
+        parts.append(
+            "<p><b>Note:</b> the plan uses the limit almost exactly on its binding row "
+            "(the most throughput that fits); a margin against errors in the modal "
+            "data must be asked of the limit itself.</p>"
+        )
+    parts += [
+        f"<p>Optimiser status <b>{opt.status}</b>; objective {_num(opt.objective, 1)} of "
+        f"{_num(opt.requested_objective, 1)} requested (Σ priority × GPUs × min(1, θ)); proven "
+        f"upper bound {_num(opt.upper_bound, 1)}, gap "
+        f"{_num(None if opt.gap is None else 100 * opt.gap, 3)} %."
+        + "".join(f" {html.escape(n)}." for n in opt.notes)
+        + "</p>",
+        _wide(_table(opt.plan, {"iteration_period_s": 3, "duty": 3, "throughput": 3})),
+        "<p>Instructions: per job, rank 1 is the plan's change, then the alternatives ranked by "
+        "throughput lost. <code>throughput_change</code> is relative to the request, with θ "
+        "capped at 1 (a faster schedule counts as the request); <code>margin_mhz</code> is the "
+        "fleet's margin on the binding row after that change, the rest of the plan kept.</p>",
+        _wide(_table(opt.instructions, {"throughput_change": 4, "margin_mhz": 3}))
+        if not opt.instructions.empty
+        else "<p>No job needs to change.</p>",
+        "<p>Safe windows: the periods at which each job, at its planned size and with the duty "
+        "its knob implies, fits beside the rest of the plan as planned, over the scanned "
+        "periods; they differ from the request's danger bands because the others are planned "
+        "too.</p>",
+        _table(
+            pd.DataFrame(
+                [{"job": k, "safe windows of T_iter [s]": v} for k, v in opt.windows.items()]
+            )
+        ),
+        "<p>The plan simulated exactly from rest:</p>",
+        _wide(_table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2})),
+    ]
+    return parts
+
+
+def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
     unsafe = (summary["verdict"] != "safe").any()
     verdict = (
         '<p class="verdict bad">As requested, the fleet is NOT within the limit.</p>'
         if unsafe
         else '<p class="verdict ok">As requested, every job and the fleet are within the limit.</p>'
     )
+    reaches = scr.jobs["deviation_mhz"] > 0
     parts = [
         f"<h1>Resonance screening report: {html.escape(case.name)}</h1>",
         f"<p>Limit {case.max_deviation_mhz:g} mHz at {', '.join(case.observed_areas)}; rule "
         f"<code>{case.rule}</code>, {case.harmonics} harmonics. Generated "
         f"{inputs['generated_utc']} by advisor {inputs['advisor_version']}.</p>",
         verdict,
-        "<h2>1. Verdict per job and for the fleet</h2>",
+        "<h2>1. Verdict per job and for the fleet, as requested</h2>",
         "<p>Each job alone at its requested schedule, on its binding mode and area (least "
         "margin), and all jobs together.</p>",
-        _table(summary, {"n_star_harmonic": 0}),
+        _wide(_table(summary, {"n_star_harmonic": 0})),
     ]
     if opt is not None:
+        parts += _plan_section(case, opt, planned)
+    else:
         parts += [
-            "<h2>2. The plan, ranked instructions and safe windows</h2>",
-            f"<p>Status <b>{opt.status}</b>; objective {_num(opt.objective, 1)} of "
-            f"{_num(opt.requested_objective, 1)} requested (priority-weighted GPUs); proven upper "
-            f"bound {_num(opt.upper_bound, 1)}, gap "
-            f"{_num(None if opt.gap is None else 100 * opt.gap, 3)} %.</p>",
-            _table(opt.plan, {"iteration_period_s": 3, "duty": 3, "throughput": 3}),
-            _table(opt.instructions, {"throughput_change": 4, "margin_mhz": 3})
-            if not opt.instructions.empty
-            else "<p>No job needs to change.</p>",
-            _table(
-                pd.DataFrame(
-                    [{"job": k, "safe windows of T_iter [s]": v} for k, v in opt.windows.items()]
-                )
-            ),
+            "<h2>2. What to change</h2>",
+            "<p>Schedule every unsafe job outside its danger bands (section 4), or cap it at its "
+            "N* under the rule; <code>advisor report --plan</code> adds the optimiser's plan, "
+            "ranked instructions and safe windows.</p>",
         ]
     parts += [
         "<h2>3. Figures</h2>",
-        f"<figure>{figures['map']}<figcaption>Resonance map: N*(T_iter) per mode under the rule "
-        "(solid) and at the fundamental (dashed); danger bands shaded.</figcaption></figure>",
-        f"<figure>{figures['response']}<figcaption>Exact simulated deviation at the binding mode "
-        "and area.</figcaption></figure>",
-        f"<figure>{figures['floor']}<figcaption>Resonant floor N*_min over the (f_k, ζ_k) "
-        "plane.</figcaption></figure>",
-        "<h2>4. Every job, mode and area</h2>",
-        _table(
-            scr.jobs,
-            {
-                "iteration_period_s": 3,
-                "n_star": 0,
-                "n_star_harmonic": 0,
-                "n_star_min": 0,
-                "crossing_time_s": 1,
-                "tie_line_mw": 1,
-            },
+        f"<figure>{figures['map']}<figcaption>Figure 1. Resonance map: N*(T_iter) per mode under "
+        "the rule (solid) and at the fundamental (dashed), at the worst observed area; danger "
+        "bands of the requested size shaded.</figcaption></figure>",
+        f"<figure>{figures['response']}<figcaption>Figure 2. Exact simulated deviation at the "
+        "request's binding mode and area"
+        + (", request and plan" if opt is not None else "")
+        + ".</figcaption></figure>",
+        f"<figure>{figures['floor']}<figcaption>Figure 3. Resonant floor N*_min over the (f_k, "
+        "ζ_k) plane, for the mode, job and area named in its title.</figcaption></figure>",
+        "<h2>4. Every job, mode and area, as requested</h2>",
+        f"<p>{int((~reaches).sum())} rows where a job does not reach a mode at an area (0 mHz) "
+        "are left out.</p>",
+        _wide(
+            _table(
+                scr.jobs[reaches],
+                {
+                    "iteration_period_s": 3,
+                    "n_star": 0,
+                    "n_star_harmonic": 0,
+                    "n_star_min": 0,
+                    "crossing_time_s": 1,
+                    "tie_line_mw": 1,
+                },
+            )
         ),
         _table(scr.fleet),
-        "<h2>5. Time-domain check</h2>",
+        "<h2>5. Time-domain check of the request</h2>",
         f"<p>The ideal square waves simulated exactly for {sim.duration_s:g} s from rest.</p>",
-        _table(sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
-        "<h2>6. Modal data and its provenance</h2>",
-        f"<p>From the case file <code>{html.escape(str(inputs['case_file']))}</code>.</p>",
-        _table(_modal_data(case), {"f_k [Hz]": 3, "ζ_k": 3, "B (group 1)": 3}),
+        _wide(_table(sim.results, {"startup_overshoot": 3, "crossing_time_s": 2})),
+        "<h2>6. Inputs: jobs, modal data and provenance</h2>",
+        _wide(_table(_job_inputs(case), {"efficiency": 3, "T_iter [s]": 3, "duty": 3})),
+        f"<p>Modal data from the case file <code>{html.escape(str(inputs['case_file']))}</code>"
+        " (its comments give the sources).</p>",
+        _wide(_table(_modal_data(case), {"f_k [Hz]": 3, "ζ_k": 3, "B (group 1)": 3})),
         "<h2>7. Assumptions and their check</h2>",
-        "<ul>" + "".join(f"<li>{a}</li>" for a in _assumptions(case, sim.results)) + "</ul>",
-        "<h2>8. Inputs, to reproduce this report</h2>",
+        "<ul>" + "".join(f"<li>{a}</li>" for a in _assumptions(case, scr, sim.results)) + "</ul>",
+        "<h2>8. To reproduce this report</h2>",
         "<table>"
         + "".join(
             f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"

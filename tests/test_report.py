@@ -39,9 +39,9 @@ def test_html_is_self_contained_and_reads_top_down(fleet_report):
             "1. Verdict",
             "2. The plan",
             "3. Figures",
-            "6. Modal data",
+            "6. Inputs",
             "7. Assumptions",
-            "8. Inputs",
+            "8. To reproduce",
         )
     ]
     assert order == sorted(order)
@@ -110,3 +110,29 @@ def test_committed_reports_are_current(tmp_path, name, plan):
     if plan:
         assert new["optimize"]["plan"] == old["optimize"]["plan"]
         assert new["optimize"]["objective"] == pytest.approx(old["optimize"]["objective"])
+
+
+def test_infeasible_plan_report_shows_the_diagnosis(tmp_path):
+    # the paper's case at ζ = 0.03 cannot fit the whole 100 000-GPU job on resonance: the report
+    # must say so and carry the optimiser's smallest change, not "no job needs to change"
+    out = report("ieee39", tmp_path / "r", plan=True)
+    page = (out / "report.html").read_text()
+    assert "No plan fits" in page
+    assert "No job needs to change" not in page
+    assert "min_gpus" in page
+    data = json.loads((out / "report.json").read_text())
+    assert data["optimize"]["status"] == "infeasible"
+    assert data["optimize"]["diagnosis"]["changes"]
+
+
+def test_plan_report_states_the_plans_verdict(fleet_report):
+    page = (fleet_report / "report.html").read_text()
+    assert "As planned: every job and the fleet are within the limit" in page
+    data = json.loads((fleet_report / "report.json").read_text())
+    assert all(r["verdict"] == "safe" for r in data["planned_screen"]["fleet"])
+
+
+def test_csv_has_one_missing_value_convention(fleet_report):
+    text = (fleet_report / "jobs.csv").read_text()
+    assert "inf" not in text
+    assert "nan" not in text.lower()

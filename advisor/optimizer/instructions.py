@@ -115,8 +115,11 @@ def instructions(
         # another schedule at the full size
         shifts: list[Alternative] = []
         for x in map(int, xs[1:]):
-            if x == x_plan and n_plan == job.gpus:
-                continue
+            same = math.isclose(opts.period_s[x], opts.period_s[x_plan], rel_tol=1e-3) and (
+                math.isclose(opts.duty[x], opts.duty[x_plan], rel_tol=1e-3)
+            )
+            if same and n_plan == job.gpus:
+                continue  # the plan's own schedule, or one that reads the same
             if _largest_size(deviation[:, x], budget, job.gpus) >= job.gpus:
                 shifts.append(alt("reschedule", describe_schedule(case, opts, x), x, job.gpus))
         # the best other schedules: most throughput, then most margin
