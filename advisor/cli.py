@@ -384,6 +384,10 @@ def simulate_command(
     soft_start: Annotated[
         float, typer.Option("--soft-start", min=0.0, help="Ramp every job in over this [s].")
     ] = 0.0,
+    plot: Annotated[
+        str,
+        typer.Option("--plot", help="Also draw the response (request and plan) to .png/.svg."),
+    ] = "",
 ) -> None:
     """Simulate the jobs' square waves exactly; peak deviation per mode and observed area."""
     from .simulate import simulate
@@ -399,6 +403,14 @@ def simulate_command(
         )
     except ValueError as err:  # a ramp longer than a phase, no plan to simulate
         raise CaseError.single(str(case), "", str(err)) from None
+    if plot:
+        from pathlib import Path
+
+        from . import plots
+
+        if Path(plot).suffix.lower() not in (".png", ".svg"):
+            raise CaseError.single("--plot", "", "give the figure file, ending .png or .svg", plot)
+        plots.save(plots.response(case, duration_s=result.duration_s, plan=plan), plot)
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
         return

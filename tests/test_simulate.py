@@ -245,3 +245,12 @@ def test_startup_transient_is_flagged_with_what_a_soft_start_removes():
     assert bool(row["startup_violation"])
     assert row["soft_start_peak_mhz"] < row["peak_mhz"]
     assert row["soft_start_s"] > 0
+
+
+def test_cli_plot_option(tmp_path):
+    out = tmp_path / "resp.png"
+    res = runner.invoke(app, ["simulate", "ieee39", "--duration", "30", "--plot", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes().startswith(b"\x89PNG")
+    bad = runner.invoke(app, ["simulate", "ieee39", "--plot", str(tmp_path / "x.pdf")])
+    assert bad.exit_code == 2
