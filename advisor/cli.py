@@ -338,7 +338,7 @@ def optimize_command(
     ),
     time_limit: Annotated[
         float | None,
-        typer.Option("--time-limit", min=0.0, help="Time limit of the mixed-integer solve [s]."),
+        typer.Option("--time-limit", min=0.0, help="Time limit of the mixed-integer solve, s."),
     ] = None,
 ) -> None:
     """Plan the fleet: schedules and sizes with the most throughput within every mode's limit.
@@ -369,20 +369,20 @@ def simulate_command(
         bool, typer.Option("--plan", help="Simulate the optimiser's plan, not the request.")
     ] = False,
     duration: Annotated[
-        float | None, typer.Option("--duration", min=1.0, help="Simulated time [s].")
+        float | None, typer.Option("--duration", min=1.0, help="Simulated time, s.")
     ] = None,
     fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
         OptFormat.table
     ),
     ramp: Annotated[
-        float, typer.Option("--ramp", min=0.0, help="Transition ramp of every edge [s].")
+        float, typer.Option("--ramp", min=0.0, help="Transition ramp of every edge, s.")
     ] = 0.0,
     comm_power: Annotated[
         float | None,
-        typer.Option("--comm-power", min=0.0, help="Communication-phase board power [W/GPU]."),
+        typer.Option("--comm-power", min=0.0, help="Communication-phase board power, W per GPU."),
     ] = None,
     soft_start: Annotated[
-        float, typer.Option("--soft-start", min=0.0, help="Ramp every job in over this [s].")
+        float, typer.Option("--soft-start", min=0.0, help="Ramp every job in over this many s.")
     ] = 0.0,
     plot: Annotated[
         str,

@@ -126,9 +126,11 @@ def floor_chart(case: str | Path | Case) -> Figure:
         ax.plot(g.frequency_hz[0], g.damping_ratio[0], "r*", ms=10, label=f"mode {g.mode_names[0]}")
         ax.set_xlabel("modal frequency f_k [Hz]")
         ax.set_ylabel("damping ratio ζ_k [-]")
+        area = g.area_names[reached[0]] if reached else "-"
         ax.set_title(
-            f"Resonant floor N*_min [GPUs]: E_eq {g.equivalent_energy_j[0] / 1e9:.2f} "
-            f"GW s, a = {a:.0f} W/GPU, limit {case.max_deviation_mhz:g} mHz",
+            f"Resonant floor N*_min [GPUs] of mode {g.mode_names[0]} "
+            f"(E_eq {g.equivalent_energy_j[0] / 1e9:.2f} GW s)\nfor job {case.jobs[0].name} "
+            f"(a = {a:.0f} W/GPU) observed at {area}, limit {case.max_deviation_mhz:g} mHz",
             fontsize=9,
         )
         ax.legend(fontsize=8)

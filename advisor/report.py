@@ -84,14 +84,24 @@ def _num(v: Any, digits: int = 2) -> str:
 
 def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
     digits = digits or {}
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in df.columns)
+    first = df.iloc[0] if len(df) else None
+
+    def text_col(c) -> bool:
+        return first is not None and isinstance(first[c], (str, bool, np.bool_, list))
+
+    head = "".join(
+        f'<th class="t">{html.escape(str(c))}</th>'
+        if text_col(c)
+        else f"<th>{html.escape(str(c))}</th>"
+        for c in df.columns
+    )
     rows = []
     for r in df.itertuples(index=False):
         cells = []
         for col, v in zip(df.columns, r, strict=True):
             if col == "verdict":
                 cls = "ok" if v == "safe" else "bad"
-                cells.append(f'<td class="{cls}">{html.escape(str(v))}</td>')
+                cells.append(f'<td class="t {cls}">{html.escape(str(v))}</td>')
             elif isinstance(v, list):
                 cells.append(
                     "<td>" + ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in v) + "</td>"
@@ -101,11 +111,12 @@ def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
             elif isinstance(v, str):
                 cells.append(f'<td class="t">{html.escape(v)}</td>')
             elif isinstance(v, (bool, np.bool_)):
-                cells.append(f"<td>{'yes' if v else 'no'}</td>")
+                cells.append(f'<td class="t">{"yes" if v else "no"}</td>')
             else:
                 cells.append(f"<td>{_num(v, digits.get(col, 2))}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    table = f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    return f'<div class="wide">{table}</div>'
 
 
 _CSS = """
@@ -275,7 +286,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         from .simulate import _planned_case
 
         planned_case = _planned_case(case)
-        planned = (screen(planned_case), simulate(planned_case, duration_s=sim.duration_s))
+        planned = (screen(planned_case), simulate(planned_case))
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     inputs = {
         "case": case.name,
@@ -343,10 +354,6 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     return out_dir
 
 
-def _wide(table_html: str) -> str:
-    return f'<div class="wide">{table_html}</div>'
-
-
 def _plan_section(case, opt, planned) -> list[str]:
     parts = ["<h2>2. The plan, ranked instructions and safe windows</h2>"]
     if opt.status in ("infeasible", "failed") or opt.plan.empty:
@@ -366,7 +373,7 @@ def _plan_section(case, opt, planned) -> list[str]:
             if d.get("changes"):
                 parts.append(_table(pd.DataFrame(d["changes"])))
         for note in opt.notes:
-            parts.append(f"<p>{html.escape(note)}</p>")
+            parts.append(f"<p>Optimiser: {html.escape(note)}.</p>")
         return parts
     p_scr, p_sim = planned
     worst = p_scr.fleet.sort_values("margin_mhz").iloc[0]
@@ -391,12 +398,12 @@ def _plan_section(case, opt, planned) -> list[str]:
         f"{_num(None if opt.gap is None else 100 * opt.gap, 3)} %."
         + "".join(f" {html.escape(n)}." for n in opt.notes)
         + "</p>",
-        _wide(_table(opt.plan, {"iteration_period_s": 3, "duty": 3, "throughput": 3})),
+        _table(opt.plan, {"iteration_period_s": 3, "duty": 3, "throughput": 3}),
         "<p>Instructions: per job, rank 1 is the plan's change, then the alternatives ranked by "
         "throughput lost. <code>throughput_change</code> is relative to the request, with θ "
         "capped at 1 (a faster schedule counts as the request); <code>margin_mhz</code> is the "
         "fleet's margin on the binding row after that change, the rest of the plan kept.</p>",
-        _wide(_table(opt.instructions, {"throughput_change": 4, "margin_mhz": 3}))
+        _table(opt.instructions, {"throughput_change": 4, "margin_mhz": 3})
         if not opt.instructions.empty
         else "<p>No job needs to change.</p>",
         "<p>Safe windows: the periods at which each job, at its planned size and with the duty "
@@ -408,8 +415,10 @@ def _plan_section(case, opt, planned) -> list[str]:
                 [{"job": k, "safe windows of T_iter [s]": v} for k, v in opt.windows.items()]
             )
         ),
-        "<p>The plan simulated exactly from rest:</p>",
-        _wide(_table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2})),
+        f"<p>The plan simulated exactly from rest for {p_sim.duration_s:g} s (the default of "
+        "<code>advisor simulate --plan</code>; peaks of unsynchronised jobs grow with the run "
+        "towards the envelope):</p>",
+        _table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
     ]
     return parts
 
@@ -431,7 +440,7 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         "<h2>1. Verdict per job and for the fleet, as requested</h2>",
         "<p>Each job alone at its requested schedule, on its binding mode and area (least "
         "margin), and all jobs together.</p>",
-        _wide(_table(summary, {"n_star_harmonic": 0})),
+        _table(summary, {"n_star_harmonic": 0}),
     ]
     if opt is not None:
         parts += _plan_section(case, opt, planned)
@@ -439,8 +448,9 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         parts += [
             "<h2>2. What to change</h2>",
             "<p>Schedule every unsafe job outside its danger bands (section 4), or cap it at its "
-            "N* under the rule; <code>advisor report --plan</code> adds the optimiser's plan, "
-            "ranked instructions and safe windows.</p>",
+            "N* under the rule, where its owner can; <code>advisor report --plan</code> adds the "
+            "optimiser's plan within what each job's case entry allows (schedule, min_gpus), "
+            "ranked instructions and safe windows, or why no plan fits.</p>",
         ]
     parts += [
         "<h2>3. Figures</h2>",
@@ -449,41 +459,43 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         "bands of the requested size shaded.</figcaption></figure>",
         f"<figure>{figures['response']}<figcaption>Figure 2. Exact simulated deviation at the "
         "request's binding mode and area"
-        + (", request and plan" if opt is not None else "")
+        + (", request and plan" if planned is not None else ", the request")
         + ".</figcaption></figure>",
         f"<figure>{figures['floor']}<figcaption>Figure 3. Resonant floor N*_min over the (f_k, "
         "ζ_k) plane, for the mode, job and area named in its title.</figcaption></figure>",
         "<h2>4. Every job, mode and area, as requested</h2>",
-        f"<p>{int((~reaches).sum())} rows where a job does not reach a mode at an area (0 mHz) "
-        "are left out.</p>",
-        _wide(
-            _table(
-                scr.jobs[reaches],
-                {
-                    "iteration_period_s": 3,
-                    "n_star": 0,
-                    "n_star_harmonic": 0,
-                    "n_star_min": 0,
-                    "crossing_time_s": 1,
-                    "tie_line_mw": 1,
-                },
-            )
+        (
+            f"<p>{int((~reaches).sum())} rows where a job does not reach a mode at an area "
+            "(0 mHz) are left out.</p>"
+            if (~reaches).any()
+            else ""
+        ),
+        _table(
+            scr.jobs[reaches],
+            {
+                "iteration_period_s": 3,
+                "n_star": 0,
+                "n_star_harmonic": 0,
+                "n_star_min": 0,
+                "crossing_time_s": 1,
+                "tie_line_mw": 1,
+            },
         ),
         _table(scr.fleet),
         "<h2>5. Time-domain check of the request</h2>",
         f"<p>The ideal square waves simulated exactly for {sim.duration_s:g} s from rest.</p>",
-        _wide(_table(sim.results, {"startup_overshoot": 3, "crossing_time_s": 2})),
+        _table(sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
         "<h2>6. Inputs: jobs, modal data and provenance</h2>",
-        _wide(_table(_job_inputs(case), {"efficiency": 3, "T_iter [s]": 3, "duty": 3})),
+        _table(_job_inputs(case), {"efficiency": 3, "T_iter [s]": 3, "duty": 3}),
         f"<p>Modal data from the case file <code>{html.escape(str(inputs['case_file']))}</code>"
         " (its comments give the sources).</p>",
-        _wide(_table(_modal_data(case), {"f_k [Hz]": 3, "ζ_k": 3, "B (group 1)": 3})),
+        _table(_modal_data(case), {"f_k [Hz]": 3, "ζ_k": 3, "B (group 1)": 3}),
         "<h2>7. Assumptions and their check</h2>",
         "<ul>" + "".join(f"<li>{a}</li>" for a in _assumptions(case, scr, sim.results)) + "</ul>",
         "<h2>8. To reproduce this report</h2>",
         "<table>"
         + "".join(
-            f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>"
+            f'<tr><th class="t">{html.escape(k)}</th><td class="t">{html.escape(str(v))}</td></tr>'
             for k, v in inputs.items()
         )
         + "</table>",
