@@ -302,8 +302,9 @@ def danger_bands(
     excess_at : callable
         ``excess_at(periods (M,), rows (M,)) -> (M,)``: the same quantity anywhere [Hz].
     near_hz : float
-        A local maximum of the samples within this of the limit is refined by a bounded scalar
-        maximisation, so a band narrower than the grid step is not missed [Hz].
+        A local maximum of the samples within this below the limit (or a local minimum within
+        this above it) is refined by a bounded scalar search, so that a band (or a gap between
+        bands) narrower than the grid step is not missed [Hz].
     xtol_s : float
         Bisection tolerance of each edge [s].
 
@@ -316,18 +317,24 @@ def danger_bands(
     extra: dict[int, list[tuple[float, float]]] = {}
     if p >= 3:
         mid = excess_hz[1:-1]
-        # a strict rise into the sample, so that a flat stretch is not refined point by point
+        # a strict rise into the sample, so that a flat stretch is not refined point by point;
+        # peaks just below the limit may hide a narrow band, dips just above it a narrow gap
         is_peak = (mid > excess_hz[:-2]) & (mid >= excess_hz[2:]) & (mid <= 0) & (mid > -near_hz)
-        for i, row in zip(*np.nonzero(is_peak), strict=True):
-            lo, hi = periods_s[i], periods_s[i + 2]
-            res = minimize_scalar(
-                lambda t, row=row: -float(excess_at(np.array([t]), np.array([row]))[0]),
-                bounds=(lo, hi),
-                method="bounded",
-                options={"xatol": xtol_s},
-            )
-            if -res.fun > 0:
-                extra.setdefault(int(row), []).append((float(res.x), float(-res.fun)))
+        is_dip = (mid < excess_hz[:-2]) & (mid <= excess_hz[2:]) & (mid > 0) & (mid < near_hz)
+        for sign, mask in ((-1.0, is_peak), (1.0, is_dip)):
+            for i, row in zip(*np.nonzero(mask), strict=True):
+                lo, hi = periods_s[i], periods_s[i + 2]
+                res = minimize_scalar(
+                    lambda t, row=row, sign=sign: (
+                        sign * float(excess_at(np.array([t]), np.array([row]))[0])
+                    ),
+                    bounds=(lo, hi),
+                    method="bounded",
+                    options={"xatol": xtol_s},
+                )
+                value = sign * float(res.fun)
+                if (value > 0) if sign < 0 else (value <= 0):
+                    extra.setdefault(int(row), []).append((float(res.x), value))
 
     # brackets of every crossing, per row
     samples: list[tuple[NDArray, NDArray]] = []

@@ -89,10 +89,10 @@ def resonance_map(case: str | Path | Case, plan=None, max_jobs: int = 6) -> Figu
             )
             ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
         axes[-1, 0].set_xlabel("iteration period T_iter [s]")
-        fig.suptitle(
-            f"Resonance map: {case.name} (limit {case.max_deviation_mhz:g} mHz; "
-            "shaded: danger bands)",
-            fontsize=11,
+        axes[0, 0].set_title(
+            f"Resonance map: {case.name} (limit {case.max_deviation_mhz:g} mHz; shaded: danger "
+            f"bands)\n{axes[0, 0].get_title()}",
+            fontsize=10,
         )
         fig.tight_layout()
     return fig

@@ -409,9 +409,13 @@ def simulate(
         zeta = float(grid.damping_ratio[k])
         gain = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j[k])
         times, signed, segs = modal_speed(t, gain * u[:, k], gain * du[:, k], end, wk, zeta)
+        # the start of the last quarter is a candidate too: the steady window may open on a
+        # falling flank
+        quarter = 0.75 * end
+        times, signed = _with_point(times, signed, segs, quarter)
         speeds = np.abs(signed)
         traces[mode] = {"time_s": times, "speed_rad_s": signed, "segments": segs}
-        steady = times >= 0.75 * end
+        steady = times >= quarter
         for o in study.observed:
             b = abs(grid.participation[k, o])
             scale = b / (2.0 * math.pi)
@@ -443,6 +447,19 @@ def simulate(
         table["soft_start_s"] = soft
         table["soft_start_peak_mhz"] = again["peak_mhz"].to_numpy()
     return SimulationResult(case, end, table, traces)
+
+
+def _with_point(times: NDArray, speed: NDArray, segs: tuple, at_s: float):
+    """The candidate points with the speed at ``at_s`` added, in order."""
+    edges, y0, v0, vp, sigma, wd, wk = segs
+    if at_s < edges[0]:
+        value = 0.0
+    else:
+        i = int(min(max(np.searchsorted(edges, at_s, side="right") - 1, 0), y0.size - 1))
+        tau = np.array([at_s - edges[i]])
+        value = float(_speed(tau, y0[i], v0[i], sigma, wd, wk)[0] + vp[i])
+    k = int(np.searchsorted(times, at_s))
+    return np.insert(times, k, at_s), np.insert(speed, k, value)
 
 
 def _crossing(times, dev, limit, segs, scale) -> float:

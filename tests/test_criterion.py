@@ -379,3 +379,20 @@ def test_fleet_line_rule_is_bounded_by_the_sum_of_largest_lines(jobs):
     largest = (rule_deviation_per_gpu_hz(c, "line") * study.fleet.n_gpu).sum(axis=-1)
     assert np.all(fleet <= largest * (1 + 1e-12))
     assert np.all(fleet >= (rule_deviation_per_gpu_hz(c, "line") * study.fleet.n_gpu).max(-1))
+
+
+def test_gap_narrower_than_grid_step_is_found():
+    # the mirror of the narrow band: the excess dips below the limit between two samples
+    periods = np.linspace(1.0, 3.0, 201)  # step 0.01 s
+
+    def excess_at(t, rows):
+        return (t - 2.00037) ** 2 * 1e4 - 1e-3
+
+    excess = excess_at(periods, None)[:, None]
+    assert np.all(excess > 0)  # the grid alone sees one band over the whole range
+    (bands,) = danger_bands(periods, excess, excess_at, near_hz=1.0)
+    half = math.sqrt(1e-3 / 1e4)
+    assert bands == [
+        pytest.approx([1.0, 2.00037 - half], abs=1e-8),
+        pytest.approx([2.00037 + half, 3.0], abs=1e-8),
+    ]

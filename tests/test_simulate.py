@@ -100,6 +100,8 @@ def reference_peak(case, duration_s: float) -> tuple[float, float]:
             dense_output=True,
         )
         tt = np.linspace(a, c, 200)
+        if a < 0.75 * duration_s < c:  # the steady window opens inside this segment
+            tt = np.sort(np.append(tt, 0.75 * duration_s))
         v = np.abs(sol.sol(tt)[1])
         peak = max(peak, v.max())
         if c >= 0.75 * duration_s:
