@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import copy
+import os
 from typing import Any
 
 import pytest
+from hypothesis import settings
 
 from advisor.case import case_from_dict
+
+# CI runs the same examples every time (a failure there is reproducible); elsewhere hypothesis
+# explores new ones on every run
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 #: The paper's two-area data (Table II): kinetic energies of generators 2-10 and generator 1.
 E1_GWS = 28.27
