@@ -1,0 +1,251 @@
+"""Telemetry: read power traces, check they can carry a verdict, estimate the spectral lines.
+
+First part of issue 6 (``advisor verify``): the reading, the data checks and the estimation;
+the verdict against the declared schedule and the hardware remedies are still to come.
+A trace is a plain CSV (a ``time_s`` column or ISO ``timestamp`` column, and one power column
+whose header names its unit: ``power_w``, ``power_kw``, ``power_mw``) or the CSV that
+``nvidia-smi --query-gpu=timestamp,index,power.draw --format=csv -lms N`` writes (per-GPU rows
+with ``W`` suffixes, summed over GPUs). Problems are :class:`~advisor.errors.CaseError` naming the
+file, the column and the value; gaps are reported, never interpolated over.
+
+The estimate: the fundamental frequency from the periodogram's peak, refined by least squares of
+a sum of harmonics (variable projection: the line amplitudes are linear given f0, and f0 is the
+minimiser of the projected residual), with standard errors from the fit's curvature; the duty
+from the fitted waveform; the jitter as the share of the signal's variance off the fitted lines.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
+
+from .errors import CaseError, Problem
+
+__all__ = ["LineEstimate", "Trace", "estimate_lines", "read_trace"]
+
+_UNITS = {"power_w": 1.0, "power_kw": 1e3, "power_mw": 1e6}
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A power trace: instants [s] from its first sample and power [W]."""
+
+    time_s: NDArray
+    power_w: NDArray
+    source: str
+    gaps: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def sample_interval_s(self) -> float:
+        """Median spacing of the samples [s]."""
+        return float(np.median(np.diff(self.time_s)))
+
+
+def _times(df: pd.DataFrame, source: str) -> NDArray:
+    if "time_s" in df:
+        t = pd.to_numeric(df["time_s"], errors="coerce").to_numpy(float)
+        col = "time_s"
+    else:
+        col = next((c for c in ("timestamp", "time") if c in df), None)
+        if col is None:
+            raise CaseError.single(source, "", "no time column (time_s, timestamp or time)")
+        stamps = pd.to_datetime(df[col], errors="coerce", format="mixed")
+        if stamps.isna().any():
+            bad = df[col][stamps.isna()].iloc[0]
+            raise CaseError.single(source, col, "not a time stamp", bad)
+        t = (stamps - stamps.iloc[0]).dt.total_seconds().to_numpy(float)
+    if np.isnan(t).any():
+        row = int(np.flatnonzero(np.isnan(t))[0])
+        raise CaseError.single(source, f"{col}[{row}]", "not a number", df[col].iloc[row])
+    return t
+
+
+def read_trace(path: str | Path) -> Trace:
+    """Read a plain or nvidia-smi power CSV; check order, duplicates, NaNs and gaps."""
+    source = str(path)
+    try:
+        df = pd.read_csv(path, skipinitialspace=True)
+    except (OSError, pd.errors.ParserError, UnicodeDecodeError) as err:
+        raise CaseError.single(source, "", f"cannot read the trace: {err}") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    smi = next((c for c in df.columns if c.startswith("power.draw")), None)
+    if smi is not None:
+        watts = pd.to_numeric(
+            df[smi].astype(str).str.replace("W", "", regex=False).str.strip(), errors="coerce"
+        )
+        df = df.assign(power_w=watts)
+        t_all = _times(df, source)
+        df = df.assign(_t=t_all)
+        grouped = df.groupby("_t", sort=False)["power_w"]
+        if grouped.apply(lambda s: s.isna().any()).any():
+            raise CaseError.single(source, smi, "a power reading is not a number")
+        summed = grouped.sum()
+        t, p = summed.index.to_numpy(float), summed.to_numpy(float)
+    else:
+        col = next((c for c in df.columns if c.lower() in _UNITS), None)
+        if col is None:
+            msg = "no power column with its unit in the header (power_w, power_kw, power_mw)"
+            raise CaseError.single(source, "", msg, list(df.columns))
+        t = _times(df, source)
+        p = pd.to_numeric(df[col], errors="coerce").to_numpy(float) * _UNITS[col.lower()]
+        if np.isnan(p).any():
+            row = int(np.flatnonzero(np.isnan(p))[0])
+            raise CaseError.single(source, f"{col}[{row}]", "not a number", df[col].iloc[row])
+    problems = []
+    dt = np.diff(t)
+    if np.any(dt < 0):
+        i = int(np.flatnonzero(dt < 0)[0]) + 1
+        problems.append(Problem(f"row {i}", "time stamps are not in order", float(t[i])))
+    if np.any(dt == 0):
+        i = int(np.flatnonzero(dt == 0)[0]) + 1
+        problems.append(Problem(f"row {i}", "duplicate time stamp", float(t[i])))
+    if t.size < 16:
+        problems.append(Problem("", "too few samples for a spectral estimate", int(t.size)))
+    if problems:
+        raise CaseError(source, problems)
+    step = float(np.median(dt))
+    gap_at = np.flatnonzero(dt > 1.5 * step)
+    gaps = tuple((float(t[i]), float(t[i + 1])) for i in gap_at)
+    return Trace(t - t[0], p, source, gaps)
+
+
+@dataclass(frozen=True)
+class LineEstimate:
+    """The spectral lines of a trace.
+
+    Attributes
+    ----------
+    frequency_hz, frequency_std_hz : float
+        Fundamental frequency and its standard error [Hz].
+    amplitude_w, amplitude_std_w : numpy.ndarray
+        Amplitude of harmonics 1..N and their standard errors [W].
+    duty : float
+        Share of each period above the midpoint of the fitted waveform [-].
+    swing_w : float
+        Between the median levels of the fitted waveform above and below its midpoint [W].
+    jitter : float
+        Share of the trace's variance off the fitted lines [-].
+    """
+
+    frequency_hz: float
+    frequency_std_hz: float
+    amplitude_w: NDArray
+    amplitude_std_w: NDArray
+    duty: float
+    swing_w: float
+    jitter: float
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.frequency_hz
+
+
+def _solve(a: NDArray, x: NDArray) -> NDArray:
+    """Least-squares coefficients through the normal equations (the columns are near-orthogonal
+    sinusoids over many periods, so they are well conditioned)."""
+    return np.linalg.solve(a.T @ a, a.T @ x)
+
+
+def _design(t: NDArray, f0: float, n: int) -> NDArray:
+    k = np.arange(1, n + 1)
+    arg = 2 * math.pi * f0 * t[:, None] * k[None, :]
+    return np.hstack([np.ones((t.size, 1)), np.cos(arg), np.sin(arg)])
+
+
+def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) -> LineEstimate:
+    """Estimate the fundamental, the duty and every line of a trace (see the module doc).
+
+    Raises
+    ------
+    CaseError
+        When the record is too short to resolve the period (fewer than four periods), or the
+        sample rate too low for the harmonics counted (Nyquist).
+    """
+    t, p = trace.time_s, trace.power_w
+    span = float(t[-1] - t[0])
+    rate = 1.0 / trace.sample_interval_s
+    # coarse: the periodogram's peak over the admissible band, from an FFT of the samples placed
+    # on the meter's own time grid (missing samples and gaps stay zero, never interpolated);
+    # the fundamental is the largest line of a square wave (|sin nx| <= n |sin x|)
+    x = p - p.mean()
+    step = trace.sample_interval_s
+    index = np.rint((t - t[0]) / step).astype(int)
+    series = np.zeros(int(index.max()) + 1)
+    series[index] = x
+    size = 4 * series.size  # zero-padded: four points per bin
+    spectrum = np.abs(np.fft.rfft(series, n=size))
+    freqs = np.fft.rfftfreq(size, d=step)
+    band = (freqs >= f_range_hz[0]) & (freqs <= min(f_range_hz[1], 0.5 * rate))
+    if not band.any():
+        raise CaseError.single(trace.source, "", "no frequency of the band is resolved", rate)
+    grid, power = freqs[band], spectrum[band]
+    f_coarse = float(grid[np.argmax(power)])
+    if span * f_coarse < 4:
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"record too short: {span:.1f} s holds fewer than four periods of {1 / f_coarse:.2f} s",
+            span,
+        )
+    n = int(harmonics)
+    if n * f_coarse >= 0.5 * rate:
+        n_ok = int(0.5 * rate / f_coarse)
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"sample rate {rate:g} Hz too low for {harmonics} harmonics of "
+            f"{f_coarse:.3f} Hz (at most {n_ok})",
+            rate,
+        )
+
+    # fit every harmonic the sample rate resolves (up to 60), so that the lines not reported do
+    # not bias the ones that are; report the first ``harmonics``
+    n_fit = int(min(60, max(n, math.floor(0.45 * rate / f_coarse))))
+
+    def rss(f0: float) -> float:
+        a = _design(t, f0, n_fit)
+        r = a @ _solve(a, x) - x
+        return float(r @ r)
+
+    # the projected residual has its minimum within a periodogram bin of the coarse peak
+    bin_hz = 1.0 / span
+    fit = minimize_scalar(
+        rss,
+        bounds=(f_coarse - bin_hz, f_coarse + bin_hz),
+        method="bounded",
+        options={"xatol": 1e-9 * f_coarse},
+    )
+    f0 = float(fit.x)
+    a = _design(t, f0, n_fit)
+    coef = _solve(a, x)
+    resid = a @ coef - x
+    dof = max(1, t.size - (2 * n_fit + 2))
+    sigma2 = float(resid @ resid) / dof
+    # frequency standard error from the curvature of the residual sum of squares:
+    # var(f0) = 2 σ² / S''(f0)
+    h = 1e-3 * bin_hz
+    curvature = (rss(f0 + h) - 2 * float(resid @ resid) + rss(f0 - h)) / (h * h)
+    f_std = float(math.sqrt(2 * sigma2 / curvature)) if curvature > 0 else math.inf
+    cov = sigma2 * np.linalg.pinv(a.T @ a)
+    c, s = coef[1 : n + 1], coef[n_fit + 1 : n_fit + 1 + n]
+    amp = np.hypot(c, s)
+    var_c = np.diag(cov)[1 : n + 1]
+    var_s = np.diag(cov)[n_fit + 1 : n_fit + 1 + n]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        amp_std = np.sqrt(np.where(amp > 0, (c**2 * var_c + s**2 * var_s) / amp**2, var_c))
+    # the fitted waveform over one period: duty above its midpoint, swing peak to peak
+    phase = np.linspace(0.0, 1.0 / f0, 4000, endpoint=False)
+    wave = _design(phase, f0, n_fit) @ coef
+    mid = 0.5 * (wave.max() + wave.min())
+    duty = float(np.mean(wave > mid))
+    # medians of the two levels: robust to the ringing of a truncated series at the edges
+    high, low = wave[wave > mid], wave[wave <= mid]
+    swing = float(np.median(high) - np.median(low)) if high.size and low.size else 0.0
+    jitter = float(resid.var() / x.var()) if x.var() > 0 else 0.0
+    return LineEstimate(f0, f_std, amp, amp_std, duty, swing, jitter)
