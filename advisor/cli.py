@@ -489,6 +489,52 @@ def report_command(
     print(report(case, out, plan=plan))
 
 
+@app.command("synth")
+@handles_bad_input
+def synth_command(
+    out: Annotated[str, typer.Argument(help="CSV file to write (time_s, power_mw).")],
+    period: Annotated[float, typer.Option("--period", min=0.01, help="Iteration period, s.")] = 2.4,
+    duty: Annotated[float, typer.Option("--duty", min=0.01, max=0.99, help="Compute duty.")] = 0.8,
+    swing: Annotated[float, typer.Option("--swing", min=0.0, help="Swing, MW.")] = 66.7,
+    floor: Annotated[float, typer.Option("--floor", min=0.0, help="Idle floor, MW.")] = 11.1,
+    duration: Annotated[float, typer.Option("--duration", min=1.0, help="Record, s.")] = 600.0,
+    rate: Annotated[float, typer.Option("--rate", min=0.1, help="Meter rate, Hz.")] = 20.0,
+    jitter: Annotated[
+        float, typer.Option("--jitter", min=0.0, help="Period jitter (share).")
+    ] = 0.0,
+    ramp: Annotated[float, typer.Option("--ramp", min=0.0, help="Edge ramp, s.")] = 0.0,
+    comm: Annotated[
+        float, typer.Option("--comm", min=0.0, max=1.0, help="Comm-phase power, share of swing.")
+    ] = 0.0,
+    noise: Annotated[float, typer.Option("--noise", min=0.0, help="Meter noise, MW.")] = 0.0,
+    missing: Annotated[
+        float, typer.Option("--missing", min=0.0, max=0.9, help="Share of samples dropped.")
+    ] = 0.0,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+) -> None:
+    """Write a synthetic power trace of known parameters (for testing telemetry checks)."""
+    from .synth import synthesize
+
+    df = synthesize(
+        period,
+        duty,
+        swing * 1e6,
+        floor * 1e6,
+        duration,
+        rate,
+        jitter,
+        ramp,
+        comm,
+        noise * 1e6,
+        missing,
+        seed,
+    )
+    df.assign(power_mw=df["power_w"] / 1e6)[["time_s", "power_mw"]].to_csv(
+        out, index=False, float_format="%.6f"
+    )
+    print(out)
+
+
 @app.command("cases")
 def cases_command() -> None:
     """List the packaged cases."""

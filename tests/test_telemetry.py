@@ -148,3 +148,44 @@ def test_record_too_short_or_sample_rate_too_low():
     slow = trace_of(synthesize(T, D, SWING, 0, 600, 2.0, seed=9))
     with pytest.raises(CaseError, match="sample rate"):
         estimate_lines(slow, 10)
+
+
+def test_synth_command_and_the_example_traces(tmp_path):
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    out = tmp_path / "t.csv"
+    res = CliRunner().invoke(
+        app,
+        [
+            "synth",
+            str(out),
+            "--period",
+            "3.1",
+            "--duty",
+            "0.6",
+            "--swing",
+            "50",
+            "--duration",
+            "300",
+            "--rate",
+            "10",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    e = estimate_lines(read_trace(out), 3)
+    assert e.period_s == pytest.approx(3.1, rel=1e-4)
+    assert e.duty == pytest.approx(0.6, abs=0.01)
+    # the committed examples (cases/telemetry/README.md)
+    folder = Path(__file__).resolve().parents[1] / "cases" / "telemetry"
+    clean = estimate_lines(read_trace(folder / "frontier-clean.csv"), 4)
+    field = estimate_lines(read_trace(folder / "frontier-field.csv"), 4)
+    a1 = (2 / math.pi) * 66.7e6 * math.sin(0.8 * math.pi)
+    assert clean.period_s == pytest.approx(2.4137, rel=1e-4)
+    assert clean.amplitude_w[0] == pytest.approx(a1, rel=2e-3)
+    assert field.period_s == pytest.approx(2.4137, rel=2e-3)
+    assert field.amplitude_w[0] < a1  # the field trace's defects only lower the lines
+    assert field.amplitude_w[0] == pytest.approx(0.9 * a1, rel=0.03)  # 10 % comm power
