@@ -143,8 +143,12 @@ def response(
     duration_s: float | None = None,
     plan: bool = True,
     points: int = 20_000,
+    planned: Case | None = None,
 ):
-    """The simulated deviation at the binding mode and area: the request against the plan."""
+    """The simulated deviation at the binding mode and area: the request against the plan.
+
+    ``planned`` is the planned case if it is at hand (:func:`advisor.simulate.planned_case`).
+    """
     from .simulate import simulate
 
     case = load_case(case)
@@ -157,11 +161,15 @@ def response(
         ax.plot(t, req.deviation_mhz(mode, area, t), lw=0.8, label="request")
         if plan:
             try:
-                planned = simulate(case, duration_s=req.duration_s, plan=True)
-            except ValueError:
-                planned = None
-            if planned is not None:
-                ax.plot(t, planned.deviation_mhz(mode, area, t), lw=0.8, label="plan")
+                run = (
+                    simulate(planned, duration_s=req.duration_s)
+                    if planned is not None
+                    else simulate(case, duration_s=req.duration_s, plan=True)
+                )
+            except ValueError:  # no plan to draw
+                run = None
+            if run is not None:
+                ax.plot(t, run.deviation_mhz(mode, area, t), lw=0.8, label="plan")
         lim = case.max_deviation_mhz
         ax.axhline(lim, color="r", ls="--", lw=0.8, label=f"±{lim:g} mHz limit")
         ax.axhline(-lim, color="r", ls="--", lw=0.8)

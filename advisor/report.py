@@ -282,11 +282,12 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     sim = simulate(case)
     opt = optimize(case) if plan else None
     planned = None  # the plan screened and simulated, when there is one
+    as_planned = None
     if opt is not None and not opt.plan.empty:
-        from .simulate import _planned_case
+        from .simulate import planned_case
 
-        planned_case = _planned_case(case)
-        planned = (screen(planned_case), simulate(planned_case))
+        as_planned = planned_case(case, opt)  # the optimiser runs once per report
+        planned = (screen(as_planned), simulate(as_planned))
     now = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     inputs = {
         "case": case.name,
@@ -318,7 +319,14 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     }
     figures = {
         "map": _svg(plots.resonance_map(case, plan=opt)),
-        "response": _svg(plots.response(case, plan=plan, points=6000)),
+        "response": _svg(
+            plots.response(
+                case,
+                plan=planned is not None,
+                points=6000,
+                planned=as_planned,
+            )
+        ),
         "floor": _svg(plots.floor_chart(case)),
     }
     page = _page(case, scr, summary, sim, opt, planned, figures, inputs)

@@ -45,6 +45,7 @@ __all__ = [
     "SimulationResult",
     "job_breakpoints",
     "modal_speed",
+    "planned_case",
     "simulate",
     "square_wave_switches",
 ]
@@ -393,7 +394,7 @@ def simulate(
     """
     case = load_case(case)
     if plan:
-        case = _planned_case(case)
+        case = planned_case(case)
     study = Study.from_case(case)
     grid = study.grid
     taus = time_constant_s(grid.frequency_hz, grid.damping_ratio)
@@ -486,12 +487,17 @@ def _crossing(times, dev, limit, segs, scale) -> float:
     return float(brentq(f, lo, hi, xtol=1e-9))
 
 
-def _planned_case(case: Case) -> Case:
-    """The case with every job at the optimiser's planned schedule and size."""
+def planned_case(case: Case, result=None) -> Case:
+    """The case with every job at the optimiser's planned schedule and size.
+
+    ``result`` is an :class:`~advisor.optimizer.OptimizeResult` of this case, if one is at hand
+    (otherwise the case is optimised here).
+    """
     from .case import case_from_dict
     from .optimizer import optimize
 
-    result = optimize(case)
+    if result is None:
+        result = optimize(case)
     if result.plan.empty:
         msg = f"no plan to simulate: the optimiser ended {result.status}"
         raise ValueError(msg)
