@@ -511,28 +511,173 @@ def synth_command(
         float, typer.Option("--missing", min=0.0, max=0.9, help="Share of samples dropped.")
     ] = 0.0,
     seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+    smooth: Annotated[
+        float, typer.Option("--smooth", min=0.0, help="First-order smoothing time constant, s.")
+    ] = 0.0,
+    nvidia_smi: Annotated[
+        int | None,
+        typer.Option(
+            "--nvidia-smi",
+            min=1,
+            help="Write the nvidia-smi CSV of a node of this many GPUs (board power from "
+            "--tdp and --idle; --swing, --floor and --noise are then ignored).",
+        ),
+    ] = None,
+    tdp: Annotated[float, typer.Option("--tdp", min=0.0, help="Board compute power, W.")] = 700.0,
+    idle: Annotated[float, typer.Option("--idle", min=0.0, help="Board idle power, W.")] = 100.0,
+    spread: Annotated[
+        float, typer.Option("--spread", min=0.0, help="Per-GPU reading noise, W (nvidia-smi).")
+    ] = 0.0,
 ) -> None:
-    """Write a synthetic power trace of known parameters (for testing telemetry checks)."""
-    from .synth import synthesize
+    """Write a synthetic power trace of known parameters (for testing telemetry checks).
 
+    A plain CSV (time_s, power_mw) of grid-side power, or with --nvidia-smi N the CSV that
+    ``nvidia-smi --query-gpu=timestamp,index,power.draw --format=csv`` writes for N GPUs.
+    """
+    from .files import write_text_atomic
+    from .synth import nvidia_smi_csv, synthesize
+
+    board = nvidia_smi is not None
+    if board and idle > tdp:
+        raise CaseError.single("--idle", "", f"exceeds --tdp {tdp:g} W", idle)
     df = synthesize(
         period,
         duty,
-        swing * 1e6,
-        floor * 1e6,
+        (tdp - idle) if board else swing * 1e6,
+        idle if board else floor * 1e6,
         duration,
         rate,
         jitter,
         ramp,
         comm,
-        noise * 1e6,
+        0.0 if board else noise * 1e6,
         missing,
         seed,
+        smooth_s=smooth,
     )
-    df.assign(power_mw=df["power_w"] / 1e6)[["time_s", "power_mw"]].to_csv(
-        out, index=False, float_format="%.6f"
-    )
+    if board:
+        text = nvidia_smi_csv(df, nvidia_smi, spread_w=spread, seed=seed)
+    else:
+        text = df.assign(power_mw=df["power_w"] / 1e6)[["time_s", "power_mw"]].to_csv(
+            index=False, float_format="%.6f"
+        )
+    write_text_atomic(out, text)
     print(out)
+
+
+def _print_verify_table(result) -> None:
+    con = _console()
+    d = result.to_dict()
+    colour = "green" if result.conforms and result.safe else "bold red"
+    con.print(f"[bold]{result.job}[/]: [{colour}]{result.verdict}[/]")
+    con.print(f"  declared in {result.case.name} ({result.case.source})")
+    con.print(f"  trace {result.trace.source}")
+    data, est = d["data"], d["estimate"]
+    board = data["gpus_in_trace"]
+    side = (
+        f"board power of {board} GPU(s), × {data['scale_to_grid']:,.1f} to the job at the grid"
+        if board
+        else "grid-side power of the job"
+    )
+    con.print(
+        f"  {data['samples']:,} samples over {data['duration_s']:.1f} s every "
+        f"{data['sample_interval_s']:.3g} s; {side}"
+    )
+    con.print(
+        f"  T_iter {est['iteration_period_s']:.4f} ± {est['iteration_period_std_s']:.2g} s, "
+        f"duty {est['duty']:.3f}, swing {est['swing_w'] / 1e6:.3f} MW, "
+        f"{100 * est['jitter']:.2f} % of the variance off the lines"
+    )
+    for note in result.notes:
+        con.print(f"  {note}", style="dim")
+    t = Table(title="Checks against the declared schedule", title_justify="left")
+    for col in ("check", "result", "detail"):
+        t.add_column(col, overflow="fold")
+    for r in result.checks.itertuples(index=False):
+        t.add_row(r.check, "[green]pass[/]" if r.passed else "[bold red]FAIL[/]", r.detail)
+    con.print(t)
+    t = Table(title="Lines at the grid side (MW)", title_justify="left")
+    for col in ("n", "f Hz", "measured", "± σ", "declared", "bound"):
+        t.add_column(col, justify="right")
+    for r in result.lines.itertuples(index=False):
+        t.add_row(
+            str(r.harmonic),
+            f"{r.frequency_hz:.4f}",
+            f"{r.amplitude_w / 1e6:.3f}",
+            f"{r.amplitude_std_w / 1e6:.3f}",
+            f"{r.declared_w / 1e6:.3f}",
+            f"{r.bound_w / 1e6:.3f}",
+        )
+    con.print(t)
+    verdicts = {"safe": "[green]safe[/]", "unsafe": "[bold red]UNSAFE[/]"}
+    for title, df, declared in (
+        ("The job on its measured lines", result.modes, True),
+        ("The fleet with the job's measured lines", result.fleet, False),
+    ):
+        t = Table(title=title, title_justify="left")
+        cols = ["mode", "area", "Δf mHz", "Δf +2σ mHz"]
+        cols += ["declared mHz"] if declared else []
+        cols += ["margin mHz", "verdict"]
+        for col in cols:
+            t.add_column(col, justify="left" if col in ("mode", "area", "verdict") else "right")
+        for r in df.itertuples(index=False):
+            row = [r.mode, r.area, f"{r.deviation_mhz:.3f}", f"{r.deviation_upper_mhz:.3f}"]
+            row += [f"{r.declared_deviation_mhz:.3f}"] if declared else []
+            row += [f"{r.margin_mhz:.3f}", verdicts.get(r.verdict, f"[yellow]{r.verdict}[/]")]
+            t.add_row(*row)
+        con.print(t)
+
+
+@app.command("verify")
+@handles_bad_input
+def verify_command(
+    trace: Annotated[str, typer.Argument(help="Power trace: plain or nvidia-smi CSV.")],
+    case: Annotated[str, typer.Option("--case", help="Case file or packaged case name.")],
+    job: Annotated[str, typer.Option("--job", help="The job's name in the case.")],
+    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
+        OptFormat.table
+    ),
+    gpus_in_trace: Annotated[
+        int | None,
+        typer.Option(
+            "--gpus-in-trace",
+            min=1,
+            help="GPUs whose board power the trace sums (default: an nvidia-smi trace's own "
+            "count; a plain trace is the job's grid-side power).",
+        ),
+    ] = None,
+    period_tol: Annotated[
+        float, typer.Option("--period-tol", min=0.0, help="Relative period tolerance.")
+    ] = 0.01,
+    duty_tol: Annotated[
+        float, typer.Option("--duty-tol", min=0.0, help="Absolute duty tolerance.")
+    ] = 0.05,
+    amplitude_tol: Annotated[
+        float, typer.Option("--amplitude-tol", min=0.0, help="Relative amplitude tolerance.")
+    ] = 0.02,
+) -> None:
+    """Verify a job's power trace: does it run as declared, and is it safe on its measured lines?
+
+    Exit code 0 when it conforms and every row is safe, 1 otherwise, 2 when the input (or the
+    data) cannot carry a verdict.
+    """
+    from .verify import verify
+
+    result = verify(
+        trace,
+        case,
+        job,
+        gpus_in_trace=gpus_in_trace,
+        period_tolerance=period_tol,
+        duty_tolerance=duty_tol,
+        amplitude_tolerance=amplitude_tol,
+    )
+    if fmt is OptFormat.json:
+        sys.stdout.write(result.to_json() + "\n")
+    else:
+        _print_verify_table(result)
+    if not (result.conforms and result.safe):
+        raise typer.Exit(1)
 
 
 @app.command("cases")

@@ -27,7 +27,7 @@ from scipy.optimize import minimize_scalar
 
 from .errors import CaseError, Problem
 
-__all__ = ["LineEstimate", "Trace", "estimate_lines", "read_trace"]
+__all__ = ["LineEstimate", "Trace", "estimate_lines", "line_amplitudes_w", "read_trace"]
 
 _UNITS = {"power_w": 1.0, "power_kw": 1e3, "power_mw": 1e6}
 
@@ -40,6 +40,8 @@ class Trace:
     power_w: NDArray
     source: str
     gaps: tuple[tuple[float, float], ...] = ()
+    #: GPUs summed into ``power_w`` (board power of an nvidia-smi trace), None for a meter
+    gpus: int | None = None
 
     @property
     def sample_interval_s(self) -> float:
@@ -79,15 +81,37 @@ def read_trace(path: str | Path) -> Trace:
         watts = pd.to_numeric(
             df[smi].astype(str).str.replace("W", "", regex=False).str.strip(), errors="coerce"
         )
-        df = df.assign(power_w=watts)
-        t_all = _times(df, source)
-        df = df.assign(_t=t_all)
-        grouped = df.groupby("_t", sort=False)["power_w"]
-        if grouped.apply(lambda s: s.isna().any()).any():
-            raise CaseError.single(source, smi, "a power reading is not a number")
-        summed = grouped.sum()
-        t, p = summed.index.to_numpy(float), summed.to_numpy(float)
+        df = df.assign(power_w=watts, _t=_times(df, source))
+        if df["power_w"].isna().any():
+            row = int(np.flatnonzero(df["power_w"].isna().to_numpy())[0])
+            raise CaseError.single(
+                source, f"{smi}[{row}]", "not a power reading", df[smi].iloc[row]
+            )
+        if "index" in df:
+            # one query loop writes every GPU in turn, each row with its own time stamp (they
+            # may differ by a millisecond): a loop starts where the first GPU comes round again
+            first = df["index"].iloc[0]
+            loop = (df["index"] == first).cumsum().to_numpy() - 1
+            gpus = int(df["index"].nunique())
+        else:
+            loop = pd.factorize(df["_t"])[0]
+            gpus = None
+        grouped = df.groupby(loop, sort=False)
+        counts = grouped.size().to_numpy()
+        gpus = gpus or int(counts.max())
+        if np.any(counts != gpus):
+            i = int(np.flatnonzero(counts != gpus)[0])
+            raise CaseError.single(
+                source,
+                "index",
+                f"query {i} holds {counts[i]} GPU readings where the trace has {gpus} GPUs "
+                "(nvidia-smi writes every GPU in every query; a row is missing)",
+                int(counts[i]),
+            )
+        t = grouped["_t"].mean().to_numpy(float)
+        p = grouped["power_w"].sum().to_numpy(float)
     else:
+        gpus = None
         col = next((c for c in df.columns if c.lower() in _UNITS), None)
         if col is None:
             msg = "no power column with its unit in the header (power_w, power_kw, power_mw)"
@@ -112,12 +136,12 @@ def read_trace(path: str | Path) -> Trace:
     step = float(np.median(dt))
     gap_at = np.flatnonzero(dt > 1.5 * step)
     gaps = tuple((float(t[i]), float(t[i + 1])) for i in gap_at)
-    return Trace(t - t[0], p, source, gaps)
+    return Trace(t - t[0], p, source, gaps, gpus)
 
 
 @dataclass(frozen=True)
 class LineEstimate:
-    """The spectral lines of a trace.
+    r"""The spectral lines of a trace.
 
     Attributes
     ----------
@@ -131,6 +155,15 @@ class LineEstimate:
         Between the median levels of the fitted waveform above and below its midpoint [W].
     jitter : float
         Share of the trace's variance off the fitted lines [-].
+    mean_w, low_w, high_w : float
+        Mean of the trace, and the median levels of the fitted waveform below and above its
+        midpoint [W].
+    phase_rad : numpy.ndarray
+        Phase of each line: line n is :math:`A_n \cos(2\pi n f_0 t - \phi_n)` with t from the
+        trace's first sample [rad].
+    fitted_harmonics : int
+        Harmonics fitted together (every one the sample rate resolves, up to 60), of which the
+        first ``harmonics`` are reported.
     """
 
     frequency_hz: float
@@ -140,6 +173,11 @@ class LineEstimate:
     duty: float
     swing_w: float
     jitter: float
+    mean_w: float = math.nan
+    low_w: float = math.nan
+    high_w: float = math.nan
+    phase_rad: NDArray | None = None
+    fitted_harmonics: int = 0
 
     @property
     def period_s(self) -> float:
@@ -201,7 +239,7 @@ def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) ->
             "",
             f"sample rate {rate:g} Hz too low for {harmonics} harmonics of "
             f"{f_coarse:.3f} Hz (at most {n_ok})",
-            rate,
+            round(rate, 6),
         )
 
     # fit every harmonic the sample rate resolves (up to 60), so that the lines not reported do
@@ -246,6 +284,30 @@ def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) ->
     duty = float(np.mean(wave > mid))
     # medians of the two levels: robust to the ringing of a truncated series at the edges
     high, low = wave[wave > mid], wave[wave <= mid]
-    swing = float(np.median(high) - np.median(low)) if high.size and low.size else 0.0
+    mean = float(p.mean())
+    lo_w = float(np.median(low)) + mean if low.size else mean
+    hi_w = float(np.median(high)) + mean if high.size else mean
+    swing = hi_w - lo_w if high.size and low.size else 0.0
     jitter = float(resid.var() / x.var()) if x.var() > 0 else 0.0
-    return LineEstimate(f0, f_std, amp, amp_std, duty, swing, jitter)
+    phase = np.arctan2(s, c)
+    return LineEstimate(
+        f0, f_std, amp, amp_std, duty, swing, jitter, mean, lo_w, hi_w, phase, n_fit
+    )
+
+
+def line_amplitudes_w(
+    time_s: NDArray, power_w: NDArray, frequency_hz: float, harmonics: int, fitted_harmonics: int
+) -> NDArray:
+    """Amplitudes of lines 1..``harmonics`` of samples, fitted at a given fundamental [W].
+
+    The same least-squares fit as :func:`estimate_lines` with the frequency held: applied to an
+    ideal wave sampled at a trace's own instants it gives the lines *as that meter would see
+    them*, edge quantisation and aliasing included.
+    """
+    t = np.asarray(time_s, float)
+    x = np.asarray(power_w, float)
+    a = _design(t, frequency_hz, fitted_harmonics)
+    coef = _solve(a, x - x.mean())
+    return np.hypot(
+        coef[1 : harmonics + 1], coef[fitted_harmonics + 1 : fitted_harmonics + 1 + harmonics]
+    )

@@ -1,0 +1,498 @@
+r"""Verify from telemetry: does a job run as it declared, and is it safe on its measured lines?
+
+``advisor.verify(trace, case, job)`` and ``advisor verify TRACE --case CASE --job NAME`` are the
+same thing. The trace is read and checked by :mod:`advisor.telemetry`; its lines are scaled to the
+job at the grid side, compared with the declared schedule, and put through the modal gains in
+place of the ideal square wave.
+
+Scaling to the grid side
+    An ``nvidia-smi`` trace is the board power of the GPUs it lists (``gpus_in_trace`` of a plain
+    CSV says the same of a plain trace): it is scaled by ``job.gpus / gpus_in_trace`` and divided
+    by the site's efficiency. Any other trace is taken as the job's grid-side power as metered.
+
+Checks (each with its tolerance, all reported)
+    ``period``: :math:`|T - T_d| \le` ``period_tolerance`` :math:`T_d`, with :math:`T_d`
+    declared. ``duty``: :math:`|d - d_d| \le` ``duty_tolerance``.
+    ``lines``: every measured line no larger than the ideal square wave's of the declared
+    hardware at the measured period, duty and phase *as the meter sees it* (sampled at the
+    trace's instants and fitted alike, so edge quantisation and the aliasing of a meter in step
+    with the wave are in the bound too), :math:`A_n \le \hat a_n + \epsilon\, \hat a_1 +
+    2\sigma_n` with :math:`\epsilon` = ``amplitude_tolerance``: ramps, smoothing and
+    communication power only lower the lines, so a larger line means more power swings than
+    the case declared.
+    ``swing``: the two levels of the fitted wave no further apart than
+    :math:`(1+\epsilon)\,N (P_\mathrm{TDP}-P_\mathrm{idle})/\eta`.
+
+Safety on the measured lines
+    Per mode and observed area, the job alone under the case's rule with the measured lines
+    (frequency :math:`n f_0`, amplitude :math:`A_n`), and an upper figure with every amplitude at
+    :math:`A_n + 2\sigma_n` and every line at the worst frequency within
+    :math:`n (f_0 \pm 2\sigma_f)`. A row is ``safe`` when the upper figure is within the limit,
+    ``unsafe`` when the estimate is over it, ``inconclusive`` between. The fleet rows put the
+    measured lines in place of the job's ideal ones beside the rest of the case as declared.
+
+Data that cannot carry a verdict (too short, too coarse for the harmonics counted, gaps over
+``max_gap_share`` of the record, unsorted, duplicate or missing values) raise
+:class:`~advisor.errors.CaseError` naming the file: no verdict is better than a wrong one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .case import Case, load_case
+from .coefficients import Study
+from .criterion import fleet_deviation_hz, rule_deviation_per_gpu_hz
+from .errors import CaseError
+from .forcing import harmonic_amplitude_w, swing_power_w
+from .grid import frequency_gain_hz_per_w
+from .telemetry import LineEstimate, Trace, estimate_lines, line_amplitudes_w, read_trace
+
+__all__ = ["VerifyResult", "verify"]
+
+#: Default tolerances of the checks.
+PERIOD_TOLERANCE = 0.01
+DUTY_TOLERANCE = 0.05
+AMPLITUDE_TOLERANCE = 0.02
+MAX_GAP_SHARE = 0.25
+#: Standard errors added for the upper figures.
+SIGMAS = 2.0
+
+LINE_COLUMNS = [
+    "harmonic",
+    "frequency_hz",
+    "amplitude_w",
+    "amplitude_std_w",
+    "declared_w",
+    "bound_w",
+]
+MODE_COLUMNS = [
+    "mode",
+    "area",
+    "deviation_mhz",
+    "deviation_upper_mhz",
+    "declared_deviation_mhz",
+    "margin_mhz",
+    "verdict",
+]
+FLEET_COLUMNS = ["mode", "area", "deviation_mhz", "deviation_upper_mhz", "margin_mhz", "verdict"]
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """What the trace shows.
+
+    Attributes
+    ----------
+    case : Case
+        The case holding the declared schedule.
+    job : str
+        The job verified.
+    trace : Trace
+        The trace as read (board or grid side, before scaling).
+    estimate : LineEstimate
+        The trace's lines, in the trace's own watts.
+    scale : float
+        Trace watts to the job's grid-side watts [-].
+    lines : pandas.DataFrame
+        Per harmonic (:data:`LINE_COLUMNS`), grid side [W]: measured amplitude and standard
+        error, the declared ideal line ``declared_w`` and the bound at the measured duty.
+    checks : pandas.DataFrame
+        ``check, declared, measured, tolerance, passed, detail``.
+    modes : pandas.DataFrame
+        The job alone on its measured lines, per mode and observed area (:data:`MODE_COLUMNS`).
+    fleet : pandas.DataFrame
+        The fleet with the job's measured lines (:data:`FLEET_COLUMNS`).
+    gaps_s : list of [float, float]
+        Gaps in the record, from and to [s], never filled.
+    notes : list of str
+        What a reader should know about the data.
+    """
+
+    case: Case
+    job: str
+    trace: Trace
+    estimate: LineEstimate
+    scale: float
+    lines: pd.DataFrame
+    checks: pd.DataFrame
+    modes: pd.DataFrame
+    fleet: pd.DataFrame
+    gaps_s: list[list[float]]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def conforms(self) -> bool:
+        """True when every check against the declared schedule passes."""
+        return bool(self.checks["passed"].all())
+
+    @property
+    def safe(self) -> bool:
+        """True when every mode and fleet row is ``safe`` on the measured lines."""
+        return bool(
+            (self.modes["verdict"] == "safe").all() and (self.fleet["verdict"] == "safe").all()
+        )
+
+    @property
+    def verdict(self) -> str:
+        """``conforms`` or ``does not conform``, then ``safe``, ``unsafe`` or ``inconclusive``."""
+        rows = pd.concat([self.modes["verdict"], self.fleet["verdict"]])
+        safety = (
+            "unsafe"
+            if (rows == "unsafe").any()
+            else "inconclusive"
+            if (rows == "inconclusive").any()
+            else "safe"
+        )
+        return f"{'conforms' if self.conforms else 'does not conform'}, {safety}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (non-finite numbers as None)."""
+        e = self.estimate
+        tr = self.trace
+        return _clean(
+            {
+                "case": self.case.name,
+                "source": self.case.source,
+                "job": self.job,
+                "trace": tr.source,
+                "verdict": self.verdict,
+                "conforms": self.conforms,
+                "safe": self.safe,
+                "rule": self.case.rule,
+                "max_deviation_mhz": self.case.max_deviation_mhz,
+                "data": {
+                    "samples": int(tr.time_s.size),
+                    "duration_s": float(tr.time_s[-1] - tr.time_s[0]),
+                    "sample_interval_s": tr.sample_interval_s,
+                    "gpus_in_trace": tr.gpus,
+                    "scale_to_grid": self.scale,
+                    "gaps_s": self.gaps_s,
+                },
+                "estimate": {
+                    "iteration_period_s": e.period_s,
+                    "iteration_period_std_s": e.frequency_std_hz / e.frequency_hz**2,
+                    "frequency_hz": e.frequency_hz,
+                    "frequency_std_hz": e.frequency_std_hz,
+                    "duty": e.duty,
+                    "swing_w": e.swing_w * self.scale,
+                    "jitter": e.jitter,
+                    "mean_w": e.mean_w * self.scale,
+                },
+                "lines": self.lines.to_dict(orient="records"),
+                "checks": self.checks.to_dict(orient="records"),
+                "modes": self.modes.to_dict(orient="records"),
+                "fleet": self.fleet.to_dict(orient="records"),
+                "notes": self.notes,
+            }
+        )
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """:meth:`to_dict` as JSON text."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def _row_verdict(estimate_hz: np.ndarray, upper_hz: np.ndarray, limit_hz: float) -> np.ndarray:
+    return np.where(
+        upper_hz <= limit_hz, "safe", np.where(estimate_hz > limit_hz, "unsafe", "inconclusive")
+    )
+
+
+def verify(
+    trace: str | Path | Trace,
+    case: str | Path | Case,
+    job: str,
+    *,
+    gpus_in_trace: int | None = None,
+    period_tolerance: float = PERIOD_TOLERANCE,
+    duty_tolerance: float = DUTY_TOLERANCE,
+    amplitude_tolerance: float = AMPLITUDE_TOLERANCE,
+    max_gap_share: float = MAX_GAP_SHARE,
+) -> VerifyResult:
+    """Check a job's power trace against its declared schedule and the grid's modes.
+
+    Parameters
+    ----------
+    trace : str, pathlib.Path or Trace
+        A trace file (plain or nvidia-smi CSV, :func:`advisor.telemetry.read_trace`) or a trace.
+    case : str, pathlib.Path or Case
+        The case declaring the job (its requested schedule is what is checked).
+    job : str
+        The job's name in the case.
+    gpus_in_trace : int, optional
+        GPUs whose *board* power the trace sums; default the nvidia-smi trace's own count, and a
+        plain trace is grid-side power of the whole job.
+    period_tolerance, duty_tolerance, amplitude_tolerance : float
+        Relative period, absolute duty and relative amplitude tolerances of the checks [-].
+    max_gap_share : float
+        Largest share of the record that gaps may take before no verdict is given [-].
+
+    Returns
+    -------
+    VerifyResult
+
+    Raises
+    ------
+    CaseError
+        For a bad case or trace, an unknown job, or data that cannot carry a verdict.
+    """
+    case = load_case(case)
+    names = [j.name for j in case.jobs]
+    if job not in names:
+        raise CaseError.single(
+            case.source, "jobs", f"no job of that name (jobs: {', '.join(names)})", job
+        )
+    j = names.index(job)
+    spec = case.jobs[j]
+    tr = trace if isinstance(trace, Trace) else read_trace(trace)
+    notes: list[str] = []
+
+    span = float(tr.time_s[-1] - tr.time_s[0])
+    # the time without samples: a gap from a to b misses b - a less one sample interval
+    gap_s = sum(b - a - tr.sample_interval_s for a, b in tr.gaps)
+    if span > 0 and gap_s > max_gap_share * span:
+        raise CaseError.single(
+            tr.source,
+            "",
+            f"gaps cover {100 * gap_s / span:.0f} % of the record (at most "
+            f"{100 * max_gap_share:.0f} %): too little data for a verdict",
+            len(tr.gaps),
+        )
+    if tr.gaps:
+        notes.append(
+            f"{len(tr.gaps)} gap(s), {gap_s:.1f} s without samples in all "
+            f"({100 * gap_s / span:.1f} % of the record), not filled: the fit uses the samples "
+            "there are"
+        )
+
+    gpu = case.gpu(spec.gpu_model)
+    eta = case.sites[spec.site].efficiency
+    board = gpus_in_trace if gpus_in_trace is not None else tr.gpus
+    if board is not None:
+        if board < 1:
+            raise CaseError.single(tr.source, "gpus_in_trace", "must be at least 1", board)
+        if board > spec.gpus:
+            raise CaseError.single(
+                tr.source,
+                "gpus_in_trace",
+                f"the trace holds more GPUs than job {job!r} runs ({spec.gpus:,})",
+                board,
+            )
+        scale = spec.gpus / board / eta
+    else:
+        scale = 1.0
+
+    study = Study.from_case(case)
+    t_scan = study.scan_periods_s
+    t_lo = min(t_scan[0], spec.requested_period_s) / 2.0
+    t_hi = max(t_scan[1], spec.requested_period_s) * 2.0
+    est = estimate_lines(tr, case.harmonics, f_range_hz=(1.0 / t_hi, 1.0 / t_lo))
+    if est.jitter > 0.2:
+        notes.append(
+            f"{100 * est.jitter:.0f} % of the trace's variance lies off the lines: the job is "
+            "not strictly periodic, and its lines are less sharp than a screen assumes"
+        )
+
+    n = study.harmonics.astype(float)
+    amp = est.amplitude_w * scale
+    amp_std = est.amplitude_std_w * scale
+    swing_declared = float(swing_power_w(spec.gpus, gpu.tdp_w, gpu.idle_w, eta))
+    declared = harmonic_amplitude_w(n, spec.requested_duty, swing_declared)
+    bound = _metered_bound_w(tr, est, swing_declared / scale, case.harmonics) * scale
+    samples_per_period = est.period_s / tr.sample_interval_s
+    for q in (1, 2):
+        if abs(q * samples_per_period - round(q * samples_per_period)) < 0.01 * q:
+            notes.append(
+                f"the meter samples {samples_per_period:.3f} times a period, in step with the "
+                f"wave every {q} period(s): the harmonics above its Nyquist frequency fold onto "
+                "the lines counted; the bounds are the ideal wave as this meter sees it"
+            )
+            break
+    lines = pd.DataFrame(
+        {
+            "harmonic": n.astype(int),
+            "frequency_hz": n * est.frequency_hz,
+            "amplitude_w": amp,
+            "amplitude_std_w": amp_std,
+            "declared_w": declared,
+            "bound_w": bound,
+        }
+    )[LINE_COLUMNS]
+
+    checks = _checks(
+        spec, est, scale, amp, amp_std, bound, swing_declared,
+        period_tolerance, duty_tolerance, amplitude_tolerance,
+    )  # fmt: skip
+
+    modes, fleet = _safety(study, j, est, amp, amp_std)
+    return VerifyResult(
+        case=case,
+        job=job,
+        trace=tr,
+        estimate=est,
+        scale=scale,
+        lines=lines,
+        checks=checks,
+        modes=modes,
+        fleet=fleet,
+        gaps_s=[[a, b] for a, b in tr.gaps],
+        notes=notes,
+    )
+
+
+def _metered_bound_w(tr: Trace, est: LineEstimate, swing_w: float, harmonics: int):
+    """The ideal square wave of the declared swing at the measured period, duty and phase,
+    sampled at the trace's instants and fitted as the trace was [W, trace side]."""
+    period = est.period_s
+    # the fundamental of a pulse of duty d starting at t0 peaks at the pulse's centre
+    centre = (est.phase_rad[0] / (2 * math.pi)) * period
+    start = centre - 0.5 * est.duty * period
+    on = np.mod(tr.time_s - start, period) < est.duty * period
+    return line_amplitudes_w(
+        tr.time_s, swing_w * on, est.frequency_hz, harmonics, est.fitted_harmonics
+    )
+
+
+def _checks(
+    spec, est: LineEstimate, scale, amp, amp_std, bound, swing_declared, p_tol, d_tol, a_tol
+) -> pd.DataFrame:
+    t_decl, d_decl = spec.requested_period_s, spec.requested_duty
+    t_std = est.frequency_std_hz / est.frequency_hz**2
+    allowed = bound + a_tol * bound[0] + 2.0 * amp_std
+    with np.errstate(divide="ignore", invalid="ignore"):
+        over = np.where(allowed > 0, amp / allowed, np.inf)
+    worst = int(np.argmax(over))
+    swing = est.swing_w * scale
+    rows = [
+        {
+            "check": "period",
+            "declared": t_decl,
+            "measured": est.period_s,
+            "tolerance": p_tol * t_decl,
+            "passed": abs(est.period_s - t_decl) <= p_tol * t_decl,
+            "detail": f"T_iter {est.period_s:.4f} ± {t_std:.2g} s against {t_decl:.4f} s "
+            f"(± {100 * p_tol:g} %)",
+        },
+        {
+            "check": "duty",
+            "declared": d_decl,
+            "measured": est.duty,
+            "tolerance": d_tol,
+            "passed": abs(est.duty - d_decl) <= d_tol,
+            "detail": f"duty {est.duty:.3f} against {d_decl:.3f} (± {d_tol:g})",
+        },
+        {
+            "check": "lines",
+            "declared": float(allowed[worst]),
+            "measured": float(amp[worst]),
+            "tolerance": a_tol,
+            "passed": bool(np.all(amp <= allowed)),
+            "detail": f"closest to its bound: harmonic {worst + 1}, {amp[worst] / 1e6:.3f} MW "
+            f"against the ideal wave's {bound[worst] / 1e6:.3f} MW as metered (allowed "
+            f"{allowed[worst] / 1e6:.3f} MW: +{100 * a_tol:g} % of the fundamental's, +2σ)",
+        },
+        {
+            "check": "swing",
+            "declared": swing_declared,
+            "measured": swing,
+            "tolerance": a_tol,
+            "passed": swing <= (1 + a_tol) * swing_declared,
+            "detail": f"swing {swing / 1e6:.3f} MW against {swing_declared / 1e6:.3f} MW "
+            f"declared (+{100 * a_tol:g} %)",
+        },
+    ]
+    return pd.DataFrame(rows)
+
+
+def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std):
+    grid, lim = study.grid, study.limit_hz
+    k, o, _, _ = study.shape
+    n = study.harmonics.astype(float)
+    obs = study.observed
+    inj = int(study.fleet.area_index[j])
+    weight = np.abs(grid.participation[:, inj][:, None] * grid.participation[:, obs])  # (K, O)
+
+    def gain(f_hz):  # f_hz (K, 1, N) or (1, 1, N) -> unit-participation gain (K, 1, N)
+        return frequency_gain_hz_per_w(
+            f_hz,
+            grid.frequency_hz[:, None, None],
+            grid.damping_ratio[:, None, None],
+            grid.equivalent_energy_j[:, None, None],
+            1.0,
+            1.0,
+            grid.nominal_frequency_hz,
+        )
+
+    f_lines = n * est.frequency_hz
+    # the gain peaks at f = f_k, so its largest value over an interval is at f_k clipped to it
+    half = SIGMAS * est.frequency_std_hz * n if math.isfinite(est.frequency_std_hz) else n * 0.0
+    f_worst = np.clip(
+        grid.frequency_hz[:, None, None], (f_lines - half)[None, None], (f_lines + half)[None, None]
+    )
+    lines_est = gain(f_lines[None, None, :]) * weight[..., None] * amp  # (K, O, N)
+    lines_up = gain(f_worst) * weight[..., None] * (amp + SIGMAS * amp_std)
+    dev = rule_deviation_per_gpu_hz(lines_est, study.rule)
+    dev_up = rule_deviation_per_gpu_hz(lines_up, study.rule)
+
+    f_ideal, c_ideal = study.coefficients()  # (K, O, J, N)
+    declared = rule_deviation_per_gpu_hz(c_ideal[:, :, j], study.rule) * study.fleet.n_gpu[j]
+
+    km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
+    mode_names = np.array(grid.mode_names, dtype=object)[km.ravel()]
+    area_names = np.array(grid.area_names, dtype=object)[obs[om.ravel()]]
+    modes = pd.DataFrame(
+        {
+            "mode": mode_names,
+            "area": area_names,
+            "deviation_mhz": dev.ravel() * 1e3,
+            "deviation_upper_mhz": dev_up.ravel() * 1e3,
+            "declared_deviation_mhz": declared.ravel() * 1e3,
+            "margin_mhz": (lim - dev_up.ravel()) * 1e3,
+            "verdict": _row_verdict(dev.ravel(), dev_up.ravel(), lim),
+        }
+    )[MODE_COLUMNS]
+
+    # the fleet: the job's ideal lines replaced by its measured ones (as one "GPU")
+    n_gpu = study.fleet.n_gpu.copy()
+    n_gpu[j] = 1.0
+    f_all = np.array(np.broadcast_to(f_ideal, c_ideal.shape))
+    f_all[:, :, j] = f_lines
+    coincide = grid.damping_ratio * grid.frequency_hz
+    out = []
+    for lines_j in (lines_est, lines_up):
+        c_all = c_ideal.copy()
+        c_all[:, :, j] = lines_j
+        out.append(fleet_deviation_hz(f_all, c_all, n_gpu, study.rule, coincidence_hz=coincide))
+    fl_est, fl_up = out
+    fleet = pd.DataFrame(
+        {
+            "mode": mode_names,
+            "area": area_names,
+            "deviation_mhz": fl_est.ravel() * 1e3,
+            "deviation_upper_mhz": fl_up.ravel() * 1e3,
+            "margin_mhz": (lim - fl_up.ravel()) * 1e3,
+            "verdict": _row_verdict(fl_est.ravel(), fl_up.ravel(), lim),
+        }
+    )[FLEET_COLUMNS]
+    return modes, fleet

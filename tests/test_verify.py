@@ -1,0 +1,310 @@
+"""``advisor verify``: a job's trace against its declared schedule and the modes.
+
+References: the screening core (``advisor.screen``) on the case as declared, or with the job's
+period set to the one the trace runs at; the ideal lines a_n = (2/π) ΔP |sin(nπd)| / n of the
+paper's Sec. III-D; and, for held-out traces of other shapes, the exact Fourier series of one
+noiseless period of the wave (an FFT of 2^16 samples of that period), put through the two-area
+gain of eq. (5). ieee39's ``frontier`` job: 100 000 H100 at bus 12 (η = 0.9), d = 0.8, declared
+at T = 1/0.6 s; its grid-side swing is 100 000 · 600 W / 0.9 = 66.67 MW over an 11.11 MW floor.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from advisor import load_case, screen, verify
+from advisor.case import case_from_dict, packaged_cases
+from advisor.cli import app
+from advisor.errors import CaseError
+from advisor.grid import frequency_gain_hz_per_w
+from advisor.synth import nvidia_smi_csv, synthesize
+from advisor.telemetry import Trace
+
+runner = CliRunner()
+T_DECL, D = 1.6666667, 0.8
+SWING, FLOOR = 100_000 * 600 / 0.9, 100_000 * 100 / 0.9  # grid side [W]
+
+
+def write_trace(path, df: pd.DataFrame):
+    df.to_csv(path, index=False)
+    return path
+
+
+def ieee39_with(**job) -> dict:
+    """The packaged ieee39 case as data, with fields of its one job changed."""
+    data = yaml.safe_load(packaged_cases()["ieee39"].read_text(encoding="utf-8"))
+    data["jobs"][0].update(job)
+    return data
+
+
+def write_case(tmp_path, data: dict, name: str = "case.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_ideal_trace_at_the_declared_schedule_matches_the_screen(tmp_path):
+    trace = write_trace(tmp_path / "t.csv", synthesize(T_DECL, D, SWING, FLOOR, 300, 20, seed=1))
+    res = verify(trace, "ieee39", "frontier")
+    assert res.conforms
+    ref = screen("ieee39").jobs
+    # the measured lines are the ideal ones, so the deviation is the screen's (74.76 mHz at
+    # ζ = 0.03 by the line rule, Sec. IV-C), within the fit's accuracy
+    assert res.modes["deviation_mhz"].to_numpy() == pytest.approx(
+        ref["deviation_mhz"].to_numpy(), rel=3e-3
+    )
+    assert res.modes["declared_deviation_mhz"].to_numpy() == pytest.approx(
+        ref["deviation_mhz"].to_numpy(), rel=1e-12
+    )
+    assert list(res.modes["verdict"]) == ["unsafe", "safe", "safe"]  # 74.8, 44.9, 22.4 mHz
+    assert not res.safe
+    assert res.verdict == "conforms, unsafe"
+    # lines as the meter sees them (33.3 samples a period: edges fall at three phases only)
+    assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
+        res.lines["bound_w"].to_numpy(), rel=2e-3, abs=1e-3 * res.lines["bound_w"][0]
+    )
+    assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
+        res.lines["declared_w"].to_numpy(), abs=3e-3 * res.lines["declared_w"][0]
+    )
+
+
+def test_nvidia_smi_node_trace_is_scaled_to_the_job_at_the_grid_side(tmp_path):
+    # one 8-GPU node's board power (700 W compute, 100 W communication): scaled by
+    # 100 000 / 8 and divided by η = 0.9 it is the job's grid-side wave
+    board = synthesize(T_DECL, D, 600.0, 100.0, 300, 20, seed=2)
+    path = tmp_path / "smi.csv"
+    path.write_text(nvidia_smi_csv(board, 8, spread_w=2.0, seed=2))
+    res = verify(path, "ieee39", "frontier")
+    assert res.trace.gpus == 8
+    assert res.scale == pytest.approx(100_000 / 8 / 0.9)
+    assert res.estimate.mean_w == pytest.approx(8 * (100 + 0.8 * 600), rel=1e-3)
+    # lines as the meter sees them (33.3 samples a period: edges fall at three phases only)
+    assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
+        res.lines["bound_w"].to_numpy(), rel=2e-3, abs=1e-3 * res.lines["bound_w"][0]
+    )
+    assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
+        res.lines["declared_w"].to_numpy(), abs=3e-3 * res.lines["declared_w"][0]
+    )
+    assert res.conforms
+
+
+def test_a_job_at_another_period_fails_the_check_and_is_judged_on_its_real_lines(tmp_path):
+    t_run = 2.4137
+    trace = write_trace(tmp_path / "t.csv", synthesize(t_run, D, SWING, FLOOR, 300, 10, seed=3))
+    res = verify(trace, "ieee39", "frontier")
+    checks = res.checks.set_index("check")["passed"]
+    assert not checks["period"]
+    assert checks["duty"]
+    assert checks["lines"]
+    assert checks["swing"]
+    # reference: the screen with the job declared at the period it runs at
+    ref = screen(case_from_dict(ieee39_with(iteration_period_s=t_run))).jobs
+    assert res.modes["deviation_mhz"].to_numpy() == pytest.approx(
+        ref["deviation_mhz"].to_numpy(), rel=3e-3
+    )
+    assert res.safe
+    assert res.verdict == "does not conform, safe"
+
+
+def test_more_power_than_declared_fails_the_lines_and_the_swing(tmp_path):
+    trace = write_trace(
+        tmp_path / "t.csv", synthesize(T_DECL, D, 1.2 * SWING, FLOOR, 300, 20, seed=4)
+    )
+    res = verify(trace, "ieee39", "frontier")
+    checks = res.checks.set_index("check")["passed"]
+    assert not checks["lines"]
+    assert not checks["swing"]
+    assert checks["period"]
+    assert checks["duty"]
+
+
+def test_jittered_trace_is_fitted_at_its_mean_period():
+    # 1 % period jitter: the fit's period is the mean of the periods the record holds
+    jitter, seed, duration = 0.01, 11, 600.0
+    df = synthesize(T_DECL, D, SWING, FLOOR, duration, 20, jitter=jitter, seed=seed)
+    rng = np.random.default_rng(seed)  # the generator's own draws
+    periods = T_DECL * (1 + jitter * rng.standard_normal(int(duration / T_DECL) + 2))
+    starts = np.concatenate([[0.0], np.cumsum(periods)])
+    whole = periods[starts[1:] <= duration]
+    res = verify(Trace(df.time_s.to_numpy(), df.power_w.to_numpy(), "jitter"), "ieee39", "frontier")
+    assert res.estimate.period_s == pytest.approx(whole.mean(), rel=5e-4)
+    assert res.conforms
+
+
+def _exact_lines(wave, n_harm: int) -> np.ndarray:
+    """Line amplitudes of one period of a wave sampled at 2^16 points: |2 X_n / M|."""
+    spec = np.fft.rfft(wave)
+    return 2 * np.abs(spec[1 : n_harm + 1]) / wave.size
+
+
+def _reference_deviation_mhz(case_name: str, period_s: float, lines_w: np.ndarray) -> np.ndarray:
+    """Per mode: the job's deviation under the line rule from given lines, eq. (5)."""
+    case = load_case(case_name)
+    e1, e2 = case.areas["new_england"].kinetic_energy_gws, case.areas["new_york"].kinetic_energy_gws
+    b = e2 / (e1 + e2)
+    e_eq = e1 * e2 / (e1 + e2) * 1e9
+    n = np.arange(1, lines_w.size + 1)
+    out = []
+    for m in case.modes:
+        g = frequency_gain_hz_per_w(n / period_s, m.frequency_hz, m.damping_ratio, e_eq, b, b)
+        out.append(1e3 * float(np.max(g * lines_w)))
+    return np.array(out)
+
+
+def _three_level(t_s, period_s):
+    """Forward pass at 70 % power for the first third of compute, backward at 100 %."""
+    x = np.mod(t_s, period_s) / period_s
+    return np.where(x < D / 3, 0.7, np.where(x < D, 1.0, 0.0))
+
+
+def _unequal_ramps(t_s, period_s):
+    """A trapezoid rising in 0.05 T and falling in 0.15 T (fast start, slow drain)."""
+    x = np.mod(t_s, period_s) / period_s
+    rise = np.clip(x / 0.05, 0, 1)
+    fall = np.clip(1 - (x - D) / 0.15, 0, 1)
+    return np.where(x < D, rise, fall)
+
+
+@pytest.mark.parametrize("shape", [_three_level, _unequal_ramps], ids=["three-level", "ramps"])
+@pytest.mark.parametrize("period_s", [2.1137, 3.3071])  # not in step with the meter
+def test_held_out_shapes_through_the_command(tmp_path, shape, period_s):
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 400.0, 0.05)
+    p = FLOOR + SWING * shape(t, period_s) + 0.3e6 * rng.standard_normal(t.size)
+    path = write_trace(tmp_path / "h.csv", pd.DataFrame({"time_s": t, "power_mw": p / 1e6}))
+    out = runner.invoke(
+        app, ["verify", str(path), "--case", "ieee39", "--job", "frontier", "-f", "json"]
+    )
+    assert out.exit_code == 1  # it does not run at the declared 1.667 s
+    got = json.loads(out.stdout)
+    assert got["estimate"]["iteration_period_s"] == pytest.approx(period_s, rel=1e-4)
+    one = SWING * shape(np.arange(2**16) / 2**16 * period_s, period_s)
+    exact = _exact_lines(one, 10)
+    lines = np.array([r["amplitude_w"] for r in got["lines"]])
+    assert lines[:4] == pytest.approx(exact[:4], rel=0.01, abs=0.01 * exact[0])
+    dev = np.array([r["deviation_mhz"] for r in got["modes"]])
+    assert dev == pytest.approx(_reference_deviation_mhz("ieee39", period_s, exact), rel=0.01)
+    upper = np.array([r["deviation_upper_mhz"] for r in got["modes"]])
+    assert np.all(upper >= dev)
+
+
+def test_smoothed_trace_lines_follow_the_first_order_lag(tmp_path):
+    tau = 0.1
+    df = synthesize(T_DECL, D, SWING, FLOOR, 300, 20, smooth_s=tau, seed=6)
+    res = verify(write_trace(tmp_path / "s.csv", df), "ieee39", "frontier")
+    n = np.arange(1, 5)
+    expected = res.lines["declared_w"].to_numpy()[:4] / np.abs(1 + 2j * math.pi * n * tau / T_DECL)
+    assert res.lines["amplitude_w"].to_numpy()[:4] == pytest.approx(
+        expected, rel=0.01, abs=2e-3 * expected[0]
+    )
+    # smoothing lowers the lines: the job passes the lines check, and its resonant deviation
+    # falls by the lag's gain at the fundamental
+    assert res.checks.set_index("check")["passed"]["lines"]
+    lag = 1 / abs(1 + 2j * math.pi * tau / T_DECL)
+    ref = screen("ieee39").jobs["deviation_mhz"].to_numpy()
+    assert res.modes["deviation_mhz"].to_numpy()[0] == pytest.approx(lag * ref[0], rel=0.01)
+
+
+def test_exit_codes_and_the_safe_conforming_job(tmp_path):
+    case = write_case(tmp_path, ieee39_with(iteration_period_s=2.5))
+    trace = write_trace(tmp_path / "t.csv", synthesize(2.5, D, SWING, FLOOR, 300, 10, seed=7))
+    out = runner.invoke(app, ["verify", str(trace), "--case", str(case), "--job", "frontier"])
+    assert out.exit_code == 0, out.stdout
+    assert "conforms, safe" in out.stdout
+    got = json.loads(
+        runner.invoke(
+            app, ["verify", str(trace), "--case", str(case), "--job", "frontier", "-f", "json"]
+        ).stdout
+    )
+    assert got["verdict"] == "conforms, safe"
+    # 10.08 mHz steady at T = 2.5 s (tests/test_simulate.py) is the sum of lines; the line rule
+    # takes the largest, the fundamental
+    assert all(r["verdict"] == "safe" for r in got["modes"] + got["fleet"])
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (
+            lambda: synthesize(T_DECL, D, SWING, FLOOR, 300, 2, seed=1),
+            "sample rate 2 Hz too low for 10 harmonics",
+        ),
+        (lambda: synthesize(T_DECL, D, SWING, FLOOR, 5, 20, seed=1), "record too short"),
+        (
+            lambda: (lambda d: d[(d.time_s < 50) | (d.time_s > 150)])(
+                synthesize(T_DECL, D, SWING, FLOOR, 300, 20, seed=1)
+            ),
+            "gaps cover 33 % of the record",
+        ),
+    ],
+    ids=["coarse", "short", "gaps"],
+)
+def test_data_that_cannot_carry_a_verdict_exit_2(tmp_path, make, words):
+    path = write_trace(tmp_path / "bad.csv", make())
+    out = runner.invoke(app, ["verify", str(path), "--case", "ieee39", "--job", "frontier"])
+    assert out.exit_code == 2
+    assert words in out.stderr
+    assert str(path) in out.stderr
+    assert out.stdout == ""
+    assert "Traceback" not in out.stderr
+
+
+def test_unknown_job_and_too_many_gpus_are_bad_input(tmp_path):
+    path = write_trace(tmp_path / "t.csv", synthesize(T_DECL, D, SWING, FLOOR, 100, 20))
+    with pytest.raises(CaseError, match="no job of that name") as info:
+        verify(path, "ieee39", "nobody")
+    assert "nobody" in str(info.value)
+    with pytest.raises(CaseError, match="more GPUs than job 'frontier' runs"):
+        verify(path, "ieee39", "frontier", gpus_in_trace=200_000)
+
+
+def test_nvidia_smi_query_with_a_missing_gpu_row_is_refused(tmp_path):
+    board = synthesize(T_DECL, D, 600.0, 100.0, 30, 10)
+    text = nvidia_smi_csv(board, 4).splitlines()
+    del text[1 + 4 * 7 + 2]  # query 7 loses GPU 2
+    path = tmp_path / "smi.csv"
+    path.write_text("\n".join(text) + "\n")
+    with pytest.raises(CaseError, match="query 7 holds 3 GPU readings where the trace has 4"):
+        verify(path, "ieee39", "frontier")
+
+
+def test_gaps_are_reported_in_the_result(tmp_path):
+    df = synthesize(T_DECL, D, SWING, FLOOR, 300, 20, seed=8)
+    df = df[(df.time_s < 100) | (df.time_s > 110)]
+    res = verify(write_trace(tmp_path / "g.csv", df), "ieee39", "frontier")
+    assert len(res.gaps_s) == 1
+    assert res.gaps_s[0][0] < 100 < 110 < res.gaps_s[0][1] + 1e-9
+    assert "10.1 s without samples" in res.notes[0]  # 100.00 to 110.00 s at 20 Hz
+    assert res.conforms  # a 3 % gap leaves the fit enough data
+
+
+TELEMETRY = packaged_cases()["ieee39"].parent / "telemetry"
+
+
+@pytest.mark.parametrize(
+    ("name", "verdict", "period_s"),
+    [
+        ("frontier-clean.csv", "does not conform, safe", 2.4137),
+        ("frontier-field.csv", "does not conform, safe", 2.4137),
+        ("frontier-node.csv", "conforms, unsafe", 1.6666667),
+    ],
+)
+def test_shipped_example_traces(name, verdict, period_s):
+    # the generator's parameters, from cases/telemetry/README.md
+    out = runner.invoke(
+        app,
+        ["verify", str(TELEMETRY / name), "--case", "ieee39", "--job", "frontier", "-f", "json"],
+    )
+    assert out.exit_code == 1
+    got = json.loads(out.stdout)
+    assert got["verdict"] == verdict
+    # 1 % period jitter over 124 periods: the mean period moves by about 0.1 %
+    assert got["estimate"]["iteration_period_s"] == pytest.approx(period_s, rel=2e-3)
+    assert got["estimate"]["duty"] == pytest.approx(D, abs=0.01)
