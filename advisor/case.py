@@ -30,6 +30,7 @@ __all__ = [
     "AccumulationSchedule",
     "Area",
     "Case",
+    "Costs",
     "GpuModelSpec",
     "Job",
     "Mode",
@@ -220,6 +221,30 @@ class Job(_Strict):
         return self.gpus if self.min_gpus is None else self.min_gpus
 
 
+class Costs(_Strict):
+    """What the case weighs the remedies by, per day, in one currency.
+
+    A remedy whose price is not given is listed with its physical quantities and no cost.
+    """
+
+    currency: Name = "USD"
+    lost_throughput_per_gpu_hour: NonNegative | None = Field(
+        None, description="Value of one GPU-hour of training not done [currency / GPU h]."
+    )
+    energy_per_mwh: NonNegative | None = Field(
+        None, description="Price of energy drawn from the grid [currency / MWh]."
+    )
+    storage_power_per_kw_day: NonNegative | None = Field(
+        None, description="Storage power rating, annualised capital per day [currency / kW d]."
+    )
+    storage_energy_per_kwh_day: NonNegative | None = Field(
+        None, description="Storage energy capacity, annualised per day [currency / kWh d]."
+    )
+    storage_round_trip_efficiency: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
+        0.9, description="Energy out over energy in of the storage in (0, 1] [-]."
+    )
+
+
 class Case(_Strict):
     """A screening case (schema v1)."""
 
@@ -235,6 +260,7 @@ class Case(_Strict):
     gpu_models: dict[Name, GpuModelSpec] = Field(default_factory=dict)
     sites: dict[Name, Site] = Field(min_length=1)
     jobs: list[Job] = Field(min_length=1)
+    costs: Costs | None = Field(None, description="Prices the remedies are ranked by.")
     _source: str = PrivateAttr("")
 
     @property
@@ -428,7 +454,7 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     return out
 
 
-_FRACTIONS = {"duty", "damping_ratio", "efficiency"}
+_FRACTIONS = {"duty", "damping_ratio", "efficiency", "storage_round_trip_efficiency"}
 
 
 def _looks_like_percent(value: Any) -> bool:

@@ -286,25 +286,68 @@ def _print_optimize_table(result) -> None:
                 "[yellow]yes[/]" if r.changed else "no",
             )
         con.print(t)
+    costs = case.costs
     if not result.instructions.empty:
-        t = Table(title="Instructions (1 = recommended; then alternatives)", title_justify="left")
-        for col in ("job", "rank", "action", "detail", "throughput", "margin mHz", "binding"):
-            t.add_column(
-                col,
-                justify="right" if col in ("rank", "throughput", "margin mHz") else "left",
-                overflow="fold",
-            )
+        title = (
+            f"Instructions ranked by cost per day ({costs.currency}); ★ = the plan's change"
+            if costs
+            else "Instructions (1 = the plan's change; then alternatives, hardware last: "
+            "no costs in the case)"
+        )
+        t = Table(title=title, title_justify="left")
+        cols = ["job", "rank", "action", "detail", "throughput", "margin mHz", "binding"]
+        cols += [f"{costs.currency}/day"] if costs else []
+        right = {"rank", "throughput", "margin mHz", *(cols[7:] if costs else [])}
+        for col in cols:
+            t.add_column(col, justify="right" if col in right else "left", overflow="fold")
         for r in result.instructions.itertuples(index=False):
-            t.add_row(
+            row = [
                 r.job,
-                str(r.rank),
+                f"{r.rank}{' ★' if r.recommended and costs else ''}",
                 r.action,
                 r.detail,
                 f"{100 * r.throughput_change:+.1f} %",
                 _fmt(r.margin_mhz, 3),
                 r.binding,
-            )
+            ]
+            if costs:
+                row.append(_fmt(r.cost_per_day, 0, thousands=True))
+            t.add_row(*row)
         con.print(t)
+    rem = result.remedies
+    if rem and not rem.get("request_safe", True):
+        cur = rem.get("currency")
+        t = Table(
+            title="Hardware alternatives for the whole request (no schedule changed)",
+            title_justify="left",
+        )
+        for col in ("remedy", "job", "what", *([f"{cur}/day"] if cur else [])):
+            t.add_column(col, overflow="fold", justify="right" if col.endswith("/day") else "left")
+        fl = rem["floors"]
+        for r in fl["jobs"]:
+            row = [
+                "power floor",
+                r["job"],
+                f"floor at {r['floor_w']:,.0f} W per GPU (idle {r['idle_w']:,.0f} W): "
+                f"+{r['extra_mwh_per_day']:,.1f} MWh/day",
+            ]
+            t.add_row(*row, *([_fmt(r["cost_per_day"], 0, thousands=True)] if cur else []))
+        for r in rem["storage"]["jobs"]:
+            lines = ", ".join(map(str, r["lines"]))
+            row = [
+                "storage",
+                r["job"],
+                f"at {r['site']}: {r['storage_mw']:,.2f} MW, {r['storage_kwh']:,.2f} kWh per "
+                f"cycle (lines {lines}); losses {r['loss_mwh_per_day']:,.1f} MWh/day",
+            ]
+            t.add_row(*row, *([_fmt(r["cost_per_day"], 0, thousands=True)] if cur else []))
+        con.print(t)
+        con.print(
+            f"  floors in all: +{fl['extra_mwh_per_day']:,.1f} MWh/day ({fl['status']}, binding "
+            f"{fl['binding']}); storage in all: {rem['storage']['storage_mw']:,.2f} MW "
+            f"({rem['storage']['status']})",
+            style="dim",
+        )
     if result.windows:
         t = Table(
             title="Safe windows of T_iter (s) given the rest of the plan", title_justify="left"

@@ -382,7 +382,7 @@ def _plan_section(case, opt, planned) -> list[str]:
                 parts.append(_table(pd.DataFrame(d["changes"])))
         for note in opt.notes:
             parts.append(f"<p>Optimiser: {html.escape(note)}.</p>")
-        return parts
+        return parts + _remedies_html(opt)
     p_scr, p_sim = planned
     worst = p_scr.fleet.sort_values("margin_mhz").iloc[0]
     ok = bool(p_scr.safe)
@@ -407,13 +407,27 @@ def _plan_section(case, opt, planned) -> list[str]:
         + "".join(f" {html.escape(n)}." for n in opt.notes)
         + "</p>",
         _table(opt.plan, {"iteration_period_s": 3, "duty": 3, "throughput": 3}),
-        "<p>Instructions: per job, rank 1 is the plan's change, then the alternatives ranked by "
-        "throughput lost. <code>throughput_change</code> is relative to the request, with θ "
+        (
+            f"<p>Instructions: per job, every change ranked by its cost per day in "
+            f"{html.escape(case.costs.currency)} from the case's <code>costs</code> (lost "
+            "GPU-hours, extra energy, storage capital and losses); "
+            "<code>recommended</code> marks the plan's change."
+            if case.costs
+            else "<p>Instructions: per job, rank 1 is the plan's change, then the schedule "
+            "alternatives ranked by throughput lost, then the hardware remedies (the case has no "
+            "<code>costs</code> to rank them against each other)."
+        )
+        + " <code>throughput_change</code> is relative to the request, with θ "
         "capped at 1 (a faster schedule counts as the request); <code>margin_mhz</code> is the "
-        "fleet's margin on the binding row after that change, the rest of the plan kept.</p>",
-        _table(opt.instructions, {"throughput_change": 4, "margin_mhz": 3})
+        "fleet's margin on the binding row after that change, the rest of the plan kept; a "
+        "power floor or a store keeps the job's requested schedule and size.</p>",
+        _table(
+            opt.instructions.dropna(axis=1, how="all"),
+            {"throughput_change": 4, "margin_mhz": 3, "cost_per_day": 0, "storage_kwh": 3},
+        )
         if not opt.instructions.empty
         else "<p>No job needs to change.</p>",
+        *_remedies_html(opt),
         "<p>Safe windows: the periods at which each job, at its planned size and with the duty "
         "its knob implies, fits beside the rest of the plan as planned, over the scanned "
         "periods; they differ from the request's danger bands because the others are planned "
@@ -429,6 +443,49 @@ def _plan_section(case, opt, planned) -> list[str]:
         _table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
     ]
     return parts
+
+
+def _remedies_html(opt) -> list[str]:
+    """The hardware alternatives for the whole request, no schedule changed."""
+    rem = opt.remedies
+    if not rem or rem.get("request_safe", True):
+        return []
+    rows = [
+        {
+            "remedy": "power floor",
+            "job": r["job"],
+            "power_floor_w": r["floor_w"],
+            "idle_w": r["idle_w"],
+            "energy_mwh_per_day": r["extra_mwh_per_day"],
+            "cost_per_day": r["cost_per_day"],
+        }
+        for r in rem["floors"]["jobs"]
+    ] + [
+        {
+            "remedy": "storage",
+            "job": r["job"],
+            "site": r["site"],
+            "storage_mw": r["storage_mw"],
+            "storage_kwh": r["storage_kwh"],
+            "lines": ", ".join(map(str, r["lines"])),
+            "energy_mwh_per_day": r["loss_mwh_per_day"],
+            "cost_per_day": r["cost_per_day"],
+        }
+        for r in rem["storage"]["jobs"]
+    ]
+    fl, sto = rem["floors"], rem["storage"]
+    return [
+        "<p>Hardware alternatives for the whole request, no schedule changed: the least-energy "
+        f"power floors (a linear programme, {html.escape(fl['status'])}; binding "
+        f"{html.escape(fl['binding'])}; +{fl['extra_mwh_per_day']:,.1f} MWh/day in all), or the "
+        f"cheapest stores at the sites ({html.escape(sto['status'])}; "
+        f"{sto['storage_mw']:,.2f} MW in all; <code>energy_mwh_per_day</code> is their "
+        "round-trip loss).</p>",
+        _table(
+            pd.DataFrame(rows).dropna(axis=1, how="all"),
+            {"power_floor_w": 1, "storage_kwh": 3, "cost_per_day": 0},
+        ),
+    ]
 
 
 def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:

@@ -60,3 +60,13 @@ jobs:
     schedule: {kind: padding, max_iteration_period_s: 5.0}
   # a low-priority job that may be deferred
   - {name: echo, site: ohio, gpu_model: A100, gpus: 30000, min_gpus: 0, priority: 0.5, iteration_period_s: 4.0, duty: 0.85}
+# What the remedies are ranked by, per day. Illustrative figures, to be replaced by the operator's
+# own: a GPU-hour at a cloud rate, wholesale energy, and storage capital of about $300 per kW and
+# $250 per kWh spread over seven years.
+costs:
+  currency: USD
+  lost_throughput_per_gpu_hour: 2.00
+  energy_per_mwh: 60.0
+  storage_power_per_kw_day: 0.12
+  storage_energy_per_kwh_day: 0.10
+  storage_round_trip_efficiency: 0.9

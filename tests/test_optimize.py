@@ -244,7 +244,7 @@ def test_packaged_fleet_plan():
     assert res.objective <= res.upper_bound
     assert res.gap < 0.01
     # atlas moves its accumulation steps, delta pads: both get a recommended instruction first
-    first = res.instructions[res.instructions["rank"] == 1].set_index("job")
+    first = res.instructions[res.instructions["recommended"]].set_index("job")
     assert "gradient accumulation" in first.loc["atlas", "detail"]
     assert "pad the communication phase" in first.loc["delta", "detail"]
     # the safe windows of each job hold its planned period

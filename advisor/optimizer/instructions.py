@@ -15,7 +15,18 @@ from numpy.typing import NDArray
 
 from ..case import AccumulationSchedule, Case, PaddingSchedule
 from ..coefficients import Study
-from ..criterion import danger_bands, scan_grid_s, study_scan_grid_s
+from ..criterion import danger_bands, rule_deviation_per_gpu_hz, scan_grid_s, study_scan_grid_s
+from ..remedies import (
+    HOURS_PER_DAY,
+    energy_cost_per_day,
+    floor_energy_mwh_per_day,
+    floor_scale,
+    power_floor_w,
+    storage_cost_per_day,
+    storage_for_lines,
+    throughput_cost_per_day,
+)
+from . import status as st
 from .options import Options, option_coefficients_hz
 
 __all__ = ["Alternative", "describe_schedule", "instructions", "safe_windows"]
@@ -23,7 +34,11 @@ __all__ = ["Alternative", "describe_schedule", "instructions", "safe_windows"]
 
 @dataclass(frozen=True)
 class Alternative:
-    """One change for one job."""
+    """One change for one job, with what it costs.
+
+    ``cost_per_day`` is in the case's ``costs.currency`` (None where the case gives no price);
+    the hardware quantities are NaN for a schedule change.
+    """
 
     job: str
     action: str
@@ -32,6 +47,11 @@ class Alternative:
     margin_mhz: float
     recommended: bool
     binding: str = ""
+    cost_per_day: float | None = None
+    energy_mwh_per_day: float = math.nan
+    power_floor_w: float = math.nan
+    storage_mw: float = math.nan
+    storage_kwh: float = math.nan
 
 
 def describe_schedule(case: Case, opts: Options, x: int) -> str:
@@ -77,14 +97,20 @@ def instructions(
     gpus: NDArray,
     row_names: list[tuple[str, str]],
     alternatives: int = 2,
+    study: Study | None = None,
 ) -> list[Alternative]:
     """Ranked changes for every job whose request the plan does not keep.
 
-    Per job: the plan's change first (``recommended``), then alternatives ranked by
-    throughput lost: another schedule at the full size, a cap of the size at the requested
-    schedule (N* given the rest of the plan), deferral. Each with the job's throughput change
-    relative to its request and the margin it leaves on its binding row: the (mode, area) the
-    job reaches (at its requested schedule or at this one) with the least margin left.
+    Per job: the plan's change (``recommended``), alternatives (another schedule at the full
+    size, a cap of the size at the requested schedule: N* given the rest of the plan,
+    deferral) and, given the ``study``, the hardware remedies at the request (the lowest safe
+    power floor and the cheapest store, :mod:`advisor.remedies`). Each with the job's
+    throughput change relative to its request, the margin it leaves on its binding row (the
+    (mode, area) the job reaches with the least margin left) and its cost per day.
+
+    Ranking: with ``costs`` in the case, every change of a job by its cost per day (unpriced
+    ones last); without, the plan's change first, then the schedule changes by throughput lost,
+    then the hardware remedies.
     """
     rows: list[Alternative] = []
     for j, job in enumerate(case.jobs):
@@ -108,7 +134,9 @@ def instructions(
         def alt(action: str, detail: str, x: int, n: int, recommended: bool = False, job=job):
             left, where = margin(x, n)
             change = n * min(1.0, float(opts.throughput[x])) / job.gpus - 1.0
-            return Alternative(job.name, action, detail, change, left, recommended, where)
+            lost_gpu_h = max(0.0, -change) * job.gpus * HOURS_PER_DAY
+            cost = throughput_cost_per_day(case.costs, lost_gpu_h)
+            return Alternative(job.name, action, detail, change, left, recommended, where, cost)
 
         plan_text = _plan_text(case, opts, x_plan, n_plan, request)
         rec = alt(_action(x_plan, n_plan, request, job.gpus), plan_text, x_plan, n_plan, True)
@@ -137,9 +165,101 @@ def instructions(
             note = "" if job.smallest_gpus == 0 else f" (its min_gpus is {job.smallest_gpus:,})"
             cands.append(alt("defer", f"defer the job{note}", int(request), 0))
         cands.sort(key=lambda a: -a.throughput_change)
-        rows.append(rec)
-        rows.extend(cands)
+        hardware = (
+            _hardware(case, study, j, deviation[:, request], budget, row_names)
+            if study is not None
+            else []
+        )
+        if case.costs is not None:
+            # one ranking by the case's prices; unpriced changes after the priced ones
+            every = [rec, *cands, *hardware]
+            every.sort(
+                key=lambda a: (a.cost_per_day is None, a.cost_per_day or 0.0, -a.throughput_change)
+            )
+            rows.extend(every)
+        else:
+            rows.append(rec)
+            rows.extend(cands)
+            rows.extend(hardware)
     return rows
+
+
+def _hardware(
+    case: Case,
+    study: Study,
+    j: int,
+    per_gpu_hz: NDArray,
+    budget: NDArray,
+    row_names: list[tuple[str, str]],
+) -> list[Alternative]:
+    """A power floor and a store for job j at its request, beside the rest of the plan."""
+    job = case.jobs[j]
+    fl = study.fleet
+    n = float(job.gpus)
+    dev = per_gpu_hz * n
+    reach = dev > 0
+    out: list[Alternative] = []
+
+    def binding(left: NDArray) -> tuple[float, str]:
+        left = np.where(reach, left, np.inf)
+        r = int(np.argmin(left))
+        return float(left[r]) * 1e3, f"{row_names[r][0]} at {row_names[r][1]}"
+
+    s = floor_scale(dev, budget)
+    if s is not None and s < 1:
+        floor = power_floor_w(fl.tdp_w[j], fl.idle_w[j], s)
+        mwh = floor_energy_mwh_per_day(n, floor, fl.idle_w[j], fl.duty[j], fl.efficiency[j])
+        margin, where = binding(budget - s * dev)
+        out.append(
+            Alternative(
+                job.name,
+                "power floor",
+                f"floor at {floor:,.0f} W per GPU (idle {fl.idle_w[j]:,.0f} W) at the requested "
+                f"schedule and size: +{mwh:,.1f} MWh/day",
+                0.0,
+                margin,
+                False,
+                where,
+                energy_cost_per_day(case.costs, mwh),
+                energy_mwh_per_day=mwh,
+                power_floor_w=floor,
+            )
+        )
+    k, o, _, _ = study.shape
+    _, c = study.coefficients(harmonics=study.harmonics)
+    lines = c[:, :, j, :].reshape(k * o, -1) * n
+    design = storage_for_lines(
+        lines,
+        budget,
+        study.rule,
+        study.harmonics,
+        float(fl.iteration_period_s[j]),
+        float(fl.duty[j]),
+        float(fl.swing_w[j] * n),
+        case.costs,
+    )
+    if design is not None and st.has_solution(design.status) and design.power_w > 0:
+        left = lines * (1 - design.removed)[None, :]
+        margin, where = binding(budget - rule_deviation_per_gpu_hz(left, study.rule))
+        which = ", ".join(str(x) for x in design.lines)
+        out.append(
+            Alternative(
+                job.name,
+                "storage",
+                f"storage at site {job.site}: {design.power_w / 1e6:,.2f} MW, "
+                f"{design.energy_kwh:,.2f} kWh per cycle (on lines {which}) at the requested "
+                f"schedule and size; round-trip losses {design.loss_mwh_per_day:,.1f} MWh/day",
+                0.0,
+                margin,
+                False,
+                where,
+                storage_cost_per_day(case.costs, design),
+                energy_mwh_per_day=design.loss_mwh_per_day,
+                storage_mw=design.power_w / 1e6,
+                storage_kwh=design.energy_kwh,
+            )
+        )
+    return out
 
 
 def _action(x: int, n: int, request: int, requested: int) -> str:

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study, line_coefficients_hz
 from ..criterion import fleet_deviation_hz
+from ..remedies import request_remedies
 from . import status as st
 from .discrete import FIT_RTOL, Programme, Solution, fit_sizes
 from .instructions import instructions, safe_windows
@@ -71,6 +72,12 @@ INSTRUCTION_COLUMNS = [
     "throughput_change",
     "margin_mhz",
     "binding",
+    "recommended",
+    "cost_per_day",
+    "energy_mwh_per_day",
+    "power_floor_w",
+    "storage_mw",
+    "storage_kwh",
 ]
 
 
@@ -95,6 +102,9 @@ class OptimizeResult:
         Per job, the safe intervals of T_iter given the rest of the plan [s].
     diagnosis : dict or None
         Why no plan fits, when infeasible.
+    remedies : dict or None
+        The hardware alternatives for the whole request, no schedule changed
+        (:func:`advisor.remedies.request_remedies`); None when not asked for.
     """
 
     case: Case
@@ -109,6 +119,7 @@ class OptimizeResult:
     diagnosis: dict[str, Any] | None = None
     notes: list[str] = field(default_factory=list)
     requested_objective: float = 0.0
+    remedies: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
@@ -125,6 +136,7 @@ class OptimizeResult:
                 "instructions": self.instructions.to_dict(orient="records"),
                 "safe_windows": self.windows,
                 "diagnosis": self.diagnosis,
+                "remedies": self.remedies,
                 "notes": self.notes,
             }
         )
@@ -329,7 +341,9 @@ def _plan_arrays(p: _Problem, sol: Solution) -> tuple[NDArray, NDArray]:
     return choice, gpus
 
 
-def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> OptimizeResult:
+def optimize(
+    case: str | Path | Case, time_limit_s: float | None = None, remedies: bool = True
+) -> OptimizeResult:
     """Choose each job's schedule and size for the most throughput within every mode's limit.
 
     Parameters
@@ -340,12 +354,22 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
     time_limit_s : float, optional
         Wall-time limit of the mixed-integer solve [s]; past it the best plan found (or a rounding
         of the relaxation) is returned as ``feasible`` with its gap.
+    remedies : bool
+        Also price the hardware remedies: a power floor and a store per changed job in the
+        instructions, and floors and stores for the whole request (``remedies``).
 
     Returns
     -------
     OptimizeResult
     """
     case = load_case(case)
+    result = _optimize(case, time_limit_s, remedies)
+    if remedies:
+        result.remedies = request_remedies(case)
+    return result
+
+
+def _optimize(case: Case, time_limit_s: float | None, remedies: bool) -> OptimizeResult:
     if time_limit_s is not None and not math.isfinite(time_limit_s):
         time_limit_s = None
     start = time.perf_counter()
@@ -449,22 +473,21 @@ def optimize(case: str | Path | Case, time_limit_s: float | None = None) -> Opti
 
     plan = _plan_table(p, choice, gpus, periods, duties, thetas)
     opts, deviation, choice = _with_plan_columns(p, choice, periods, duties, thetas)
-    inst = instructions(case, opts, deviation, prog.limit_hz, choice, gpus, p.row_names)
+    inst = instructions(
+        case,
+        opts,
+        deviation,
+        prog.limit_hz,
+        choice,
+        gpus,
+        p.row_names,
+        study=p.study if remedies else None,
+    )
     inst_df = pd.DataFrame(
-        [
-            {
-                "rank": 0,
-                "job": a.job,
-                "action": a.action,
-                "detail": a.detail,
-                "throughput_change": a.throughput_change,
-                "margin_mhz": a.margin_mhz,
-                "binding": a.binding,
-            }
-            for a in inst
-        ],
+        [{"rank": 0, **{c: getattr(a, c) for c in INSTRUCTION_COLUMNS[1:]}} for a in inst],
         columns=INSTRUCTION_COLUMNS,
     )
+    inst_df["cost_per_day"] = inst_df["cost_per_day"].astype(float)
     if not inst_df.empty:
         inst_df["rank"] = inst_df.groupby("job", sort=False).cumcount() + 1
     windows = safe_windows(case, p.study, opts, deviation, prog.limit_hz, choice, gpus)
