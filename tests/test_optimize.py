@@ -160,7 +160,7 @@ def plan_passes_screen(case, result) -> bool:
 def test_optimiser_matches_enumeration(specs, rule):
     case = case_from_dict(fleet_data(specs, rule))
     best = enumerate_optimum(case)
-    result = optimize(case)
+    result = optimize(case, remedies=False)
     if best is None:
         assert result.status == "infeasible"
         assert result.diagnosis["binding"]
@@ -186,7 +186,7 @@ def test_relaxation_bound_is_never_below_the_optimum(specs):
     case = case_from_dict(fleet_data(specs))
     p = _build(case)
     bound = _relaxation(p).relax()
-    result = optimize(case)
+    result = optimize(case, remedies=False)
     if result.status == "optimal":
         assert bound.status == "optimal"
         assert bound.bound >= result.objective
@@ -230,7 +230,7 @@ def test_equal_value_plans_keep_the_request():
             "accumulation": False,
         },
     ]
-    res = optimize(case_from_dict(fleet_data(specs)))
+    res = optimize(case_from_dict(fleet_data(specs)), remedies=False)
     assert res.plan.loc[0, "iteration_period_s"] == 5.0
 
 
@@ -294,7 +294,7 @@ def test_padding_cell_bounds_are_rigorous(t0, stretch, duty, cells):
 
 def test_padding_refinement_beats_the_grid_and_fits():
     case = load_case("fleet")
-    res = optimize(case)
+    res = optimize(case, remedies=False)
     delta = res.plan.set_index("job").loc["delta"]
     p = _build(case)
     grid = p.opts.period_s[p.opts.of(3)]
@@ -328,7 +328,7 @@ def test_infeasible_fleet_is_diagnosed():
         },
     ]
     data = fleet_data(specs)
-    res = optimize(case_from_dict(data))
+    res = optimize(case_from_dict(data), remedies=False)
     assert res.status == "infeasible"
     d = res.diagnosis
     assert d["binding"]
@@ -340,7 +340,7 @@ def test_infeasible_fleet_is_diagnosed():
     # the proposed fix works: with that min_gpus the fleet is feasible, and one more is not
     for extra, want in ((0, "optimal"), (50, "infeasible")):
         data["jobs"][0]["min_gpus"] = fix["min_gpus_that_fits"] + extra
-        assert optimize(case_from_dict(data)).status == want
+        assert optimize(case_from_dict(data), remedies=False).status == want
     out = runner.invoke(app, ["optimize", "--format", "json", "/dev/null"])
     assert out.exit_code == 2
 
@@ -414,7 +414,7 @@ def test_line_rule_plans_pass_the_screen_fleet_check():
         }
     ]
     case = case_from_dict(data)
-    res = optimize(case)
+    res = optimize(case, remedies=False)
     assert res.status == "optimal"
     assert plan_passes_screen(case, res)
 
@@ -444,7 +444,7 @@ def test_time_limit_without_incumbent_falls_back_to_rounding():
             }
         )
     case = case_from_dict(fleet_data(specs, limit=10.0))
-    res = optimize(case, time_limit_s=0.01)
+    res = optimize(case, time_limit_s=0.01, remedies=False)
     assert res.status in ("feasible", "optimal")
     # 0.01 s is too short for HiGHS to find a plan on this fleet: the rounding must step in
     assert any("no incumbent" in n for n in res.notes)
@@ -489,14 +489,14 @@ def test_diagnosis_lowers_several_minima_when_no_single_job_can():
     study = Study.from_case(case_from_dict(data))
     one = float(option_coefficients_hz(study, [0], [3.333], [0.5])[0, 0, 0]) * 30_000
     data["max_deviation_mhz"] = one * 1e3 * 1.6  # one job fits, two at full size do not
-    res = optimize(case_from_dict(data))
+    res = optimize(case_from_dict(data), remedies=False)
     assert res.status == "infeasible"
     changes = res.diagnosis["changes"]
     assert changes
     for c in changes:
         i = int(c["job"][1:])
         data["jobs"][i]["min_gpus"] = c["min_gpus_that_fits"]
-    assert optimize(case_from_dict(data)).status == "optimal"
+    assert optimize(case_from_dict(data), remedies=False).status == "optimal"
 
 
 def test_extreme_priorities_do_not_crash():
@@ -514,7 +514,7 @@ def test_extreme_priorities_do_not_crash():
     ]
     data = fleet_data(specs)
     data["jobs"][0]["priority"] = 1e20
-    res = optimize(case_from_dict(data))
+    res = optimize(case_from_dict(data), remedies=False)
     assert res.status in ("optimal", "feasible")
 
 

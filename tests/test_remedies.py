@@ -254,3 +254,41 @@ def test_bad_costs_are_named(tmp_path, field, value, words):
     assert f"costs.{field}" in out.stderr
     assert words in out.stderr
     assert str(path) in out.stderr
+
+
+def test_stacked_stores_are_each_jobs_own_optimum():
+    # storage_each solves the jobs' independent programmes stacked: each design must be the one
+    # storage_for_lines finds for that job alone (the objective is a sum over jobs)
+    case = load_case("fleet")
+    study = Study.from_case(case)
+    fl = study.fleet
+    k, o, j, _ = study.shape
+    _, c = study.coefficients()
+    lines = (c * fl.n_gpu[:, None]).reshape(k * o, j, -1)
+    rng = np.random.default_rng(0)
+    budgets = study.limit_hz * rng.uniform(0.2, 1.0, size=(k * o, j))
+    from advisor.remedies import storage_each
+
+    for rule in ("envelope", "line"):
+        stacked = storage_each(
+            lines,
+            budgets,
+            rule,
+            study.harmonics,
+            fl.iteration_period_s,
+            fl.duty,
+            fl.swing_w * fl.n_gpu,
+        )
+        for i in range(j):
+            alone = storage_for_lines(
+                lines[:, i, :],
+                budgets[:, i],
+                rule,
+                study.harmonics,
+                fl.iteration_period_s[i],
+                fl.duty[i],
+                fl.swing_w[i] * fl.n_gpu[i],
+            )
+            assert stacked[i].power_w == pytest.approx(alone.power_w, rel=1e-6, abs=1e-3)
+            left = rule_deviation_per_gpu_hz(lines[:, i, :] * (1 - stacked[i].removed), rule)
+            assert np.all(left <= budgets[:, i] * (1 + 1e-12))

@@ -23,7 +23,7 @@ from ..remedies import (
     floor_scale,
     power_floor_w,
     storage_cost_per_day,
-    storage_for_lines,
+    storage_each,
     throughput_cost_per_day,
 )
 from . import status as st
@@ -113,13 +113,19 @@ def instructions(
     then the hardware remedies.
     """
     rows: list[Alternative] = []
-    for j, job in enumerate(case.jobs):
+    changed = [
+        j
+        for j, job in enumerate(case.jobs)
+        if not (int(choice[j]) == opts.of(j)[0] and int(gpus[j]) == job.gpus)
+    ]
+    budgets = {j: _budget(deviation, limit_hz, choice, gpus, j) for j in changed}
+    stores = _stores(case, study, changed, budgets) if study is not None and changed else {}
+    for j in changed:
+        job = case.jobs[j]
         xs = opts.of(j)
         request = xs[0]
         x_plan, n_plan = int(choice[j]), int(gpus[j])
-        if x_plan == request and n_plan == job.gpus:
-            continue
-        budget = _budget(deviation, limit_hz, choice, gpus, j)
+        budget = budgets[j]
 
         reach = (deviation[:, xs] > 0).any(axis=1)
 
@@ -166,7 +172,7 @@ def instructions(
             cands.append(alt("defer", f"defer the job{note}", int(request), 0))
         cands.sort(key=lambda a: -a.throughput_change)
         hardware = (
-            _hardware(case, study, j, deviation[:, request], budget, row_names)
+            _hardware(case, study, j, deviation[:, request], budget, row_names, stores.get(j))
             if study is not None
             else []
         )
@@ -184,6 +190,27 @@ def instructions(
     return rows
 
 
+def _stores(case: Case, study: Study, jobs: list[int], budgets: dict[int, NDArray]) -> dict:
+    """The cheapest store of each job at its request beside the rest of the plan, in one solve
+    of the stacked independent programmes (:func:`advisor.remedies.storage_each`)."""
+    k, o, _, _ = study.shape
+    fl = study.fleet
+    _, c = study.coefficients()
+    idx = np.array(jobs)
+    lines = (c[:, :, idx, :] * fl.n_gpu[idx][:, None]).reshape(k * o, idx.size, -1)
+    designs = storage_each(
+        lines,
+        np.stack([budgets[j] for j in jobs], axis=1),
+        study.rule,
+        study.harmonics,
+        fl.iteration_period_s[idx],
+        fl.duty[idx],
+        fl.swing_w[idx] * fl.n_gpu[idx],
+        case.costs,
+    )
+    return dict(zip(jobs, designs, strict=True))
+
+
 def _hardware(
     case: Case,
     study: Study,
@@ -191,8 +218,10 @@ def _hardware(
     per_gpu_hz: NDArray,
     budget: NDArray,
     row_names: list[tuple[str, str]],
+    design,
 ) -> list[Alternative]:
-    """A power floor and a store for job j at its request, beside the rest of the plan."""
+    """A power floor and a store (``design``, from :func:`_stores`) for job j at its request,
+    beside the rest of the plan."""
     job = case.jobs[j]
     fl = study.fleet
     n = float(job.gpus)
@@ -228,16 +257,6 @@ def _hardware(
     k, o, _, _ = study.shape
     _, c = study.coefficients(harmonics=study.harmonics)
     lines = c[:, :, j, :].reshape(k * o, -1) * n
-    design = storage_for_lines(
-        lines,
-        budget,
-        study.rule,
-        study.harmonics,
-        float(fl.iteration_period_s[j]),
-        float(fl.duty[j]),
-        float(fl.swing_w[j] * n),
-        case.costs,
-    )
     if design is not None and st.has_solution(design.status) and design.power_w > 0:
         left = lines * (1 - design.removed)[None, :]
         margin, where = binding(budget - rule_deviation_per_gpu_hz(left, study.rule))
