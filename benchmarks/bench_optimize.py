@@ -18,7 +18,10 @@ grid of ``benchmarks/make_fleet.py`` (four areas, three modes, every area observ
   3): the request is clearly unsafe and the optimiser has work to do at every N.
 
 Each case is built through :func:`advisor.case.case_from_dict` and planned once by
-``advisor.optimize(case, time_limit_s=--time-limit)``. Recorded: status, objective
+``advisor.optimize(case, time_limit_s=--time-limit, remedies=False)``, then again with the
+hardware remedies priced (``remedies=True``: a power floor and a store per changed job, floors
+and stores for the whole request), whose wall time is recorded as a ratio to the first. Recorded:
+status, objective
 :math:`\sum_j p_j N_j \min(1, \theta_j)`, proven upper bound, gap, the optimiser's own
 ``solve_seconds`` and the wall time around the call (``time.perf_counter``; one run per size,
 as one solve takes seconds to minutes).
@@ -298,8 +301,14 @@ def bench_size(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
     options = 1 + EXTRA_OPTIONS
 
     start = time.perf_counter()
-    result = advisor.optimize(case, time_limit_s=args.time_limit)
+    result = advisor.optimize(case, time_limit_s=args.time_limit, remedies=False)
     wall = time.perf_counter() - start
+    # the same plan with the hardware remedies priced (floors and stores per changed job, and
+    # for the whole request): their cost as a ratio to the plan alone, same process
+    start = time.perf_counter()
+    priced = advisor.optimize(case, time_limit_s=args.time_limit, remedies=True)
+    wall_priced = time.perf_counter() - start
+    hardware = priced.instructions["action"].isin(["power floor", "storage"])
 
     naive = naive_remedy(data)
     has_plan = result.objective is not None and not result.plan.empty
@@ -323,6 +332,19 @@ def bench_size(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
         "gap": result.gap,
         "solve_seconds": result.solve_seconds,
         "wall_seconds": wall,
+        "wall_seconds_with_remedies": wall_priced,
+        "remedies_time_ratio": wall_priced / wall,
+        "hardware_instructions": int(hardware.sum()),
+        "request_floors_mwh_per_day": (
+            priced.remedies["floors"]["extra_mwh_per_day"]
+            if priced.remedies and not priced.remedies["request_safe"]
+            else None
+        ),
+        "request_storage_mw": (
+            priced.remedies["storage"]["storage_mw"]
+            if priced.remedies and not priced.remedies["request_safe"]
+            else None
+        ),
         "notes": list(result.notes),
         "plan": plan_counts(data, result) if has_plan else None,
         "objective_over_requested": result.objective / requested if has_plan else None,
@@ -369,7 +391,7 @@ def summary(result: dict[str, Any]) -> str:
     head = (
         f"{'jobs':>5} {'opts':>4} {'cols X':>6}  {'status':<10} {'objective':>12} "
         f"{'upper bound':>12} {'gap':>8} {'wall s':>7} {'solve s':>7}  {'naive s':>7} "
-        f"{'naive value':>12} {'ratio':>6}"
+        f"{'naive value':>12} {'ratio':>6} {'+rem. x':>7}"
     )
     lines = [head, "-" * len(head)]
     for s in result["sizes"]:
@@ -378,7 +400,7 @@ def summary(result: dict[str, Any]) -> str:
             f"{_num(s['objective'], '12,.0f')} {_num(s['upper_bound'], '12,.0f')} "
             f"{_num(s['gap'], '8.1e')} {s['wall_seconds']:>7.1f} {s['solve_seconds']:>7.1f}  "
             f"{s['naive']['factor']:>7.4f} {s['naive']['value']:>12,.0f} "
-            f"{_num(s['ratio_to_naive'], '6.3f')}"
+            f"{_num(s['ratio_to_naive'], '6.3f')} {s['remedies_time_ratio']:>7.2f}"
         )
     for s in result["sizes"]:
         if s["notes"]:
