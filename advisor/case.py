@@ -113,6 +113,9 @@ class Site(_Strict):
     efficiency: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
         0.9, description="Power-chain efficiency grid intake to GPU board in (0, 1] [-]."
     )
+    bus: Annotated[int, Field(ge=0)] | Name | None = Field(
+        None, description="Bus of the site in a network model (its number or name)."
+    )
 
 
 class ScheduleOption(_Strict):
@@ -261,6 +264,11 @@ class Case(_Strict):
     sites: dict[Name, Site] = Field(min_length=1)
     jobs: list[Job] = Field(min_length=1)
     costs: Costs | None = Field(None, description="Prices the remedies are ranked by.")
+    provenance: dict[Name, str | int | float] | None = Field(
+        None,
+        description="Where the grid's numbers come from (model file, its SHA-256, operating "
+        "point); written by `advisor modes --write-case`, read by no computation.",
+    )
     _source: str = PrivateAttr("")
 
     @property

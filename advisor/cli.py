@@ -15,6 +15,7 @@ import sys
 from collections.abc import Callable
 from typing import Annotated, Any, TypeVar
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -721,6 +722,123 @@ def verify_command(
         _print_verify_table(result)
     if not (result.conforms and result.safe):
         raise typer.Exit(1)
+
+
+@app.command("modes")
+@handles_bad_input
+def modes_command(
+    case: Annotated[
+        str, typer.Argument(help="Dynamic case file (ANDES xlsx/json, PSS/E raw) or ANDES name.")
+    ],
+    dyr: Annotated[
+        str | None, typer.Option("--dyr", help="PSS/E dyr file beside a raw file.")
+    ] = None,
+    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
+        OptFormat.table
+    ),
+    write_case: Annotated[
+        str | None,
+        typer.Option(
+            "--write-case",
+            help="Write the inter-area modes as the areas and modes of a case file (YAML).",
+        ),
+    ] = None,
+    template: Annotated[
+        str | None,
+        typer.Option(
+            "--template", help="With --write-case: keep this case's other fields (sites, jobs)."
+        ),
+    ] = None,
+    local: Annotated[
+        bool, typer.Option("--local", help="With --write-case: write the local modes too.")
+    ] = False,
+) -> None:
+    """Electromechanical modes of a dynamic network case: frequency, damping, coherent groups.
+
+    Needs the optional extra: pip install 'advisor[network]'.
+    """
+    import yaml
+
+    from .files import write_text_atomic
+    from .network import electromechanical_modes, load_network
+    from .network.casefile import case_fragment
+
+    model = load_network(case, dyr)
+    modes = electromechanical_modes(model)
+    rows = [
+        {
+            "mode": i,
+            "frequency_hz": m.frequency_hz,
+            "damping_ratio": m.damping_ratio,
+            "kind": m.kind,
+            "electromechanical_share": m.electromechanical_share,
+            "group_1_buses": [str(b) for b in model.machine_bus[m.groups[0]]],
+            "group_2_buses": [str(b) for b in model.machine_bus[m.groups[1]]],
+            "group_1_energy_gws": m.group_energy_j[0] / 1e9,
+            "group_2_energy_gws": m.group_energy_j[1] / 1e9,
+            "equivalent_energy_gws": m.equivalent_energy_j / 1e9,
+            "participation_b": m.participation_b,
+            "shape": [[float(abs(z)), float(np.degrees(np.angle(z)))] for z in m.shape],
+        }
+        for i, m in enumerate(modes)
+    ]
+    if write_case is not None:
+        chosen = [m for m in modes if local or m.kind == "inter-area"]
+        if not chosen:
+            raise CaseError.single(model.source, "", "no inter-area mode to write (try --local)")
+        data = case_fragment(model, chosen)
+        if template is not None:
+            from .case import case_from_dict, load_case
+            from .network.casefile import bus_areas
+
+            base = load_case(template).model_dump(exclude_none=True)
+            base.pop("observe", None)
+            base.update(data)
+            # a site that names its bus goes to the area its bus swings with
+            where = bus_areas(model, chosen, data)
+            for name, site in base.get("sites", {}).items():
+                if "bus" in site:
+                    bus = model.bus_ids[model.bus_position(site["bus"])]
+                    site["area"] = where[bus]
+                elif site.get("area") not in data["areas"]:
+                    raise CaseError.single(
+                        template,
+                        f"sites.{name}.bus",
+                        "give the site its bus, so that it can be placed in the network's areas",
+                    )
+            case_from_dict(base, f"{write_case} (from {template})")  # checked before writing
+            data = base
+        write_text_atomic(write_case, yaml.safe_dump(data, sort_keys=False))
+    if fmt is OptFormat.json:
+        out = {"model": model.source, "sha256": model.sha256, "modes": rows}
+        out["machines"] = list(model.machine_names)
+        out["machine_buses"] = [str(b) for b in model.machine_bus]
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        return
+    con = _console()
+    con.print(f"[bold]{model.source}[/]  sha256 {model.sha256 or '—'}")
+    op = model.operating_point
+    con.print(
+        f"  {len(model.machine_names)} machines, load {op['load_mw']:,.1f} MW, power flow in "
+        f"{op['power_flow_iterations']} iterations (ANDES {op['andes']}); E on each "
+        "machine's own rating"
+    )
+    t = Table(title="Electromechanical modes", title_justify="left")
+    for col in ("f Hz", "ζ", "kind", "group 1 (largest swing)", "group 2", "E1 GW s", "E2 GW s"):
+        t.add_column(col, justify="left" if col.startswith(("kind", "group")) else "right")
+    for r in rows:
+        t.add_row(
+            f"{r['frequency_hz']:.3f}",
+            f"{r['damping_ratio']:.3f}",
+            r["kind"],
+            " ".join(r["group_1_buses"]),
+            " ".join(r["group_2_buses"]),
+            f"{r['group_1_energy_gws']:.2f}",
+            f"{r['group_2_energy_gws']:.2f}",
+        )
+    con.print(t)
+    if write_case is not None:
+        con.print(f"  wrote {write_case}")
 
 
 @app.command("cases")

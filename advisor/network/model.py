@@ -1,0 +1,243 @@
+r"""A dynamic case through ANDES: power flow, initialisation and the linearised DAE.
+
+ANDES writes a dynamic model as :math:`T \dot x = f(x, y)`, :math:`0 = g(x, y)`, with the time
+constants :math:`T` on the diagonal (a state with :math:`T = 0` is algebraic: a lag or lead-lag
+whose time constant is zero). Linearised at the operating point, an active-power injection
+:math:`\Delta P` at bus k enters the bus's active-power balance, the equation of its angle
+variable, and the response at :math:`s = j 2\pi f` solves
+
+.. math::
+
+    \begin{bmatrix} sT - f_x & -f_y \\ -g_x & -g_y \end{bmatrix}
+    \begin{bmatrix} \Delta x \\ \Delta y \end{bmatrix}
+    = \begin{bmatrix} 0 \\ e_k\, \Delta P / S_\mathrm{base} \end{bmatrix},
+
+one sparse factorisation per frequency (:mod:`advisor.network.response`). Everything here is in
+ANDES's per-unit on the system base; conversion to SI happens at the edges (W, Hz, J).
+
+References
+----------
+.. [1] H. Cui, F. Li and K. Tomsovic, "Hybrid Symbolic-Numeric Framework for Power System
+   Modeling and Analysis", IEEE Trans. Power Systems 36(2), 2021 (ANDES).
+.. [2] ``../shared/notes/andes.md``: facts measured here on ANDES 2.0 and the IEEE 39-bus case.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import logging
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from ..errors import CaseError
+
+__all__ = ["NetworkModel", "load_network"]
+
+
+def _andes():
+    try:
+        import andes
+    except ImportError:
+        msg = "the network model needs ANDES: pip install 'advisor[network]'"
+        raise CaseError.single("andes", "", msg) from None
+    andes.config_logger(stream_level=logging.CRITICAL)  # problems are reported as CaseError
+    return andes
+
+
+@dataclass(frozen=True)
+class NetworkModel:
+    """A dynamic case linearised at its operating point (ANDES per unit inside).
+
+    Attributes
+    ----------
+    source, sha256 : str
+        The model file and its SHA-256 (None for a built-in case ANDES could not name a file for).
+    base_mva, nominal_frequency_hz : float
+        System base [MVA] and nominal frequency [Hz].
+    jacobian : scipy.sparse.csc_matrix
+        :math:`[[f_x, f_y], [g_x, g_y]]`, states first, shape (n + m, n + m) [pu].
+    time_constants : numpy.ndarray
+        :math:`T` of every state, then 0 for every algebraic variable, shape (n + m,) [s].
+    n_states : int
+        n.
+    variable_names : tuple of str
+        The n + m variable names, as ANDES gives them.
+    bus_ids : tuple
+        ANDES bus indices (the case's bus numbers).
+    bus_angle : numpy.ndarray of int
+        Position of each bus's angle variable (and of its active-power balance) in the
+        variables, shape (B,).
+    bus_area : numpy.ndarray
+        The area number of each bus (ANDES ``Bus.area``), shape (B,).
+    machine_names : tuple of str
+        Synchronous machines (GENROU, GENCLS), in ANDES order.
+    machine_bus : numpy.ndarray
+        Bus of each machine, shape (G,).
+    machine_energy_j : numpy.ndarray
+        Kinetic energy :math:`E = M S_n / 2` of each machine on its own rating [J], shape (G,).
+    machine_omega, machine_delta : numpy.ndarray of int
+        Positions of each machine's rotor speed and angle states.
+    operating_point : dict
+        Total load and generation [MW] and the power-flow iterations, for the record.
+    """
+
+    source: str
+    sha256: str | None
+    base_mva: float
+    nominal_frequency_hz: float
+    jacobian: sp.csc_matrix
+    time_constants: NDArray
+    n_states: int
+    variable_names: tuple[str, ...]
+    bus_ids: tuple
+    bus_angle: NDArray
+    bus_area: NDArray
+    machine_names: tuple[str, ...]
+    machine_bus: NDArray
+    machine_energy_j: NDArray
+    machine_omega: NDArray
+    machine_delta: NDArray
+    operating_point: dict
+
+    def bus_position(self, bus) -> int:
+        """Index of a bus (by its case number or name) in :attr:`bus_ids`."""
+        for i, b in enumerate(self.bus_ids):
+            if b == bus or str(b) == str(bus):
+                return i
+        known = ", ".join(map(str, self.bus_ids[:12])) + (" ..." if len(self.bus_ids) > 12 else "")
+        raise CaseError.single(self.source, "bus", f"no such bus (buses: {known})", bus)
+
+
+def _sparse(m) -> sp.csc_matrix:
+    """A kvxopt sparse matrix as scipy's."""
+    rows, cols = m.size
+    i = np.array(m.I, dtype=int).ravel()
+    j = np.array(m.J, dtype=int).ravel()
+    v = np.array(m.V, dtype=float).ravel()
+    return sp.csc_matrix((v, (i, j)), shape=(rows, cols))
+
+
+def _resolve(case: str | Path, andes) -> tuple[str, Path | None]:
+    path = Path(case)
+    if path.is_file():
+        return str(path), path
+    try:
+        found = andes.get_case(str(case), check=True)
+    except Exception:  # ANDES raises FileNotFoundError or a bare Exception
+        found = None
+    if found:
+        return str(case), Path(found)
+    raise CaseError.single(
+        str(case), "", "no such file, and no ANDES case of that name (e.g. ieee39/ieee39_full.xlsx)"
+    )
+
+
+def load_network(case: str | Path, dyr: str | Path | None = None) -> NetworkModel:
+    """Load a dynamic case, solve its power flow, initialise it and linearise it.
+
+    Parameters
+    ----------
+    case : str or pathlib.Path
+        A model file in a format ANDES reads (xlsx, json, PSS/E ``raw``), or the name of a
+        case shipped with ANDES (``"ieee39/ieee39_full.xlsx"``).
+    dyr : str or pathlib.Path, optional
+        The PSS/E ``dyr`` file of dynamic data beside a ``raw`` file.
+
+    Raises
+    ------
+    CaseError
+        When the file cannot be read, the power flow does not converge, the case has no
+        synchronous machine, or the initialisation fails; naming the file.
+    """
+    andes = _andes()
+    source, path = _resolve(case, andes)
+    kwargs = {"setup": True, "no_output": True, "default_config": True}
+    if dyr is not None:
+        if not Path(dyr).is_file():
+            raise CaseError.single(str(dyr), "", "no such file")
+        kwargs["addfile"] = str(dyr)
+    with _quiet():
+        return _load(andes, source, path, kwargs)
+
+
+@contextlib.contextmanager
+def _quiet():
+    """ANDES's banners and its dependencies' deprecation warnings (pandas, on its own calls)
+    are not the user's concern: problems come back as CaseError."""
+    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")
+        yield
+
+
+def _load(andes, source: str, path: Path, kwargs: dict) -> NetworkModel:
+    try:
+        ss = andes.load(str(path), **kwargs)
+    except Exception as err:  # ANDES's parsers raise many kinds
+        raise CaseError.single(source, "", f"ANDES cannot read the case: {err}") from None
+    if ss is None:
+        raise CaseError.single(source, "", "ANDES cannot read the case")
+    ss.PFlow.run()
+    if not ss.PFlow.converged:
+        raise CaseError.single(
+            source,
+            "power flow",
+            f"did not converge ({ss.PFlow.niter} iterations, mismatch {ss.PFlow.mis[-1]:.3g} pu)",
+        )
+    machines = [m for m in ("GENROU", "GENCLS") if getattr(ss, m).n > 0]
+    if not machines:
+        raise CaseError.single(source, "", "the case has no synchronous machine (GENROU, GENCLS)")
+    ok = ss.TDS.init()
+    if ok is False or not ss.TDS.initialized:
+        raise CaseError.single(source, "", "the dynamic initialisation failed")
+    dae = ss.dae
+    n, m = dae.n, dae.m
+    jac = sp.bmat(
+        [[_sparse(dae.fx), _sparse(dae.fy)], [_sparse(dae.gx), _sparse(dae.gy)]], format="csc"
+    )
+    tc = np.concatenate([np.asarray(dae.Tf, float), np.zeros(m)])
+    names = tuple(dae.x_name) + tuple(dae.y_name)
+    bus_ids = tuple(ss.Bus.idx.v)
+    bus_angle = n + np.asarray(ss.Bus.a.a, dtype=int)
+    mach_names, mach_bus, energy, omega, delta = [], [], [], [], []
+    for mname in machines:
+        dev = getattr(ss, mname)
+        on = np.asarray(dev.u.v, float) > 0
+        mach_names += [str(i) for i, u in zip(dev.idx.v, on, strict=True) if u]
+        mach_bus += [b for b, u in zip(dev.bus.v, on, strict=True) if u]
+        # the case gives M = 2H on each machine's own rating Sn; after setup ANDES holds it on
+        # the system base, M_sys = M Sn / S_base, so E = H Sn = M_sys S_base / 2 [MJ]
+        energy += list(0.5 * np.asarray(dev.M.v)[on] * ss.config.mva * 1e6)
+        omega += list(np.asarray(dev.omega.a)[on])
+        delta += list(np.asarray(dev.delta.a)[on])
+    op = {
+        "load_mw": float(np.sum(ss.PQ.p0.v) * ss.config.mva) if ss.PQ.n else 0.0,
+        "power_flow_iterations": int(ss.PFlow.niter),
+        "andes": str(andes.__version__),
+    }
+    sha = hashlib.sha256(path.read_bytes()).hexdigest() if path is not None else None
+    return NetworkModel(
+        source=source,
+        sha256=sha,
+        base_mva=float(ss.config.mva),
+        nominal_frequency_hz=float(ss.config.freq),
+        jacobian=jac,
+        time_constants=tc,
+        n_states=int(n),
+        variable_names=names,
+        bus_ids=bus_ids,
+        bus_angle=bus_angle,
+        bus_area=np.asarray(ss.Bus.area.v),
+        machine_names=tuple(mach_names),
+        machine_bus=np.asarray(mach_bus),
+        machine_energy_j=np.asarray(energy, float),
+        machine_omega=np.asarray(omega, dtype=int),
+        machine_delta=np.asarray(delta, dtype=int),
+        operating_point=op,
+    )

@@ -1,0 +1,155 @@
+"""The network model (optional extra ``advisor[network]``, on ANDES): modes and response.
+
+References: ``../shared/notes/andes.md`` (facts measured here on ANDES 2.0 and the IEEE 39-bus
+dynamic case ``ieee39/ieee39_full.xlsx``): the inter-area mode at 0.639 Hz and 18.8 % damping by
+ANDES's own EIG, 0.641 Hz and 18.5 % from the linearised DAE pencil; the machine at bus 39
+against the other nine; kinetic energies 59.95 GW s at bus 39 and 30.74 GW s for the rest
+(M = 2H on each machine's rating); with the load at bus 36 the two-area formula and the network
+agree at resonance, at bus 12 the network's coupling is about a third of the formula's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+pytest.importorskip("andes")  # installed with the extra, as CI does
+
+from advisor import screen
+from advisor.case import load_case, packaged_cases
+from advisor.cli import app
+from advisor.errors import CaseError
+from advisor.grid import frequency_gain_hz_per_w
+from advisor.network import (
+    electromechanical_modes,
+    frequency_response,
+    load_network,
+)
+
+pytestmark = pytest.mark.network
+CASE = "ieee39/ieee39_full.xlsx"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_network(CASE)
+
+
+@pytest.fixture(scope="module")
+def modes(model):
+    return electromechanical_modes(model)
+
+
+def test_machine_energies_on_their_own_ratings(model):
+    assert len(model.machine_names) == 10
+    bus39 = list(model.machine_bus).index(39)
+    assert model.machine_energy_j[bus39] / 1e9 == pytest.approx(59.95, rel=1e-9)
+    rest = np.delete(model.machine_energy_j, bus39).sum() / 1e9
+    assert rest == pytest.approx(30.74, abs=0.005)
+
+
+def test_the_inter_area_mode_and_its_groups(model, modes):
+    inter = [m for m in modes if m.kind == "inter-area"]
+    assert len(inter) == 1
+    mode = inter[0]
+    assert mode.frequency_hz == pytest.approx(0.639, abs=0.003)  # ANDES EIG 0.639, pencil 0.641
+    assert mode.damping_ratio == pytest.approx(0.188, abs=0.005)  # 18.8 % / 18.5 %
+    one, two = (set(model.machine_bus[g].tolist()) for g in mode.groups)
+    assert one == set(range(30, 39))
+    assert two == {39}
+    assert mode.group_energy_j[0] / 1e9 == pytest.approx(30.74, abs=0.005)
+    # the local modes: ten machines give nine electromechanical modes, all between 0.9-1.7 Hz
+    assert len(modes) == 9
+    assert all(0.9 < m.frequency_hz < 1.7 for m in modes if m.kind == "local")
+
+
+def _two_area_hz_per_w(mode, f_hz, fs=60.0):
+    b = mode.participation_b
+    return frequency_gain_hz_per_w(
+        f_hz, mode.frequency_hz, mode.damping_ratio, mode.equivalent_energy_j, b, b, fs
+    )
+
+
+def test_network_response_against_the_two_area_formula(model, modes):
+    mode = next(m for m in modes if m.kind == "inter-area")
+    ne = {"new_england": np.flatnonzero(model.machine_bus != 39)}
+    f = np.array([mode.frequency_hz])
+    # bus 36 (generator bus of the swinging group): the reduction holds at resonance
+    _, at36 = frequency_response(model, 36, f, areas=ne)
+    assert abs(at36[0, 0]) == pytest.approx(_two_area_hz_per_w(mode, f[0]), rel=0.05)
+    # bus 12 couples weakly to the mode: about a third of the formula (3.8 of 10.9 mHz for a
+    # 24.9 MW line)
+    bus_hz, at12 = frequency_response(model, 12, f, observe_buses=[12], areas=ne)
+    ratio = abs(at12[0, 0]) / _two_area_hz_per_w(mode, f[0])
+    assert 0.25 < ratio < 0.45
+    assert abs(at12[0, 0]) * 24.9e6 * 1e3 == pytest.approx(3.8, abs=0.3)
+    # the bus's own frequency swings more than its area's centre of inertia
+    assert abs(bus_hz[0, 0]) > abs(at12[0, 0])
+
+
+def test_response_is_vectorised_over_frequencies(model):
+    f = np.array([0.1, 0.3, 0.641, 1.0])
+    one_by_one = np.concatenate(
+        [frequency_response(model, 12, [x], observe_buses=[12, 39])[0] for x in f]
+    )
+    together, _ = frequency_response(model, 12, f, observe_buses=[12, 39])
+    assert together == pytest.approx(one_by_one, rel=1e-12)
+
+
+def test_write_case_from_the_network(tmp_path, model):
+    text = packaged_cases()["ieee39"].read_text(encoding="utf-8")
+    data = yaml.safe_load(text)
+    data["sites"]["bus12"]["bus"] = 12
+    template = tmp_path / "template.yaml"
+    template.write_text(yaml.safe_dump(data))
+    out = tmp_path / "network.yaml"
+    res = runner.invoke(app, ["modes", CASE, "--write-case", str(out), "--template", str(template)])
+    assert res.exit_code == 0, res.output
+    case = load_case(out)
+    model_file = Path(__import__("andes").get_case(CASE))
+    assert case.provenance["sha256"] == hashlib.sha256(model_file.read_bytes()).hexdigest()
+    (mode,) = case.modes
+    assert mode.frequency_hz == pytest.approx(0.641, abs=0.002)
+    # bus 12 swings with the New England machines
+    assert case.sites["bus12"].area == mode.between[0][0]
+    # the reduction of the written case is the network's: B = 59.95 / 90.69
+    energies = {a: v.kinetic_energy_gws for a, v in case.areas.items()}
+    assert energies[mode.between[1][0]] == pytest.approx(59.95)
+    row = screen(case).jobs.iloc[0]
+    # eq. (5) on resonance with the network's ζ = 0.185: far below the paper's 74.8 mHz at 0.03
+    assert row["deviation_mhz"] < 15.0
+    assert math.isfinite(row["n_star"])
+
+
+def test_bad_network_cases(tmp_path):
+    with pytest.raises(CaseError, match="no such file, and no ANDES case"):
+        load_network(tmp_path / "missing.xlsx")
+    junk = tmp_path / "junk.xlsx"
+    junk.write_bytes(b"not a spreadsheet")
+    res = runner.invoke(app, ["modes", str(junk)])
+    assert res.exit_code == 2
+    assert str(junk) in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_power_flow_that_does_not_converge(tmp_path):
+    import andes
+
+    heavy = tmp_path / "heavy.xlsx"
+    with warnings.catch_warnings():  # ANDES's own pandas deprecations
+        warnings.simplefilter("ignore")
+        ss = andes.load(andes.get_case(CASE), setup=False, no_output=True, default_config=True)
+        ss.PQ.p0.v[:] = [5 * x for x in ss.PQ.p0.v]  # five times the load
+        andes.io.xlsx.write(ss, str(heavy), overwrite=True)
+    res = runner.invoke(app, ["modes", str(heavy)])
+    assert res.exit_code == 2
+    assert "power flow: did not converge" in res.stderr
+    assert res.stdout == ""
