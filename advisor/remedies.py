@@ -76,6 +76,16 @@ J_PER_MWH = 3.6e9
 STORAGE_GRID_POINTS = 128
 
 
+def _solve(prob: cp.Problem) -> str:
+    """Solve a linear programme with HiGHS; the advisor's status (one map, optimizer.status)."""
+    try:
+        with quiet_stdout():
+            prob.solve(solver=cp.HIGHS)
+    except cp.error.SolverError:
+        return st.FAILED
+    return st.from_cvxpy(prob.status)
+
+
 # ---- the power floor ------------------------------------------------------------------------
 def floor_scale(deviation_hz: NDArray, budget_hz: NDArray) -> float | None:
     """Largest factor :math:`s \\in [0, 1]` on a job's lines with :math:`s D_r \\le b_r` on
@@ -209,12 +219,7 @@ def fleet_floors(case: str | Case) -> FleetFloors:
     else:
         x = cp.Variable(j)
         prob = cp.Problem(cp.Minimize(full @ (1 - x)), [dev @ x <= lim, x >= 0, x <= 1])
-        try:
-            with quiet_stdout():
-                prob.solve(solver=cp.HIGHS)
-            status = st.from_cvxpy(prob.status)
-        except cp.error.SolverError:
-            status = st.FAILED
+        status = _solve(prob)
         if not st.has_solution(status) or x.value is None:
             empty = np.full(j, np.nan)
             return FleetFloors(status, fl.names, empty, empty, empty, "")
@@ -488,13 +493,7 @@ def _storage(dev, budget, rule, harmonics, periods, duties, swings, costs):
         cons.append(cp.multiply(flat[rr, cc], 1 - y[cc]) <= top[rr * n_jobs + cc // n_lines])
         per_row = sp.kron(sp.eye(r_rows, format="csr"), np.ones((1, n_jobs)), format="csr")
         cons += [top >= 0, per_row @ top <= budget]
-    prob = cp.Problem(cp.Minimize(objective), cons)
-    try:
-        with quiet_stdout():
-            prob.solve(solver=cp.HIGHS)
-        status = st.from_cvxpy(prob.status)
-    except cp.error.SolverError:
-        status = st.FAILED
+    status = _solve(cp.Problem(cp.Minimize(objective), cons))
     if not st.has_solution(status) or y.value is None:
         bad = StorageDesign(status, np.full(n_lines, np.nan), math.nan, math.nan, math.nan)
         return [bad] * n_jobs

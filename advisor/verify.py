@@ -53,6 +53,7 @@ from .criterion import fleet_deviation_hz, rule_deviation_per_gpu_hz
 from .errors import CaseError
 from .forcing import harmonic_amplitude_w, swing_power_w
 from .grid import frequency_gain_hz_per_w
+from .jsonable import jsonable
 from .telemetry import LineEstimate, Trace, estimate_lines, line_amplitudes_w, read_trace
 
 __all__ = ["VerifyResult", "verify"]
@@ -157,7 +158,7 @@ class VerifyResult:
         """The JSON form (non-finite numbers as None)."""
         e = self.estimate
         tr = self.trace
-        return _clean(
+        return jsonable(
             {
                 "case": self.case.name,
                 "source": self.case.source,
@@ -197,20 +198,6 @@ class VerifyResult:
     def to_json(self, indent: int | None = 2) -> str:
         """:meth:`to_dict` as JSON text."""
         return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def _row_verdict(estimate_hz: np.ndarray, upper_hz: np.ndarray, limit_hz: float) -> np.ndarray:

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study, line_coefficients_hz
 from ..criterion import fleet_deviation_hz
+from ..jsonable import jsonable
 from ..remedies import request_remedies
 from . import status as st
 from .discrete import FIT_RTOL, Programme, Solution, fit_sizes
@@ -123,7 +124,7 @@ class OptimizeResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
-        return _clean(
+        return jsonable(
             {
                 "case": self.case.name,
                 "status": self.status,
@@ -140,20 +141,6 @@ class OptimizeResult:
                 "notes": self.notes,
             }
         )
-
-
-def _clean(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 @dataclass(frozen=True)
