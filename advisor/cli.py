@@ -256,6 +256,8 @@ def _windows_text(windows: list[list[float]]) -> str:
 
 
 def _print_optimize_table(result) -> None:
+    from .optimizer.instructions import _priced
+
     con = _console()
     case = result.case
     con.print(f"[bold]{case.name}[/]  ({case.source})  rule: [bold]{case.rule}[/]")
@@ -287,7 +289,7 @@ def _print_optimize_table(result) -> None:
                 "[yellow]yes[/]" if r.changed else "no",
             )
         con.print(t)
-    costs = case.costs
+    costs = case.costs if _priced(case) else None
     if not result.instructions.empty:
         title = (
             f"Instructions ranked by cost per day ({costs.currency}); ★ = the plan's change"
@@ -572,6 +574,14 @@ def synth_command(
     spread: Annotated[
         float, typer.Option("--spread", min=0.0, help="Per-GPU reading noise, W (nvidia-smi).")
     ] = 0.0,
+    averaged: Annotated[
+        bool,
+        typer.Option(
+            "--averaged",
+            help="nvidia-smi: write power.draw as a 1 s mean (Ampere and newer) instead of "
+            "power.draw.instant.",
+        ),
+    ] = False,
 ) -> None:
     """Write a synthetic power trace of known parameters (for testing telemetry checks).
 
@@ -600,7 +610,7 @@ def synth_command(
         smooth_s=smooth,
     )
     if board:
-        text = nvidia_smi_csv(df, nvidia_smi, spread_w=spread, seed=seed)
+        text = nvidia_smi_csv(df, nvidia_smi, spread_w=spread, seed=seed, averaged=averaged)
     else:
         text = df.assign(power_mw=df["power_w"] / 1e6)[["time_s", "power_mw"]].to_csv(
             index=False, float_format="%.6f"
@@ -641,7 +651,7 @@ def _print_verify_table(result) -> None:
         t.add_row(r.check, "[green]pass[/]" if r.passed else "[bold red]FAIL[/]", r.detail)
     con.print(t)
     t = Table(title="Lines at the grid side (MW)", title_justify="left")
-    for col in ("n", "f Hz", "measured", "± σ", "declared", "bound"):
+    for col in ("n", "f Hz", "measured", "± σ", "declared", "bound", "seen"):
         t.add_column(col, justify="right")
     for r in result.lines.itertuples(index=False):
         t.add_row(
@@ -651,6 +661,7 @@ def _print_verify_table(result) -> None:
             f"{r.amplitude_std_w / 1e6:.3f}",
             f"{r.declared_w / 1e6:.3f}",
             f"{r.bound_w / 1e6:.3f}",
+            "yes" if r.seen else "[yellow]model[/]",
         )
     con.print(t)
     verdicts = {"safe": "[green]safe[/]", "unsafe": "[bold red]UNSAFE[/]"}
@@ -660,12 +671,14 @@ def _print_verify_table(result) -> None:
     ):
         t = Table(title=title, title_justify="left")
         cols = ["mode", "area", "Δf mHz", "Δf +2σ mHz"]
+        cols += ["Δf trace mHz"] if declared else []
         cols += ["declared mHz"] if declared else []
         cols += ["margin mHz", "verdict"]
         for col in cols:
             t.add_column(col, justify="left" if col in ("mode", "area", "verdict") else "right")
         for r in df.itertuples(index=False):
             row = [r.mode, r.area, f"{r.deviation_mhz:.3f}", f"{r.deviation_upper_mhz:.3f}"]
+            row += [_fmt(r.deviation_trace_mhz, 3)] if declared else []
             row += [f"{r.declared_deviation_mhz:.3f}"] if declared else []
             row += [f"{r.margin_mhz:.3f}", verdicts.get(r.verdict, f"[yellow]{r.verdict}[/]")]
             t.add_row(*row)
@@ -699,6 +712,15 @@ def verify_command(
     amplitude_tol: Annotated[
         float, typer.Option("--amplitude-tol", min=0.0, help="Relative amplitude tolerance.")
     ] = 0.02,
+    meter_averaging: Annotated[
+        float | None,
+        typer.Option(
+            "--meter-averaging",
+            min=0.0,
+            help="The meter's averaging window, s (default: 1 for nvidia-smi power.draw, "
+            "0 for power.draw.instant and plain traces).",
+        ),
+    ] = None,
 ) -> None:
     """Verify a job's power trace: does it run as declared, and is it safe on its measured lines?
 
@@ -715,6 +737,7 @@ def verify_command(
         period_tolerance=period_tol,
         duty_tolerance=duty_tol,
         amplitude_tolerance=amplitude_tol,
+        meter_averaging_s=meter_averaging,
     )
     if fmt is OptFormat.json:
         sys.stdout.write(result.to_json() + "\n")

@@ -38,6 +38,7 @@ __all__ = [
     "RULES",
     "danger_bands",
     "fleet_deviation_hz",
+    "fleet_rows_hz",
     "job_danger_bands",
     "n_star",
     "n_star_gpus",
@@ -242,6 +243,56 @@ def fleet_deviation_hz(
             best_other = np.where(near, a[None, :, :], 0.0).max(axis=-1)  # (L, J)
             out[m, q] = (a.reshape(j * n) + best_other.sum(axis=-1)).max()
     return out
+
+
+def fleet_rows_hz(
+    f_hz: ArrayLike,
+    c_hz: ArrayLike,
+    n_gpu: ArrayLike,
+    rule: str,
+    coincidence_hz: ArrayLike = 0.0,
+) -> tuple[NDArray, NDArray]:
+    r"""The fleet deviation as linear rows in a factor on each job's lines.
+
+    Scaling every line of job j by :math:`s_j` (a power floor, a store) gives the deviation of
+    :func:`fleet_deviation_hz` on mode k at area o as :math:`\max_a \sum_j A_{a j} s_j` over
+    rows a: under ``envelope`` one row per (k, o), the sum of each job's lines; under ``line``
+    one row per (k, o) and anchor line, the anchor plus the largest coinciding line of every
+    other job (which line of a job is largest does not change when all of them scale alike).
+    At :math:`s = 1` the largest row is :func:`fleet_deviation_hz` exactly.
+
+    Returns
+    -------
+    rows_hz : numpy.ndarray
+        Shape (R, J) [Hz].
+    row_of : numpy.ndarray of int
+        The (k * O + o) index of each row, shape (R,).
+    """
+    c = np.asarray(c_hz, float)
+    amp = c * np.asarray(n_gpu, float)[:, None]  # (K, O, J, N)
+    k, o, j, n = c.shape
+    if rule == "envelope":
+        return amp.sum(axis=-1).reshape(k * o, j), np.arange(k * o)
+    if rule != "line":
+        msg = f"unknown rule {rule!r}; expected one of {RULES}"
+        raise ValueError(msg)
+    tol = np.broadcast_to(np.asarray(coincidence_hz, float), (k,))
+    f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0]  # (J, N)
+    flat = f.reshape(j * n)
+    owner = np.repeat(np.arange(j), n)
+    rows, index = [], []
+    for m in range(k):
+        window = np.maximum(tol[m], COINCIDENT_RTOL * flat)
+        near = np.abs(flat[:, None, None] - f[None, :, :]) <= window[:, None, None]
+        near &= owner[:, None, None] != np.arange(j)[None, :, None]
+        for q in range(o):
+            a = amp[m, q]  # (J, N)
+            best_other = np.where(near, a[None, :, :], 0.0).max(axis=-1)  # (L, J)
+            own = np.zeros((j * n, j))
+            own[np.arange(j * n), owner] = a.reshape(j * n)
+            rows.append(own + best_other)
+            index.append(np.full(j * n, m * o + q))
+    return np.concatenate(rows), np.concatenate(index)
 
 
 def resonant_floors_gpus(study: Study) -> NDArray:

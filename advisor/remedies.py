@@ -46,19 +46,21 @@ from numpy.typing import NDArray
 
 from .case import Case, Costs, load_case
 from .coefficients import Study
-from .criterion import rule_deviation_per_gpu_hz
+from .criterion import fleet_rows_hz, rule_deviation_per_gpu_hz
 from .forcing import harmonic_amplitude_w
 from .optimizer import status as st
 from .optimizer.discrete import quiet_stdout
 
 __all__ = [
     "FleetFloors",
+    "FloorSetting",
     "StorageDesign",
     "energy_cost_per_day",
     "fleet_floors",
     "fleet_storage",
     "floor_energy_mwh_per_day",
     "floor_scale",
+    "floor_setting_w",
     "lowest_safe_floor_w",
     "power_floor_w",
     "request_remedies",
@@ -128,33 +130,70 @@ def floor_energy_mwh_per_day(
     return float(n_gpu * (floor_w - idle_w) * (1.0 - duty) / efficiency * HOURS_PER_DAY / 1e6)
 
 
-def lowest_safe_floor_w(case: str | Case, job: str) -> tuple[float, float, str] | None:
+def _screen_rows(study: Study) -> tuple[NDArray, list[str]]:
+    """The screen's fleet rows at the request, linear in a factor on each job's lines
+    (:func:`advisor.criterion.fleet_rows_hz`), and the (mode at area) each row is on."""
+    grid = study.grid
+    f_hz, c = study.coefficients()
+    rows, row_of = fleet_rows_hz(
+        f_hz, c, study.fleet.n_gpu, study.rule, grid.damping_ratio * grid.frequency_hz
+    )
+    names = [f"{m} at {grid.area_names[a]}" for m in grid.mode_names for a in study.observed]
+    return rows, [names[r] for r in row_of]
+
+
+@dataclass(frozen=True)
+class FloorSetting:
+    """The lowest safe power floor of a job.
+
+    Attributes
+    ----------
+    exact_w : float
+        The closed form: the binding row exactly at the limit [W per GPU].
+    setting_w : float
+        The floor to set, rounded up to a whole watt (a little margin) [W per GPU].
+    extra_mwh_per_day : float
+        Extra energy at the setting [MWh/day].
+    binding : str
+        The row at the limit.
+    """
+
+    exact_w: float
+    setting_w: float
+    extra_mwh_per_day: float
+    binding: str
+
+
+def floor_setting_w(exact_w: float, tdp_w: float) -> float:
+    """A floor rounded up to a whole watt (GPU power limits are set in watts), at most TDP."""
+    return float(min(tdp_w, math.ceil(exact_w - 1e-9)))
+
+
+def lowest_safe_floor_w(case: str | Case, job: str) -> FloorSetting | None:
     """The lowest power floor that makes a job's request safe beside the rest of the case.
 
-    The other jobs stay at their requests. Returns ``(floor_w, extra_mwh_per_day, binding)``
-    with ``binding`` the row at the limit, or None when the rest of the case is over the limit
-    on some row by itself. The floor is the job's idle power when its request already fits.
+    The other jobs stay at their requests; the rows are the screen's own (under ``line``, lines
+    of different jobs add where they coincide), so at ``exact_w`` the screen puts the binding
+    row exactly at the limit. None when the rest of the case is over the limit by itself on a
+    row. The floor is the job's idle power when its request already fits.
     """
     case = load_case(case)
     study = Study.from_case(case)
     j = [x.name for x in case.jobs].index(job)
-    k, o, _, _ = study.shape
-    _, c = study.coefficients()
-    dev = (rule_deviation_per_gpu_hz(c, study.rule) * study.fleet.n_gpu).reshape(k * o, -1)
-    budget = study.limit_hz - (dev.sum(axis=1) - dev[:, j])
-    s = floor_scale(dev[:, j], budget)
+    rows, names = _screen_rows(study)
+    budget = study.limit_hz - (rows.sum(axis=1) - rows[:, j])
+    s = floor_scale(rows[:, j], budget)
     if s is None:
         return None
     fl = study.fleet
-    floor = power_floor_w(fl.tdp_w[j], fl.idle_w[j], s)
+    exact = power_floor_w(fl.tdp_w[j], fl.idle_w[j], s)
+    setting = max(float(fl.idle_w[j]), floor_setting_w(exact, fl.tdp_w[j])) if s < 1 else exact
     energy = floor_energy_mwh_per_day(
-        fl.n_gpu[j], floor, fl.idle_w[j], fl.duty[j], fl.efficiency[j]
+        fl.n_gpu[j], setting, fl.idle_w[j], fl.duty[j], fl.efficiency[j]
     )
     with np.errstate(divide="ignore"):
-        left = np.where(dev[:, j] > 0, budget - s * dev[:, j], np.inf)
-    r = int(np.argmin(left))
-    names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
-    return floor, energy, f"{names[r][0]} at {names[r][1]}"
+        left = np.where(rows[:, j] > 0, budget - s * rows[:, j], np.inf)
+    return FloorSetting(exact, setting, energy, names[int(np.argmin(left))])
 
 
 @dataclass(frozen=True)
@@ -165,8 +204,10 @@ class FleetFloors:
     ----------
     status : str
         An advisor status (:mod:`advisor.optimizer.status`).
-    floor_w, scale, extra_mwh_per_day : numpy.ndarray
-        Per job: the floor [W per GPU], the factor on its lines [-] and its extra energy
+    floor_w, scale : numpy.ndarray
+        Per job: the exact floor [W per GPU] and the factor on its lines [-].
+    setting_w, extra_mwh_per_day : numpy.ndarray
+        The floor to set, rounded up to a whole watt [W per GPU], and its extra energy
         [MWh/day].
     binding : str
         The row at the limit.
@@ -178,6 +219,7 @@ class FleetFloors:
     scale: NDArray
     extra_mwh_per_day: NDArray
     binding: str
+    setting_w: NDArray | None = None
 
     @property
     def total_mwh_per_day(self) -> float:
@@ -185,51 +227,51 @@ class FleetFloors:
 
 
 def fleet_floors(case: str | Case) -> FleetFloors:
-    """Floors on every job, least extra energy in all, that bring the request within the limit.
+    r"""Floors on every job, least extra energy in all, that bring the request within the limit.
 
     .. math::
 
-        \\min \\sum_j w_j (1 - s_j) \\quad \\text{s.t.} \\quad \\sum_j s_j D_{rj} \\le
-        \\Delta f_\\max \\;\\forall r, \\qquad 0 \\le s_j \\le 1,
+        \min \sum_j w_j (1 - s_j) \quad \text{s.t.} \quad \sum_j s_j A_{rj} \le
+        \Delta f_\max \;\forall r, \qquad 0 \le s_j \le 1,
 
-    with :math:`w_j` the job's extra energy at the highest floor (:math:`P_\\mathrm{TDP}`) and
-    :math:`D_{rj}` its deviation at the request (the optimiser's rows: under ``line``, each job's
-    largest line). The solver's point is scaled onto the rows exactly; a single job gets the closed
-    form of :func:`floor_scale`.
+    with :math:`w_j` the job's extra energy at the highest floor (:math:`P_\mathrm{TDP}`) and
+    :math:`A_{rj}` the screen's own fleet rows at the request
+    (:func:`advisor.criterion.fleet_rows_hz`), so that with the exact floors the screen puts the
+    binding row exactly at the limit. The solver's point is scaled onto the rows exactly; the
+    floors to set are rounded up to whole watts.
     """
     case = load_case(case)
     study = Study.from_case(case)
     fl = study.fleet
-    k, o, j, _ = study.shape
-    _, c = study.coefficients()
-    dev = (rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu).reshape(k * o, j)
-    full = np.array(
-        [
-            floor_energy_mwh_per_day(
-                fl.n_gpu[i], fl.tdp_w[i], fl.idle_w[i], fl.duty[i], fl.efficiency[i]
-            )
-            for i in range(j)
-        ]
-    )
+    j = len(fl.names)
+    rows, names = _screen_rows(study)
+    full = fl.n_gpu * (fl.tdp_w - fl.idle_w) * (1 - fl.duty) / fl.efficiency * HOURS_PER_DAY / 1e6
     lim = study.limit_hz
-    names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
-    if np.all(dev.sum(axis=1) <= lim):
+    if np.all(rows.sum(axis=1) <= lim):
         s = np.ones(j)
         status = st.OPTIMAL
     else:
         x = cp.Variable(j)
-        prob = cp.Problem(cp.Minimize(full @ (1 - x)), [dev @ x <= lim, x >= 0, x <= 1])
+        prob = cp.Problem(cp.Minimize(full @ (1 - x)), [rows @ x <= lim, x >= 0, x <= 1])
         status = _solve(prob)
         if not st.has_solution(status) or x.value is None:
             empty = np.full(j, np.nan)
-            return FleetFloors(status, fl.names, empty, empty, empty, "")
+            return FleetFloors(status, fl.names, empty, empty, empty, "", empty)
         s = np.clip(np.asarray(x.value, float), 0.0, 1.0)
         s[s > 1.0 - 1e-7] = 1.0  # no floor, to the solver's accuracy
-        s = _onto_rows(dev, s, lim)
-    floors = fl.tdp_w - s * (fl.tdp_w - fl.idle_w)
-    energy = fl.n_gpu * (floors - fl.idle_w) * (1 - fl.duty) / fl.efficiency * HOURS_PER_DAY / 1e6
-    r = int(np.argmax(dev @ s))
-    return FleetFloors(status, fl.names, floors, s, energy, f"{names[r][0]} at {names[r][1]}")
+        s = _onto_rows(rows, s, lim)
+    exact = fl.tdp_w - s * (fl.tdp_w - fl.idle_w)
+    setting = np.array(
+        [
+            max(float(fl.idle_w[i]), floor_setting_w(exact[i], fl.tdp_w[i]))
+            if s[i] < 1
+            else exact[i]
+            for i in range(j)
+        ]
+    )
+    energy = fl.n_gpu * (setting - fl.idle_w) * (1 - fl.duty) / fl.efficiency * HOURS_PER_DAY / 1e6
+    r = int(np.argmax(rows @ s))
+    return FleetFloors(status, fl.names, exact, s, energy, names[r], setting)
 
 
 def _onto_rows(dev: NDArray, s: NDArray, limit_hz: float) -> NDArray:
@@ -536,17 +578,16 @@ def request_remedies(case: str | Case) -> dict:
     case = load_case(case)
     study = Study.from_case(case)
     fl = study.fleet
-    k, o, j, _ = study.shape
-    _, c = study.coefficients()
-    dev = (rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu).reshape(k * o, j)
+    rows, _ = _screen_rows(study)
     currency = case.costs.currency if case.costs else None
-    if np.all(dev.sum(axis=1) <= study.limit_hz):
+    if np.all(rows.sum(axis=1) <= study.limit_hz):  # the screen's own fleet verdict
         return {"request_safe": True, "currency": currency}
     floors = fleet_floors(case)
     floor_rows = [
         {
             "job": name,
-            "floor_w": float(floors.floor_w[i]),
+            "floor_w": float(floors.setting_w[i]),
+            "exact_floor_w": float(floors.floor_w[i]),
             "idle_w": float(fl.idle_w[i]),
             "extra_mwh_per_day": float(floors.extra_mwh_per_day[i]),
             "cost_per_day": energy_cost_per_day(case.costs, floors.extra_mwh_per_day[i]),

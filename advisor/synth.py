@@ -97,8 +97,9 @@ def nvidia_smi_csv(
     start: str = "2026/12/01 00:00:00",
     spread_w: float = 0.0,
     seed: int = 0,
+    averaged: bool = False,
 ) -> str:
-    """The text ``nvidia-smi --query-gpu=timestamp,index,power.draw --format=csv`` writes.
+    """The text ``nvidia-smi --query-gpu=timestamp,index,power.draw... --format=csv`` writes.
 
     Parameters
     ----------
@@ -112,15 +113,28 @@ def nvidia_smi_csv(
         Standard deviation of each GPU's own reading about the trace [W] (per-board noise).
     seed : int
         Random seed.
+    averaged : bool
+        Write ``power.draw`` as Ampere and newer GPUs report it, the mean over the last second
+        (NVML), instead of ``power.draw.instant``.
     """
     rng = np.random.default_rng(seed)
     t0 = pd.Timestamp(start.replace("/", "-"))
+    header = "power.draw [W]" if averaged else "power.draw.instant [W]"
+    if averaged:
+        t = trace["time_s"].to_numpy()
+        w = trace["power_w"].to_numpy()
+        # the trailing 1 s mean of the (piecewise-linear) power at each query instant
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(t))])
+        back = np.interp(t - 1.0, t, cum, left=0.0)
+        span = np.minimum(t - t[0], 1.0)
+        mean = np.where(span > 0, (cum - back) / np.where(span > 0, span, 1.0), w)
+        trace = pd.DataFrame({"time_s": t, "power_w": mean})
     stamps = t0 + pd.to_timedelta(trace["time_s"].to_numpy(), unit="s")
     text = stamps.strftime("%Y/%m/%d %H:%M:%S.%f").str[:-3]
     power = trace["power_w"].to_numpy()[:, None] + spread_w * rng.standard_normal(
         (len(trace), gpus)
     )
-    lines = ["timestamp, index, power.draw [W]"]
+    lines = [f"timestamp, index, {header}"]
     for stamp, row in zip(text, power, strict=True):
         lines.extend(f"{stamp}, {g}, {w:.2f} W" for g, w in enumerate(row))
     return "\n".join(lines) + "\n"

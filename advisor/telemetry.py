@@ -42,6 +42,10 @@ class Trace:
     gaps: tuple[tuple[float, float], ...] = ()
     #: GPUs summed into ``power_w`` (board power of an nvidia-smi trace), None for a meter
     gpus: int | None = None
+    #: Window of the meter's own moving average [s]: nvidia-smi's ``power.draw`` and
+    #: ``power.draw.average`` are averaged over 1 s on Ampere and newer GPUs (NVML
+    #: ``nvmlDeviceGetPowerUsage``); ``power.draw.instant`` and plain meters are taken as 0
+    averaging_s: float = 0.0
 
     @property
     def sample_interval_s(self) -> float:
@@ -73,17 +77,22 @@ def read_trace(path: str | Path) -> Trace:
     source = str(path)
     try:
         df = pd.read_csv(path, skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise CaseError.single(source, "", "the trace is empty") from None
     except (OSError, pd.errors.ParserError, UnicodeDecodeError) as err:
         raise CaseError.single(source, "", f"cannot read the trace: {err}") from None
     df.columns = [str(c).strip() for c in df.columns]
-    smi = next((c for c in df.columns if c.startswith("power.draw")), None)
+    smis = [c for c in df.columns if c.startswith("power.draw")]
+    # prefer the instantaneous reading where the query holds both
+    smi = next((c for c in smis if c.startswith("power.draw.instant")), smis[0] if smis else None)
+    averaging = 0.0 if smi is None or smi.startswith("power.draw.instant") else 1.0
     if smi is not None:
         watts = pd.to_numeric(
             df[smi].astype(str).str.replace("W", "", regex=False).str.strip(), errors="coerce"
         )
         df = df.assign(power_w=watts, _t=_times(df, source))
-        if df["power_w"].isna().any():
-            row = int(np.flatnonzero(df["power_w"].isna().to_numpy())[0])
+        if not np.isfinite(df["power_w"].to_numpy(float)).all():
+            row = int(np.flatnonzero(~np.isfinite(df["power_w"].to_numpy(float)))[0])
             raise CaseError.single(
                 source, f"{smi}[{row}]", "not a power reading", df[smi].iloc[row]
             )
@@ -120,15 +129,24 @@ def read_trace(path: str | Path) -> Trace:
         p = pd.to_numeric(df[col], errors="coerce").to_numpy(float) * _UNITS[col.lower()]
         if np.isnan(p).any():
             row = int(np.flatnonzero(np.isnan(p))[0])
-            raise CaseError.single(source, f"{col}[{row}]", "not a number", df[col].iloc[row])
+            where = f"{col}, line {row + 2}"  # the header is line 1
+            raise CaseError.single(source, where, "not a number", df[col].iloc[row])
+        if not np.isfinite(p).all():
+            row = int(np.flatnonzero(~np.isfinite(p))[0])
+            where = f"{col}, line {row + 2}"
+            raise CaseError.single(source, where, "not a finite number", str(p[row]))
     problems = []
     dt = np.diff(t)
+
+    def where(i: int) -> str:  # a data row's line in the file, or an nvidia-smi query
+        return f"query {i}" if smi is not None else f"line {i + 2}"
+
     if np.any(dt < 0):
         i = int(np.flatnonzero(dt < 0)[0]) + 1
-        problems.append(Problem(f"row {i}", "time stamps are not in order", float(t[i])))
+        problems.append(Problem(where(i), "time stamps are not in order", float(t[i])))
     if np.any(dt == 0):
         i = int(np.flatnonzero(dt == 0)[0]) + 1
-        problems.append(Problem(f"row {i}", "duplicate time stamp", float(t[i])))
+        problems.append(Problem(where(i), "duplicate time stamp", float(t[i])))
     if t.size < 16:
         problems.append(Problem("", "too few samples for a spectral estimate", int(t.size)))
     if problems:
@@ -136,7 +154,7 @@ def read_trace(path: str | Path) -> Trace:
     step = float(np.median(dt))
     gap_at = np.flatnonzero(dt > 1.5 * step)
     gaps = tuple((float(t[i]), float(t[i + 1])) for i in gap_at)
-    return Trace(t - t[0], p, source, gaps, gpus)
+    return Trace(t - t[0], p, source, gaps, gpus, averaging)
 
 
 @dataclass(frozen=True)
@@ -196,18 +214,56 @@ def _design(t: NDArray, f0: float, n: int) -> NDArray:
     return np.hstack([np.ones((t.size, 1)), np.cos(arg), np.sin(arg)])
 
 
-def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) -> LineEstimate:
+#: The periodogram's peak must stand this far above its median over the band for a trace to
+#: hold a periodic component (a square wave's stands 10^3-10^5 above; white noise's about 10).
+PEAK_OVER_MEDIAN = 50.0
+#: Largest share of the variance off the fitted lines for a trace to be periodic at all.
+MAX_OFF_LINES = 0.9
+
+
+def estimate_lines(
+    trace: Trace,
+    harmonics: int = 10,
+    f_range_hz=(0.05, 2.0),
+    resolve_hz: float = 0.0,
+) -> LineEstimate:
     """Estimate the fundamental, the duty and every line of a trace (see the module doc).
+
+    Parameters
+    ----------
+    trace : Trace
+        The trace.
+    harmonics : int
+        Lines to report, 1..harmonics.
+    f_range_hz : tuple of float
+        Band searched for the fundamental [Hz].
+    resolve_hz : float
+        A fundamental the sample rate must also resolve (the declared schedule's, so that an
+        alias of it is never taken for it) [Hz].
 
     Raises
     ------
     CaseError
-        When the record is too short to resolve the period (fewer than four periods), or the
-        sample rate too low for the harmonics counted (Nyquist).
+        When the power is constant or holds no periodic component, when the strongest line lies
+        at the edge of the band searched (the period is outside it), when the record is too
+        short to resolve the period (fewer than four periods), or when the sample rate is too
+        low for the harmonics counted (Nyquist).
     """
     t, p = trace.time_s, trace.power_w
     span = float(t[-1] - t[0])
     rate = 1.0 / trace.sample_interval_s
+    if np.ptp(p) == 0:
+        raise CaseError.single(trace.source, "", "the power is constant: no swing to estimate")
+    nyquist = 0.5 * rate
+    if resolve_hz >= nyquist:
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"sample rate {rate:.6g} Hz cannot resolve the declared fundamental "
+            f"{resolve_hz:.3f} Hz (needs more than {2 * resolve_hz:.3g} Hz): what it shows "
+            "would be an alias",
+            round(rate, 6),
+        )
     # coarse: the periodogram's peak over the admissible band, from an FFT of the samples placed
     # on the meter's own time grid (missing samples and gaps stay zero, never interpolated);
     # the fundamental is the largest line of a square wave (|sin nx| <= n |sin x|)
@@ -223,7 +279,21 @@ def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) ->
     if not band.any():
         raise CaseError.single(trace.source, "", "no frequency of the band is resolved", rate)
     grid, power = freqs[band], spectrum[band]
-    f_coarse = float(grid[np.argmax(power)])
+    top = int(np.argmax(power))
+    f_coarse = float(grid[top])
+    # the strongest line of the whole spectrum (above the lowest band edge) outside the band
+    # means the period is outside what is searched
+    above = freqs >= f_range_hz[0]
+    f_all = float(freqs[above][np.argmax(spectrum[above])])
+    if not band[np.flatnonzero(freqs == f_all)[0]] and spectrum[above].max() > 3 * power[top]:
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"the strongest line is at {f_all:.3f} Hz ({1 / f_all:.2f} s), outside the band "
+            f"searched ({grid[0]:.3f}-{grid[-1]:.3f} Hz): the iteration period is outside "
+            f"{1 / grid[-1]:.2f}-{1 / grid[0]:.2f} s",
+            round(f_all, 6),
+        )
     if span * f_coarse < 4:
         raise CaseError.single(
             trace.source,
@@ -231,14 +301,31 @@ def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) ->
             f"record too short: {span:.1f} s holds fewer than four periods of {1 / f_coarse:.2f} s",
             span,
         )
+    if power[top] ** 2 < PEAK_OVER_MEDIAN * float(np.median(power**2)):
+        raise CaseError.single(
+            trace.source,
+            "",
+            "no periodic component: the strongest line stands only "
+            f"{(power[top] / np.median(power)) ** 2:.0f} times above the spectrum's median "
+            f"(a square wave's stands over {PEAK_OVER_MEDIAN:g})",
+        )
+    if top == 0 or top == grid.size - 1:
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"the strongest line lies at the edge of the band searched ({grid[0]:.3f}-"
+            f"{grid[-1]:.3f} Hz): the iteration period is outside "
+            f"{1 / grid[-1]:.2f}-{1 / grid[0]:.2f} s",
+            round(f_coarse, 6),
+        )
     n = int(harmonics)
-    if n * f_coarse >= 0.5 * rate:
-        n_ok = int(0.5 * rate / f_coarse)
+    if n * f_coarse >= nyquist:
+        n_ok = math.ceil(nyquist / f_coarse) - 1
         raise CaseError.single(
             trace.source,
             "",
             f"sample rate {rate:g} Hz too low for {harmonics} harmonics of "
-            f"{f_coarse:.3f} Hz (at most {n_ok})",
+            f"{f_coarse:.3f} Hz (it resolves {n_ok})",
             round(rate, 6),
         )
 
@@ -260,11 +347,34 @@ def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) ->
         options={"xatol": 1e-9 * f_coarse},
     )
     f0 = float(fit.x)
+    # a wave that repeats only every k of these periods (its fundamental below the band, or a
+    # harmonic stronger than it) holds lines between those of f0: take f0 / k, or refuse
+    for k in (2, 3):
+        fk = f0 / k
+        n_k = k * n_fit  # the same highest frequency: the f0 model plus the lines between
+        a_k = _design(t, fk, n_k)
+        r_k = a_k @ _solve(a_k, x) - x
+        # the lines between those of f0 must carry a real share of the signal, not just the
+        # pattern of a meter whose samples fall in step with the wave every k periods
+        if fit.fun - float(r_k @ r_k) > 0.1 * float(x @ x):
+            if fk < f_range_hz[0] or span * fk < 4:
+                raise CaseError.single(
+                    trace.source,
+                    "",
+                    f"the trace repeats every {k / f0:.2f} s, not every {1 / f0:.2f} s: its "
+                    "period lies outside the band searched or the record",
+                    round(k / f0, 6),
+                )
+            trial = Trace(t, p, trace.source, trace.gaps, trace.gpus, trace.averaging_s)
+            return estimate_lines(trial, harmonics, (0.9 * fk, 1.1 * fk), resolve_hz)
     a = _design(t, f0, n_fit)
     coef = _solve(a, x)
     resid = a @ coef - x
     dof = max(1, t.size - (2 * n_fit + 2))
-    sigma2 = float(resid @ resid) / dof
+    # residuals correlated in time (phase wander, smoothing, drift) carry fewer independent
+    # samples than there are: inflate the variances by 1 + 2 Σ ρ_k over the lags before the
+    # autocorrelation first turns negative (at least 1: white noise)
+    sigma2 = float(resid @ resid) / dof * _correlation_factor(resid)
     # frequency standard error from the curvature of the residual sum of squares:
     # var(f0) = 2 σ² / S''(f0)
     h = 1e-3 * bin_hz
@@ -289,10 +399,30 @@ def estimate_lines(trace: Trace, harmonics: int = 10, f_range_hz=(0.05, 2.0)) ->
     hi_w = float(np.median(high)) + mean if high.size else mean
     swing = hi_w - lo_w if high.size and low.size else 0.0
     jitter = float(resid.var() / x.var()) if x.var() > 0 else 0.0
+    if jitter > MAX_OFF_LINES:
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"no periodic component: the lines explain only {100 * (1 - jitter):.1f} % of the "
+            "trace's variance",
+        )
     phase = np.arctan2(s, c)
     return LineEstimate(
         f0, f_std, amp, amp_std, duty, swing, jitter, mean, lo_w, hi_w, phase, n_fit
     )
+
+
+def _correlation_factor(resid: NDArray) -> float:
+    r""":math:`1 + 2\sum_k \rho_k` of a residual, over lags up to its first negative value."""
+    r = resid - resid.mean()
+    size = 1 << math.ceil(math.log2(2 * r.size))
+    spec = np.fft.rfft(r, n=size)
+    acf = np.fft.irfft(spec * np.conj(spec), n=size)[: r.size]
+    if acf[0] <= 0:
+        return 1.0
+    rho = acf[1:] / acf[0]
+    stop = int(np.argmax(rho < 0)) if np.any(rho < 0) else rho.size
+    return float(max(1.0, min(r.size / 10.0, 1.0 + 2.0 * rho[:stop].sum())))
 
 
 def line_amplitudes_w(

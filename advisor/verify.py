@@ -13,23 +13,33 @@ Scaling to the grid side
 Checks (each with its tolerance, all reported)
     ``period``: :math:`|T - T_d| \le` ``period_tolerance`` :math:`T_d`, with :math:`T_d`
     declared. ``duty``: :math:`|d - d_d| \le` ``duty_tolerance``.
-    ``lines``: every measured line no larger than the ideal square wave's of the declared
-    hardware at the measured period, duty and phase *as the meter sees it* (sampled at the
-    trace's instants and fitted alike, so edge quantisation and the aliasing of a meter in step
-    with the wave are in the bound too), :math:`A_n \le \hat a_n + \epsilon\, \hat a_1 +
-    2\sigma_n` with :math:`\epsilon` = ``amplitude_tolerance``: ramps, smoothing and
-    communication power only lower the lines, so a larger line means more power swings than
-    the case declared.
+    ``power level``: the mean between the declared idle floor and peak, N P/η at the grid
+    (a unit slip or a wrong ``gpus_in_trace`` shows here).
+    ``lines``: every measured line no larger than :math:`(2/\pi)\Delta P (1+\epsilon) +
+    2\sigma_n`, :math:`\epsilon` = ``amplitude_tolerance``: the largest line that any power
+    within the declared envelope [idle, TDP] can hold, whatever its shape (a forward/backward
+    split, unequal ramps, a dip) and however the meter samples it. A larger line means more
+    power swings than the case declared.
     ``swing``: the two levels of the fitted wave no further apart than
     :math:`(1+\epsilon)\,N (P_\mathrm{TDP}-P_\mathrm{idle})/\eta`.
+
+A meter that averages (nvidia-smi's ``power.draw`` is a 1 s average on Ampere and newer GPUs)
+multiplies line n by :math:`\mathrm{sinc}(n f_0 \tau)`: the lines are divided by it where its
+gain is at least :data:`MIN_METER_GAIN`, and the lines it hides are taken at the declared model.
 
 Safety on the measured lines
     Per mode and observed area, the job alone under the case's rule with the measured lines
     (frequency :math:`n f_0`, amplitude :math:`A_n`), and an upper figure with every amplitude at
     :math:`A_n + 2\sigma_n` and every line at the worst frequency within
-    :math:`n (f_0 \pm 2\sigma_f)`. A row is ``safe`` when the upper figure is within the limit,
-    ``unsafe`` when the estimate is over it, ``inconclusive`` between. The fleet rows put the
-    measured lines in place of the job's ideal ones beside the rest of the case as declared.
+    :math:`n (f_0 \pm 2\sigma_f)`; the standard errors allow for residuals correlated in
+    time. Beside it, the trace itself drives each mode's oscillator exactly
+    (``deviation_trace_mhz``, after five modal time constants of each stretch between gaps):
+    phase wander and restarts spread the lines, and a fixed-phase fit then understates what
+    the mode, which remembers only a few periods, sees. A row is ``safe`` when the larger of
+    the two upper figures is within the limit, ``unsafe`` when the estimate or the trace's
+    figure is over it, ``inconclusive`` between. The fleet rows put the measured lines in place
+    of the job's ideal ones beside the rest of the case as declared, on the rows the job
+    reaches.
 
 Data that cannot carry a verdict (too short, too coarse for the harmonics counted, gaps over
 ``max_gap_share`` of the record, unsorted, duplicate or missing values) raise
@@ -46,15 +56,17 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from .case import Case, load_case
 from .coefficients import Study
 from .criterion import fleet_deviation_hz, rule_deviation_per_gpu_hz
 from .errors import CaseError
 from .forcing import harmonic_amplitude_w, swing_power_w
-from .grid import frequency_gain_hz_per_w
+from .grid import frequency_gain_hz_per_w, time_constant_s
 from .jsonable import jsonable
-from .telemetry import LineEstimate, Trace, estimate_lines, line_amplitudes_w, read_trace
+from .simulate import modal_speed
+from .telemetry import LineEstimate, Trace, estimate_lines, read_trace
 
 __all__ = ["VerifyResult", "verify"]
 
@@ -65,6 +77,8 @@ AMPLITUDE_TOLERANCE = 0.02
 MAX_GAP_SHARE = 0.25
 #: Standard errors added for the upper figures.
 SIGMAS = 2.0
+#: A meter's averaging may hide a line: below this gain it is not undone but taken at the model.
+MIN_METER_GAIN = 0.3
 
 LINE_COLUMNS = [
     "harmonic",
@@ -73,12 +87,14 @@ LINE_COLUMNS = [
     "amplitude_std_w",
     "declared_w",
     "bound_w",
+    "seen",
 ]
 MODE_COLUMNS = [
     "mode",
     "area",
     "deviation_mhz",
     "deviation_upper_mhz",
+    "deviation_trace_mhz",
     "declared_deviation_mhz",
     "margin_mhz",
     "verdict",
@@ -128,6 +144,7 @@ class VerifyResult:
     fleet: pd.DataFrame
     gaps_s: list[list[float]]
     notes: list[str] = field(default_factory=list)
+    gpus_in_trace: int | None = None
 
     @property
     def conforms(self) -> bool:
@@ -173,7 +190,8 @@ class VerifyResult:
                     "samples": int(tr.time_s.size),
                     "duration_s": float(tr.time_s[-1] - tr.time_s[0]),
                     "sample_interval_s": tr.sample_interval_s,
-                    "gpus_in_trace": tr.gpus,
+                    "gpus_in_trace": self.gpus_in_trace,
+                    "meter_averaging_s": tr.averaging_s,
                     "scale_to_grid": self.scale,
                     "gaps_s": self.gaps_s,
                 },
@@ -216,6 +234,7 @@ def verify(
     duty_tolerance: float = DUTY_TOLERANCE,
     amplitude_tolerance: float = AMPLITUDE_TOLERANCE,
     max_gap_share: float = MAX_GAP_SHARE,
+    meter_averaging_s: float | None = None,
 ) -> VerifyResult:
     """Check a job's power trace against its declared schedule and the grid's modes.
 
@@ -234,6 +253,10 @@ def verify(
         Relative period, absolute duty and relative amplitude tolerances of the checks [-].
     max_gap_share : float
         Largest share of the record that gaps may take before no verdict is given [-].
+    meter_averaging_s : float, optional
+        Window of the meter's moving average [s]; default the trace's own (1 s for nvidia-smi
+        ``power.draw`` and ``power.draw.average``, 0 for ``power.draw.instant`` and plain
+        traces). Lines are corrected by it; lines it hides are taken at the declared model.
 
     Returns
     -------
@@ -275,6 +298,13 @@ def verify(
 
     gpu = case.gpu(spec.gpu_model)
     eta = case.sites[spec.site].efficiency
+    if gpus_in_trace is not None and tr.gpus is not None and gpus_in_trace != tr.gpus:
+        raise CaseError.single(
+            tr.source,
+            "gpus_in_trace",
+            f"the nvidia-smi trace lists {tr.gpus} GPU(s); {gpus_in_trace} contradicts it",
+            gpus_in_trace,
+        )
     board = gpus_in_trace if gpus_in_trace is not None else tr.gpus
     if board is not None:
         if board < 1:
@@ -294,11 +324,17 @@ def verify(
     t_scan = study.scan_periods_s
     t_lo = min(t_scan[0], spec.requested_period_s) / 2.0
     t_hi = max(t_scan[1], spec.requested_period_s) * 2.0
-    est = estimate_lines(tr, case.harmonics, f_range_hz=(1.0 / t_hi, 1.0 / t_lo))
+    est = estimate_lines(
+        tr,
+        case.harmonics,
+        f_range_hz=(1.0 / t_hi, 1.0 / t_lo),
+        resolve_hz=1.0 / spec.requested_period_s,
+    )
     if est.jitter > 0.2:
         notes.append(
             f"{100 * est.jitter:.0f} % of the trace's variance lies off the lines: the job is "
-            "not strictly periodic, and its lines are less sharp than a screen assumes"
+            "not strictly periodic; the deviation through each mode is also taken from the "
+            "trace itself (deviation_trace_mhz)"
         )
 
     n = study.harmonics.astype(float)
@@ -306,14 +342,37 @@ def verify(
     amp_std = est.amplitude_std_w * scale
     swing_declared = float(swing_power_w(spec.gpus, gpu.tdp_w, gpu.idle_w, eta))
     declared = harmonic_amplitude_w(n, spec.requested_duty, swing_declared)
-    bound = _metered_bound_w(tr, est, swing_declared / scale, case.harmonics) * scale
+    # any power within the declared envelope [idle, TDP] has lines no larger than (2/π) ΔP
+    bound = np.full(n.size, 2.0 / math.pi * swing_declared)
+    averaging = tr.averaging_s if meter_averaging_s is None else float(meter_averaging_s)
+    seen = np.ones(n.size, bool)
+    if averaging > 0:
+        # a moving average of τ multiplies line n by sinc(n f0 τ); undo it where it can be
+        # undone, and take the lines it hides at the declared model
+        gain = np.abs(np.sinc(n * est.frequency_hz * averaging))
+        seen = gain >= MIN_METER_GAIN
+        amp = np.where(seen, amp / np.maximum(gain, MIN_METER_GAIN), 0.0)
+        amp_std = np.where(seen, amp_std / np.maximum(gain, MIN_METER_GAIN), 0.0)
+        hidden = harmonic_amplitude_w(n, est.duty, swing_declared)
+        amp = np.where(seen, amp, hidden)
+        notes.append(
+            f"the meter averages over {averaging:g} s (nvidia-smi power.draw on Ampere and "
+            "newer GPUs): lines corrected by 1/sinc(n f0 τ); "
+            + (
+                f"harmonic(s) {', '.join(str(int(k)) for k in n[~seen])} it hides "
+                f"(below {100 * MIN_METER_GAIN:.0f} % gain) are taken at the declared model; "
+                if (~seen).any()
+                else ""
+            )
+            + "query power.draw.instant for the lines themselves"
+        )
     samples_per_period = est.period_s / tr.sample_interval_s
     for q in (1, 2):
         if abs(q * samples_per_period - round(q * samples_per_period)) < 0.01 * q:
             notes.append(
                 f"the meter samples {samples_per_period:.3f} times a period, in step with the "
                 f"wave every {q} period(s): the harmonics above its Nyquist frequency fold onto "
-                "the lines counted; the bounds are the ideal wave as this meter sees it"
+                "the lines counted"
             )
             break
     lines = pd.DataFrame(
@@ -324,15 +383,22 @@ def verify(
             "amplitude_std_w": amp_std,
             "declared_w": declared,
             "bound_w": bound,
+            "seen": seen,
         }
     )[LINE_COLUMNS]
 
     checks = _checks(
-        spec, est, scale, amp, amp_std, bound, swing_declared,
+        spec, est, scale, amp, amp_std, bound, swing_declared, gpu, eta,
         period_tolerance, duty_tolerance, amplitude_tolerance,
     )  # fmt: skip
 
-    modes, fleet = _safety(study, j, est, amp, amp_std)
+    through = _through_modes(tr, scale, study, j, est.period_s)
+    if np.isnan(through).all():
+        notes.append(
+            "no stretch of the record without gaps is long enough (5 modal time constants and "
+            "two periods) to take the deviation from the trace itself"
+        )
+    modes, fleet = _safety(study, j, est, amp, amp_std, through)
     return VerifyResult(
         case=case,
         job=job,
@@ -345,39 +411,30 @@ def verify(
         fleet=fleet,
         gaps_s=[[a, b] for a, b in tr.gaps],
         notes=notes,
-    )
-
-
-def _metered_bound_w(tr: Trace, est: LineEstimate, swing_w: float, harmonics: int):
-    """The ideal square wave of the declared swing at the measured period, duty and phase,
-    sampled at the trace's instants and fitted as the trace was [W, trace side]."""
-    period = est.period_s
-    # the fundamental of a pulse of duty d starting at t0 peaks at the pulse's centre
-    centre = (est.phase_rad[0] / (2 * math.pi)) * period
-    start = centre - 0.5 * est.duty * period
-    on = np.mod(tr.time_s - start, period) < est.duty * period
-    return line_amplitudes_w(
-        tr.time_s, swing_w * on, est.frequency_hz, harmonics, est.fitted_harmonics
+        gpus_in_trace=board,
     )
 
 
 def _checks(
-    spec, est: LineEstimate, scale, amp, amp_std, bound, swing_declared, p_tol, d_tol, a_tol
-) -> pd.DataFrame:
+    spec, est: LineEstimate, scale, amp, amp_std, bound, swing_declared, gpu, eta,
+    p_tol, d_tol, a_tol,
+) -> pd.DataFrame:  # fmt: skip
+    """Each check: the declared value, the measured one, the interval it must lie in."""
     t_decl, d_decl = spec.requested_period_s, spec.requested_duty
     t_std = est.frequency_std_hz / est.frequency_hz**2
-    allowed = bound + a_tol * bound[0] + 2.0 * amp_std
-    with np.errstate(divide="ignore", invalid="ignore"):
-        over = np.where(allowed > 0, amp / allowed, np.inf)
-    worst = int(np.argmax(over))
+    allowed = bound * (1 + a_tol) + 2.0 * amp_std
+    worst = int(np.argmax(amp / allowed))
     swing = est.swing_w * scale
+    mean = est.mean_w * scale
+    floor_w = spec.gpus * gpu.idle_w / eta
+    peak_w = spec.gpus * gpu.tdp_w / eta
     rows = [
         {
             "check": "period",
             "declared": t_decl,
             "measured": est.period_s,
-            "tolerance": p_tol * t_decl,
-            "passed": abs(est.period_s - t_decl) <= p_tol * t_decl,
+            "lower": t_decl * (1 - p_tol),
+            "upper": t_decl * (1 + p_tol),
             "detail": f"T_iter {est.period_s:.4f} ± {t_std:.2g} s against {t_decl:.4f} s "
             f"(± {100 * p_tol:g} %)",
         },
@@ -385,34 +442,85 @@ def _checks(
             "check": "duty",
             "declared": d_decl,
             "measured": est.duty,
-            "tolerance": d_tol,
-            "passed": abs(est.duty - d_decl) <= d_tol,
+            "lower": d_decl - d_tol,
+            "upper": d_decl + d_tol,
             "detail": f"duty {est.duty:.3f} against {d_decl:.3f} (± {d_tol:g})",
         },
         {
+            "check": "power level",
+            "declared": spec.requested_duty * peak_w + (1 - spec.requested_duty) * floor_w,
+            "measured": mean,
+            "lower": floor_w * (1 - a_tol),
+            "upper": peak_w * (1 + a_tol),
+            "detail": f"mean {mean / 1e6:,.3f} MW, within the declared idle floor "
+            f"{floor_w / 1e6:,.3f} MW and peak {peak_w / 1e6:,.3f} MW at the grid? (a unit or "
+            "--gpus-in-trace slip shows here)",
+        },
+        {
             "check": "lines",
-            "declared": float(allowed[worst]),
+            "declared": float(bound[worst]),
             "measured": float(amp[worst]),
-            "tolerance": a_tol,
-            "passed": bool(np.all(amp <= allowed)),
-            "detail": f"closest to its bound: harmonic {worst + 1}, {amp[worst] / 1e6:.3f} MW "
-            f"against the ideal wave's {bound[worst] / 1e6:.3f} MW as metered (allowed "
-            f"{allowed[worst] / 1e6:.3f} MW: +{100 * a_tol:g} % of the fundamental's, +2σ)",
+            "lower": 0.0,
+            "upper": float(allowed[worst]),
+            "detail": f"largest line against the bound of any power within the declared "
+            f"envelope, (2/π) ΔP = {bound[0] / 1e6:.3f} MW: harmonic {worst + 1} at "
+            f"{amp[worst] / 1e6:.3f} MW (+{100 * a_tol:g} %, +2σ)",
         },
         {
             "check": "swing",
             "declared": swing_declared,
             "measured": swing,
-            "tolerance": a_tol,
-            "passed": swing <= (1 + a_tol) * swing_declared,
+            "lower": 0.0,
+            "upper": (1 + a_tol) * swing_declared,
             "detail": f"swing {swing / 1e6:.3f} MW against {swing_declared / 1e6:.3f} MW "
             f"declared (+{100 * a_tol:g} %)",
         },
     ]
-    return pd.DataFrame(rows)
+    df = pd.DataFrame(rows)
+    df["passed"] = (df["measured"] >= df["lower"]) & (df["measured"] <= df["upper"])
+    return df[["check", "declared", "measured", "lower", "upper", "passed", "detail"]]
 
 
-def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std):
+def _through_modes(tr: Trace, scale: float, study: Study, j: int, period_s: float) -> NDArray:
+    """Peak deviation of each mode at each observed area, the trace itself as the input [Hz].
+
+    Each stretch of the record between gaps drives each mode's oscillator exactly (the samples
+    joined by straight lines, :func:`advisor.simulate.modal_speed`); the peak is taken after
+    five modal time constants, once the start from rest has died out. NaN where no stretch is
+    long enough.
+    """
+    grid = study.grid
+    k, o, _, _ = study.shape
+    inj = int(study.fleet.area_index[j])
+    t, p = tr.time_s, tr.power_w * scale
+    p = p - p.mean()
+    cuts = np.flatnonzero(np.diff(t) > 1.5 * tr.sample_interval_s) + 1
+    stretches = np.split(np.arange(t.size), cuts)
+    out = np.full((k, o), np.nan)
+    taus = time_constant_s(grid.frequency_hz, grid.damping_ratio)
+    for m in range(k):
+        b_inj = grid.participation[m, inj]
+        if b_inj == 0:
+            out[m] = 0.0
+            continue
+        wk = 2.0 * math.pi * grid.frequency_hz[m]
+        gain = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j[m])
+        settle = 5.0 * float(taus[m])
+        best = math.nan
+        for idx in stretches:
+            ts = t[idx] - t[idx[0]]
+            if ts[-1] < settle + 2.0 * period_s:
+                continue
+            u = gain * b_inj * p[idx]
+            slope = np.append(np.diff(u) / np.diff(ts), 0.0)
+            times, signed, _ = modal_speed(ts, u, slope, float(ts[-1]), wk, grid.damping_ratio[m])
+            peak = float(np.abs(signed[times >= settle]).max())
+            best = peak if math.isnan(best) else max(best, peak)
+        out[m] = best * np.abs(grid.participation[m, study.observed]) / (2.0 * math.pi)
+    return out
+
+
+def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through):
     grid, lim = study.grid, study.limit_hz
     k, o, _, _ = study.shape
     n = study.harmonics.astype(float)
@@ -448,15 +556,20 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std):
     km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
     mode_names = np.array(grid.mode_names, dtype=object)[km.ravel()]
     area_names = np.array(grid.area_names, dtype=object)[obs[om.ravel()]]
+    # the verdict rests on the larger of the lines' upper figure and what the trace itself
+    # did to the mode (phase wander and restarts lower the lines, not the mode's response)
+    td = through.ravel()
+    upper = np.fmax(dev_up.ravel(), td)
     modes = pd.DataFrame(
         {
             "mode": mode_names,
             "area": area_names,
             "deviation_mhz": dev.ravel() * 1e3,
             "deviation_upper_mhz": dev_up.ravel() * 1e3,
+            "deviation_trace_mhz": td * 1e3,
             "declared_deviation_mhz": declared.ravel() * 1e3,
-            "margin_mhz": (lim - dev_up.ravel()) * 1e3,
-            "verdict": _row_verdict(dev.ravel(), dev_up.ravel(), lim),
+            "margin_mhz": (lim - upper) * 1e3,
+            "verdict": _row_verdict(np.fmax(dev.ravel(), td), upper, lim),
         }
     )[MODE_COLUMNS]
 
@@ -472,6 +585,8 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std):
         c_all[:, :, j] = lines_j
         out.append(fleet_deviation_hz(f_all, c_all, n_gpu, study.rule, coincidence_hz=coincide))
     fl_est, fl_up = out
+    # the job's rows: only those it reaches (its site and the area both in the mode)
+    reach = (weight > 0).ravel()
     fleet = pd.DataFrame(
         {
             "mode": mode_names,
@@ -482,4 +597,4 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std):
             "verdict": _row_verdict(fl_est.ravel(), fl_up.ravel(), lim),
         }
     )[FLEET_COLUMNS]
-    return modes, fleet
+    return modes, fleet[reach].reset_index(drop=True)

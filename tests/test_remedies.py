@@ -60,7 +60,8 @@ def test_lowest_safe_floor_puts_the_binding_mode_exactly_at_the_limit(rule):
     data["rule"] = rule
     case = case_from_dict(data)
     before = screen(case).jobs
-    floor, mwh, binding = lowest_safe_floor_w(case, "frontier")
+    res = lowest_safe_floor_w(case, "frontier")
+    floor, mwh, binding = res.exact_w, res.extra_mwh_per_day, res.binding
     # closed form: s* = 50 mHz / the largest deviation of the request
     s = 50.0 / before["deviation_mhz"].max()
     assert floor == pytest.approx(700 - s * 600, rel=1e-12)
@@ -72,18 +73,23 @@ def test_lowest_safe_floor_puts_the_binding_mode_exactly_at_the_limit(rule):
     # any lower floor is unsafe: the rows are linear in (P_TDP - P_floor)
     lower = screen(case_from_dict(with_floors(data, {"frontier": floor - 1.0}))).jobs
     assert lower["deviation_mhz"].max() > 50.0
-    # extra energy: the mean grid-side power of the wave rises by N (P_f - P_i)(1 - d)/η
+    # the floor to set is rounded up to a whole watt: safe, with a little margin
+    assert res.setting_w == math.ceil(floor)
+    set_ = screen(case_from_dict(with_floors(data, {"frontier": res.setting_w}))).jobs
+    assert set_["deviation_mhz"].max() < 50.0
+    # extra energy at the setting: the mean grid-side power rises by N (P_f - P_i)(1 - d)/η
     mean_before = 100_000 * (0.8 * 700 + 0.2 * 100) / 0.9
-    mean_after = 100_000 * (0.8 * 700 + 0.2 * floor) / 0.9
+    mean_after = 100_000 * (0.8 * 700 + 0.2 * res.setting_w) / 0.9
     assert mwh == pytest.approx((mean_after - mean_before) * 24 / 1e6, rel=1e-12)
 
 
 def test_paper_case_floor_figures():
     # ieee39 (line rule): 74.76 mHz at ζ = 0.03 on resonance -> s* = 0.6688, floor 298.7 W,
     # +106.0 MWh/day for 100 000 GPUs at d = 0.8, η = 0.9
-    floor, mwh, _ = lowest_safe_floor_w("ieee39", "frontier")
-    assert floor == pytest.approx(298.74, abs=0.01)
-    assert mwh == pytest.approx(106.0, abs=0.05)
+    res = lowest_safe_floor_w("ieee39", "frontier")
+    assert res.exact_w == pytest.approx(298.74, abs=0.01)
+    assert res.setting_w == 299.0
+    assert res.extra_mwh_per_day == pytest.approx(1e5 * 199 * 0.2 / 0.9 * 24 / 1e6, rel=1e-12)
 
 
 def test_floor_scale_edges():
@@ -101,13 +107,16 @@ def test_fleet_floors_are_the_least_energy_and_meet_the_rows_exactly():
     study = Study.from_case(case)
     k, o, j, _ = study.shape
     _, c = study.coefficients()
+    # envelope: each row is the sum of every job's lines
     dev = (rule_deviation_per_gpu_hz(c, study.rule) * study.fleet.n_gpu).reshape(k * o, j)
     # an independent solve of the same programme with scipy's HiGHS
     fl = study.fleet
     full = fl.n_gpu * (fl.tdp_w - fl.idle_w) * (1 - fl.duty) / fl.efficiency * 24 / 1e6
     ref = linprog(-full, A_ub=dev, b_ub=np.full(k * o, study.limit_hz), bounds=[(0, 1)] * j)
+    assert res.total_mwh_per_day >= float(full.sum() + ref.fun) - 1e-9  # settings round up
     assert ref.status == 0
-    assert res.total_mwh_per_day == pytest.approx(float(full.sum() + ref.fun), rel=1e-6)
+    exact = fl.n_gpu * (res.floor_w - fl.idle_w) * (1 - fl.duty) / fl.efficiency * 24 / 1e6
+    assert exact.sum() == pytest.approx(float(full.sum() + ref.fun), rel=1e-6)
     # screened with the floors as the jobs' idle powers: the fleet sits at the limit
     floors = {n: f for n, f, s in zip(fl.names, res.floor_w, res.scale, strict=True) if s < 1}
     assert floors  # the request is over the limit
@@ -202,7 +211,8 @@ def test_instructions_are_ranked_by_cost_with_the_plans_change_marked():
                 assert r.cost_per_day == pytest.approx(lost * costs.lost_throughput_per_gpu_hour)
             if r.action == "power floor":
                 assert r.cost_per_day == pytest.approx(r.energy_mwh_per_day * costs.energy_per_mwh)
-                assert r.margin_mhz == pytest.approx(0.0, abs=1e-9)
+                # set to the watt above the exact floor: within the limit, by little
+                assert 0.0 <= r.margin_mhz < 0.5
         actions = set(rows["action"])
         assert {"power floor", "storage"} <= actions
     # delta's store is cheaper than its padding (−1.8 % of 16 000 GPUs at $2/GPU-h)
@@ -230,7 +240,7 @@ def test_infeasible_request_still_gets_its_hardware_remedies():
     res = optimize("ieee39")
     assert res.status == "infeasible"
     floors = res.remedies["floors"]["jobs"]
-    assert floors[0]["floor_w"] == pytest.approx(lowest_safe_floor_w("ieee39", "frontier")[0])
+    assert floors[0]["floor_w"] == lowest_safe_floor_w("ieee39", "frontier").setting_w
     out = runner.invoke(app, ["optimize", "ieee39"])
     assert out.exit_code == 1
     assert "floor at 299 W per GPU" in out.stdout
@@ -292,3 +302,42 @@ def test_stacked_stores_are_each_jobs_own_optimum():
             assert stacked[i].power_w == pytest.approx(alone.power_w, rel=1e-6, abs=1e-3)
             left = rule_deviation_per_gpu_hz(lines[:, i, :] * (1 - stacked[i].removed), rule)
             assert np.all(left <= budgets[:, i] * (1 + 1e-12))
+
+
+def test_floors_under_the_line_rule_with_several_jobs_sit_on_the_screens_limit():
+    # two jobs whose lines do not coincide: the screen adds them only where they do, so the
+    # floors must come from its own rows, not from the sum of each job's largest line
+    data = case_data("ieee39")
+    data["jobs"].append(dict(data["jobs"][0], name="second", iteration_period_s=2.5))
+    data["jobs"][0]["gpus"] = 110_000  # alone over the limit on resonance
+    case = case_from_dict(data)
+    before = screen(case).fleet["deviation_mhz"].max()
+    assert before > 50.0
+    res = lowest_safe_floor_w(case, "frontier")
+    after = screen(case_from_dict(with_floors(data, {"frontier": res.exact_w}))).fleet
+    assert after["deviation_mhz"].max() == pytest.approx(50.0, rel=1e-9)
+    floors = fleet_floors(case)
+    chosen = {
+        n: f for n, f, s in zip(floors.jobs, floors.floor_w, floors.scale, strict=True) if s < 1
+    }
+    after = screen(case_from_dict(with_floors(data, chosen))).fleet
+    assert after["deviation_mhz"].max() == pytest.approx(50.0, rel=1e-9)
+
+
+def test_a_request_the_screen_finds_safe_needs_no_remedy():
+    data = case_data("ieee39")
+    data["jobs"][0]["gpus"] = 60_000  # 44.9 mHz on resonance at ζ = 0.03
+    data["jobs"].append(dict(data["jobs"][0], name="second", iteration_period_s=2.5))
+    case = case_from_dict(data)
+    assert screen(case).safe
+    from advisor.remedies import request_remedies
+
+    assert request_remedies(case)["request_safe"]
+
+
+def test_empty_costs_rank_as_no_costs():
+    data = case_data("fleet")
+    data["costs"] = {}
+    res = optimize(case_from_dict(data))
+    for _, rows in res.instructions.groupby("job", sort=False):
+        assert rows.iloc[0]["recommended"]

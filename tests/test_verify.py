@@ -67,13 +67,12 @@ def test_ideal_trace_at_the_declared_schedule_matches_the_screen(tmp_path):
     assert list(res.modes["verdict"]) == ["unsafe", "safe", "safe"]  # 74.8, 44.9, 22.4 mHz
     assert not res.safe
     assert res.verdict == "conforms, unsafe"
-    # lines as the meter sees them (33.3 samples a period: edges fall at three phases only)
-    assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
-        res.lines["bound_w"].to_numpy(), rel=2e-3, abs=1e-3 * res.lines["bound_w"][0]
-    )
+    # 33.3 samples a period: the edges fall at three phases only, lines to 0.3 % of the first
     assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
         res.lines["declared_w"].to_numpy(), abs=3e-3 * res.lines["declared_w"][0]
     )
+    # the bound of any power in the declared envelope: (2/π) ΔP
+    assert res.lines["bound_w"].to_numpy() == pytest.approx(2 / math.pi * SWING, rel=1e-12)
 
 
 def test_nvidia_smi_node_trace_is_scaled_to_the_job_at_the_grid_side(tmp_path):
@@ -86,13 +85,12 @@ def test_nvidia_smi_node_trace_is_scaled_to_the_job_at_the_grid_side(tmp_path):
     assert res.trace.gpus == 8
     assert res.scale == pytest.approx(100_000 / 8 / 0.9)
     assert res.estimate.mean_w == pytest.approx(8 * (100 + 0.8 * 600), rel=1e-3)
-    # lines as the meter sees them (33.3 samples a period: edges fall at three phases only)
-    assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
-        res.lines["bound_w"].to_numpy(), rel=2e-3, abs=1e-3 * res.lines["bound_w"][0]
-    )
+    # 33.3 samples a period: the edges fall at three phases only, lines to 0.3 % of the first
     assert res.lines["amplitude_w"].to_numpy() == pytest.approx(
         res.lines["declared_w"].to_numpy(), abs=3e-3 * res.lines["declared_w"][0]
     )
+    # the bound of any power in the declared envelope: (2/π) ΔP
+    assert res.lines["bound_w"].to_numpy() == pytest.approx(2 / math.pi * SWING, rel=1e-12)
     assert res.conforms
 
 
@@ -115,13 +113,16 @@ def test_a_job_at_another_period_fails_the_check_and_is_judged_on_its_real_lines
 
 
 def test_more_power_than_declared_fails_the_lines_and_the_swing(tmp_path):
+    # 1.8 times the swing: the fundamental (2/π) 1.8 ΔP sin(0.8π) = 1.06 (2/π) ΔP is over the
+    # bound of any wave within the declared envelope
     trace = write_trace(
-        tmp_path / "t.csv", synthesize(T_DECL, D, 1.2 * SWING, FLOOR, 300, 20, seed=4)
+        tmp_path / "t.csv", synthesize(T_DECL, D, 1.8 * SWING, FLOOR, 300, 20, seed=4)
     )
     res = verify(trace, "ieee39", "frontier")
     checks = res.checks.set_index("check")["passed"]
     assert not checks["lines"]
     assert not checks["swing"]
+    assert not checks["power level"]  # mean 11.1 + 0.8 * 120 MW over the 77.8 MW peak
     assert checks["period"]
     assert checks["duty"]
 
@@ -320,3 +321,140 @@ def test_committed_verify_report_is_current():
     for old, new in zip(committed["modes"], current["modes"], strict=True):
         assert new["deviation_mhz"] == pytest.approx(old["deviation_mhz"], rel=1e-9)
     assert [c["passed"] for c in committed["checks"]] == [c["passed"] for c in current["checks"]]
+
+
+# ---- traces a fixed-phase fit, a meter or a slip could get wrong (review of issue 6) ----------
+def _mode_peak_lsim_mhz(t, p, mode_index=0):
+    """Independent reference: the ζ = 0.03 mode of ieee39 as a transfer function, driven by the
+    trace through scipy.signal.lsim, peak after five time constants [mHz]."""
+    from scipy.signal import lsim
+
+    case = load_case("ieee39")
+    e1 = case.areas["new_england"].kinetic_energy_gws * 1e9
+    e2 = case.areas["new_york"].kinetic_energy_gws * 1e9
+    b = e2 / (e1 + e2)
+    e_eq = e1 * e2 / (e1 + e2)
+    m = case.modes[mode_index]
+    wk, z = 2 * math.pi * m.frequency_hz, m.damping_ratio
+    k = b * b * 2 * math.pi * 60 / (2 * e_eq) / (2 * math.pi)  # Δf = k s/(s²+2ζωs+ω²) P
+    _, y, _ = lsim(([k, 0.0], [1.0, 2 * z * wk, wk * wk]), p - p.mean(), t)
+    settle = 5 / (z * wk)
+    return 1e3 * float(np.abs(y[t >= settle]).max())
+
+
+def test_phase_wander_is_judged_on_what_the_mode_sees():
+    # 2 % period jitter spreads the lines: a fixed-phase fit understates them, the mode (which
+    # remembers a few periods) does not
+    df = synthesize(T_DECL, D, SWING, FLOOR, 300, 20, jitter=0.02, seed=1)
+    t, p = df.time_s.to_numpy(), df.power_w.to_numpy()
+    res = verify(Trace(t, p, "jitter"), "ieee39", "frontier")
+    ref = _mode_peak_lsim_mhz(t, p)
+    assert ref > 50.0  # over the limit
+    row = res.modes.iloc[0]
+    assert row["deviation_trace_mhz"] == pytest.approx(ref, rel=0.01)
+    assert row["deviation_mhz"] < ref  # the lines alone understate it
+    assert row["verdict"] == "unsafe"
+    assert row["margin_mhz"] == pytest.approx(50.0 - row["deviation_trace_mhz"])
+
+
+def test_averaged_nvidia_smi_power_is_corrected(tmp_path):
+    # Ampere and newer: power.draw is the mean over the last second (NVML); line n is scaled by
+    # sinc(n f0 · 1 s): 0.50 at the fundamental, 0.16 at the second harmonic (hidden)
+    board = synthesize(T_DECL, D, 600.0, 100.0, 120, 20, seed=2)
+    path = tmp_path / "avg.csv"
+    path.write_text(nvidia_smi_csv(board, 4, averaged=True))
+    res = verify(path, "ieee39", "frontier")
+    assert res.trace.averaging_s == 1.0
+    lines = res.lines.set_index("harmonic")
+    assert lines.loc[1, "amplitude_w"] == pytest.approx(lines.loc[1, "declared_w"], rel=0.02)
+    assert not lines.loc[2, "seen"]
+    assert res.modes.iloc[0]["verdict"] == "unsafe"  # 74.8 mHz, as the instant trace
+    assert res.modes.iloc[0]["deviation_upper_mhz"] > 50.0
+
+
+@pytest.mark.parametrize("period_s", [1.2, 1.3, 1.8, 2.4, 2.9])
+def test_meters_in_step_with_the_wave_do_not_fail_an_ideal_job(tmp_path, period_s):
+    case = write_case(tmp_path, ieee39_with(iteration_period_s=period_s))
+    df = synthesize(period_s, D, SWING, FLOOR, 300, 20, seed=3)
+    res = verify(write_trace(tmp_path / "t.csv", df), case, "frontier")
+    assert res.conforms, res.checks.to_string()
+
+
+@pytest.mark.parametrize("shape", [_three_level, _unequal_ramps], ids=["three-level", "ramps"])
+def test_shapes_within_the_declared_envelope_pass_the_lines(tmp_path, shape):
+    t = np.arange(0.0, 300.0, 0.05)
+    p = FLOOR + SWING * shape(t, T_DECL)
+    res = verify(Trace(t, p, "shape"), "ieee39", "frontier")
+    assert res.checks.set_index("check")["passed"]["lines"]
+
+
+def test_a_unit_slip_fails_the_power_level(tmp_path):
+    df = synthesize(T_DECL, D, SWING, FLOOR, 300, 20, seed=4)
+    path = tmp_path / "slip.csv"  # megawatts under a watt header
+    pd.DataFrame({"time_s": df.time_s, "power_w": df.power_w / 1e6}).to_csv(path, index=False)
+    out = runner.invoke(app, ["verify", str(path), "--case", "ieee39", "--job", "frontier"])
+    assert out.exit_code == 1
+    res = verify(path, "ieee39", "frontier")
+    assert not res.checks.set_index("check")["passed"]["power level"]
+    assert res.verdict.startswith("does not conform")
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda: pd.DataFrame({"time_s": np.arange(0, 300, 0.05), "power_w": 5e7}), "constant"),
+        (
+            lambda: pd.DataFrame(
+                {
+                    "time_s": np.arange(0, 300, 0.05),
+                    "power_w": 5e7 + 1e6 * np.random.default_rng(0).standard_normal(6000),
+                }
+            ),
+            "no periodic component",
+        ),
+        (lambda: synthesize(0.4, D, SWING, FLOOR, 300, 20, seed=5), "outside the band"),
+        (lambda: synthesize(25.0, D, SWING, FLOOR, 600, 20, seed=5), "repeats every 25.00 s"),
+    ],
+    ids=["constant", "noise", "too-fast", "too-slow"],
+)
+def test_traces_without_a_resolvable_period_exit_2(tmp_path, make, words):
+    path = write_trace(tmp_path / "bad.csv", make())
+    out = runner.invoke(app, ["verify", str(path), "--case", "ieee39", "--job", "frontier"])
+    assert out.exit_code == 2, out.stdout
+    assert words in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_empty_inf_and_aliased_traces_exit_2(tmp_path):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    inf = write_trace(tmp_path / "inf.csv", synthesize(T_DECL, D, SWING, FLOOR, 60, 20))
+    text = inf.read_text().splitlines()
+    text[10] = text[10].split(",")[0] + ",inf"
+    inf.write_text("\n".join(text) + "\n")
+    one = tmp_path / "h1.yaml"
+    one.write_text(yaml.safe_dump(dict(ieee39_with(), harmonics=1)))
+    slow = write_trace(tmp_path / "1hz.csv", synthesize(T_DECL, D, SWING, FLOOR, 300, 1.0))
+    for path, case, words in [
+        (empty, "ieee39", "the trace is empty"),
+        (inf, "ieee39", "line 11: not a finite number"),
+        (slow, str(one), "would be an alias"),
+    ]:
+        out = runner.invoke(app, ["verify", str(path), "--case", case, "--job", "frontier"])
+        assert out.exit_code == 2, (path, out.stdout)
+        assert words in out.stderr
+        assert "Traceback" not in out.stderr
+
+
+def test_gpus_in_trace_must_agree_with_the_nvidia_smi_trace(tmp_path):
+    path = tmp_path / "smi.csv"
+    path.write_text(nvidia_smi_csv(synthesize(T_DECL, D, 600.0, 100.0, 60, 20), 4))
+    with pytest.raises(CaseError, match="lists 4 GPU"):
+        verify(path, "ieee39", "frontier", gpus_in_trace=8)
+
+
+def test_fleet_rows_are_those_the_job_reaches(tmp_path):
+    # atlas sits in the north: the coastal mode does not reach it
+    df = synthesize(3.9, 0.81, 60_000 * 600 / 0.92, 60_000 * 100 / 0.92, 300, 20, seed=6)
+    res = verify(Trace(df.time_s.to_numpy(), df.power_w.to_numpy(), "atlas"), "fleet", "atlas")
+    assert set(res.fleet["mode"]) == {"north-south"}

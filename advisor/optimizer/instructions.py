@@ -21,6 +21,7 @@ from ..remedies import (
     energy_cost_per_day,
     floor_energy_mwh_per_day,
     floor_scale,
+    floor_setting_w,
     power_floor_w,
     storage_cost_per_day,
     storage_each,
@@ -176,7 +177,7 @@ def instructions(
             if study is not None
             else []
         )
-        if case.costs is not None:
+        if _priced(case):
             # one ranking by the case's prices; unpriced changes after the priced ones
             every = [rec, *cands, *hardware]
             every.sort(
@@ -188,6 +189,20 @@ def instructions(
             rows.extend(cands)
             rows.extend(hardware)
     return rows
+
+
+def _priced(case: Case) -> bool:
+    """Whether the case gives any price to rank by (``costs: {}`` gives none)."""
+    c = case.costs
+    return c is not None and any(
+        v is not None
+        for v in (
+            c.lost_throughput_per_gpu_hour,
+            c.energy_per_mwh,
+            c.storage_power_per_kw_day,
+            c.storage_energy_per_kwh_day,
+        )
+    )
 
 
 def _stores(case: Case, study: Study, jobs: list[int], budgets: dict[int, NDArray]) -> dict:
@@ -236,9 +251,11 @@ def _hardware(
 
     s = floor_scale(dev, budget)
     if s is not None and s < 1:
-        floor = power_floor_w(fl.tdp_w[j], fl.idle_w[j], s)
+        exact = power_floor_w(fl.tdp_w[j], fl.idle_w[j], s)
+        floor = max(float(fl.idle_w[j]), floor_setting_w(exact, fl.tdp_w[j]))
+        s_set = (fl.tdp_w[j] - floor) / (fl.tdp_w[j] - fl.idle_w[j])
         mwh = floor_energy_mwh_per_day(n, floor, fl.idle_w[j], fl.duty[j], fl.efficiency[j])
-        margin, where = binding(budget - s * dev)
+        margin, where = binding(budget - s_set * dev)
         out.append(
             Alternative(
                 job.name,
@@ -267,7 +284,10 @@ def _hardware(
                 "storage",
                 f"storage at site {job.site}: {design.power_w / 1e6:,.2f} MW, "
                 f"{design.energy_kwh:,.2f} kWh per cycle (on lines {which}) at the requested "
-                f"schedule and size; round-trip losses {design.loss_mwh_per_day:,.1f} MWh/day",
+                f"schedule and size; round-trip losses {design.loss_mwh_per_day:,.1f} MWh/day; "
+                f"{3600 * design.energy_kwh / max(design.power_w / 1e3, 1e-12):,.1f} s at full "
+                f"power, {86_400 / fl.iteration_period_s[j]:,.0f} cycles a day (a "
+                "supercapacitor or flywheel duty)",
                 0.0,
                 margin,
                 False,
