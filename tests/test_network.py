@@ -153,3 +153,19 @@ def test_power_flow_that_does_not_converge(tmp_path):
     assert res.exit_code == 2
     assert "power flow: did not converge" in res.stderr
     assert res.stdout == ""
+
+
+def test_modal_response_matches_direct_solves(model):
+    # partial fractions over the pencil's modes, with the network's algebraic feedthrough,
+    # against one sparse solve per frequency at frequencies the build did not check
+    from advisor.network import modal_response
+    from advisor.network.modes import eigen
+
+    eig = eigen(model)
+    ne = {"new_england": np.flatnonzero(model.machine_bus != 39)}
+    f = np.geomspace(0.05, 8.0, 11)
+    for bus in (12, 36):
+        resp = modal_response(model, bus, [bus, 39], ne, eig=eig)
+        assert resp.check_error < 1e-8
+        direct = np.hstack(frequency_response(model, bus, f, [bus, 39], ne))
+        assert resp(f) == pytest.approx(direct, rel=1e-8)

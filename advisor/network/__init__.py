@@ -11,12 +11,14 @@ from __future__ import annotations
 
 from .model import NetworkModel, load_network
 from .modes import NetworkMode, electromechanical_modes
-from .response import frequency_response
+from .response import ModalResponse, frequency_response, modal_response
 
 __all__ = [
+    "ModalResponse",
     "NetworkMode",
     "NetworkModel",
     "electromechanical_modes",
     "frequency_response",
     "load_network",
+    "modal_response",
 ]
