@@ -34,6 +34,7 @@ __all__ = [
     "GpuModelSpec",
     "Job",
     "Mode",
+    "NetworkGrid",
     "OptionsSchedule",
     "PaddingSchedule",
     "ScheduleOption",
@@ -224,6 +225,21 @@ class Job(_Strict):
         return self.gpus if self.min_gpus is None else self.min_gpus
 
 
+class NetworkGrid(_Strict):
+    """A dynamic network model in place of the two-area reduction (``advisor[network]``).
+
+    Every site gives its ``bus``; the screen then uses the network's own frequency response from
+    each site's bus to every observed bus and to every area's centre of inertia.
+    """
+
+    model: Literal["network"]
+    case: Name = Field(description="ANDES case file or name (ieee39/ieee39_full.xlsx).")
+    dyr: Name | None = Field(None, description="PSS/E dyr file beside a raw case.")
+    observe_buses: list[Annotated[int, Field(ge=0)] | Name] = Field(
+        default_factory=list, description="Buses whose frequency is checked."
+    )
+
+
 class Costs(_Strict):
     """What the case weighs the remedies by, per day, in one currency.
 
@@ -264,6 +280,9 @@ class Case(_Strict):
     sites: dict[Name, Site] = Field(min_length=1)
     jobs: list[Job] = Field(min_length=1)
     costs: Costs | None = Field(None, description="Prices the remedies are ranked by.")
+    grid: NetworkGrid | None = Field(
+        None, description="Screen on a dynamic network model instead of the two-area reduction."
+    )
     provenance: dict[Name, str | int | float] | None = Field(
         None,
         description="Where the grid's numbers come from (model file, its SHA-256, operating "
@@ -339,6 +358,10 @@ def _reference_problems(case: Case) -> list[Problem]:
     for name, site in case.sites.items():
         if site.area not in areas:
             problems.append(Problem(f"sites.{name}.area", no_area, site.area))
+        if case.grid is not None and site.bus is None:
+            problems.append(
+                Problem(f"sites.{name}.bus", "a site needs its bus on a network grid model")
+            )
     for name, spec in case.gpu_models.items():
         if spec.idle_w > spec.tdp_w:
             problems.append(

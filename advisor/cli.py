@@ -228,9 +228,27 @@ def screen_command(
     show_all: Annotated[
         bool, typer.Option("--all", help="Table: also the rows where a job does not reach a mode.")
     ] = False,
+    two_area: Annotated[
+        bool,
+        typer.Option(
+            "--two-area", help="With a network grid in the case: screen on the two-area modes."
+        ),
+    ] = False,
 ) -> None:
-    """Screen every job against every mode at every observed area, and the fleet together."""
-    result = screen(case)
+    """Screen every job against every mode at every observed area, and the fleet together.
+
+    A case with ``grid: {model: network, ...}`` is screened on the network's own frequency
+    response (needs the extra advisor[network]); --two-area uses its areas and modes instead.
+    """
+    from .case import load_case
+
+    loaded = load_case(case)
+    if loaded.grid is not None and not two_area:
+        from .network.screen import network_screen
+
+        result = network_screen(loaded)
+    else:
+        result = screen(loaded)
     if fmt is Format.json:
         sys.stdout.write(result.to_json() + "\n")
     elif fmt is Format.csv:

@@ -169,3 +169,116 @@ def test_modal_response_matches_direct_solves(model):
         assert resp.check_error < 1e-8
         direct = np.hstack(frequency_response(model, bus, f, [bus, 39], ne))
         assert resp(f) == pytest.approx(direct, rel=1e-8)
+
+
+NETWORK_CASE = {
+    "name": "IEEE 39-bus on its ANDES dynamic model",
+    "max_deviation_mhz": 50,
+    "rule": "line",
+    "harmonics": 10,
+    "areas": {
+        "new_england": {"kinetic_energy_gws": 30.74},
+        "new_york": {"kinetic_energy_gws": 59.95},
+    },
+    "modes": [
+        {
+            "name": "inter-area",
+            "frequency_hz": 0.641,
+            "damping_ratio": 0.185,
+            "between": [["new_england"], ["new_york"]],
+        }
+    ],
+    "observe": ["new_england"],
+    "grid": {"model": "network", "case": CASE, "observe_buses": [12, 36]},
+    "sites": {
+        "bus12": {"area": "new_england", "efficiency": 0.9, "bus": 12},
+        "bus36": {"area": "new_england", "efficiency": 0.9, "bus": 36},
+    },
+    "jobs": [
+        {
+            "name": "frontier",
+            "site": "bus12",
+            "gpus": 1_000_000,
+            "iteration_period_s": 1.559,
+            "duty": 0.8,
+        },
+        {
+            "name": "second",
+            "site": "bus36",
+            "gpus": 100_000,
+            "iteration_period_s": 2.5,
+            "duty": 0.8,
+        },
+    ],
+}
+
+
+@pytest.fixture(scope="module")
+def network_result(model):
+    from advisor.case import case_from_dict
+    from advisor.network.screen import network_screen
+
+    return network_screen(case_from_dict(NETWORK_CASE), model=model)
+
+
+def _deviation_direct_hz(model, bus, period_s, duty, n_gpu, observe, areas):
+    """The line rule from direct sparse solves: max_n N |H(n/T)| a_n."""
+    from advisor.forcing import harmonic_amplitude_w, swing_per_gpu_w
+
+    n = np.arange(1, 11)
+    a = harmonic_amplitude_w(n, duty, swing_per_gpu_w(700.0, 100.0, 0.9))
+    hb, ha = frequency_response(model, bus, n / period_s, observe, areas)
+    return n_gpu * (np.abs(np.hstack([hb, ha])) * a[:, None]).max(axis=0)
+
+
+def test_network_screen_is_the_networks_response(model, network_result):
+    from advisor.network.screen import _outputs
+
+    buses, areas = _outputs(model, [12, 36])
+    jobs = network_result.jobs
+    for name, bus, period, gpus in (("frontier", 12, 1.559, 1e6), ("second", 36, 2.5, 1e5)):
+        got = jobs[jobs["job"] == name]["deviation_mhz"].to_numpy()
+        ref = _deviation_direct_hz(model, bus, period, 0.8, gpus, buses, areas) * 1e3
+        assert got == pytest.approx(ref, rel=1e-8)
+    assert set(network_result.fleet["area"]) == {"bus 12", "bus 36", "area 1", "area 2"}
+
+
+def test_network_danger_band_edges_sit_on_the_limit(model, network_result):
+    from advisor.network.screen import _outputs
+
+    buses, areas = _outputs(model, [12, 36])
+    rows = network_result.jobs
+    row = rows[(rows["job"] == "frontier") & (rows["area"] == "bus 12")].iloc[0]
+    assert row["verdict"] == "unsafe"
+    assert row["danger_bands"], "a million GPUs on resonance has a band"
+    out = list(network_result.jobs[rows["job"] == "frontier"]["area"]).index("bus 12")
+    first, last = network_result.scan_periods_s
+    inner = [e for band in row["danger_bands"] for e in band if first < e < last]
+    assert inner  # edges inside the scan, not only its ends
+    for lo, hi in row["danger_bands"]:
+        for edge in (lo, hi):
+            if first < edge < last:  # not a scan end
+                dev = _deviation_direct_hz(model, 12, edge, 0.8, 1e6, buses, areas)[out]
+                assert dev * 1e3 == pytest.approx(50.0, rel=1e-5)
+
+
+def test_network_grid_needs_every_site_bus():
+    from advisor.case import case_from_dict
+
+    data = yaml.safe_load(yaml.safe_dump(NETWORK_CASE))
+    del data["sites"]["bus36"]["bus"]
+    with pytest.raises(CaseError, match="a site needs its bus"):
+        case_from_dict(data)
+
+
+def test_screen_command_uses_the_network(tmp_path):
+    path = tmp_path / "net.yaml"
+    path.write_text(yaml.safe_dump(NETWORK_CASE))
+    out = runner.invoke(app, ["screen", str(path), "--format", "json"])
+    assert out.exit_code == 0, out.output
+    import json
+
+    rows = json.loads(out.stdout)["jobs"]
+    assert {r["mode"] for r in rows} == {"network"}
+    two = json.loads(runner.invoke(app, ["screen", str(path), "-f", "json", "--two-area"]).stdout)
+    assert {r["mode"] for r in two["jobs"]} == {"inter-area"}

@@ -1,0 +1,168 @@
+r"""The screen on the planner's network model: the network's response in place of eq. (5).
+
+For a case with ``grid: {model: network, ...}`` every job's line n at :math:`f = n/T` deviates
+each observed output o (a bus frequency, an area's centre-of-inertia frequency) by
+:math:`N\,|H_{o,\mathrm{bus}}(j2\pi f)|\,a_n(d)` (:mod:`advisor.network.response`): every mode of
+the network, its common-mode (governor, centre-of-inertia) response and the site's own coupling
+are in :math:`H`. The rules, N*, danger bands and fleet aggregation are the screening core's
+(:mod:`advisor.criterion`) with one "mode", ``network``, and the outputs as observed areas.
+N*_min is the fundamental's N* at its worst period over the scan. The two-area quantities
+without a network analogue (crossing time, tie-line swing) are NaN.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..case import Case, load_case
+from ..coefficients import Study
+from ..criterion import (
+    danger_bands,
+    fleet_deviation_hz,
+    n_star_gpus,
+    rule_deviation_per_gpu_hz,
+    scan_grid_s,
+)
+from ..errors import CaseError
+from ..forcing import harmonic_amplitude_w
+from ..screen import FLEET_COLUMNS, JOB_COLUMNS, ScreenResult
+from .model import NetworkModel, load_network
+from .modes import eigen
+from .response import modal_response
+
+__all__ = ["network_screen"]
+
+MODE_NAME = "network"
+
+
+def _outputs(model: NetworkModel, observe_buses) -> tuple[list, dict[str, np.ndarray]]:
+    """Observed buses as given, and every ANDES area's machines for its centre of inertia."""
+    bus_area = dict(zip(model.bus_ids, model.bus_area, strict=True))
+    areas: dict[str, np.ndarray] = {}
+    for a in sorted({bus_area[b] for b in model.machine_bus}, key=str):
+        areas[str(a)] = np.flatnonzero([bus_area[b] == a for b in model.machine_bus])
+    return list(observe_buses), areas
+
+
+def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -> ScreenResult:
+    """Screen a case on its network model (``case.grid``); the same tables as :func:`screen`.
+
+    Raises
+    ------
+    CaseError
+        When the case has no network grid, a site's bus is not in the model, or ANDES is missing.
+    """
+    case = load_case(case)
+    if case.grid is None:
+        raise CaseError.single(case.source, "grid", "the case has no network grid model")
+    model = model or load_network(case.grid.case, case.grid.dyr)
+    study = Study.from_case(case)  # the jobs as arrays; its grid (two-area) is not used here
+    fl = study.fleet
+    eig = eigen(model)
+    buses, areas = _outputs(model, case.grid.observe_buses)
+    out_names = [f"bus {b}" for b in buses] + [f"area {a}" for a in areas]
+    responses = {}
+    for job in case.jobs:
+        bus = case.sites[job.site].bus
+        try:
+            model.bus_position(bus)
+        except CaseError:
+            raise CaseError.single(
+                case.source, f"sites.{job.site}.bus", f"no such bus in {model.source}", bus
+            ) from None
+        if bus not in responses:
+            responses[bus] = modal_response(model, bus, buses, areas, eig=eig)
+    job_bus = [case.sites[job.site].bus for job in case.jobs]
+    n = study.harmonics.astype(float)
+    lim = study.limit_hz
+    o, jn = len(out_names), len(case.jobs)
+
+    def lines(periods, duties, jobs) -> tuple[np.ndarray, np.ndarray]:
+        """(f, c) per GPU for jobs at periods: shapes (M, N) and (M, O, N)."""
+        periods = np.asarray(periods, float)
+        f = n[None, :] / periods[:, None]
+        amp = harmonic_amplitude_w(
+            n[None, :], np.asarray(duties)[:, None], fl.swing_w[jobs][:, None]
+        )
+        c = np.empty((periods.size, o, n.size))
+        for bus in {job_bus[i] for i in np.atleast_1d(jobs)}:
+            sel = np.flatnonzero(np.array([job_bus[i] == bus for i in np.atleast_1d(jobs)]))
+            h = np.abs(responses[bus](f[sel]))  # (S, N, O)
+            c[sel] = np.moveaxis(h, -1, 1) * amp[sel][:, None, :]
+        return f, c
+
+    jobs = np.arange(jn)
+    f_req, c_req = lines(fl.iteration_period_s, fl.duty, jobs)  # (J, N), (J, O, N)
+    c4 = np.moveaxis(c_req, 0, 1)[None]  # (1, O, J, N)
+    per_gpu = rule_deviation_per_gpu_hz(c4, study.rule)  # (1, O, J)
+    deviation = per_gpu * fl.n_gpu
+    fund = n_star_gpus(lim, c4[..., 0])
+
+    # scan of periods: finer than the narrowest resonance of the network's modes in the band
+    lam = eig[0]
+    f_modes = lam.imag / (2 * np.pi)
+    band = (f_modes > 0.05) & (f_modes < 3.0)
+    zeta = -lam.real[band] / np.abs(lam[band])
+    z_min = float(np.clip(zeta[zeta > 0].min(), 1e-3, 1.0)) if np.any(zeta > 0) else 0.05
+    lo, hi = study.scan_periods_s
+    lo = min(lo, float(fl.iteration_period_s.min()) / 1.25)
+    hi = max(hi, float(fl.iteration_period_s.max()) * 1.25)
+    peaks = n[None, :] / f_modes[band][:, None]
+    periods = scan_grid_s(lo, hi, [z_min], peaks)
+
+    # N*_min: the fundamental at its worst period over the scan, per job and output
+    floor = np.empty((1, o, jn))
+    bands: list[list[list[float]]] = []
+    for j in range(jn):
+        _, c_s = lines(periods, np.full(periods.size, fl.duty[j]), np.full(periods.size, j))
+        floor[0, :, j] = n_star_gpus(lim, c_s[:, :, 0].max(axis=0))
+
+        def excess_at(t, rows, j=j):
+            t = np.asarray(t, float)
+            _, c = lines(t, np.full(t.size, fl.duty[j]), np.full(t.size, j))
+            dev = rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu[j]  # (M, O)
+            return dev[np.arange(t.size), np.asarray(rows, int)] - lim
+
+        excess = rule_deviation_per_gpu_hz(c_s, study.rule) * fl.n_gpu[j] - lim  # (P, O)
+        bands.extend(danger_bands(periods, excess, excess_at, near_hz=0.02 * lim))
+
+    jj, oo = np.meshgrid(np.arange(jn), np.arange(o), indexing="ij")  # job, then output
+    jj, oo = jj.ravel(), oo.ravel()
+    table = pd.DataFrame(
+        {
+            "job": np.array(fl.names, dtype=object)[jj],
+            "mode": MODE_NAME,
+            "area": np.array(out_names, dtype=object)[oo],
+            "n_gpu": fl.n_gpu[jj].astype(int),
+            "iteration_period_s": fl.iteration_period_s[jj],
+            "duty": fl.duty[jj],
+            "n_star": fund[0, oo, jj],
+            "n_star_harmonic": n_star_gpus(lim, per_gpu[0, oo, jj]),
+            "n_star_min": floor[0, oo, jj],
+            "deviation_mhz": deviation[0, oo, jj] * 1e3,
+            "margin_mhz": (lim - deviation[0, oo, jj]) * 1e3,
+            "verdict": np.where(deviation[0, oo, jj] <= lim, "safe", "unsafe"),
+            "danger_bands": bands,  # job by job, output by output
+            "crossing_time_s": np.nan,
+            "tie_line_mw": np.nan,
+        }
+    )[JOB_COLUMNS]
+
+    # lines of different jobs coincide within the narrowest half-bandwidth ζ f of the modes
+    half_band = float((-lam.real[band]).min() / (2 * np.pi)) if band.any() else 0.0
+    fleet_dev = fleet_deviation_hz(
+        f_req[None, None], c4, fl.n_gpu, study.rule, coincidence_hz=half_band
+    )
+    fleet = pd.DataFrame(
+        {
+            "mode": MODE_NAME,
+            "area": out_names,
+            "deviation_mhz": fleet_dev[0] * 1e3,
+            "margin_mhz": (lim - fleet_dev[0]) * 1e3,
+            "verdict": np.where(fleet_dev[0] <= lim, "safe", "unsafe"),
+        }
+    )[FLEET_COLUMNS]
+    return ScreenResult(case=case, jobs=table, fleet=fleet, scan_periods_s=(float(lo), float(hi)))
