@@ -353,6 +353,11 @@ def optimize(
     result = _optimize(case, time_limit_s, remedies)
     if remedies:
         result.remedies = request_remedies(case)
+    if case.grid is not None:
+        result.notes.append(
+            "planned on the case's two-area modes: its network grid model is used by "
+            "advisor screen only (so far)"
+        )
     return result
 
 
