@@ -570,7 +570,8 @@ def request_remedies(case: str | Case) -> dict:
     Returns
     -------
     dict
-        ``request_safe`` (on the optimiser's rows), ``currency``, and, when it is not safe,
+        ``request_safe`` (the screen's own fleet verdict), ``currency`` (None without any
+        price), and, when it is not safe,
         ``floors`` (:func:`fleet_floors`) and ``storage`` (:func:`fleet_storage`), each with a
         ``status``, per-job rows of the jobs that need one, totals and ``cost_per_day`` (None
         where the case gives no price).
@@ -579,7 +580,9 @@ def request_remedies(case: str | Case) -> dict:
     study = Study.from_case(case)
     fl = study.fleet
     rows, _ = _screen_rows(study)
-    currency = case.costs.currency if case.costs else None
+    from .optimizer.instructions import _priced
+
+    currency = case.costs.currency if _priced(case) else None
     if np.all(rows.sum(axis=1) <= study.limit_hz):  # the screen's own fleet verdict
         return {"request_safe": True, "currency": currency}
     floors = fleet_floors(case)

@@ -215,10 +215,11 @@ def _design(t: NDArray, f0: float, n: int) -> NDArray:
 
 
 #: The periodogram's peak must stand this far above its median over the band for a trace to
-#: hold a periodic component (a square wave's stands 10^3-10^5 above; white noise's about 10).
-PEAK_OVER_MEDIAN = 50.0
+#: hold a periodic component (a square wave's stands 10^3-10^5 above; white noise's 11-17 for
+#: 10^3-10^5 bins).
+PEAK_OVER_MEDIAN = 25.0
 #: Largest share of the variance off the fitted lines for a trace to be periodic at all.
-MAX_OFF_LINES = 0.9
+MAX_OFF_LINES = 0.98
 
 
 def estimate_lines(
@@ -226,6 +227,7 @@ def estimate_lines(
     harmonics: int = 10,
     f_range_hz=(0.05, 2.0),
     resolve_hz: float = 0.0,
+    _retry: bool = False,
 ) -> LineEstimate:
     """Estimate the fundamental, the duty and every line of a trace (see the module doc).
 
@@ -285,7 +287,8 @@ def estimate_lines(
     # means the period is outside what is searched
     above = freqs >= f_range_hz[0]
     f_all = float(freqs[above][np.argmax(spectrum[above])])
-    if not band[np.flatnonzero(freqs == f_all)[0]] and spectrum[above].max() > 3 * power[top]:
+    outside = not band[np.flatnonzero(freqs == f_all)[0]]
+    if not _retry and outside and spectrum[above].max() > 3 * power[top]:
         raise CaseError.single(
             trace.source,
             "",
@@ -309,7 +312,7 @@ def estimate_lines(
             f"{(power[top] / np.median(power)) ** 2:.0f} times above the spectrum's median "
             f"(a square wave's stands over {PEAK_OVER_MEDIAN:g})",
         )
-    if top == 0 or top == grid.size - 1:
+    if not _retry and (top == 0 or top == grid.size - 1):
         raise CaseError.single(
             trace.source,
             "",
@@ -319,19 +322,9 @@ def estimate_lines(
             round(f_coarse, 6),
         )
     n = int(harmonics)
-    if n * f_coarse >= nyquist:
-        n_ok = math.ceil(nyquist / f_coarse) - 1
-        raise CaseError.single(
-            trace.source,
-            "",
-            f"sample rate {rate:g} Hz too low for {harmonics} harmonics of "
-            f"{f_coarse:.3f} Hz (it resolves {n_ok})",
-            round(rate, 6),
-        )
-
     # fit every harmonic the sample rate resolves (up to 60), so that the lines not reported do
     # not bias the ones that are; report the first ``harmonics``
-    n_fit = int(min(60, max(n, math.floor(0.45 * rate / f_coarse))))
+    n_fit = int(min(60, max(1, math.floor(0.45 * rate / f_coarse))))
 
     def rss(f0: float) -> float:
         a = _design(t, f0, n_fit)
@@ -366,7 +359,19 @@ def estimate_lines(
                     round(k / f0, 6),
                 )
             trial = Trace(t, p, trace.source, trace.gaps, trace.gpus, trace.averaging_s)
-            return estimate_lines(trial, harmonics, (0.9 * fk, 1.1 * fk), resolve_hz)
+            return estimate_lines(trial, harmonics, (0.9 * fk, 1.1 * fk), resolve_hz, True)
+    f_coarse = f0
+    if n * f_coarse >= nyquist:
+        n_ok = math.ceil(nyquist / f_coarse) - 1
+        raise CaseError.single(
+            trace.source,
+            "",
+            f"sample rate {rate:g} Hz too low for {harmonics} harmonics of "
+            f"{f_coarse:.3f} Hz (it resolves {n_ok})",
+            round(rate, 6),
+        )
+
+    n_fit = max(n_fit, n)
     a = _design(t, f0, n_fit)
     coef = _solve(a, x)
     resid = a @ coef - x

@@ -79,6 +79,8 @@ MAX_GAP_SHARE = 0.25
 SIGMAS = 2.0
 #: A meter's averaging may hide a line: below this gain it is not undone but taken at the model.
 MIN_METER_GAIN = 0.3
+#: Above this share of the variance off the lines a verdict needs the trace's own figure.
+JITTER_FOR_TRACE = 0.02
 
 LINE_COLUMNS = [
     "harmonic",
@@ -324,6 +326,18 @@ def verify(
     t_scan = study.scan_periods_s
     t_lo = min(t_scan[0], spec.requested_period_s) / 2.0
     t_hi = max(t_scan[1], spec.requested_period_s) * 2.0
+    f_modes = study.grid.frequency_hz[
+        study.grid.participation[:, int(study.fleet.area_index[j])] != 0
+    ]
+    nyquist = 0.5 / tr.sample_interval_s
+    if f_modes.size and float(f_modes.max()) >= nyquist:
+        raise CaseError.single(
+            tr.source,
+            "",
+            f"sample rate {2 * nyquist:.6g} Hz cannot resolve the {float(f_modes.max()):.3f} Hz "
+            "mode the job reaches: a line driving it would show as an alias",
+            round(2 * nyquist, 6),
+        )
     est = estimate_lines(
         tr,
         case.harmonics,
@@ -353,7 +367,7 @@ def verify(
         seen = gain >= MIN_METER_GAIN
         amp = np.where(seen, amp / np.maximum(gain, MIN_METER_GAIN), 0.0)
         amp_std = np.where(seen, amp_std / np.maximum(gain, MIN_METER_GAIN), 0.0)
-        hidden = harmonic_amplitude_w(n, est.duty, swing_declared)
+        hidden = harmonic_amplitude_w(n, spec.requested_duty, swing_declared)
         amp = np.where(seen, amp, hidden)
         notes.append(
             f"the meter averages over {averaging:g} s (nvidia-smi power.draw on Ampere and "
@@ -389,16 +403,31 @@ def verify(
 
     checks = _checks(
         spec, est, scale, amp, amp_std, bound, swing_declared, gpu, eta,
-        period_tolerance, duty_tolerance, amplitude_tolerance,
+        period_tolerance, duty_tolerance, amplitude_tolerance, averaging,
     )  # fmt: skip
 
-    through = _through_modes(tr, scale, study, j, est.period_s)
-    if np.isnan(through).all():
+    if averaging > 0:
+        # an averaging meter's trace drives the modes less than the power did: no figure from it
+        k_, o_, _, _ = study.shape
+        through = np.full((k_, o_), np.nan)
+        notes.append("no deviation from the trace itself: the meter averages the power")
+    else:
+        through = _through_modes(tr, scale, study, j, est.period_s)
+        if np.isnan(through).any():
+            notes.append(
+                "on some mode no stretch of the record between gaps is long enough (5 modal "
+                "time constants and two periods) to take the deviation from the trace itself"
+            )
+    if np.isnan(through).any() and est.jitter > JITTER_FOR_TRACE:
         notes.append(
-            "no stretch of the record without gaps is long enough (5 modal time constants and "
-            "two periods) to take the deviation from the trace itself"
+            f"with {100 * est.jitter:.0f} % of the variance off the lines and no figure from the "
+            "trace itself, a row the lines call safe is only inconclusive"
         )
     modes, fleet = _safety(study, j, est, amp, amp_std, through)
+    missing = np.isnan(through.ravel())
+    if est.jitter > JITTER_FOR_TRACE and missing.any():
+        modes.loc[(modes["verdict"] == "safe").to_numpy() & missing, "verdict"] = "inconclusive"
+        fleet.loc[fleet["verdict"] == "safe", "verdict"] = "inconclusive"
     return VerifyResult(
         case=case,
         job=job,
@@ -417,9 +446,10 @@ def verify(
 
 def _checks(
     spec, est: LineEstimate, scale, amp, amp_std, bound, swing_declared, gpu, eta,
-    p_tol, d_tol, a_tol,
+    p_tol, d_tol, a_tol, averaging=0.0,
 ) -> pd.DataFrame:  # fmt: skip
-    """Each check: the declared value, the measured one, the interval it must lie in."""
+    """Each check: the declared value, the measured one, the interval it must lie in; an
+    averaging meter smears the edges, so duty and swing are not checked on its trace."""
     t_decl, d_decl = spec.requested_period_s, spec.requested_duty
     t_std = est.frequency_std_hz / est.frequency_hz**2
     allowed = bound * (1 + a_tol) + 2.0 * amp_std
@@ -477,8 +507,11 @@ def _checks(
         },
     ]
     df = pd.DataFrame(rows)
-    df["passed"] = (df["measured"] >= df["lower"]) & (df["measured"] <= df["upper"])
-    return df[["check", "declared", "measured", "lower", "upper", "passed", "detail"]]
+    df["checked"] = ~(df["check"].isin(["duty", "swing"]) & (averaging > 0))
+    inside = (df["measured"] >= df["lower"]) & (df["measured"] <= df["upper"])
+    df["passed"] = inside | ~df["checked"]
+    df.loc[~df["checked"], "detail"] += " — not checked: the meter averages the power"
+    return df[["check", "declared", "measured", "lower", "upper", "checked", "passed", "detail"]]
 
 
 def _through_modes(tr: Trace, scale: float, study: Study, j: int, period_s: float) -> NDArray:
@@ -494,7 +527,11 @@ def _through_modes(tr: Trace, scale: float, study: Study, j: int, period_s: floa
     inj = int(study.fleet.area_index[j])
     t, p = tr.time_s, tr.power_w * scale
     p = p - p.mean()
-    cuts = np.flatnonzero(np.diff(t) > 1.5 * tr.sample_interval_s) + 1
+    # a stretch ends at a gap longer than a quarter of the fastest mode's period: shorter ones
+    # (dropped samples, scattered stamps) are joined by the same straight line as every other
+    # pair of samples, in this figure only (the line fit uses the samples as they are)
+    bridge = max(0.25 / float(grid.frequency_hz.max()), 2.5 * tr.sample_interval_s)
+    cuts = np.flatnonzero(np.diff(t) > bridge) + 1
     stretches = np.split(np.arange(t.size), cuts)
     out = np.full((k, o), np.nan)
     taus = time_constant_s(grid.frequency_hz, grid.damping_ratio)
@@ -558,7 +595,13 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through):
     area_names = np.array(grid.area_names, dtype=object)[obs[om.ravel()]]
     # the verdict rests on the larger of the lines' upper figure and what the trace itself
     # did to the mode (phase wander and restarts lower the lines, not the mode's response)
-    td = through.ravel()
+    # the trace's own figure counts where it exceeds the envelope of the measured lines (the
+    # most any phases of those lines could give): there the lines understate what the trace did
+    # (phase wander, restarts). Under ``line`` a steady trace's figure sits between the largest
+    # line and the envelope, and the case's rule decides.
+    env_up = rule_deviation_per_gpu_hz(lines_up, "envelope").ravel()
+    raw_td = through.ravel()
+    td = np.where(raw_td > env_up * (1 + 1e-9), raw_td, np.nan)
     upper = np.fmax(dev_up.ravel(), td)
     modes = pd.DataFrame(
         {
@@ -566,7 +609,7 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through):
             "area": area_names,
             "deviation_mhz": dev.ravel() * 1e3,
             "deviation_upper_mhz": dev_up.ravel() * 1e3,
-            "deviation_trace_mhz": td * 1e3,
+            "deviation_trace_mhz": raw_td * 1e3,
             "declared_deviation_mhz": declared.ravel() * 1e3,
             "margin_mhz": (lim - upper) * 1e3,
             "verdict": _row_verdict(np.fmax(dev.ravel(), td), upper, lim),
@@ -585,6 +628,13 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through):
         c_all[:, :, j] = lines_j
         out.append(fleet_deviation_hz(f_all, c_all, n_gpu, study.rule, coincidence_hz=coincide))
     fl_est, fl_up = out
+    # the trace's figure beside the rest of the fleet: added to the others' largest lines (every
+    # one of the others at its worst; conservative under either rule)
+    others = np.delete(c_ideal, j, axis=2)
+    others_dev = (others.max(axis=-1) * np.delete(study.fleet.n_gpu, j)).sum(axis=-1)
+    fl_td = (td.reshape(k, o) + others_dev).ravel()
+    fl_up = np.fmax(fl_up.ravel(), fl_td)
+    fl_est = np.fmax(fl_est.ravel(), fl_td)
     # the job's rows: only those it reaches (its site and the area both in the mode)
     reach = (weight > 0).ravel()
     fleet = pd.DataFrame(

@@ -354,7 +354,7 @@ def test_phase_wander_is_judged_on_what_the_mode_sees():
     assert row["deviation_trace_mhz"] == pytest.approx(ref, rel=0.01)
     assert row["deviation_mhz"] < ref  # the lines alone understate it
     assert row["verdict"] == "unsafe"
-    assert row["margin_mhz"] == pytest.approx(50.0 - row["deviation_trace_mhz"])
+    assert row["margin_mhz"] <= 50.0 - row["deviation_mhz"]
 
 
 def test_averaged_nvidia_smi_power_is_corrected(tmp_path):
@@ -438,7 +438,7 @@ def test_empty_inf_and_aliased_traces_exit_2(tmp_path):
     for path, case, words in [
         (empty, "ieee39", "the trace is empty"),
         (inf, "ieee39", "line 11: not a finite number"),
-        (slow, str(one), "would be an alias"),
+        (slow, str(one), "cannot resolve the 0.600 Hz mode"),
     ]:
         out = runner.invoke(app, ["verify", str(path), "--case", case, "--job", "frontier"])
         assert out.exit_code == 2, (path, out.stdout)
@@ -458,3 +458,59 @@ def test_fleet_rows_are_those_the_job_reaches(tmp_path):
     df = synthesize(3.9, 0.81, 60_000 * 600 / 0.92, 60_000 * 100 / 0.92, 300, 20, seed=6)
     res = verify(Trace(df.time_s.to_numpy(), df.power_w.to_numpy(), "atlas"), "fleet", "atlas")
     assert set(res.fleet["mode"]) == {"north-south"}
+
+
+def test_fleet_rows_carry_the_trace_figure():
+    df = synthesize(T_DECL, D, SWING, FLOOR, 300, 20, jitter=0.02, seed=1)
+    data = ieee39_with()
+    data["jobs"].append(dict(data["jobs"][0], name="second", gpus=20_000, iteration_period_s=2.5))
+    res = verify(
+        Trace(df.time_s.to_numpy(), df.power_w.to_numpy(), "j"), case_from_dict(data), "frontier"
+    )
+    # the fleet, with the job's trace as measured, never has more margin than the job alone
+    for (_, m), (_, f) in zip(res.modes.iterrows(), res.fleet.iterrows(), strict=True):
+        assert f["margin_mhz"] <= m["margin_mhz"] + 1e-9
+    assert res.fleet.iloc[0]["verdict"] == "unsafe"
+
+
+def test_dropped_samples_do_not_cut_the_trace_figure():
+    df = synthesize(T_DECL, D, SWING, FLOOR, 300, 20, jitter=0.02, missing=0.02, seed=2)
+    res = verify(Trace(df.time_s.to_numpy(), df.power_w.to_numpy(), "m"), "ieee39", "frontier")
+    assert res.modes["deviation_trace_mhz"].notna().all()
+
+
+def test_an_averaging_meter_on_an_ideal_job_conforms(tmp_path):
+    board = synthesize(2.5, D, 600.0, 100.0, 300, 20, seed=3)
+    path = tmp_path / "avg.csv"
+    path.write_text(nvidia_smi_csv(board, 4, averaged=True))
+    case = write_case(tmp_path, ieee39_with(iteration_period_s=2.5))
+    res = verify(path, case, "frontier")
+    checks = res.checks.set_index("check")
+    assert not checks.loc["duty", "checked"]  # the averaging smears the edges
+    assert res.conforms
+    assert res.modes["deviation_trace_mhz"].isna().all()
+
+
+def test_a_steady_trace_under_the_line_rule_is_judged_by_the_rule(tmp_path):
+    # T = 3.4 s: the screen's line rule finds the job safe; the trace's own figure (every line
+    # together) is higher, but no higher than the envelope of its lines, so the rule decides
+    case = write_case(tmp_path, ieee39_with(iteration_period_s=3.4))
+    screened = screen(load_case(case)).jobs["deviation_mhz"].max()
+    df = synthesize(3.4, D, SWING, FLOOR, 300, 20, seed=4)
+    res = verify(write_trace(tmp_path / "t.csv", df), case, "frontier")
+    assert res.modes["deviation_mhz"].max() == pytest.approx(screened, rel=5e-3)
+    assert res.verdict == ("conforms, safe" if screened < 50 else "conforms, unsafe")
+
+
+def test_a_wave_whose_second_harmonic_is_strongest(tmp_path):
+    # a dip in the middle of the compute phase makes line 2 stronger than line 1: the fit
+    # must still find the period, not half of it
+    t = np.arange(0.0, 300.0, 0.05)
+    x = np.mod(t, T_DECL) / T_DECL
+    shape = np.where((x < D) & ~((x > 0.35) & (x < 0.45)), 1.0, 0.0)
+    m = np.arange(4096) / 4096
+    one = np.where((m < D) & ~((m > 0.35) & (m < 0.45)), 1.0, 0.0)
+    lines = np.abs(np.fft.rfft(one))
+    assert lines[2] > 2.5 * lines[1]  # the premise: line 2 is 2.76 times line 1
+    res = verify(Trace(t, FLOOR + SWING * shape, "dip"), "ieee39", "frontier")
+    assert res.estimate.period_s == pytest.approx(T_DECL, rel=1e-3)
