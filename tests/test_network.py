@@ -282,3 +282,16 @@ def test_screen_command_uses_the_network(tmp_path):
     assert {r["mode"] for r in rows} == {"network"}
     two = json.loads(runner.invoke(app, ["screen", str(path), "-f", "json", "--two-area"]).stdout)
     assert {r["mode"] for r in two["jobs"]} == {"inter-area"}
+
+
+@pytest.mark.parametrize(("bus", "period_s"), [(12, 2.5), (36, 4.0)])
+def test_nonlinear_simulation_agrees_with_the_network_response(bus, period_s):
+    # issue 5's acceptance test, one period per bus here: ANDES time-domain simulation of a
+    # 100 MW square wave (d = 0.8) at the bus, the steady lines of each area's centre of
+    # inertia, against |H| a_n; within 10 % (measured 0.95-1.01 at bus 12, T = 2.5 s)
+    from advisor.network.validate import simulate_lines
+
+    df = simulate_lines(CASE, bus, [period_s], 0.8, 100e6, harmonics=3)
+    strong = df[df["network_mhz"] > 0.1 * df["network_mhz"].max()]
+    assert len(strong) >= 3
+    assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
