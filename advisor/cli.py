@@ -882,6 +882,74 @@ def modes_command(
         con.print(f"  wrote {write_case}")
 
 
+@app.command("validate")
+@handles_bad_input
+def validate_command(
+    case: Annotated[str, typer.Argument(help="Case file with a network grid (grid: ...).")],
+    job: Annotated[str, typer.Option("--job", help="The job whose square wave to simulate.")],
+    periods: Annotated[
+        list[float], typer.Option("--periods", help="Iteration periods to simulate, s.")
+    ],
+    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
+        OptFormat.table
+    ),
+    harmonics: Annotated[int, typer.Option("--harmonics", min=1, help="Lines compared.")] = 3,
+    duration: Annotated[
+        float, typer.Option("--duration", min=10.0, help="Simulated time per period, s.")
+    ] = 60.0,
+    settle: Annotated[
+        float, typer.Option("--settle", min=0.0, help="Start of the steady window, s.")
+    ] = 30.0,
+) -> None:
+    """Simulate a job's square wave at its bus in ANDES and compare its lines with the network
+    response (needs the extra advisor[network]; about 40 s per period of 60 s simulated)."""
+    from .case import load_case
+    from .forcing import swing_power_w
+    from .network.validate import simulate_lines
+
+    loaded = load_case(case)
+    if loaded.grid is None:
+        raise CaseError.single(loaded.source, "grid", "the case has no network grid model")
+    names = [j.name for j in loaded.jobs]
+    if job not in names:
+        raise CaseError.single(
+            loaded.source, "jobs", f"no job of that name ({', '.join(names)})", job
+        )
+    spec = loaded.jobs[names.index(job)]
+    site = loaded.sites[spec.site]
+    gpu = loaded.gpu(spec.gpu_model)
+    if settle >= duration:
+        raise CaseError.single("--settle", "", f"must be below --duration {duration:g}", settle)
+    swing = float(swing_power_w(spec.gpus, gpu.tdp_w, gpu.idle_w, site.efficiency))
+    df = simulate_lines(
+        loaded.grid.case, site.bus, periods, spec.requested_duty, swing, harmonics, duration, settle
+    )
+    if fmt is OptFormat.json:
+        out = {"case": loaded.name, "job": job, "bus": site.bus, "swing_w": swing}
+        out["lines"] = df.to_dict(orient="records")
+        sys.stdout.write(json.dumps(out, indent=2, allow_nan=False) + "\n")
+        return
+    con = _console()
+    con.print(
+        f"[bold]{job}[/] at bus {site.bus}: {swing / 1e6:,.1f} MW square wave, duty "
+        f"{spec.requested_duty:.2f}; ANDES simulation vs the network response"
+    )
+    t = Table(title="Steady lines of each area's centre-of-inertia frequency", title_justify="left")
+    for col in ("T_iter s", "area", "n", "f Hz", "simulated mHz", "network mHz", "ratio"):
+        t.add_column(col, justify="left" if col == "area" else "right")
+    for r in df.itertuples(index=False):
+        t.add_row(
+            f"{r.iteration_period_s:.3f}",
+            str(r.area),
+            str(r.harmonic),
+            f"{r.frequency_hz:.3f}",
+            f"{r.simulated_mhz:.3f}",
+            f"{r.network_mhz:.3f}",
+            _fmt(r.ratio, 3),
+        )
+    con.print(t)
+
+
 @app.command("cases")
 def cases_command() -> None:
     """List the packaged cases."""

@@ -295,3 +295,24 @@ def test_nonlinear_simulation_agrees_with_the_network_response(bus, period_s):
     strong = df[df["network_mhz"] > 0.1 * df["network_mhz"].max()]
     assert len(strong) >= 3
     assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
+
+
+def test_validate_command(tmp_path):
+    path = tmp_path / "net.yaml"
+    data = yaml.safe_load(yaml.safe_dump(NETWORK_CASE))
+    data["jobs"][1]["gpus"] = 150_000  # 100 MW at bus 36
+    path.write_text(yaml.safe_dump(data))
+    bad = runner.invoke(app, ["validate", str(path), "--job", "nobody", "--periods", "2.5"])
+    assert bad.exit_code == 2
+    assert "no job of that name" in bad.stderr
+    out = runner.invoke(
+        app,
+        ["validate", str(path), "--job", "second", "--periods", "4.0", "-f", "json",
+         "--duration", "45", "--settle", "25"],
+    )  # fmt: skip
+    assert out.exit_code == 0, out.output
+    import json
+
+    lines = json.loads(out.stdout)["lines"]
+    top = max(lines, key=lambda r: r["network_mhz"])
+    assert top["ratio"] == pytest.approx(1.0, abs=0.10)
