@@ -27,7 +27,7 @@ from scipy.optimize import minimize_scalar
 
 from .errors import CaseError, Problem
 
-__all__ = ["LineEstimate", "Trace", "estimate_lines", "line_amplitudes_w", "read_trace"]
+__all__ = ["LineEstimate", "Trace", "estimate_lines", "read_trace"]
 
 _UNITS = {"power_w": 1.0, "power_kw": 1e3, "power_mw": 1e6}
 
@@ -428,21 +428,3 @@ def _correlation_factor(resid: NDArray) -> float:
     rho = acf[1:] / acf[0]
     stop = int(np.argmax(rho < 0)) if np.any(rho < 0) else rho.size
     return float(max(1.0, min(r.size / 10.0, 1.0 + 2.0 * rho[:stop].sum())))
-
-
-def line_amplitudes_w(
-    time_s: NDArray, power_w: NDArray, frequency_hz: float, harmonics: int, fitted_harmonics: int
-) -> NDArray:
-    """Amplitudes of lines 1..``harmonics`` of samples, fitted at a given fundamental [W].
-
-    The same least-squares fit as :func:`estimate_lines` with the frequency held: applied to an
-    ideal wave sampled at a trace's own instants it gives the lines *as that meter would see
-    them*, edge quantisation and aliasing included.
-    """
-    t = np.asarray(time_s, float)
-    x = np.asarray(power_w, float)
-    a = _design(t, frequency_hz, fitted_harmonics)
-    coef = _solve(a, x - x.mean())
-    return np.hypot(
-        coef[1 : harmonics + 1], coef[fitted_harmonics + 1 : fitted_harmonics + 1 + harmonics]
-    )
