@@ -274,7 +274,7 @@ def _windows_text(windows: list[list[float]]) -> str:
 
 
 def _print_optimize_table(result) -> None:
-    from .optimizer.instructions import _priced
+    from .remedies import priced
 
     con = _console()
     case = result.case
@@ -307,7 +307,7 @@ def _print_optimize_table(result) -> None:
                 "[yellow]yes[/]" if r.changed else "no",
             )
         con.print(t)
-    costs = case.costs if _priced(case) else None
+    costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (
             f"Instructions ranked by cost per day ({costs.currency}); ★ = the plan's change"

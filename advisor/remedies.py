@@ -63,6 +63,7 @@ __all__ = [
     "floor_setting_w",
     "lowest_safe_floor_w",
     "power_floor_w",
+    "priced",
     "request_remedies",
     "storage_cost_per_day",
     "storage_each",
@@ -580,9 +581,7 @@ def request_remedies(case: str | Case) -> dict:
     study = Study.from_case(case)
     fl = study.fleet
     rows, _ = _screen_rows(study)
-    from .optimizer.instructions import _priced
-
-    currency = case.costs.currency if _priced(case) else None
+    currency = case.costs.currency if priced(case.costs) else None
     if np.all(rows.sum(axis=1) <= study.limit_hz):  # the screen's own fleet verdict
         return {"request_safe": True, "currency": currency}
     floors = fleet_floors(case)
@@ -638,6 +637,19 @@ def request_remedies(case: str | Case) -> dict:
 
 
 # ---- costs ----------------------------------------------------------------------------------
+def priced(costs: Costs | None) -> bool:
+    """Whether ``costs`` gives any price to rank by (``costs: {}`` gives none)."""
+    return costs is not None and any(
+        v is not None
+        for v in (
+            costs.lost_throughput_per_gpu_hour,
+            costs.energy_per_mwh,
+            costs.storage_power_per_kw_day,
+            costs.storage_energy_per_kwh_day,
+        )
+    )
+
+
 def throughput_cost_per_day(costs: Costs | None, lost_gpu_hours_per_day: float) -> float | None:
     """Value of the training not done [currency/day]; None without the price."""
     if costs is None or costs.lost_throughput_per_gpu_hour is None:

@@ -23,6 +23,7 @@ from ..remedies import (
     floor_scale,
     floor_setting_w,
     power_floor_w,
+    priced,
     storage_cost_per_day,
     storage_each,
     throughput_cost_per_day,
@@ -120,7 +121,9 @@ def instructions(
         if not (int(choice[j]) == opts.of(j)[0] and int(gpus[j]) == job.gpus)
     ]
     budgets = {j: _budget(deviation, limit_hz, choice, gpus, j) for j in changed}
-    stores = _stores(case, study, changed, budgets) if study is not None and changed else {}
+    stores, lines_of = (
+        _stores(case, study, changed, budgets) if study is not None and changed else ({}, {})
+    )
     for j in changed:
         job = case.jobs[j]
         xs = opts.of(j)
@@ -173,11 +176,20 @@ def instructions(
             cands.append(alt("defer", f"defer the job{note}", int(request), 0))
         cands.sort(key=lambda a: -a.throughput_change)
         hardware = (
-            _hardware(case, study, j, deviation[:, request], budget, row_names, stores.get(j))
+            _hardware(
+                case,
+                study,
+                j,
+                deviation[:, request],
+                budget,
+                row_names,
+                stores.get(j),
+                lines_of.get(j),
+            )
             if study is not None
             else []
         )
-        if _priced(case):
+        if priced(case.costs):
             # one ranking by the case's prices; unpriced changes after the priced ones
             every = [rec, *cands, *hardware]
             every.sort(
@@ -191,23 +203,10 @@ def instructions(
     return rows
 
 
-def _priced(case: Case) -> bool:
-    """Whether the case gives any price to rank by (``costs: {}`` gives none)."""
-    c = case.costs
-    return c is not None and any(
-        v is not None
-        for v in (
-            c.lost_throughput_per_gpu_hour,
-            c.energy_per_mwh,
-            c.storage_power_per_kw_day,
-            c.storage_energy_per_kwh_day,
-        )
-    )
-
-
-def _stores(case: Case, study: Study, jobs: list[int], budgets: dict[int, NDArray]) -> dict:
+def _stores(case: Case, study: Study, jobs: list[int], budgets: dict[int, NDArray]):
     """The cheapest store of each job at its request beside the rest of the plan, in one solve
-    of the stacked independent programmes (:func:`advisor.remedies.storage_each`)."""
+    of the stacked independent programmes (:func:`advisor.remedies.storage_each`); and each
+    job's lines per row and harmonic at its request [Hz], from the one coefficient tensor."""
     k, o, _, _ = study.shape
     fl = study.fleet
     _, c = study.coefficients()
@@ -223,7 +222,7 @@ def _stores(case: Case, study: Study, jobs: list[int], budgets: dict[int, NDArra
         fl.swing_w[idx] * fl.n_gpu[idx],
         case.costs,
     )
-    return dict(zip(jobs, designs, strict=True))
+    return dict(zip(jobs, designs, strict=True)), {j: lines[:, i] for i, j in enumerate(jobs)}
 
 
 def _hardware(
@@ -234,9 +233,10 @@ def _hardware(
     budget: NDArray,
     row_names: list[tuple[str, str]],
     design,
+    lines: NDArray,
 ) -> list[Alternative]:
-    """A power floor and a store (``design``, from :func:`_stores`) for job j at its request,
-    beside the rest of the plan."""
+    """A power floor and a store (``design`` and the job's ``lines`` per row and harmonic [Hz],
+    from :func:`_stores`) for job j at its request, beside the rest of the plan."""
     job = case.jobs[j]
     fl = study.fleet
     n = float(job.gpus)
@@ -271,9 +271,6 @@ def _hardware(
                 power_floor_w=floor,
             )
         )
-    k, o, _, _ = study.shape
-    _, c = study.coefficients(harmonics=study.harmonics)
-    lines = c[:, :, j, :].reshape(k * o, -1) * n
     if design is not None and st.has_solution(design.status) and design.power_w > 0:
         left = lines * (1 - design.removed)[None, :]
         margin, where = binding(budget - rule_deviation_per_gpu_hz(left, study.rule))
