@@ -404,6 +404,12 @@ def optimize_command(
         float | None,
         typer.Option("--time-limit", min=0.0, help="Time limit of the mixed-integer solve, s."),
     ] = None,
+    two_area: Annotated[
+        bool,
+        typer.Option(
+            "--two-area", help="On a network grid case, plan on its areas and modes instead."
+        ),
+    ] = False,
 ) -> None:
     """Plan the fleet: schedules and sizes with the most throughput within every mode's limit.
 
@@ -412,7 +418,7 @@ def optimize_command(
     """
     from .optimizer import optimize
 
-    result = optimize(case, time_limit_s=time_limit)
+    result = optimize(case, time_limit_s=time_limit, two_area=two_area)
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
     else:
@@ -482,6 +488,11 @@ def simulate_command(
     con.print(
         f"[bold]{result.case.name}[/]  simulated {result.duration_s:g} s"
         + ("  (the optimiser's plan)" if plan else "")
+        + (
+            "  on the case's two-area modes (its network model: advisor validate)"
+            if result.case.grid is not None
+            else ""
+        )
     )
     t = Table()
     for col in ("mode", "area", "peak mHz", "steady peak mHz", "crossing s", "overshoot"):
@@ -836,7 +847,7 @@ def modes_command(
             base.pop("observe", None)
             base.update(data)
             # a site that names its bus goes to the area its bus swings with
-            where = bus_areas(model, chosen, data)
+            where = bus_areas(model, chosen)
             for name, site in base.get("sites", {}).items():
                 if "bus" in site:
                     bus = model.bus_ids[model.bus_position(site["bus"])]
@@ -886,68 +897,117 @@ def modes_command(
 @handles_bad_input
 def validate_command(
     case: Annotated[str, typer.Argument(help="Case file with a network grid (grid: ...).")],
-    job: Annotated[str, typer.Option("--job", help="The job whose square wave to simulate.")],
+    jobs: Annotated[
+        list[str], typer.Option("--job", help="A job whose square wave to simulate (repeat).")
+    ],
     periods: Annotated[
-        list[float], typer.Option("--periods", help="Iteration periods to simulate, s.")
+        list[str],
+        typer.Option("--periods", help="Iteration periods to simulate, s (1,2.5,4 or repeat)."),
     ],
     fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
         OptFormat.table
     ),
-    harmonics: Annotated[int, typer.Option("--harmonics", min=1, help="Lines compared.")] = 3,
+    harmonics: Annotated[
+        int | None, typer.Option("--harmonics", min=1, help="Lines compared (the case's).")
+    ] = None,
     duration: Annotated[
         float, typer.Option("--duration", min=10.0, help="Simulated time per period, s.")
     ] = 60.0,
     settle: Annotated[
         float, typer.Option("--settle", min=0.0, help="Start of the steady window, s.")
     ] = 30.0,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, help="Simulations at once (one core each).")
+    ] = 1,
+    out: Annotated[
+        str | None,
+        typer.Option("--out", help="Folder for summary.csv, lines.csv, validation.json/.png."),
+    ] = None,
 ) -> None:
-    """Simulate a job's square wave at its bus in ANDES and compare its lines with the network
-    response (needs the extra advisor[network]; about 40 s per period of 60 s simulated)."""
-    from .case import load_case
-    from .forcing import swing_power_w
-    from .network.validate import simulate_lines
+    """Simulate jobs' square waves at their buses in ANDES; compare the steady lines with the
+    network response and the two-area screen (needs advisor[network]; ~40 s a period)."""
+    from .jsonable import jsonable
+    from .network.validate import validation
 
-    loaded = load_case(case)
-    if loaded.grid is None:
-        raise CaseError.single(loaded.source, "grid", "the case has no network grid model")
-    names = [j.name for j in loaded.jobs]
-    if job not in names:
-        raise CaseError.single(
-            loaded.source, "jobs", f"no job of that name ({', '.join(names)})", job
-        )
-    spec = loaded.jobs[names.index(job)]
-    site = loaded.sites[spec.site]
-    gpu = loaded.gpu(spec.gpu_model)
+    values = []
+    for text in periods:
+        for item in text.split(","):
+            try:
+                value = float(item)
+            except ValueError:
+                raise CaseError.single("--periods", "", "not a number", item) from None
+            if not (math.isfinite(value) and value > 0):
+                raise CaseError.single("--periods", "", "must be a positive period in s", item)
+            values.append(value)
     if settle >= duration:
         raise CaseError.single("--settle", "", f"must be below --duration {duration:g}", settle)
-    swing = float(swing_power_w(spec.gpus, gpu.tdp_w, gpu.idle_w, site.efficiency))
-    df = simulate_lines(
-        loaded.grid.case, site.bus, periods, spec.requested_duty, swing, harmonics, duration, settle
-    )
+    result = validation(case, jobs, values, harmonics, duration, settle, workers)
+    summary = result.summary
+    worst = summary.loc[summary["ratio"].sub(1).abs().idxmax()] if len(summary) else None
+    data = {
+        "case": result.case_name,
+        "case_file": case,
+        "jobs": {j: {"swing_w": w} for j, w in result.swing_w.items()},
+        "two_area_area": result.outputs,
+        "summary": summary.to_dict(orient="records"),
+        "lines": result.lines.to_dict(orient="records"),
+    }
+    if out is not None:
+        _write_validation(out, result, data)
     if fmt is OptFormat.json:
-        out = {"case": loaded.name, "job": job, "bus": site.bus, "swing_w": swing}
-        out["lines"] = df.to_dict(orient="records")
-        sys.stdout.write(json.dumps(out, indent=2, allow_nan=False) + "\n")
+        sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         return
     con = _console()
-    con.print(
-        f"[bold]{job}[/] at bus {site.bus}: {swing / 1e6:,.1f} MW square wave, duty "
-        f"{spec.requested_duty:.2f}; ANDES simulation vs the network response"
+    for job, w in result.swing_w.items():
+        bus = summary.loc[summary["job"] == job, "bus"].iloc[0]
+        con.print(f"[bold]{job}[/] at bus {bus}: {w / 1e6:,.1f} MW square wave")
+    t = Table(
+        title="Deviation under the case's rule: ANDES simulation vs the network response and the "
+        "two-area screen",
+        title_justify="left",
     )
-    t = Table(title="Steady lines of each area's centre-of-inertia frequency", title_justify="left")
-    for col in ("T_iter s", "area", "n", "f Hz", "simulated mHz", "network mHz", "ratio"):
-        t.add_column(col, justify="left" if col == "area" else "right")
-    for r in df.itertuples(index=False):
+    for col in ("job", "T_iter s", "output", "simulated mHz", "network mHz", "ratio",
+                "two-area mHz", "two-area / sim"):  # fmt: skip
+        t.add_column(col, justify="left" if col in ("job", "output") else "right")
+    for r in summary.itertuples(index=False):
         t.add_row(
+            r.job,
             f"{r.iteration_period_s:.3f}",
-            str(r.area),
-            str(r.harmonic),
-            f"{r.frequency_hz:.3f}",
+            r.output,
             f"{r.simulated_mhz:.3f}",
             f"{r.network_mhz:.3f}",
             _fmt(r.ratio, 3),
+            _fmt(r.two_area_mhz, 3),
+            _fmt(r.two_area_ratio, 2),
         )
     con.print(t)
+    if worst is not None:
+        strong = result.lines[result.lines["strong"]]
+        far = strong.loc[strong["ratio"].sub(1).abs().idxmax()]
+        con.print(
+            f"Largest departure: {worst['ratio']:.3f} under the rule ({worst['job']}, "
+            f"T {worst['iteration_period_s']:g} s, {worst['output']}); per line "
+            f"{far['ratio']:.3f} (line {int(far['harmonic'])}, {far['job']}, "
+            f"T {far['iteration_period_s']:g} s, {far['output']})"
+        )
+
+
+def _write_validation(out: str, result, data: dict) -> None:
+    """summary.csv, lines.csv, curves.csv, validation.json and .png into ``out`` (whole)."""
+    from . import plots
+    from .files import replaced_dir, write_csv
+    from .jsonable import jsonable
+
+    title = f"{result.case_name}: ANDES simulation against the network and two-area screens"
+    fig = plots.validation_figure(result, title=title)
+    with replaced_dir(out) as tmp:
+        write_csv(result.summary, tmp / "summary.csv")
+        write_csv(result.lines, tmp / "lines.csv")
+        write_csv(result.curves, tmp / "curves.csv")
+        (tmp / "validation.json").write_text(
+            json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+        )
+        plots.save(fig, tmp / "validation.png")
 
 
 @app.command("cases")

@@ -46,8 +46,8 @@ def line_coefficients_hz(
 
     Parameters
     ----------
-    grid : ModalGrid
-        The modes.
+    grid : ModalGrid or advisor.network.lines.NetworkLines
+        The modes, or the network's response (which computes the lines itself).
     harmonics : numpy.ndarray of int
         Harmonic orders counted, shape (N,).
     mode, injection_area, observed_area : array_like of int
@@ -67,6 +67,10 @@ def line_coefficients_hz(
         Per-GPU deviation of each line, shape (*S, N) [Hz per GPU]; exactly 0 for a vanished
         harmonic and for an area outside the mode.
     """
+    if not isinstance(grid, ModalGrid):  # the network's response (advisor.network.lines)
+        return grid.line_coefficients_hz(
+            harmonics, mode, injection_area, observed_area, iteration_period_s, duty, swing_w
+        )
     n = np.asarray(harmonics, dtype=float)
     mode, inj, obs = (np.asarray(x) for x in (mode, injection_area, observed_area))
     period = np.asarray(iteration_period_s, dtype=float)[..., None]

@@ -503,5 +503,5 @@ def study_scan_grid_s(study: Study) -> NDArray:
     period n/f_k [s]."""
     lo = min(study.scan_periods_s[0], SCAN_WIDEN**-1 * float(study.fleet.iteration_period_s.min()))
     hi = max(study.scan_periods_s[1], SCAN_WIDEN * float(study.fleet.iteration_period_s.max()))
-    peaks = study.harmonics[None, :] / study.grid.frequency_hz[:, None]
-    return scan_grid_s(lo, hi, study.grid.damping_ratio, peaks)
+    f_peak, z_peak = study.grid.resonances()
+    return scan_grid_s(lo, hi, z_peak, study.harmonics[None, :] / f_peak[:, None])

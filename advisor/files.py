@@ -4,12 +4,17 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+
+import numpy as np
+import pandas as pd
 
 from .errors import CaseError
 
-__all__ = ["write_text_atomic"]
+__all__ = ["replaced_dir", "write_csv", "write_text_atomic"]
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
@@ -42,3 +47,47 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+@contextlib.contextmanager
+def replaced_dir(out_dir: str | Path) -> Iterator[Path]:
+    """A new folder beside ``out_dir`` to write into; on leaving without error it replaces
+    ``out_dir`` whole, on an error it is removed and ``out_dir`` is left as it was.
+
+    Raises
+    ------
+    CaseError
+        When the folder cannot be created, naming the path.
+    """
+    out_dir = Path(out_dir)
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+    except OSError as err:
+        raise CaseError.single(str(out_dir), "", f"cannot write: {err.strerror}") from None
+    tmp.chmod(0o755)
+    try:
+        yield tmp
+        old = None
+        if out_dir.exists():
+            old = out_dir.with_name(f".{out_dir.name}-old")
+            if old.exists():
+                shutil.rmtree(old)
+            out_dir.rename(old)
+        tmp.rename(out_dir)
+        if old is not None:
+            shutil.rmtree(old)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def write_csv(df: pd.DataFrame, path: str | Path) -> None:
+    """One convention in every CSV: no value is an empty cell, booleans are true/false."""
+    out = df.copy()
+    for col in out.columns:
+        if out[col].dtype == bool:
+            out[col] = out[col].map({True: "true", False: "false"})
+        elif pd.api.types.is_float_dtype(out[col]):
+            out[col] = out[col].where(np.isfinite(out[col]))
+    out.to_csv(path, index=False, float_format="%.10g", na_rep="")

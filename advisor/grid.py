@@ -292,6 +292,31 @@ class ModalGrid:
             nominal_frequency_hz=float(nominal_frequency_hz),
         )
 
+    @property
+    def coincidence_hz(self) -> NDArray:
+        r"""Lines of two jobs add on a mode when closer than its half-bandwidth
+        :math:`\zeta_k f_k`, shape (K,) [Hz]."""
+        return self.damping_ratio * self.frequency_hz
+
+    def resonances(self) -> tuple[NDArray, NDArray]:
+        """Frequencies [Hz] and damping ratios [-] of the peaks period scans must resolve."""
+        return self.frequency_hz, self.damping_ratio
+
+    def reaches(self, mode: ArrayLike, injection_area: ArrayLike, observed_area: ArrayLike):
+        """Whether a job in an area moves an observed area on a mode (both take part in it)."""
+        b = self.participation
+        return b[mode, injection_area] * b[mode, observed_area] != 0
+
+    def gain_lower_bound_hz_per_w(
+        self, f_lo_hz: ArrayLike, f_hi_hz: ArrayLike, injection_area, observed_area
+    ) -> NDArray:
+        r"""The least gain of every mode over :math:`f \in [f_{lo}, f_{hi}]` [Hz/W], shape
+        (K, *S): at an end, since each mode's gain is unimodal in f (peak at :math:`f_k`)."""
+        return np.minimum(
+            self.gain_hz_per_w(f_lo_hz, injection_area, observed_area),
+            self.gain_hz_per_w(f_hi_hz, injection_area, observed_area),
+        )
+
     def gain_hz_per_w(self, f_hz: ArrayLike, injection_area: ArrayLike, observed_area: ArrayLike):
         """Frequency gain of every mode for lines at ``f_hz`` [Hz/W].
 

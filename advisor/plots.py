@@ -27,7 +27,7 @@ from .criterion import (
 )
 from .forcing import harmonic_amplitude_w
 
-__all__ = ["KINDS", "floor_chart", "resonance_map", "response", "save"]
+__all__ = ["KINDS", "floor_chart", "resonance_map", "response", "save", "validation_figure"]
 
 KINDS = ("map", "floor", "response")
 _STYLE = {"figure.dpi": 110, "font.size": 10, "axes.grid": True, "grid.alpha": 0.3}
@@ -177,6 +177,61 @@ def response(
         ax.set_ylabel(f"Δf at {area} [mHz]")
         ax.set_title(f"{case.name}: mode {mode}, observed at {area}", fontsize=10)
         ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        fig.tight_layout()
+    return fig
+
+
+def validation_figure(result, title: str = "", limit_mhz: float | None = None) -> Figure:
+    """Simulated deviation (markers) against both linear screens (lines) over T_iter.
+
+    One row per job of an :class:`advisor.network.validate.Validation`; its columns are the
+    job's own bus (when observed) and the centres of inertia that have a two-area figure.
+    """
+    summary, curves = result.summary, result.curves
+    jobs = list(dict.fromkeys(summary["job"]))
+    with_two = [o for o, a in result.outputs.items() if a is not None and o.startswith("area ")]
+    panels = []
+    for job in jobs:
+        bus = summary.loc[summary["job"] == job, "bus"].iloc[0]
+        own = [f"bus {bus}"] if f"bus {bus}" in set(summary["output"]) else []
+        panels.append(own + with_two)
+    cols = max(len(p) for p in panels)
+    lo, hi = curves["iteration_period_s"].min(), curves["iteration_period_s"].max()
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(
+            len(jobs), cols, figsize=(4.2 * cols, 3.0 * len(jobs) + 0.8), squeeze=False
+        )
+        for r, (job, outs) in enumerate(zip(jobs, panels, strict=True)):
+            for c in range(cols):
+                ax = axes[r, c]
+                if c >= len(outs):
+                    ax.set_visible(False)
+                    continue
+                out = outs[c]
+                cv = curves[(curves["job"] == job) & (curves["output"] == out)]
+                sm = summary[(summary["job"] == job) & (summary["output"] == out)]
+                ax.plot(cv["iteration_period_s"], cv["network_mhz"], lw=1.6, label="network")
+                if cv["two_area_mhz"].notna().any():
+                    ax.plot(
+                        cv["iteration_period_s"], cv["two_area_mhz"], "--", lw=1.2, label="two-area"
+                    )
+                ax.plot(
+                    sm["iteration_period_s"], sm["simulated_mhz"], "o", ms=4, label="simulation"
+                )
+                if limit_mhz is not None and sm["simulated_mhz"].max() > 0.5 * limit_mhz:
+                    ax.axhline(limit_mhz, color="k", lw=0.8, ls=":")
+                ax.set_xscale("log")
+                ticks = [t for t in (1, 1.5, 2, 3, 4, 5, 6, 8, 10, 15, 20) if lo <= t <= hi]
+                ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+                ax.minorticks_off()
+                ax.set_title(f"{job}: {out}", fontsize=9)
+                ax.set_xlabel("T_iter [s]")
+                if c == 0:
+                    ax.set_ylabel("deviation [mHz]")
+                if r == 0 and c == 0:
+                    ax.legend(fontsize=8)
+        if title:
+            fig.suptitle(title, fontsize=10)
         fig.tight_layout()
     return fig
 

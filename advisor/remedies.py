@@ -136,9 +136,7 @@ def _screen_rows(study: Study) -> tuple[NDArray, list[str]]:
     (:func:`advisor.criterion.fleet_rows_hz`), and the (mode at area) each row is on."""
     grid = study.grid
     f_hz, c = study.coefficients()
-    rows, row_of = fleet_rows_hz(
-        f_hz, c, study.fleet.n_gpu, study.rule, grid.damping_ratio * grid.frequency_hz
-    )
+    rows, row_of = fleet_rows_hz(f_hz, c, study.fleet.n_gpu, study.rule, grid.coincidence_hz)
     names = [f"{m} at {grid.area_names[a]}" for m in grid.mode_names for a in study.observed]
     return rows, [names[r] for r in row_of]
 
@@ -170,16 +168,20 @@ def floor_setting_w(exact_w: float, tdp_w: float) -> float:
     return float(min(tdp_w, math.ceil(exact_w - 1e-9)))
 
 
-def lowest_safe_floor_w(case: str | Case, job: str) -> FloorSetting | None:
+def lowest_safe_floor_w(
+    case: str | Case, job: str, study: Study | None = None
+) -> FloorSetting | None:
     """The lowest power floor that makes a job's request safe beside the rest of the case.
 
     The other jobs stay at their requests; the rows are the screen's own (under ``line``, lines
     of different jobs add where they coincide), so at ``exact_w`` the screen puts the binding
     row exactly at the limit. None when the rest of the case is over the limit by itself on a
     row. The floor is the job's idle power when its request already fits.
+    ``study`` may pass the case's :class:`~advisor.coefficients.Study` (on a network grid,
+    :func:`advisor.network.lines.network_study`); by default the case's two-area one.
     """
     case = load_case(case)
-    study = Study.from_case(case)
+    study = study or Study.from_case(case)
     j = [x.name for x in case.jobs].index(job)
     rows, names = _screen_rows(study)
     budget = study.limit_hz - (rows.sum(axis=1) - rows[:, j])
@@ -227,7 +229,7 @@ class FleetFloors:
         return float(self.extra_mwh_per_day.sum())
 
 
-def fleet_floors(case: str | Case) -> FleetFloors:
+def fleet_floors(case: str | Case, study: Study | None = None) -> FleetFloors:
     r"""Floors on every job, least extra energy in all, that bring the request within the limit.
 
     .. math::
@@ -240,9 +242,11 @@ def fleet_floors(case: str | Case) -> FleetFloors:
     (:func:`advisor.criterion.fleet_rows_hz`), so that with the exact floors the screen puts the
     binding row exactly at the limit. The solver's point is scaled onto the rows exactly; the
     floors to set are rounded up to whole watts.
+    ``study`` may pass the case's :class:`~advisor.coefficients.Study` (on a network grid,
+    :func:`advisor.network.lines.network_study`); by default the case's two-area one.
     """
     case = load_case(case)
-    study = Study.from_case(case)
+    study = study or Study.from_case(case)
     fl = study.fleet
     j = len(fl.names)
     rows, names = _screen_rows(study)
@@ -379,14 +383,16 @@ def storage_for_lines(
     return None if out is None else out[0]
 
 
-def fleet_storage(case: str | Case) -> list[StorageDesign] | None:
+def fleet_storage(case: str | Case, study: Study | None = None) -> list[StorageDesign] | None:
     """One store per job, cheapest in all, that brings the whole request within the limit.
 
     Under ``line`` each job's largest line counts on a row (the optimiser's rows). Returns one
     :class:`StorageDesign` per job (a job whose lines need no store gets a zero one).
+    ``study`` may pass the case's :class:`~advisor.coefficients.Study` (on a network grid,
+    :func:`advisor.network.lines.network_study`); by default the case's two-area one.
     """
     case = load_case(case)
-    study = Study.from_case(case)
+    study = study or Study.from_case(case)
     fl = study.fleet
     k, o, j, _ = study.shape
     _, c = study.coefficients()
@@ -565,8 +571,11 @@ def _storage(dev, budget, rule, harmonics, periods, duties, swings, costs):
     return out
 
 
-def request_remedies(case: str | Case) -> dict:
+def request_remedies(case: str | Case, study: Study | None = None) -> dict:
     """The hardware alternatives to changing any schedule: floors and stores for the request.
+
+    ``study`` may pass the case's :class:`~advisor.coefficients.Study` (on a network grid,
+    :func:`advisor.network.lines.network_study`); by default the case's two-area one.
 
     Returns
     -------
@@ -578,13 +587,13 @@ def request_remedies(case: str | Case) -> dict:
         where the case gives no price).
     """
     case = load_case(case)
-    study = Study.from_case(case)
+    study = study or Study.from_case(case)
     fl = study.fleet
     rows, _ = _screen_rows(study)
     currency = case.costs.currency if priced(case.costs) else None
     if np.all(rows.sum(axis=1) <= study.limit_hz):  # the screen's own fleet verdict
         return {"request_safe": True, "currency": currency}
-    floors = fleet_floors(case)
+    floors = fleet_floors(case, study)
     floor_rows = [
         {
             "job": name,
@@ -598,7 +607,7 @@ def request_remedies(case: str | Case) -> dict:
         if floors.scale[i] < 1.0
     ]
     total_mwh = float(np.nansum(floors.extra_mwh_per_day))
-    stores = fleet_storage(case) or []
+    stores = fleet_storage(case, study) or []
     store_rows = [
         {
             "job": name,

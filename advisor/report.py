@@ -15,8 +15,6 @@ import html
 import io
 import json
 import math
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +24,7 @@ import pandas as pd
 from . import __version__
 from .case import Case, load_case
 from .coefficients import Study
+from .files import replaced_dir, write_csv
 from .grid import threshold_angle_rad
 from .screen import screen
 
@@ -49,17 +48,6 @@ def _sha256(path: str) -> str | None:
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
     except OSError:
         return None
-
-
-def _csv(df: pd.DataFrame, path: Path) -> None:
-    """One convention in every CSV: no value is an empty cell, booleans are true/false."""
-    out = df.copy()
-    for col in out.columns:
-        if out[col].dtype == bool:
-            out[col] = out[col].map({True: "true", False: "false"})
-        elif pd.api.types.is_float_dtype(out[col]):
-            out[col] = out[col].where(np.isfinite(out[col]))
-    out.to_csv(path, index=False, float_format="%.10g", na_rep="")
 
 
 def _svg(fig) -> str:
@@ -216,6 +204,15 @@ def _assumptions(case: Case, scr, sim: pd.DataFrame, plain: bool = False) -> lis
         f"and the case lists {len(case.modes)} mode(s) (modes of the same name stem may be "
         "alternative damping assumptions of one mode, as in the paper's study).",
     ]
+    if case.grid is not None:
+        out.insert(
+            0,
+            "<b>Grid model.</b> This report screens the case's two-area areas and modes. The "
+            f"case also names a network model ({html.escape(str(case.grid.case))}): "
+            "<code>advisor screen</code> and <code>advisor optimize</code> use its frequency "
+            "response, and <code>advisor validate</code> checks that response against "
+            "time-domain simulation; file their outputs with this report.",
+        )
     steady_ok = bool((sim["steady_peak_mhz"] <= case.max_deviation_mhz + 1e-9).all())
     out.append(
         "<b>Ideal forcing as the bound; envelope against one run.</b> The jobs are ideal "
@@ -331,34 +328,19 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     }
     page = _page(case, scr, summary, sim, opt, planned, figures, inputs)
 
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
-    tmp.chmod(0o755)
-    try:
+    with replaced_dir(out_dir) as tmp:
         (tmp / "report.html").write_text(page, encoding="utf-8")
         (tmp / "report.json").write_text(
             json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8"
         )
         jobs = scr.jobs.copy()
         jobs["danger_bands"] = jobs["danger_bands"].map(json.dumps)
-        _csv(jobs, tmp / "jobs.csv")
-        _csv(scr.fleet, tmp / "fleet.csv")
-        _csv(sim.results, tmp / "simulation.csv")
+        write_csv(jobs, tmp / "jobs.csv")
+        write_csv(scr.fleet, tmp / "fleet.csv")
+        write_csv(sim.results, tmp / "simulation.csv")
         if opt is not None:
-            _csv(opt.plan, tmp / "plan.csv")
-            _csv(opt.instructions, tmp / "instructions.csv")
-        old = None
-        if out_dir.exists():
-            old = out_dir.with_name(f".{out_dir.name}-old")
-            if old.exists():
-                shutil.rmtree(old)
-            out_dir.rename(old)
-        tmp.rename(out_dir)
-        if old is not None:
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            write_csv(opt.plan, tmp / "plan.csv")
+            write_csv(opt.instructions, tmp / "instructions.csv")
     return out_dir
 
 

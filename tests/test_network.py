@@ -232,9 +232,9 @@ def _deviation_direct_hz(model, bus, period_s, duty, n_gpu, observe, areas):
 
 
 def test_network_screen_is_the_networks_response(model, network_result):
-    from advisor.network.screen import _outputs
+    from advisor.network.model import area_machines
 
-    buses, areas = _outputs(model, [12, 36])
+    buses, areas = [12, 36], area_machines(model)
     jobs = network_result.jobs
     for name, bus, period, gpus in (("frontier", 12, 1.559, 1e6), ("second", 36, 2.5, 1e5)):
         got = jobs[jobs["job"] == name]["deviation_mhz"].to_numpy()
@@ -244,9 +244,9 @@ def test_network_screen_is_the_networks_response(model, network_result):
 
 
 def test_network_danger_band_edges_sit_on_the_limit(model, network_result):
-    from advisor.network.screen import _outputs
+    from advisor.network.model import area_machines
 
-    buses, areas = _outputs(model, [12, 36])
+    buses, areas = [12, 36], area_machines(model)
     rows = network_result.jobs
     row = rows[(rows["job"] == "frontier") & (rows["area"] == "bus 12")].iloc[0]
     assert row["verdict"] == "unsafe"
@@ -286,14 +286,16 @@ def test_screen_command_uses_the_network(tmp_path):
 
 @pytest.mark.parametrize(("bus", "period_s"), [(12, 2.5), (36, 4.0)])
 def test_nonlinear_simulation_agrees_with_the_network_response(bus, period_s):
-    # issue 5's acceptance test, one period per bus here: ANDES time-domain simulation of a
-    # 100 MW square wave (d = 0.8) at the bus, the steady lines of each area's centre of
-    # inertia, against |H| a_n; within 10 % (measured 0.95-1.01 at bus 12, T = 2.5 s)
+    # issue 5's acceptance test, one period per bus here (the sweep is committed under
+    # reports/, checked below): ANDES time-domain simulation of a 100 MW square wave (d = 0.8)
+    # at the bus, the steady lines of the bus's frequency and of each area's centre of inertia,
+    # against |H| a_n; within 10 % (measured 0.97-1.04 at bus 12, T = 2.5 s)
     from advisor.network.validate import simulate_lines
 
-    df = simulate_lines(CASE, bus, [period_s], 0.8, 100e6, harmonics=3)
-    strong = df[df["network_mhz"] > 0.1 * df["network_mhz"].max()]
-    assert len(strong) >= 3
+    df = simulate_lines(CASE, bus, [period_s], 0.8, 100e6, harmonics=3, observe_buses=[bus])
+    assert set(df["output"]) == {f"bus {bus}", "area 1", "area 2"}
+    strong = df[df["network_mhz"] > 0.1 * df.groupby("output")["network_mhz"].transform("max")]
+    assert len(strong) >= 6
     assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
 
 
@@ -305,14 +307,145 @@ def test_validate_command(tmp_path):
     bad = runner.invoke(app, ["validate", str(path), "--job", "nobody", "--periods", "2.5"])
     assert bad.exit_code == 2
     assert "no job of that name" in bad.stderr
+    out_dir = tmp_path / "out"
     out = runner.invoke(
         app,
         ["validate", str(path), "--job", "second", "--periods", "4.0", "-f", "json",
-         "--duration", "45", "--settle", "25"],
+         "--duration", "45", "--settle", "25", "--harmonics", "3", "--out", str(out_dir)],
     )  # fmt: skip
     assert out.exit_code == 0, out.output
     import json
 
-    lines = json.loads(out.stdout)["lines"]
-    top = max(lines, key=lambda r: r["network_mhz"])
+    got = json.loads(out.stdout)
+    assert got["jobs"]["second"]["swing_w"] == pytest.approx(150_000 * 600 / 0.9)
+    top = max(got["lines"], key=lambda r: r["network_mhz"])
     assert top["ratio"] == pytest.approx(1.0, abs=0.10)
+    # no two-area figure on an ANDES area; the site's bus takes its site's area
+    assert got["two_area_area"]["area 1"] is None
+    assert got["two_area_area"]["bus 36"] == "new_england"
+    rows = {r["output"]: r for r in got["summary"]}
+    assert rows["bus 36"]["two_area_mhz"] > 0
+    assert rows["area 1"]["two_area_mhz"] is None  # NaN in the table, null in JSON
+    assert sorted(p.name for p in out_dir.iterdir()) == [
+        "curves.csv", "lines.csv", "summary.csv", "validation.json", "validation.png"
+    ]  # fmt: skip
+    assert json.loads((out_dir / "validation.json").read_text()) == got
+
+
+@pytest.mark.parametrize(
+    ("args", "field", "message"),
+    [
+        (["--periods", "2,abc"], "--periods", "not a number"),
+        (["--periods", "-1"], "--periods", "positive"),
+        (["--periods", "20"], "periods", "under two periods"),
+        (["--periods", "2", "--settle", "70"], "--settle", "must be below --duration"),
+    ],
+)
+def test_validate_refuses_bad_periods_before_simulating(tmp_path, args, field, message):
+    path = tmp_path / "net.yaml"
+    path.write_text(yaml.safe_dump(NETWORK_CASE))
+    out_dir = tmp_path / "out"
+    got = runner.invoke(
+        app, ["validate", str(path), "--job", "second", *args, "--out", str(out_dir)]
+    )
+    assert got.exit_code == 2
+    assert field in got.stderr
+    assert message in got.stderr
+    assert "Traceback" not in got.stderr
+    assert not out_dir.exists()  # nothing written
+
+
+def test_on_share_is_the_exact_mean_of_the_wave():
+    # the simulated load over each step is the wave's mean over it (validate._on_share):
+    # from its running integral, a whole period gives the duty, a window across an edge the
+    # share of it before the edge
+    from advisor.network.validate import _on_share
+
+    share = _on_share(6.0, 0.8)  # on over [0, 4.8) of every 6 s
+    assert share(0.0, 6.0) == pytest.approx(0.8, abs=1e-15)
+    assert share(60.0, 120.0) == pytest.approx(0.8, abs=1e-15)
+    assert share(4.7, 4.9) == pytest.approx(0.5, abs=1e-12)
+    assert share(4.8, 5.9) == pytest.approx(0.0, abs=1e-12)
+    assert share(5.9, 6.1) == pytest.approx(0.5, abs=1e-12)
+    assert share(1.0, 2.0) == pytest.approx(1.0, abs=1e-12)
+
+
+VALIDATION = Path(__file__).resolve().parents[1] / "reports"
+
+
+@pytest.mark.parametrize(
+    ("folder", "buses"),
+    [("ieee39-network-validation", {12, 16}), ("ieee39-network-held-out", {3, 24})],
+)
+def test_committed_validation_meets_the_acceptance_bound(model, folder, buses):
+    # issue 5: the network-response screen within 10 % of the nonlinear simulation at every
+    # period from 1 to 10 s, at the observed buses and the centres of inertia, loads at two
+    # buses (12, 16) and, held out, at two others with other duties and periods
+    # (reports/validate-network.sh wrote these tables; ~20 min, not run here)
+    import pandas as pd
+
+    summary = pd.read_csv(VALIDATION / folder / "summary.csv")
+    lines = pd.read_csv(VALIDATION / folder / "lines.csv")
+    assert set(summary["bus"]) == buses
+    periods = np.sort(summary["iteration_period_s"].unique())
+    assert periods[0] <= 1.1
+    assert periods[-1] >= 8.5
+    assert periods.size >= 7
+    outputs = set(summary["output"])
+    assert {"bus 12", "bus 16", "bus 3", "bus 24", "area 1", "area 2"} <= outputs
+    assert summary["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
+    strong = lines[lines["strong"]]
+    assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
+    # the tables are current: the network column is today's response at the lines' frequencies
+    from advisor.forcing import harmonic_amplitude_w
+    from advisor.network.model import area_machines
+
+    case = load_case(VALIDATION.parent / "cases" / "ieee39-network.yaml")
+    duty = {j.name: j.requested_duty for j in case.jobs}
+    swing = json_swing(VALIDATION / folder / "validation.json")
+    areas = area_machines(model)
+    for (job, bus, period), g in lines.groupby(["job", "bus", "iteration_period_s"]):
+        g = g[g["output"].isin(["bus 12", "area 1", "area 2"])]
+        n = g["harmonic"].unique()
+        hb, ha = frequency_response(model, int(bus), n / period, [12], areas)
+        want = np.abs(np.hstack([hb, ha])) * harmonic_amplitude_w(n, duty[job], swing[job])[:, None]
+        keys = zip(g["output"], g["harmonic"], strict=True)
+        net = dict(zip(keys, g["network_mhz"], strict=True))
+        for q, out in enumerate(["bus 12", "area 1", "area 2"]):
+            for i, k in enumerate(n):
+                assert net[(out, k)] == pytest.approx(want[i, q] * 1e3, rel=1e-6, abs=1e-12)
+    # a vanished harmonic (sin(n pi d) = 0: n = 5 at d = 0.8 and 0.6, n = 10 at d = 0.7) has
+    # no line in the screen, and next to none in the simulation
+    d = lines["job"].map(duty).to_numpy()
+    gone = np.abs(np.sin(lines["harmonic"].to_numpy() * np.pi * d)) < 1e-9
+    assert gone.any()
+    assert (lines.loc[gone, "network_mhz"] == 0).all()
+    assert not lines.loc[gone, "strong"].any()
+    assert lines.loc[gone, "simulated_mhz"].max() < 0.01 * lines["simulated_mhz"].max()
+
+
+def json_swing(path: Path) -> dict:
+    import json
+
+    return {j: v["swing_w"] for j, v in json.loads(path.read_text())["jobs"].items()}
+
+
+def test_two_area_outputs_match_the_written_areas(model):
+    from advisor.network.validate import two_area_outputs
+
+    case = load_case(VALIDATION.parent / "cases" / "ieee39-network.yaml")
+    groups, outputs = two_area_outputs(case, model)
+    nine = "buses_30_31_32_33_34_35_36_37_38"
+    assert set(groups) == {nine, "buses_39"}
+    assert list(model.machine_bus[groups["buses_39"]]) == [39]
+    assert outputs["area buses_39"] == "buses_39"
+    assert outputs["area 1"] is None
+    assert outputs["bus 12"] == nine
+    # areas named otherwise: only a site's bus has a two-area figure, its site's area
+    from advisor.case import case_from_dict
+
+    other = case_from_dict(NETWORK_CASE)
+    groups, outputs = two_area_outputs(other, model)
+    assert groups == {}
+    assert outputs == {"bus 12": "new_england", "bus 36": "new_england", "area 1": None,
+                       "area 2": None}  # fmt: skip

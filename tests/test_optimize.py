@@ -184,7 +184,7 @@ def test_optimiser_matches_enumeration(specs, rule):
 @given(st.lists(job_spec, min_size=1, max_size=4))
 def test_relaxation_bound_is_never_below_the_optimum(specs):
     case = case_from_dict(fleet_data(specs))
-    p = _build(case)
+    p = _build(case, Study.from_case(case))
     bound = _relaxation(p).relax()
     result = optimize(case, remedies=False)
     if result.status == "optimal":
@@ -296,7 +296,7 @@ def test_padding_refinement_beats_the_grid_and_fits():
     case = load_case("fleet")
     res = optimize(case, remedies=False)
     delta = res.plan.set_index("job").loc["delta"]
-    p = _build(case)
+    p = _build(case, Study.from_case(case))
     grid = p.opts.period_s[p.opts.of(3)]
     assert not np.any(np.isclose(grid, delta["iteration_period_s"], rtol=1e-9))  # off the grid
     assert any("IPOPT" in n for n in res.notes)

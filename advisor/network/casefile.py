@@ -17,7 +17,7 @@ import numpy as np
 from .model import NetworkModel
 from .modes import NetworkMode
 
-__all__ = ["bus_areas", "case_fragment"]
+__all__ = ["area_members", "bus_areas", "case_fragment"]
 
 
 def case_fragment(model: NetworkModel, modes: Sequence[NetworkMode]) -> dict[str, Any]:
@@ -26,21 +26,14 @@ def case_fragment(model: NetworkModel, modes: Sequence[NetworkMode]) -> dict[str
     Areas are named after their machines' buses (``buses_30_31``); modes after their kind and
     frequency (``inter-area-0.641hz``).
     """
-    g = len(model.machine_names)
-    signature = np.zeros((g, len(modes)), dtype=int)
-    for k, mode in enumerate(modes):
-        signature[mode.groups[1], k] = 1
-    keys, area_of = np.unique(signature, axis=0, return_inverse=True)
-    area_of = np.asarray(area_of).ravel()
-    names = []
-    for a in range(len(keys)):
-        buses = sorted({str(b) for b in model.machine_bus[area_of == a]}, key=_bus_order)
-        names.append("buses_" + "_".join(buses))
+    members = area_members(model, modes)
+    names = list(members)
+    area_of = np.empty(len(model.machine_names), dtype=int)
+    for a, idx in enumerate(members.values()):
+        area_of[idx] = a
     areas = {
-        names[a]: {
-            "kinetic_energy_gws": round(float(model.machine_energy_j[area_of == a].sum()) / 1e9, 6)
-        }
-        for a in range(len(keys))
+        name: {"kinetic_energy_gws": round(float(model.machine_energy_j[idx].sum()) / 1e9, 6)}
+        for name, idx in members.items()
     }
     out_modes = []
     for mode in modes:
@@ -72,29 +65,38 @@ def case_fragment(model: NetworkModel, modes: Sequence[NetworkMode]) -> dict[str
     }
 
 
-def bus_areas(model: NetworkModel, modes: Sequence[NetworkMode], fragment: dict) -> dict:
-    """The area of every bus: the one whose machines swing with the bus in every mode written.
+def area_members(model: NetworkModel, modes: Sequence[NetworkMode]) -> dict[str, np.ndarray]:
+    """The areas :func:`case_fragment` writes for ``modes``: name -> indices of its machines."""
+    g = len(model.machine_names)
+    signature = np.zeros((g, len(modes)), dtype=int)
+    for k, mode in enumerate(modes):
+        signature[mode.groups[1], k] = 1
+    keys, area_of = np.unique(signature, axis=0, return_inverse=True)
+    area_of = np.asarray(area_of).ravel()
+    out = {}
+    for a in range(len(keys)):
+        buses = sorted({str(b) for b in model.machine_bus[area_of == a]}, key=_bus_order)
+        out["buses_" + "_".join(buses)] = np.flatnonzero(area_of == a)
+    return out
+
+
+def bus_areas(model: NetworkModel, modes: Sequence[NetworkMode]) -> dict:
+    """The area of every bus (of :func:`area_members`): the one whose machines swing with the
+    bus in every mode written.
 
     A bus swings with group 1 of a mode where the real part of its angle's mode shape is
-    positive. A bus whose signature matches no area's (it sits between groups) goes to the area
-    matching it in the most modes.
+    negative, as its machines do. A bus whose signature matches no area's (it sits between
+    groups) goes to the area matching it in the most modes.
     """
-    names = list(fragment["areas"])
-    g = len(model.machine_names)
-    machine_sig = np.zeros((g, len(modes)), dtype=int)
+    members = area_members(model, modes)
+    machine_sig = np.zeros((len(model.machine_names), len(modes)), dtype=int)
     for k, mode in enumerate(modes):
         machine_sig[mode.groups[1], k] = 1
+    area_sig = {name: machine_sig[idx[0]] for name, idx in members.items()}
     bus_sig = np.stack([(m.bus_shape.real < 0).astype(int) for m in modes], axis=1)
-    # each area's signature, from its first machine
-    area_sig = {}
-    for i in range(g):
-        buses = sorted({str(b) for b in model.machine_bus[(machine_sig == machine_sig[i]).all(1)]})
-        name = next(n for n in names if n.split("_")[1:] == sorted(buses, key=_bus_order))
-        area_sig[name] = machine_sig[i]
     out = {}
     for b, sig in zip(model.bus_ids, bus_sig, strict=True):
-        best = max(names, key=lambda n, sig=sig: int((area_sig[n] == sig).sum()))
-        out[b] = best
+        out[b] = max(area_sig, key=lambda n, sig=sig: int((area_sig[n] == sig).sum()))
     return out
 
 

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from ..errors import CaseError
 
-__all__ = ["NetworkModel", "load_network"]
+__all__ = ["NetworkModel", "area_machines", "load_network"]
 
 
 def _andes():
@@ -205,17 +205,7 @@ def _load(andes, source: str, path: Path, kwargs: dict) -> NetworkModel:
     names = tuple(dae.x_name) + tuple(dae.y_name)
     bus_ids = tuple(ss.Bus.idx.v)
     bus_angle = n + np.asarray(ss.Bus.a.a, dtype=int)
-    mach_names, mach_bus, energy, omega, delta = [], [], [], [], []
-    for mname in machines:
-        dev = getattr(ss, mname)
-        on = np.asarray(dev.u.v, float) > 0
-        mach_names += [str(i) for i, u in zip(dev.idx.v, on, strict=True) if u]
-        mach_bus += [b for b, u in zip(dev.bus.v, on, strict=True) if u]
-        # the case gives M = 2H on each machine's own rating Sn; after setup ANDES holds it on
-        # the system base, M_sys = M Sn / S_base, so E = H Sn = M_sys S_base / 2 [MJ]
-        energy += list(0.5 * np.asarray(dev.M.v)[on] * ss.config.mva * 1e6)
-        omega += list(np.asarray(dev.omega.a)[on])
-        delta += list(np.asarray(dev.delta.a)[on])
+    mach_names, mach_bus, energy, omega, delta = _machines(ss)
     op = {
         "load_mw": float(np.sum(ss.PQ.p0.v) * ss.config.mva) if ss.PQ.n else 0.0,
         "power_flow_iterations": int(ss.PFlow.niter),
@@ -234,10 +224,47 @@ def _load(andes, source: str, path: Path, kwargs: dict) -> NetworkModel:
         bus_ids=bus_ids,
         bus_angle=bus_angle,
         bus_area=np.asarray(ss.Bus.area.v),
-        machine_names=tuple(mach_names),
-        machine_bus=np.asarray(mach_bus),
-        machine_energy_j=np.asarray(energy, float),
-        machine_omega=np.asarray(omega, dtype=int),
-        machine_delta=np.asarray(delta, dtype=int),
+        machine_names=mach_names,
+        machine_bus=mach_bus,
+        machine_energy_j=energy,
+        machine_omega=omega,
+        machine_delta=delta,
         operating_point=op,
     )
+
+
+def _machines(ss) -> tuple[tuple[str, ...], NDArray, NDArray, NDArray, NDArray]:
+    """Online synchronous machines: names, buses, kinetic energies [J], and the addresses of
+    their rotor speeds and angles among the states, in one order (GENROU, then GENCLS)."""
+    names, buses, energy, omega, delta = [], [], [], [], []
+    for mname in ("GENROU", "GENCLS"):
+        dev = getattr(ss, mname)
+        if dev.n == 0:
+            continue
+        on = np.asarray(dev.u.v, float) > 0
+        names += [str(i) for i, u in zip(dev.idx.v, on, strict=True) if u]
+        buses += [b for b, u in zip(dev.bus.v, on, strict=True) if u]
+        # the case gives M = 2H on each machine's own rating Sn; after setup ANDES holds it on
+        # the system base, M_sys = M Sn / S_base, so E = H Sn = M_sys S_base / 2 [MJ]
+        energy += list(0.5 * np.asarray(dev.M.v)[on] * ss.config.mva * 1e6)
+        omega += list(np.asarray(dev.omega.a)[on])
+        delta += list(np.asarray(dev.delta.a)[on])
+    return (
+        tuple(names),
+        np.asarray(buses),
+        np.asarray(energy, float),
+        np.asarray(omega, dtype=int),
+        np.asarray(delta, dtype=int),
+    )
+
+
+def area_machines(model: NetworkModel) -> dict[str, NDArray]:
+    """Each area of the model (the case's own ``area`` of each bus) -> its machines' indices.
+
+    Areas without a machine are left out: they have no centre of inertia.
+    """
+    bus_area = dict(zip(model.bus_ids, model.bus_area, strict=True))
+    out: dict[str, NDArray] = {}
+    for a in sorted({bus_area[b] for b in model.machine_bus}, key=str):
+        out[str(a)] = np.flatnonzero([bus_area[b] == a for b in model.machine_bus])
+    return out

@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 
 from ..case import Case, load_case
-from ..coefficients import Study
 from ..criterion import (
     danger_bands,
     fleet_deviation_hz,
@@ -26,25 +25,11 @@ from ..criterion import (
     rule_deviation_per_gpu_hz,
     scan_grid_s,
 )
-from ..errors import CaseError
-from ..forcing import harmonic_amplitude_w
 from ..screen import FLEET_COLUMNS, JOB_COLUMNS, ScreenResult
-from .model import NetworkModel, load_network
-from .modes import eigen
-from .response import modal_response
+from .lines import MODE_NAME, network_study
+from .model import NetworkModel
 
 __all__ = ["network_screen"]
-
-MODE_NAME = "network"
-
-
-def _outputs(model: NetworkModel, observe_buses) -> tuple[list, dict[str, np.ndarray]]:
-    """Observed buses as given, and every ANDES area's machines for its centre of inertia."""
-    bus_area = dict(zip(model.bus_ids, model.bus_area, strict=True))
-    areas: dict[str, np.ndarray] = {}
-    for a in sorted({bus_area[b] for b in model.machine_bus}, key=str):
-        areas[str(a)] = np.flatnonzero([bus_area[b] == a for b in model.machine_bus])
-    return list(observe_buses), areas
 
 
 def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -> ScreenResult:
@@ -56,43 +41,27 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
         When the case has no network grid, a site's bus is not in the model, or ANDES is missing.
     """
     case = load_case(case)
-    if case.grid is None:
-        raise CaseError.single(case.source, "grid", "the case has no network grid model")
-    model = model or load_network(case.grid.case, case.grid.dyr)
-    study = Study.from_case(case)  # the jobs as arrays; its grid (two-area) is not used here
-    fl = study.fleet
-    eig = eigen(model)
-    buses, areas = _outputs(model, case.grid.observe_buses)
-    out_names = [f"bus {b}" for b in buses] + [f"area {a}" for a in areas]
-    responses = {}
-    for job in case.jobs:
-        bus = case.sites[job.site].bus
-        try:
-            model.bus_position(bus)
-        except CaseError:
-            raise CaseError.single(
-                case.source, f"sites.{job.site}.bus", f"no such bus in {model.source}", bus
-            ) from None
-        if bus not in responses:
-            responses[bus] = modal_response(model, bus, buses, areas, eig=eig)
-    job_bus = [case.sites[job.site].bus for job in case.jobs]
+    study = network_study(case, model)  # raises on a missing grid or an unknown bus
+    grid, fl = study.grid, study.fleet
+    out_names = list(grid.area_names)
     n = study.harmonics.astype(float)
     lim = study.limit_hz
     o, jn = len(out_names), len(case.jobs)
+    outputs = np.arange(o)[None, :]
 
     def lines(periods, duties, jobs) -> tuple[np.ndarray, np.ndarray]:
         """(f, c) per GPU for jobs at periods: shapes (M, N) and (M, O, N)."""
-        periods = np.asarray(periods, float)
-        f = n[None, :] / periods[:, None]
-        amp = harmonic_amplitude_w(
-            n[None, :], np.asarray(duties)[:, None], fl.swing_w[jobs][:, None]
+        jobs = np.atleast_1d(jobs)
+        f, c = grid.line_coefficients_hz(
+            n,
+            0,
+            fl.area_index[jobs][:, None],
+            outputs,
+            np.asarray(periods, float)[:, None],
+            np.asarray(duties, float)[:, None],
+            fl.swing_w[jobs][:, None],
         )
-        c = np.empty((periods.size, o, n.size))
-        for bus in {job_bus[i] for i in np.atleast_1d(jobs)}:
-            sel = np.flatnonzero(np.array([job_bus[i] == bus for i in np.atleast_1d(jobs)]))
-            h = np.abs(responses[bus](f[sel]))  # (S, N, O)
-            c[sel] = np.moveaxis(h, -1, 1) * amp[sel][:, None, :]
-        return f, c
+        return f[:, 0, :], c
 
     jobs = np.arange(jn)
     f_req, c_req = lines(fl.iteration_period_s, fl.duty, jobs)  # (J, N), (J, O, N)
@@ -102,16 +71,11 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
     fund = n_star_gpus(lim, c4[..., 0])
 
     # scan of periods: finer than the narrowest resonance of the network's modes in the band
-    lam = eig[0]
-    f_modes = lam.imag / (2 * np.pi)
-    band = (f_modes > 0.05) & (f_modes < 3.0)
-    zeta = -lam.real[band] / np.abs(lam[band])
-    z_min = float(np.clip(zeta[zeta > 0].min(), 1e-3, 1.0)) if np.any(zeta > 0) else 0.05
+    f_modes, zeta = grid.resonances()
     lo, hi = study.scan_periods_s
     lo = min(lo, float(fl.iteration_period_s.min()) / 1.25)
     hi = max(hi, float(fl.iteration_period_s.max()) * 1.25)
-    peaks = n[None, :] / f_modes[band][:, None]
-    periods = scan_grid_s(lo, hi, [z_min], peaks)
+    periods = scan_grid_s(lo, hi, zeta if zeta.size else [0.05], n[None, :] / f_modes[:, None])
 
     # N*_min: the fundamental at its worst period over the scan, per job and output
     floor = np.empty((1, o, jn))
@@ -151,10 +115,9 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
         }
     )[JOB_COLUMNS]
 
-    # lines of different jobs coincide within the narrowest half-bandwidth ζ f of the modes
-    half_band = float((-lam.real[band]).min() / (2 * np.pi)) if band.any() else 0.0
+    # lines of different jobs coincide within the narrowest half-bandwidth of the modes
     fleet_dev = fleet_deviation_hz(
-        f_req[None, None], c4, fl.n_gpu, study.rule, coincidence_hz=half_band
+        f_req[None, None], c4, fl.n_gpu, study.rule, coincidence_hz=grid.coincidence_hz
     )
     fleet = pd.DataFrame(
         {

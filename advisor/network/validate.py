@@ -4,28 +4,87 @@ For each period, the dynamic case is simulated with the job's grid-side square w
 constant-power load at its bus (a PQ device carrying it, and a ZIP device at 100 % constant
 power whose ``pp0`` is set at every step through ``TDS.callpert``: ANDES turns ordinary PQ
 loads into constant impedance in simulation), with the trapezoid method at a fixed 1/32 s step
-(``../shared/notes/andes.md``). The steady part of each area's centre-of-inertia frequency (after
-``settle_s``) is fitted with the lines of the period by least squares, and each line's amplitude
-is set beside the network response's :math:`|H| a_n` (:mod:`advisor.network.response`).
+(``../shared/notes/andes.md``). Over the steady window (after ``settle_s``) each output is
+fitted by least squares with a constant, a ramp and the lines of the period:
+
+- an area's centre-of-inertia frequency :math:`f_s \sum_i E_i \omega_i / \sum_i E_i` directly;
+- a bus's frequency from its angle: the line n of :math:`\Delta f = \dot\theta / 2\pi` has the
+  amplitude :math:`(n/T)\,|\theta_n|` (the ideal frequency, as in
+  :mod:`advisor.network.response`; the ramp carries the steady offset the mean load leaves).
+
+Each line's amplitude is set beside the network response's :math:`|H|\,a_n`, and, where the
+output belongs to one of the case's two-area areas, beside the two-area formula's (eq. 5) for
+the case's own modes: :func:`validation` tabulates all three per line and under the case's rule.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
+from ..case import Case, load_case
+from ..coefficients import Study, line_coefficients_hz
+from ..criterion import rule_deviation_per_gpu_hz
 from ..errors import CaseError
-from ..forcing import harmonic_amplitude_w
-from .model import _andes, _quiet, _resolve, load_network
+from ..forcing import harmonic_amplitude_w, swing_power_w
+from .model import NetworkModel, _andes, _machines, _quiet, _resolve, area_machines, load_network
 from .response import frequency_response
 
-__all__ = ["SIM_STEP_S", "simulate_lines"]
+__all__ = [
+    "LINE_COLUMNS",
+    "MAX_LINE_HZ",
+    "NEWTON_TOL",
+    "SIM_STEP_S",
+    "STRONG_LINE",
+    "SUMMARY_COLUMNS",
+    "Validation",
+    "simulate_lines",
+    "validation",
+]
 
 #: Fixed integration step [s] (1/32 s converges; 1/30 s and 0.01 s can end on a zero-length step).
 SIM_STEP_S = 1.0 / 32.0
+#: Newton tolerance of each step [pu]: ANDES's default 1e-4 is the size of the frequency swings
+#: compared here (6 mHz is 1e-4 pu); at 1e-8 a vanished harmonic's residue falls fourfold.
+NEWTON_TOL = 1e-8
+#: Highest line fitted [Hz]: the stepped load and the trapezoid rule shave a line by about
+#: (pi f h)^2 / 2, 2 % at 2 Hz and 1/32 s; the electromechanical modes lie below.
+MAX_LINE_HZ = 2.0
+#: A line counts in the per-line comparison when it is at least this share of the strongest line
+#: of its output and period (a vanishing harmonic has no meaningful ratio).
+STRONG_LINE = 0.1
+
+LINE_COLUMNS = [
+    "job",
+    "bus",
+    "iteration_period_s",
+    "output",
+    "harmonic",
+    "frequency_hz",
+    "simulated_mhz",
+    "network_mhz",
+    "two_area_mhz",
+    "ratio",
+    "strong",
+]
+SUMMARY_COLUMNS = [
+    "job",
+    "bus",
+    "iteration_period_s",
+    "output",
+    "simulated_mhz",
+    "network_mhz",
+    "two_area_mhz",
+    "ratio",
+    "two_area_ratio",
+]
 
 
 def simulate_lines(
@@ -37,8 +96,12 @@ def simulate_lines(
     harmonics: int = 5,
     duration_s: float = 60.0,
     settle_s: float = 30.0,
+    observe_buses: Sequence = (),
+    areas: Mapping[str, Sequence[int]] | None = None,
+    dyr: str | None = None,
+    model: NetworkModel | None = None,
 ) -> pd.DataFrame:
-    """Line amplitudes of each area's centre-of-inertia frequency, simulated and linear.
+    """Line amplitudes of bus and centre-of-inertia frequencies, simulated and linear.
 
     Parameters
     ----------
@@ -52,59 +115,96 @@ def simulate_lines(
         The square wave's duty [-] and grid-side swing [W] (its floor is left out: a constant
         load moves the operating point by a little, not the lines).
     harmonics : int
-        Lines fitted and compared.
+        Lines fitted and compared (those above :data:`MAX_LINE_HZ` are left out).
     duration_s, settle_s : float
-        Simulated time, and the start of the steady window [s].
+        Simulated time, and the start of the steady window [s]; the window holds at least two
+        whole periods.
+    observe_buses : sequence
+        Buses whose frequency to compare.
+    areas : mapping, optional
+        Name -> machine indices (of the model) whose centre of inertia to compare; default every
+        area of the case (:func:`advisor.network.model.area_machines`).
+    dyr : str, optional
+        PSS/E dyr file beside a raw case.
+    model : NetworkModel, optional
+        The linearised case, when loaded before.
 
     Returns
     -------
     pandas.DataFrame
-        ``iteration_period_s, area, harmonic, frequency_hz, simulated_mhz, network_mhz, ratio``.
+        ``iteration_period_s, output, harmonic, frequency_hz, simulated_mhz, network_mhz,
+        ratio`` (outputs named ``bus B`` and ``area A``).
     """
     andes = _andes()
     source, path = _resolve(network_case, andes)
-    model = load_network(network_case)
-    bus_area = dict(zip(model.bus_ids, model.bus_area, strict=True))
-    areas = {}
-    for a in sorted({bus_area[b] for b in model.machine_bus}, key=str):
-        areas[str(a)] = np.flatnonzero([bus_area[b] == a for b in model.machine_bus])
-    n = np.arange(1, harmonics + 1)
+    model = model or load_network(network_case, dyr)
+    areas = area_machines(model) if areas is None else dict(areas)
+    observe_buses = list(observe_buses)
     rows = []
-    for period in periods_s:
-        t, omega = _simulate(andes, source, path, bus, float(period), duty, swing_w, duration_s)
-        keep = t >= settle_s
-        if keep.sum() < 8 * harmonics:
-            raise CaseError.single(source, "", "the steady window holds too few samples", settle_s)
+    for period in map(float, periods_s):
+        if settle_s + 2 * period > duration_s:
+            raise CaseError.single(
+                source, "", f"the steady window after {settle_s:g} s holds under two periods of "
+                f"{period:g} s in {duration_s:g} s simulated", period
+            )  # fmt: skip
+        n = np.arange(1, harmonics + 1)
+        n = n[n / period <= MAX_LINE_HZ]
+        if n.size == 0:
+            raise CaseError.single(source, "", f"no line at or below {MAX_LINE_HZ:g} Hz", period)
+        t, omega, theta = _simulate(
+            andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses
+        )
+        keep = t >= duration_s - period * math.floor((duration_s - settle_s) / period) - 1e-9
         tt = t[keep]
         arg = 2 * math.pi * np.outer(tt, n) / period
-        design = np.hstack([np.ones((tt.size, 1)), np.cos(arg), np.sin(arg)])
+        design = np.hstack(
+            [np.ones((tt.size, 1)), (tt - tt.mean())[:, None], np.cos(arg), np.sin(arg)]
+        )
+        if tt.size < 2 * design.shape[1]:
+            raise CaseError.single(source, "", "the steady window holds too few samples", settle_s)
         amp = harmonic_amplitude_w(n, duty, swing_w)
-        _, lin = frequency_response(model, bus, n / period, areas=areas)
-        for q, (name, machines) in enumerate(areas.items()):
-            e = model.machine_energy_j[machines]
-            coi = (omega[:, machines] @ e) / e.sum() * model.nominal_frequency_hz
-            coef = np.linalg.lstsq(design, coi[keep], rcond=None)[0]
-            sim = np.hypot(coef[1 : harmonics + 1], coef[harmonics + 1 :])
-            net = np.abs(lin[:, q]) * amp
-            for i, k in enumerate(n):
+        lin_bus, lin_area = frequency_response(model, bus, n / period, observe_buses, areas)
+        series, linear, scale = [], [], []
+        for q in range(len(observe_buses)):
+            series.append(theta[:, q])
+            linear.append(np.abs(lin_bus[:, q]) * amp)
+            scale.append(n / period)  # |Δf_n| = (n/T) |θ_n|
+        fs = model.nominal_frequency_hz
+        for q, machines in enumerate(areas.values()):
+            idx = np.asarray(machines, dtype=int)
+            e = model.machine_energy_j[idx]
+            series.append((omega[:, idx] @ e) / e.sum() * fs)
+            linear.append(np.abs(lin_area[:, q]) * amp)
+            scale.append(np.ones(n.size))
+        coef = np.linalg.lstsq(design, np.stack(series, axis=1)[keep], rcond=None)[0]
+        k = n.size
+        sim = np.hypot(coef[2 : 2 + k], coef[2 + k :]).T * np.asarray(scale)  # (Q, N)
+        names = [f"bus {b}" for b in observe_buses] + [f"area {a}" for a in areas]
+        for q, name in enumerate(names):
+            for i, h in enumerate(n):
+                net = linear[q][i]
                 rows.append(
                     {
-                        "iteration_period_s": float(period),
-                        "area": name,
-                        "harmonic": int(k),
-                        "frequency_hz": k / period,
-                        "simulated_mhz": sim[i] * 1e3,
-                        "network_mhz": net[i] * 1e3,
-                        "ratio": sim[i] / net[i] if net[i] > 0 else math.nan,
+                        "iteration_period_s": period,
+                        "output": name,
+                        "harmonic": int(h),
+                        "frequency_hz": h / period,
+                        "simulated_mhz": sim[q, i] * 1e3,
+                        "network_mhz": net * 1e3,
+                        "ratio": sim[q, i] / net if net > 0 else math.nan,
                     }
                 )
     return pd.DataFrame(rows)
 
 
-def _simulate(andes, source, path, bus, period, duty, swing_w, duration_s):
-    """Times [s] and rotor speeds [pu] of every GENROU machine under the square wave."""
+def _simulate(andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses):
+    """Times [s], rotor speeds [pu] of every machine (the model's order) and the observed buses'
+    angles [rad] under the square wave."""
+    kwargs = {"setup": False, "no_output": True, "default_config": True}
+    if dyr is not None:
+        kwargs["addfile"] = str(dyr)
     with _quiet():
-        ss = andes.load(str(path), setup=False, no_output=True, default_config=True)
+        ss = andes.load(str(path), **kwargs)
         ss.add("PQ", {"idx": "PQ_advisor", "bus": bus, "p0": 0.0, "q0": 0.0})
         ss.add(
             "ZIP",
@@ -126,13 +226,19 @@ def _simulate(andes, source, path, bus, period, duty, swing_w, duration_s):
         ss.TDS.config.tf = float(duration_s)
         ss.TDS.config.tstep = SIM_STEP_S
         ss.TDS.config.no_tqdm = 1
+        ss.TDS.config.tol = NEWTON_TOL
         ss.TDS.init()
         zip_i = ss.ZIP.idx.v.index("ZIP_advisor")
         pp0 = ss.ZIP.pp0.v  # after init: the arrays are reallocated there
         on_pu = swing_w / (ss.config.mva * 1e6)
+        on_share = _on_share(period, duty)
 
         def pert(t, system):
-            pp0[zip_i] = on_pu if (t % period) < duty * period else 0.0
+            # the value set at t acts at the step's end t + h: the wave's mean over the step
+            # around it, so that its edges fall between steps as they do in time (a sampled
+            # wave would move them to the steps and change the duty); about the case's
+            # operating point: the job's mean load is part of it
+            pp0[zip_i] = on_pu * (on_share(t + 0.5 * SIM_STEP_S, t + 1.5 * SIM_STEP_S) - duty)
 
         ss.TDS.callpert = pert
         ss.TDS.run()
@@ -141,5 +247,310 @@ def _simulate(andes, source, path, bus, period, duty, swing_w, duration_s):
         raise CaseError.single(
             source, "", f"the simulation stopped at {t[-1] if t.size else 0:g} s"
         )
-    omega = np.asarray(ss.dae.ts.x)[:, ss.GENROU.omega.a]
-    return t, omega
+    omega = np.asarray(ss.dae.ts.x)[:, _machines(ss)[3]]
+    angle_at = [ss.Bus.a.a[ss.Bus.idx.v.index(_bus_key(ss, b))] for b in observe_buses]
+    theta = np.asarray(ss.dae.ts.y)[:, np.asarray(angle_at, dtype=int)]
+    return t, omega, theta.reshape(t.size, len(observe_buses))
+
+
+def _on_share(period: float, duty: float):
+    """The share of ``[a, b]`` a square wave (on over the first ``duty`` of each period from 0)
+    spends on, exactly: from its running integral."""
+    on = duty * period
+
+    def integral(x: float) -> float:
+        k = math.floor(x / period)
+        return k * on + min(x - k * period, on)
+
+    return lambda a, b: (integral(b) - integral(a)) / (b - a)
+
+
+def _bus_key(ss, bus):
+    """The ANDES idx of a bus given as in the case (number or name)."""
+    if bus in ss.Bus.idx.v:
+        return bus
+    names = list(ss.Bus.name.v)
+    if str(bus) in names:
+        return ss.Bus.idx.v[names.index(str(bus))]
+    raise CaseError.single("observe_buses", "", "no such bus in the model", bus)
+
+
+@dataclass(frozen=True)
+class Validation:
+    """The comparison of :func:`validation`.
+
+    Attributes
+    ----------
+    lines : pandas.DataFrame
+        One row per job, period, output and line (:data:`LINE_COLUMNS`): simulated, network
+        response and two-area amplitudes [mHz], ``ratio`` simulated / network, ``strong`` where
+        the line counts in the per-line comparison (:data:`STRONG_LINE`).
+    summary : pandas.DataFrame
+        One row per job, period and output (:data:`SUMMARY_COLUMNS`): the deviation under the
+        case's rule from the simulated lines, the network response's and the two-area formula's
+        over the same lines [mHz]; ``ratio`` simulated / network, ``two_area_ratio`` two-area /
+        simulated.
+    swing_w : dict
+        Each job's grid-side swing [W].
+    outputs : dict
+        Output -> the two-area area it is compared with (None: no two-area figure).
+    curves : pandas.DataFrame
+        The two linear screens on a fine grid of periods over the range simulated, for plots:
+        ``job, iteration_period_s, output, network_mhz, two_area_mhz`` (the same lines and rule
+        as ``summary``).
+    case_name : str
+        The case's name.
+    """
+
+    lines: pd.DataFrame
+    summary: pd.DataFrame
+    swing_w: dict
+    outputs: dict
+    curves: pd.DataFrame
+    case_name: str = ""
+
+
+def two_area_outputs(
+    case: Case, model: NetworkModel
+) -> tuple[dict[str, NDArray], dict[str, str | None]]:
+    """Centres of inertia of the case's two-area areas, and each output's two-area area.
+
+    The case's areas are identified with machines of the model when they are the areas
+    ``advisor modes --write-case`` writes for the model's inter-area modes
+    (:func:`advisor.network.casefile.area_members`); a bus then belongs to the area it swings
+    with (:func:`advisor.network.casefile.bus_areas`). Otherwise only the site buses have a
+    two-area figure (their site's area), and no area's centre of inertia is compared.
+    """
+    from .casefile import area_members, bus_areas
+    from .modes import electromechanical_modes
+
+    inter = [m for m in electromechanical_modes(model) if m.kind == "inter-area"]
+    members = area_members(model, inter) if inter else {}
+    matched = bool(members) and set(members) <= set(case.areas)
+    groups = members if matched else {}
+    where = bus_areas(model, inter) if matched else {}
+    by_bus = {}
+    for site in case.sites.values():
+        if site.bus is not None:
+            by_bus[model.bus_ids[model.bus_position(site.bus)]] = site.area
+    outputs: dict[str, str | None] = {}
+    for b in case.grid.observe_buses:
+        key = model.bus_ids[model.bus_position(b)]
+        outputs[f"bus {b}"] = where.get(key, by_bus.get(key))
+    for a in area_machines(model):
+        outputs[f"area {a}"] = None
+    for g in groups:
+        outputs[f"area {g}"] = g
+    return groups, outputs
+
+
+def validation(
+    case: str | Path | Case,
+    jobs: Sequence[str],
+    periods_s: Sequence[float],
+    harmonics: int | None = None,
+    duration_s: float = 60.0,
+    settle_s: float = 30.0,
+    workers: int = 1,
+    model: NetworkModel | None = None,
+) -> Validation:
+    """Simulate jobs' square waves at their buses and compare with both screens.
+
+    Every job is simulated alone at each period (its requested duty and size), and each output
+    of the network screen (the observed buses, every area's centre of inertia) plus the case's
+    two-area areas (:func:`two_area_outputs`) is compared line by line and under the case's
+    rule over the lines fitted (up to ``harmonics``, default the case's, and
+    :data:`MAX_LINE_HZ`).
+
+    Parameters
+    ----------
+    case : str, pathlib.Path or Case
+        A case with a network grid (``grid: {model: network, ...}``).
+    jobs : sequence of str
+        Names of the jobs to simulate.
+    periods_s : sequence of float
+        Iteration periods [s].
+    harmonics : int, optional
+        Lines compared; default the case's ``harmonics``.
+    duration_s, settle_s : float
+        Simulated time per period and the start of its steady window [s].
+    workers : int
+        Simulations run at once (processes); each takes one core.
+    model : NetworkModel, optional
+        The case's linearised network, when loaded before.
+
+    Raises
+    ------
+    CaseError
+        No network grid, an unknown job, a window too short for a period, a failed simulation.
+    """
+    case = load_case(case)
+    if case.grid is None:
+        raise CaseError.single(case.source, "grid", "the case has no network grid model")
+    names = [j.name for j in case.jobs]
+    for name in jobs:
+        if name not in names:
+            raise CaseError.single(
+                case.source, "jobs", f"no job of that name ({', '.join(names)})", name
+            )
+    if settle_s >= duration_s:
+        raise CaseError.single("settle_s", "", f"must be below duration_s {duration_s:g}", settle_s)
+    for period in periods_s:
+        if not (math.isfinite(period) and period > 0):
+            raise CaseError.single("periods", "", "must be a positive period in s", period)
+        if settle_s + 2 * period > duration_s:
+            raise CaseError.single(
+                "periods", "", f"the steady window from {settle_s:g} s to {duration_s:g} s holds "
+                "under two periods: simulate longer", period
+            )  # fmt: skip
+    model = model or load_network(case.grid.case, case.grid.dyr)
+    groups, outputs = two_area_outputs(case, model)
+    areas = {**area_machines(model), **groups}
+    harmonics = int(harmonics or case.harmonics)
+    swing, tasks = {}, []
+    for name in jobs:
+        spec = case.jobs[names.index(name)]
+        site = case.sites[spec.site]
+        gpu = case.gpu(spec.gpu_model)
+        swing[name] = float(swing_power_w(spec.gpus, gpu.tdp_w, gpu.idle_w, site.efficiency))
+        for period in periods_s:
+            tasks.append((name, site.bus, float(period), spec.requested_duty, swing[name]))
+    common = {
+        "harmonics": harmonics,
+        "duration_s": duration_s,
+        "settle_s": settle_s,
+        "observe_buses": list(case.grid.observe_buses),
+        "areas": areas,
+        "dyr": case.grid.dyr,
+    }
+    if workers > 1 and len(tasks) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [
+                pool.submit(simulate_lines, case.grid.case, b, [p], d, w, model=model, **common)
+                for _, b, p, d, w in tasks
+            ]
+            frames = [f.result() for f in futures]
+    else:
+        frames = [
+            simulate_lines(case.grid.case, b, [p], d, w, model=model, **common)
+            for _, b, p, d, w in tasks
+        ]
+    for (name, b, *_), df in zip(tasks, frames, strict=True):
+        df.insert(0, "bus", b)
+        df.insert(0, "job", name)
+    lines = pd.concat(frames, ignore_index=True)
+    lines["two_area_mhz"] = _two_area_mhz(case, lines, outputs)
+    top = lines.groupby(["job", "iteration_period_s", "output"])["network_mhz"].transform("max")
+    lines["strong"] = lines["network_mhz"] >= STRONG_LINE * top
+    summary = _summary(lines, case.rule)
+    curves = _curves(case, model, jobs, periods_s, harmonics, areas, outputs)
+    return Validation(
+        lines[LINE_COLUMNS], summary[SUMMARY_COLUMNS], swing, outputs, curves, case.name
+    )
+
+
+def _curves(case, model, jobs, periods_s, harmonics, areas, outputs, points: int = 400):
+    """Both linear screens over a fine grid of periods (see :class:`Validation`)."""
+    from .response import modal_response
+
+    lo, hi = float(min(periods_s)), float(max(periods_s))
+    periods = np.geomspace(lo, hi, points) if hi > lo else np.array([lo])
+    n = np.arange(1, harmonics + 1)
+    f = n[None, :] / periods[:, None]  # (P, N)
+    fitted = f <= MAX_LINE_HZ
+    study = Study.from_case(case)
+    grid, fl = study.grid, study.fleet
+    index = {a: i for i, a in enumerate(grid.area_names)}
+    observe = list(case.grid.observe_buses)
+    frames = []
+    for name in jobs:
+        j = list(fl.names).index(name)
+        bus = case.sites[case.jobs[j].site].bus
+        resp = modal_response(model, bus, observe, areas)
+        amp = harmonic_amplitude_w(n, fl.duty[j], fl.swing_w[j] * fl.n_gpu[j])
+        net = np.abs(resp(f)) * amp[None, :, None] * fitted[..., None]  # (P, N, Q)
+        net = rule_deviation_per_gpu_hz(np.moveaxis(net, 1, -1), case.rule)  # (P, Q)
+        for q, out in enumerate(resp.outputs):
+            two = np.full(periods.size, np.nan)
+            if outputs.get(out) is not None:
+                _, c = line_coefficients_hz(
+                    grid,
+                    n,
+                    np.arange(len(grid.mode_names))[:, None],
+                    fl.area_index[j],
+                    index[outputs[out]],
+                    periods[None, :],
+                    fl.duty[j],
+                    fl.swing_w[j],
+                )  # (K, P, N)
+                c = c * fitted[None] * fl.n_gpu[j]
+                two = rule_deviation_per_gpu_hz(c, case.rule).max(axis=0)
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "job": name,
+                        "iteration_period_s": periods,
+                        "output": out,
+                        "network_mhz": net[:, q] * 1e3,
+                        "two_area_mhz": two * 1e3,
+                    }
+                )
+            )
+    return pd.concat(frames, ignore_index=True)
+
+
+def _two_area_mhz(case: Case, lines: pd.DataFrame, outputs: dict) -> NDArray:
+    """Each line's deviation in the two-area screen [mHz]: the worst of the case's modes at the
+    output's area (NaN where the output has no two-area area)."""
+    study = Study.from_case(case)
+    grid, fl = study.grid, study.fleet
+    index = {a: i for i, a in enumerate(grid.area_names)}
+    names = list(fl.names)
+    out = np.full(len(lines), np.nan)
+    obs_area = lines["output"].map(outputs)
+    ok = obs_area.notna().to_numpy()
+    if not ok.any():
+        return out
+    sel = lines[ok]
+    j = np.array([names.index(x) for x in sel["job"]])
+    o = np.array([index[a] for a in obs_area[ok]])
+    n = sel["harmonic"].to_numpy()
+    _, c = line_coefficients_hz(
+        grid,
+        np.arange(1, n.max() + 1),
+        np.arange(len(grid.mode_names))[:, None],
+        fl.area_index[j][None, :],
+        o[None, :],
+        sel["iteration_period_s"].to_numpy(),
+        fl.duty[j],
+        fl.swing_w[j],
+    )  # (K, L, n_max) per GPU
+    line = c[:, np.arange(n.size), n - 1]  # each row's own line, (K, L)
+    out[ok] = line.max(axis=0) * fl.n_gpu[j] * 1e3
+    return out
+
+
+def _summary(lines: pd.DataFrame, rule: str) -> pd.DataFrame:
+    """The case's rule over each job, period and output's lines."""
+    rows = []
+    for (job, bus, period, output), g in lines.groupby(
+        ["job", "bus", "iteration_period_s", "output"], sort=False
+    ):
+        sim = float(rule_deviation_per_gpu_hz(g["simulated_mhz"].to_numpy(), rule))
+        net = float(rule_deviation_per_gpu_hz(g["network_mhz"].to_numpy(), rule))
+        two = g["two_area_mhz"].to_numpy()
+        two_v = float(rule_deviation_per_gpu_hz(two, rule)) if np.isfinite(two).all() else math.nan
+        rows.append(
+            {
+                "job": job,
+                "bus": bus,
+                "iteration_period_s": period,
+                "output": output,
+                "simulated_mhz": sim,
+                "network_mhz": net,
+                "two_area_mhz": two_v,
+                "ratio": sim / net if net > 0 else math.nan,
+                "two_area_ratio": two_v / sim if sim > 0 else math.nan,
+            }
+        )
+    return pd.DataFrame(rows)

@@ -357,13 +357,12 @@ def safe_windows(
         if not lo < hi:
             out.append([])
             continue
-        peaks = study.harmonics[None, :] / study.grid.frequency_hz[:, None]
-        periods = scan_grid_s(lo, hi, study.grid.damping_ratio, peaks)
+        f_peak, z_peak = study.grid.resonances()
+        periods = scan_grid_s(lo, hi, z_peak, study.harmonics[None, :] / f_peak[:, None])
 
         # only the rows the job reaches can bind it (its site and the area both in the mode)
         k_idx, o_idx = np.divmod(np.arange(budget.size), len(study.observed))
-        part = study.grid.participation
-        reach = part[k_idx, study.fleet.area_index[j]] * part[k_idx, study.observed[o_idx]] != 0
+        reach = study.grid.reaches(k_idx, study.fleet.area_index[j], study.observed[o_idx])
         if not reach.any():
             out.append([[lo, hi]])
             continue

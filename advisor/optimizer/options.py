@@ -32,7 +32,6 @@ from ..case import AccumulationSchedule, Case, OptionsSchedule, PaddingSchedule
 from ..coefficients import Study, line_coefficients_hz
 from ..criterion import rule_deviation_per_gpu_hz
 from ..forcing import harmonic_amplitude_w
-from ..grid import frequency_gain_hz_per_w
 
 __all__ = [
     "PADDING_GRID_POINTS",
@@ -169,8 +168,9 @@ def padding_cell_bounds(
 
     On a cell, the per-GPU deviation of every line is at least (lowest amplitude) × (lowest
     gain): the amplitude :math:`|\\sin(n\\pi t_c / T)|` is concave between its zeros, so its
-    minimum over the cell is at an end, or 0 if the cell holds a zero; the modal gain is
-    unimodal in frequency (peak at :math:`f_k`), so its minimum is at an end too. Under the
+    minimum over the cell is at an end, or 0 if the cell holds a zero; the least gain over the
+    cell's band of line frequencies is the grid's own bound (a mode's gain is unimodal in
+    frequency, so at an end; the network's from its partial fractions). Under the
     ``envelope`` rule the bound of the sum is the sum of the bounds, under ``line`` the largest.
     Throughput :math:`\\theta = T_\\mathrm{req}/T` is at most its value at the cell's lower end.
 
@@ -193,22 +193,12 @@ def padding_cell_bounds(
         harmonic_amplitude_w(n, t_comp_s / hi_s[:, None], fl.swing_w[j]),
     )
     amp = np.where(holds_zero, 0.0, amp)  # (cells, N)
-    # modal gain at both ends, per mode and observed area
-    a = fl.area_index[j]
-    k_idx = np.arange(len(grid.mode_names))[:, None, None, None]
-    o_idx = study.observed[None, :, None, None]
-
-    def gain(t: NDArray) -> NDArray:
-        return frequency_gain_hz_per_w(
-            n[None, None, None, :] / t[None, None, :, None],
-            grid.frequency_hz[k_idx],
-            grid.damping_ratio[k_idx],
-            grid.equivalent_energy_j[k_idx],
-            grid.participation[k_idx, a],
-            grid.participation[k_idx, o_idx],
-            grid.nominal_frequency_hz,
-        )
-
-    g_low = np.minimum(gain(lo_s), gain(hi_s))  # (K, O, cells, N)
+    # the least gain over each cell's band of line frequencies, per mode and observed area
+    g_low = grid.gain_lower_bound_hz_per_w(
+        n[None, None, :] / hi_s[None, :, None],
+        n[None, None, :] / lo_s[None, :, None],
+        fl.area_index[j],
+        study.observed[:, None, None],
+    )  # (K, O, cells, N)
     c_low = rule_deviation_per_gpu_hz(g_low * amp[None, None], study.rule)
     return c_low, requested_s / lo_s

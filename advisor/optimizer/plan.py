@@ -153,8 +153,7 @@ class _Problem:
     row_names: list[tuple[str, str]]
 
 
-def _build(case: Case, padding_points: int = PADDING_GRID_POINTS) -> _Problem:
-    study = Study.from_case(case)
+def _build(case: Case, study: Study, padding_points: int = PADDING_GRID_POINTS) -> _Problem:
     opts = fleet_options(case, padding_points)
     k, o, _, _ = study.shape
     c = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty)
@@ -293,9 +292,8 @@ def _passes_screen(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray
         duties,
         p.study.fleet.swing_w,
     )
-    grid = p.study.grid
     fleet = fleet_deviation_hz(
-        f_hz, lines, gpus, p.study.rule, coincidence_hz=grid.damping_ratio * grid.frequency_hz
+        f_hz, lines, gpus, p.study.rule, coincidence_hz=p.study.grid.coincidence_hz
     )
     return bool(np.all(fleet <= limit))
 
@@ -329,7 +327,10 @@ def _plan_arrays(p: _Problem, sol: Solution) -> tuple[NDArray, NDArray]:
 
 
 def optimize(
-    case: str | Path | Case, time_limit_s: float | None = None, remedies: bool = True
+    case: str | Path | Case,
+    time_limit_s: float | None = None,
+    remedies: bool = True,
+    two_area: bool = False,
 ) -> OptimizeResult:
     """Choose each job's schedule and size for the most throughput within every mode's limit.
 
@@ -344,24 +345,35 @@ def optimize(
     remedies : bool
         Also price the hardware remedies: a power floor and a store per changed job in the
         instructions, and floors and stores for the whole request (``remedies``).
+    two_area : bool
+        On a case with a network grid (``grid: {model: network, ...}``), plan on its two-area
+        ``areas`` and ``modes`` instead of the network's response (which needs
+        ``advisor[network]``).
 
     Returns
     -------
     OptimizeResult
     """
     case = load_case(case)
-    result = _optimize(case, time_limit_s, remedies)
+    if case.grid is not None and not two_area:
+        from ..network.lines import network_study
+
+        study = network_study(case)
+        where = f"planned on the network response of {case.grid.case}"
+    else:
+        study = Study.from_case(case)
+        where = "planned on the case's two-area modes" if case.grid is not None else None
+    result = _optimize(case, study, time_limit_s, remedies)
     if remedies:
-        result.remedies = request_remedies(case)
-    if case.grid is not None:
-        result.notes.append(
-            "planned on the case's two-area modes: its network grid model is used by "
-            "advisor screen only (so far)"
-        )
+        result.remedies = request_remedies(case, study)
+    if where:
+        result.notes.append(where)
     return result
 
 
-def _optimize(case: Case, time_limit_s: float | None, remedies: bool) -> OptimizeResult:
+def _optimize(
+    case: Case, study: Study, time_limit_s: float | None, remedies: bool
+) -> OptimizeResult:
     if time_limit_s is not None and not math.isfinite(time_limit_s):
         time_limit_s = None
     start = time.perf_counter()
@@ -369,7 +381,7 @@ def _optimize(case: Case, time_limit_s: float | None, remedies: bool) -> Optimiz
     has_padding = n_pad > 0
     # as fine a padding grid as a budget of columns allows
     points = int(np.clip(PADDING_COLUMNS // max(1, n_pad), PADDING_GRID_POINTS, 400))
-    p = _build(case, padding_points=points)
+    p = _build(case, study, padding_points=points)
     prog = p.programme
     notes: list[str] = []
     requested = float(sum(j.priority * j.gpus for j in case.jobs))
@@ -398,7 +410,7 @@ def _optimize(case: Case, time_limit_s: float | None, remedies: bool) -> Optimiz
     if not candidates and has_padding:
         # nothing on the padding grid; the relaxation over cells does not rule a plan out, so
         # look again on a grid eight times finer before giving up
-        p = _build(case, padding_points=8 * points)
+        p = _build(case, study, padding_points=8 * points)
         prog = p.programme
         retry = prog.solve(time_limit_s=_left(time_limit_s, start))
         if st.has_solution(retry.status):

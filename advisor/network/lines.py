@@ -1,0 +1,212 @@
+r"""The network's response as the screening core's grid: one "mode", the outputs as areas.
+
+:class:`NetworkLines` answers what the optimiser, the safe windows and the remedies ask of a
+grid (:class:`advisor.grid.ModalGrid` answers the same for the two-area modes): the per-GPU
+deviation of every line, which rows a job reaches, where the resonances lie for period scans,
+how close two lines must be to add, and a rigorous lower bound of the gain over a band of
+frequencies (for the optimiser's relaxation over padding cells). Line n of a job at its bus
+deviates output o by :math:`|H_{o,\mathrm{bus}}(j2\pi n/T)|\,a_n(d)` (:mod:`.response`).
+:func:`network_study` turns a case with a network grid into a :class:`~advisor.coefficients.Study`
+on it: each job's "area" is its bus among the injection buses, the observed "areas" are the
+outputs (the observed buses, then every area's centre of inertia), as in
+:func:`advisor.network.screen.network_screen`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..case import Case
+from ..coefficients import Study
+from ..errors import CaseError
+from ..forcing import harmonic_amplitude_w
+from .model import NetworkModel, area_machines, load_network
+from .modes import eigen
+from .response import ModalResponse, modal_response
+
+__all__ = ["MODE_NAME", "NetworkLines", "network_study"]
+
+MODE_NAME = "network"
+#: Band of the electromechanical modes whose resonances period scans must resolve [Hz].
+BAND_HZ = (0.05, 3.0)
+
+
+@dataclass(frozen=True)
+class NetworkLines:
+    """The network response from each injection bus to each output, as a grid.
+
+    Attributes
+    ----------
+    mode_names : tuple of str
+        ``("network",)``: every mode and the common-mode response are in one response.
+    area_names : tuple of str
+        The outputs (``bus B``, ``area A``), length Q.
+    injection_buses : tuple
+        The buses jobs inject at, length I.
+    responses : tuple of ModalResponse
+        The response from each injection bus to every output.
+    mode_frequency_hz, mode_damping_ratio : numpy.ndarray
+        The network's modes in the electromechanical band [Hz], [-], for period scans.
+    nominal_frequency_hz : float
+        Synchronous frequency [Hz].
+    """
+
+    mode_names: tuple[str, ...]
+    area_names: tuple[str, ...]
+    injection_buses: tuple
+    responses: tuple[ModalResponse, ...]
+    mode_frequency_hz: NDArray
+    mode_damping_ratio: NDArray
+    nominal_frequency_hz: float
+
+    @property
+    def coincidence_hz(self) -> NDArray:
+        """Lines of two jobs add when closer than this, shape (1,) [Hz]: the narrowest
+        half-bandwidth :math:`-\\mathrm{Re}\\,\\lambda / 2\\pi` of the network's modes."""
+        z = self.mode_damping_ratio
+        return np.array([float(np.min(z * self.mode_frequency_hz / np.sqrt(1.0 - z**2)))])
+
+    def resonances(self) -> tuple[NDArray, NDArray]:
+        """Frequencies [Hz] and damping ratios [-] of the peaks period scans must resolve."""
+        return self.mode_frequency_hz, self.mode_damping_ratio
+
+    def reaches(self, mode: ArrayLike, injection: ArrayLike, observed: ArrayLike) -> NDArray:
+        """Whether a job at an injection bus moves an output: everywhere on a connected
+        network (its response is not identically zero)."""
+        shape = np.broadcast_shapes(*(np.shape(x) for x in (mode, injection, observed)))
+        return np.ones(shape, dtype=bool)
+
+    def gain_hz_per_w(self, f_hz: ArrayLike, injection: ArrayLike, observed: ArrayLike) -> NDArray:
+        """:math:`|H_{o,i}(j2\\pi f)|` for lines at ``f_hz`` [Hz/W], shape (1, *S) as
+        :meth:`advisor.grid.ModalGrid.gain_hz_per_w` (one "mode")."""
+        return self._gain(f_hz, injection, observed)[None]
+
+    def _gain(self, f_hz: ArrayLike, injection: ArrayLike, observed: ArrayLike) -> NDArray:
+        """:math:`|H_{o,i}(j2\\pi f)|` broadcast over the three arguments [Hz/W]; each distinct
+        (injection, frequency) is evaluated once, for every output together."""
+        f, inj, obs = np.broadcast_arrays(
+            np.asarray(f_hz, float), np.asarray(injection, int), np.asarray(observed, int)
+        )
+        out = np.empty(f.shape)
+        flat_f, flat_i, flat_o = f.ravel(), inj.ravel(), obs.ravel()
+        res = out.reshape(-1)
+        for i in np.unique(flat_i):
+            sel = np.flatnonzero(flat_i == i)
+            uf, back = np.unique(flat_f[sel], return_inverse=True)
+            h = np.abs(self.responses[i](uf))  # (U, Q)
+            res[sel] = h[back.ravel(), flat_o[sel]]
+        return out
+
+    def line_coefficients_hz(
+        self,
+        harmonics: NDArray,
+        mode: ArrayLike,
+        injection: ArrayLike,
+        observed: ArrayLike,
+        iteration_period_s: ArrayLike,
+        duty: ArrayLike,
+        swing_w: ArrayLike,
+    ) -> tuple[NDArray, NDArray]:
+        """Frequencies and per-GPU deviations of the lines, as
+        :func:`advisor.coefficients.line_coefficients_hz` (``mode`` is always 0 here)."""
+        n = np.asarray(harmonics, dtype=float)
+        shape = np.broadcast_shapes(
+            *(np.shape(x) for x in (mode, injection, observed, iteration_period_s, duty, swing_w))
+        )
+        period = np.broadcast_to(np.asarray(iteration_period_s, float), shape)[..., None]
+        f_hz = np.broadcast_to(n / period, (*shape, n.size))
+        amplitude = harmonic_amplitude_w(
+            n,
+            np.broadcast_to(np.asarray(duty, float), shape)[..., None],
+            np.broadcast_to(np.asarray(swing_w, float), shape)[..., None],
+        )
+        inj = np.broadcast_to(np.asarray(injection, int), shape)[..., None]
+        obs = np.broadcast_to(np.asarray(observed, int), shape)[..., None]
+        return f_hz, self._gain(f_hz, inj, obs) * amplitude
+
+    def gain_lower_bound_hz_per_w(
+        self, f_lo_hz: ArrayLike, f_hi_hz: ArrayLike, injection: ArrayLike, observed: ArrayLike
+    ) -> NDArray:
+        r"""A lower bound of :math:`|H_{o,i}(j2\pi f)|` over :math:`f \in [f_{lo}, f_{hi}]`.
+
+        From the partial fractions :math:`H = e s + d + \sum_k r_k/(s - \lambda_k)`:
+        :math:`|H(f)| \ge |H(f_m)| - L\,(f_{hi} - f_{lo})/2` at the band's middle, with
+        :math:`L = 2\pi(|e| + \sum_k |r_k| / \delta_k^2) \ge |dH/df|` on the band and
+        :math:`\delta_k` the distance of the pole from the band on the imaginary axis. Never
+        above the true minimum; 0 when the band is too wide to say more. Shape (1, *S).
+        """
+        lo, hi, inj, obs = np.broadcast_arrays(
+            np.asarray(f_lo_hz, float),
+            np.asarray(f_hi_hz, float),
+            np.asarray(injection, int),
+            np.asarray(observed, int),
+        )
+        mid = 0.5 * (lo + hi)
+        value = self._gain(mid, inj, obs)
+        slope = np.empty(lo.shape)
+        flat = slope.reshape(-1)
+        fl, fh, fi, fo = (x.ravel() for x in (lo, hi, inj, obs))
+        for i in np.unique(fi):
+            r = self.responses[i]
+            sel = np.flatnonzero(fi == i)
+            w_lo, w_hi = 2 * np.pi * fl[sel], 2 * np.pi * fh[sel]  # (M,)
+            im, re = r.poles.imag[None, :], r.poles.real[None, :]
+            # distance of each pole from the segment j[w_lo, w_hi]
+            below = np.clip(w_lo[:, None] - im, 0.0, None)
+            above = np.clip(im - w_hi[:, None], 0.0, None)
+            dist2 = re**2 + (below + above) ** 2  # (M, P)
+            res = np.abs(r.residues[fo[sel]])  # (M, P)
+            flat[sel] = 2 * np.pi * (np.abs(r.slope[fo[sel]]) + np.sum(res / dist2, axis=1))
+        return np.maximum(0.0, value - slope * 0.5 * (hi - lo))[None]
+
+
+def network_study(case: Case, model: NetworkModel | None = None) -> Study:
+    """The :class:`~advisor.coefficients.Study` of a case on its network grid model.
+
+    Raises
+    ------
+    CaseError
+        When the case has no network grid, or a site's bus is not in the model.
+    """
+    if case.grid is None:
+        raise CaseError.single(case.source, "grid", "the case has no network grid model")
+    model = model or load_network(case.grid.case, case.grid.dyr)
+    base = Study.from_case(case)
+    buses = list(case.grid.observe_buses)
+    areas = area_machines(model)
+    outputs = tuple([f"bus {b}" for b in buses] + [f"area {a}" for a in areas])
+    eig = eigen(model)
+    injection, responses, index = [], [], []
+    for job in case.jobs:
+        bus = case.sites[job.site].bus
+        try:
+            key = model.bus_ids[model.bus_position(bus)]
+        except CaseError:
+            raise CaseError.single(
+                case.source, f"sites.{job.site}.bus", f"no such bus in {model.source}", bus
+            ) from None
+        if key not in injection:
+            injection.append(key)
+            responses.append(modal_response(model, bus, buses, areas, eig=eig))
+        index.append(injection.index(key))
+    lam = eig[0]
+    f = lam.imag / (2 * np.pi)
+    band = (f > BAND_HZ[0]) & (f < BAND_HZ[1]) & (lam.real < 0)
+    zeta = -lam.real[band] / np.abs(lam[band])
+    lines = NetworkLines(
+        mode_names=(MODE_NAME,),
+        area_names=outputs,
+        injection_buses=tuple(injection),
+        responses=tuple(responses),
+        mode_frequency_hz=f[band],
+        mode_damping_ratio=np.clip(zeta, 1e-3, 1.0),
+        nominal_frequency_hz=model.nominal_frequency_hz,
+    )
+    fleet = dataclasses.replace(base.fleet, area_index=np.asarray(index, dtype=int))
+    return dataclasses.replace(
+        base, grid=lines, fleet=fleet, observed=np.arange(len(outputs), dtype=int)
+    )

@@ -1,0 +1,172 @@
+"""The optimiser, safe windows and remedies on the network's response (``advisor[network]``).
+
+The network study (:func:`advisor.network.lines.network_study`) stands in for the two-area grid:
+its lines must be the network response's (direct sparse solves, :mod:`advisor.network.response`),
+its lower bound of the gain over a band rigorous (the optimiser's relaxation over padding cells
+rests on it), and a plan made on it must pass the network screen, checked here independently of
+the optimiser.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("andes")  # installed with the extra, as CI does
+
+from advisor import optimize
+from advisor.case import case_from_dict
+from advisor.forcing import harmonic_amplitude_w
+from advisor.network import frequency_response, load_network
+from advisor.network.lines import network_study
+from advisor.network.model import area_machines
+from advisor.network.screen import network_screen
+
+pytestmark = pytest.mark.network
+CASE = "ieee39/ieee39_full.xlsx"
+
+# three jobs on buses 12 and 16; beta's request sits on a resonance of the network at bus 16
+PLAN_CASE = yaml.safe_load(
+    """
+name: network optimiser test
+max_deviation_mhz: 50
+rule: line
+harmonics: 10
+areas:
+  new_england: {kinetic_energy_gws: 30.74}
+  new_york: {kinetic_energy_gws: 59.95}
+modes:
+  - {name: inter-area, frequency_hz: 0.641, damping_ratio: 0.185,
+     between: [[new_england], [new_york]]}
+grid: {model: network, case: ieee39/ieee39_full.xlsx, observe_buses: [12, 16]}
+sites:
+  bus12: {area: new_england, efficiency: 0.9, bus: 12}
+  bus16: {area: new_england, efficiency: 0.9, bus: 16}
+jobs:
+  - name: alpha
+    site: bus12
+    gpus: 600000
+    min_gpus: 300000
+    schedule: {kind: accumulation, micro_batch_s: 0.45, allreduce_s: 0.72, steps: [2, 16],
+               requested_steps: 6}
+  - name: beta
+    site: bus16
+    gpus: 700000
+    min_gpus: 350000
+    iteration_period_s: 1.5
+    duty: 0.7
+    schedule: {kind: padding, max_iteration_period_s: 6.0}
+  - {name: gamma, site: bus16, gpus: 300000, min_gpus: 100000, iteration_period_s: 5.0,
+     duty: 0.8}
+"""
+)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_network(CASE)
+
+
+@pytest.fixture(scope="module")
+def study(model):
+    return network_study(case_from_dict(PLAN_CASE), model)
+
+
+def _direct_lines_hz(model, bus, period_s, duty, swing_w, n):
+    """|H| a_n per GPU from direct sparse solves, outputs (bus 12, bus 16, area 1, area 2)."""
+    hb, ha = frequency_response(model, bus, n / period_s, [12, 16], area_machines(model))
+    return np.abs(np.hstack([hb, ha])) * harmonic_amplitude_w(n, duty, swing_w)[:, None]
+
+
+def test_network_study_lines_are_the_network_response(model, study):
+    f, c = study.coefficients()  # (1, O, J, N)
+    assert c.shape == (1, 4, 3, 10)
+    assert study.grid.area_names == ("bus 12", "bus 16", "area 1", "area 2")
+    n = np.arange(1, 11)
+    fl = study.fleet
+    for j, bus in enumerate((12, 16, 16)):
+        want = _direct_lines_hz(
+            model, bus, fl.iteration_period_s[j], fl.duty[j], fl.swing_w[j], n
+        )  # (N, O)
+        assert c[0, :, j, :] == pytest.approx(want.T, rel=1e-8)
+        assert f[0, 0, j] == pytest.approx(n / fl.iteration_period_s[j])
+    # jobs at one bus share one response
+    assert study.grid.injection_buses == (12, 16)
+
+
+def test_network_gain_lower_bound_is_rigorous(study):
+    # the bound over a band of frequencies is never above the least gain on the band (dense
+    # sampling), and tight on a narrow band
+    grid = study.grid
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        lo = float(rng.uniform(0.1, 2.5))
+        hi = lo * float(rng.uniform(1.0001, 1.3))
+        inj, obs = int(rng.integers(0, 2)), int(rng.integers(0, 4))
+        f = np.linspace(lo, hi, 4001)
+        least = grid.gain_hz_per_w(f, inj, obs)[0].min()
+        bound = float(grid.gain_lower_bound_hz_per_w(lo, hi, inj, obs)[0])
+        assert 0.0 <= bound <= least * (1 + 1e-12)
+    for lo in (0.3, 0.64, 1.0, 1.6):
+        hi = lo * (1 + 1e-5)
+        least = grid.gain_hz_per_w(np.linspace(lo, hi, 11), 0, 3)[0].min()
+        assert float(grid.gain_lower_bound_hz_per_w(lo, hi, 0, 3)[0]) >= least * (1 - 1e-3)
+
+
+@pytest.fixture(scope="module")
+def planned(model):
+    return optimize(case_from_dict(PLAN_CASE))
+
+
+def test_optimizer_plans_on_the_network_and_the_plan_passes_its_screen(model, planned):
+    case = case_from_dict(PLAN_CASE)
+    assert any("network response" in note for note in planned.notes)
+    assert planned.status in ("optimal", "feasible")
+    assert planned.upper_bound >= planned.objective
+    # the request is unsafe on the network (beta near a resonance at bus 16) ...
+    before = network_screen(case, model=model)
+    assert (before.jobs["verdict"] == "unsafe").any()
+    # ... the plan, as fixed schedules, is safe on every output under the screen's own rules
+    plan = planned.plan.set_index("job")
+    data = yaml.safe_load(yaml.safe_dump(PLAN_CASE))
+    for job in data["jobs"]:
+        row = plan.loc[job["name"]]
+        job.pop("schedule", None)
+        job.update(
+            gpus=int(row.n_gpu),
+            min_gpus=int(row.n_gpu),
+            iteration_period_s=float(row.iteration_period_s),
+            duty=float(row.duty),
+        )
+    after = network_screen(case_from_dict(data), model=model)
+    assert (after.jobs["verdict"] == "safe").all()
+    assert (after.fleet["verdict"] == "safe").all()
+    # and, from direct solves, the optimiser's own rows (each job's largest line, summed over
+    # the jobs) are within the limit on every output
+    n = np.arange(1, 11)
+    swing = {"alpha": 600.0 / 0.9, "beta": 600.0 / 0.9, "gamma": 600.0 / 0.9}
+    total = np.zeros(4)
+    for name, bus in (("alpha", 12), ("beta", 16), ("gamma", 16)):
+        row = plan.loc[name]
+        lines = _direct_lines_hz(model, bus, row.iteration_period_s, row.duty, swing[name], n)
+        total += row.n_gpu * lines.max(axis=0)
+    assert total.max() <= 50e-3 * (1 + 1e-6)
+    assert total.max() >= 0.95 * 50e-3  # the plan uses the room it has
+
+
+def test_optimizer_on_the_network_prices_the_hardware_remedies(planned):
+    rem = planned.remedies
+    assert rem["request_safe"] is False
+    assert rem["floors"]["status"] == "optimal"
+    assert any("network at" in str(v) for v in rem["floors"].values())
+    hardware = planned.instructions[planned.instructions["action"] == "power floor"]
+    assert len(hardware) == 3
+    assert hardware["binding"].str.startswith("network at").all()
+
+
+def test_two_area_flag_plans_on_the_modes(model):
+    result = optimize(case_from_dict(PLAN_CASE), remedies=False, two_area=True)
+    assert any("two-area modes" in note for note in result.notes)
+    assert set(result.instructions["binding"].dropna()) <= {"inter-area at new_england",
+                                                            "inter-area at new_york"}  # fmt: skip
