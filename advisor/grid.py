@@ -65,6 +65,47 @@ def group_participation(e1_j: ArrayLike, e2_j: ArrayLike) -> NDArray:
     return e2_j / (e1_j + e2_j)
 
 
+def group_masks(areas, groups) -> tuple[NDArray, NDArray]:
+    """Membership of each area in group 1 and group 2 of each mode, two bool arrays (K, A).
+
+    ``groups`` holds one ``(group1, group2)`` pair of area-name lists per mode."""
+    index = {a: i for i, a in enumerate(areas)}
+    one = np.zeros((len(groups), len(index)), dtype=bool)
+    two = np.zeros_like(one)
+    for m, (g1, g2) in enumerate(groups):
+        one[m, [index[a] for a in g1]] = True
+        two[m, [index[a] for a in g2]] = True
+    return one, two
+
+
+def participations_from_groups(
+    energy_j: ArrayLike, masks: tuple[NDArray, NDArray]
+) -> tuple[NDArray, NDArray]:
+    r"""Signed participations and equivalent energies of two-group modes from area energies.
+
+    Parameters
+    ----------
+    energy_j : array_like
+        Kinetic energy of each area, shape (..., A) [J] (a leading axis for many operating
+        points).
+    masks : tuple of numpy.ndarray
+        :func:`group_masks`: group 1 and group 2 of each mode, bool (K, A).
+
+    Returns
+    -------
+    participation : numpy.ndarray
+        :math:`+E_2/E` in group 1, :math:`-E_1/E` in group 2, 0 outside, shape (..., K, A) [-].
+    equivalent_energy_j : numpy.ndarray
+        :math:`E_1 E_2 / (E_1 + E_2)`, shape (..., K) [J].
+    """
+    e = np.asarray(energy_j, float)
+    one, two = (np.asarray(m, float) for m in masks)
+    e1, e2 = e @ one.T, e @ two.T  # (..., K)
+    total = e1 + e2
+    b = one * (e2 / total)[..., None] - two * (e1 / total)[..., None]
+    return b, equivalent_energy_j(e1, e2)
+
+
 def _resonance_denominator_hz2(f_hz, mode_frequency_hz, damping_ratio) -> NDArray:
     r""":math:`\sqrt{(f_k^2-f^2)^2 + (2\zeta_k f_k f)^2}` [Hz^2], the oscillator's |1/H|."""
     f, fk, z = (np.asarray(x, float) for x in (f_hz, mode_frequency_hz, damping_ratio))
@@ -270,18 +311,8 @@ class ModalGrid:
             Synchronous frequency [Hz].
         """
         areas = tuple(area_energy_j)
-        index = {a: i for i, a in enumerate(areas)}
         energy = np.array([area_energy_j[a] for a in areas], dtype=float)
-        k = len(modes)
-        b = np.zeros((k, len(areas)))
-        e_eq = np.empty(k)
-        for m, (_, _, _, g1, g2) in enumerate(modes):
-            i1 = [index[a] for a in g1]
-            i2 = [index[a] for a in g2]
-            e1, e2 = energy[i1].sum(), energy[i2].sum()
-            e_eq[m] = equivalent_energy_j(e1, e2)
-            b[m, i1] = e2 / (e1 + e2)
-            b[m, i2] = -e1 / (e1 + e2)
+        b, e_eq = participations_from_groups(energy, group_masks(areas, [m[3:] for m in modes]))
         return cls(
             mode_names=tuple(m[0] for m in modes),
             area_names=areas,

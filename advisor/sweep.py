@@ -1,0 +1,173 @@
+r"""The screen over many operating points at once (issue 7, first part: serial and vectorised).
+
+For scenario s (:mod:`advisor.scenarios`), job j's line n deviates observed area o through mode
+k by
+
+.. math::
+
+    N_j\,a_n(d_j)\,G(n/T_j;\ f_{sk}, \zeta_{sk}, E_{\mathrm{eq},sk}, b_{sk,\mathrm{site}(j)},
+    b_{sk,o})
+
+with the participations and equivalent energies of each scenario's area energies
+(:func:`advisor.grid.participations_from_groups`) and the modal gain of eq. (5)
+(:func:`advisor.grid.frequency_gain_hz_per_w`): the coefficient tensor of
+:mod:`advisor.coefficients` with a leading scenario axis, built in blocks of scenarios so that
+memory stays bounded. Per scenario and job: the deviation under the case's rule, its worst mode
+and area, the verdict; per scenario: the fleet's deviation on each row (the screening core's own
+:func:`advisor.criterion.fleet_deviation_hz`, scenario by scenario) and its margin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from .case import Case, load_case
+from .coefficients import Study
+from .criterion import fleet_deviation_hz, rule_deviation_per_gpu_hz
+from .forcing import harmonic_amplitude_w
+from .grid import frequency_gain_hz_per_w, group_masks, participations_from_groups
+from .scenarios import Scenarios
+
+__all__ = ["BLOCK_FLOATS", "SweepResult", "scenario_coefficients_hz", "sweep_screen"]
+
+#: Largest coefficient block built at once [floats] (16 MB).
+BLOCK_FLOATS = 2_000_000
+
+
+def scenario_coefficients_hz(
+    study: Study, scenarios: Scenarios, case: Case, rows: slice = slice(None)
+) -> NDArray:
+    """Per-GPU deviation of every line in each scenario, shape (S, K, O, J, N) [Hz per GPU].
+
+    The jobs at their requested schedules; ``rows`` selects scenarios. Exactly 0 for a vanished
+    harmonic and for an area outside a mode, as in the screening core.
+    """
+    fl = study.fleet
+    n = study.harmonics.astype(float)
+    masks = group_masks(scenarios.area_names, [m.between for m in case.modes])
+    b, e_eq = participations_from_groups(scenarios.kinetic_energy_j[rows], masks)  # (S,K,A),(S,K)
+    f = n[None, :] / fl.iteration_period_s[:, None]  # (J, N)
+    amp = harmonic_amplitude_w(n[None, :], fl.duty[:, None], fl.swing_w[:, None])  # (J, N)
+    fk = scenarios.frequency_hz[rows][:, :, None, None, None]
+    zk = scenarios.damping_ratio[rows][:, :, None, None, None]
+    gain = frequency_gain_hz_per_w(
+        f[None, None, None],
+        fk,
+        zk,
+        e_eq[:, :, None, None, None],
+        b[:, :, fl.area_index][:, :, None, :, None],  # (S, K, 1, J, 1)
+        b[:, :, study.observed][:, :, :, None, None],  # (S, K, O, 1, 1)
+        study.grid.nominal_frequency_hz,
+    )
+    return gain * amp
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What the screen found over the scenarios.
+
+    Attributes
+    ----------
+    jobs : pandas.DataFrame
+        One row per scenario and job: ``hour, job, deviation_mhz`` (the worst mode and observed
+        area under the rule), ``mode, area`` (that row), ``margin_mhz``, ``verdict``.
+    fleet : pandas.DataFrame
+        One row per scenario: ``hour, deviation_mhz, mode, area`` (the fleet's worst row),
+        ``margin_mhz``, ``verdict``.
+    summary : pandas.DataFrame
+        One row per job: ``hours_in_violation`` (of ``hours``), ``worst_hour``,
+        ``worst_deviation_mhz``, ``worst_mode``, ``worst_area``.
+    source : str
+        The scenarios' source.
+    """
+
+    jobs: pd.DataFrame
+    fleet: pd.DataFrame
+    summary: pd.DataFrame
+    source: str
+
+
+def sweep_screen(case: str | Case, scenarios: Scenarios) -> SweepResult:
+    """Screen every job and the fleet of ``case`` in every scenario.
+
+    Raises
+    ------
+    ValueError
+        When the scenarios were made for another case's modes or areas.
+    """
+    case = load_case(case)
+    study = Study.from_case(case)
+    if scenarios.mode_names != tuple(m.name for m in case.modes) or scenarios.area_names != tuple(
+        case.areas
+    ):
+        msg = "the scenarios belong to another case (modes or areas differ)"
+        raise ValueError(msg)
+    k, o, j, n = study.shape
+    fl = study.fleet
+    lim = study.limit_hz
+    s_all = len(scenarios)
+    per_job = np.empty((s_all, j))
+    job_row = np.empty((s_all, j), dtype=int)
+    fleet = np.empty(s_all)
+    fleet_row = np.empty(s_all, dtype=int)
+    f_lines = n_lines = None
+    step = max(1, BLOCK_FLOATS // max(1, k * o * j * n))
+    for lo in range(0, s_all, step):
+        rows = slice(lo, min(s_all, lo + step))
+        c = scenario_coefficients_hz(study, scenarios, case, rows)  # (B, K, O, J, N)
+        dev = rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu  # (B, K, O, J)
+        flat = dev.reshape(dev.shape[0], k * o, j)
+        job_row[rows] = flat.argmax(axis=1)
+        per_job[rows] = flat.max(axis=1)
+        if f_lines is None:
+            n_lines = study.harmonics.astype(float)
+            f_lines = n_lines[None, :] / fl.iteration_period_s[:, None]
+        coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]  # (B, K)
+        for i, s in enumerate(range(rows.start, rows.stop)):
+            fd = fleet_deviation_hz(f_lines, c[i], fl.n_gpu, study.rule, coincidence[i])
+            fleet_row[s] = int(fd.argmax())
+            fleet[s] = float(fd.max())
+    modes = np.array(study.grid.mode_names, dtype=object)
+    areas = np.array([study.grid.area_names[a] for a in study.observed], dtype=object)
+    hours = scenarios.hours
+    km, om = np.divmod(job_row, o)
+    jobs = pd.DataFrame(
+        {
+            "hour": np.repeat(hours, j),
+            "job": np.tile(np.array(fl.names, dtype=object), s_all),
+            "deviation_mhz": per_job.ravel() * 1e3,
+            "mode": modes[km.ravel()],
+            "area": areas[om.ravel()],
+            "margin_mhz": (lim - per_job.ravel()) * 1e3,
+            "verdict": np.where(per_job.ravel() <= lim, "safe", "unsafe"),
+        }
+    )
+    fk, fo = np.divmod(fleet_row, o)
+    fleet_df = pd.DataFrame(
+        {
+            "hour": hours,
+            "deviation_mhz": fleet * 1e3,
+            "mode": modes[fk],
+            "area": areas[fo],
+            "margin_mhz": (lim - fleet) * 1e3,
+            "verdict": np.where(fleet <= lim, "safe", "unsafe"),
+        }
+    )
+    worst = per_job.argmax(axis=0)  # (J,)
+    wk, wo = np.divmod(job_row[worst, np.arange(j)], o)
+    summary = pd.DataFrame(
+        {
+            "job": list(fl.names),
+            "hours_in_violation": (per_job > lim).sum(axis=0),
+            "hours": s_all,
+            "worst_hour": hours[worst],
+            "worst_deviation_mhz": per_job[worst, np.arange(j)] * 1e3,
+            "worst_mode": modes[wk],
+            "worst_area": areas[wo],
+        }
+    )
+    return SweepResult(jobs=jobs, fleet=fleet_df, summary=summary, source=scenarios.source)

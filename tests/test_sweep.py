@@ -1,0 +1,203 @@
+"""Scenario tables and the screen over many operating points (issue 7, first part).
+
+References: the screen over scenarios must give, in every scenario, what the screening core
+gives on a case whose modes and areas carry that scenario's values (checked one scenario at a
+time below); the generators' formulas are derived in their docstrings (advisor/scenarios.py):
+inertia decline E_a(s) = E_a (1 - s r), f_k(s) = f_k / sqrt(1 - s r) (omega^2 = K/M with E_eq
+scaling like every E_a); Monte Carlo draws are lognormal with the case's value as median.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from advisor import screen
+from advisor.case import case_from_dict, load_case, packaged_cases
+from advisor.errors import CaseError
+from advisor.grid import GWS_TO_J
+from advisor.scenarios import Scenarios, inertia_decline, monte_carlo, read_scenarios
+from advisor.sweep import sweep_screen
+
+
+def _data(name: str) -> dict:
+    return yaml.safe_load(packaged_cases()[name].read_text(encoding="utf-8"))
+
+
+def _case_at(data: dict, sc: Scenarios, s: int):
+    """The case with scenario s's modes and areas written into it."""
+    d = copy.deepcopy(data)
+    for k, m in enumerate(d["modes"]):
+        m["frequency_hz"] = float(sc.frequency_hz[s, k])
+        m["damping_ratio"] = float(sc.damping_ratio[s, k])
+    for a, name in enumerate(d["areas"]):
+        d["areas"][name]["kinetic_energy_gws"] = float(sc.kinetic_energy_j[s, a] / GWS_TO_J)
+    return case_from_dict(d)
+
+
+@pytest.mark.parametrize("name", ["three-area", "fleet", "ieee39"])
+def test_sweep_is_the_screen_one_scenario_at_a_time(name):
+    data = _data(name)
+    case = case_from_dict(data)
+    sc = monte_carlo(case, 12, seed=7, damping_sigma=0.3, frequency_sigma=0.1, energy_sigma=0.2)
+    got = sweep_screen(case, sc)
+    for s in range(len(sc)):
+        ref = screen(_case_at(data, sc, s))
+        jobs = got.jobs[got.jobs["hour"] == sc.hours[s]].set_index("job")
+        for job, rows in ref.jobs.groupby("job"):
+            worst = rows.loc[rows["deviation_mhz"].idxmax()]
+            assert jobs.loc[job, "deviation_mhz"] == pytest.approx(
+                worst["deviation_mhz"], rel=1e-12
+            )
+            assert jobs.loc[job, "verdict"] == (
+                "safe" if rows["margin_mhz"].min() >= 0 else "unsafe"
+            )
+        fleet = got.fleet.iloc[s]
+        assert fleet["deviation_mhz"] == pytest.approx(ref.fleet["deviation_mhz"].max(), rel=1e-12)
+        top = ref.fleet.loc[ref.fleet["deviation_mhz"].idxmax()]
+        assert (fleet["mode"], fleet["area"]) == (top["mode"], top["area"])
+
+
+def test_the_case_as_its_only_scenario_gives_the_screen():
+    case = load_case("three-area")
+    got = sweep_screen(case, Scenarios.of_case(case, [0]))
+    ref = screen(case)
+    worst = ref.jobs.groupby("job")["deviation_mhz"].max()
+    assert got.jobs.set_index("job")["deviation_mhz"].to_dict() == pytest.approx(
+        worst.to_dict(), rel=1e-12
+    )
+
+
+def test_summary_counts_hours_in_violation_and_the_worst_hour():
+    case = load_case("fleet")
+    sc = monte_carlo(case, 40, seed=3, damping_sigma=0.4)
+    got = sweep_screen(case, sc)
+    for job, rows in got.jobs.groupby("job"):
+        row = got.summary.set_index("job").loc[job]
+        assert row["hours_in_violation"] == int((rows["verdict"] == "unsafe").sum())
+        assert row["hours"] == 40
+        worst = rows.loc[rows["deviation_mhz"].idxmax()]
+        assert row["worst_hour"] == worst["hour"]
+        assert row["worst_mode"] == worst["mode"]
+    assert got.summary["hours_in_violation"].sum() > 0  # the draws do reach violations
+
+
+def test_blocks_do_not_change_the_answer(monkeypatch):
+    import advisor.sweep as sweep
+
+    case = load_case("three-area")
+    sc = monte_carlo(case, 30, seed=11, damping_sigma=0.2, energy_sigma=0.1)
+    whole = sweep.sweep_screen(case, sc)
+    monkeypatch.setattr(sweep, "BLOCK_FLOATS", 1)  # one scenario per block
+    pieces = sweep.sweep_screen(case, sc)
+    pd.testing.assert_frame_equal(whole.jobs, pieces.jobs)
+    pd.testing.assert_frame_equal(whole.fleet, pieces.fleet)
+
+
+def test_inertia_decline_follows_its_formula():
+    case = load_case("ieee39")
+    sc = inertia_decline(case, 4, 0.1, start=2030)
+    keep = np.array([1.0, 0.9, 0.8, 0.7])
+    assert list(sc.hours) == [2030, 2031, 2032, 2033]
+    assert sc.kinetic_energy_j[:, 0] == pytest.approx(28.27e9 * keep, rel=1e-15)
+    assert sc.kinetic_energy_j[:, 1] == pytest.approx(50.0e9 * keep, rel=1e-15)
+    assert sc.frequency_hz[:, 0] == pytest.approx(0.60 / np.sqrt(keep), rel=1e-15)
+    assert (sc.damping_ratio == sc.damping_ratio[0]).all()
+    # at resonance the deviation is |B|^2 f_s / (8 pi E_eq zeta f_k) (eq. 6): E_eq falls as keep
+    # and f_k rises as 1/sqrt(keep), so the resonant deviation rises as 1/sqrt(keep)
+    e_eq = sc.equivalent_energy_j(case)
+    assert e_eq[:, 0] * sc.frequency_hz[:, 0] == pytest.approx(
+        e_eq[0, 0] * 0.60 * np.sqrt(keep), rel=1e-12
+    )
+    with pytest.raises(CaseError, match="no inertia"):
+        inertia_decline(case, 11, 0.1)
+    with pytest.raises(CaseError, match="share_per_step"):
+        inertia_decline(case, 3, 1.5)
+
+
+def test_monte_carlo_is_seeded_and_centred_on_the_case():
+    case = load_case("three-area")
+    a = monte_carlo(case, 20_000, seed=1, damping_sigma=0.5, frequency_sigma=0.1)
+    b = monte_carlo(case, 20_000, seed=1, damping_sigma=0.5, frequency_sigma=0.1)
+    c = monte_carlo(case, 20_000, seed=2, damping_sigma=0.5, frequency_sigma=0.1)
+    assert np.array_equal(a.damping_ratio, b.damping_ratio)
+    assert not np.array_equal(a.damping_ratio, c.damping_ratio)
+    # lognormal about the case's value: the median of 20 000 draws is within 2 % of it
+    z0 = np.array([m.damping_ratio for m in case.modes])
+    f0 = np.array([m.frequency_hz for m in case.modes])
+    assert np.median(a.damping_ratio, axis=0) == pytest.approx(z0, rel=0.02)
+    assert np.median(a.frequency_hz, axis=0) == pytest.approx(f0, rel=0.01)
+    assert (a.damping_ratio > 0).all()
+    assert (a.damping_ratio < 1).all()
+    # no energy sigma: the energies are the case's
+    assert (a.kinetic_energy_j == a.kinetic_energy_j[0]).all()
+
+
+def test_scenario_table_round_trip_and_fallback(tmp_path):
+    case = load_case("three-area")
+    sc = monte_carlo(case, 5, seed=4, damping_sigma=0.2, energy_sigma=0.1)
+    path = tmp_path / "s.csv"
+    sc.to_frame().to_csv(path, index=False, float_format="%.17g")
+    back = read_scenarios(path, case)
+    for field in ("hours", "frequency_hz", "damping_ratio", "kinetic_energy_j"):
+        assert getattr(back, field) == pytest.approx(getattr(sc, field), rel=1e-15)
+    # a table with one column: the rest is the case's
+    path.write_text("hour,coastal.damping_ratio\n0,0.02\n1,0.03\n")
+    part = read_scenarios(path, case)
+    assert list(part.damping_ratio[:, 1]) == [0.02, 0.03]
+    assert (part.damping_ratio[:, 0] == 0.06).all()
+    assert (part.kinetic_energy_j[:, 2] == 38.0e9).all()
+
+
+def test_scenario_table_from_parquet(tmp_path):
+    pytest.importorskip("pyarrow")  # installed with the extra advisor[sweep], as CI does
+    case = load_case("three-area")
+    sc = monte_carlo(case, 5, seed=4, damping_sigma=0.2)
+    path = tmp_path / "s.parquet"
+    sc.to_frame().to_parquet(path)
+    back = read_scenarios(path, case)
+    assert back.damping_ratio == pytest.approx(sc.damping_ratio, rel=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "message"),
+    [
+        ("coastal.damping_ratio\n0.02\n", "hour", "needs an hour column"),
+        ("hour,coastal.damping\n0,0.02\n", "coastal.damping", "not a column"),
+        ("hour,pacific.damping_ratio\n0,0.02\n", "pacific.damping_ratio", "not a column"),
+        ("hour,coastal.damping_ratio\n0,0.02\n0,0.03\n", "hour", "repeated (line 3)"),
+        ("hour,coastal.damping_ratio\n0,0.02\n1,\n", "coastal.damping_ratio", "empty (line 3)"),
+        ("hour,coastal.damping_ratio\n0,abc\n", "coastal.damping_ratio", "not a finite"),
+        ("hour,coastal.damping_ratio\n0,nan\n", "coastal.damping_ratio", "not a finite"),
+        ("hour,coastal.damping_ratio\n0,1.2\n", "coastal.damping_ratio", "(0, 1)"),
+        ("hour,north.kinetic_energy_gws\n0,-3\n", "north.kinetic_energy_gws", "above 0"),
+        ("hour,coastal.frequency_hz\n0,0\n", "coastal.frequency_hz", "above 0"),
+        ("hour,hour\n0,1\n", "hour", "given twice"),
+        ("hour\n", "", "no rows"),
+    ],
+)
+def test_bad_scenario_tables_name_file_column_and_value(tmp_path, text, field, message):
+    case = load_case("three-area")
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(CaseError) as err:
+        read_scenarios(path, case)
+    msg = str(err.value)
+    assert str(path) in msg
+    assert field in msg
+    assert message in msg
+
+
+def test_missing_scenario_file(tmp_path):
+    with pytest.raises(CaseError, match="no such file"):
+        read_scenarios(tmp_path / "none.csv", load_case("ieee39"))
+
+
+def test_scenarios_of_another_case_are_refused():
+    sc = Scenarios.of_case(load_case("ieee39"), [0, 1])
+    with pytest.raises(ValueError, match="another case"):
+        sweep_screen(load_case("three-area"), sc)
