@@ -6,6 +6,7 @@ the value, and exits with code 2, without a traceback.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import functools
 import io
@@ -1008,6 +1009,104 @@ def _write_validation(out: str, result, data: dict) -> None:
             json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n", encoding="utf-8"
         )
         plots.save(fig, tmp / "validation.png")
+
+
+@app.command("sweep")
+@handles_bad_input
+def sweep_command(
+    case: Annotated[str, typer.Argument(help="Case file (YAML) or packaged case name.")],
+    scenarios: Annotated[
+        str | None,
+        typer.Option("--scenarios", help="Scenario table, CSV or .parquet (hour, <mode>.*, ...)."),
+    ] = None,
+    monte_carlo: Annotated[
+        int | None, typer.Option("--monte-carlo", min=1, help="Instead: this many draws.")
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo draws.")] = 0,
+    damping_sigma: Annotated[
+        float, typer.Option("--damping-sigma", min=0.0, help="Lognormal sigma of damping.")
+    ] = 0.0,
+    frequency_sigma: Annotated[
+        float, typer.Option("--frequency-sigma", min=0.0, help="Lognormal sigma of f_k.")
+    ] = 0.0,
+    energy_sigma: Annotated[
+        float, typer.Option("--energy-sigma", min=0.0, help="Lognormal sigma of area energies.")
+    ] = 0.0,
+    inertia_steps: Annotated[
+        int | None,
+        typer.Option("--inertia-decline", min=1, help="Instead: this many steps of decline."),
+    ] = None,
+    share: Annotated[
+        float, typer.Option("--share", min=0.0, help="Share of inertia replaced per step.")
+    ] = 0.02,
+    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
+        OptFormat.table
+    ),
+    out: Annotated[
+        str | None,
+        typer.Option("--out", help="Folder for jobs, fleet and summary tables (CSV, Parquet)."),
+    ] = None,
+) -> None:
+    """Screen the case in every scenario: hours in violation per job, the fleet per hour."""
+    from .case import load_case
+    from .scenarios import inertia_decline, read_scenarios
+    from .scenarios import monte_carlo as draw
+    from .sweep import sweep_screen
+
+    given = [x is not None for x in (scenarios, monte_carlo, inertia_steps)]
+    if sum(given) != 1:
+        raise CaseError.single(
+            "--scenarios", "", "give exactly one of --scenarios, --monte-carlo, --inertia-decline"
+        )
+    loaded = load_case(case)
+    if scenarios is not None:
+        table = read_scenarios(scenarios, loaded)
+    elif monte_carlo is not None:
+        table = draw(loaded, monte_carlo, seed, damping_sigma, frequency_sigma, energy_sigma)
+    else:
+        table = inertia_decline(loaded, inertia_steps, share)
+    result = sweep_screen(loaded, table)
+    if out is not None:
+        from .files import replaced_dir, write_csv
+
+        with replaced_dir(out) as tmp:
+            for name in ("jobs", "fleet", "summary"):
+                df = getattr(result, name)
+                write_csv(df, tmp / f"{name}.csv")
+                # Parquet needs pyarrow (advisor[sweep]); the CSV is written either way
+                with contextlib.suppress(ImportError):
+                    df.to_parquet(tmp / f"{name}.parquet", index=False)
+            write_csv(table.to_frame(), tmp / "scenarios.csv")
+    if fmt is OptFormat.json:
+        from .jsonable import jsonable
+
+        data = {
+            "case": loaded.name,
+            "scenarios": result.source,
+            "summary": result.summary.to_dict(orient="records"),
+            "fleet": result.fleet.to_dict(orient="records"),
+        }
+        sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
+        return
+    con = _console()
+    unsafe = int((result.fleet["verdict"] == "unsafe").sum())
+    con.print(
+        f"[bold]{loaded.name}[/]  {len(table):,} scenarios ({result.source}); the fleet is over "
+        f"the limit in {unsafe:,}; least fleet margin {result.fleet['margin_mhz'].min():.2f} mHz"
+    )
+    t = Table(title="Per job, over the scenarios", title_justify="left")
+    for col in ("job", "hours unsafe", "worst hour", "worst Δf mHz", "mode", "area"):
+        t.add_column(col, justify="left" if col in ("job", "mode", "area") else "right")
+    for r in result.summary.itertuples(index=False):
+        t.add_row(
+            r.job,
+            f"{r.hours_in_violation:,} of {r.hours:,}",
+            f"{r.worst_hour:g}",
+            f"{r.worst_deviation_mhz:.2f}",
+            r.worst_mode,
+            r.worst_area,
+        )
+    con.print(t)
 
 
 @app.command("cases")

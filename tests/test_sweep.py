@@ -201,3 +201,60 @@ def test_scenarios_of_another_case_are_refused():
     sc = Scenarios.of_case(load_case("ieee39"), [0, 1])
     with pytest.raises(ValueError, match="another case"):
         sweep_screen(load_case("three-area"), sc)
+
+
+def test_sweep_command(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    runner = CliRunner()
+    case = load_case("three-area")
+    table = tmp_path / "s.csv"
+    monte_carlo(case, 6, seed=9, damping_sigma=0.3).to_frame().to_csv(
+        table, index=False, float_format="%.17g"
+    )
+    out_dir = tmp_path / "out"
+    got = runner.invoke(
+        app, ["sweep", "three-area", "--scenarios", str(table), "-f", "json", "--out", str(out_dir)]
+    )
+    assert got.exit_code == 0, got.output
+    data = json.loads(got.stdout)
+    ref = sweep_screen(case, read_scenarios(table, case))
+    assert [r["hours_in_violation"] for r in data["summary"]] == list(
+        ref.summary["hours_in_violation"]
+    )
+    assert [r["deviation_mhz"] for r in data["fleet"]] == pytest.approx(
+        list(ref.fleet["deviation_mhz"]), rel=1e-12
+    )
+    names = {p.name for p in out_dir.iterdir()}
+    assert {"jobs.csv", "fleet.csv", "summary.csv", "scenarios.csv"} <= names
+    assert len(pd.read_csv(out_dir / "jobs.csv")) == 6 * len(case.jobs)
+    # a generator instead of a table: the same draws as the library's
+    mc = runner.invoke(app, ["sweep", "three-area", "--monte-carlo", "6", "--seed", "9",
+                             "--damping-sigma", "0.3", "-f", "json"])  # fmt: skip
+    assert json.loads(mc.stdout)["summary"] == data["summary"]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        [],
+        ["--monte-carlo", "5", "--inertia-decline", "3"],
+        ["--scenarios", "missing.csv"],
+        ["--inertia-decline", "60", "--share", "0.05"],
+    ],
+)
+def test_sweep_command_bad_input(tmp_path, args):
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    out_dir = tmp_path / "out"
+    got = CliRunner().invoke(app, ["sweep", "three-area", *args, "--out", str(out_dir)])
+    assert got.exit_code == 2
+    assert got.stderr.startswith("error:")
+    assert "Traceback" not in got.stderr
+    assert not out_dir.exists()
