@@ -922,15 +922,18 @@ def validate_command(
     ] = 1,
     out: Annotated[
         str | None,
-        typer.Option("--out", help="Folder for summary.csv, lines.csv, validation.json/.png."),
+        typer.Option(
+            "--out", help="Folder for summary, lines, curves (CSV), validation.json and .png."
+        ),
     ] = None,
 ) -> None:
     """Simulate jobs' square waves at their buses in ANDES; compare the steady lines with the
     network response and the two-area screen (needs advisor[network]; ~40 s a period)."""
+    from .files import check_out_dir
     from .jsonable import jsonable
-    from .network.validate import validation
+    from .network.validate import MAX_LINE_HZ, VALIDATION_FILES, validation
 
-    values = []
+    values, texts = [], []
     for text in periods:
         for item in text.split(","):
             try:
@@ -940,8 +943,22 @@ def validate_command(
             if not (math.isfinite(value) and value > 0):
                 raise CaseError.single("--periods", "", "must be a positive period in s", item)
             values.append(value)
+            texts.append(item)
     if settle >= duration:
         raise CaseError.single("--settle", "", f"must be below --duration {duration:g}", settle)
+    for text_value, value in zip(texts, values, strict=True):
+        if settle + 2 * value > duration:
+            raise CaseError.single(
+                "--periods", "", f"the steady window from --settle {settle:g} s to --duration "
+                f"{duration:g} s holds under two periods: simulate longer", text_value
+            )  # fmt: skip
+        if 1.0 / value > MAX_LINE_HZ:
+            raise CaseError.single(
+                "--periods", "", f"the fundamental is above {MAX_LINE_HZ:g} Hz, the highest "
+                "line fitted", text_value
+            )  # fmt: skip
+    if out is not None:
+        check_out_dir(out, VALIDATION_FILES)  # before hours of simulation
     result = validation(case, jobs, values, harmonics, duration, settle, workers)
     summary = result.summary
     worst = summary.loc[summary["ratio"].sub(1).abs().idxmax()] if len(summary) else None
@@ -998,10 +1015,11 @@ def _write_validation(out: str, result, data: dict) -> None:
     from . import plots
     from .files import replaced_dir, write_csv
     from .jsonable import jsonable
+    from .network.validate import VALIDATION_FILES
 
     title = f"{result.case_name}: ANDES simulation against the network and two-area screens"
     fig = plots.validation_figure(result, title=title)
-    with replaced_dir(out) as tmp:
+    with replaced_dir(out, VALIDATION_FILES) as tmp:
         write_csv(result.summary, tmp / "summary.csv")
         write_csv(result.lines, tmp / "lines.csv")
         write_csv(result.curves, tmp / "curves.csv")
@@ -1009,6 +1027,13 @@ def _write_validation(out: str, result, data: dict) -> None:
             json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n", encoding="utf-8"
         )
         plots.save(fig, tmp / "validation.png")
+
+
+#: What ``advisor sweep --out`` writes.
+SWEEP_FILES = (
+    *(f"{t}.{ext}" for t in ("jobs", "fleet", "summary") for ext in ("csv", "parquet")),
+    "scenarios.csv",
+)
 
 
 @app.command("sweep")
@@ -1059,6 +1084,10 @@ def sweep_command(
             "--scenarios", "", "give exactly one of --scenarios, --monte-carlo, --inertia-decline"
         )
     loaded = load_case(case)
+    if out is not None:
+        from .files import check_out_dir
+
+        check_out_dir(out, SWEEP_FILES)
     if scenarios is not None:
         table = read_scenarios(scenarios, loaded)
     elif monte_carlo is not None:
@@ -1069,7 +1098,7 @@ def sweep_command(
     if out is not None:
         from .files import replaced_dir, write_csv
 
-        with replaced_dir(out) as tmp:
+        with replaced_dir(out, SWEEP_FILES) as tmp:
             for name in ("jobs", "fleet", "summary"):
                 df = getattr(result, name)
                 write_csv(df, tmp / f"{name}.csv")

@@ -209,10 +209,12 @@ def fleet_deviation_hz(
         periodic wave), so a fleet of one job gives that job's own ``line`` deviation, and the
         result never exceeds the sum over jobs of each job's largest line.
     coincidence_hz : array_like
-        Per mode, shape (K,) or scalar: under ``line``, lines of different jobs closer than this
-        coincide [Hz]. The screen uses the mode's half-power half-bandwidth
-        :math:`\zeta_k f_k`: lines inside one resonance peak beat to the sum of their amplitudes
-        within a few of their beat periods, so the mode cannot tell them apart. Lines within
+        Per mode, shape (K,) or scalar, or per mode and line, shape (K, J, N): under ``line``,
+        a line of another job closer than this to a line (its own window) coincides with it
+        [Hz]. The screen uses the mode's half-power half-bandwidth :math:`\zeta_k f_k` (the
+        network's, the nearest resonance's at each line): lines inside one resonance peak beat
+        to the sum of their amplitudes within a few of their beat periods, so the mode cannot
+        tell them apart. Lines within
         :data:`COINCIDENT_RTOL` always coincide.
 
     Returns
@@ -228,9 +230,9 @@ def fleet_deviation_hz(
         msg = f"unknown rule {rule!r}; expected one of {RULES}"
         raise ValueError(msg)
     k, o, j, n = c.shape
-    tol = np.broadcast_to(np.asarray(coincidence_hz, float), (k,))
     f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0]  # (J, N)
     flat = f.reshape(j * n)
+    tol = _windows(coincidence_hz, k, j * n)
     owner = np.repeat(np.arange(j), n)
     out = np.empty((k, o))
     for m in range(k):
@@ -243,6 +245,14 @@ def fleet_deviation_hz(
             best_other = np.where(near, a[None, :, :], 0.0).max(axis=-1)  # (L, J)
             out[m, q] = (a.reshape(j * n) + best_other.sum(axis=-1)).max()
     return out
+
+
+def _windows(coincidence_hz: ArrayLike, k: int, lines: int) -> NDArray:
+    """Coincidence widths per mode and line, shape (K, L), from (K,), a scalar or (K, J, N)."""
+    tol = np.asarray(coincidence_hz, float)
+    if tol.ndim <= 1:
+        return np.broadcast_to(np.broadcast_to(tol, (k,))[:, None], (k, lines))
+    return tol.reshape(k, lines)
 
 
 def fleet_rows_hz(
@@ -276,9 +286,9 @@ def fleet_rows_hz(
     if rule != "line":
         msg = f"unknown rule {rule!r}; expected one of {RULES}"
         raise ValueError(msg)
-    tol = np.broadcast_to(np.asarray(coincidence_hz, float), (k,))
     f = np.broadcast_to(np.asarray(f_hz, float), c.shape)[0, 0]  # (J, N)
     flat = f.reshape(j * n)
+    tol = _windows(coincidence_hz, k, j * n)
     owner = np.repeat(np.arange(j), n)
     rows, index = [], []
     for m in range(k):
@@ -327,7 +337,8 @@ def scan_grid_s(
     by less than 0.2 % within half a step of its peak, so a grid sample sits close to every peak
     (and the peaks themselves, ``peak_periods_s``, are added exactly).
     """
-    step = min(max_relative_step, float(np.min(damping_ratio)) / 8.0)
+    damping = np.asarray(damping_ratio, float)
+    step = min(max_relative_step, float(np.min(damping)) / 8.0 if damping.size else np.inf)
     count = int(np.ceil(np.log(longest_s / shortest_s) / step)) + 1
     grid = np.geomspace(shortest_s, longest_s, max(count, 2))
     peaks = np.asarray(peak_periods_s, float).ravel()

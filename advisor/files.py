@@ -6,7 +6,7 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +14,7 @@ import pandas as pd
 
 from .errors import CaseError
 
-__all__ = ["replaced_dir", "write_csv", "write_text_atomic"]
+__all__ = ["check_out_dir", "replaced_dir", "write_csv", "write_text_atomic"]
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
@@ -49,17 +49,57 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
     return path
 
 
-@contextlib.contextmanager
-def replaced_dir(out_dir: str | Path) -> Iterator[Path]:
-    """A new folder beside ``out_dir`` to write into; on leaving without error it replaces
-    ``out_dir`` whole, on an error it is removed and ``out_dir`` is left as it was.
+def check_out_dir(out_dir: str | Path, ours: Collection[str]) -> Path:
+    """The folder ``out_dir`` as an absolute path, if it can be written whole; checked before any
+    work is done.
+
+    A folder that exists may only hold files named in ``ours`` (what the command writes): it is
+    replaced whole, and nothing else of the user's is removed.
 
     Raises
     ------
     CaseError
-        When the folder cannot be created, naming the path.
+        Naming the path: empty, the root, a file, a folder holding other files, or a place that
+        cannot be written.
     """
-    out_dir = Path(out_dir)
+    if not str(out_dir).strip():
+        raise CaseError.single("--out", "", "give the folder to write", str(out_dir))
+    path = Path(out_dir).resolve()
+    if path.parent == path:
+        raise CaseError.single(str(out_dir), "", "cannot replace the root folder")
+    if path.exists() and not path.is_dir():
+        raise CaseError.single(str(out_dir), "", "is a file, not a folder to write into")
+    if path.is_dir():
+        others = sorted(p.name for p in path.iterdir() if p.name not in set(ours))
+        if others:
+            shown = ", ".join(others[:5]) + (", ..." if len(others) > 5 else "")
+            raise CaseError.single(
+                str(out_dir),
+                "",
+                f"holds files this command does not write ({shown}): it would replace the "
+                "folder whole, so give a new or empty folder",
+            )
+    base = path.parent
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+        raise CaseError.single(str(out_dir), "", "cannot write here", str(base))
+    return path
+
+
+@contextlib.contextmanager
+def replaced_dir(out_dir: str | Path, ours: Collection[str]) -> Iterator[Path]:
+    """A new folder beside ``out_dir`` to write into; on leaving without error it replaces
+    ``out_dir`` whole, on an error it is removed and ``out_dir`` is left as it was.
+
+    ``out_dir`` is checked first (:func:`check_out_dir`, with ``ours`` the names written).
+
+    Raises
+    ------
+    CaseError
+        When the folder cannot be written, naming the path.
+    """
+    out_dir = check_out_dir(out_dir, ours)
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))

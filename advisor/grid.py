@@ -323,11 +323,12 @@ class ModalGrid:
             nominal_frequency_hz=float(nominal_frequency_hz),
         )
 
-    @property
-    def coincidence_hz(self) -> NDArray:
-        r"""Lines of two jobs add on a mode when closer than its half-bandwidth
-        :math:`\zeta_k f_k`, shape (K,) [Hz]."""
-        return self.damping_ratio * self.frequency_hz
+    def coincidence_hz(self, f_hz: ArrayLike) -> NDArray:
+        r"""Under the ``line`` rule, a line at ``f_hz`` and a line of another job add on a mode
+        when closer than its half-bandwidth :math:`\zeta_k f_k`, shape (K, *f.shape) [Hz]."""
+        f = np.asarray(f_hz, float)
+        width = (self.damping_ratio * self.frequency_hz).reshape((-1,) + (1,) * f.ndim)
+        return np.broadcast_to(width, (width.shape[0], *f.shape))
 
     def resonances(self) -> tuple[NDArray, NDArray]:
         """Frequencies [Hz] and damping ratios [-] of the peaks period scans must resolve."""

@@ -136,7 +136,8 @@ def _screen_rows(study: Study) -> tuple[NDArray, list[str]]:
     (:func:`advisor.criterion.fleet_rows_hz`), and the (mode at area) each row is on."""
     grid = study.grid
     f_hz, c = study.coefficients()
-    rows, row_of = fleet_rows_hz(f_hz, c, study.fleet.n_gpu, study.rule, grid.coincidence_hz)
+    window = grid.coincidence_hz(f_hz[0, 0])  # (K, J, N)
+    rows, row_of = fleet_rows_hz(f_hz, c, study.fleet.n_gpu, study.rule, window)
     names = [f"{m} at {grid.area_names[a]}" for m in grid.mode_names for a in study.observed]
     return rows, [names[r] for r in row_of]
 

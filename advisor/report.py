@@ -24,7 +24,7 @@ import pandas as pd
 from . import __version__
 from .case import Case, load_case
 from .coefficients import Study
-from .files import replaced_dir, write_csv
+from .files import check_out_dir, replaced_dir, write_csv
 from .grid import threshold_angle_rad
 from .screen import screen
 
@@ -267,6 +267,18 @@ def _job_inputs(case: Case) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: The files :func:`report` writes (a folder holding others is not replaced).
+REPORT_FILES = (
+    "report.html",
+    "report.json",
+    "jobs.csv",
+    "fleet.csv",
+    "simulation.csv",
+    "plan.csv",
+    "instructions.csv",
+)
+
+
 def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> Path:
     """Write the compliance report of a case into ``out_dir`` (replaced whole)."""
     from . import plots
@@ -274,6 +286,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     from .simulate import simulate
 
     case = load_case(case)
+    check_out_dir(out_dir, REPORT_FILES)  # before the work
     out_dir = Path(out_dir)
     scr = screen(case)
     sim = simulate(case)
@@ -328,7 +341,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     }
     page = _page(case, scr, summary, sim, opt, planned, figures, inputs)
 
-    with replaced_dir(out_dir) as tmp:
+    with replaced_dir(out_dir, REPORT_FILES) as tmp:
         (tmp / "report.html").write_text(page, encoding="utf-8")
         (tmp / "report.json").write_text(
             json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8"

@@ -337,7 +337,8 @@ def test_validate_command(tmp_path):
     [
         (["--periods", "2,abc"], "--periods", "not a number"),
         (["--periods", "-1"], "--periods", "positive"),
-        (["--periods", "20"], "periods", "under two periods"),
+        (["--periods", "20"], "--periods", "under two periods"),
+        (["--periods", "2.5,0.4"], "--periods", "above 2 Hz"),
         (["--periods", "2", "--settle", "70"], "--settle", "must be below --duration"),
     ],
 )
@@ -353,6 +354,19 @@ def test_validate_refuses_bad_periods_before_simulating(tmp_path, args, field, m
     assert message in got.stderr
     assert "Traceback" not in got.stderr
     assert not out_dir.exists()  # nothing written
+
+
+def test_validate_refuses_a_bad_out_folder_before_simulating(tmp_path):
+    path = tmp_path / "net.yaml"
+    path.write_text(yaml.safe_dump(NETWORK_CASE))
+    afile = tmp_path / "afile"
+    afile.write_text("hello")
+    got = runner.invoke(
+        app, ["validate", str(path), "--job", "second", "--periods", "4", "--out", str(afile)]
+    )
+    assert got.exit_code == 2
+    assert "is a file" in got.stderr
+    assert afile.read_text() == "hello"
 
 
 def test_on_share_is_the_exact_mean_of_the_wave():

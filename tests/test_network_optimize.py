@@ -170,3 +170,37 @@ def test_two_area_flag_plans_on_the_modes(model):
     assert any("two-area modes" in note for note in result.notes)
     assert set(result.instructions["binding"].dropna()) <= {"inter-area at new_england",
                                                             "inter-area at new_york"}  # fmt: skip
+
+
+def test_network_coincidence_is_the_nearest_resonance_width(study):
+    # the network's analogue of a mode's zeta f: at each line, the half-bandwidth
+    # -Re(lambda)/2pi of the resonance nearest to it (inter-area 0.641 Hz, zeta 0.185: 0.121 Hz)
+    grid = study.grid
+    z, f = grid.mode_damping_ratio, grid.mode_frequency_hz
+    inter = int(np.argmin(np.abs(f - 0.641)))
+    want = z[inter] * f[inter] / np.sqrt(1 - z[inter] ** 2)
+    assert want == pytest.approx(0.121, abs=0.002)
+    got = grid.coincidence_hz(np.array([[0.641, 0.65], [f[0], 0.641]]))
+    assert got.shape == (1, 2, 2)
+    assert got[0, 0, 0] == pytest.approx(want, rel=1e-12)
+    assert got[0, 1, 0] == pytest.approx(z[0] * f[0] / np.sqrt(1 - z[0] ** 2), rel=1e-12)
+    assert (grid.mode_damping_ratio < 0.5).all()  # resonances only, no overdamped modes
+
+
+def test_gain_bound_is_the_same_in_blocks(study, monkeypatch):
+    import advisor.network.lines as lines
+
+    lo = np.geomspace(0.1, 2.0, 300)
+    whole = study.grid.gain_lower_bound_hz_per_w(lo, lo * 1.01, 1, np.arange(4)[:, None])
+    monkeypatch.setattr(lines, "BLOCK", 500)  # a few cells per block
+    pieces = study.grid.gain_lower_bound_hz_per_w(lo, lo * 1.01, 1, np.arange(4)[:, None])
+    assert np.array_equal(whole, pieces)
+
+
+def test_unknown_observed_bus_names_the_case_field(model):
+    from advisor.errors import CaseError
+
+    data = yaml.safe_load(yaml.safe_dump(PLAN_CASE))
+    data["grid"]["observe_buses"] = [12, 999]
+    with pytest.raises(CaseError, match=r"grid\.observe_buses\[1\].*no such bus.*999"):
+        network_study(case_from_dict(data), model)

@@ -258,3 +258,44 @@ def test_sweep_command_bad_input(tmp_path, args):
     assert got.stderr.startswith("error:")
     assert "Traceback" not in got.stderr
     assert not out_dir.exists()
+
+
+@pytest.mark.parametrize("kind", ["file", "others", "dot", "empty"])
+def test_out_folder_that_cannot_be_replaced_whole_is_refused_before_work(
+    tmp_path, monkeypatch, kind
+):
+    # --out replaces a folder whole: a file, a folder holding other files (the current folder
+    # too) and an empty name are refused, exit 2, and nothing of the user's is touched
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "notes.txt").write_text("mine")
+    monkeypatch.chdir(work)
+    out = {"file": "notes.txt", "others": str(work), "dot": ".", "empty": ""}[kind]
+    got = CliRunner().invoke(app, ["sweep", "three-area", "--monte-carlo", "3", "--out", out])
+    assert got.exit_code == 2, got.output
+    assert "Traceback" not in got.stderr
+    assert (work / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in work.iterdir()) == ["notes.txt"]
+
+
+def test_out_folder_of_our_own_files_is_replaced(tmp_path):
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    out = tmp_path / "out"
+    runner = CliRunner()
+    assert (
+        runner.invoke(
+            app, ["sweep", "three-area", "--monte-carlo", "3", "--out", str(out)]
+        ).exit_code
+        == 0
+    )
+    first = pd.read_csv(out / "fleet.csv")
+    again = runner.invoke(app, ["sweep", "three-area", "--monte-carlo", "5", "--out", str(out)])
+    assert again.exit_code == 0
+    assert len(pd.read_csv(out / "fleet.csv")) == 5 != len(first)

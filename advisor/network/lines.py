@@ -28,11 +28,15 @@ from .model import NetworkModel, area_machines, load_network
 from .modes import eigen
 from .response import ModalResponse, modal_response
 
-__all__ = ["MODE_NAME", "NetworkLines", "network_study"]
+__all__ = ["MODE_NAME", "NetworkLines", "check_buses", "network_study"]
 
 MODE_NAME = "network"
 #: Band of the electromechanical modes whose resonances period scans must resolve [Hz].
 BAND_HZ = (0.05, 3.0)
+#: Damping ratio below which a mode makes a resonance peak (a quality factor above 1) [-].
+RESONANT_DAMPING = 0.5
+#: Largest block of pole evaluations in the gain's lower bound [complex values].
+BLOCK = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -63,12 +67,18 @@ class NetworkLines:
     mode_damping_ratio: NDArray
     nominal_frequency_hz: float
 
-    @property
-    def coincidence_hz(self) -> NDArray:
-        """Lines of two jobs add when closer than this, shape (1,) [Hz]: the narrowest
-        half-bandwidth :math:`-\\mathrm{Re}\\,\\lambda / 2\\pi` of the network's modes."""
-        z = self.mode_damping_ratio
-        return np.array([float(np.min(z * self.mode_frequency_hz / np.sqrt(1.0 - z**2)))])
+    def coincidence_hz(self, f_hz: ArrayLike) -> NDArray:
+        r"""Under the ``line`` rule, a line at ``f_hz`` and a line of another job add when closer
+        than the half-bandwidth :math:`-\mathrm{Re}\,\lambda/2\pi` of the resonance nearest to
+        it (the network's analogue of a mode's :math:`\zeta_k f_k`), shape (1, *f.shape) [Hz];
+        0 on a network without a resonance in the band."""
+        f = np.asarray(f_hz, float)
+        z, fk = self.mode_damping_ratio, self.mode_frequency_hz
+        if z.size == 0:
+            return np.zeros((1, *f.shape))
+        width = z * fk / np.sqrt(1.0 - z**2)
+        nearest = np.abs(f[..., None] - fk).argmin(axis=-1)
+        return width[nearest][None]
 
     def resonances(self) -> tuple[NDArray, NDArray]:
         """Frequencies [Hz] and damping ratios [-] of the peaks period scans must resolve."""
@@ -152,16 +162,39 @@ class NetworkLines:
         fl, fh, fi, fo = (x.ravel() for x in (lo, hi, inj, obs))
         for i in np.unique(fi):
             r = self.responses[i]
-            sel = np.flatnonzero(fi == i)
-            w_lo, w_hi = 2 * np.pi * fl[sel], 2 * np.pi * fh[sel]  # (M,)
             im, re = r.poles.imag[None, :], r.poles.real[None, :]
-            # distance of each pole from the segment j[w_lo, w_hi]
-            below = np.clip(w_lo[:, None] - im, 0.0, None)
-            above = np.clip(im - w_hi[:, None], 0.0, None)
-            dist2 = re**2 + (below + above) ** 2  # (M, P)
-            res = np.abs(r.residues[fo[sel]])  # (M, P)
-            flat[sel] = 2 * np.pi * (np.abs(r.slope[fo[sel]]) + np.sum(res / dist2, axis=1))
+            mag = np.abs(r.residues)  # (Q, P)
+            every = np.flatnonzero(fi == i)
+            step = max(1, BLOCK // max(1, r.poles.size))
+            for start in range(0, every.size, step):  # memory bounded whatever the cells
+                sel = every[start : start + step]
+                w_lo, w_hi = 2 * np.pi * fl[sel], 2 * np.pi * fh[sel]  # (M,)
+                # distance of each pole from the segment j[w_lo, w_hi]
+                below = np.clip(w_lo[:, None] - im, 0.0, None)
+                above = np.clip(im - w_hi[:, None], 0.0, None)
+                dist2 = re**2 + (below + above) ** 2  # (M, P)
+                lip = np.abs(r.slope[fo[sel]]) + np.sum(mag[fo[sel]] / dist2, axis=1)
+                flat[sel] = 2 * np.pi * lip
         return np.maximum(0.0, value - slope * 0.5 * (hi - lo))[None]
+
+
+def check_buses(case: Case, model: NetworkModel) -> None:
+    """Every observed bus and every site's bus is in the model.
+
+    Raises
+    ------
+    CaseError
+        Naming the case's field (``grid.observe_buses[i]``, ``sites.NAME.bus``) and the bus.
+    """
+    fields = [(f"grid.observe_buses[{i}]", b) for i, b in enumerate(case.grid.observe_buses)]
+    fields += [(f"sites.{name}.bus", site.bus) for name, site in case.sites.items()]
+    for field, bus in fields:
+        try:
+            model.bus_position(bus)
+        except CaseError:
+            raise CaseError.single(
+                case.source, field, f"no such bus in {model.source}", bus
+            ) from None
 
 
 def network_study(case: Case, model: NetworkModel | None = None) -> Study:
@@ -175,6 +208,7 @@ def network_study(case: Case, model: NetworkModel | None = None) -> Study:
     if case.grid is None:
         raise CaseError.single(case.source, "grid", "the case has no network grid model")
     model = model or load_network(case.grid.case, case.grid.dyr)
+    check_buses(case, model)
     base = Study.from_case(case)
     buses = list(case.grid.observe_buses)
     areas = area_machines(model)
@@ -183,20 +217,16 @@ def network_study(case: Case, model: NetworkModel | None = None) -> Study:
     injection, responses, index = [], [], []
     for job in case.jobs:
         bus = case.sites[job.site].bus
-        try:
-            key = model.bus_ids[model.bus_position(bus)]
-        except CaseError:
-            raise CaseError.single(
-                case.source, f"sites.{job.site}.bus", f"no such bus in {model.source}", bus
-            ) from None
+        key = model.bus_ids[model.bus_position(bus)]
         if key not in injection:
             injection.append(key)
             responses.append(modal_response(model, bus, buses, areas, eig=eig))
         index.append(injection.index(key))
     lam = eig[0]
     f = lam.imag / (2 * np.pi)
-    band = (f > BAND_HZ[0]) & (f < BAND_HZ[1]) & (lam.real < 0)
-    zeta = -lam.real[band] / np.abs(lam[band])
+    zeta_all = -lam.real / np.abs(lam)
+    band = (f > BAND_HZ[0]) & (f < BAND_HZ[1]) & (zeta_all > 0) & (zeta_all < RESONANT_DAMPING)
+    zeta = zeta_all[band]
     lines = NetworkLines(
         mode_names=(MODE_NAME,),
         area_names=outputs,

@@ -115,9 +115,9 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
         }
     )[JOB_COLUMNS]
 
-    # lines of different jobs coincide within the narrowest half-bandwidth of the modes
+    # lines of different jobs coincide within the half-bandwidth of the nearest resonance
     fleet_dev = fleet_deviation_hz(
-        f_req[None, None], c4, fl.n_gpu, study.rule, coincidence_hz=grid.coincidence_hz
+        f_req[None, None], c4, fl.n_gpu, study.rule, coincidence_hz=grid.coincidence_hz(f_req)
     )
     fleet = pd.DataFrame(
         {

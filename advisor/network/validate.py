@@ -34,6 +34,7 @@ from ..coefficients import Study, line_coefficients_hz
 from ..criterion import rule_deviation_per_gpu_hz
 from ..errors import CaseError
 from ..forcing import harmonic_amplitude_w, swing_power_w
+from .lines import check_buses
 from .model import NetworkModel, _andes, _machines, _quiet, _resolve, area_machines, load_network
 from .response import frequency_response
 
@@ -44,6 +45,7 @@ __all__ = [
     "SIM_STEP_S",
     "STRONG_LINE",
     "SUMMARY_COLUMNS",
+    "VALIDATION_FILES",
     "Validation",
     "simulate_lines",
     "validation",
@@ -60,6 +62,9 @@ MAX_LINE_HZ = 2.0
 #: A line counts in the per-line comparison when it is at least this share of the strongest line
 #: of its output and period (a vanishing harmonic has no meaningful ratio).
 STRONG_LINE = 0.1
+
+#: What ``advisor validate --out`` writes.
+VALIDATION_FILES = ("summary.csv", "lines.csv", "curves.csv", "validation.json", "validation.png")
 
 LINE_COLUMNS = [
     "job",
@@ -397,13 +402,19 @@ def validation(
         raise CaseError.single("settle_s", "", f"must be below duration_s {duration_s:g}", settle_s)
     for period in periods_s:
         if not (math.isfinite(period) and period > 0):
-            raise CaseError.single("periods", "", "must be a positive period in s", period)
+            raise CaseError.single("periods_s", "", "must be a positive period in s", period)
         if settle_s + 2 * period > duration_s:
             raise CaseError.single(
-                "periods", "", f"the steady window from {settle_s:g} s to {duration_s:g} s holds "
-                "under two periods: simulate longer", period
+                "periods_s", "", f"the steady window from {settle_s:g} s to {duration_s:g} s "
+                "holds under two periods: simulate longer", period
+            )  # fmt: skip
+        if 1.0 / period > MAX_LINE_HZ:
+            raise CaseError.single(
+                "periods_s", "", f"the fundamental is above {MAX_LINE_HZ:g} Hz, the highest line "
+                "fitted", period
             )  # fmt: skip
     model = model or load_network(case.grid.case, case.grid.dyr)
+    check_buses(case, model)
     groups, outputs = two_area_outputs(case, model)
     areas = {**area_machines(model), **groups}
     harmonics = int(harmonics or case.harmonics)

@@ -293,7 +293,7 @@ def _passes_screen(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray
         p.study.fleet.swing_w,
     )
     fleet = fleet_deviation_hz(
-        f_hz, lines, gpus, p.study.rule, coincidence_hz=p.study.grid.coincidence_hz
+        f_hz, lines, gpus, p.study.rule, coincidence_hz=p.study.grid.coincidence_hz(f_hz[0, 0])
     )
     return bool(np.all(fleet <= limit))
 
