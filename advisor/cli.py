@@ -931,7 +931,7 @@ def validate_command(
     network response and the two-area screen (needs advisor[network]; ~40 s a period)."""
     from .files import check_out_dir
     from .jsonable import jsonable
-    from .network.validate import MAX_LINE_HZ, VALIDATION_FILES, validation
+    from .network.validate import VALIDATION_FILES, check_periods, validation
 
     values, texts = [], []
     for text in periods:
@@ -940,23 +940,11 @@ def validate_command(
                 value = float(item)
             except ValueError:
                 raise CaseError.single("--periods", "", "not a number", item) from None
-            if not (math.isfinite(value) and value > 0):
-                raise CaseError.single("--periods", "", "must be a positive period in s", item)
             values.append(value)
             texts.append(item)
     if settle >= duration:
         raise CaseError.single("--settle", "", f"must be below --duration {duration:g}", settle)
-    for text_value, value in zip(texts, values, strict=True):
-        if settle + 2 * value > duration:
-            raise CaseError.single(
-                "--periods", "", f"the steady window from --settle {settle:g} s to --duration "
-                f"{duration:g} s holds under two periods: simulate longer", text_value
-            )  # fmt: skip
-        if 1.0 / value > MAX_LINE_HZ:
-            raise CaseError.single(
-                "--periods", "", f"the fundamental is above {MAX_LINE_HZ:g} Hz, the highest "
-                "line fitted", text_value
-            )  # fmt: skip
+    check_periods(values, duration, settle, "--periods", texts)
     if out is not None:
         check_out_dir(out, VALIDATION_FILES)  # before hours of simulation
     result = validation(case, jobs, values, harmonics, duration, settle, workers)

@@ -47,6 +47,7 @@ __all__ = [
     "SUMMARY_COLUMNS",
     "VALIDATION_FILES",
     "Validation",
+    "check_periods",
     "simulate_lines",
     "validation",
 ]
@@ -146,16 +147,10 @@ def simulate_lines(
     areas = area_machines(model) if areas is None else dict(areas)
     observe_buses = list(observe_buses)
     rows = []
+    check_periods([float(p) for p in periods_s], duration_s, settle_s)
     for period in map(float, periods_s):
-        if settle_s + 2 * period > duration_s:
-            raise CaseError.single(
-                source, "", f"the steady window after {settle_s:g} s holds under two periods of "
-                f"{period:g} s in {duration_s:g} s simulated", period
-            )  # fmt: skip
         n = np.arange(1, harmonics + 1)
-        n = n[n / period <= MAX_LINE_HZ]
-        if n.size == 0:
-            raise CaseError.single(source, "", f"no line at or below {MAX_LINE_HZ:g} Hz", period)
+        n = n[n / period <= MAX_LINE_HZ]  # the fundamental is, by check_periods
         t, omega, theta = _simulate(
             andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses
         )
@@ -400,19 +395,7 @@ def validation(
             )
     if settle_s >= duration_s:
         raise CaseError.single("settle_s", "", f"must be below duration_s {duration_s:g}", settle_s)
-    for period in periods_s:
-        if not (math.isfinite(period) and period > 0):
-            raise CaseError.single("periods_s", "", "must be a positive period in s", period)
-        if settle_s + 2 * period > duration_s:
-            raise CaseError.single(
-                "periods_s", "", f"the steady window from {settle_s:g} s to {duration_s:g} s "
-                "holds under two periods: simulate longer", period
-            )  # fmt: skip
-        if 1.0 / period > MAX_LINE_HZ:
-            raise CaseError.single(
-                "periods_s", "", f"the fundamental is above {MAX_LINE_HZ:g} Hz, the highest line "
-                "fitted", period
-            )  # fmt: skip
+    check_periods(periods_s, duration_s, settle_s)
     model = model or load_network(case.grid.case, case.grid.dyr)
     check_buses(case, model)
     groups, outputs = two_area_outputs(case, model)
@@ -458,6 +441,36 @@ def validation(
     return Validation(
         lines[LINE_COLUMNS], summary[SUMMARY_COLUMNS], swing, outputs, curves, case.name
     )
+
+
+def check_periods(
+    periods_s: Sequence[float],
+    duration_s: float,
+    settle_s: float,
+    field: str = "periods_s",
+    shown: Sequence | None = None,
+) -> None:
+    """Every period can be simulated and fitted: positive, two whole periods in the steady
+    window, the fundamental at or below :data:`MAX_LINE_HZ`.
+
+    Raises
+    ------
+    CaseError
+        Naming ``field`` and the period (as ``shown``, e.g. the text given on the command line).
+    """
+    for period, text in zip(periods_s, shown or periods_s, strict=True):
+        if not (math.isfinite(period) and period > 0):
+            raise CaseError.single(field, "", "must be a positive period in s", text)
+        if settle_s + 2 * period > duration_s:
+            raise CaseError.single(
+                field, "", f"the steady window from {settle_s:g} s to {duration_s:g} s holds "
+                "under two periods: simulate longer", text
+            )  # fmt: skip
+        if 1.0 / period > MAX_LINE_HZ:
+            raise CaseError.single(
+                field, "", f"the fundamental is above {MAX_LINE_HZ:g} Hz, the highest line "
+                "fitted", text
+            )  # fmt: skip
 
 
 def _curves(case, model, jobs, periods_s, harmonics, areas, outputs, points: int = 400):
