@@ -1059,12 +1059,24 @@ def sweep_command(
         str | None,
         typer.Option("--out", help="Folder for jobs, fleet and summary tables (CSV, Parquet)."),
     ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            min=1,
+            help="Workers of a local dask cluster (default: one per core when the sweep has "
+            "more than one block; 1 runs in this process).",
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="Address of an existing dask scheduler to run on."),
+    ] = None,
 ) -> None:
     """Screen the case in every scenario: hours in violation per job, the fleet per hour."""
     from .case import load_case
     from .scenarios import inertia_decline, read_scenarios
     from .scenarios import monte_carlo as draw
-    from .sweep import sweep_screen
 
     given = [x is not None for x in (scenarios, monte_carlo, inertia_steps)]
     if sum(given) != 1:
@@ -1082,7 +1094,7 @@ def sweep_command(
         table = draw(loaded, monte_carlo, seed, damping_sigma, frequency_sigma, energy_sigma)
     else:
         table = inertia_decline(loaded, inertia_steps, share)
-    result = sweep_screen(loaded, table)
+    result = _run_sweep(loaded, table, workers, scheduler, quiet=fmt is OptFormat.json)
     if out is not None:
         from .files import replaced_dir, write_csv
 
@@ -1124,6 +1136,48 @@ def sweep_command(
             r.worst_area,
         )
     con.print(t)
+
+
+def _run_sweep(case, table, workers: int | None, scheduler: str | None, quiet: bool):
+    """The sweep in this process, on a local dask cluster or on ``scheduler``, with a progress
+    bar on stderr."""
+    from rich.progress import Progress
+
+    from .sweep import blocks, sweep_screen
+
+    parts = len(blocks(case, table))
+    local = scheduler is None and (workers == 1 or (workers is None and parts == 1))
+    with Progress(console=_console(stderr=True), transient=True, disable=quiet) as bar:
+        task = bar.add_task(f"{len(table):,} scenarios", total=parts)
+
+        def tick(done: int, total: int) -> None:
+            bar.update(task, completed=done)
+
+        if local:
+            return sweep_screen(case, table, progress=tick)
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise CaseError.single(
+                "--workers", "", "a dask cluster needs the extra: pip install 'advisor[sweep]'"
+            ) from None
+        import os
+
+        if scheduler is not None:
+            try:
+                client = Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as err:
+                raise CaseError.single(
+                    "--scheduler", "", f"cannot reach the scheduler: {err}", scheduler
+                ) from None
+            with client:
+                return sweep_screen(case, table, client=client, progress=tick)
+        n = workers or os.cpu_count() or 1
+        with (
+            LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=None) as cluster,
+            Client(cluster) as client,
+        ):
+            return sweep_screen(case, table, client=client, progress=tick)
 
 
 @app.command("cases")

@@ -32,7 +32,7 @@ from .forcing import harmonic_amplitude_w
 from .grid import frequency_gain_hz_per_w, group_masks, participations_from_groups
 from .scenarios import Scenarios
 
-__all__ = ["BLOCK_FLOATS", "SweepResult", "scenario_coefficients_hz", "sweep_screen"]
+__all__ = ["BLOCK_FLOATS", "SweepResult", "blocks", "scenario_coefficients_hz", "sweep_screen"]
 
 #: Largest coefficient block built at once [floats] (16 MB).
 BLOCK_FLOATS = 2_000_000
@@ -91,8 +91,60 @@ class SweepResult:
     source: str
 
 
-def sweep_screen(case: str | Case, scenarios: Scenarios) -> SweepResult:
+def _screen_block(case: Case, scenarios: Scenarios, rows: slice) -> dict[str, NDArray]:
+    """The screen of scenarios ``rows`` (one task): per job the worst deviation [Hz] and its row
+    (k * O + o), per scenario the fleet's [Hz] and its row."""
+    study = Study.from_case(case)
+    k, o, j, _ = study.shape
+    fl = study.fleet
+    c = scenario_coefficients_hz(study, scenarios, case, rows)  # (B, K, O, J, N)
+    dev = rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu  # (B, K, O, J)
+    flat = dev.reshape(dev.shape[0], k * o, j)
+    f_lines = study.harmonics[None, :] / fl.iteration_period_s[:, None]  # (J, N)
+    coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]  # (B, K)
+    fleet = np.empty(dev.shape[0])
+    fleet_row = np.empty(dev.shape[0], dtype=int)
+    for i in range(dev.shape[0]):
+        fd = fleet_deviation_hz(f_lines, c[i], fl.n_gpu, study.rule, coincidence[i])
+        fleet_row[i] = int(fd.argmax())
+        fleet[i] = float(fd.max())
+    return {
+        "per_job": flat.max(axis=1),
+        "job_row": flat.argmax(axis=1),
+        "fleet": fleet,
+        "fleet_row": fleet_row,
+    }
+
+
+def blocks(case: Case, scenarios: Scenarios, block_floats: int | None = None) -> list[slice]:
+    """The scenario blocks of a sweep: each builds at most ``block_floats`` coefficients."""
+    k, o, j, n = len(case.modes), len(case.observed_areas), len(case.jobs), case.harmonics
+    step = max(1, (block_floats or BLOCK_FLOATS) // max(1, k * o * j * n))
+    return [slice(lo, min(len(scenarios), lo + step)) for lo in range(0, len(scenarios), step)]
+
+
+def sweep_screen(
+    case: str | Case,
+    scenarios: Scenarios,
+    client=None,
+    block_floats: int | None = None,
+    progress=None,
+) -> SweepResult:
     """Screen every job and the fleet of ``case`` in every scenario.
+
+    Parameters
+    ----------
+    case : str or Case
+        The case.
+    scenarios : Scenarios
+        Its operating points.
+    client : dask.distributed.Client, optional
+        Run the blocks of scenarios as tasks on this cluster (each retried twice if its worker
+        is lost); the result is identical to the serial run. Without it, in this process.
+    block_floats : int, optional
+        Coefficients a block builds at most (default :data:`BLOCK_FLOATS`).
+    progress : callable, optional
+        Called with (blocks done, blocks) as blocks finish.
 
     Raises
     ------
@@ -106,31 +158,34 @@ def sweep_screen(case: str | Case, scenarios: Scenarios) -> SweepResult:
     ):
         msg = "the scenarios belong to another case (modes or areas differ)"
         raise ValueError(msg)
-    k, o, j, n = study.shape
+    _, o, j, _ = study.shape
     fl = study.fleet
     lim = study.limit_hz
     s_all = len(scenarios)
-    per_job = np.empty((s_all, j))
-    job_row = np.empty((s_all, j), dtype=int)
-    fleet = np.empty(s_all)
-    fleet_row = np.empty(s_all, dtype=int)
-    f_lines = n_lines = None
-    step = max(1, BLOCK_FLOATS // max(1, k * o * j * n))
-    for lo in range(0, s_all, step):
-        rows = slice(lo, min(s_all, lo + step))
-        c = scenario_coefficients_hz(study, scenarios, case, rows)  # (B, K, O, J, N)
-        dev = rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu  # (B, K, O, J)
-        flat = dev.reshape(dev.shape[0], k * o, j)
-        job_row[rows] = flat.argmax(axis=1)
-        per_job[rows] = flat.max(axis=1)
-        if f_lines is None:
-            n_lines = study.harmonics.astype(float)
-            f_lines = n_lines[None, :] / fl.iteration_period_s[:, None]
-        coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]  # (B, K)
-        for i, s in enumerate(range(rows.start, rows.stop)):
-            fd = fleet_deviation_hz(f_lines, c[i], fl.n_gpu, study.rule, coincidence[i])
-            fleet_row[s] = int(fd.argmax())
-            fleet[s] = float(fd.max())
+    parts = blocks(case, scenarios, block_floats)
+    done: dict[int, dict[str, NDArray]] = {}
+    if client is None:
+        for b, rows in enumerate(parts):
+            done[b] = _screen_block(case, scenarios, rows)
+            if progress is not None:
+                progress(b + 1, len(parts))
+    else:
+        from dask.distributed import as_completed
+
+        case_f, scen_f = client.scatter([case, scenarios], broadcast=True)
+        futures = client.map(
+            _screen_block, [case_f] * len(parts), [scen_f] * len(parts), parts, retries=2,
+            pure=False,
+        )  # fmt: skip
+        index = {f.key: b for b, f in enumerate(futures)}
+        for count, fut in enumerate(as_completed(futures), start=1):
+            done[index[fut.key]] = fut.result()
+            if progress is not None:
+                progress(count, len(parts))
+    per_job = np.concatenate([done[b]["per_job"] for b in range(len(parts))])
+    job_row = np.concatenate([done[b]["job_row"] for b in range(len(parts))])
+    fleet = np.concatenate([done[b]["fleet"] for b in range(len(parts))])
+    fleet_row = np.concatenate([done[b]["fleet_row"] for b in range(len(parts))])
     modes = np.array(study.grid.mode_names, dtype=object)
     areas = np.array([study.grid.area_names[a] for a in study.observed], dtype=object)
     hours = scenarios.hours

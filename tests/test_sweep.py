@@ -299,3 +299,42 @@ def test_out_folder_of_our_own_files_is_replaced(tmp_path):
     again = runner.invoke(app, ["sweep", "three-area", "--monte-carlo", "5", "--out", str(out)])
     assert again.exit_code == 0
     assert len(pd.read_csv(out / "fleet.csv")) == 5 != len(first)
+
+
+def test_distributed_sweep_is_identical_to_the_serial_run():
+    # dask.distributed (installed with advisor[sweep], as CI does): two worker processes, the
+    # scenarios in many blocks; every table equal to the serial run's, block order kept
+    distributed = pytest.importorskip("distributed")
+    case = load_case("fleet")
+    sc = monte_carlo(case, 300, seed=5, damping_sigma=0.3, energy_sigma=0.1)
+    serial = sweep_screen(case, sc, block_floats=20_000)
+    seen = []
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        spread = sweep_screen(
+            case, sc, client=client, block_floats=20_000, progress=lambda d, t: seen.append((d, t))
+        )
+    parts = len(seen)
+    assert parts > 4  # many blocks
+    assert seen[-1] == (parts, parts)
+    assert [d for d, _ in seen] == list(range(1, parts + 1))
+    pd.testing.assert_frame_equal(serial.jobs, spread.jobs)
+    pd.testing.assert_frame_equal(serial.fleet, spread.fleet)
+    pd.testing.assert_frame_equal(serial.summary, spread.summary)
+
+
+def test_sweep_command_with_an_unreachable_scheduler():
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    got = CliRunner().invoke(
+        app, ["sweep", "three-area", "--monte-carlo", "3", "--scheduler", "tcp://127.0.0.1:9"]
+    )
+    assert got.exit_code == 2
+    assert "--scheduler" in got.stderr
+    assert "cannot reach" in got.stderr
