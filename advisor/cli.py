@@ -1021,6 +1021,7 @@ def _write_validation(out: str, result, data: dict) -> None:
 SWEEP_FILES = (
     *(f"{t}.{ext}" for t in ("jobs", "fleet", "summary") for ext in ("csv", "parquet")),
     "scenarios.csv",
+    "windows.csv",
 )
 
 
@@ -1072,6 +1073,16 @@ def sweep_command(
         str | None,
         typer.Option("--scheduler", help="Address of an existing dask scheduler to run on."),
     ] = None,
+    windows: Annotated[
+        bool,
+        typer.Option("--windows", help="Also each job's safe windows of T_iter over the hours."),
+    ] = False,
+    fraction: Annotated[
+        float,
+        typer.Option(
+            "--fraction", min=0.0, max=1.0, help="With --windows: safe in this share of hours."
+        ),
+    ] = 0.95,
 ) -> None:
     """Screen the case in every scenario: hours in violation per job, the fleet per hour."""
     from .case import load_case
@@ -1094,7 +1105,14 @@ def sweep_command(
         table = draw(loaded, monte_carlo, seed, damping_sigma, frequency_sigma, energy_sigma)
     else:
         table = inertia_decline(loaded, inertia_steps, share)
+    if windows and fraction <= 0:
+        raise CaseError.single("--fraction", "", "must be above 0", fraction)
     result = _run_sweep(loaded, table, workers, scheduler, quiet=fmt is OptFormat.json)
+    safe = None
+    if windows:
+        from .sweep import sweep_windows
+
+        safe = sweep_windows(loaded, table, fraction)
     if out is not None:
         from .files import replaced_dir, write_csv
 
@@ -1106,6 +1124,12 @@ def sweep_command(
                 with contextlib.suppress(ImportError):
                     df.to_parquet(tmp / f"{name}.parquet", index=False)
             write_csv(table.to_frame(), tmp / "scenarios.csv")
+            if safe is not None:
+                flat = safe.assign(
+                    windows_all=safe["windows_all"].map(json.dumps),
+                    windows_share=safe["windows_share"].map(json.dumps),
+                )
+                write_csv(flat, tmp / "windows.csv")
     if fmt is OptFormat.json:
         from .jsonable import jsonable
 
@@ -1115,6 +1139,8 @@ def sweep_command(
             "summary": result.summary.to_dict(orient="records"),
             "fleet": result.fleet.to_dict(orient="records"),
         }
+        if safe is not None:
+            data["windows"] = safe.to_dict(orient="records")
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         return
     con = _console()
@@ -1136,6 +1162,18 @@ def sweep_command(
             r.worst_area,
         )
     con.print(t)
+    if safe is not None:
+        w = Table(
+            title=f"Safe windows of T_iter (s), each job alone at its request (grid step "
+            f"{100 * safe['grid_step'].iloc[0]:.2f} %)",
+            title_justify="left",
+        )
+        w.add_column("job")
+        w.add_column("every hour")
+        w.add_column(f"≥ {100 * fraction:g} % of hours")
+        for r in safe.itertuples(index=False):
+            w.add_row(r.job, _windows_text(r.windows_all), _windows_text(r.windows_share))
+        con.print(w)
 
 
 def _run_sweep(case, table, workers: int | None, scheduler: str | None, quiet: bool):

@@ -32,26 +32,45 @@ from .forcing import harmonic_amplitude_w
 from .grid import frequency_gain_hz_per_w, group_masks, participations_from_groups
 from .scenarios import Scenarios
 
-__all__ = ["BLOCK_FLOATS", "SweepResult", "blocks", "scenario_coefficients_hz", "sweep_screen"]
+__all__ = [
+    "BLOCK_FLOATS",
+    "SweepResult",
+    "blocks",
+    "scenario_coefficients_hz",
+    "sweep_screen",
+    "sweep_windows",
+]
 
 #: Largest coefficient block built at once [floats] (16 MB).
 BLOCK_FLOATS = 2_000_000
 
 
 def scenario_coefficients_hz(
-    study: Study, scenarios: Scenarios, case: Case, rows: slice = slice(None)
+    study: Study,
+    scenarios: Scenarios,
+    case: Case,
+    rows: slice = slice(None),
+    job: int | None = None,
+    periods_s: NDArray | None = None,
 ) -> NDArray:
     """Per-GPU deviation of every line in each scenario, shape (S, K, O, J, N) [Hz per GPU].
 
-    The jobs at their requested schedules; ``rows`` selects scenarios. Exactly 0 for a vanished
-    harmonic and for an area outside a mode, as in the screening core.
+    The jobs at their requested schedules; or, with ``job`` and ``periods_s`` (P,), that job at
+    its duty over the periods, shape (S, K, O, P, N). ``rows`` selects scenarios. Exactly 0 for a
+    vanished harmonic and for an area outside a mode, as in the screening core.
     """
     fl = study.fleet
     n = study.harmonics.astype(float)
     masks = group_masks(scenarios.area_names, [m.between for m in case.modes])
     b, e_eq = participations_from_groups(scenarios.kinetic_energy_j[rows], masks)  # (S,K,A),(S,K)
-    f = n[None, :] / fl.iteration_period_s[:, None]  # (J, N)
-    amp = harmonic_amplitude_w(n[None, :], fl.duty[:, None], fl.swing_w[:, None])  # (J, N)
+    if job is None:
+        f = n[None, :] / fl.iteration_period_s[:, None]  # (J, N)
+        amp = harmonic_amplitude_w(n[None, :], fl.duty[:, None], fl.swing_w[:, None])  # (J, N)
+        area = fl.area_index
+    else:
+        f = n[None, :] / np.asarray(periods_s, float)[:, None]  # (P, N)
+        amp = harmonic_amplitude_w(n, fl.duty[job], fl.swing_w[job])[None, :]  # (1, N)
+        area = np.full(f.shape[0], fl.area_index[job])
     fk = scenarios.frequency_hz[rows][:, :, None, None, None]
     zk = scenarios.damping_ratio[rows][:, :, None, None, None]
     gain = frequency_gain_hz_per_w(
@@ -59,7 +78,7 @@ def scenario_coefficients_hz(
         fk,
         zk,
         e_eq[:, :, None, None, None],
-        b[:, :, fl.area_index][:, :, None, :, None],  # (S, K, 1, J, 1)
+        b[:, :, area][:, :, None, :, None],  # (S, K, 1, J or P, 1)
         b[:, :, study.observed][:, :, :, None, None],  # (S, K, O, 1, 1)
         study.grid.nominal_frequency_hz,
     )
@@ -226,3 +245,101 @@ def sweep_screen(
         }
     )
     return SweepResult(jobs=jobs, fleet=fleet_df, summary=summary, source=scenarios.source)
+
+
+def _window_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
+    """Whether job ``job`` alone, at its requested size, is within the limit at each period in
+    each scenario of ``rows``: bool (B, P).
+
+    The gain is linear in :math:`|b_a b_o|`, so the rule is reduced over the harmonics once per
+    mode with unit participations and then weighted per observed area (as
+    :func:`advisor.coefficients.line_coefficients_hz` does): exact, and O times less work.
+    """
+    study = Study.from_case(case)
+    fl = study.fleet
+    n = study.harmonics.astype(float)
+    masks = group_masks(scenarios.area_names, [m.between for m in case.modes])
+    b, e_eq = participations_from_groups(scenarios.kinetic_energy_j[rows], masks)  # (B,K,A),(B,K)
+    f = n[None, :] / np.asarray(periods_s, float)[:, None]  # (P, N)
+    amp = harmonic_amplitude_w(n, fl.duty[job], fl.swing_w[job])  # (N,)
+    unit = frequency_gain_hz_per_w(
+        f[None, None],
+        scenarios.frequency_hz[rows][:, :, None, None],
+        scenarios.damping_ratio[rows][:, :, None, None],
+        e_eq[:, :, None, None],
+        1.0,
+        1.0,
+        study.grid.nominal_frequency_hz,
+    )  # (B, K, P, N)
+    per_mode = rule_deviation_per_gpu_hz(unit * amp, study.rule)  # (B, K, P)
+    weight = np.abs(b[:, :, fl.area_index[job]][:, :, None] * b[:, :, study.observed])  # (B,K,O)
+    dev = (weight[..., None] * per_mode[:, :, None, :]).max(axis=(1, 2)) * fl.n_gpu[job]
+    return dev <= study.limit_hz
+
+
+def _runs(periods_s: NDArray, ok: NDArray) -> list[list[float]]:
+    """Intervals [first, last] of the grid periods where ``ok`` holds, run by run."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+    starts, stops = edges[0::2], edges[1::2]
+    return [
+        [float(periods_s[a]), float(periods_s[b - 1])] for a, b in zip(starts, stops, strict=True)
+    ]
+
+
+def sweep_windows(
+    case: str | Case,
+    scenarios: Scenarios,
+    fraction: float = 0.95,
+    points: int = 400,
+    client=None,
+    block_floats: int | None = None,
+) -> pd.DataFrame:
+    """Safe windows of T_iter per job over the scenarios: in every one, and in ``fraction``.
+
+    Each job alone at its requested size and duty, on ``points`` periods log-spaced over the
+    case's scan range (``scan_periods_s``, widened to hold the request as the screen does): a
+    period is safe in a scenario when every mode and observed area is within the limit under the
+    case's rule. Window edges are grid periods, so they are exact to the grid's step
+    (:math:`(T_{hi}/T_{lo})^{1/(P-1)} - 1`, 0.58 % for 400 points over 1-10 s).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per job: ``windows_all`` (intervals safe in every scenario), ``windows_share``
+        (safe in at least ``fraction`` of them), ``fraction``, ``grid_step`` (relative).
+    """
+    from .criterion import SCAN_WIDEN
+
+    case = load_case(case)
+    study = Study.from_case(case)
+    fl = study.fleet
+    if not (0.0 < fraction <= 1.0):
+        msg = f"fraction must lie in (0, 1], got {fraction}"
+        raise ValueError(msg)
+    lo = min(study.scan_periods_s[0], float(fl.iteration_period_s.min()) / SCAN_WIDEN)
+    hi = max(study.scan_periods_s[1], float(fl.iteration_period_s.max()) * SCAN_WIDEN)
+    periods = np.geomspace(lo, hi, points)
+    k, _, _, n = study.shape
+    step = max(1, (block_floats or BLOCK_FLOATS) // max(1, k * points * n))
+    parts = [slice(a, min(len(scenarios), a + step)) for a in range(0, len(scenarios), step)]
+    rows = []
+    for j, name in enumerate(fl.names):
+        if client is None:
+            masks = [_window_block(case, scenarios, r, j, periods) for r in parts]
+        else:
+            futures = client.map(
+                _window_block, [case] * len(parts), [scenarios] * len(parts), parts,
+                [j] * len(parts), [periods] * len(parts), retries=2, pure=False,
+            )  # fmt: skip
+            masks = client.gather(futures)
+        ok = np.concatenate(masks)  # (S, P)
+        rows.append(
+            {
+                "job": name,
+                "windows_all": _runs(periods, ok.all(axis=0)),
+                "windows_share": _runs(periods, ok.mean(axis=0) >= fraction),
+                "fraction": fraction,
+                "grid_step": float((hi / lo) ** (1 / (points - 1)) - 1),
+            }
+        )
+    return pd.DataFrame(rows)

@@ -21,7 +21,7 @@ from advisor.case import case_from_dict, load_case, packaged_cases
 from advisor.errors import CaseError
 from advisor.grid import GWS_TO_J
 from advisor.scenarios import Scenarios, inertia_decline, monte_carlo, read_scenarios
-from advisor.sweep import sweep_screen
+from advisor.sweep import sweep_screen, sweep_windows
 
 
 def _data(name: str) -> dict:
@@ -338,3 +338,72 @@ def test_sweep_command_with_an_unreachable_scheduler():
     assert got.exit_code == 2
     assert "--scheduler" in got.stderr
     assert "cannot reach" in got.stderr
+
+
+def _inside(t, windows):
+    return any(a <= t <= b for a, b in windows)
+
+
+@pytest.mark.parametrize("name", ["three-area", "ieee39"])
+def test_windows_of_one_scenario_are_outside_the_screens_danger_bands(name):
+    # with the case as its only scenario, a grid period is in a safe window exactly when it is
+    # outside every danger band of the job (advisor.criterion.job_danger_bands, root-found
+    # edges), up to one grid step at a band's edge
+    from advisor.coefficients import Study
+    from advisor.criterion import job_danger_bands
+
+    case = load_case(name)
+    win = sweep_windows(case, Scenarios.of_case(case, [0]), points=300)
+    study = Study.from_case(case)
+    bands = job_danger_bands(study)
+    k, o, j, _ = study.shape
+    for jj, row in win.iterrows():
+        step = row["grid_step"]
+        job_bands = [b for kk in range(k) for oo in range(o) for b in bands[(kk * o + oo) * j + jj]]
+        lo = row["windows_all"][0][0]
+        hi = row["windows_all"][-1][1]
+        for t in np.geomspace(lo, hi, 300):
+            in_band = any(a < t < b for a, b in job_bands)
+            near_edge = any(abs(np.log(t / e)) < 1.5 * step for b in job_bands for e in b)
+            if not near_edge:
+                assert _inside(t, row["windows_all"]) != in_band, (row["job"], t)
+    assert win["windows_all"].equals(win["windows_share"])
+
+
+def test_windows_over_scenarios_are_the_intersection_and_the_share():
+    case = load_case("fleet")
+    sc = monte_carlo(case, 40, seed=8, damping_sigma=0.4)
+    every = sweep_windows(case, sc, fraction=1.0, points=200)
+    share = sweep_windows(case, sc, fraction=0.5, points=200)
+    ones = [sweep_windows(case, Scenarios(
+        sc.hours[[s]], sc.frequency_hz[[s]], sc.damping_ratio[[s]], sc.kinetic_energy_j[[s]],
+        sc.mode_names, sc.area_names, "one"), points=200) for s in range(40)]  # fmt: skip
+    grid = np.geomspace(1.0, 10.0, 200)
+    for j, row in every.iterrows():
+        assert row["windows_all"] == row["windows_share"]  # fraction 1 is every scenario
+        for t in grid:
+            safe_in = [_inside(t, one.loc[j, "windows_all"]) for one in ones]
+            assert _inside(t, row["windows_all"]) == all(safe_in)
+            assert _inside(t, share.loc[j, "windows_share"]) == (np.mean(safe_in) >= 0.5)
+
+
+def test_sweep_command_windows(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    case = load_case("three-area")
+    got = CliRunner().invoke(
+        app,
+        ["sweep", "three-area", "--monte-carlo", "30", "--seed", "4", "--damping-sigma", "0.3",
+         "--windows", "--fraction", "0.8", "-f", "json", "--out", str(tmp_path / "o")],
+    )  # fmt: skip
+    assert got.exit_code == 0, got.output
+    ref = sweep_windows(case, monte_carlo(case, 30, seed=4, damping_sigma=0.3), 0.8)
+    rows = json.loads(got.stdout)["windows"]
+    assert [r["windows_share"] for r in rows] == list(ref["windows_share"])
+    assert [r["windows_all"] for r in rows] == list(ref["windows_all"])
+    saved = pd.read_csv(tmp_path / "o" / "windows.csv")
+    assert [json.loads(w) for w in saved["windows_all"]] == list(ref["windows_all"])
