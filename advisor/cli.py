@@ -1022,6 +1022,7 @@ SWEEP_FILES = (
     *(f"{t}.{ext}" for t in ("jobs", "fleet", "summary") for ext in ("csv", "parquet")),
     "scenarios.csv",
     "windows.csv",
+    "sweep.png",
 )
 
 
@@ -1124,6 +1125,16 @@ def sweep_command(
                 with contextlib.suppress(ImportError):
                     df.to_parquet(tmp / f"{name}.parquet", index=False)
             write_csv(table.to_frame(), tmp / "scenarios.csv")
+            from . import plots
+            from .sweep import n_star_map
+
+            maps = {}
+            for j, spec in enumerate(loaded.jobs[:4]):
+                hours, periods, n_star = n_star_map(loaded, table, j)
+                maps[spec.name] = (hours, periods, n_star, float(spec.gpus))
+            plots.save(
+                plots.sweep_figure(result, maps, loaded.max_deviation_mhz), tmp / "sweep.png"
+            )
             if safe is not None:
                 flat = safe.assign(
                     windows_all=safe["windows_all"].map(json.dumps),

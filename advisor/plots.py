@@ -27,7 +27,15 @@ from .criterion import (
 )
 from .forcing import harmonic_amplitude_w
 
-__all__ = ["KINDS", "floor_chart", "resonance_map", "response", "save", "validation_figure"]
+__all__ = [
+    "KINDS",
+    "floor_chart",
+    "resonance_map",
+    "response",
+    "save",
+    "sweep_figure",
+    "validation_figure",
+]
 
 KINDS = ("map", "floor", "response")
 _STYLE = {"figure.dpi": 110, "font.size": 10, "axes.grid": True, "grid.alpha": 0.3}
@@ -232,6 +240,48 @@ def validation_figure(result, title: str = "", limit_mhz: float | None = None) -
                     ax.legend(fontsize=8)
         if title:
             fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+    return fig
+
+
+def sweep_figure(result, maps: dict, limit_mhz: float) -> Figure:
+    """A sweep at a glance: N* of each job over hour × T_iter (heatmaps, ``maps``: job ->
+    :func:`advisor.sweep.n_star_map` with the job's requested size marked as a contour), the
+    distribution of the fleet's margin, and the hours in violation of each job."""
+    from matplotlib.colors import LogNorm
+
+    jobs = list(maps)
+    rows = len(jobs) + 1
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(rows, 1, figsize=(9.0, 2.6 * rows + 0.8), squeeze=False)
+        for ax, job in zip(axes[:-1, 0], jobs, strict=True):
+            hours, periods, n_star, size = maps[job]
+            finite = np.isfinite(n_star)
+            shown = np.where(finite, n_star, np.nan)
+            vmin = float(np.nanmin(shown)) if finite.any() else 1.0
+            vmax = float(np.nanmax(shown)) if finite.any() else 10.0
+            mesh = ax.pcolormesh(
+                periods, hours, shown, shading="nearest", norm=LogNorm(vmin, max(vmax, vmin * 1.01))
+            )
+            if finite.any() and np.nanmin(shown) < size < np.nanmax(shown):
+                ax.contour(periods, hours, shown, levels=[size], colors="w", linewidths=0.8)
+            ax.set_xscale("log")
+            ax.set_ylabel("hour")
+            ax.set_title(
+                f"{job}: N* over hour and T_iter (white: its {size:,.0f} GPUs)", fontsize=9
+            )
+            fig.colorbar(mesh, ax=ax, label="N* [GPUs]")
+        ax = axes[-1, 0]
+        ax.hist(result.fleet["margin_mhz"], bins=60, color="C0")
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_xlabel(f"fleet margin to the {limit_mhz:g} mHz limit [mHz]")
+        ax.set_ylabel("hours")
+        late = ", ".join(
+            f"{r.job} {r.hours_in_violation:,}" for r in result.summary.itertuples(index=False)
+        )
+        ax.set_title(f"hours in violation: {late}", fontsize=9)
+        if rows > 1:
+            axes[-2, 0].set_xlabel("T_iter [s]")
         fig.tight_layout()
     return fig
 

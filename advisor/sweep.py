@@ -36,6 +36,7 @@ __all__ = [
     "BLOCK_FLOATS",
     "SweepResult",
     "blocks",
+    "n_star_map",
     "scenario_coefficients_hz",
     "sweep_screen",
     "sweep_windows",
@@ -249,7 +250,15 @@ def sweep_screen(
 
 def _window_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
     """Whether job ``job`` alone, at its requested size, is within the limit at each period in
-    each scenario of ``rows``: bool (B, P).
+    each scenario of ``rows``: bool (B, P)."""
+    study = Study.from_case(case)
+    dev = _per_gpu_block(case, scenarios, rows, job, periods_s) * study.fleet.n_gpu[job]
+    return dev <= study.limit_hz
+
+
+def _per_gpu_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
+    """Job ``job``'s deviation per GPU under the rule at each period, the worst mode and observed
+    area, in each scenario of ``rows``: (B, P) [Hz per GPU].
 
     The gain is linear in :math:`|b_a b_o|`, so the rule is reduced over the harmonics once per
     mode with unit participations and then weighted per observed area (as
@@ -273,8 +282,7 @@ def _window_block(case: Case, scenarios: Scenarios, rows: slice, job: int, perio
     )  # (B, K, P, N)
     per_mode = rule_deviation_per_gpu_hz(unit * amp, study.rule)  # (B, K, P)
     weight = np.abs(b[:, :, fl.area_index[job]][:, :, None] * b[:, :, study.observed])  # (B,K,O)
-    dev = (weight[..., None] * per_mode[:, :, None, :]).max(axis=(1, 2)) * fl.n_gpu[job]
-    return dev <= study.limit_hz
+    return (weight[..., None] * per_mode[:, :, None, :]).max(axis=(1, 2))
 
 
 def _runs(periods_s: NDArray, ok: NDArray) -> list[list[float]]:
@@ -343,3 +351,40 @@ def sweep_windows(
             }
         )
     return pd.DataFrame(rows)
+
+
+def n_star_map(
+    case: str | Case, scenarios: Scenarios, job: int, points: int = 200, max_hours: int = 2000
+) -> tuple[NDArray, NDArray, NDArray]:
+    """N* of a job over scenarios and periods (the heatmap of a sweep): the largest safe size
+    at each (hour, period), under the case's rule, the worst mode and observed area.
+
+    Returns
+    -------
+    hours : numpy.ndarray
+        The scenarios' labels, at most ``max_hours`` of them evenly strided, shape (H,).
+    periods_s : numpy.ndarray
+        Log-spaced over the case's scan range, shape (P,) [s].
+    n_star : numpy.ndarray
+        Shape (H, P) [GPUs]; inf where the job reaches no mode.
+    """
+    from .criterion import SCAN_WIDEN, n_star_gpus
+
+    case = load_case(case)
+    study = Study.from_case(case)
+    fl = study.fleet
+    lo = min(study.scan_periods_s[0], float(fl.iteration_period_s.min()) / SCAN_WIDEN)
+    hi = max(study.scan_periods_s[1], float(fl.iteration_period_s.max()) * SCAN_WIDEN)
+    periods = np.geomspace(lo, hi, points)
+    pick = np.unique(np.linspace(0, len(scenarios) - 1, min(max_hours, len(scenarios))).astype(int))
+    sub = Scenarios(
+        scenarios.hours[pick],
+        scenarios.frequency_hz[pick],
+        scenarios.damping_ratio[pick],
+        scenarios.kinetic_energy_j[pick],
+        scenarios.mode_names,
+        scenarios.area_names,
+        scenarios.source,
+    )
+    per_gpu = _per_gpu_block(case, sub, slice(None), job, periods)
+    return sub.hours, periods, n_star_gpus(study.limit_hz, per_gpu)

@@ -407,3 +407,34 @@ def test_sweep_command_windows(tmp_path):
     assert [r["windows_all"] for r in rows] == list(ref["windows_all"])
     saved = pd.read_csv(tmp_path / "o" / "windows.csv")
     assert [json.loads(w) for w in saved["windows_all"]] == list(ref["windows_all"])
+
+
+def test_n_star_map_is_the_screens_n_star_per_hour():
+    # N*(hour, T) = limit / (the job's worst per-GPU deviation under the rule, eq. 8 extended):
+    # with the case as each of three scenarios, every row is the screening core's N* at T
+    from advisor.coefficients import Study
+    from advisor.criterion import n_star_gpus, rule_deviation_per_gpu_hz
+    from advisor.sweep import n_star_map
+
+    case = load_case("three-area")
+    study = Study.from_case(case)
+    hours, periods, n_star = n_star_map(case, Scenarios.of_case(case, [0, 1, 2]), 3, points=50)
+    _, c = study.coefficients(iteration_period_s=periods[:, None, None, None])  # (P,K,O,J,N)
+    per_gpu = rule_deviation_per_gpu_hz(c[:, :, :, 3], study.rule).max(axis=(1, 2))
+    want = n_star_gpus(study.limit_hz, per_gpu)
+    assert list(hours) == [0, 1, 2]
+    for row in n_star:
+        assert row == pytest.approx(want, rel=1e-12)
+
+
+def test_sweep_command_writes_its_figure(tmp_path):
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    out = tmp_path / "o"
+    got = CliRunner().invoke(
+        app, ["sweep", "three-area", "--monte-carlo", "20", "--workers", "1", "--out", str(out)]
+    )
+    assert got.exit_code == 0, got.output
+    assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
