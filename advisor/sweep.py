@@ -47,31 +47,20 @@ BLOCK_FLOATS = 2_000_000
 
 
 def scenario_coefficients_hz(
-    study: Study,
-    scenarios: Scenarios,
-    case: Case,
-    rows: slice = slice(None),
-    job: int | None = None,
-    periods_s: NDArray | None = None,
+    study: Study, scenarios: Scenarios, case: Case, rows: slice = slice(None)
 ) -> NDArray:
     """Per-GPU deviation of every line in each scenario, shape (S, K, O, J, N) [Hz per GPU].
 
-    The jobs at their requested schedules; or, with ``job`` and ``periods_s`` (P,), that job at
-    its duty over the periods, shape (S, K, O, P, N). ``rows`` selects scenarios. Exactly 0 for a
-    vanished harmonic and for an area outside a mode, as in the screening core.
+    The jobs at their requested schedules; ``rows`` selects scenarios. Exactly 0 for a vanished
+    harmonic and for an area outside a mode, as in the screening core.
     """
     fl = study.fleet
     n = study.harmonics.astype(float)
     masks = group_masks(scenarios.area_names, [m.between for m in case.modes])
     b, e_eq = participations_from_groups(scenarios.kinetic_energy_j[rows], masks)  # (S,K,A),(S,K)
-    if job is None:
-        f = n[None, :] / fl.iteration_period_s[:, None]  # (J, N)
-        amp = harmonic_amplitude_w(n[None, :], fl.duty[:, None], fl.swing_w[:, None])  # (J, N)
-        area = fl.area_index
-    else:
-        f = n[None, :] / np.asarray(periods_s, float)[:, None]  # (P, N)
-        amp = harmonic_amplitude_w(n, fl.duty[job], fl.swing_w[job])[None, :]  # (1, N)
-        area = np.full(f.shape[0], fl.area_index[job])
+    f = n[None, :] / fl.iteration_period_s[:, None]  # (J, N)
+    amp = harmonic_amplitude_w(n[None, :], fl.duty[:, None], fl.swing_w[:, None])  # (J, N)
+    area = fl.area_index
     fk = scenarios.frequency_hz[rows][:, :, None, None, None]
     zk = scenarios.damping_ratio[rows][:, :, None, None, None]
     gain = frequency_gain_hz_per_w(
@@ -79,7 +68,7 @@ def scenario_coefficients_hz(
         fk,
         zk,
         e_eq[:, :, None, None, None],
-        b[:, :, area][:, :, None, :, None],  # (S, K, 1, J or P, 1)
+        b[:, :, area][:, :, None, :, None],  # (S, K, 1, J, 1)
         b[:, :, study.observed][:, :, :, None, None],  # (S, K, O, 1, 1)
         study.grid.nominal_frequency_hz,
     )
@@ -251,9 +240,8 @@ def sweep_screen(
 def _window_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
     """Whether job ``job`` alone, at its requested size, is within the limit at each period in
     each scenario of ``rows``: bool (B, P)."""
-    study = Study.from_case(case)
-    dev = _per_gpu_block(case, scenarios, rows, job, periods_s) * study.fleet.n_gpu[job]
-    return dev <= study.limit_hz
+    dev = _per_gpu_block(case, scenarios, rows, job, periods_s) * case.jobs[job].gpus
+    return dev <= case.max_deviation_mhz * 1e-3
 
 
 def _per_gpu_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
