@@ -97,6 +97,34 @@ class Scenarios:
             cols[f"{name}.kinetic_energy_gws"] = self.kinetic_energy_j[:, a] / GWS_TO_J
         return pd.DataFrame(cols)
 
+    def case_at(self, case: Case, s: int) -> Case:
+        """``case`` at scenario ``s``: its modes' frequencies and damping ratios and its areas'
+        kinetic energies replaced by the scenario's, everything else as it is.
+
+        The screening core and the optimiser on this case are the sweep's serial reference.
+        """
+        if self.mode_names != tuple(m.name for m in case.modes) or self.area_names != tuple(
+            case.areas
+        ):
+            msg = "the scenarios belong to another case (modes or areas differ)"
+            raise ValueError(msg)
+        modes = [
+            m.model_copy(
+                update={
+                    "frequency_hz": float(self.frequency_hz[s, k]),
+                    "damping_ratio": float(self.damping_ratio[s, k]),
+                }
+            )
+            for k, m in enumerate(case.modes)
+        ]
+        areas = {
+            name: a.model_copy(
+                update={"kinetic_energy_gws": float(self.kinetic_energy_j[s, i]) / GWS_TO_J}
+            )
+            for i, (name, a) in enumerate(case.areas.items())
+        }
+        return case.model_copy(update={"modes": modes, "areas": areas})
+
     def equivalent_energy_j(self, case: Case) -> NDArray:
         """:math:`E_\\mathrm{eq}` of each mode in each scenario, shape (S, K) [J]."""
         masks = group_masks(self.area_names, [m.between for m in case.modes])

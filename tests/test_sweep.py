@@ -438,3 +438,15 @@ def test_sweep_command_writes_its_figure(tmp_path):
     )
     assert got.exit_code == 0, got.output
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_case_at_is_the_case_with_the_scenarios_values():
+    data = _data("three-area")
+    case = case_from_dict(data)
+    sc = monte_carlo(case, 3, seed=2, damping_sigma=0.3, frequency_sigma=0.1, energy_sigma=0.2)
+    for s in range(3):
+        got, ref = sc.case_at(case, s), _case_at(data, sc, s)
+        assert got.model_dump() == ref.model_dump()
+        pd.testing.assert_frame_equal(screen(got).fleet, screen(ref).fleet)
+    with pytest.raises(ValueError, match="another case"):
+        sc.case_at(load_case("fleet"), 0)
