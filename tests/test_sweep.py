@@ -449,4 +449,4 @@ def test_case_at_is_the_case_with_the_scenarios_values():
         assert got.model_dump() == ref.model_dump()
         pd.testing.assert_frame_equal(screen(got).fleet, screen(ref).fleet)
     with pytest.raises(ValueError, match="another case"):
-        sc.case_at(load_case("fleet"), 0)
+        sc.case_at(load_case("ieee39"), 0)
