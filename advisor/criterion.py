@@ -28,6 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import sparse
 from scipy.optimize import minimize_scalar
 
 from .coefficients import Study, line_coefficients_hz
@@ -38,6 +39,7 @@ __all__ = [
     "RULES",
     "danger_bands",
     "fleet_deviation_hz",
+    "fleet_deviation_many_hz",
     "fleet_rows_hz",
     "job_danger_bands",
     "n_star",
@@ -244,6 +246,78 @@ def fleet_deviation_hz(
             a = amp[m, q]  # (J, N)
             best_other = np.where(near, a[None, :, :], 0.0).max(axis=-1)  # (L, J)
             out[m, q] = (a.reshape(j * n) + best_other.sum(axis=-1)).max()
+    return out
+
+
+def fleet_deviation_many_hz(
+    f_hz: ArrayLike,
+    c_hz: ArrayLike,
+    n_gpu: ArrayLike,
+    rule: str,
+    coincidence_hz: ArrayLike = 0.0,
+    block_floats: int = _BLOCK_ELEMENTS,
+) -> NDArray:
+    r""":func:`fleet_deviation_hz` of many operating points at once, shape (S, K, O) [Hz].
+
+    The same jobs at the same schedules (so the same lines) on S operating points of the grid:
+    per-GPU line deviations ``c_hz`` of shape (S, K, O, J, N) [Hz per GPU], line frequencies
+    ``f_hz`` (J, N) [Hz], coincidence widths per operating point and mode, shape (S, K), (K,) or
+    scalar [Hz]. Equal to :func:`fleet_deviation_hz` at each point (to rounding).
+
+    Under ``line`` the pairs of lines of different jobs that can coincide at the widest window
+    of any point are found once; each point then masks them by its own windows, takes the
+    largest coinciding line of each other job (a segmented maximum) and sums over jobs (a
+    segmented sum), with no loop over points, modes or areas. Memory stays near
+    ``block_floats`` floats per block of points.
+    """
+    c = np.asarray(c_hz, float)
+    amp = c * np.asarray(n_gpu, float)[:, None]  # (S, K, O, J, N)
+    if rule == "envelope":
+        return amp.sum(axis=(-1, -2))
+    if rule != "line":
+        msg = f"unknown rule {rule!r}; expected one of {RULES}"
+        raise ValueError(msg)
+    s, k, o, j, n = c.shape
+    lines = j * n
+    flat = np.asarray(f_hz, float).reshape(lines)
+    owner = np.repeat(np.arange(j), n)
+    amp = amp.reshape(s, k, o, lines)
+    tol = np.broadcast_to(np.asarray(coincidence_hz, float), (s, k))
+    window = np.maximum(tol[:, :, None], COINCIDENT_RTOL * flat)  # (S, K, L), per anchor line
+    apart = np.abs(flat[:, None] - flat[None, :])  # (L, L)
+    widest = window.max(axis=(0, 1))  # (L,)
+    # candidate pairs (anchor a, line q of another job), in order of a, then q's job
+    anchor, other = np.nonzero((apart <= widest[:, None]) & (owner[:, None] != owner[None, :]))
+    if anchor.size == 0:
+        return amp.max(axis=-1)
+    # each (anchor, other job) group's lines in a row of at most M, padded with a line of 0
+    group = anchor * j + owner[other]
+    firsts = np.flatnonzero(np.diff(group, prepend=-1))
+    rank = np.arange(anchor.size) - np.repeat(firsts, np.diff(np.append(firsts, anchor.size)))
+    m = int(rank.max()) + 1
+    idx = np.full((firsts.size, m), lines)
+    gap = np.full((firsts.size, m), np.inf)
+    g = np.repeat(np.arange(firsts.size), np.diff(np.append(firsts, anchor.size)))
+    idx[g, rank] = other
+    gap[g, rank] = apart[anchor, other]
+    group_anchor = anchor[firsts]
+    anchors, row = np.unique(group_anchor, return_inverse=True)
+    # the sum over other jobs at each anchor, as a sparse (anchors x groups) product
+    to_anchor = sparse.csr_array(
+        (np.ones(firsts.size), (row, np.arange(firsts.size))), shape=(anchors.size, firsts.size)
+    )
+    out = np.empty((s, k, o))
+    step = max(1, block_floats // max(1, k * o * max(idx.size, lines)))
+    for lo in range(0, s, step):
+        b = slice(lo, min(s, lo + step))
+        # lines first, so the reductions run over leading axes
+        lead = np.zeros((lines + 1, *amp[b].shape[:-1]))  # (L + 1, B, K, O), row L is 0
+        lead[:lines] = np.moveaxis(amp[b], -1, 0)
+        inside = gap[:, :, None, None] <= np.moveaxis(window[b], -1, 0)[group_anchor][:, None]
+        best = np.where(inside[..., None], lead[idx], 0.0).max(axis=1)  # (G, B, K, O)
+        total = lead[:lines]
+        total[anchors] += (to_anchor @ best.reshape(firsts.size, -1)).reshape(-1, *best.shape[1:])
+        out[b] = total.max(axis=0)
     return out
 
 

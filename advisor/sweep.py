@@ -13,8 +13,10 @@ with the participations and equivalent energies of each scenario's area energies
 (:func:`advisor.grid.frequency_gain_hz_per_w`): the coefficient tensor of
 :mod:`advisor.coefficients` with a leading scenario axis, built in blocks of scenarios so that
 memory stays bounded. Per scenario and job: the deviation under the case's rule, its worst mode
-and area, the verdict; per scenario: the fleet's deviation on each row (the screening core's own
-:func:`advisor.criterion.fleet_deviation_hz`, scenario by scenario) and its margin.
+and area, the verdict; per scenario: the fleet's deviation on each row
+(:func:`advisor.criterion.fleet_deviation_many_hz`, the screening core's
+:func:`~advisor.criterion.fleet_deviation_hz` over all the scenarios of a block at once) and its
+margin.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from numpy.typing import NDArray
 
 from .case import Case, load_case
 from .coefficients import Study
-from .criterion import fleet_deviation_hz, rule_deviation_per_gpu_hz
+from .criterion import fleet_deviation_many_hz, rule_deviation_per_gpu_hz
 from .forcing import harmonic_amplitude_w
 from .grid import frequency_gain_hz_per_w, group_masks, participations_from_groups
 from .scenarios import Scenarios
@@ -111,17 +113,13 @@ def _screen_block(case: Case, scenarios: Scenarios, rows: slice) -> dict[str, ND
     flat = dev.reshape(dev.shape[0], k * o, j)
     f_lines = study.harmonics[None, :] / fl.iteration_period_s[:, None]  # (J, N)
     coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]  # (B, K)
-    fleet = np.empty(dev.shape[0])
-    fleet_row = np.empty(dev.shape[0], dtype=int)
-    for i in range(dev.shape[0]):
-        fd = fleet_deviation_hz(f_lines, c[i], fl.n_gpu, study.rule, coincidence[i])
-        fleet_row[i] = int(fd.argmax())
-        fleet[i] = float(fd.max())
+    fd = fleet_deviation_many_hz(f_lines, c, fl.n_gpu, study.rule, coincidence)
+    fd = fd.reshape(fd.shape[0], k * o)
     return {
         "per_job": flat.max(axis=1),
         "job_row": flat.argmax(axis=1),
-        "fleet": fleet,
-        "fleet_row": fleet_row,
+        "fleet": fd.max(axis=1),
+        "fleet_row": fd.argmax(axis=1),
     }
 
 

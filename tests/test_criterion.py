@@ -20,6 +20,7 @@ from advisor.coefficients import Study
 from advisor.criterion import (
     danger_bands,
     fleet_deviation_hz,
+    fleet_deviation_many_hz,
     job_danger_bands,
     n_star_gpus,
     rule_deviation_per_gpu_hz,
@@ -396,3 +397,28 @@ def test_gap_narrower_than_grid_step_is_found():
         pytest.approx([1.0, 2.00037 - half], abs=1e-8),
         pytest.approx([2.00037 + half, 3.0], abs=1e-8),
     ]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fleet_of_many_operating_points_is_the_fleet_at_each(seed):
+    # the batched fleet deviation against fleet_deviation_hz point by point: random lines with
+    # identical periods (coincident lines), doubled periods (a harmonic on another's), a
+    # vanished harmonic (a zero line), per-point windows, and blocks of one to a few points
+    rng = np.random.default_rng(seed)
+    s, k, o, j, n = 7, int(rng.integers(1, 4)), int(rng.integers(1, 4)), 6, 5
+    period = rng.uniform(1.0, 10.0, j)
+    period[1] = period[0]
+    period[2] = 2 * period[3]
+    f = np.arange(1, n + 1)[None, :] / period[:, None]
+    c = rng.random((s, k, o, j, n))
+    c[..., 4, 1] = 0.0
+    gpus = rng.integers(1, 1000, j).astype(float)
+    window = rng.uniform(0.0, 0.3, (s, k))
+    for rule in ("line", "envelope"):
+        ref = np.stack([fleet_deviation_hz(f, c[i], gpus, rule, window[i]) for i in range(s)])
+        for block in (1, 3 * k * o * j * n, 10**9):
+            got = fleet_deviation_many_hz(f, c, gpus, rule, window, block_floats=block)
+            np.testing.assert_allclose(got, ref, rtol=1e-13, atol=0)
+    # with no pair of lines close enough, the line rule is each point's largest line
+    far = fleet_deviation_many_hz(f[:1], c[:, :, :, :1], gpus[:1], "line", window)
+    np.testing.assert_array_equal(far, (c[:, :, :, 0] * gpus[0]).max(axis=-1))
