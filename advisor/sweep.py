@@ -21,7 +21,7 @@ margin.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -36,10 +36,13 @@ from .scenarios import Scenarios
 
 __all__ = [
     "BLOCK_FLOATS",
+    "SweepPlans",
     "SweepResult",
     "blocks",
     "n_star_map",
+    "request_fits",
     "scenario_coefficients_hz",
+    "sweep_optimize",
     "sweep_screen",
     "sweep_windows",
 ]
@@ -94,12 +97,17 @@ class SweepResult:
         ``worst_deviation_mhz``, ``worst_mode``, ``worst_area``.
     source : str
         The scenarios' source.
+    failed : list
+        Labels of the scenarios whose block was lost after its retries on a cluster: their rows
+        have NaN deviations and the verdict ``not screened``, and ``hours`` in the summary
+        counts only the screened ones.
     """
 
     jobs: pd.DataFrame
     fleet: pd.DataFrame
     summary: pd.DataFrame
     source: str
+    failed: list = field(default_factory=list)
 
 
 def _screen_block(case: Case, scenarios: Scenarios, rows: slice) -> dict[str, NDArray]:
@@ -171,6 +179,7 @@ def sweep_screen(
     s_all = len(scenarios)
     parts = blocks(case, scenarios, block_floats)
     done: dict[int, dict[str, NDArray]] = {}
+    failed: list = []
     if client is None:
         for b, rows in enumerate(parts):
             done[b] = _screen_block(case, scenarios, rows)
@@ -186,7 +195,12 @@ def sweep_screen(
         )  # fmt: skip
         index = {f.key: b for b, f in enumerate(futures)}
         for count, fut in enumerate(as_completed(futures), start=1):
-            done[index[fut.key]] = fut.result()
+            b = index[fut.key]
+            if fut.status == "finished":
+                done[b] = fut.result()
+            else:  # lost after its retries: its scenarios stay unscreened, the rest is kept
+                failed.extend(scenarios.hours[parts[b]].tolist())
+                done[b] = _unscreened(parts[b], len(scenarios), j)
             if progress is not None:
                 progress(count, len(parts))
     per_job = np.concatenate([done[b]["per_job"] for b in range(len(parts))])
@@ -205,7 +219,7 @@ def sweep_screen(
             "mode": modes[km.ravel()],
             "area": areas[om.ravel()],
             "margin_mhz": (lim - per_job.ravel()) * 1e3,
-            "verdict": np.where(per_job.ravel() <= lim, "safe", "unsafe"),
+            "verdict": _verdicts(per_job.ravel(), lim),
         }
     )
     fk, fo = np.divmod(fleet_row, o)
@@ -216,23 +230,47 @@ def sweep_screen(
             "mode": modes[fk],
             "area": areas[fo],
             "margin_mhz": (lim - fleet) * 1e3,
-            "verdict": np.where(fleet <= lim, "safe", "unsafe"),
+            "verdict": _verdicts(fleet, lim),
         }
     )
-    worst = per_job.argmax(axis=0)  # (J,)
+    if failed:  # a lost block's rows name no mode or area
+        jobs.loc[jobs["deviation_mhz"].isna(), ["mode", "area"]] = None
+        fleet_df.loc[fleet_df["deviation_mhz"].isna(), ["mode", "area"]] = None
+    screened = ~np.isnan(fleet)
+    worst = np.where(np.isnan(per_job), -np.inf, per_job).argmax(axis=0)  # (J,)
     wk, wo = np.divmod(job_row[worst, np.arange(j)], o)
     summary = pd.DataFrame(
         {
             "job": list(fl.names),
             "hours_in_violation": (per_job > lim).sum(axis=0),
-            "hours": s_all,
+            "hours": int(screened.sum()),
             "worst_hour": hours[worst],
             "worst_deviation_mhz": per_job[worst, np.arange(j)] * 1e3,
             "worst_mode": modes[wk],
             "worst_area": areas[wo],
         }
     )
-    return SweepResult(jobs=jobs, fleet=fleet_df, summary=summary, source=scenarios.source)
+    return SweepResult(
+        jobs=jobs, fleet=fleet_df, summary=summary, source=scenarios.source, failed=sorted(failed)
+    )
+
+
+def _verdicts(deviation_hz: NDArray, limit_hz: float) -> NDArray:
+    """``safe``, ``unsafe``, or ``not screened`` where the deviation is NaN (a lost block)."""
+    out = np.where(deviation_hz <= limit_hz, "safe", "unsafe").astype(object)
+    out[np.isnan(deviation_hz)] = "not screened"
+    return out
+
+
+def _unscreened(rows: slice, total: int, jobs: int) -> dict[str, NDArray]:
+    """The results of a lost block: NaN deviations (row 0, which names no finding)."""
+    b = len(range(*rows.indices(total)))
+    return {
+        "per_job": np.full((b, jobs), np.nan),
+        "job_row": np.zeros((b, jobs), dtype=int),
+        "fleet": np.full(b, np.nan),
+        "fleet_row": np.zeros(b, dtype=int),
+    }
 
 
 def _window_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
@@ -374,3 +412,250 @@ def n_star_map(
     )
     per_gpu = _per_gpu_block(case, sub, slice(None), job, periods)
     return sub.hours, periods, n_star_gpus(study.limit_hz, per_gpu)
+
+
+#: A request this close below the limit [relative] goes to the optimiser rather than being
+#: taken as fitting, so that rounding never decides a plan.
+FITS_RTOL = 1e-9
+
+HOUR_COLUMNS = [
+    "hour",
+    "status",
+    "objective",
+    "upper_bound",
+    "gap",
+    "requested_objective",
+    "value_share",
+    "solved",
+    "seconds",
+    "note",
+]
+PLAN_JOB_COLUMNS = [
+    "hour",
+    "job",
+    "n_gpu",
+    "iteration_period_s",
+    "duty",
+    "throughput",
+    "changed",
+]
+
+
+@dataclass(frozen=True)
+class SweepPlans:
+    r"""The optimiser's plan in every scenario.
+
+    Attributes
+    ----------
+    hours : pandas.DataFrame
+        One row per scenario: ``hour, status`` (of :func:`advisor.optimize`: ``optimal``,
+        ``feasible``, ``infeasible``, ``failed``), ``objective`` (the plan value
+        :math:`\sum_j p_j N_j \min(1, \theta_j)`, priority-weighted GPUs), ``upper_bound``,
+        ``gap``, ``requested_objective``, ``value_share`` (objective / requested), ``solved``
+        (False: the request fits, so it is the proven optimum and no solver ran), ``seconds``
+        (the optimiser's wall time), ``note``.
+    jobs : pandas.DataFrame
+        One row per scenario with a plan and job: ``hour, job, n_gpu, iteration_period_s,
+        duty, throughput, changed``.
+    summary : pandas.DataFrame
+        One row per job: ``hours_changed`` (schedule or size moved), ``hours_resized`` (fewer
+        GPUs than requested), ``least_gpus`` and ``least_gpus_hour``, ``hours_planned``.
+    failed : list
+        Labels of the scenarios whose task was lost after its retries (their status is
+        ``failed``; every other row is complete).
+    source : str
+        The scenarios' source.
+    """
+
+    hours: pd.DataFrame
+    jobs: pd.DataFrame
+    summary: pd.DataFrame
+    failed: list
+    source: str
+
+
+def _fits_block(case: Case, scenarios: Scenarios, rows: slice) -> NDArray:
+    """Whether the request fits the optimiser's rows and the screen's fleet check, with
+    :data:`FITS_RTOL` to spare, in each scenario of ``rows``: bool (B,)."""
+    study = Study.from_case(case)
+    fl = study.fleet
+    c = scenario_coefficients_hz(study, scenarios, case, rows)  # (B, K, O, J, N)
+    rows_hz = (rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu).sum(axis=-1)  # (B, K, O)
+    f_lines = study.harmonics[None, :] / fl.iteration_period_s[:, None]
+    coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]
+    fleet = fleet_deviation_many_hz(f_lines, c, fl.n_gpu, study.rule, coincidence)
+    room = study.limit_hz * (1 - FITS_RTOL)
+    return np.all(rows_hz <= room, axis=(1, 2)) & np.all(fleet <= room, axis=(1, 2))
+
+
+def request_fits(case: str | Case, scenarios: Scenarios) -> NDArray:
+    r"""Scenarios in which the requested fleet fits every row of the optimiser, shape (S,).
+
+    The request is worth :math:`\sum_j p_j N_j`, a bound on every plan, so there it is the
+    proven optimum (what :func:`advisor.optimize` returns without a solve).
+    """
+    case = load_case(case)
+    return np.concatenate([_fits_block(case, scenarios, r) for r in blocks(case, scenarios)])
+
+
+def _plan_hour(case: Case, scenarios: Scenarios, s: int, time_limit_s: float | None):
+    """The optimiser at scenario ``s`` (one task): its hour row and its plan rows."""
+    from .optimizer import optimize
+
+    res = optimize(scenarios.case_at(case, s), time_limit_s=time_limit_s, remedies=False,
+                   two_area=True)  # fmt: skip
+    return _hour_rows(scenarios.hours[s], res, solved=True)
+
+
+def _hour_rows(hour, res, solved: bool):
+    share = None if res.objective is None else res.objective / res.requested_objective
+    row = {
+        "hour": hour,
+        "status": res.status,
+        "objective": res.objective,
+        "upper_bound": res.upper_bound,
+        "gap": res.gap,
+        "requested_objective": res.requested_objective,
+        "value_share": share,
+        "solved": solved,
+        "seconds": res.solve_seconds,
+        "note": "; ".join(res.notes),
+    }
+    plan = res.plan.assign(hour=hour)[PLAN_JOB_COLUMNS] if res.objective is not None else None
+    return row, plan
+
+
+def _request_rows(case: Case, hour):
+    """The hour row and plan of a scenario where the request fits: the request, optimal."""
+    value = float(sum(j.priority * j.gpus for j in case.jobs))
+    row = {
+        "hour": hour,
+        "status": "optimal",
+        "objective": value,
+        "upper_bound": value,
+        "gap": 0.0,
+        "requested_objective": value,
+        "value_share": 1.0,
+        "solved": False,
+        "seconds": 0.0,
+        "note": "the request fits every mode: it is the plan",
+    }
+    plan = pd.DataFrame(
+        {
+            "hour": hour,
+            "job": [j.name for j in case.jobs],
+            "n_gpu": [j.gpus for j in case.jobs],
+            "iteration_period_s": [j.requested_period_s for j in case.jobs],
+            "duty": [j.requested_duty for j in case.jobs],
+            "throughput": 1.0,
+            "changed": False,
+        }
+    )
+    return row, plan
+
+
+def sweep_optimize(
+    case: str | Case,
+    scenarios: Scenarios,
+    client=None,
+    time_limit_s: float | None = None,
+    progress=None,
+) -> SweepPlans:
+    """The optimiser's plan in every scenario: where the cluster pays, hour by hour.
+
+    In the scenarios where the request fits (:func:`request_fits`, found for all of them at
+    once) it is the plan, proven optimal, with no solve; every other scenario is one call of
+    :func:`advisor.optimize` on :meth:`Scenarios.case_at` (its two-area modes; no remedies),
+    run in this process or as tasks on ``client``.
+
+    Parameters
+    ----------
+    case : str or Case
+        The case (jobs may carry schedules, ``min_gpus`` and priorities).
+    scenarios : Scenarios
+        Its operating points.
+    client : dask.distributed.Client, optional
+        Run the solves as tasks on this cluster, one per scenario, each retried twice if it
+        fails and rerun if its worker is lost; a task that still fails leaves its scenario
+        ``failed`` (listed in ``failed``) and every other row complete. Identical to the
+        serial run otherwise.
+    time_limit_s : float, optional
+        Each solve's time limit [s] (:func:`advisor.optimize`).
+    progress : callable, optional
+        Called with (solves done, solves) as they finish.
+
+    Raises
+    ------
+    ValueError
+        When the scenarios were made for another case's modes or areas.
+    """
+    case = load_case(case)
+    if scenarios.mode_names != tuple(m.name for m in case.modes) or scenarios.area_names != tuple(
+        case.areas
+    ):
+        msg = "the scenarios belong to another case (modes or areas differ)"
+        raise ValueError(msg)
+    fits = request_fits(case, scenarios)
+    todo = [int(s) for s in np.flatnonzero(~fits)]
+    out: dict[int, tuple] = {
+        int(s): _request_rows(case, scenarios.hours[s]) for s in np.flatnonzero(fits)
+    }
+    failed = []
+    if client is None:
+        for count, s in enumerate(todo, start=1):
+            out[s] = _plan_hour(case, scenarios, s, time_limit_s)
+            if progress is not None:
+                progress(count, len(todo))
+    elif todo:
+        from dask.distributed import as_completed
+
+        case_f, scen_f = client.scatter([case, scenarios], broadcast=True)
+        futures = client.map(
+            _plan_hour, [case_f] * len(todo), [scen_f] * len(todo), todo,
+            [time_limit_s] * len(todo), retries=2, pure=False,
+        )  # fmt: skip
+        index = {f.key: s for s, f in zip(todo, futures, strict=True)}
+        for count, fut in enumerate(as_completed(futures), start=1):
+            s = index[fut.key]
+            if fut.status == "finished":
+                out[s] = fut.result()
+            else:
+                out[s] = _lost_rows(scenarios.hours[s], fut.exception())
+                failed.append(scenarios.hours[s])
+            if progress is not None:
+                progress(count, len(todo))
+    rows = [out[s][0] for s in range(len(scenarios))]
+    plans = [out[s][1] for s in range(len(scenarios)) if out[s][1] is not None]
+    hours = pd.DataFrame(rows, columns=HOUR_COLUMNS)
+    jobs = pd.concat(plans, ignore_index=True) if plans else pd.DataFrame(columns=PLAN_JOB_COLUMNS)
+    return SweepPlans(
+        hours=hours,
+        jobs=jobs,
+        summary=_plan_summary(case, jobs),
+        failed=sorted(failed),
+        source=scenarios.source,
+    )
+
+
+def _lost_rows(hour, err):
+    row = dict.fromkeys(HOUR_COLUMNS)
+    row.update(hour=hour, status="failed", solved=True, note=f"task lost: {err!r}")
+    return row, None
+
+
+def _plan_summary(case: Case, jobs: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for spec in case.jobs:
+        mine = jobs[jobs["job"] == spec.name]
+        least = mine.loc[mine["n_gpu"].idxmin()] if len(mine) else None
+        rows.append(
+            {
+                "job": spec.name,
+                "hours_planned": len(mine),
+                "hours_changed": int(mine["changed"].sum()),
+                "hours_resized": int((mine["n_gpu"] < spec.gpus).sum()),
+                "least_gpus": None if least is None else int(least["n_gpu"]),
+                "least_gpus_hour": None if least is None else least["hour"],
+            }
+        )
+    return pd.DataFrame(rows)

@@ -15,13 +15,14 @@ import math
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 from typer.testing import CliRunner
 
 from advisor import optimize, screen
-from advisor.case import case_from_dict, load_case
+from advisor.case import case_from_dict, load_case, packaged_cases
 from advisor.cli import app
 from advisor.coefficients import Study
 from advisor.optimizer import status as status_map
@@ -534,3 +535,23 @@ def test_committed_fleet_report_is_current():
     assert [r["detail"] for r in committed["instructions"]] == [
         r["detail"] for r in current["instructions"]
     ]
+
+
+def test_a_request_that_fits_is_the_proven_optimum_even_with_padding():
+    # the request's value sum_j p_j N_j bounds every plan (sizes at most the request, throughput
+    # capped at 1), so a request that fits is optimal with gap 0, padding job or not
+    data = yaml.safe_load(packaged_cases()["fleet"].read_text(encoding="utf-8"))
+    assert any(j.get("schedule", {}).get("kind") == "padding" for j in data["jobs"])
+    for job in data["jobs"]:
+        job["gpus"] = job["gpus"] // 4
+        job.pop("min_gpus", None)
+    case = case_from_dict(data)
+    assert screen(case).safe
+    res = optimize(case, remedies=False)
+    requested = sum(j.priority * j.gpus for j in case.jobs)
+    assert res.status == "optimal"
+    assert res.objective == res.upper_bound == pytest.approx(requested, rel=1e-15)
+    assert res.gap == 0.0
+    assert not res.plan["changed"].any()
+    assert res.plan["n_gpu"].tolist() == [j.gpus for j in case.jobs]
+    assert res.instructions.empty

@@ -10,18 +10,20 @@ scaling like every E_a); Monte Carlo draws are lognormal with the case's value a
 from __future__ import annotations
 
 import copy
+import os
+import signal
 
 import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
-from advisor import screen
+from advisor import optimize, screen
 from advisor.case import case_from_dict, load_case, packaged_cases
 from advisor.errors import CaseError
 from advisor.grid import GWS_TO_J
 from advisor.scenarios import Scenarios, inertia_decline, monte_carlo, read_scenarios
-from advisor.sweep import sweep_screen, sweep_windows
+from advisor.sweep import request_fits, sweep_optimize, sweep_screen, sweep_windows
 
 
 def _data(name: str) -> dict:
@@ -450,3 +452,158 @@ def test_case_at_is_the_case_with_the_scenarios_values():
         pd.testing.assert_frame_equal(screen(got).fleet, screen(ref).fleet)
     with pytest.raises(ValueError, match="another case"):
         sc.case_at(load_case("ieee39"), 0)
+
+
+# ---- the optimiser over scenarios ---------------------------------------------------------------
+PLAN_SCENARIOS = {"draws": 6, "seed": 1, "damping_sigma": 0.3, "frequency_sigma": 0.1}
+
+
+@pytest.fixture(scope="module")
+def fleet_plans():
+    """The packaged fleet (accumulation, options, padding jobs) over six draws, some of which
+    the request fits, planned serially."""
+    case = load_case("fleet")
+    sc = monte_carlo(case, **PLAN_SCENARIOS, energy_sigma=0.1)
+    return case, sc, sweep_optimize(case, sc)
+
+
+def test_sweep_optimize_is_the_optimiser_one_scenario_at_a_time(fleet_plans):
+    # each hour against advisor.optimize on the case carrying that hour's modes and areas; the
+    # hours where the request fits take no solve and must be what the optimiser returns there
+    case, sc, got = fleet_plans
+    data = _data("fleet")
+    fits = request_fits(case, sc)
+    assert 0 < fits.sum() < len(sc)  # both kinds of hour
+    assert got.hours["solved"].tolist() == (~fits).tolist()
+    for s in range(len(sc)):
+        ref = optimize(_case_at(data, sc, s), remedies=False)
+        row = got.hours.iloc[s]
+        assert row["status"] == ref.status
+        assert row["objective"] == pytest.approx(ref.objective, rel=1e-12)
+        assert row["upper_bound"] == pytest.approx(ref.upper_bound, rel=1e-12)
+        assert row["value_share"] == pytest.approx(ref.objective / ref.requested_objective)
+        plan = got.jobs[got.jobs["hour"] == sc.hours[s]].reset_index(drop=True)
+        pd.testing.assert_frame_equal(
+            plan.drop(columns="hour"), ref.plan[plan.columns[1:]], check_dtype=False
+        )
+        if fits[s]:
+            assert ref.status == "optimal"
+            assert ref.objective == ref.requested_objective
+    unsafe = ~screen_fleet_safe(case, sc)
+    assert np.all(got.hours["value_share"][unsafe] < 1.0)  # unsafe hours cost throughput
+    summary = got.summary.set_index("job")
+    for spec in case.jobs:
+        mine = got.jobs[got.jobs["job"] == spec.name]
+        assert summary.loc[spec.name, "hours_changed"] == mine["changed"].sum()
+        assert summary.loc[spec.name, "least_gpus"] == mine["n_gpu"].min()
+
+
+def screen_fleet_safe(case, sc):
+    return (sweep_screen(case, sc).fleet["verdict"] == "safe").to_numpy()
+
+
+def _same_plans(a, b):
+    pd.testing.assert_frame_equal(a.hours.drop(columns="seconds"), b.hours.drop(columns="seconds"))
+    pd.testing.assert_frame_equal(a.jobs, b.jobs)
+    pd.testing.assert_frame_equal(a.summary, b.summary)
+
+
+def test_distributed_optimisation_survives_a_killed_worker(fleet_plans):
+    # two worker processes; when the first solve comes back, one worker is killed (its
+    # process exits): its solve in flight is rerun elsewhere, the nanny starts a new worker,
+    # and the plans equal the serial run's
+    distributed = pytest.importorskip("distributed")
+    case, sc, serial = fleet_plans
+    killed, in_flight = [], []
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        pids = client.run(os.getpid)  # worker address -> its process
+        before = set(pids)
+
+        def kill_one(done, total):
+            if not killed:
+                victim = sorted(pids)[0]
+                in_flight.extend(client.processing(workers=[victim])[victim])
+                os.kill(pids[victim], signal.SIGKILL)
+                killed.append(victim)
+
+        spread = sweep_optimize(case, sc, client=client, progress=kill_one)
+        client.wait_for_workers(2, timeout=60)
+        after = set(client.scheduler_info()["workers"])
+    assert killed
+    assert killed[0] not in after
+    assert after != before
+    assert in_flight  # it held a solve when it died
+    assert spread.failed == []
+    _same_plans(serial, spread)
+
+
+def test_a_task_that_keeps_failing_leaves_its_hour_failed_and_the_rest_whole(
+    fleet_plans, monkeypatch
+):
+    distributed = pytest.importorskip("distributed")
+    import advisor.sweep as sweep_module
+
+    case, sc, serial = fleet_plans
+    lost = int(np.flatnonzero(serial.hours["solved"])[0])
+    real = sweep_module._plan_hour
+
+    def flaky(case_, scenarios, s, time_limit_s):  # dask runs a copy: no counting in here
+        if s == lost:
+            raise MemoryError("worker out of memory")
+        return real(case_, scenarios, s, time_limit_s)
+
+    monkeypatch.setattr(sweep_module, "_plan_hour", flaky)
+    with distributed.Client(processes=False, n_workers=1, dashboard_address=None) as client:
+        got = sweep_optimize(case, sc, client=client)
+    assert got.failed == [sc.hours[lost]]
+    row = got.hours.iloc[lost]
+    assert row["status"] == "failed"
+    assert "MemoryError" in row["note"]
+    assert np.isnan(row["objective"])
+    keep = got.hours.index != lost
+    pd.testing.assert_frame_equal(
+        got.hours[keep].drop(columns="seconds"), serial.hours[keep].drop(columns="seconds")
+    )
+    pd.testing.assert_frame_equal(
+        got.jobs, serial.jobs[serial.jobs["hour"] != sc.hours[lost]].reset_index(drop=True)
+    )
+
+
+def test_a_lost_screen_block_is_marked_and_the_rest_kept(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    import advisor.sweep as sweep_module
+
+    case = load_case("fleet")
+    sc = monte_carlo(case, 60, seed=5, damping_sigma=0.3)
+    serial = sweep_screen(case, sc, block_floats=20_000)
+    real = sweep_module._screen_block
+
+    def flaky(case_, scenarios, rows):
+        if rows.start == 0:
+            raise MemoryError("worker out of memory")
+        return real(case_, scenarios, rows)
+
+    monkeypatch.setattr(sweep_module, "_screen_block", flaky)
+    with distributed.Client(processes=False, n_workers=1, dashboard_address=None) as client:
+        got = sweep_screen(case, sc, client=client, block_floats=20_000)
+    first = sweep_module.blocks(case, sc, 20_000)[0]
+    lost = sc.hours[first].tolist()
+    assert got.failed == lost
+    assert 0 < len(lost) < len(sc)
+    fleet = got.fleet.set_index("hour")
+    assert (fleet.loc[lost, "verdict"] == "not screened").all()
+    assert fleet.loc[lost, "deviation_mhz"].isna().all()
+    assert fleet.loc[lost, "mode"].isna().all()
+    kept = ~got.fleet["hour"].isin(lost)
+    pd.testing.assert_frame_equal(got.fleet[kept], serial.fleet[kept])
+    assert (got.summary["hours"] == len(sc) - len(lost)).all()
+    rest = serial.jobs[~serial.jobs["hour"].isin(lost)]
+    expect = rest.groupby("job", sort=False)["deviation_mhz"].max()
+    assert got.summary.set_index("job")["worst_deviation_mhz"].to_dict() == pytest.approx(
+        expect.to_dict(), rel=1e-12
+    )

@@ -386,6 +386,19 @@ def _optimize(
     notes: list[str] = []
     requested = float(sum(j.priority * j.gpus for j in case.jobs))
 
+    # the request is worth sum_j p_j N_j, which bounds every plan (N_j <= the request,
+    # min(1, theta) <= 1): when it fits, it is the proven optimum and no solver is needed
+    ask = np.flatnonzero(p.opts.is_request)  # one column per job, in job order
+    ask_gpus = prog.largest.astype(int)
+    periods, duties = p.opts.period_s[ask], p.opts.duty[ask]
+    if np.all(prog.deviation[:, ask] @ ask_gpus <= prog.limit_hz) and _passes_screen(
+        p, ask_gpus, periods, duties
+    ):
+        value = float(prog.value[ask] @ ask_gpus)
+        notes.append("the request fits every mode: it is the plan")
+        return _result(p, ask, ask_gpus, periods, duties, p.opts.throughput[ask], st.OPTIMAL,
+                       value, requested, 0.0, notes, start, requested, remedies)  # fmt: skip
+
     bound = _relaxation(p).relax()
     upper = bound.bound if bound.status == st.OPTIMAL else None
     if bound.status == st.INFEASIBLE:  # a relaxation of every admissible plan, padding included
@@ -475,6 +488,14 @@ def _optimize(
     if status in (st.OPTIMAL, st.FEASIBLE):
         status = st.OPTIMAL if proven else st.FEASIBLE
 
+    return _result(p, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
+                   notes, start, requested, remedies)  # fmt: skip
+
+
+def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
+            notes, start, requested, remedies) -> OptimizeResult:  # fmt: skip
+    """The plan as a result: its table, instructions and safe windows."""
+    case, prog = p.case, p.programme
     plan = _plan_table(p, choice, gpus, periods, duties, thetas)
     opts, deviation, choice = _with_plan_columns(p, choice, periods, duties, thetas)
     inst = instructions(
