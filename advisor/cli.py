@@ -1018,8 +1018,9 @@ def _write_validation(out: str, result, data: dict) -> None:
 
 
 #: What ``advisor sweep --out`` writes.
+SWEEP_TABLES = ("jobs", "fleet", "summary", "plans", "plan_jobs", "plan_summary")
 SWEEP_FILES = (
-    *(f"{t}.{ext}" for t in ("jobs", "fleet", "summary") for ext in ("csv", "parquet")),
+    *(f"{t}.{ext}" for t in SWEEP_TABLES for ext in ("csv", "parquet")),
     "scenarios.csv",
     "windows.csv",
     "sweep.png",
@@ -1084,8 +1085,17 @@ def sweep_command(
             "--fraction", min=0.0, max=1.0, help="With --windows: safe in this share of hours."
         ),
     ] = 0.95,
+    optimize: Annotated[
+        bool,
+        typer.Option("--optimize", help="Also the optimiser's plan in every scenario."),
+    ] = False,
+    time_limit: Annotated[
+        float | None,
+        typer.Option("--time-limit", min=0.0, help="With --optimize: each solve's limit [s]."),
+    ] = None,
 ) -> None:
-    """Screen the case in every scenario: hours in violation per job, the fleet per hour."""
+    """Screen the case in every scenario: hours in violation per job, the fleet per hour, and
+    with --optimize the plan per hour."""
     from .case import load_case
     from .scenarios import inertia_decline, read_scenarios
     from .scenarios import monte_carlo as draw
@@ -1108,18 +1118,54 @@ def sweep_command(
         table = inertia_decline(loaded, inertia_steps, share)
     if windows and fraction <= 0:
         raise CaseError.single("--fraction", "", "must be above 0", fraction)
-    result = _run_sweep(loaded, table, workers, scheduler, quiet=fmt is OptFormat.json)
-    safe = None
-    if windows:
-        from .sweep import sweep_windows
+    from .sweep import blocks, request_fits, sweep_optimize, sweep_screen, sweep_windows
 
-        safe = sweep_windows(loaded, table, fraction)
+    quiet = fmt is OptFormat.json
+    parts = len(blocks(loaded, table))
+    plans = safe = None
+    with _Engine(workers, scheduler) as engine:
+        result = _with_bar(
+            quiet,
+            f"screening {len(table):,} scenarios",
+            parts,
+            lambda tick: sweep_screen(loaded, table, client=engine.client(parts), progress=tick),
+        )
+        if windows:
+            safe = sweep_windows(
+                loaded, table, fraction, client=engine.client(parts * len(loaded.jobs))
+            )
+        if optimize:
+            todo = int((~request_fits(loaded, table)).sum())
+            plans = _with_bar(
+                quiet,
+                f"planning {todo:,} scenarios",
+                todo,
+                lambda tick: sweep_optimize(
+                    loaded, table, client=engine.client(todo), time_limit_s=time_limit,
+                    progress=tick,
+                ),
+            )  # fmt: skip
+    notes = []
+    if loaded.grid is not None:
+        notes.append(
+            "screened on the case's two-area modes: a scenario moves modal frequency, damping "
+            f"and inertia, which the network model {loaded.grid.case} holds at one operating point"
+        )
+    lost = sorted({*result.failed, *(plans.failed if plans is not None else [])})
+    if lost:
+        notes.append(
+            f"{len(lost):,} scenarios lost after their retries (marked 'not screened' or "
+            f"'failed'; every other row is complete): {', '.join(f'{h:g}' for h in lost[:20])}"
+            + (" ..." if len(lost) > 20 else "")
+        )
     if out is not None:
         from .files import replaced_dir, write_csv
 
         with replaced_dir(out, SWEEP_FILES) as tmp:
-            for name in ("jobs", "fleet", "summary"):
-                df = getattr(result, name)
+            tables = {"jobs": result.jobs, "fleet": result.fleet, "summary": result.summary}
+            if plans is not None:
+                tables.update(plans=plans.hours, plan_jobs=plans.jobs, plan_summary=plans.summary)
+            for name, df in tables.items():
                 write_csv(df, tmp / f"{name}.csv")
                 # Parquet needs pyarrow (advisor[sweep]); the CSV is written either way
                 with contextlib.suppress(ImportError):
@@ -1133,7 +1179,8 @@ def sweep_command(
                 hours, periods, n_star = n_star_map(loaded, table, j)
                 maps[spec.name] = (hours, periods, n_star, float(spec.gpus))
             plots.save(
-                plots.sweep_figure(result, maps, loaded.max_deviation_mhz), tmp / "sweep.png"
+                plots.sweep_figure(result, maps, loaded.max_deviation_mhz, plans),
+                tmp / "sweep.png",
             )
             if safe is not None:
                 flat = safe.assign(
@@ -1152,7 +1199,16 @@ def sweep_command(
         }
         if safe is not None:
             data["windows"] = safe.to_dict(orient="records")
+        if plans is not None:
+            data["plans"] = {
+                "hours": plans.hours.to_dict(orient="records"),
+                "summary": plans.summary.to_dict(orient="records"),
+            }
+        data["failed"] = lost
+        data["notes"] = notes
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
+        if lost:
+            raise typer.Exit(1)
         return
     con = _console()
     unsafe = int((result.fleet["verdict"] == "unsafe").sum())
@@ -1185,48 +1241,99 @@ def sweep_command(
         for r in safe.itertuples(index=False):
             w.add_row(r.job, _windows_text(r.windows_all), _windows_text(r.windows_share))
         con.print(w)
+    if plans is not None:
+        _print_plans(con, plans)
+    for note in notes:
+        _console(stderr=True).print(f"[yellow]note:[/] {note}")
+    if lost:
+        raise typer.Exit(1)
 
 
-def _run_sweep(case, table, workers: int | None, scheduler: str | None, quiet: bool):
-    """The sweep in this process, on a local dask cluster or on ``scheduler``, with a progress
-    bar on stderr."""
+def _print_plans(con, plans) -> None:
+    """The optimiser over the hours: statuses, the plan value's spread, per job what moved."""
+    h = plans.hours
+    counts = h["status"].value_counts()
+    share = h["value_share"].astype(float)
+    told = ", ".join(f"{counts[k]:,} {k}" for k in ("optimal", "feasible", "infeasible", "failed")
+                     if k in counts)  # fmt: skip
+    con.print(
+        f"The optimiser in {len(h):,} scenarios: the request fits in {int((~h['solved']).sum()):,}"
+        f" (no solve); {told}."
+    )
+    if share.notna().any():
+        worst = int(share.idxmin())
+        con.print(
+            f"Plan value / request: least {share.min():.4f} (hour {h['hour'].iloc[worst]:g}), "
+            f"median {share.median():.4f}, mean {share.mean():.4f}."
+        )
+    t = Table(title="Per job, the plans over the scenarios", title_justify="left")
+    for col in ("job", "hours changed", "hours resized", "least GPUs", "at hour"):
+        t.add_column(col, justify="left" if col == "job" else "right")
+    for r in plans.summary.itertuples(index=False):
+        least = "-" if _missing(r.least_gpus) else f"{int(r.least_gpus):,}"
+        at = "-" if _missing(r.least_gpus_hour) else f"{r.least_gpus_hour:g}"
+        t.add_row(r.job, f"{r.hours_changed:,}", f"{r.hours_resized:,}", least, at)
+    con.print(t)
+
+
+def _missing(x) -> bool:
+    """None or NaN (a job with no plan in any scenario)."""
+    return x is None or (isinstance(x, float) and math.isnan(x))
+
+
+def _with_bar(quiet: bool, label: str, total: int, run):
+    """``run(tick)`` with a progress bar on stderr that ``tick(done, total)`` moves."""
     from rich.progress import Progress
 
-    from .sweep import blocks, sweep_screen
-
-    parts = len(blocks(case, table))
-    local = scheduler is None and (workers == 1 or (workers is None and parts == 1))
     with Progress(console=_console(stderr=True), transient=True, disable=quiet) as bar:
-        task = bar.add_task(f"{len(table):,} scenarios", total=parts)
+        task = bar.add_task(label, total=max(1, total))
+        return run(lambda done, _total: bar.update(task, completed=done))
 
-        def tick(done: int, total: int) -> None:
-            bar.update(task, completed=done)
 
-        if local:
-            return sweep_screen(case, table, progress=tick)
+class _Engine:
+    """Where a sweep's tasks run: this process, a local dask cluster (started when first
+    needed, one worker per core unless ``workers``), or the cluster at ``scheduler``."""
+
+    def __init__(self, workers: int | None, scheduler: str | None) -> None:
+        self.workers, self.scheduler = workers, scheduler
+        self._stack = contextlib.ExitStack()
+        self._client = None
+
+    def __enter__(self) -> _Engine:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.close()
+
+    def client(self, tasks: int):
+        """A dask client for ``tasks`` tasks, or None to run them in this process."""
+        if self.scheduler is None and (self.workers == 1 or (self.workers is None and tasks <= 1)):
+            return None
+        if self._client is not None:
+            return self._client
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
             raise CaseError.single(
                 "--workers", "", "a dask cluster needs the extra: pip install 'advisor[sweep]'"
             ) from None
-        import os
-
-        if scheduler is not None:
+        if self.scheduler is not None:
             try:
-                client = Client(scheduler, timeout="10s")
+                client = Client(self.scheduler, timeout="10s")
             except (OSError, TimeoutError) as err:
                 raise CaseError.single(
-                    "--scheduler", "", f"cannot reach the scheduler: {err}", scheduler
+                    "--scheduler", "", f"cannot reach the scheduler: {err}", self.scheduler
                 ) from None
-            with client:
-                return sweep_screen(case, table, client=client, progress=tick)
-        n = workers or os.cpu_count() or 1
-        with (
-            LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=None) as cluster,
-            Client(cluster) as client,
-        ):
-            return sweep_screen(case, table, client=client, progress=tick)
+        else:
+            import os
+
+            n = self.workers or os.cpu_count() or 1
+            cluster = self._stack.enter_context(
+                LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=None)
+            )
+            client = Client(cluster)
+        self._client = self._stack.enter_context(client)
+        return self._client
 
 
 @app.command("cases")

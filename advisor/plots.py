@@ -244,17 +244,19 @@ def validation_figure(result, title: str = "", limit_mhz: float | None = None) -
     return fig
 
 
-def sweep_figure(result, maps: dict, limit_mhz: float) -> Figure:
+def sweep_figure(result, maps: dict, limit_mhz: float, plans=None) -> Figure:
     """A sweep at a glance: N* of each job over hour × T_iter (heatmaps, ``maps``: job ->
     :func:`advisor.sweep.n_star_map` with the job's requested size marked as a contour), the
-    distribution of the fleet's margin, and the hours in violation of each job."""
+    distribution of the fleet's margin, and the hours in violation of each job; with ``plans``
+    (:class:`advisor.sweep.SweepPlans`), the optimiser's plan value per hour as a share of
+    the request's."""
     from matplotlib.colors import LogNorm
 
     jobs = list(maps)
-    rows = len(jobs) + 1
+    rows = len(jobs) + 1 + (plans is not None)
     with plt.rc_context(_STYLE):
         fig, axes = plt.subplots(rows, 1, figsize=(9.0, 2.6 * rows + 0.8), squeeze=False)
-        for ax, job in zip(axes[:-1, 0], jobs, strict=True):
+        for ax, job in zip(axes[: len(jobs), 0], jobs, strict=True):
             hours, periods, n_star, size = maps[job]
             finite = np.isfinite(n_star)
             shown = np.where(finite, n_star, np.nan)
@@ -271,8 +273,8 @@ def sweep_figure(result, maps: dict, limit_mhz: float) -> Figure:
                 f"{job}: N* over hour and T_iter (white: its {size:,.0f} GPUs)", fontsize=9
             )
             fig.colorbar(mesh, ax=ax, label="N* [GPUs]")
-        ax = axes[-1, 0]
-        ax.hist(result.fleet["margin_mhz"], bins=60, color="C0")
+        ax = axes[len(jobs), 0]
+        ax.hist(result.fleet["margin_mhz"].dropna(), bins=60, color="C0")
         ax.axvline(0.0, color="k", lw=0.8)
         ax.set_xlabel(f"fleet margin to the {limit_mhz:g} mHz limit [mHz]")
         ax.set_ylabel("hours")
@@ -280,8 +282,19 @@ def sweep_figure(result, maps: dict, limit_mhz: float) -> Figure:
             f"{r.job} {r.hours_in_violation:,}" for r in result.summary.itertuples(index=False)
         )
         ax.set_title(f"hours in violation: {late}", fontsize=9)
-        if rows > 1:
-            axes[-2, 0].set_xlabel("T_iter [s]")
+        if jobs:
+            axes[len(jobs) - 1, 0].set_xlabel("T_iter [s]")
+        if plans is not None:
+            ax = axes[-1, 0]
+            h = plans.hours
+            solved = h["solved"].to_numpy(bool)
+            share = h["value_share"].astype(float)
+            ax.plot(h["hour"][~solved], share[~solved], ".", ms=3, color="C2", label="request fits")
+            ax.plot(h["hour"][solved], share[solved], ".", ms=3, color="C3", label="optimised")
+            ax.set_xlabel("hour")
+            ax.set_ylabel("plan value / request")
+            ax.set_title("the optimiser's plan value per hour", fontsize=9)
+            ax.legend(fontsize=8, loc="lower right")
         fig.tight_layout()
     return fig
 

@@ -355,12 +355,14 @@ def sweep_windows(
     step = max(1, (block_floats or BLOCK_FLOATS) // max(1, k * points * n))
     parts = [slice(a, min(len(scenarios), a + step)) for a in range(0, len(scenarios), step)]
     rows = []
+    if client is not None:
+        case_f, scen_f = client.scatter([case, scenarios], broadcast=True)
     for j, name in enumerate(fl.names):
         if client is None:
             masks = [_window_block(case, scenarios, r, j, periods) for r in parts]
         else:
             futures = client.map(
-                _window_block, [case] * len(parts), [scenarios] * len(parts), parts,
+                _window_block, [case_f] * len(parts), [scen_f] * len(parts), parts,
                 [j] * len(parts), [periods] * len(parts), retries=2, pure=False,
             )  # fmt: skip
             masks = client.gather(futures)

@@ -10,6 +10,7 @@ scaling like every E_a); Monte Carlo draws are lognormal with the case's value a
 from __future__ import annotations
 
 import copy
+import json
 import os
 import signal
 
@@ -606,4 +607,58 @@ def test_a_lost_screen_block_is_marked_and_the_rest_kept(monkeypatch):
     expect = rest.groupby("job", sort=False)["deviation_mhz"].max()
     assert got.summary.set_index("job")["worst_deviation_mhz"].to_dict() == pytest.approx(
         expect.to_dict(), rel=1e-12
+    )
+
+
+def test_sweep_command_optimize_writes_the_plans(tmp_path, fleet_plans):
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    case, _, ref = fleet_plans
+    out = tmp_path / "o"
+    args = ["sweep", "fleet", "--monte-carlo", "6", "--seed", "1", "--damping-sigma", "0.3",
+            "--frequency-sigma", "0.1", "--energy-sigma", "0.1", "--optimize",
+            "--workers", "1"]  # fmt: skip
+    got = CliRunner().invoke(app, [*args, "-f", "json", "--out", str(out)])
+    assert got.exit_code == 0, got.output
+    data = json.loads(got.stdout)
+    assert [r["objective"] for r in data["plans"]["hours"]] == list(ref.hours["objective"])
+    assert [r["status"] for r in data["plans"]["hours"]] == list(ref.hours["status"])
+    assert data["failed"] == []
+    saved = pd.read_csv(out / "plans.csv")
+    # CSV holds 10 significant digits (files.write_csv); Parquet holds the doubles
+    assert saved["objective"].tolist() == pytest.approx(ref.hours["objective"].tolist(), rel=1e-9)
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "plan_jobs.parquet"), ref.jobs)
+    assert len(pd.read_csv(out / "plan_summary.csv")) == len(case.jobs)
+    text = CliRunner().invoke(app, args)
+    assert text.exit_code == 0, text.output
+    fits = int((~ref.hours["solved"]).sum())
+    assert f"the request fits in {fits}" in text.stdout
+    assert f"least {ref.hours['value_share'].min():.4f}" in text.stdout
+
+
+def test_windows_on_a_cluster_are_the_serial_windows():
+    distributed = pytest.importorskip("distributed")
+    case = load_case("three-area")
+    sc = monte_carlo(case, 40, seed=3, damping_sigma=0.3, frequency_sigma=0.05)
+    serial = sweep_windows(case, sc, 0.9, points=120, block_floats=5_000)
+    with distributed.Client(processes=False, n_workers=2, dashboard_address=None) as client:
+        spread = sweep_windows(case, sc, 0.9, points=120, client=client, block_floats=5_000)
+    pd.testing.assert_frame_equal(serial, spread)
+    assert any(len(w) for w in serial["windows_all"])  # windows to compare
+
+
+def test_a_network_case_is_swept_on_its_two_area_modes_and_says_so():
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    got = CliRunner().invoke(app, ["sweep", "ieee39-network", "--monte-carlo", "3", "-f", "json"])
+    assert got.exit_code == 0, got.output
+    data = json.loads(got.stdout)
+    assert any("two-area modes" in n for n in data["notes"])
+    ref = sweep_screen(load_case("ieee39-network"), monte_carlo(load_case("ieee39-network"), 3, 0))
+    assert [r["deviation_mhz"] for r in data["fleet"]] == pytest.approx(
+        ref.fleet["deviation_mhz"].tolist(), rel=1e-12
     )
