@@ -14,6 +14,7 @@ import json
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 from hypothesis import given, settings
@@ -555,3 +556,30 @@ def test_a_request_that_fits_is_the_proven_optimum_even_with_padding():
     assert not res.plan["changed"].any()
     assert res.plan["n_gpu"].tolist() == [j.gpus for j in case.jobs]
     assert res.instructions.empty
+
+
+def test_the_tie_break_has_a_node_budget_not_a_clock(monkeypatch):
+    # the plan must not depend on the machine's load: without a caller's time limit the
+    # tie-break solve is bounded by branch-and-bound nodes only (a wall-time cap made two runs
+    # of one case return different plans of equal value on a busy machine, issue 7 benchmark)
+    from advisor.optimizer import discrete
+    from advisor.optimizer.plan import TIE_BREAK_NODES
+
+    calls = []
+    real = discrete.Programme.solve
+
+    def spy(self, time_limit_s=None, move_cost=None, value_at_least=None, node_limit=None):
+        calls.append((move_cost is not None, time_limit_s, node_limit))
+        return real(self, time_limit_s, move_cost, value_at_least, node_limit)
+
+    monkeypatch.setattr(discrete.Programme, "solve", spy)
+    first = optimize(load_case("fleet"), remedies=False)
+    assert (True, None, TIE_BREAK_NODES) in calls
+    assert all(limit is None for _, limit, _ in calls)
+    again = optimize(load_case("fleet"), remedies=False)
+    pd.testing.assert_frame_equal(first.plan, again.plan)
+    calls.clear()
+    optimize(load_case("fleet"), remedies=False, time_limit_s=30.0)
+    tie = [c for c in calls if c[0]]
+    assert tie
+    assert 0 < tie[0][1] <= 30.0  # only what is left of the caller's limit

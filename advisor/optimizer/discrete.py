@@ -185,6 +185,7 @@ class Programme:
         time_limit_s: float | None = None,
         move_cost: NDArray | None = None,
         value_at_least: float | None = None,
+        node_limit: int | None = None,
     ) -> Solution:
         """Solve the mixed-integer programme with HiGHS.
 
@@ -195,6 +196,9 @@ class Programme:
         move_cost, value_at_least : optional
             The tie-break stage: minimise ``move_cost @ z`` among the plans whose value is at
             least ``value_at_least``.
+        node_limit : int, optional
+            Branch-and-bound nodes HiGHS may explore (``mip_max_nodes``): unlike a wall-time
+            limit, the same on every machine and under any load.
         """
         z, m, cons = self._model(relaxed=False)
         if move_cost is not None:
@@ -213,6 +217,8 @@ class Programme:
         }
         if time_limit_s is not None:
             opts["time_limit"] = float(max(time_limit_s, 0.01))
+        if node_limit is not None:  # a budget that does not depend on the machine's load
+            opts["mip_max_nodes"] = int(node_limit)
         start = time.perf_counter()
         try:
             with quiet_stdout():

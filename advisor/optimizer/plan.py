@@ -54,6 +54,10 @@ __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
 #: programme (each padding job gets between 25 and 400 periods).
 PADDING_COLUMNS = 4000
 
+#: Branch-and-bound nodes of the tie-break solve (among plans of the optimum's value, the one
+#: that moves jobs least): a budget independent of the machine, so plans are reproducible.
+TIE_BREAK_NODES = 100
+
 PLAN_COLUMNS = [
     "job",
     "n_gpu",
@@ -447,16 +451,18 @@ def _optimize(
     if source is not sol and source.detail == "rounded relaxation":
         notes.append("plan from a rounding of the relaxation")
 
-    # among plans of equal value, keep requests and move least: a second solve, given at most
-    # half the time of the first (and what is left of the limit), then a greedy pass
+    # among plans of equal value, keep requests and move least: a second solve within a budget
+    # of branch-and-bound nodes (not of wall time, so that the plan is the same on every
+    # machine and under any load; only the caller's time limit can cut it), then a greedy pass
     if source is sol and sol.status == st.OPTIMAL:
-        cap = max(0.5, 0.5 * sol.seconds)
-        if time_limit_s is not None:
-            cap = min(cap, time_limit_s - _elapsed(start))
+        cap = None if time_limit_s is None else time_limit_s - _elapsed(start)
         tol = 1e-9 * max(1.0, abs(value))
-        if cap > 0.05:
+        if cap is None or cap > 0.05:
             tie = prog.solve(
-                time_limit_s=cap, move_cost=_move_cost(p.opts), value_at_least=value - tol
+                time_limit_s=cap,
+                move_cost=_move_cost(p.opts),
+                value_at_least=value - tol,
+                node_limit=TIE_BREAK_NODES,
             )
             tied = _fit(p, tie) if st.has_solution(tie.status) else None
             if tied is not None and tied[2] >= value - tol:
