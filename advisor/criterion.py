@@ -264,11 +264,11 @@ def fleet_deviation_many_hz(
     ``f_hz`` (J, N) [Hz], coincidence widths per operating point and mode, shape (S, K), (K,) or
     scalar [Hz]. Equal to :func:`fleet_deviation_hz` at each point (to rounding).
 
-    Under ``line`` the pairs of lines of different jobs that can coincide at the widest window
-    of any point are found once; each point then masks them by its own windows, takes the
-    largest coinciding line of each other job (a segmented maximum) and sums over jobs (a
-    segmented sum), with no loop over points, modes or areas. Memory stays near
-    ``block_floats`` floats per block of points.
+    Under ``line``, for each mode, the pairs of lines of different jobs that can coincide at
+    the mode's widest window over the points are found once; each point then masks them by its
+    own windows, takes the largest coinciding line of each other job (a maximum over a short
+    padded axis) and sums over jobs (a sparse product), with no loop over points or areas.
+    Memory stays near ``block_floats`` floats per block of points.
     """
     c = np.asarray(c_hz, float)
     amp = c * np.asarray(n_gpu, float)[:, None]  # (S, K, O, J, N)
@@ -280,12 +280,24 @@ def fleet_deviation_many_hz(
     s, k, o, j, n = c.shape
     lines = j * n
     flat = np.asarray(f_hz, float).reshape(lines)
-    owner = np.repeat(np.arange(j), n)
     amp = amp.reshape(s, k, o, lines)
     tol = np.broadcast_to(np.asarray(coincidence_hz, float), (s, k))
     window = np.maximum(tol[:, :, None], COINCIDENT_RTOL * flat)  # (S, K, L), per anchor line
+    out = np.empty((s, k, o))
+    for m in range(k):  # each mode's pairs at its own widest window
+        out[:, m] = _line_fleet_of_mode(flat, j, n, amp[:, m], window[:, m], block_floats)
+    return out
+
+
+def _line_fleet_of_mode(
+    flat: NDArray, j: int, n: int, amp: NDArray, window: NDArray, block_floats: int
+) -> NDArray:
+    """The ``line`` rule's fleet deviation of one mode at S points, shape (S, O) [Hz]: ``amp``
+    (S, O, L) the lines' deviations, ``window`` (S, L) each anchor line's coincidence width."""
+    s, o, lines = amp.shape
+    owner = np.repeat(np.arange(j), n)
     apart = np.abs(flat[:, None] - flat[None, :])  # (L, L)
-    widest = window.max(axis=(0, 1))  # (L,)
+    widest = window.max(axis=0)  # (L,)
     # candidate pairs (anchor a, line q of another job), in order of a, then q's job
     anchor, other = np.nonzero((apart <= widest[:, None]) & (owner[:, None] != owner[None, :]))
     if anchor.size == 0:
@@ -293,11 +305,11 @@ def fleet_deviation_many_hz(
     # each (anchor, other job) group's lines in a row of at most M, padded with a line of 0
     group = anchor * j + owner[other]
     firsts = np.flatnonzero(np.diff(group, prepend=-1))
-    rank = np.arange(anchor.size) - np.repeat(firsts, np.diff(np.append(firsts, anchor.size)))
-    m = int(rank.max()) + 1
-    idx = np.full((firsts.size, m), lines)
-    gap = np.full((firsts.size, m), np.inf)
-    g = np.repeat(np.arange(firsts.size), np.diff(np.append(firsts, anchor.size)))
+    sizes = np.diff(np.append(firsts, anchor.size))
+    rank = np.arange(anchor.size) - np.repeat(firsts, sizes)
+    g = np.repeat(np.arange(firsts.size), sizes)
+    idx = np.full((firsts.size, int(rank.max()) + 1), lines)
+    gap = np.full(idx.shape, np.inf)
     idx[g, rank] = other
     gap[g, rank] = apart[anchor, other]
     group_anchor = anchor[firsts]
@@ -306,15 +318,15 @@ def fleet_deviation_many_hz(
     to_anchor = sparse.csr_array(
         (np.ones(firsts.size), (row, np.arange(firsts.size))), shape=(anchors.size, firsts.size)
     )
-    out = np.empty((s, k, o))
-    step = max(1, block_floats // max(1, k * o * max(idx.size, lines)))
+    out = np.empty((s, o))
+    step = max(1, block_floats // max(1, o * max(idx.size, lines)))
     for lo in range(0, s, step):
         b = slice(lo, min(s, lo + step))
         # lines first, so the reductions run over leading axes
-        lead = np.zeros((lines + 1, *amp[b].shape[:-1]))  # (L + 1, B, K, O), row L is 0
+        lead = np.zeros((lines + 1, b.stop - lo, o))  # (L + 1, B, O), row L is 0
         lead[:lines] = np.moveaxis(amp[b], -1, 0)
-        inside = gap[:, :, None, None] <= np.moveaxis(window[b], -1, 0)[group_anchor][:, None]
-        best = np.where(inside[..., None], lead[idx], 0.0).max(axis=1)  # (G, B, K, O)
+        inside = gap[:, :, None] <= window[b].T[group_anchor][:, None, :]  # (G, M, B)
+        best = np.where(inside[..., None], lead[idx], 0.0).max(axis=1)  # (G, B, O)
         total = lead[:lines]
         total[anchors] += (to_anchor @ best.reshape(firsts.size, -1)).reshape(-1, *best.shape[1:])
         out[b] = total.max(axis=0)
