@@ -1231,8 +1231,9 @@ def sweep_command(
     con.print(t)
     if safe is not None:
         w = Table(
-            title=f"Safe windows of T_iter (s), each job alone at its request (grid step "
-            f"{100 * safe['grid_step'].iloc[0]:.2f} %)",
+            title="Safe windows of T_iter (s), each job alone at its request (edges bisected; "
+            f"a band narrower than the {100 * safe['grid_step'].iloc[0]:.2f} % grid step is not "
+            "seen)",
             title_justify="left",
         )
         w.add_column("job")

@@ -309,13 +309,45 @@ def _per_gpu_block(case: Case, scenarios: Scenarios, rows: slice, job: int, peri
     return (weight[..., None] * per_mode[:, :, None, :]).max(axis=(1, 2))
 
 
-def _runs(periods_s: NDArray, ok: NDArray) -> list[list[float]]:
-    """Intervals [first, last] of the grid periods where ``ok`` holds, run by run."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
-    starts, stops = edges[0::2], edges[1::2]
-    return [
-        [float(periods_s[a]), float(periods_s[b - 1])] for a, b in zip(starts, stops, strict=True)
-    ]
+#: Window edges between two grid periods are bisected to this relative width [-].
+EDGE_RTOL = 1e-9
+
+
+def _refined_runs(case: Case, scenarios: Scenarios, parts: list[slice], job: int,
+                  periods_s: NDArray, ok: NDArray, tests) -> list[list[list[float]]]:  # fmt: skip
+    """Per test, the runs of grid periods where it holds, as intervals [first, last] [s], each
+    inner edge bisected between its last safe and first unsafe grid period to
+    :data:`EDGE_RTOL` (the safe side kept, so a window never takes in an unsafe period found).
+
+    ``ok`` is the (S, P) safe mask on the grid; each test maps an (S, E) mask to (E,) bools
+    (safe in every scenario; in a share of them).
+    """
+    out, safe_t, bad_t, which, where = [], [], [], [], []
+    for q, test in enumerate(tests):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], test(ok).astype(int), [0]])))
+        runs = []
+        for r, (a, b) in enumerate(zip(edges[0::2], edges[1::2], strict=True)):
+            runs.append([float(periods_s[a]), float(periods_s[b - 1])])
+            for side, inside, outside in ((0, a, a - 1), (1, b - 1, b)):
+                if 0 <= outside < periods_s.size:
+                    safe_t.append(periods_s[inside])
+                    bad_t.append(periods_s[outside])
+                    which.append(q)
+                    where.append((r, side))
+        out.append(runs)
+    good, bad, which = np.array(safe_t, float), np.array(bad_t, float), np.array(which, int)
+    while good.size and np.max(np.abs(np.log(good / bad))) > EDGE_RTOL:
+        mid = np.sqrt(good * bad)
+        trial = np.concatenate([_window_block(case, scenarios, r, job, mid) for r in parts])
+        safe = np.empty(mid.size, bool)
+        for q, test in enumerate(tests):
+            sel = which == q
+            if sel.any():
+                safe[sel] = test(trial[:, sel])
+        good, bad = np.where(safe, mid, good), np.where(safe, bad, mid)
+    for e, (r, side) in enumerate(where):
+        out[which[e]][r][side] = float(good[e])
+    return out
 
 
 def sweep_windows(
@@ -331,8 +363,11 @@ def sweep_windows(
     Each job alone at its requested size and duty, on ``points`` periods log-spaced over the
     case's scan range (``scan_periods_s``, widened to hold the request as the screen does): a
     period is safe in a scenario when every mode and observed area is within the limit under the
-    case's rule. Window edges are grid periods, so they are exact to the grid's step
-    (:math:`(T_{hi}/T_{lo})^{1/(P-1)} - 1`, 0.58 % for 400 points over 1-10 s).
+    case's rule. The windows are the runs of safe grid periods; each edge inside the scan range
+    is then bisected between its last safe and first unsafe grid period, over every scenario, to
+    :data:`EDGE_RTOL` (the safe side kept). A window's ends at the scan range's ends stay there.
+    A band of danger narrower than the grid's step (:math:`(T_{hi}/T_{lo})^{1/(P-1)} - 1`, 0.58 %
+    for 400 points over 1-10 s) between two safe grid periods is not seen.
 
     Returns
     -------
@@ -367,11 +402,15 @@ def sweep_windows(
             )  # fmt: skip
             masks = client.gather(futures)
         ok = np.concatenate(masks)  # (S, P)
+        every, share = _refined_runs(
+            case, scenarios, parts, j, periods, ok,
+            (lambda m: m.all(axis=0), lambda m: m.mean(axis=0) >= fraction),
+        )  # fmt: skip
         rows.append(
             {
                 "job": name,
-                "windows_all": _runs(periods, ok.all(axis=0)),
-                "windows_share": _runs(periods, ok.mean(axis=0) >= fraction),
+                "windows_all": every,
+                "windows_share": share,
                 "fraction": fraction,
                 "grid_step": float((hi / lo) ** (1 / (points - 1)) - 1),
             }

@@ -360,6 +360,12 @@ def test_windows_of_one_scenario_are_outside_the_screens_danger_bands(name):
     study = Study.from_case(case)
     bands = job_danger_bands(study)
     k, o, j, _ = study.shape
+    from advisor.criterion import SCAN_WIDEN
+
+    periods = study.fleet.iteration_period_s  # the scan range as sweep_windows widens it
+    lo_scan = min(study.scan_periods_s[0], periods.min() / SCAN_WIDEN)
+    hi_scan = max(study.scan_periods_s[1], periods.max() * SCAN_WIDEN)
+    checked = 0
     for jj, row in win.iterrows():
         step = row["grid_step"]
         job_bands = [b for kk in range(k) for oo in range(o) for b in bands[(kk * o + oo) * j + jj]]
@@ -370,6 +376,13 @@ def test_windows_of_one_scenario_are_outside_the_screens_danger_bands(name):
             near_edge = any(abs(np.log(t / e)) < 1.5 * step for b in job_bands for e in b)
             if not near_edge:
                 assert _inside(t, row["windows_all"]) != in_band, (row["job"], t)
+        # the edges inside the scan range are bisected: each is a band edge, to 1e-7
+        edges = [e for b in job_bands for e in b]
+        inner = [e for w in row["windows_all"] for e in w if lo_scan * 1.001 < e < hi_scan / 1.001]
+        for e in inner:
+            assert min(abs(e / b - 1) for b in edges) < 1e-7, (row["job"], e)
+        checked += len(inner)
+    assert checked  # edges to compare with
     assert win["windows_all"].equals(win["windows_share"])
 
 
