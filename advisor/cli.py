@@ -1118,6 +1118,8 @@ def sweep_command(
         table = inertia_decline(loaded, inertia_steps, share)
     if windows and fraction <= 0:
         raise CaseError.single("--fraction", "", "must be above 0", fraction)
+    if time_limit is not None and not optimize:
+        raise CaseError.single("--time-limit", "", "applies to --optimize only", time_limit)
     from .sweep import blocks, request_fits, sweep_optimize, sweep_screen, sweep_windows
 
     quiet = fmt is OptFormat.json
@@ -1152,6 +1154,9 @@ def sweep_command(
             f"and inertia, which the network model {loaded.grid.case} holds at one operating point"
         )
     lost = sorted({*result.failed, *(plans.failed if plans is not None else [])})
+    if safe is not None and not safe["complete"].all():
+        gone = ", ".join(safe.loc[~safe["complete"], "job"])
+        notes.append(f"the safe windows of {gone} are lost (a task failed after its retries)")
     if lost:
         notes.append(
             f"{len(lost):,} scenarios lost after their retries (marked 'not screened' or "
@@ -1207,26 +1212,29 @@ def sweep_command(
         data["failed"] = lost
         data["notes"] = notes
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
-        if lost:
+        if lost or (safe is not None and not safe["complete"].all()):
             raise typer.Exit(1)
         return
     con = _console()
     unsafe = int((result.fleet["verdict"] == "unsafe").sum())
+    least = result.fleet["margin_mhz"].min()
+    margin = "none screened" if _missing(least) else f"{least:.2f} mHz"
     con.print(
         f"[bold]{loaded.name}[/]  {len(table):,} scenarios ({result.source}); the fleet is over "
-        f"the limit in {unsafe:,}; least fleet margin {result.fleet['margin_mhz'].min():.2f} mHz"
+        f"the limit in {unsafe:,}; least fleet margin {margin}"
     )
     t = Table(title="Per job, over the scenarios", title_justify="left")
     for col in ("job", "hours unsafe", "worst hour", "worst Δf mHz", "mode", "area"):
         t.add_column(col, justify="left" if col in ("job", "mode", "area") else "right")
     for r in result.summary.itertuples(index=False):
+        seen = not _missing(r.worst_deviation_mhz)
         t.add_row(
             r.job,
             f"{r.hours_in_violation:,} of {r.hours:,}",
-            f"{r.worst_hour:g}",
-            f"{r.worst_deviation_mhz:.2f}",
-            r.worst_mode,
-            r.worst_area,
+            f"{r.worst_hour:g}" if seen else "-",
+            f"{r.worst_deviation_mhz:.2f}" if seen else "-",
+            r.worst_mode if seen else "-",
+            r.worst_area if seen else "-",
         )
     con.print(t)
     if safe is not None:
@@ -1240,13 +1248,16 @@ def sweep_command(
         w.add_column("every hour")
         w.add_column(f"≥ {100 * fraction:g} % of hours")
         for r in safe.itertuples(index=False):
-            w.add_row(r.job, _windows_text(r.windows_all), _windows_text(r.windows_share))
+            if r.complete:
+                w.add_row(r.job, _windows_text(r.windows_all), _windows_text(r.windows_share))
+            else:
+                w.add_row(r.job, "lost (a task failed)", "lost (a task failed)")
         con.print(w)
     if plans is not None:
         _print_plans(con, plans)
     for note in notes:
         _console(stderr=True).print(f"[yellow]note:[/] {note}")
-    if lost:
+    if lost or (safe is not None and not safe["complete"].all()):
         raise typer.Exit(1)
 
 
@@ -1263,9 +1274,11 @@ def _print_plans(con, plans) -> None:
     )
     if share.notna().any():
         worst = int(share.idxmin())
+        planned = int(share.notna().sum())
+        over = "" if planned == len(h) else f" (over the {planned:,} scenarios with a plan)"
         con.print(
             f"Plan value / request: least {share.min():.4f} (hour {h['hour'].iloc[worst]:g}), "
-            f"median {share.median():.4f}, mean {share.mean():.4f}."
+            f"median {share.median():.4f}, mean {share.mean():.4f}{over}."
         )
     t = Table(title="Per job, the plans over the scenarios", title_justify="left")
     for col in ("job", "hours changed", "hours resized", "least GPUs", "at hour"):
@@ -1308,7 +1321,9 @@ class _Engine:
 
     def client(self, tasks: int):
         """A dask client for ``tasks`` tasks, or None to run them in this process."""
-        if self.scheduler is None and (self.workers == 1 or (self.workers is None and tasks <= 1)):
+        if tasks == 0 or (
+            self.scheduler is None and (self.workers == 1 or (self.workers is None and tasks <= 1))
+        ):
             return None
         if self._client is not None:
             return self._client
@@ -1321,7 +1336,7 @@ class _Engine:
         if self.scheduler is not None:
             try:
                 client = Client(self.scheduler, timeout="10s")
-            except (OSError, TimeoutError) as err:
+            except (OSError, TimeoutError, ValueError) as err:
                 raise CaseError.single(
                     "--scheduler", "", f"cannot reach the scheduler: {err}", self.scheduler
                 ) from None

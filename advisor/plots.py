@@ -291,6 +291,10 @@ def sweep_figure(result, maps: dict, limit_mhz: float, plans=None) -> Figure:
             share = h["value_share"].astype(float)
             ax.plot(h["hour"][~solved], share[~solved], ".", ms=3, color="C2", label="request fits")
             ax.plot(h["hour"][solved], share[solved], ".", ms=3, color="C3", label="optimised")
+            none = share.isna().to_numpy()
+            if none.any():  # infeasible or lost hours, at the foot of the panel
+                ax.plot(h["hour"][none], np.full(none.sum(), 0.03), "x", ms=4, color="k",
+                        transform=ax.get_xaxis_transform(), label="no plan")  # fmt: skip
             ax.set_xlabel("hour")
             ax.set_ylabel("plan value / request")
             ax.set_title("the optimiser's plan value per hour", fontsize=9)

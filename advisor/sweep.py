@@ -239,15 +239,16 @@ def sweep_screen(
     screened = ~np.isnan(fleet)
     worst = np.where(np.isnan(per_job), -np.inf, per_job).argmax(axis=0)  # (J,)
     wk, wo = np.divmod(job_row[worst, np.arange(j)], o)
+    none = np.isnan(per_job).all(axis=0)  # a job with no screened scenario has no worst hour
     summary = pd.DataFrame(
         {
             "job": list(fl.names),
             "hours_in_violation": (per_job > lim).sum(axis=0),
             "hours": int(screened.sum()),
-            "worst_hour": hours[worst],
+            "worst_hour": np.where(none, np.nan, hours[worst].astype(float)),
             "worst_deviation_mhz": per_job[worst, np.arange(j)] * 1e3,
-            "worst_mode": modes[wk],
-            "worst_area": areas[wo],
+            "worst_mode": np.where(none, None, modes[wk]),
+            "worst_area": np.where(none, None, areas[wo]),
         }
     )
     return SweepResult(
@@ -373,7 +374,9 @@ def sweep_windows(
     -------
     pandas.DataFrame
         One row per job: ``windows_all`` (intervals safe in every scenario), ``windows_share``
-        (safe in at least ``fraction`` of them), ``fraction``, ``grid_step`` (relative).
+        (safe in at least ``fraction`` of them), ``fraction``, ``grid_step`` (relative),
+        ``complete`` (False, and no windows, when a task of the job was lost on ``client``
+        after its retries).
     """
     from .criterion import SCAN_WIDEN
 
@@ -400,7 +403,10 @@ def sweep_windows(
                 _window_block, [case_f] * len(parts), [scen_f] * len(parts), parts,
                 [j] * len(parts), [periods] * len(parts), retries=2, pure=False,
             )  # fmt: skip
-            masks = client.gather(futures)
+            masks = [f.result() if f.status == "finished" else None for f in _settled(futures)]
+            if any(m is None for m in masks):  # windows over fewer hours would be too wide
+                rows.append(_lost_windows(name, fraction, lo, hi, points))
+                continue
         ok = np.concatenate(masks)  # (S, P)
         every, share = _refined_runs(
             case, scenarios, parts, j, periods, ok,
@@ -413,9 +419,29 @@ def sweep_windows(
                 "windows_share": share,
                 "fraction": fraction,
                 "grid_step": float((hi / lo) ** (1 / (points - 1)) - 1),
+                "complete": True,
             }
         )
     return pd.DataFrame(rows)
+
+
+def _settled(futures: list) -> list:
+    """The futures once each has finished or failed for good (after its retries)."""
+    from dask.distributed import wait
+
+    wait(futures)
+    return futures
+
+
+def _lost_windows(name: str, fraction: float, lo: float, hi: float, points: int) -> dict:
+    return {
+        "job": name,
+        "windows_all": None,
+        "windows_share": None,
+        "fraction": fraction,
+        "grid_step": float((hi / lo) ** (1 / (points - 1)) - 1),
+        "complete": False,
+    }
 
 
 def n_star_map(
@@ -529,6 +555,14 @@ def _fits_block(case: Case, scenarios: Scenarios, rows: slice) -> NDArray:
     return np.all(rows_hz <= room, axis=(1, 2)) & np.all(fleet <= room, axis=(1, 2))
 
 
+def _check_names(case: Case, scenarios: Scenarios) -> None:
+    if scenarios.mode_names != tuple(m.name for m in case.modes) or scenarios.area_names != tuple(
+        case.areas
+    ):
+        msg = "the scenarios belong to another case (modes or areas differ)"
+        raise ValueError(msg)
+
+
 def request_fits(case: str | Case, scenarios: Scenarios) -> NDArray:
     r"""Scenarios in which the requested fleet fits every row of the optimiser, shape (S,).
 
@@ -536,16 +570,17 @@ def request_fits(case: str | Case, scenarios: Scenarios) -> NDArray:
     proven optimum (what :func:`advisor.optimize` returns without a solve).
     """
     case = load_case(case)
+    _check_names(case, scenarios)
     return np.concatenate([_fits_block(case, scenarios, r) for r in blocks(case, scenarios)])
 
 
 def _plan_hour(case: Case, scenarios: Scenarios, s: int, time_limit_s: float | None):
     """The optimiser at scenario ``s`` (one task): its hour row and its plan rows."""
-    from .optimizer import optimize
+    from .optimizer.plan import REQUEST_FITS_NOTE, optimize
 
     res = optimize(scenarios.case_at(case, s), time_limit_s=time_limit_s, remedies=False,
                    two_area=True)  # fmt: skip
-    return _hour_rows(scenarios.hours[s], res, solved=True)
+    return _hour_rows(scenarios.hours[s], res, solved=REQUEST_FITS_NOTE not in res.notes)
 
 
 def _hour_rows(hour, res, solved: bool):
@@ -568,6 +603,8 @@ def _hour_rows(hour, res, solved: bool):
 
 def _request_rows(case: Case, hour):
     """The hour row and plan of a scenario where the request fits: the request, optimal."""
+    from .optimizer.plan import REQUEST_FITS_NOTE
+
     value = float(sum(j.priority * j.gpus for j in case.jobs))
     row = {
         "hour": hour,
@@ -579,7 +616,10 @@ def _request_rows(case: Case, hour):
         "value_share": 1.0,
         "solved": False,
         "seconds": 0.0,
-        "note": "the request fits every mode: it is the plan",
+        "note": "; ".join(
+            [REQUEST_FITS_NOTE]
+            + (["planned on the case's two-area modes"] if case.grid is not None else [])
+        ),
     }
     plan = pd.DataFrame(
         {
@@ -631,11 +671,6 @@ def sweep_optimize(
         When the scenarios were made for another case's modes or areas.
     """
     case = load_case(case)
-    if scenarios.mode_names != tuple(m.name for m in case.modes) or scenarios.area_names != tuple(
-        case.areas
-    ):
-        msg = "the scenarios belong to another case (modes or areas differ)"
-        raise ValueError(msg)
     fits = request_fits(case, scenarios)
     todo = [int(s) for s in np.flatnonzero(~fits)]
     out: dict[int, tuple] = {
@@ -661,7 +696,7 @@ def sweep_optimize(
             if fut.status == "finished":
                 out[s] = fut.result()
             else:
-                out[s] = _lost_rows(scenarios.hours[s], fut.exception())
+                out[s] = _lost_rows(scenarios.hours[s], fut)
                 failed.append(scenarios.hours[s])
             if progress is not None:
                 progress(count, len(todo))
@@ -678,9 +713,13 @@ def sweep_optimize(
     )
 
 
-def _lost_rows(hour, err):
+def _lost_rows(hour, fut):
+    try:
+        why = repr(fut.exception())
+    except Exception as err:  # a cancelled future has no exception to give
+        why = f"{fut.status} ({err!r})"
     row = dict.fromkeys(HOUR_COLUMNS)
-    row.update(hour=hour, status="failed", solved=True, note=f"task lost: {err!r}")
+    row.update(hour=hour, status="failed", solved=True, note=f"task lost: {why}")
     return row, None
 
 

@@ -248,6 +248,7 @@ def test_sweep_command(tmp_path):
         ["--monte-carlo", "5", "--inertia-decline", "3"],
         ["--scenarios", "missing.csv"],
         ["--inertia-decline", "60", "--share", "0.05"],
+        ["--monte-carlo", "3", "--time-limit", "5"],  # a solve's limit without --optimize
     ],
 )
 def test_sweep_command_bad_input(tmp_path, args):
@@ -675,3 +676,82 @@ def test_a_network_case_is_swept_on_its_two_area_modes_and_says_so():
     assert [r["deviation_mhz"] for r in data["fleet"]] == pytest.approx(
         ref.fleet["deviation_mhz"].tolist(), rel=1e-12
     )
+
+
+def test_lost_windows_are_not_reported_and_the_command_exits_1(tmp_path, monkeypatch):
+    # windows over fewer hours than asked would be too wide: a job whose windows task is lost
+    # after its retries gets none (complete false); the other jobs' windows are the serial ones,
+    # the command writes what it has, names the job on stderr and exits 1
+    distributed = pytest.importorskip("distributed")
+    from typer.testing import CliRunner
+
+    import advisor.sweep as sweep_module
+    from advisor.cli import app
+
+    case = load_case("three-area")
+    sc = monte_carlo(case, 30, seed=4, damping_sigma=0.3)
+    serial = sweep_windows(case, sc, 0.8)
+    real = sweep_module._window_block
+
+    def flaky(case_, scenarios, rows, job, periods_s):
+        if job == 1:
+            raise MemoryError("worker out of memory")
+        return real(case_, scenarios, rows, job, periods_s)
+
+    monkeypatch.setattr(sweep_module, "_window_block", flaky)
+    with distributed.LocalCluster(
+        n_workers=1, processes=False, dashboard_address=None
+    ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
+        got = sweep_windows(case, sc, 0.8, client=client)
+        assert got["complete"].tolist() == [j != 1 for j in range(len(case.jobs))]
+        assert got.loc[1, "windows_all"] is None
+        keep = got["complete"]
+        pd.testing.assert_frame_equal(got[keep], serial[keep])
+        out = tmp_path / "o"
+        run = CliRunner().invoke(
+            app,
+            ["sweep", "three-area", "--monte-carlo", "30", "--seed", "4", "--damping-sigma",
+             "0.3", "--windows", "--fraction", "0.8", "--scheduler", cluster.scheduler_address,
+             "--out", str(out)],
+        )  # fmt: skip
+    assert run.exit_code == 1, run.output
+    assert case.jobs[1].name in run.stderr
+    assert "lost" in run.stderr
+    assert (out / "windows.csv").exists()
+    assert (out / "fleet.csv").exists()
+
+
+def test_a_sweep_with_every_block_lost_names_no_worst_hour(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    import advisor.sweep as sweep_module
+
+    case = load_case("fleet")
+    sc = monte_carlo(case, 10, seed=5, damping_sigma=0.3)
+
+    def lost(case_, scenarios, rows):
+        raise MemoryError("worker out of memory")
+
+    monkeypatch.setattr(sweep_module, "_screen_block", lost)
+    with distributed.Client(processes=False, n_workers=1, dashboard_address=None) as client:
+        got = sweep_screen(case, sc, client=client)
+    assert got.failed == sc.hours.tolist()
+    assert (got.summary["hours"] == 0).all()
+    assert (got.summary["hours_in_violation"] == 0).all()
+    assert got.summary["worst_hour"].isna().all()
+    assert got.summary["worst_mode"].isna().all()
+    assert got.summary["worst_area"].isna().all()
+    assert (got.fleet["verdict"] == "not screened").all()
+
+
+def test_a_malformed_scheduler_address_is_bad_input():
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    for address in ("nonsense", "bogus://x"):
+        got = CliRunner().invoke(
+            app, ["sweep", "three-area", "--monte-carlo", "3", "--scheduler", address]
+        )
+        assert got.exit_code == 2, got.output
+        assert "--scheduler" in got.stderr
+        assert "Traceback" not in got.stderr

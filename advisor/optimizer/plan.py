@@ -54,6 +54,9 @@ __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
 #: programme (each padding job gets between 25 and 400 periods).
 PADDING_COLUMNS = 4000
 
+#: The note of a plan that is the request, which fits: no solver ran.
+REQUEST_FITS_NOTE = "the request fits every mode: it is the plan"
+
 #: Branch-and-bound nodes of the tie-break solve (among plans of the optimum's value, the one
 #: that moves jobs least): a budget independent of the machine, so plans are reproducible.
 TIE_BREAK_NODES = 100
@@ -399,7 +402,7 @@ def _optimize(
         p, ask_gpus, periods, duties
     ):
         value = float(prog.value[ask] @ ask_gpus)
-        notes.append("the request fits every mode: it is the plan")
+        notes.append(REQUEST_FITS_NOTE)
         return _result(p, ask, ask_gpus, periods, duties, p.opts.throughput[ask], st.OPTIMAL,
                        value, requested, 0.0, notes, start, requested, remedies)  # fmt: skip
 
