@@ -188,7 +188,9 @@ def sweep_screen(
     else:
         from dask.distributed import as_completed
 
-        case_f, scen_f = client.scatter([case, scenarios], broadcast=True)
+        # keys of their own (hash=False): the same data scattered by the previous step under
+        # its content hash could be released by that step as these tasks start (lost dependency)
+        case_f, scen_f = client.scatter([case, scenarios], broadcast=True, hash=False)
         futures = client.map(
             _screen_block, [case_f] * len(parts), [scen_f] * len(parts), parts, retries=2,
             pure=False,
@@ -394,7 +396,7 @@ def sweep_windows(
     parts = [slice(a, min(len(scenarios), a + step)) for a in range(0, len(scenarios), step)]
     rows = []
     if client is not None:
-        case_f, scen_f = client.scatter([case, scenarios], broadcast=True)
+        case_f, scen_f = client.scatter([case, scenarios], broadcast=True, hash=False)
     for j, name in enumerate(fl.names):
         if client is None:
             masks = [_window_block(case, scenarios, r, j, periods) for r in parts]
@@ -685,7 +687,7 @@ def sweep_optimize(
     elif todo:
         from dask.distributed import as_completed
 
-        case_f, scen_f = client.scatter([case, scenarios], broadcast=True)
+        case_f, scen_f = client.scatter([case, scenarios], broadcast=True, hash=False)
         futures = client.map(
             _plan_hour, [case_f] * len(todo), [scen_f] * len(todo), todo,
             [time_limit_s] * len(todo), retries=2, pure=False,
