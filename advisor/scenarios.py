@@ -97,17 +97,21 @@ class Scenarios:
             cols[f"{name}.kinetic_energy_gws"] = self.kinetic_energy_j[:, a] / GWS_TO_J
         return pd.DataFrame(cols)
 
+    def check_case(self, case: Case) -> None:
+        """Raise ValueError unless the scenarios were made for ``case``'s modes and areas."""
+        if self.mode_names != tuple(m.name for m in case.modes) or self.area_names != tuple(
+            case.areas
+        ):
+            msg = "the scenarios belong to another case (modes or areas differ)"
+            raise ValueError(msg)
+
     def case_at(self, case: Case, s: int) -> Case:
         """``case`` at scenario ``s``: its modes' frequencies and damping ratios and its areas'
         kinetic energies replaced by the scenario's, everything else as it is.
 
         The screening core and the optimiser on this case are the sweep's serial reference.
         """
-        if self.mode_names != tuple(m.name for m in case.modes) or self.area_names != tuple(
-            case.areas
-        ):
-            msg = "the scenarios belong to another case (modes or areas differ)"
-            raise ValueError(msg)
+        self.check_case(case)
         modes = [
             m.model_copy(
                 update={

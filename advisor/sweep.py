@@ -168,11 +168,7 @@ def sweep_screen(
     """
     case = load_case(case)
     study = Study.from_case(case)
-    if scenarios.mode_names != tuple(m.name for m in case.modes) or scenarios.area_names != tuple(
-        case.areas
-    ):
-        msg = "the scenarios belong to another case (modes or areas differ)"
-        raise ValueError(msg)
+    scenarios.check_case(case)
     _, o, j, _ = study.shape
     fl = study.fleet
     lim = study.limit_hz
@@ -383,6 +379,7 @@ def sweep_windows(
     from .criterion import SCAN_WIDEN
 
     case = load_case(case)
+    scenarios.check_case(case)
     study = Study.from_case(case)
     fl = study.fleet
     if not (0.0 < fraction <= 1.0):
@@ -464,6 +461,7 @@ def n_star_map(
     from .criterion import SCAN_WIDEN, n_star_gpus
 
     case = load_case(case)
+    scenarios.check_case(case)
     study = Study.from_case(case)
     fl = study.fleet
     lo = min(study.scan_periods_s[0], float(fl.iteration_period_s.min()) / SCAN_WIDEN)
@@ -557,14 +555,6 @@ def _fits_block(case: Case, scenarios: Scenarios, rows: slice) -> NDArray:
     return np.all(rows_hz <= room, axis=(1, 2)) & np.all(fleet <= room, axis=(1, 2))
 
 
-def _check_names(case: Case, scenarios: Scenarios) -> None:
-    if scenarios.mode_names != tuple(m.name for m in case.modes) or scenarios.area_names != tuple(
-        case.areas
-    ):
-        msg = "the scenarios belong to another case (modes or areas differ)"
-        raise ValueError(msg)
-
-
 def request_fits(case: str | Case, scenarios: Scenarios) -> NDArray:
     r"""Scenarios in which the requested fleet fits every row of the optimiser, shape (S,).
 
@@ -572,7 +562,7 @@ def request_fits(case: str | Case, scenarios: Scenarios) -> NDArray:
     proven optimum (what :func:`advisor.optimize` returns without a solve).
     """
     case = load_case(case)
-    _check_names(case, scenarios)
+    scenarios.check_case(case)
     return np.concatenate([_fits_block(case, scenarios, r) for r in blocks(case, scenarios)])
 
 

@@ -201,9 +201,15 @@ def test_missing_scenario_file(tmp_path):
 
 
 def test_scenarios_of_another_case_are_refused():
+    from advisor.sweep import n_star_map
+
     sc = Scenarios.of_case(load_case("ieee39"), [0, 1])
+    other = load_case("three-area")
+    for run in (sweep_screen, sweep_windows, sweep_optimize, request_fits):
+        with pytest.raises(ValueError, match="another case"):
+            run(other, sc)
     with pytest.raises(ValueError, match="another case"):
-        sweep_screen(load_case("three-area"), sc)
+        n_star_map(other, sc, 0)
 
 
 def test_sweep_command(tmp_path):
