@@ -547,8 +547,9 @@ def test_distributed_optimisation_survives_a_killed_worker(fleet_plans):
 
         def kill_one(done, total):
             if not killed:
-                victim = sorted(pids)[0]
-                in_flight.extend(client.processing(workers=[victim])[victim])
+                busy = client.processing()  # a worker holding a solve right now
+                victim = next((w for w in sorted(busy) if busy[w]), sorted(pids)[0])
+                in_flight.extend(busy.get(victim, ()))
                 os.kill(pids[victim], signal.SIGKILL)
                 killed.append(victim)
 
