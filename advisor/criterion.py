@@ -315,20 +315,28 @@ def _line_fleet_of_mode(
     group_anchor = anchor[firsts]
     anchors, row = np.unique(group_anchor, return_inverse=True)
     # the sum over other jobs at each anchor, as a sparse (anchors x groups) product
-    to_anchor = sparse.csr_array(
+    to_anchor = sparse.csc_array(
         (np.ones(firsts.size), (row, np.arange(firsts.size))), shape=(anchors.size, firsts.size)
     )
+    nearest = gap.min(axis=1)  # (G,)
     out = np.empty((s, o))
     step = max(1, block_floats // max(1, o * max(idx.size, lines)))
+    # points in order of their widest window, so that a block keeps only the groups that can
+    # coincide at its own windows
+    order = np.argsort(window.max(axis=1), kind="stable")
     for lo in range(0, s, step):
-        b = slice(lo, min(s, lo + step))
+        b = order[lo : lo + step]
+        keep = np.flatnonzero(nearest <= window[b].max(axis=0)[group_anchor])
         # lines first, so the reductions run over leading axes
-        lead = np.zeros((lines + 1, b.stop - lo, o))  # (L + 1, B, O), row L is 0
+        lead = np.zeros((lines + 1, b.size, o))  # (L + 1, B, O), row L is 0
         lead[:lines] = np.moveaxis(amp[b], -1, 0)
-        inside = gap[:, :, None] <= window[b].T[group_anchor][:, None, :]  # (G, M, B)
-        best = np.where(inside[..., None], lead[idx], 0.0).max(axis=1)  # (G, B, O)
         total = lead[:lines]
-        total[anchors] += (to_anchor @ best.reshape(firsts.size, -1)).reshape(-1, *best.shape[1:])
+        if keep.size:
+            inside = gap[keep, :, None] <= window[b].T[group_anchor[keep]][:, None, :]
+            best = np.where(inside[..., None], lead[idx[keep]], 0.0).max(axis=1)  # (G', B, O)
+            total[anchors] += (to_anchor[:, keep] @ best.reshape(keep.size, -1)).reshape(
+                -1, *best.shape[1:]
+            )
         out[b] = total.max(axis=0)
     return out
 
