@@ -1091,7 +1091,9 @@ def sweep_command(
     ] = False,
     time_limit: Annotated[
         float | None,
-        typer.Option("--time-limit", min=0.0, help="With --optimize: each solve's limit [s]."),
+        typer.Option(
+            "--time-limit", min=0.0, help="With --optimize: each solve's time limit [s] (none)."
+        ),
     ] = None,
 ) -> None:
     """Screen the case in every scenario: hours in violation per job, the fleet per hour, and
@@ -1130,11 +1132,13 @@ def sweep_command(
             quiet,
             f"screening {len(table):,} scenarios",
             parts,
-            lambda tick: sweep_screen(loaded, table, client=engine.client(parts), progress=tick),
+            lambda tick: sweep_screen(
+                loaded, table, client=engine.client(parts, cheap=True), progress=tick
+            ),
         )
         if windows:
             safe = sweep_windows(
-                loaded, table, fraction, client=engine.client(parts * len(loaded.jobs))
+                loaded, table, fraction, client=engine.client(parts * len(loaded.jobs), cheap=True)
             )
         if optimize:
             todo = int((~request_fits(loaded, table)).sum())
@@ -1153,6 +1157,15 @@ def sweep_command(
             "screened on the case's two-area modes: a scenario moves modal frequency, damping "
             f"and inertia, which the network model {loaded.grid.case} holds at one operating point"
         )
+    if plans is not None:
+        unplanned = plans.hours[plans.hours["objective"].isna()]
+        if len(unplanned):
+            kinds = unplanned["status"].value_counts()
+            notes.append(
+                f"{len(unplanned):,} scenarios have no plan ("
+                + ", ".join(f"{v:,} {k}" for k, v in kinds.items())
+                + "; their reasons are in the plans table's note column)"
+            )
     lost = sorted({*result.failed, *(plans.failed if plans is not None else [])})
     if safe is not None and not safe["complete"].all():
         gone = ", ".join(safe.loc[~safe["complete"], "job"])
@@ -1201,12 +1214,14 @@ def sweep_command(
             "scenarios": result.source,
             "summary": result.summary.to_dict(orient="records"),
             "fleet": result.fleet.to_dict(orient="records"),
+            "jobs": result.jobs.to_dict(orient="records"),
         }
         if safe is not None:
             data["windows"] = safe.to_dict(orient="records")
         if plans is not None:
             data["plans"] = {
                 "hours": plans.hours.to_dict(orient="records"),
+                "jobs": plans.jobs.to_dict(orient="records"),
                 "summary": plans.summary.to_dict(orient="records"),
             }
         data["failed"] = lost
@@ -1269,8 +1284,8 @@ def _print_plans(con, plans) -> None:
     told = ", ".join(f"{counts[k]:,} {k}" for k in ("optimal", "feasible", "infeasible", "failed")
                      if k in counts)  # fmt: skip
     con.print(
-        f"The optimiser in {len(h):,} scenarios: the request fits in {int((~h['solved']).sum()):,}"
-        f" (no solve); {told}."
+        f"The optimiser in {len(h):,} scenarios: {told} (in {int((~h['solved']).sum()):,} of them "
+        "the request fits, no solve)."
     )
     if share.notna().any():
         worst = int(share.idxmin())
@@ -1304,6 +1319,10 @@ def _with_bar(quiet: bool, label: str, total: int, run):
         return run(lambda done, _total: bar.update(task, completed=done))
 
 
+#: Screening blocks that make a local cluster worth starting by default.
+CHEAP_TASKS_FOR_A_CLUSTER = 64
+
+
 class _Engine:
     """Where a sweep's tasks run: this process, a local dask cluster (started when first
     needed, one worker per core unless ``workers``), or the cluster at ``scheduler``."""
@@ -1319,12 +1338,22 @@ class _Engine:
     def __exit__(self, *exc) -> None:
         self._stack.close()
 
-    def client(self, tasks: int):
-        """A dask client for ``tasks`` tasks, or None to run them in this process."""
-        if tasks == 0 or (
-            self.scheduler is None and (self.workers == 1 or (self.workers is None and tasks <= 1))
-        ):
+    def client(self, tasks: int, cheap: bool = False):
+        """A dask client for ``tasks`` tasks, or None to run them in this process.
+
+        By default (no ``--workers``, no ``--scheduler``) a local cluster runs more than one
+        solve; ``cheap`` tasks (blocks of the vectorised screen, about 0.1 s each) stay in this
+        process unless there are at least :data:`CHEAP_TASKS_FOR_A_CLUSTER` of them, since a
+        cluster's start-up (about 6 s) and transfers cost more than they save (measured:
+        benchmarks/README.md, ``bench_sweep.py``).
+        """
+        if tasks == 0:
             return None
+        if self.scheduler is None:
+            if self.workers == 1:
+                return None
+            if self.workers is None and tasks < (CHEAP_TASKS_FOR_A_CLUSTER if cheap else 2):
+                return None
         if self._client is not None:
             return self._client
         try:

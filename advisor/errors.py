@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 __all__ = ["CaseError", "Problem"]
 
 _NO_VALUE = object()
@@ -45,6 +47,8 @@ class Problem:
 
 
 def _show(value: Any) -> str:
+    if isinstance(value, np.generic):  # 1.5, not np.float64(1.5)
+        value = value.item()
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
 

@@ -223,7 +223,7 @@ def read_scenarios(path: str | Path, case: Case) -> Scenarios:
 
 
 def _where(row: int, parquet: bool) -> str:
-    return f"row {row}" if parquet else f"line {row + 2}"
+    return f"row {row + 1} of the data" if parquet else f"line {row + 2}"
 
 
 def _numbers(col: pd.Series, src: str, name: str, parquet: bool) -> NDArray:

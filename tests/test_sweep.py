@@ -655,7 +655,7 @@ def test_sweep_command_optimize_writes_the_plans(tmp_path, fleet_plans):
     text = CliRunner().invoke(app, args)
     assert text.exit_code == 0, text.output
     fits = int((~ref.hours["solved"]).sum())
-    assert f"the request fits in {fits}" in text.stdout
+    assert f"in {fits} of them the request fits, no solve" in text.stdout
     assert f"least {ref.hours['value_share'].min():.4f}" in text.stdout
 
 
@@ -762,3 +762,28 @@ def test_a_malformed_scheduler_address_is_bad_input():
         assert got.exit_code == 2, got.output
         assert "--scheduler" in got.stderr
         assert "Traceback" not in got.stderr
+
+
+def test_where_the_command_runs_its_tasks():
+    # this process for one task, for --workers 1, and for a screen of fewer blocks than make
+    # a cluster pay (CHEAP_TASKS_FOR_A_CLUSTER); no cluster is started by these calls
+    from advisor.cli import CHEAP_TASKS_FOR_A_CLUSTER, _Engine
+
+    with _Engine(None, None) as engine:
+        assert engine.client(0) is None
+        assert engine.client(1) is None
+        assert engine.client(CHEAP_TASKS_FOR_A_CLUSTER - 1, cheap=True) is None
+    with _Engine(1, None) as engine:
+        assert engine.client(10_000) is None
+
+
+def test_a_bad_cell_names_its_value_plainly(tmp_path):
+    case = load_case("three-area")
+    table = tmp_path / "s.csv"
+    frame = Scenarios.of_case(case, [0, 1]).to_frame()
+    frame.loc[1, f"{case.modes[0].name}.damping_ratio"] = 1.5
+    frame.to_csv(table, index=False)
+    with pytest.raises(CaseError) as err:
+        read_scenarios(table, case)
+    assert "(got 1.5)" in str(err.value)
+    assert "line 3" in str(err.value)
