@@ -1141,14 +1141,15 @@ def sweep_command(
                 loaded, table, fraction, client=engine.client(parts * len(loaded.jobs), cheap=True)
             )
         if optimize:
-            todo = int((~request_fits(loaded, table)).sum())
+            fits = request_fits(loaded, table)
+            todo = int((~fits).sum())
             plans = _with_bar(
                 quiet,
                 f"planning {todo:,} scenarios",
                 todo,
                 lambda tick: sweep_optimize(
                     loaded, table, client=engine.client(todo), time_limit_s=time_limit,
-                    progress=tick,
+                    progress=tick, fits=fits,
                 ),
             )  # fmt: skip
     notes = []

@@ -48,6 +48,7 @@ __all__ = [
     "resonant_floors_gpus",
     "rule_deviation_per_gpu_hz",
     "scan_grid_s",
+    "scan_range_s",
     "study_scan_grid_s",
 ]
 
@@ -602,11 +603,17 @@ def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[
     return out
 
 
-def study_scan_grid_s(study: Study) -> NDArray:
-    """The scan grid of a study: its ``scan_periods_s``, widened where needed to hold every
-    requested period with a quarter to spare (:data:`SCAN_WIDEN`), plus every line's resonance
-    period n/f_k [s]."""
+def scan_range_s(study: Study) -> tuple[float, float]:
+    """A study's ``scan_periods_s``, widened where needed to hold every requested period with a
+    quarter to spare (:data:`SCAN_WIDEN`) [s]."""
     lo = min(study.scan_periods_s[0], SCAN_WIDEN**-1 * float(study.fleet.iteration_period_s.min()))
     hi = max(study.scan_periods_s[1], SCAN_WIDEN * float(study.fleet.iteration_period_s.max()))
+    return lo, hi
+
+
+def study_scan_grid_s(study: Study) -> NDArray:
+    """The scan grid of a study: its :func:`scan_range_s`, plus every line's resonance period
+    n/f_k [s]."""
+    lo, hi = scan_range_s(study)
     f_peak, z_peak = study.grid.resonances()
     return scan_grid_s(lo, hi, z_peak, study.harmonics[None, :] / f_peak[:, None])

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from .case import Case, load_case
 from .coefficients import Study
-from .criterion import fleet_deviation_many_hz, rule_deviation_per_gpu_hz
+from .criterion import fleet_deviation_many_hz, rule_deviation_per_gpu_hz, scan_range_s
 from .forcing import harmonic_amplitude_w
 from .grid import frequency_gain_hz_per_w, group_masks, participations_from_groups
 from .scenarios import Scenarios
@@ -376,8 +376,6 @@ def sweep_windows(
         ``complete`` (False, and no windows, when a task of the job was lost on ``client``
         after its retries).
     """
-    from .criterion import SCAN_WIDEN
-
     case = load_case(case)
     scenarios.check_case(case)
     study = Study.from_case(case)
@@ -385,9 +383,9 @@ def sweep_windows(
     if not (0.0 < fraction <= 1.0):
         msg = f"fraction must lie in (0, 1], got {fraction}"
         raise ValueError(msg)
-    lo = min(study.scan_periods_s[0], float(fl.iteration_period_s.min()) / SCAN_WIDEN)
-    hi = max(study.scan_periods_s[1], float(fl.iteration_period_s.max()) * SCAN_WIDEN)
+    lo, hi = scan_range_s(study)
     periods = np.geomspace(lo, hi, points)
+    grid_step = float((hi / lo) ** (1 / (points - 1)) - 1)
     k, _, _, n = study.shape
     step = max(1, (block_floats or BLOCK_FLOATS) // max(1, k * points * n))
     parts = [slice(a, min(len(scenarios), a + step)) for a in range(0, len(scenarios), step)]
@@ -403,22 +401,22 @@ def sweep_windows(
                 [j] * len(parts), [periods] * len(parts), retries=2, pure=False,
             )  # fmt: skip
             masks = [f.result() if f.status == "finished" else None for f in _settled(futures)]
-            if any(m is None for m in masks):  # windows over fewer hours would be too wide
-                rows.append(_lost_windows(name, fraction, lo, hi, points))
-                continue
-        ok = np.concatenate(masks)  # (S, P)
-        every, share = _refined_runs(
-            case, scenarios, parts, j, periods, ok,
-            (lambda m: m.all(axis=0), lambda m: m.mean(axis=0) >= fraction),
-        )  # fmt: skip
+        # a lost block leaves no windows: windows over fewer hours would be too wide
+        complete = all(m is not None for m in masks)
+        every = share = None
+        if complete:
+            every, share = _refined_runs(
+                case, scenarios, parts, j, periods, np.concatenate(masks),
+                (lambda m: m.all(axis=0), lambda m: m.mean(axis=0) >= fraction),
+            )  # fmt: skip
         rows.append(
             {
                 "job": name,
                 "windows_all": every,
                 "windows_share": share,
                 "fraction": fraction,
-                "grid_step": float((hi / lo) ** (1 / (points - 1)) - 1),
-                "complete": True,
+                "grid_step": grid_step,
+                "complete": complete,
             }
         )
     return pd.DataFrame(rows)
@@ -430,17 +428,6 @@ def _settled(futures: list) -> list:
 
     wait(futures)
     return futures
-
-
-def _lost_windows(name: str, fraction: float, lo: float, hi: float, points: int) -> dict:
-    return {
-        "job": name,
-        "windows_all": None,
-        "windows_share": None,
-        "fraction": fraction,
-        "grid_step": float((hi / lo) ** (1 / (points - 1)) - 1),
-        "complete": False,
-    }
 
 
 def n_star_map(
@@ -458,15 +445,12 @@ def n_star_map(
     n_star : numpy.ndarray
         Shape (H, P) [GPUs]; inf where the job reaches no mode.
     """
-    from .criterion import SCAN_WIDEN, n_star_gpus
+    from .criterion import n_star_gpus
 
     case = load_case(case)
     scenarios.check_case(case)
     study = Study.from_case(case)
-    fl = study.fleet
-    lo = min(study.scan_periods_s[0], float(fl.iteration_period_s.min()) / SCAN_WIDEN)
-    hi = max(study.scan_periods_s[1], float(fl.iteration_period_s.max()) * SCAN_WIDEN)
-    periods = np.geomspace(lo, hi, points)
+    periods = np.geomspace(*scan_range_s(study), points)
     pick = np.unique(np.linspace(0, len(scenarios) - 1, min(max_hours, len(scenarios))).astype(int))
     sub = Scenarios(
         scenarios.hours[pick],
@@ -633,6 +617,7 @@ def sweep_optimize(
     client=None,
     time_limit_s: float | None = None,
     progress=None,
+    fits: NDArray | None = None,
 ) -> SweepPlans:
     """The optimiser's plan in every scenario: where the cluster pays, hour by hour.
 
@@ -656,6 +641,8 @@ def sweep_optimize(
         Each solve's time limit [s] (:func:`advisor.optimize`).
     progress : callable, optional
         Called with (solves done, solves) as they finish.
+    fits : numpy.ndarray of bool, optional
+        :func:`request_fits` of these scenarios, when the caller has it already.
 
     Raises
     ------
@@ -663,7 +650,8 @@ def sweep_optimize(
         When the scenarios were made for another case's modes or areas.
     """
     case = load_case(case)
-    fits = request_fits(case, scenarios)
+    if fits is None:
+        fits = request_fits(case, scenarios)
     todo = [int(s) for s in np.flatnonzero(~fits)]
     out: dict[int, tuple] = {
         int(s): _request_rows(case, scenarios.hours[s]) for s in np.flatnonzero(fits)
