@@ -1360,8 +1360,9 @@ class _Engine:
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError:
+            flag = "--scheduler" if self.scheduler is not None else "--workers"
             raise CaseError.single(
-                "--workers", "", "a dask cluster needs the extra: pip install 'advisor[sweep]'"
+                flag, "", "a dask cluster needs the extra: pip install 'advisor[sweep]'"
             ) from None
         if self.scheduler is not None:
             try:

@@ -338,6 +338,7 @@ def test_distributed_sweep_is_identical_to_the_serial_run():
 
 
 def test_sweep_command_with_an_unreachable_scheduler():
+    pytest.importorskip("distributed")  # installed with the extra advisor[sweep], as CI does
     from typer.testing import CliRunner
 
     from advisor.cli import app
@@ -632,6 +633,7 @@ def test_a_lost_screen_block_is_marked_and_the_rest_kept(monkeypatch):
 
 
 def test_sweep_command_optimize_writes_the_plans(tmp_path, fleet_plans):
+    pytest.importorskip("pyarrow")  # it reads the Parquet tables back; advisor[sweep], as CI does
     from typer.testing import CliRunner
 
     from advisor.cli import app
@@ -751,6 +753,7 @@ def test_a_sweep_with_every_block_lost_names_no_worst_hour(monkeypatch):
 
 
 def test_a_malformed_scheduler_address_is_bad_input():
+    pytest.importorskip("distributed")  # installed with the extra advisor[sweep], as CI does
     from typer.testing import CliRunner
 
     from advisor.cli import app
@@ -762,6 +765,24 @@ def test_a_malformed_scheduler_address_is_bad_input():
         assert got.exit_code == 2, got.output
         assert "--scheduler" in got.stderr
         assert "Traceback" not in got.stderr
+
+
+def test_without_dask_a_cluster_is_refused_naming_the_flag_asked(monkeypatch):
+    import sys
+
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # its import now fails
+    for flags, named in (
+        (["--scheduler", "tcp://127.0.0.1:9"], "--scheduler"),
+        (["--workers", "2"], "--workers"),
+    ):
+        got = CliRunner().invoke(app, ["sweep", "three-area", "--monte-carlo", "3", *flags])
+        assert got.exit_code == 2, got.output
+        assert f"error: {named}: a dask cluster needs the extra" in got.stderr
+        assert "advisor[sweep]" in got.stderr
 
 
 def test_where_the_command_runs_its_tasks():
