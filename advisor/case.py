@@ -41,6 +41,7 @@ __all__ = [
     "Site",
     "load_case",
     "packaged_cases",
+    "read_case_data",
 ]
 
 
@@ -608,6 +609,28 @@ def load_case(case: str | Path | Case) -> Case:
     """
     if isinstance(case, Case):
         return case
+    data, source = read_case_data(case)
+    return case_from_dict(data, source)
+
+
+def read_case_data(case: str | Path) -> tuple[Any, str]:
+    """The plain data of a case file (or packaged case), parsed but not validated.
+
+    For a file that is to be completed before it is a case (``advisor modes --template``);
+    :func:`load_case` validates it with :func:`case_from_dict`.
+
+    Returns
+    -------
+    data : Any
+        What the YAML holds.
+    source : str
+        The name to report problems under (the path, or the packaged name).
+
+    Raises
+    ------
+    CaseError
+        For a missing file or a YAML syntax error, naming the file.
+    """
     path = _resolve(case)
     source = str(case) if not Path(case).is_file() else str(path)
     try:
@@ -628,7 +651,7 @@ def load_case(case: str | Path | Case) -> Case:
             what += " (indent with spaces, not tabs)"
         where = _where(getattr(err, "problem_mark", None))
         raise CaseError.single(source, "", f"{where}YAML syntax error: {what}") from None
-    return case_from_dict(data, source)
+    return data, source
 
 
 def _where(mark: Any) -> str:

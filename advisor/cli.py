@@ -799,7 +799,9 @@ def modes_command(
     template: Annotated[
         str | None,
         typer.Option(
-            "--template", help="With --write-case: keep this case's other fields (sites, jobs)."
+            "--template",
+            help="With --write-case: a case without areas and modes, whose other fields "
+            "(sites, jobs, limits) the written case keeps.",
         ),
     ] = None,
     local: Annotated[
@@ -841,26 +843,9 @@ def modes_command(
             raise CaseError.single(model.source, "", "no inter-area mode to write (try --local)")
         data = case_fragment(model, chosen)
         if template is not None:
-            from .case import case_from_dict, load_case
-            from .network.casefile import bus_areas
+            from .network.casefile import merge_template
 
-            base = load_case(template).model_dump(exclude_none=True)
-            base.pop("observe", None)
-            base.update(data)
-            # a site that names its bus goes to the area its bus swings with
-            where = bus_areas(model, chosen)
-            for name, site in base.get("sites", {}).items():
-                if "bus" in site:
-                    bus = model.bus_ids[model.bus_position(site["bus"])]
-                    site["area"] = where[bus]
-                elif site.get("area") not in data["areas"]:
-                    raise CaseError.single(
-                        template,
-                        f"sites.{name}.bus",
-                        "give the site its bus, so that it can be placed in the network's areas",
-                    )
-            case_from_dict(base, f"{write_case} (from {template})")  # checked before writing
-            data = base
+            data = merge_template(model, chosen, template, data)
         write_text_atomic(write_case, yaml.safe_dump(data, sort_keys=False))
     if fmt is OptFormat.json:
         out = {"model": model.source, "sha256": model.sha256, "modes": rows}

@@ -9,20 +9,80 @@ A mode is electromechanical when the rotor angles and speeds hold at least
 of each of its ten electromechanical modes, the rest being mostly subtransient fluxes and
 governor lags, and none of the others),
 :math:`p_{ik} = |w_{ik}||v_{ik}| / \sum_i |w_{ik}||v_{ik}|` over the states. Its rotor-speed
-mode shape, turned so that the machine that swings most has phase 0, splits the machines into
-two coherent groups by the sign of its real part; the groups' kinetic energies (on each machine's
-own rating) give the two-group equivalent :math:`E_\mathrm{eq} = E_1E_2/(E_1+E_2)` and
-:math:`B = E_2/(E_1+E_2)` of the screening core. A mode is *inter-area* when the smaller group
-is swung by the system at large: the machines swinging at least :data:`SWING_SHARE` of the
-largest swing hold at least :data:`INTER_AREA_SHARE` of the kinetic energy; *local* (one plant
-or a few against the rest) otherwise. On the IEEE 39-bus case this marks the 0.641 Hz mode
-alone, where every machine swings at least 0.41 of the largest; in the eight others the
-machines swinging a quarter of the largest hold 6-21 % of the kinetic energy.
+mode shape, turned so that the machine that swings most has phase 0, splits the machines by the
+sign of its real part into two coherent groups, each keeping the machines that swing at least
+:data:`SWING_SHARE` of the largest swing; a machine that barely moves belongs to no group. (A side
+whose machines all swing less than that keeps those swinging :data:`SWING_SHARE` of its own
+largest: heavy equivalents of an external system swing little, e.g. the four 100 GW s machines
+of NPCC's 0.480 Hz mode, at most 0.24 of its largest swing, which carry the counter-swing.) The
+groups' kinetic energies (on each machine's own rating) give the two-group equivalent
+:math:`E_\mathrm{eq} = E_1E_2/(E_1+E_2)` and :math:`B = E_2/(E_1+E_2)` of the screening core.
+
+Inter-area or local
+-------------------
+A mode is *inter-area* when it swings regions of the network against each other, *local* when
+it swings machines against their neighbours inside a region [1]_. A region's centre of inertia
+moves with the modal momentum of its machines, :math:`P_R = \sum_{i \in R} E_i\,\hat\omega_i`
+(:math:`\hat\omega` the rotor-speed shape, :math:`E_i` the kinetic energy: a machine's angular
+momentum in the swing, :math:`J_i\Delta\omega_i = 2E_i\Delta\omega_i/\omega_s^2`, is in
+proportion). In a local mode the machines that swing cancel each other's momentum inside their
+region, whose centre of inertia stays nearly still; in an inter-area mode each region swings as
+a block. The *region share*
+
+.. math::
+
+    \rho = \sum_R \Bigl|\sum_{i \in R} E_i\,\hat\omega_i\Bigr| \Big/ \sum_i E_i|\hat\omega_i|
+
+is 1 when every region swings as one and 0 when the mode leaves every region's centre of
+inertia still; the mode is inter-area when :math:`\rho \ge` :data:`INTER_AREA_SHARE`.
+
+The regions are the network's coherent regions by slow coherency [2]_: a network of
+:math:`r` regions tied weakly to each other has :math:`r - 1` slow modes in which the regions
+swing against each other, and the machines of a region move alike in all of them. So the
+rotor-speed shapes of the :math:`r - 1` slowest electromechanical modes, with the rigid-body
+mode, group the machines (:func:`coherent_regions`), and :math:`r` is the number of the case's
+areas that hold a machine, at least 2 (:func:`region_count`). The case's areas say how many
+regions its modeller saw; the slow modes say where their borders are: the two ANDES areas of
+IEEE 39 each hold New England machines, while its coherent regions are the New York
+equivalent (bus 39) and New England. Judged on the case's areas instead, IEEE 39's 1.234 Hz
+mode (gens 31-32 against 35-36) would have :math:`\rho = 0.64`, NPCC's 0.806 Hz one 0.81.
+The :math:`r - 1` slowest modes shape the regions, so a local mode among them (a machine on a
+long radial line swinging slower than the areas) leans towards inter-area: the side of caution,
+since ``advisor modes --write-case`` writes the inter-area modes for the screen (WECC's second
+slowest mode, 0.690 Hz, still comes out local at 0.29).
+
+Measured region shares (ANDES 2.0; frequencies from the pencil, within 0.002 Hz of ANDES's EIG
+on Kundur):
+
+* Kundur's two-area case (``kundur/kundur_full.xlsx``): regions gens 1-2 and 3-4, its two
+  areas. The 0.647 Hz mode (ζ 0.034, gens 1-2 against 3-4) 1.00, inter-area; the local modes
+  of area 1 (1.108 Hz, gen 1 against gen 2) 0.14 and of area 2 (1.141 Hz, gen 3 against
+  gen 4) 0.18. Kundur's book gives 0.64 Hz and about 1.1 Hz [1]_. The retired rule (the
+  machines swinging a quarter of the largest holding half the kinetic energy) took the
+  1.108 Hz mode for inter-area: gens 1-2 hold 51 %.
+* IEEE 39 (``ieee39/ieee39_full.xlsx``): regions bus 39 and the other nine. The 0.641 Hz mode
+  1.00, inter-area; the eight modes at 0.97-1.69 Hz 0.05-0.30.
+* NPCC, 140 buses, 48 machines, six areas (``npcc/npcc.xlsx``): inter-area at 0.234 Hz (0.99,
+  the machines of areas 4-5 against those of 1, 2, 3 and 6), 0.328, 0.353, 0.480, 0.614
+  (0.98-1.00) and 0.658 Hz (0.54); the 38 modes at 0.81-2.89 Hz 0.00-0.40. No published
+  eigenvalues of this ANDES case were found to compare with.
+* WECC, 179 buses, 29 machines, three areas (``wecc/wecc_full.xlsx``): inter-area at 0.500 Hz
+  (ζ 0.109; 0.92, machines at buses 5, 10, 44, 158, 161 of area 1 against eleven of area 2);
+  the 15 modes at 0.69-1.67 Hz 0.03-0.30. This 179-bus reduction is not the real Western
+  Interconnection, whose inter-area modes (north-south A and B, east-west, Montana: WECC Modes
+  Review Group, *Modes of Inter-Area Power Oscillations in the Western Interconnection*, 2021)
+  it is not tuned to.
+
+The dense eigensolve takes about 35-55 s on NPCC (1 744 variables) and about 2-4 min on WECC
+(2 404) on two shared cores.
 
 References
 ----------
 .. [1] P. Kundur, *Power System Stability and Control*, McGraw-Hill, 1994, sec. 12.2-12.3
-   (participation factors, mode shapes).
+   (participation factors, mode shapes; local and inter-area modes), example 12.6 (the
+   two-area system).
+.. [2] J. H. Chow (ed.), *Time-Scale Modeling of Dynamic Networks with Applications to Power
+   Systems*, Springer, 1982 (slow coherency, the grouping algorithm).
 """
 
 from __future__ import annotations
@@ -40,14 +100,18 @@ __all__ = [
     "INTER_AREA_SHARE",
     "SWING_SHARE",
     "NetworkMode",
+    "coherent_regions",
     "electromechanical_modes",
+    "region_count",
+    "region_share",
 ]
 
 #: Share of a mode's participation in rotor angles and speeds that makes it electromechanical.
 ELECTROMECHANICAL_SHARE = 0.08
-#: A machine swings in a mode when its rotor-speed amplitude is this share of the largest.
+#: A machine swings in a mode (belongs to a group) when its rotor-speed amplitude is this share
+#: of the largest.
 SWING_SHARE = 0.25
-#: Share of the kinetic energy the swinging machines must hold for an inter-area mode.
+#: Region share (modal momentum moving the regions' centres of inertia) of an inter-area mode.
 INTER_AREA_SHARE = 0.5
 
 
@@ -68,14 +132,21 @@ class NetworkMode:
     shape : numpy.ndarray of complex
         Rotor-speed mode shape, largest entry 1 at phase 0, shape (G,).
     groups : tuple of numpy.ndarray
-        Machine indices of the two coherent groups (group 1 holds the largest swing).
+        Machine indices of the two coherent groups (group 1 holds the largest swing); the
+        machines that barely move (under :data:`SWING_SHARE` of the largest swing) are in
+        neither.
     group_energy_j : tuple of float
-        :math:`E_1, E_2` [J].
+        :math:`E_1, E_2` [J] of the groups' machines.
     kind : str
-        ``inter-area`` or ``local``.
+        ``inter-area`` or ``local``: ``inter-area`` when :attr:`region_share` is at least
+        :data:`INTER_AREA_SHARE`.
     bus_shape : numpy.ndarray of complex
         Bus-angle mode shape, relative to the rotor angle of the machine that swings most, shape
         (B,): a bus swings with group 1 where its real part is positive.
+    region_share : float
+        Region share :math:`\\rho` [-]: the share of the mode's momentum that moves the
+        centres of inertia of the network's coherent regions (module docstring); NaN when not
+        computed.
     """
 
     frequency_hz: float
@@ -88,6 +159,7 @@ class NetworkMode:
     group_energy_j: tuple[float, float]
     kind: str
     bus_shape: NDArray | None = None
+    region_share: float = float("nan")
 
     @property
     def equivalent_energy_j(self) -> float:
@@ -111,6 +183,78 @@ def eigen(model: NetworkModel) -> tuple[NDArray, NDArray, NDArray]:
     return lam[finite], left[:, finite], right[:, finite]
 
 
+def region_count(model: NetworkModel) -> int:
+    """How many regions the machines are grouped into: the case's areas (ANDES ``Bus.area``)
+    that hold a machine, at least 2."""
+    area_of_bus = dict(zip(model.bus_ids, model.bus_area, strict=True))
+    return max(len({str(area_of_bus[b]) for b in model.machine_bus}), 2)
+
+
+def coherent_regions(slow_shapes: NDArray) -> NDArray:
+    r"""Region of each machine from the slow modes' shapes (slow coherency, Chow's grouping).
+
+    Parameters
+    ----------
+    slow_shapes : numpy.ndarray
+        Real parts of the rotor-speed shapes of the :math:`r - 1` slowest modes, shape
+        (G, r - 1) [-].
+
+    Returns
+    -------
+    numpy.ndarray of int
+        The region (0 to r - 1) of each machine, shape (G,).
+
+    Notes
+    -----
+    With the rigid-body mode (every machine 1) the shapes form :math:`V`, (G, r). The reference
+    machines are the pivots of a QR factorisation of :math:`V^T` with column pivoting (the r
+    machines whose rows of :math:`V` are most independent, as Gaussian elimination with
+    complete pivoting picks them in [2]_); each machine joins the reference whose column of
+    :math:`V V_\mathrm{ref}^{-1}` is its largest (the rows of the references are the unit
+    vectors).
+    """
+    shapes = np.asarray(slow_shapes, float).reshape(len(slow_shapes), -1)
+    v = np.column_stack([np.ones(shapes.shape[0]), shapes])
+    r = min(v.shape)
+    _, _, piv = la.qr(v.T, pivoting=True)
+    follow = v @ np.linalg.pinv(v[piv[:r]])
+    return np.argmax(follow, axis=1)
+
+
+def region_share(shape: NDArray, energy_j: NDArray, regions: NDArray) -> float:
+    r""":math:`\rho = \sum_R |\sum_{i\in R} E_i\hat\omega_i| / \sum_i E_i|\hat\omega_i|` [-].
+
+    Parameters
+    ----------
+    shape : numpy.ndarray of complex
+        Rotor-speed mode shape, shape (G,).
+    energy_j : numpy.ndarray
+        Kinetic energy of each machine [J], shape (G,).
+    regions : numpy.ndarray of int
+        Region of each machine, shape (G,).
+    """
+    momentum = np.asarray(energy_j, float) * np.asarray(shape)
+    total = float(np.abs(momentum).sum())
+    if total <= 0:
+        return 0.0
+    per_region = [abs(momentum[regions == r].sum()) for r in np.unique(regions)]
+    return float(sum(per_region)) / total
+
+
+def _groups(shape: NDArray) -> tuple[NDArray, NDArray]:
+    """Machines of group 1 (in phase with the largest swing) and group 2 that swing."""
+    amp = np.abs(shape)
+    out = []
+    for side in (shape.real >= 0, shape.real < 0):
+        if not side.any():
+            return np.array([], dtype=int), np.array([], dtype=int)
+        floor = SWING_SHARE * amp.max()
+        if amp[side].max() < floor:  # heavy machines that swing little
+            floor = SWING_SHARE * amp[side].max()
+        out.append(np.flatnonzero(side & (amp >= floor)))
+    return out[0], out[1]
+
+
 def electromechanical_modes(
     model: NetworkModel, f_min_hz: float = 0.05, f_max_hz: float = 3.0
 ) -> list[NetworkMode]:
@@ -119,7 +263,7 @@ def electromechanical_modes(
     n = model.n_states
     f = lam.imag / (2 * np.pi)
     keep = (f >= f_min_hz) & (f <= f_max_hz)
-    out = []
+    found = []
     g = model.machine_energy_j
     for k in np.flatnonzero(keep):
         p = np.abs(left[:n, k]) * np.abs(right[:n, k])
@@ -134,13 +278,16 @@ def electromechanical_modes(
         top = int(np.argmax(np.abs(shape)))
         bus_shape = right[model.bus_angle, k] / right[model.machine_delta[top], k]
         shape = shape / shape[top]  # largest swing 1 at phase 0
-        one = np.flatnonzero(shape.real >= 0)
-        two = np.flatnonzero(shape.real < 0)
+        one, two = _groups(shape)
         if two.size == 0:
             continue  # every machine in phase: not an oscillation between groups
-        e1, e2 = float(g[one].sum()), float(g[two].sum())
-        swinging = float(g[np.abs(shape) >= SWING_SHARE].sum())
-        kind = "inter-area" if swinging >= INTER_AREA_SHARE * g.sum() else "local"
+        found.append((k, share, per_machine, shape, one, two, bus_shape))
+    found.sort(key=lambda x: f[x[0]])
+    slow = [x[3].real for x in found[: region_count(model) - 1]]
+    regions = coherent_regions(np.column_stack(slow)) if slow else np.zeros(g.size, dtype=int)
+    out = []
+    for k, share, per_machine, shape, one, two, bus_shape in found:
+        rho = region_share(shape, g, regions)
         out.append(
             NetworkMode(
                 frequency_hz=float(f[k]),
@@ -150,9 +297,10 @@ def electromechanical_modes(
                 machine_participation=per_machine,
                 shape=shape,
                 groups=(one, two),
-                group_energy_j=(e1, e2),
-                kind=kind,
+                group_energy_j=(float(g[one].sum()), float(g[two].sum())),
+                kind="inter-area" if rho >= INTER_AREA_SHARE else "local",
                 bus_shape=bus_shape,
+                region_share=rho,
             )
         )
-    return sorted(out, key=lambda m: m.frequency_hz)
+    return out
