@@ -189,6 +189,28 @@ def test_written_local_modes_count_only_the_machines_that_swing(tmp_path, kundur
     assert sorted(map(sorted, by_freq[1.14]["between"])) == [["buses_3"], ["buses_4"]]
 
 
+def test_machines_that_swing_in_no_written_mode_share_an_area(kundur):
+    # area 1's local mode alone: gens 1 and 2 each an area of the mode, gens 3-4 (barely
+    # moving) an area of their own in no group, 2 x 5.5575 GW s; no bus is put there, since
+    # a site in it would have no coupling to the mode
+    from advisor.network.casefile import bus_areas, case_fragment
+
+    model, modes = kundur
+    local = next(m for m in modes if 1.10 < m.frequency_hz < 1.12)
+    fragment = case_fragment(model, [local])
+    assert fragment["areas"] == {
+        "buses_1": {"kinetic_energy_gws": pytest.approx(5.85)},
+        "buses_2": {"kinetic_energy_gws": pytest.approx(5.85)},
+        "buses_3_4": {"kinetic_energy_gws": pytest.approx(2 * 5.5575)},
+    }
+    (written,) = fragment["modes"]
+    assert sorted(map(sorted, written["between"])) == [["buses_1"], ["buses_2"]]
+    where = bus_areas(model, [local])
+    assert set(where.values()) <= {"buses_1", "buses_2"}
+    assert where[1] == "buses_1"
+    assert where[2] == "buses_2"
+
+
 TEMPLATE = {
     "name": "two campuses on Kundur's system",
     "max_deviation_mhz": 50,
@@ -281,3 +303,24 @@ def test_npcc_inter_area_and_local_modes(npcc):
     inside = [m for m in modes if len(_areas(model, np.concatenate(m.groups))) == 1]
     assert len(inside) >= 10
     assert all(m.kind == "local" for m in inside)
+
+
+def test_npcc_written_areas_hold_every_machine(npcc):
+    # every machine is in an area (here every machine swings in some inter-area mode); each
+    # mode's E_eq from the written areas is the network mode's own (the machines that swing),
+    # to the file's 1e-6 GW s rounding
+    from advisor.grid import participations_from_groups
+    from advisor.network.casefile import area_members, case_fragment
+
+    model, modes = npcc
+    inter = [m for m in modes if m.kind == "inter-area"]
+    members = area_members(model, inter)
+    every = np.sort(np.concatenate(list(members.values())))
+    assert every.tolist() == list(range(len(model.machine_names)))
+    fragment = case_fragment(model, inter)
+    names = list(fragment["areas"])
+    energy = np.array([fragment["areas"][a]["kinetic_energy_gws"] for a in names])
+    for mode, written in zip(inter, fragment["modes"], strict=True):
+        masks = tuple(np.array([[a in g for a in names]]) for g in written["between"])
+        _, e_eq = participations_from_groups(energy, masks)
+        assert e_eq[0] * 1e9 == pytest.approx(mode.equivalent_energy_j, rel=1e-5)
