@@ -818,6 +818,9 @@ def modes_command(
     from .network import electromechanical_modes, load_network
     from .network.casefile import case_fragment
 
+    for name, value in (("--template", template), ("--local", local or None)):
+        if value is not None and write_case is None:
+            raise CaseError.single(name, "", "applies to --write-case only", value)
     model = load_network(case, dyr)
     modes = electromechanical_modes(model)
     rows = [

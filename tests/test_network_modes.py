@@ -270,6 +270,14 @@ def test_template_with_a_bad_field(tmp_path, change, field, value):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("args", [["--template", "my-case.yaml"], ["--local"]])
+def test_write_case_options_without_write_case(args):
+    res = runner.invoke(app, ["modes", KUNDUR, *args])
+    assert res.exit_code == 2
+    assert f"{args[0]}: applies to --write-case only" in res.stderr
+    assert res.stdout == ""
+
+
 # ---- a third ANDES case: NPCC, 140 buses, 48 machines, six areas ----------------------------
 # (the dense eigensolve takes 35-55 s here on two shared cores; WECC's 2 404 variables take
 # about 2 min, too slow for the suite)
