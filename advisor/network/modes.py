@@ -48,8 +48,10 @@ equivalent (bus 39) and New England. Judged on the case's areas instead, IEEE 39
 mode (gens 31-32 against 35-36) would have :math:`\rho = 0.64`, NPCC's 0.806 Hz one 0.81.
 The :math:`r - 1` slowest modes shape the regions, so a local mode among them (a machine on a
 long radial line swinging slower than the areas) leans towards inter-area: the side of caution,
-since ``advisor modes --write-case`` writes the inter-area modes for the screen (WECC's second
-slowest mode, 0.690 Hz, still comes out local at 0.29).
+since ``advisor modes --write-case`` writes the inter-area modes for the screen. WECC's second
+slowest mode (0.690 Hz) still comes out local at 0.29; IEEE 14 (``ieee14/ieee14_full.xlsx``, two
+areas) has its slowest mode, 0.949 Hz, gen 8 against gen 2, inter-area at 0.90, though a 14-bus
+network hardly has regions.
 
 Measured region shares (ANDES 2.0; frequencies from the pencil, within 0.002 Hz of ANDES's EIG
 on Kundur):
