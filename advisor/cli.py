@@ -291,6 +291,8 @@ def _print_optimize_table(result) -> None:
     con.print(head)
     for note in result.notes:
         con.print(f"  {note}", style="dim")
+    if result.time_domain:
+        _print_time_domain(con, "as planned", result.time_domain)
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
         for col in ("job", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
@@ -390,6 +392,15 @@ def _print_optimize_table(result) -> None:
             )
         for c in d.get("changes", []):
             con.print(f"  fix: {c['detail']}")
+
+
+def _print_time_domain(con: Console, what: str, check: dict[str, Any]) -> None:
+    """The time-domain verdict (:func:`advisor.simulate.time_domain_check`, JSON form), red
+    where the run exceeds the limit."""
+    if check["exceeds"]:
+        con.print(f"[bold red]TIME DOMAIN[/]: {what}, {check['sentence']}.")
+    else:
+        con.print(f"time domain: {what}, {check['sentence']}.", style="dim")
 
 
 @app.command("optimize")
@@ -508,6 +519,10 @@ def simulate_command(
             _fmt(r.startup_overshoot, 3),
         )
     con.print(t)
+    from .simulate import time_domain_check
+
+    what = "as planned" if plan else "as requested"
+    _print_time_domain(con, what, time_domain_check(result).to_dict())
 
 
 class PlotKind(str, enum.Enum):

@@ -27,6 +27,7 @@ from .coefficients import Study
 from .files import check_out_dir, replaced_dir, write_csv
 from .grid import threshold_angle_rad
 from .screen import screen
+from .simulate import time_domain_check
 
 __all__ = ["report"]
 
@@ -118,6 +119,7 @@ th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
 .ok{color:#176b2c;font-weight:600}.bad{color:#b00020;font-weight:700}
 .verdict{font-size:1.15em;padding:.6em 1em;border-radius:4px;display:inline-block}
 .verdict.ok{background:#e6f4ea}.verdict.bad{background:#fde7ea}
+.verdict.warn{background:#fff1d6;color:#8a3b00;font-weight:700}
 figure{margin:1em 0}figure svg{max-width:100%;height:auto}
 .wide{overflow-x:auto;max-width:100%}td.t,th.t{text-align:left;white-space:nowrap}
 code{background:#f5f5f5;padding:0 .2em}
@@ -175,8 +177,14 @@ def _modal_data(case: Case) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _assumptions(case: Case, scr, sim: pd.DataFrame, plain: bool = False) -> list[str]:
-    """The assumptions of the screen and their check on this case (HTML, or plain text)."""
+def _assumptions(case: Case, scr, sim_run, planned_run=None, plain: bool = False) -> list[str]:
+    """The assumptions of the screen and their check on this case (HTML, or plain text).
+
+    ``sim_run`` and ``planned_run`` are the :class:`~advisor.simulate.SimulationResult` of the
+    request and of the plan (if any); their start-up is worded by
+    :func:`advisor.simulate.time_domain_check`, as in the banners.
+    """
+    sim = sim_run.results
     study = Study.from_case(case)
     g = study.grid
     # the relative angle swing at the deviations screened: |δ| = Δf/(|b_o| f_k) for the
@@ -224,20 +232,16 @@ def _assumptions(case: Case, scr, sim: pd.DataFrame, plain: bool = False) -> lis
         + ("stays within" if steady_ok else "exceeds")
         + " the limit in its last quarter."
     )
-    flagged = sim[sim["startup_violation"]]
-    if not flagged.empty:
-        r = flagged.iloc[0]
-        out.append(
-            f"<b>Start-up.</b> {len(flagged)} row(s) exceed the limit while starting although "
-            f"their steady state does not (e.g. {html.escape(r['mode'])} at "
-            f"{html.escape(r['area'])}: {r['peak_mhz']:.2f} mHz); a soft start over "
-            f"{r['soft_start_s']:.0f} s leaves {r['soft_start_peak_mhz']:.2f} mHz."
-        )
-    else:
-        out.append(
-            "<b>Start-up.</b> No start-up transient exceeds the limit where the steady "
-            "state does not."
-        )
+    runs = [("As requested", sim_run)] + ([("As planned", planned_run)] if planned_run else [])
+    words = []
+    for what, run in runs:
+        check = time_domain_check(run)
+        text = html.escape(f"{what}, {check.sentence()}.")
+        words.append(f"<span class='bad'>{text}</span>" if check.exceeds else text)
+    out.append(
+        "<b>Start-up.</b> The screen is the steady state; a start from rest at full swing can "
+        "overshoot it while the mode builds up. " + " ".join(words)
+    )
     if plain:
         import re
 
@@ -325,7 +329,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         "planned_screen": planned[0].to_dict() if planned else None,
         "planned_simulation": planned[1].to_dict() if planned else None,
         "modal_data": json.loads(_modal_data(case).to_json(orient="records")),
-        "assumptions": _assumptions(case, scr, sim.results, plain=True),
+        "assumptions": _assumptions(case, scr, sim, planned[1] if planned else None, plain=True),
     }
     figures = {
         "map": _svg(plots.resonance_map(case, plan=opt)),
@@ -380,13 +384,13 @@ def _plan_section(case, opt, planned) -> list[str]:
         return parts + _remedies_html(opt)
     p_scr, p_sim = planned
     worst = p_scr.fleet.sort_values("margin_mhz").iloc[0]
-    ok = bool(p_scr.safe)
-    cls = "ok" if ok else "bad"
     parts.append(
-        f'<p class="verdict {cls}">As planned: '
-        + ("every job and the fleet are within the limit" if ok else "NOT within the limit")
-        + f"; binding {html.escape(worst['mode'])} at {html.escape(worst['area'])}, margin "
-        f"{worst['margin_mhz']:.3f} mHz.</p>"
+        _banner(
+            "As planned",
+            bool(p_scr.safe),
+            p_sim,
+            f"binding {worst['mode']} at {worst['area']}, margin {worst['margin_mhz']:.3f} mHz",
+        )
     )
     if worst["margin_mhz"] < 0.01 * case.max_deviation_mhz:
         parts.append(
@@ -483,13 +487,23 @@ def _remedies_html(opt) -> list[str]:
     ]
 
 
+def _banner(what: str, screen_safe: bool, run, binding: str = "") -> str:
+    """The verdict banner: the screen's, unless the run from rest exceeds the limit (then not
+    green, in the words of :func:`advisor.simulate.time_domain_check`)."""
+    check = time_domain_check(run)
+    tail = f"; {binding}" if binding else ""
+    if not screen_safe:
+        text, cls = f"{what}: the fleet is NOT within the limit{tail}.", "bad"
+    elif check.exceeds:
+        text, cls = f"{what}: {check.sentence()}{tail}.", "warn"
+    else:
+        text, cls = f"{what}: every job and the fleet are within the limit{tail}.", "ok"
+    return f'<p class="verdict {cls}">{html.escape(text)}</p>'
+
+
 def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
     unsafe = (summary["verdict"] != "safe").any()
-    verdict = (
-        '<p class="verdict bad">As requested, the fleet is NOT within the limit.</p>'
-        if unsafe
-        else '<p class="verdict ok">As requested, every job and the fleet are within the limit.</p>'
-    )
+    verdict = _banner("As requested", not unsafe, sim)
     reaches = scr.jobs["deviation_mhz"] > 0
     parts = [
         f"<h1>Resonance screening report: {html.escape(case.name)}</h1>",
@@ -512,6 +526,9 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
             "optimiser's plan within what each job's case entry allows (schedule, min_gpus), "
             "ranked instructions and safe windows, or why no plan fits.</p>",
         ]
+        check = time_domain_check(sim)
+        if check.exceeds:
+            parts.append(f"<p class='bad'>From rest: {html.escape(check.remedy())}.</p>")
     parts += [
         "<h2>3. Figures</h2>",
         f"<figure>{figures['map']}<figcaption>Figure 1. Resonance map: N*(T_iter) per mode under "
@@ -551,7 +568,11 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         " (its comments give the sources).</p>",
         _table(_modal_data(case), {"f_k [Hz]": 3, "ζ_k": 3, "B (group 1)": 3}),
         "<h2>7. Assumptions and their check</h2>",
-        "<ul>" + "".join(f"<li>{a}</li>" for a in _assumptions(case, scr, sim.results)) + "</ul>",
+        "<ul>"
+        + "".join(
+            f"<li>{a}</li>" for a in _assumptions(case, scr, sim, planned[1] if planned else None)
+        )
+        + "</ul>",
         "<h2>8. To reproduce this report</h2>",
         "<table>"
         + "".join(

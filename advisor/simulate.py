@@ -43,11 +43,13 @@ from .grid import time_constant_s
 __all__ = [
     "RESULT_COLUMNS",
     "SimulationResult",
+    "TimeDomainCheck",
     "job_breakpoints",
     "modal_speed",
     "planned_case",
     "simulate",
     "square_wave_switches",
+    "time_domain_check",
 ]
 
 RESULT_COLUMNS = [
@@ -117,12 +119,15 @@ class SimulationResult:
     traces : dict
         Per mode: ``time_s`` and ``speed_rad_s`` (:math:`\\dot\\delta`) sampled at the switching
         instants and extrema, for plots.
+    started_soft_s : float
+        The soft start this run was asked for [s] (0: every job starts from rest at full swing).
     """
 
     case: Case
     duration_s: float
     results: pd.DataFrame
     traces: dict[str, dict[str, NDArray]]
+    started_soft_s: float = 0.0
 
     def deviation_mhz(self, mode: str, area: str, times_s: NDArray) -> NDArray:
         """The signed frequency deviation of ``area`` on ``mode`` at any instants [mHz]."""
@@ -386,8 +391,9 @@ def simulate(
     soft_start_check_s : float, optional
         Where the start-up transient exceeds the limit although the steady state does not
         (``startup_violation``), the run is repeated with every job ramped in over this time
-        (default five of the slowest modal time constants, at most half the run) and
-        ``soft_start_peak_mhz`` says what the soft start leaves.
+        (default five of the slowest modal time constants rounded up to whole seconds, at most
+        half the run) and ``soft_start_peak_mhz`` says what the soft start leaves;
+        :func:`time_domain_check` puts it in words.
 
     Both non-ideal options lower the spectral lines: the ideal square wave is the upper bound
     the screen rests on.
@@ -442,12 +448,178 @@ def simulate(
     table["soft_start_peak_mhz"] = math.nan
     if table["startup_violation"].any() and soft_start_s == 0:
         # how much a soft start removes: ramp every job in over five of the slowest modal time
-        # constants, and simulate again
-        soft = soft_start_check_s or min(5.0 * float(np.max(taus)), 0.5 * end)
+        # constants (whole seconds, so that the length stated is the length simulated)
+        soft = soft_start_check_s or float(math.ceil(min(5.0 * float(np.max(taus)), 0.5 * end)))
         again = simulate(case, end, False, ramp_s, comm_power_w, soft).results
         table["soft_start_s"] = soft
         table["soft_start_peak_mhz"] = again["peak_mhz"].to_numpy()
-    return SimulationResult(case, end, table, traces)
+    return SimulationResult(case, end, table, traces, float(soft_start_s))
+
+
+@dataclass(frozen=True)
+class TimeDomainCheck:
+    """What a simulation from rest says beyond the steady-state screen, in one place.
+
+    Attributes
+    ----------
+    limit_mhz : float
+        The case's limit [mHz].
+    peak_mhz : float
+        The largest peak of the run over every mode and observed area [mHz].
+    mode, area : str
+        The row of that peak.
+    crossing_time_s : float
+        When that row first exceeds the limit [s] (``nan`` if never).
+    steady_exceeds : bool
+        Some row exceeds the limit in the run's last quarter (its steady state).
+    startup_exceeds : bool
+        Some row exceeds the limit only while starting (``startup_violation``).
+    soft_start_s : float
+        Length of the soft start the run was repeated with [s] (``nan`` if it was not).
+    soft_start_peak_mhz : float
+        The largest peak of that repeated run over every row [mHz] (``nan`` if not run).
+    started_soft_s : float
+        The soft start the run itself had [s] (0: from rest at full swing).
+    """
+
+    limit_mhz: float
+    peak_mhz: float
+    mode: str
+    area: str
+    crossing_time_s: float
+    steady_exceeds: bool
+    startup_exceeds: bool
+    soft_start_s: float
+    soft_start_peak_mhz: float
+    started_soft_s: float = 0.0
+
+    @property
+    def exceeds(self) -> bool:
+        """The run from rest exceeds the limit somewhere (the verdict must not be green)."""
+        return self.steady_exceeds or self.startup_exceeds
+
+    @property
+    def soft_start_suffices(self) -> bool:
+        """Only the start-up exceeds, and the soft start tried brings every row within."""
+        return (
+            self.startup_exceeds
+            and not self.steady_exceeds
+            and math.isfinite(self.soft_start_peak_mhz)
+            and self.soft_start_peak_mhz <= self.limit_mhz
+        )
+
+    @property
+    def size_share(self) -> float:
+        """The share of every job's GPUs at which the run from rest peaks at the limit [-].
+
+        The response is linear in the sizes, so scaling every job by
+        ``limit_mhz / peak_mhz`` scales every peak to at most the limit (floored to 0.1 %).
+        """
+        if self.peak_mhz <= 0:
+            return 1.0
+        return math.floor(1000.0 * self.limit_mhz / self.peak_mhz) / 1000.0
+
+    def _soft_start_text(self) -> str:
+        return (
+            f"a soft start over {self.soft_start_s:g} s (its power swing ramped in cycle by "
+            f"cycle; simulated, the peak is then {self.soft_start_peak_mhz:.2f} mHz)"
+        )
+
+    def remedy(self) -> str:
+        """The change that removes the excess, in words ("" when nothing exceeds)."""
+        if not self.exceeds:
+            return ""
+        smaller = (
+            f"run every job at no more than {100 * self.size_share:.1f} % of its GPUs "
+            "(the response is linear in the sizes)"
+        )
+        if self.soft_start_suffices:
+            return f"start every job with {self._soft_start_text()}"
+        if self.startup_exceeds and not self.steady_exceeds and self.started_soft_s > 0:
+            return (
+                f"start with a soft start longer than {self.started_soft_s:g} s, checked with "
+                f"advisor simulate --soft-start, or {smaller}"
+            )
+        if self.startup_exceeds and not self.steady_exceeds:
+            return (
+                f"a soft start over {self.soft_start_s:g} s is not enough (it still peaks at "
+                f"{self.soft_start_peak_mhz:.2f} mHz); start with a longer one, checked with "
+                f"advisor simulate --soft-start, or {smaller}"
+            )
+        return smaller
+
+    def sentence(self) -> str:
+        """The time-domain verdict in one sentence, the same in the report and the terminal."""
+        where = (
+            f"{self.peak_mhz:.2f} mHz against {self.limit_mhz:g} mHz on {self.mode} at "
+            f"{self.area}"
+            + (
+                f", first at {self.crossing_time_s:.1f} s"
+                if math.isfinite(self.crossing_time_s)
+                else ""
+            )
+        )
+        if not self.exceeds:
+            start = (
+                f"with a soft start over {self.started_soft_s:g} s"
+                if self.started_soft_s > 0
+                else "from rest"
+            )
+            return (
+                f"the simulation {start} stays within the limit (peak {self.peak_mhz:.2f} mHz "
+                f"against {self.limit_mhz:g} mHz)"
+            )
+        if self.steady_exceeds:
+            return f"the simulated steady state exceeds the limit ({where}): {self.remedy()}"
+        if self.soft_start_suffices:
+            return (
+                f"steady state within the limit; start-up from rest exceeds it ({where}) unless "
+                f"every job is started with {self._soft_start_text()}"
+            )
+        start = (
+            f"start-up with a soft start over {self.started_soft_s:g} s"
+            if self.started_soft_s > 0
+            else "start-up from rest"
+        )
+        return f"steady state within the limit; {start} exceeds it ({where}): {self.remedy()}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (non-finite numbers as None), with the sentence and the remedy."""
+        out: dict[str, Any] = {}
+        for key in self.__dataclass_fields__:
+            v = getattr(self, key)
+            out[key] = None if isinstance(v, float) and not math.isfinite(v) else v
+        out["exceeds"] = self.exceeds
+        out["soft_start_suffices"] = self.soft_start_suffices
+        out["sentence"] = self.sentence()
+        out["remedy"] = self.remedy()
+        return out
+
+
+def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
+    """The one decision of whether a simulation from rest exceeds the limit, and what fixes it.
+
+    Every place that states a verdict (the report's banners and assumptions, the optimiser's
+    instructions, ``advisor simulate`` and ``advisor optimize``) words it from this.
+    """
+    limit_mhz = float(sim.case.max_deviation_mhz)
+    res = sim.results
+    i = int(res["peak_mhz"].to_numpy().argmax())
+    worst = res.iloc[i]
+    soft = res["soft_start_peak_mhz"].to_numpy(float)
+    ran = np.isfinite(soft)
+    return TimeDomainCheck(
+        limit_mhz=limit_mhz,
+        peak_mhz=float(worst["peak_mhz"]),
+        mode=str(worst["mode"]),
+        area=str(worst["area"]),
+        crossing_time_s=float(worst["crossing_time_s"]),
+        steady_exceeds=bool((res["steady_peak_mhz"] > limit_mhz).any()),
+        startup_exceeds=bool(res["startup_violation"].any()),
+        soft_start_s=float(res["soft_start_s"].max()) if ran.any() else math.nan,
+        soft_start_peak_mhz=float(soft[ran].max()) if ran.any() else math.nan,
+        started_soft_s=float(sim.started_soft_s),
+    )
 
 
 def _with_point(times: NDArray, speed: NDArray, segs: tuple, at_s: float):

@@ -583,3 +583,55 @@ def test_the_tie_break_has_a_node_budget_not_a_clock(monkeypatch):
     tie = [c for c in calls if c[0]]
     assert tie
     assert 0 < tie[0][1] <= 30.0  # only what is left of the caller's limit
+
+
+def _overshooting_request() -> dict:
+    """The paper's two-area case, envelope rule, 40 mHz, one job at T = 1.75 s (outside the
+    danger band around the resonant 1.667 s) asking 100 000 GPUs of which 10 000 must run: the
+    plan caps it at the floor of its N*, zero margin in steady state, and its start from rest
+    beats above the limit (issue 13, item 3; tests/test_simulate.py builds the same case)."""
+    from tests.conftest import two_area_data
+
+    data = two_area_data(rule="envelope", max_deviation_mhz=40.0)
+    data["jobs"][0].update(iteration_period_s=1.75, gpus=100_000, min_gpus=10_000)
+    return data
+
+
+def test_a_plan_whose_start_overshoots_carries_a_soft_start_instruction(tmp_path):
+    from advisor.simulate import planned_case, simulate, time_domain_check
+
+    case = case_from_dict(_overshooting_request())
+    res = optimize(case)
+    n_star = screen(case).jobs.iloc[0]["n_star_harmonic"]
+    assert res.plan["n_gpu"].iloc[0] == math.floor(n_star)  # zero margin
+    # the plan simulated here, independently of the optimiser's own check
+    sim = simulate(planned_case(case, res))
+    row = sim.results.iloc[0]
+    assert row["steady_peak_mhz"] <= 40.0 < row["peak_mhz"]
+    check = time_domain_check(sim)
+    assert res.time_domain == check.to_dict()
+    soft = res.instructions[res.instructions["action"] == "soft start"]
+    assert len(soft) == 1
+    r = soft.iloc[0]
+    assert bool(r["recommended"])
+    assert "soft start over 45 s" in r["detail"]
+    assert r["detail"].startswith(check.remedy())
+    # right after the plan's change: the plan's own row first, then its soft start
+    assert res.instructions["action"].tolist()[:2] == ["resize", "soft start"]
+    assert res.instructions["rank"].tolist() == list(range(1, len(res.instructions) + 1))
+    assert res.to_dict()["time_domain"]["startup_exceeds"] is True
+
+    path = tmp_path / "startup.yaml"
+    path.write_text(yaml.safe_dump(_overshooting_request()))
+    out = runner.invoke(app, ["optimize", str(path)])
+    assert out.exit_code == 0, out.output
+    text = " ".join(out.output.split())
+    assert f"TIME DOMAIN: as planned, {check.sentence()}." in text
+    assert "soft start" in text
+
+
+def test_a_plan_within_the_limit_from_rest_gets_no_soft_start():
+    res = optimize("fleet")
+    assert res.time_domain is not None
+    assert res.time_domain["exceeds"] is False
+    assert "soft start" not in res.instructions["action"].tolist()

@@ -136,3 +136,68 @@ def test_csv_has_one_missing_value_convention(fleet_report):
     text = (fleet_report / "jobs.csv").read_text()
     assert "inf" not in text
     assert "nan" not in text.lower()
+
+
+def _overshooting(gpus: int | None) -> dict:
+    """Envelope rule, 40 mHz, one job at T = 1.75 s just outside the danger band around the
+    resonant 1.667 s: at the floor of its N* (zero margin) its steady state passes and its start
+    from rest beats above the limit (issue 13, item 3); asking 100 000 GPUs (min 10 000), the
+    plan is that zero-margin size."""
+    from tests.conftest import two_area_data
+
+    data = two_area_data(rule="envelope", max_deviation_mhz=40.0)
+    data["jobs"][0].update(iteration_period_s=1.75, min_gpus=10_000, gpus=100_000)
+    if gpus is None:
+        import math
+
+        from advisor.case import case_from_dict
+
+        row = screen(case_from_dict(data)).jobs.iloc[0]
+        data["jobs"][0]["gpus"] = math.floor(row["n_star_harmonic"])
+    return data
+
+
+def _banners(page: str) -> list[tuple[str, str]]:
+    return re.findall(r'<p class="verdict (\w+)">(.*?)</p>', page)
+
+
+@pytest.mark.parametrize("plan", [False, True])
+def test_a_start_up_violation_is_never_a_green_banner(tmp_path, plan):
+    import html
+
+    import yaml
+
+    from advisor.case import case_from_dict
+    from advisor.simulate import planned_case, simulate, time_domain_check
+
+    data = _overshooting(None if not plan else 100_000)
+    path = tmp_path / "startup.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = report(path, tmp_path / "r", plan=plan)
+    page = (out / "report.html").read_text()
+    case = case_from_dict(data)
+    run = simulate(planned_case(case, optimize(case))) if plan else simulate(case)
+    check = time_domain_check(run)
+    assert check.startup_exceeds
+    assert check.soft_start_suffices
+    banners = _banners(page)
+    what = "As planned" if plan else "As requested"
+    mine = [b for b in banners if b[1].startswith(what)]
+    assert len(mine) == 1
+    cls, text = mine[0]
+    assert cls == "warn"  # not green
+    assert html.unescape(text).startswith(f"{what}: {check.sentence()}")
+    assert "soft start over 45 s" in text
+    assert "No start-up transient exceeds" not in page
+    data_json = json.loads((out / "report.json").read_text())
+    startup = [a for a in data_json["assumptions"] if a.startswith("Start-up.")]
+    assert len(startup) == 1
+    assert f"{what}, {check.sentence()}." in startup[0]
+    if plan:
+        # the instructions carry the soft start, in the same words
+        assert check.remedy() in html.unescape(page)
+        rows = [r for r in data_json["optimize"]["instructions"] if r["action"] == "soft start"]
+        assert rows
+        assert rows[0]["recommended"]
+    else:
+        assert f"From rest: {check.remedy()}." in html.unescape(page)

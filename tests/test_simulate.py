@@ -256,3 +256,89 @@ def test_cli_plot_option(tmp_path):
     assert out.read_bytes().startswith(b"\x89PNG")
     bad = runner.invoke(app, ["simulate", "ieee39", "--plot", str(tmp_path / "x.pdf")])
     assert bad.exit_code == 2
+
+
+def zero_margin_startup_case(**job):
+    """The paper's two-area case under the envelope rule at a 40 mHz limit, its job at
+    T = 1.75 s (just above the resonant 1/0.6 = 1.667 s, outside the danger band) and sized at
+    the floor of its N* under the rule: zero margin in steady state.
+
+    The envelope bounds the periodic response whatever the phases of the lines, so the steady
+    state stays within the limit; from rest the job beats against the mode (by up to about
+    1.6x just outside a danger band, README "What the screen assumes"), so its start-up
+    crosses the limit (issue 13, item 3)."""
+    from tests.conftest import two_area_data
+
+    data = two_area_data(rule="envelope", max_deviation_mhz=40.0)
+    data["jobs"][0].update(iteration_period_s=1.75, **job)
+    if "gpus" not in job:
+        row = screen(case_from_dict(data)).jobs.iloc[0]
+        data["jobs"][0]["gpus"] = math.floor(row["n_star_harmonic"])
+    return case_from_dict(data)
+
+
+#: Five modal time constants 1/(ζ ω_k) of the two-area mode (ζ = 0.03, f = 0.6 Hz: 8.84 s),
+#: 44.2 s, rounded up to whole seconds: the soft start the simulation tries.
+SOFT_START_S = 45.0
+
+
+def test_a_zero_margin_start_from_rest_is_a_violation_with_its_soft_start():
+    from advisor.simulate import time_domain_check
+
+    case = zero_margin_startup_case()
+    assert screen(case).safe
+    sim = simulate(case)
+    check = time_domain_check(sim)
+    row = sim.results.iloc[0]
+    assert row["steady_peak_mhz"] <= 40.0 < row["peak_mhz"]
+    assert check.exceeds
+    assert check.startup_exceeds
+    assert not check.steady_exceeds
+    tau = 1 / (0.03 * 2 * math.pi * 0.6)
+    assert check.soft_start_s == SOFT_START_S == math.ceil(5 * tau)
+    # the soft start it names does what it says: the same case ramped in over 45 s stays within
+    soft = simulate(case, soft_start_s=SOFT_START_S).results.iloc[0]
+    assert soft["peak_mhz"] <= 40.0
+    assert check.soft_start_suffices
+    assert check.soft_start_peak_mhz == pytest.approx(soft["peak_mhz"], rel=1e-9)
+    text = check.sentence()
+    assert text.startswith("steady state within the limit; start-up from rest exceeds it")
+    assert f"{row['peak_mhz']:.2f} mHz against 40 mHz" in text
+    assert f"first at {row['crossing_time_s']:.1f} s" in text
+    assert "unless every job is started with a soft start over 45 s" in text
+
+
+def test_a_soft_start_too_short_says_so_and_names_another_change():
+    from advisor.simulate import time_domain_check
+
+    case = zero_margin_startup_case()
+    check = time_domain_check(simulate(case, soft_start_check_s=3.0))
+    assert check.startup_exceeds
+    assert not check.soft_start_suffices
+    text = check.sentence()
+    assert "a soft start over 3 s is not enough" in text
+    share = check.size_share
+    assert f"no more than {100 * share:.1f} % of its GPUs" in text
+    # the other change it names holds: the response is linear in the size, so the job at that
+    # share of its GPUs stays within the limit from rest (and one percent more does not)
+    n = case.jobs[0].gpus
+    smaller = zero_margin_startup_case(gpus=math.floor(share * n))
+    assert simulate(smaller).results.iloc[0]["peak_mhz"] <= 40.0
+    larger = zero_margin_startup_case(gpus=math.ceil((share + 0.01) * n))
+    assert simulate(larger).results.iloc[0]["peak_mhz"] > 40.0
+
+
+def test_simulate_command_names_the_start_up_violation_and_its_soft_start(tmp_path):
+    import yaml
+
+    path = tmp_path / "startup.yaml"
+    path.write_text(yaml.safe_dump(zero_margin_startup_case().model_dump(exclude_none=True)))
+    res = runner.invoke(app, ["simulate", str(path)])
+    assert res.exit_code == 0, res.output
+    out = " ".join(res.output.split())
+    assert "TIME DOMAIN: as requested, steady state within the limit; start-up from rest" in out
+    assert "soft start over 45 s" in out
+    # the paper's case on resonance exceeds in steady state (75.2 mHz, Sec. IV-D): no soft start
+    steady = " ".join(runner.invoke(app, ["simulate", "ieee39"]).output.split())
+    assert "TIME DOMAIN: as requested, the simulated steady state exceeds the limit" in steady
+    assert "soft start" not in steady

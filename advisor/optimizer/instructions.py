@@ -31,7 +31,13 @@ from ..remedies import (
 from . import status as st
 from .options import Options, option_coefficients_hz
 
-__all__ = ["Alternative", "describe_schedule", "instructions", "safe_windows"]
+__all__ = [
+    "Alternative",
+    "describe_schedule",
+    "instructions",
+    "safe_windows",
+    "time_domain_rows",
+]
 
 
 @dataclass(frozen=True)
@@ -317,6 +323,60 @@ def _plan_text(case: Case, opts: Options, x: int, n: int, request: int) -> str:
     if n != job.gpus:
         parts.append(f"run {n:,} GPUs of {job.gpus:,}")
     return ", and ".join(parts)
+
+
+def time_domain_rows(
+    case: Case, plan_gpus: NDArray, plan_theta: NDArray, check
+) -> list[Alternative]:
+    """Per planned job on a mode the plan's run from rest exceeds: the change that fixes it.
+
+    ``check`` is the :class:`~advisor.simulate.TimeDomainCheck` of the plan simulated from rest
+    (``plan_gpus`` its sizes and ``plan_theta`` its throughputs relative to the requests, one
+    per job of ``case``). Where only the start-up exceeds, the row
+    is a soft start of the length the simulation tried (every job ramped in together), marked
+    ``recommended`` beside the plan's change; where the steady state exceeds too, a resize to
+    the share of the sizes at which the run peaks at the limit. Its wording is the check's own
+    (:meth:`~advisor.simulate.TimeDomainCheck.remedy`), so the instructions say what the
+    report and the terminal say. ``throughput_change`` is relative to the request, the plan's
+    change included (a soft start itself loses nothing in steady state).
+    """
+    if not check.exceeds:
+        return []
+    study = Study.from_case(case)
+    k = study.grid.mode_names.index(check.mode)
+    soft = check.startup_exceeds and not check.steady_exceeds
+    where = f"{check.mode} at {check.area}"
+    without = (
+        f"without it, from rest the plan peaks at {check.peak_mhz:.2f} mHz against "
+        f"{check.limit_mhz:g} mHz on {where}"
+        + (
+            f", first at {check.crossing_time_s:.1f} s"
+            if math.isfinite(check.crossing_time_s)
+            else ""
+        )
+    )
+    rows = []
+    for j, job in enumerate(case.jobs):
+        if plan_gpus[j] <= 0 or study.grid.participation[k, study.fleet.area_index[j]] == 0:
+            continue
+        share = 1.0 if soft else check.size_share
+        if soft:
+            left = check.soft_start_peak_mhz if check.soft_start_suffices else check.peak_mhz
+        else:
+            left = check.peak_mhz * share
+        change = plan_gpus[j] * share * min(1.0, float(plan_theta[j])) / job.gpus - 1.0
+        rows.append(
+            Alternative(
+                job.name,
+                "soft start" if soft else "resize",
+                f"{check.remedy()}; {without}",
+                float(change),
+                check.limit_mhz - float(left),
+                True,
+                where,
+            )
+        )
+    return rows
 
 
 def _duty_model(job, duty_plan: float):

@@ -38,7 +38,7 @@ from ..jsonable import jsonable
 from ..remedies import request_remedies
 from . import status as st
 from .discrete import FIT_RTOL, Programme, Solution, fit_sizes
-from .instructions import instructions, safe_windows
+from .instructions import instructions, safe_windows, time_domain_rows
 from .options import (
     PADDING_GRID_POINTS,
     Options,
@@ -113,6 +113,10 @@ class OptimizeResult:
     remedies : dict or None
         The hardware alternatives for the whole request, no schedule changed
         (:func:`advisor.remedies.request_remedies`); None when not asked for.
+    time_domain : dict or None
+        The plan simulated from rest (:func:`advisor.simulate.time_domain_check`, its JSON
+        form: does the start-up exceed the limit, and what fixes it); None when not checked
+        (no plan, ``remedies=False``, or a plan on a network response).
     """
 
     case: Case
@@ -128,6 +132,7 @@ class OptimizeResult:
     notes: list[str] = field(default_factory=list)
     requested_objective: float = 0.0
     remedies: dict[str, Any] | None = None
+    time_domain: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
@@ -145,6 +150,7 @@ class OptimizeResult:
                 "safe_windows": self.windows,
                 "diagnosis": self.diagnosis,
                 "remedies": self.remedies,
+                "time_domain": self.time_domain,
                 "notes": self.notes,
             }
         )
@@ -373,9 +379,48 @@ def optimize(
     result = _optimize(case, study, time_limit_s, remedies)
     if remedies:
         result.remedies = request_remedies(case, study)
+        if case.grid is None or two_area:
+            _check_time_domain(result)
     if where:
         result.notes.append(where)
     return result
+
+
+def _check_time_domain(result: OptimizeResult) -> None:
+    """Simulate the plan from rest; where it exceeds the limit, say so and add the fix
+    (a soft start, :func:`~advisor.optimizer.instructions.time_domain_rows`) to the
+    instructions, beside each job's own rows."""
+    from ..simulate import planned_case, simulate, time_domain_check
+
+    if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
+        return
+    check = time_domain_check(simulate(planned_case(result.case, result)))
+    result.time_domain = check.to_dict()
+    rows = time_domain_rows(
+        result.case,
+        result.plan["n_gpu"].to_numpy(),
+        result.plan["throughput"].to_numpy(float),
+        check,
+    )
+    if not rows:
+        return
+    extra = pd.DataFrame(
+        [{"rank": 0, **{c: getattr(a, c) for c in INSTRUCTION_COLUMNS[1:]}} for a in rows],
+        columns=INSTRUCTION_COLUMNS,
+    )
+    inst = result.instructions
+    order = {j.name: i for i, j in enumerate(result.case.jobs)}
+    # each job's soft start right after its recommended change (first when it has no rows)
+    pieces = []
+    for name in sorted(set(inst["job"]) | set(extra["job"]), key=order.__getitem__):
+        own = inst[inst["job"] == name]
+        rec = np.flatnonzero(own["recommended"].to_numpy(bool))
+        cut = int(rec[-1]) + 1 if rec.size else 0
+        pieces += [own.iloc[:cut], extra[extra["job"] == name], own.iloc[cut:]]
+    merged = pd.concat([p for p in pieces if not p.empty], ignore_index=True)
+    merged["cost_per_day"] = merged["cost_per_day"].astype(float)
+    merged["rank"] = merged.groupby("job", sort=False).cumcount() + 1
+    result.instructions = merged
 
 
 def _optimize(
