@@ -150,9 +150,9 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
             f"{r.n_gpu:,d}",
             _fmt(r.iteration_period_s, 3),
             _fmt(r.duty, 2),
-            _fmt(r.n_star, 0, True),
-            _fmt(r.n_star_harmonic, 0, True),
-            _fmt(r.n_star_min, 0, True),
+            _whole_gpus(r.n_star),
+            _whole_gpus(r.n_star_harmonic),
+            _whole_gpus(r.n_star_min),
             _fmt(r.deviation_mhz, 2),
             _verdict_text(r.verdict),
             bands,
@@ -197,11 +197,19 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     for r in bad_jobs.itertuples(index=False):
         con.print(
             f"  {r.job} on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz at {r.n_gpu:,d} GPUs; "
-            f"N* rule {_fmt(r.n_star_harmonic, 0, True)}; "
+            f"N* rule {_whole_gpus(r.n_star_harmonic)}; "
             f"outside {_bands_text(r.danger_bands, scan)} s"
         )
     for r in bad_fleet.itertuples(index=False):
         con.print(f"  fleet on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz")
+
+
+def _whole_gpus(value: float) -> str:
+    """A size limit as whole GPUs: the floor, the largest whole cluster within it ("—" when
+    there is no bound). The JSON keeps the real number."""
+    if value is None or not math.isfinite(value):
+        return "—"
+    return f"{math.floor(value):,d}"
 
 
 def _csv(result: ScreenResult, which: CsvTable) -> str:

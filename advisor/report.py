@@ -71,6 +71,17 @@ def _num(v: Any, digits: int = 2) -> str:
     return html.escape(str(v))
 
 
+#: Columns that are size limits [GPUs]: shown as whole GPUs, their floor (the largest whole
+#: cluster within the limit); the JSON and CSV keep the real number.
+_GPU_LIMITS = frozenset({"n_star", "n_star_harmonic", "n_star_min"})
+
+
+def _whole_gpus(v: Any) -> str:
+    if v is None or not math.isfinite(float(v)):
+        return "—"
+    return f"{math.floor(float(v)):,d}"
+
+
 def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
     digits = digits or {}
     first = df.iloc[0] if len(df) else None
@@ -101,6 +112,8 @@ def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
                 cells.append(f'<td class="t">{html.escape(v)}</td>')
             elif isinstance(v, (bool, np.bool_)):
                 cells.append(f'<td class="t">{"yes" if v else "no"}</td>')
+            elif col in _GPU_LIMITS:
+                cells.append(f"<td>{_whole_gpus(v)}</td>")
             else:
                 cells.append(f"<td>{_num(v, digits.get(col, 2))}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")

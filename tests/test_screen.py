@@ -228,3 +228,41 @@ def test_narrow_band_is_printed_with_enough_digits():
 
     assert _bands_text([[1.666474, 1.666860]], (1.0, 10.0)) == "[1.66647, 1.66686]"
     assert _bands_text([[2.951, 10.0]], (1.0, 10.0)) == "[2.951, 10.000*]"
+
+
+def test_size_limits_are_shown_as_whole_gpus_that_pass(tmp_path):
+    # issue 13, item 5: the paper's job on resonance (zeta = 0.03) has N* rule 66 876.7 GPUs;
+    # the screen shows the floor, the largest whole cluster that passes (the JSON keeps the real
+    # number), checked here by screening that size and one more with the library
+    import math
+
+    from advisor.case import case_from_dict, load_case
+    from advisor.report import report
+
+    real = screen("ieee39").jobs.set_index("mode").loc["inter-area-z0.03"]
+    floor = math.floor(real["n_star_harmonic"])
+    assert floor < real["n_star_harmonic"] < floor + 1
+
+    def deviation_at(gpus: int) -> float:
+        data = load_case("ieee39").model_dump()
+        data["jobs"][0]["gpus"] = gpus
+        rows = screen(case_from_dict(data)).jobs.set_index("mode")
+        return rows.loc["inter-area-z0.03", "deviation_mhz"]
+
+    assert deviation_at(floor) <= 50.0 < deviation_at(floor + 1)
+
+    res = runner.invoke(app, ["screen", "ieee39"])
+    line = next(x for x in res.output.splitlines() if "inter-area-z0.03" in x and "│" in x)
+    cells = [c.strip() for c in line.strip("│ ").split("│")]
+    assert cells[6:9] == [
+        f"{math.floor(real[c]):,d}" for c in ("n_star", "n_star_harmonic", "n_star_min")
+    ]
+    assert f"N* rule {floor:,d};" in res.output
+    assert f"{floor + 1:,d}" not in res.output
+    data = json.loads(runner.invoke(app, ["screen", "ieee39", "--format", "json"]).output)
+    row = next(r for r in data["jobs"] if r["mode"] == "inter-area-z0.03")
+    assert row["n_star_harmonic"] == pytest.approx(real["n_star_harmonic"], rel=1e-12)
+
+    page = (report("ieee39", tmp_path / "r") / "report.html").read_text()
+    assert f"<td>{floor:,d}</td>" in page
+    assert f"{floor + 1:,d}" not in page
