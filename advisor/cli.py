@@ -297,6 +297,9 @@ def _print_optimize_table(result) -> None:
         head += f"   upper bound {result.upper_bound:,.1f}   gap {100 * result.gap:.3f} %"
     head += f"   {result.solve_seconds:.2f} s"
     con.print(head)
+    reason = result.status_reason()
+    if reason:
+        con.print(f"  {reason}", style="yellow")
     for note in result.notes:
         con.print(f"  {note}", style="dim")
     if result.time_domain:
@@ -318,6 +321,9 @@ def _print_optimize_table(result) -> None:
                 "[yellow]yes[/]" if r.changed else "no",
             )
         con.print(t)
+        capped = result.capped_throughput_note()
+        if capped:
+            con.print(f"  {capped}.", style="dim")
     costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (

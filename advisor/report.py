@@ -417,8 +417,14 @@ def _plan_section(case, opt, planned) -> list[str]:
         f"upper bound {_num(opt.upper_bound, 1)}, gap "
         f"{_num(None if opt.gap is None else 100 * opt.gap, 3)} %."
         + "".join(f" {html.escape(n)}." for n in opt.notes)
+        + (f" <b>{html.escape(opt.status_reason())}.</b>" if opt.status_reason() else "")
         + "</p>",
         _table(opt.plan, {"iteration_period_s": 3, "duty": 3, "throughput": 3}),
+        (
+            f"<p>{html.escape(opt.capped_throughput_note())}.</p>"
+            if opt.capped_throughput_note()
+            else ""
+        ),
         (
             f"<p>Instructions: per job, every change ranked by its cost per day in "
             f"{html.escape(case.costs.currency)} from the case's <code>costs</code> (lost "

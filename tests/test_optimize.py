@@ -635,3 +635,34 @@ def test_a_plan_within_the_limit_from_rest_gets_no_soft_start():
     assert res.time_domain is not None
     assert res.time_domain["exceeds"] is False
     assert "soft start" not in res.instructions["action"].tolist()
+
+
+def test_a_feasible_status_and_a_capped_theta_are_explained():
+    # issue 13, item 11: the packaged fleet's plan is feasible (delta pads a continuous period,
+    # refined off the grid), not optimal, and atlas's 8 accumulation steps run at theta > 1,
+    # which the objective caps at 1 (its instruction reads +0.0 %)
+    res = optimize("fleet")
+    assert res.status == "feasible"
+    pads = [
+        j.name for j in res.case.jobs if j.schedule is not None and j.schedule.kind == "padding"
+    ]
+    assert pads == ["delta"]
+    reason = res.status_reason()
+    assert reason.startswith("feasible, not optimal: the padded period of delta is continuous")
+    assert f"within {100 * res.gap:.3f} % of the proven bound" in reason
+    assert res.to_dict()["status_reason"] == reason
+    atlas = res.plan.set_index("job").loc["atlas"]
+    assert atlas["throughput"] > 1
+    rec = res.instructions[(res.instructions["job"] == "atlas") & res.instructions["recommended"]]
+    assert rec["throughput_change"].iloc[0] == 0.0  # min(1, theta) - 1
+    note = res.capped_throughput_note()
+    assert f"atlas {atlas['throughput']:.3f}" in note
+    assert "capped at 1" in note
+    out = " ".join(runner.invoke(app, ["optimize"]).output.split())
+    assert reason in out
+    assert note in out
+    # a proven optimum needs no reason, a plan with theta <= 1 no note
+    fits = optimize(case_from_dict(_overshooting_request() | {"max_deviation_mhz": 400.0}))
+    assert fits.status == "optimal"
+    assert fits.status_reason() is None
+    assert fits.capped_throughput_note() is None

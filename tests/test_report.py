@@ -201,3 +201,15 @@ def test_a_start_up_violation_is_never_a_green_banner(tmp_path, plan):
         assert rows[0]["recommended"]
     else:
         assert f"From rest: {check.remedy()}." in html.unescape(page)
+
+
+def test_plan_report_explains_feasible_and_the_theta_cap(fleet_report):
+    import html
+
+    data = json.loads((fleet_report / "report.json").read_text())
+    assert data["optimize"]["status"] == "feasible"
+    page = html.unescape((fleet_report / "report.html").read_text())
+    reason = data["optimize"]["status_reason"]
+    assert reason.startswith("feasible, not optimal: the padded period of delta")
+    assert reason in page
+    assert "capped at 1 in the objective and the instructions: atlas 1.025" in page

@@ -134,12 +134,54 @@ class OptimizeResult:
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
 
+    def status_reason(self) -> str | None:
+        """Why a plan is ``feasible`` and not ``optimal``, in one line (None otherwise).
+
+        A time limit stops the proof; a padding job's period is a continuum, of which the
+        mixed-integer solve proves the optimum only on a grid (the refinement off the grid is
+        checked but not proven); otherwise the solver's gap is above :data:`status.MIP_REL_GAP`.
+        """
+        if self.status != st.FEASIBLE:
+            return None
+        gap = (
+            f"within {100 * self.gap:.3f} % of the proven bound"
+            if self.gap is not None
+            else "with no proven upper bound"
+        )
+        if any("time limit" in n for n in self.notes):
+            return f"feasible, not optimal: the solve stopped at its time limit; {gap}"
+        padding = [j.name for j in self.case.jobs if _pads(j)]
+        if padding:
+            return (
+                f"feasible, not optimal: the padded period of {', '.join(padding)} is "
+                f"continuous, optimality is proven only on its grid; refined off it, {gap}"
+            )
+        return f"feasible, not optimal: the solver's gap is above its tolerance; {gap}"
+
+    def capped_throughput_note(self) -> str | None:
+        """Where a plan's θ exceeds 1: that the objective counts it as 1 (None otherwise).
+
+        θ is a job's throughput relative to its request; the objective and the instructions'
+        ``throughput_change`` take min(1, θ), so a faster schedule shows as +0.0 %.
+        """
+        if self.plan.empty:
+            return None
+        fast = self.plan[self.plan["throughput"] > 1.0 + 1e-12]
+        if fast.empty:
+            return None
+        names = ", ".join(f"{r.job} {r.throughput:.3f}" for r in fast.itertuples(index=False))
+        return (
+            f"θ is throughput relative to the request, capped at 1 in the objective and the "
+            f"instructions: {names} runs faster than asked, and its change shows as +0.0 %"
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
         return jsonable(
             {
                 "case": self.case.name,
                 "status": self.status,
+                "status_reason": self.status_reason(),
                 "objective": self.objective,
                 "upper_bound": self.upper_bound,
                 "gap": self.gap,
