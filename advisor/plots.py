@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib import ticker
 from matplotlib.figure import Figure
 
 from .case import Case, load_case
@@ -39,6 +40,42 @@ __all__ = [
 
 KINDS = ("map", "floor", "response")
 _STYLE = {"figure.dpi": 110, "font.size": 10, "axes.grid": True, "grid.alpha": 0.3}
+
+
+def _nice_ticks(lo: float, hi: float) -> list[float]:
+    """The 1-2-5 ticks (1, 2, 5, 10, 20, ...) within [lo, hi], and 1.5, 3, 7 when fewer than
+    four of them fall inside."""
+    if not (lo > 0 and hi > lo):
+        return []
+    decades = range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+    for mantissas in ((1, 2, 5), (1, 1.5, 2, 3, 5, 7)):
+        ticks = [m * 10.0**d for d in decades for m in mantissas]
+        inside = [t for t in ticks if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9)]
+        if len(inside) >= 4:
+            break
+    return inside
+
+
+def _gpus_label(v: float, _pos=None) -> str:
+    """A number of GPUs for a tick: 500, 20k, 1.5M."""
+    if v >= 1e6:
+        return f"{v / 1e6:g}M"
+    if v >= 1e3:
+        return f"{v / 1e3:g}k"
+    return f"{v:g}"
+
+
+def log_ticks(axis, lo: float, hi: float, fmt=None) -> None:
+    """Label a log axis at readable ticks (1, 2, 5, 10, ... within [lo, hi]); no minor labels.
+
+    ``axis`` is ``ax.xaxis`` or ``ax.yaxis``; ``fmt`` formats a tick value (default ``%g``).
+    """
+    ticks = _nice_ticks(lo, hi)
+    if not ticks:
+        return
+    axis.set_major_locator(ticker.FixedLocator(ticks))
+    axis.set_major_formatter(ticker.FuncFormatter(fmt or (lambda v, _pos=None: f"{v:g}")))
+    axis.set_minor_formatter(ticker.NullFormatter())
 
 
 def resonance_map(case: str | Path | Case, plan=None, max_jobs: int = 6) -> Figure:
@@ -89,13 +126,19 @@ def resonance_map(case: str | Path | Case, plan=None, max_jobs: int = 6) -> Figu
                 )
             ax.set_yscale("log")
             ax.set_xscale("log")
+            ax.set_xlim(scan[0], scan[-1])
+            lo_y, hi_y = ax.get_ylim()
+            log_ticks(ax.yaxis, lo_y, hi_y, _gpus_label)
             ax.set_ylabel("largest safe cluster N* [GPUs]")
             ax.set_title(
                 f"{job.name}: {job.gpus:,} {job.gpu_model} at duty "
                 f"{job.requested_duty:.2f}, site {job.site}",
                 fontsize=10,
             )
-            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+            ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        for ax in axes[:, 0]:
+            log_ticks(ax.xaxis, scan[0], scan[-1])
+            ax.tick_params(axis="x", labelbottom=True)
         axes[-1, 0].set_xlabel("iteration period T_iter [s]")
         axes[0, 0].set_title(
             f"Resonance map: {case.name} (limit {case.max_deviation_mhz:g} mHz; shaded: danger "
@@ -229,8 +272,7 @@ def validation_figure(result, title: str = "", limit_mhz: float | None = None) -
                 if limit_mhz is not None and sm["simulated_mhz"].max() > 0.5 * limit_mhz:
                     ax.axhline(limit_mhz, color="k", lw=0.8, ls=":")
                 ax.set_xscale("log")
-                ticks = [t for t in (1, 1.5, 2, 3, 4, 5, 6, 8, 10, 15, 20) if lo <= t <= hi]
-                ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+                log_ticks(ax.xaxis, lo, hi)
                 ax.minorticks_off()
                 ax.set_title(f"{job}: {out}", fontsize=9)
                 ax.set_xlabel("T_iter [s]")
@@ -268,6 +310,7 @@ def sweep_figure(result, maps: dict, limit_mhz: float, plans=None) -> Figure:
             if finite.any() and np.nanmin(shown) < size < np.nanmax(shown):
                 ax.contour(periods, hours, shown, levels=[size], colors="w", linewidths=0.8)
             ax.set_xscale("log")
+            log_ticks(ax.xaxis, float(np.min(periods)), float(np.max(periods)))
             ax.set_ylabel("hour")
             ax.set_title(
                 f"{job}: N* over hour and T_iter (white: its {size:,.0f} GPUs)", fontsize=9

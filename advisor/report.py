@@ -82,17 +82,64 @@ def _whole_gpus(v: Any) -> str:
     return f"{math.floor(float(v)):,d}"
 
 
-def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
+#: Column headers in words with units, for the HTML only (the JSON and CSV keep the field
+#: names).
+HEADERS = {
+    "n_gpu": "GPUs",
+    "iteration_period_s": "T_iter [s]",
+    "n_star": "N* fundamental [GPUs]",
+    "n_star_harmonic": "N* rule [GPUs]",
+    "n_star_min": "N*_min [GPUs]",
+    "deviation_mhz": "Δf [mHz]",
+    "margin_mhz": "margin [mHz]",
+    "verdict": "verdict (steady state)",
+    "danger_bands": "danger bands of T_iter [s]",
+    "crossing_time_s": "crossing time [s]",
+    "tie_line_mw": "tie-line swing [MW]",
+    "peak_mhz": "peak Δf [mHz]",
+    "steady_peak_mhz": "steady peak Δf [mHz]",
+    "startup_overshoot": "start-up overshoot [× steady]",
+    "startup_violation": "start-up over the limit",
+    "soft_start_s": "soft start tried [s]",
+    "soft_start_peak_mhz": "peak with soft start [mHz]",
+    "throughput": "θ, throughput / request",
+    "steps": "accumulation steps",
+    "requested_gpus": "requested GPUs",
+    "requested_period_s": "requested T_iter [s]",
+    "throughput_change": "throughput change [%]",
+    "binding": "binding row",
+    "recommended": "the plan asks it",
+    "cost_per_day": "cost per day",
+    "energy_mwh_per_day": "energy [MWh/day]",
+    "power_floor_w": "power floor [W per GPU]",
+    "idle_w": "idle [W per GPU]",
+    "storage_mw": "storage [MW]",
+    "storage_kwh": "storage [kWh per cycle]",
+    "lines": "lines removed",
+    "gpus": "GPUs asked",
+    "min_gpus": "min GPUs",
+    "min_gpus_that_fits": "min GPUs that fits",
+    "gpus_removed": "GPUs removed",
+}
+
+#: Columns shown as percentages (the data holds fractions).
+_PERCENT = frozenset({"throughput_change"})
+
+
+def _table(
+    df: pd.DataFrame, digits: dict[str, int] | None = None, headers: dict[str, str] | None = None
+) -> str:
     digits = digits or {}
+    names = {**HEADERS, **(headers or {})}
     first = df.iloc[0] if len(df) else None
 
     def text_col(c) -> bool:
         return first is not None and isinstance(first[c], (str, bool, np.bool_, list))
 
     head = "".join(
-        f'<th class="t">{html.escape(str(c))}</th>'
+        f'<th class="t">{html.escape(names.get(str(c), str(c)))}</th>'
         if text_col(c)
-        else f"<th>{html.escape(str(c))}</th>"
+        else f"<th>{html.escape(names.get(str(c), str(c)))}</th>"
         for c in df.columns
     )
     rows = []
@@ -104,7 +151,7 @@ def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
                 cells.append(f'<td class="t {cls}">{html.escape(str(v))}</td>')
             elif isinstance(v, list):
                 cells.append(
-                    "<td>" + ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in v) + "</td>"
+                    '<td class="t">' + ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in v) + "</td>"
                     if v
                     else "<td>—</td>"
                 )
@@ -114,6 +161,8 @@ def _table(df: pd.DataFrame, digits: dict[str, int] | None = None) -> str:
                 cells.append(f'<td class="t">{"yes" if v else "no"}</td>')
             elif col in _GPU_LIMITS:
                 cells.append(f"<td>{_whole_gpus(v)}</td>")
+            elif col in _PERCENT and v is not None and math.isfinite(float(v)):
+                cells.append(f"<td>{100 * float(v):+.{digits.get(col, 1)}f}</td>")
             else:
                 cells.append(f"<td>{_num(v, digits.get(col, 2))}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
@@ -126,16 +175,24 @@ body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:11
 margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
 h1{font-size:1.5em}
 h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
-table{border-collapse:collapse;font-size:.85em;margin:.6em 0}
-th,td{border:1px solid #ccc;padding:.25em .5em;text-align:right}
-th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
+table{border-collapse:collapse;font-size:.85em;margin:.6em 0;max-width:100%}
+th,td{border:1px solid #ccc;padding:.25em .45em;text-align:right;vertical-align:top}
+th{background:#f3f3f3;font-weight:600}td:first-child,th:first-child{text-align:left}
+td{white-space:nowrap}td.t,th.t{text-align:left}td.t{white-space:normal;overflow-wrap:break-word}td.any{overflow-wrap:anywhere}
 .ok{color:#176b2c;font-weight:600}.bad{color:#b00020;font-weight:700}
 .verdict{font-size:1.15em;padding:.6em 1em;border-radius:4px;display:inline-block}
 .verdict.ok{background:#e6f4ea}.verdict.bad{background:#fde7ea}
 .verdict.warn{background:#fff1d6;color:#8a3b00;font-weight:700}
 figure{margin:1em 0}figure svg{max-width:100%;height:auto}
-.wide{overflow-x:auto;max-width:100%}td.t,th.t{text-align:left;white-space:nowrap}
-code{background:#f5f5f5;padding:0 .2em}
+.wide{overflow-x:auto;max-width:100%}
+code{background:#f5f5f5;padding:0 .2em;overflow-wrap:anywhere}
+@page{size:A4;margin:12mm}
+@media print{
+body{max-width:none;margin:0;padding:0;font-size:9pt}
+.wide{overflow:visible}
+table{font-size:7.5pt}tr,figure{break-inside:avoid}th,td{padding:.15em .3em}
+h2{break-after:avoid}
+}
 """
 
 
@@ -429,22 +486,22 @@ def _plan_section(case, opt, planned) -> list[str]:
             f"<p>Instructions: per job, every change ranked by its cost per day in "
             f"{html.escape(case.costs.currency)} from the case's <code>costs</code> (lost "
             "GPU-hours, extra energy, storage capital and losses); "
-            "<code>recommended</code> marks the plan's change."
+            "<i>the plan asks it</i> marks the plan's change (and a soft start it needs)."
             if case.costs
             else "<p>Instructions: per job, rank 1 is the plan's change, then the schedule "
             "alternatives ranked by throughput lost, then the hardware remedies (the case has no "
             "<code>costs</code> to rank them against each other)."
         )
-        + " <code>throughput_change</code> is relative to the request, with θ "
-        "capped at 1 (a faster schedule counts as the request); <code>margin_mhz</code> is the "
+        + " The throughput change is relative to the request, with θ "
+        "capped at 1 (a faster schedule counts as the request); the margin is the "
         "fleet's margin on the binding row after that change, the rest of the plan kept; a "
-        "power floor or a store keeps the job's requested schedule and size.</p>",
-        _table(
-            opt.instructions.dropna(axis=1, how="all"),
-            {"throughput_change": 4, "margin_mhz": 3, "cost_per_day": 0, "storage_kwh": 3},
-        )
-        if not opt.instructions.empty
-        else "<p>No job needs to change.</p>",
+        "power floor or a store keeps the job's requested schedule and size (their quantities "
+        "in the second table).</p>",
+        *(
+            _instruction_tables(case, opt.instructions)
+            if not opt.instructions.empty
+            else ["<p>No job needs to change.</p>"]
+        ),
         *_remedies_html(opt),
         "<p>Safe windows: the periods at which each job, at its planned size and with the duty "
         "its knob implies, fits beside the rest of the plan as planned, over the scanned "
@@ -461,6 +518,35 @@ def _plan_section(case, opt, planned) -> list[str]:
         _table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
     ]
     return parts
+
+
+#: The jobs table of section 4 is split in two (one table would not fit a page): these columns
+#: go to the second.
+_LIMIT_COLUMNS = ["n_star", "n_star_harmonic", "n_star_min", "danger_bands"]
+
+#: The instructions' hardware quantities, shown in a second table of the hardware rows.
+_HARDWARE_COLUMNS = ["energy_mwh_per_day", "power_floor_w", "storage_mw", "storage_kwh"]
+
+
+def _cost_header(case) -> dict[str, str]:
+    cur = case.costs.currency if case.costs is not None else ""
+    return {"cost_per_day": f"cost [{cur}/day]"} if cur else {}
+
+
+def _instruction_tables(case, inst: pd.DataFrame) -> list[str]:
+    """The ranked instructions, and the hardware rows' quantities in a table of their own."""
+    main = inst.drop(columns=_HARDWARE_COLUMNS).dropna(axis=1, how="all")
+    out = [_table(main, {"margin_mhz": 3, "cost_per_day": 0}, _cost_header(case))]
+    hard = inst[inst[_HARDWARE_COLUMNS].notna().any(axis=1)]
+    if not hard.empty:
+        cols = ["job", "rank", "action", *_HARDWARE_COLUMNS]
+        out.append(
+            _table(
+                hard[cols].dropna(axis=1, how="all"),
+                {"energy_mwh_per_day": 1, "power_floor_w": 0, "storage_kwh": 3},
+            )
+        )
+    return out
 
 
 def _remedies_html(opt) -> list[str]:
@@ -497,11 +583,12 @@ def _remedies_html(opt) -> list[str]:
         f"power floors (a linear programme, {html.escape(fl['status'])}; binding "
         f"{html.escape(fl['binding'])}; +{fl['extra_mwh_per_day']:,.1f} MWh/day in all), or the "
         f"cheapest stores at the sites ({html.escape(sto['status'])}; "
-        f"{sto['storage_mw']:,.2f} MW in all; <code>energy_mwh_per_day</code> is their "
+        f"{sto['storage_mw']:,.2f} MW in all; for a store the energy is its "
         "round-trip loss).</p>",
         _table(
             pd.DataFrame(rows).dropna(axis=1, how="all"),
             {"power_floor_w": 1, "storage_kwh": 3, "cost_per_day": 0},
+            _cost_header(opt.case),
         ),
     ]
 
@@ -566,17 +653,15 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
             if (~reaches).any()
             else ""
         ),
+        "<p>The deviation of each job alone at its requested size and schedule, its verdict, "
+        "the resonant build-up time to the limit (eq. 7) and the tie-line swing:</p>",
         _table(
-            scr.jobs[reaches],
-            {
-                "iteration_period_s": 3,
-                "n_star": 0,
-                "n_star_harmonic": 0,
-                "n_star_min": 0,
-                "crossing_time_s": 1,
-                "tie_line_mw": 1,
-            },
+            scr.jobs.loc[reaches, [c for c in scr.jobs.columns if c not in _LIMIT_COLUMNS]],
+            {"iteration_period_s": 3, "crossing_time_s": 1, "tie_line_mw": 1},
         ),
+        "<p>The largest whole cluster within the limit at the fundamental (eq. 8), under the "
+        "rule and on resonance (eq. 9), and the periods where the requested size fails:</p>",
+        _table(scr.jobs.loc[reaches, ["job", "mode", "area", *_LIMIT_COLUMNS]]),
         _table(scr.fleet),
         "<h2>5. Time-domain check of the request</h2>",
         f"<p>The ideal square waves simulated exactly for {sim.duration_s:g} s from rest.</p>",
@@ -595,7 +680,8 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         "<h2>8. To reproduce this report</h2>",
         "<table>"
         + "".join(
-            f'<tr><th class="t">{html.escape(k)}</th><td class="t">{html.escape(str(v))}</td></tr>'
+            f'<tr><th class="t">{html.escape(k.replace("_", " "))}</th>'
+            f'<td class="t any">{html.escape(str(v))}</td></tr>'
             for k, v in inputs.items()
         )
         + "</table>",

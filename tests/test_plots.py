@@ -46,3 +46,27 @@ def test_response_plots_request_and_plan():
     labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
     assert "request" in labels
     assert "plan" in labels
+
+
+def test_map_log_axes_are_labelled_at_readable_ticks():
+    # issue 13, item 4: every panel labels its period axis at 1, 2, 5, 10 s (the fleet scans
+    # 1-10 s) and its N* axis at 1-2-5 steps in k/M, not only at the decades
+    from advisor import screen
+
+    lo, hi = screen("fleet").scan_periods_s
+    assert (lo, hi) == (1.0, 10.0)
+    fig = plots.resonance_map("fleet")
+    fig.canvas.draw()
+    panels = [ax for ax in fig.axes if ax.get_xscale() == "log"]
+    assert len(panels) == 5
+    for ax in panels:
+        shown = [t.get_text() for t in ax.get_xticklabels() if t.get_visible() and t.get_text()]
+        assert shown == ["1", "2", "5", "10"]
+        ys = [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
+        assert len(ys) >= 3
+        assert all(y[-1] in "kM" or y.isdigit() for y in ys), ys
+        values = [float(y[:-1]) * (1e3 if y[-1] == "k" else 1e6) for y in ys if y[-1] in "kM"]
+        assert all(round(v / 10 ** np.floor(np.log10(v)), 6) in (1, 2, 5) for v in values)
+    for ax in panels:
+        legend = ax.get_legend()
+        assert min(t.get_fontsize() for t in legend.get_texts()) >= 8

@@ -213,3 +213,68 @@ def test_plan_report_explains_feasible_and_the_theta_cap(fleet_report):
     assert reason.startswith("feasible, not optimal: the padded period of delta")
     assert reason in page
     assert "capped at 1 in the objective and the instructions: atlas 1.025" in page
+
+
+def _header_cells(page: str) -> list[str]:
+    import html
+
+    return [
+        html.unescape(re.sub(r"<[^>]+>", "", h)) for h in re.findall(r"<th[^>]*>(.*?)</th>", page)
+    ]
+
+
+@pytest.mark.parametrize(("name", "plan"), [("fleet", True), ("ieee39", True), ("ieee39", False)])
+def test_report_headers_are_words_with_units(tmp_path, name, plan):
+    # issue 13, item 4: no raw field names (deviation_mhz) in the HTML; the JSON keeps them
+    out = report(name, tmp_path / name, plan=plan)
+    page = (out / "report.html").read_text()
+    heads = _header_cells(page)
+    # a field name is snake_case words (symbols such as f_k, T_iter, N*_min are not)
+    raw = [h for h in heads if re.search(r"\b[a-z]{2,}(_[a-z0-9]+)+\b", h)]
+    assert raw == []
+    for words in ("Δf [mHz]", "margin [mHz]", "T_iter [s]", "N* rule [GPUs]"):
+        assert words in heads
+    assert "@media print" in page
+    assert "@page" in page
+    data = json.loads((out / "report.json").read_text())
+    assert "deviation_mhz" in data["screen"]["jobs"][0]
+    assert "deviation_mhz" in (out / "jobs.csv").read_text().splitlines()[0]
+
+
+_OVERFLOW_JS = """() => {
+  const body = document.body.getBoundingClientRect();
+  const out = [];
+  document.querySelectorAll('table').forEach((t) => {
+    const r = t.getBoundingClientRect();
+    const box = t.parentElement;
+    if (r.right > body.right + 1 || box.scrollWidth > box.clientWidth + 1)
+      out.push(t.querySelector('tr').innerText.slice(0, 60));
+  });
+  return {tables: out, page: document.documentElement.scrollWidth, view: window.innerWidth};
+}"""
+
+
+@pytest.mark.parametrize(("name", "plan"), [("fleet", True), ("ieee39", False)])
+def test_every_report_table_fits_the_screen_and_an_a4_page(tmp_path, name, plan):
+    # issue 13, item 4, measured in a browser: at a 1024 px screen and at the text width of an
+    # A4 page with the report's 12 mm margins (186 mm = 703 px at 96 px/in), print media, no
+    # table is wider than the page and none needs a scroll bar; needs Playwright's Python
+    # package and Debian's chromium (never a downloaded browser)
+    sync = pytest.importorskip("playwright.sync_api")
+    chromium = Path("/usr/bin/chromium")
+    if not chromium.exists():
+        pytest.skip("needs /usr/bin/chromium (apt-get install chromium)")
+    page_path = report(name, tmp_path / name, plan=plan) / "report.html"
+    with sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(chromium))
+        try:
+            for media, width in (("screen", 1024), ("print", 703)):
+                page = browser.new_page(viewport={"width": width, "height": 900})
+                page.emulate_media(media=media)
+                page.goto(page_path.as_uri())
+                res = page.evaluate(_OVERFLOW_JS)
+                assert res["tables"] == [], (media, width)
+                assert res["page"] <= res["view"], (media, width)
+                page.close()
+        finally:
+            browser.close()
