@@ -327,10 +327,12 @@ def _print_optimize_table(result) -> None:
     costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (
-            f"Instructions ranked by cost per day ({costs.currency}); ★ = the plan's change"
+            f"Instructions ranked by cost per day ({costs.currency}); ★ = what the plan asks "
+            "(its change, and a soft start where its start from rest overshoots)"
             if costs
-            else "Instructions (1 = the plan's change; then alternatives, hardware last: "
-            "no costs in the case)"
+            else "Instructions (first what the plan asks: its change, and a soft start where "
+            "its start from rest overshoots; then alternatives, hardware last: no costs in "
+            "the case)"
         )
         t = Table(title=title, title_justify="left")
         cols = ["job", "rank", "action", "detail", "throughput", "margin mHz", "binding"]

@@ -516,6 +516,7 @@ def _plan_section(case, opt, planned) -> list[str]:
         "<code>advisor simulate --plan</code>; peaks of unsynchronised jobs grow with the run "
         "towards the envelope):</p>",
         _table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
+        _time_domain_line("As planned", p_sim),
     ]
     return parts
 
@@ -607,6 +608,13 @@ def _banner(what: str, screen_safe: bool, run, binding: str = "") -> str:
     return f'<p class="verdict {cls}">{html.escape(text)}</p>'
 
 
+def _time_domain_line(what: str, run) -> str:
+    """The time-domain verdict under its table, in the banner's words."""
+    check = time_domain_check(run)
+    text = html.escape(f"{what}, {check.sentence()}.")
+    return f"<p class='bad'>{text}</p>" if check.exceeds else f"<p>{text}</p>"
+
+
 def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
     unsafe = (summary["verdict"] != "safe").any()
     verdict = _banner("As requested", not unsafe, sim)
@@ -633,7 +641,9 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
             "ranked instructions and safe windows, or why no plan fits.</p>",
         ]
         check = time_domain_check(sim)
-        if check.exceeds:
+        if check.startup_exceeds or (check.exceeds and not unsafe):
+            # where the screen passes, or only the start-up exceeds, the run from rest asks
+            # for more than the screen's advice above
             parts.append(f"<p class='bad'>From rest: {html.escape(check.remedy())}.</p>")
     parts += [
         "<h2>3. Figures</h2>",
@@ -666,6 +676,7 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         "<h2>5. Time-domain check of the request</h2>",
         f"<p>The ideal square waves simulated exactly for {sim.duration_s:g} s from rest.</p>",
         _table(sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
+        _time_domain_line("As requested", sim),
         "<h2>6. Inputs: jobs, modal data and provenance</h2>",
         _table(_job_inputs(case), {"efficiency": 3, "T_iter [s]": 3, "duty": 3}),
         f"<p>Modal data from the case file <code>{html.escape(str(inputs['case_file']))}</code>"
