@@ -488,13 +488,15 @@ def _plan_section(case, opt, planned) -> list[str]:
             "GPU-hours, extra energy, storage capital and losses); "
             "<i>the plan asks it</i> marks the plan's change (and a soft start it needs)."
             if case.costs
-            else "<p>Instructions: per job, rank 1 is the plan's change, then the schedule "
+            else "<p>Instructions: per job, first what the plan asks (its change, and a soft "
+            "start where its start from rest overshoots), then the schedule "
             "alternatives ranked by throughput lost, then the hardware remedies (the case has no "
             "<code>costs</code> to rank them against each other)."
         )
         + " The throughput change is relative to the request, with θ "
         "capped at 1 (a faster schedule counts as the request); the margin is the "
-        "fleet's margin on the binding row after that change, the rest of the plan kept; a "
+        "fleet's margin on the binding row after that change, the rest of the plan kept (for a "
+        "soft start, the margin left by the simulation from rest with it); a "
         "power floor or a store keeps the job's requested schedule and size (their quantities "
         "in the second table).</p>",
         *(
