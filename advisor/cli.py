@@ -150,9 +150,9 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
             f"{r.n_gpu:,d}",
             _fmt(r.iteration_period_s, 3),
             _fmt(r.duty, 2),
-            _fmt(r.n_star, 0, True),
-            _fmt(r.n_star_harmonic, 0, True),
-            _fmt(r.n_star_min, 0, True),
+            _whole_gpus(r.n_star),
+            _whole_gpus(r.n_star_harmonic),
+            _whole_gpus(r.n_star_min),
             _fmt(r.deviation_mhz, 2),
             _verdict_text(r.verdict),
             bands,
@@ -197,11 +197,19 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     for r in bad_jobs.itertuples(index=False):
         con.print(
             f"  {r.job} on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz at {r.n_gpu:,d} GPUs; "
-            f"N* rule {_fmt(r.n_star_harmonic, 0, True)}; "
+            f"N* rule {_whole_gpus(r.n_star_harmonic)}; "
             f"outside {_bands_text(r.danger_bands, scan)} s"
         )
     for r in bad_fleet.itertuples(index=False):
         con.print(f"  fleet on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz")
+
+
+def _whole_gpus(value: float) -> str:
+    """A size limit as whole GPUs: the floor, the largest whole cluster within it ("—" when
+    there is no bound). The JSON keeps the real number."""
+    if value is None or not math.isfinite(value):
+        return "—"
+    return f"{math.floor(value):,d}"
 
 
 def _csv(result: ScreenResult, which: CsvTable) -> str:
@@ -289,8 +297,13 @@ def _print_optimize_table(result) -> None:
         head += f"   upper bound {result.upper_bound:,.1f}   gap {100 * result.gap:.3f} %"
     head += f"   {result.solve_seconds:.2f} s"
     con.print(head)
+    reason = result.status_reason()
+    if reason:
+        con.print(f"  {reason}", style="yellow")
     for note in result.notes:
         con.print(f"  {note}", style="dim")
+    if result.time_domain:
+        _print_time_domain(con, "as planned", result.time_domain)
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
         for col in ("job", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
@@ -308,13 +321,18 @@ def _print_optimize_table(result) -> None:
                 "[yellow]yes[/]" if r.changed else "no",
             )
         con.print(t)
+        capped = result.capped_throughput_note()
+        if capped:
+            con.print(f"  {capped}.", style="dim")
     costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (
-            f"Instructions ranked by cost per day ({costs.currency}); ★ = the plan's change"
+            f"Instructions ranked by cost per day ({costs.currency}); ★ = what the plan asks "
+            "(its change, and a soft start where its start from rest overshoots)"
             if costs
-            else "Instructions (1 = the plan's change; then alternatives, hardware last: "
-            "no costs in the case)"
+            else "Instructions (first what the plan asks: its change, and a soft start where "
+            "its start from rest overshoots; then alternatives, hardware last: no costs in "
+            "the case)"
         )
         t = Table(title=title, title_justify="left")
         cols = ["job", "rank", "action", "detail", "throughput", "margin mHz", "binding"]
@@ -390,6 +408,15 @@ def _print_optimize_table(result) -> None:
             )
         for c in d.get("changes", []):
             con.print(f"  fix: {c['detail']}")
+
+
+def _print_time_domain(con: Console, what: str, check: dict[str, Any]) -> None:
+    """The time-domain verdict (:func:`advisor.simulate.time_domain_check`, JSON form), red
+    where the run exceeds the limit."""
+    if check["exceeds"]:
+        con.print(f"[bold red]TIME DOMAIN[/]: {what}, {check['sentence']}.")
+    else:
+        con.print(f"time domain: {what}, {check['sentence']}.", style="dim")
 
 
 @app.command("optimize")
@@ -508,6 +535,10 @@ def simulate_command(
             _fmt(r.startup_overshoot, 3),
         )
     con.print(t)
+    from .simulate import time_domain_check
+
+    what = "as planned" if plan else "as requested"
+    _print_time_domain(con, what, time_domain_check(result).to_dict())
 
 
 class PlotKind(str, enum.Enum):

@@ -145,3 +145,145 @@ def test_csv_has_one_missing_value_convention(fleet_report):
     text = (fleet_report / "jobs.csv").read_text()
     assert "inf" not in text
     assert "nan" not in text.lower()
+
+
+def _overshooting(gpus: int | None) -> dict:
+    """Envelope rule, 40 mHz, one job at T = 1.75 s just outside the danger band around the
+    resonant 1.667 s: at the floor of its N* (zero margin) its steady state passes and its start
+    from rest beats above the limit (issue 13, item 3); asking 100 000 GPUs (min 10 000), the
+    plan is that zero-margin size."""
+    from tests.conftest import two_area_data
+
+    data = two_area_data(rule="envelope", max_deviation_mhz=40.0)
+    data["jobs"][0].update(iteration_period_s=1.75, min_gpus=10_000, gpus=100_000)
+    if gpus is None:
+        import math
+
+        from advisor.case import case_from_dict
+
+        row = screen(case_from_dict(data)).jobs.iloc[0]
+        data["jobs"][0]["gpus"] = math.floor(row["n_star_harmonic"])
+    return data
+
+
+def _banners(page: str) -> list[tuple[str, str]]:
+    return re.findall(r'<p class="verdict (\w+)">(.*?)</p>', page)
+
+
+@pytest.mark.parametrize("plan", [False, True])
+def test_a_start_up_violation_is_never_a_green_banner(tmp_path, plan):
+    import html
+
+    import yaml
+
+    from advisor.case import case_from_dict
+    from advisor.simulate import planned_case, simulate, time_domain_check
+
+    data = _overshooting(None if not plan else 100_000)
+    path = tmp_path / "startup.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = report(path, tmp_path / "r", plan=plan)
+    page = (out / "report.html").read_text()
+    case = case_from_dict(data)
+    run = simulate(planned_case(case, optimize(case))) if plan else simulate(case)
+    check = time_domain_check(run)
+    assert check.startup_exceeds
+    assert check.soft_start_suffices
+    banners = _banners(page)
+    what = "As planned" if plan else "As requested"
+    mine = [b for b in banners if b[1].startswith(what)]
+    assert len(mine) == 1
+    cls, text = mine[0]
+    assert cls == "warn"  # not green
+    assert html.unescape(text).startswith(f"{what}: {check.sentence()}")
+    assert "soft start over 45 s" in text
+    assert "No start-up transient exceeds" not in page
+    data_json = json.loads((out / "report.json").read_text())
+    startup = [a for a in data_json["assumptions"] if a.startswith("Start-up.")]
+    assert len(startup) == 1
+    assert f"{what}, {check.sentence()}." in startup[0]
+    if plan:
+        # the instructions carry the soft start, in the same words
+        assert check.remedy() in html.unescape(page)
+        rows = [r for r in data_json["optimize"]["instructions"] if r["action"] == "soft start"]
+        assert rows
+        assert rows[0]["recommended"]
+    else:
+        assert f"From rest: {check.remedy()}." in html.unescape(page)
+
+
+def test_plan_report_explains_feasible_and_the_theta_cap(fleet_report):
+    import html
+
+    data = json.loads((fleet_report / "report.json").read_text())
+    assert data["optimize"]["status"] == "feasible"
+    page = html.unescape((fleet_report / "report.html").read_text())
+    reason = data["optimize"]["status_reason"]
+    assert reason.startswith("feasible, not optimal: the padded period of delta")
+    assert reason in page
+    assert "capped at 1 in the objective and the instructions: atlas 1.025" in page
+
+
+def _header_cells(page: str) -> list[str]:
+    import html
+
+    return [
+        html.unescape(re.sub(r"<[^>]+>", "", h)) for h in re.findall(r"<th[^>]*>(.*?)</th>", page)
+    ]
+
+
+@pytest.mark.parametrize(("name", "plan"), [("fleet", True), ("ieee39", True), ("ieee39", False)])
+def test_report_headers_are_words_with_units(tmp_path, name, plan):
+    # issue 13, item 4: no raw field names (deviation_mhz) in the HTML; the JSON keeps them
+    out = report(name, tmp_path / name, plan=plan)
+    page = (out / "report.html").read_text()
+    heads = _header_cells(page)
+    # a field name is snake_case words (symbols such as f_k, T_iter, N*_min are not)
+    raw = [h for h in heads if re.search(r"\b[a-z]{2,}(_[a-z0-9]+)+\b", h)]
+    assert raw == []
+    for words in ("Δf [mHz]", "margin [mHz]", "T_iter [s]", "N* rule [GPUs]"):
+        assert words in heads
+    assert "@media print" in page
+    assert "@page" in page
+    data = json.loads((out / "report.json").read_text())
+    assert "deviation_mhz" in data["screen"]["jobs"][0]
+    assert "deviation_mhz" in (out / "jobs.csv").read_text().splitlines()[0]
+
+
+_OVERFLOW_JS = """() => {
+  const body = document.body.getBoundingClientRect();
+  const out = [];
+  document.querySelectorAll('table').forEach((t) => {
+    const r = t.getBoundingClientRect();
+    const box = t.parentElement;
+    if (r.right > body.right + 1 || box.scrollWidth > box.clientWidth + 1)
+      out.push(t.querySelector('tr').innerText.slice(0, 60));
+  });
+  return {tables: out, page: document.documentElement.scrollWidth, view: window.innerWidth};
+}"""
+
+
+@pytest.mark.parametrize(("name", "plan"), [("fleet", True), ("ieee39", False)])
+def test_every_report_table_fits_the_screen_and_an_a4_page(tmp_path, name, plan):
+    # issue 13, item 4, measured in a browser: at a 1024 px screen and at the text width of an
+    # A4 page with the report's 12 mm margins (186 mm = 703 px at 96 px/in), print media, no
+    # table is wider than the page and none needs a scroll bar; needs Playwright's Python
+    # package and Debian's chromium (never a downloaded browser)
+    sync = pytest.importorskip("playwright.sync_api")
+    chromium = Path("/usr/bin/chromium")
+    if not chromium.exists():
+        pytest.skip("needs /usr/bin/chromium (apt-get install chromium)")
+    page_path = report(name, tmp_path / name, plan=plan) / "report.html"
+    with sync.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(chromium))
+        try:
+            for media, width in (("screen", 1024), ("print", 703)):
+                page = browser.new_page(viewport={"width": width, "height": 900})
+                page.emulate_media(media=media)
+                page.goto(page_path.as_uri())
+                res = page.evaluate(_OVERFLOW_JS)
+                assert res["tables"] == [], (media, width)
+                assert res["page"] <= res["view"], (media, width)
+                page.close()
+        finally:
+            browser.close()

@@ -38,7 +38,7 @@ from ..jsonable import jsonable
 from ..remedies import request_remedies
 from . import status as st
 from .discrete import FIT_RTOL, Programme, Solution, fit_sizes
-from .instructions import instructions, safe_windows
+from .instructions import instructions, safe_windows, time_domain_rows
 from .options import (
     PADDING_GRID_POINTS,
     Options,
@@ -113,6 +113,10 @@ class OptimizeResult:
     remedies : dict or None
         The hardware alternatives for the whole request, no schedule changed
         (:func:`advisor.remedies.request_remedies`); None when not asked for.
+    time_domain : dict or None
+        The plan simulated from rest (:func:`advisor.simulate.time_domain_check`, its JSON
+        form: does the start-up exceed the limit, and what fixes it); None when not checked
+        (no plan, ``remedies=False``, or a plan on a network response).
     """
 
     case: Case
@@ -128,6 +132,48 @@ class OptimizeResult:
     notes: list[str] = field(default_factory=list)
     requested_objective: float = 0.0
     remedies: dict[str, Any] | None = None
+    time_domain: dict[str, Any] | None = None
+
+    def status_reason(self) -> str | None:
+        """Why a plan is ``feasible`` and not ``optimal``, in one line (None otherwise).
+
+        A time limit stops the proof; a padding job's period is a continuum, of which the
+        mixed-integer solve proves the optimum only on a grid (the refinement off the grid is
+        checked but not proven); otherwise the solver's gap is above :data:`status.MIP_REL_GAP`.
+        """
+        if self.status != st.FEASIBLE:
+            return None
+        gap = (
+            f"within {100 * self.gap:.3f} % of the proven bound"
+            if self.gap is not None
+            else "with no proven upper bound"
+        )
+        if any("time limit" in n for n in self.notes):
+            return f"feasible, not optimal: the solve stopped at its time limit; {gap}"
+        padding = [j.name for j in self.case.jobs if _pads(j)]
+        if padding:
+            return (
+                f"feasible, not optimal: the padded period of {', '.join(padding)} is "
+                f"continuous, optimality is proven only on its grid; refined off it, {gap}"
+            )
+        return f"feasible, not optimal: the solver's gap is above its tolerance; {gap}"
+
+    def capped_throughput_note(self) -> str | None:
+        """Where a plan's θ exceeds 1: that the objective counts it as 1 (None otherwise).
+
+        θ is a job's throughput relative to its request; the objective and the instructions'
+        ``throughput_change`` take min(1, θ), so a faster schedule shows as +0.0 %.
+        """
+        if self.plan.empty:
+            return None
+        fast = self.plan[self.plan["throughput"] > 1.0 + 1e-12]
+        if fast.empty:
+            return None
+        names = ", ".join(f"{r.job} {r.throughput:.3f}" for r in fast.itertuples(index=False))
+        return (
+            f"θ is throughput relative to the request, capped at 1 in the objective and the "
+            f"instructions: {names} runs faster than asked, and its change shows as +0.0 %"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
@@ -135,6 +181,7 @@ class OptimizeResult:
             {
                 "case": self.case.name,
                 "status": self.status,
+                "status_reason": self.status_reason(),
                 "objective": self.objective,
                 "upper_bound": self.upper_bound,
                 "gap": self.gap,
@@ -145,6 +192,7 @@ class OptimizeResult:
                 "safe_windows": self.windows,
                 "diagnosis": self.diagnosis,
                 "remedies": self.remedies,
+                "time_domain": self.time_domain,
                 "notes": self.notes,
             }
         )
@@ -373,9 +421,48 @@ def optimize(
     result = _optimize(case, study, time_limit_s, remedies)
     if remedies:
         result.remedies = request_remedies(case, study)
+        if case.grid is None or two_area:
+            _check_time_domain(result)
     if where:
         result.notes.append(where)
     return result
+
+
+def _check_time_domain(result: OptimizeResult) -> None:
+    """Simulate the plan from rest; where it exceeds the limit, say so and add the fix
+    (a soft start, :func:`~advisor.optimizer.instructions.time_domain_rows`) to the
+    instructions, beside each job's own rows."""
+    from ..simulate import planned_case, simulate, time_domain_check
+
+    if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
+        return
+    check = time_domain_check(simulate(planned_case(result.case, result)))
+    result.time_domain = check.to_dict()
+    rows = time_domain_rows(
+        result.case,
+        result.plan["n_gpu"].to_numpy(),
+        result.plan["throughput"].to_numpy(float),
+        check,
+    )
+    if not rows:
+        return
+    extra = pd.DataFrame(
+        [{"rank": 0, **{c: getattr(a, c) for c in INSTRUCTION_COLUMNS[1:]}} for a in rows],
+        columns=INSTRUCTION_COLUMNS,
+    )
+    inst = result.instructions
+    order = {j.name: i for i, j in enumerate(result.case.jobs)}
+    # each job's soft start right after its recommended change (first when it has no rows)
+    pieces = []
+    for name in sorted(set(inst["job"]) | set(extra["job"]), key=order.__getitem__):
+        own = inst[inst["job"] == name]
+        rec = np.flatnonzero(own["recommended"].to_numpy(bool))
+        cut = int(rec[-1]) + 1 if rec.size else 0
+        pieces += [own.iloc[:cut], extra[extra["job"] == name], own.iloc[cut:]]
+    merged = pd.concat([p for p in pieces if not p.empty], ignore_index=True)
+    merged["cost_per_day"] = merged["cost_per_day"].astype(float)
+    merged["rank"] = merged.groupby("job", sort=False).cumcount() + 1
+    result.instructions = merged
 
 
 def _optimize(
