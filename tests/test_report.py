@@ -275,7 +275,10 @@ def test_every_report_table_fits_the_screen_and_an_a4_page(tmp_path, name, plan)
         pytest.skip("needs /usr/bin/chromium (apt-get install chromium)")
     page_path = report(name, tmp_path / name, plan=plan) / "report.html"
     with sync.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(chromium))
+        # no background traffic: the machine has no network but the package registries
+        quiet = ["--disable-background-networking", "--disable-component-update"]
+        quiet += ["--disable-sync", "--no-first-run", "--disable-quic"]
+        browser = p.chromium.launch(executable_path=str(chromium), args=quiet)
         try:
             for media, width in (("screen", 1024), ("print", 703)):
                 page = browser.new_page(viewport={"width": width, "height": 900})
