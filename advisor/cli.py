@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import functools
+import inspect
 import io
 import json
 import math
@@ -27,12 +28,50 @@ from .screen import ScreenResult, screen
 
 __all__ = ["app", "main"]
 
+
+class _Command(typer.core.TyperCommand):
+    """A command whose help reads as plain text in a terminal.
+
+    In the list of commands its whole first paragraph shows (click cuts it at the first full stop,
+    "Fig." included, or at 45 characters); an argument shows its name, not its type, and in the
+    usage line a required one shows bare (typer writes {CASE}), an optional one in brackets.
+    """
+
+    def get_short_help_str(self, limit: int = 45) -> str:
+        first = inspect.cleandoc(self.help or "").split("\n\n")[0]
+        return " ".join(first.split())
+
+    def collect_usage_pieces(self, ctx: typer.Context) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if param.param_type_name == "argument":
+                name = param.metavar or param.name.upper()
+                pieces.append(name if param.required else f"[{name}]")
+        return pieces
+
+    def format_options(self, ctx: typer.Context, formatter: Any) -> None:
+        args, opts = [], []
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is None:
+                continue
+            if param.param_type_name == "argument":
+                args.append((param.metavar or param.name.upper(), record[1]))
+            else:
+                opts.append(record)
+        for title, rows in (("Arguments", args), ("Options", opts)):
+            if rows:
+                with formatter.section(title):
+                    formatter.write_dl(rows)
+
+
 app = typer.Typer(
     name="advisor",
     help="Pre-dispatch resonance screening of AI training schedules against grid modes.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -217,11 +256,16 @@ def _csv(result: ScreenResult, which: CsvTable) -> str:
 @handles_bad_input
 def screen_command(
     case: Annotated[
-        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
     ] = DEFAULT_CASE,
-    fmt: Annotated[Format, typer.Option("--format", "-f", help="Output format.")] = Format.table,
+    fmt: Annotated[
+        Format, typer.Option("--format", "-f", metavar="[table|json|csv]", help="Output format.")
+    ] = Format.table,
     table: Annotated[
-        CsvTable, typer.Option("--table", help="With --format csv: which table to print.")
+        CsvTable,
+        typer.Option(
+            "--table", metavar="[jobs|fleet]", help="With --format csv: which table to print."
+        ),
     ] = CsvTable.jobs,
     check: Annotated[
         bool, typer.Option("--check", help="Exit with code 1 when any row is unsafe.")
@@ -238,8 +282,12 @@ def screen_command(
 ) -> None:
     """Screen every job against every mode at every observed area, and the fleet together.
 
-    A case with ``grid: {model: network, ...}`` is screened on the network's own frequency
-    response (needs the extra advisor[network]); --two-area uses its areas and modes instead.
+    A case whose grid is a network model (grid: model: network) is screened on the network's
+    own frequency response; with --two-area on the case's areas and modes instead. The network
+    model needs the optional extra (ANDES):
+
+    \b
+      pip install 'advisor[network]'
     """
     from .case import load_case
 
@@ -396,14 +444,19 @@ def _print_optimize_table(result) -> None:
 @handles_bad_input
 def optimize_command(
     case: Annotated[
-        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
     ] = DEFAULT_FLEET,
-    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
-        OptFormat.table
-    ),
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
     time_limit: Annotated[
         float | None,
-        typer.Option("--time-limit", min=0.0, help="Time limit of the mixed-integer solve, s."),
+        typer.Option(
+            "--time-limit",
+            metavar="SECONDS",
+            min=0.0,
+            help="Time limit of the mixed-integer solve, s.",
+        ),
     ] = None,
     two_area: Annotated[
         bool,
@@ -434,30 +487,41 @@ def optimize_command(
 @handles_bad_input
 def simulate_command(
     case: Annotated[
-        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
     ] = DEFAULT_CASE,
     plan: Annotated[
         bool, typer.Option("--plan", help="Simulate the optimiser's plan, not the request.")
     ] = False,
     duration: Annotated[
-        float | None, typer.Option("--duration", min=1.0, help="Simulated time, s.")
+        float | None,
+        typer.Option("--duration", metavar="SECONDS", min=1.0, help="Simulated time, s."),
     ] = None,
-    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
-        OptFormat.table
-    ),
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
     ramp: Annotated[
-        float, typer.Option("--ramp", min=0.0, help="Transition ramp of every edge, s.")
+        float,
+        typer.Option(
+            "--ramp", metavar="SECONDS", min=0.0, help="Transition ramp of every edge, s."
+        ),
     ] = 0.0,
     comm_power: Annotated[
         float | None,
-        typer.Option("--comm-power", min=0.0, help="Communication-phase board power, W per GPU."),
+        typer.Option(
+            "--comm-power", metavar="W", min=0.0, help="Communication-phase board power, W per GPU."
+        ),
     ] = None,
     soft_start: Annotated[
-        float, typer.Option("--soft-start", min=0.0, help="Ramp every job in over this many s.")
+        float,
+        typer.Option(
+            "--soft-start", metavar="SECONDS", min=0.0, help="Ramp every job in over this many s."
+        ),
     ] = 0.0,
     plot: Annotated[
         str,
-        typer.Option("--plot", help="Also draw the response (request and plan) to .png/.svg."),
+        typer.Option(
+            "--plot", metavar="FILE", help="Also draw the response (request and plan) to .png/.svg."
+        ),
     ] = "",
 ) -> None:
     """Simulate the jobs' square waves exactly; peak deviation per mode and observed area."""
@@ -519,11 +583,13 @@ class PlotKind(str, enum.Enum):
 @app.command("plot")
 @handles_bad_input
 def plot_command(
-    kind: Annotated[PlotKind, typer.Argument(help="map, floor or response.")],
+    kind: Annotated[PlotKind, typer.Argument(metavar="KIND", help="map, floor or response.")],
     case: Annotated[
-        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
     ] = DEFAULT_CASE,
-    out: Annotated[str, typer.Option("--out", "-o", help="Figure file, .png or .svg.")] = "",
+    out: Annotated[
+        str, typer.Option("--out", "-o", metavar="FILE", help="Figure file, .png or .svg.")
+    ] = "",
     plan: Annotated[
         bool, typer.Option("--plan", help="map: mark the optimiser's plan too.")
     ] = False,
@@ -550,9 +616,11 @@ def plot_command(
 @handles_bad_input
 def report_command(
     case: Annotated[
-        str, typer.Argument(help="Case file (YAML) or packaged case name.")
+        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
     ] = DEFAULT_CASE,
-    out: Annotated[str, typer.Option("--out", "-o", help="Folder to write (replaced whole).")] = "",
+    out: Annotated[
+        str, typer.Option("--out", "-o", metavar="DIR", help="Folder to write (replaced whole).")
+    ] = "",
     plan: Annotated[
         bool, typer.Option("--plan", help="Include the optimiser's plan and instructions.")
     ] = False,
@@ -568,41 +636,76 @@ def report_command(
 @app.command("synth")
 @handles_bad_input
 def synth_command(
-    out: Annotated[str, typer.Argument(help="CSV file to write (time_s, power_mw).")],
-    period: Annotated[float, typer.Option("--period", min=0.01, help="Iteration period, s.")] = 2.4,
-    duty: Annotated[float, typer.Option("--duty", min=0.01, max=0.99, help="Compute duty.")] = 0.8,
-    swing: Annotated[float, typer.Option("--swing", min=0.0, help="Swing, MW.")] = 66.7,
-    floor: Annotated[float, typer.Option("--floor", min=0.0, help="Idle floor, MW.")] = 11.1,
-    duration: Annotated[float, typer.Option("--duration", min=1.0, help="Record, s.")] = 600.0,
-    rate: Annotated[float, typer.Option("--rate", min=0.1, help="Meter rate, Hz.")] = 20.0,
+    out: Annotated[
+        str, typer.Argument(metavar="FILE", help="CSV file to write (time_s, power_mw).")
+    ],
+    period: Annotated[
+        float, typer.Option("--period", metavar="SECONDS", min=0.01, help="Iteration period, s.")
+    ] = 2.4,
+    duty: Annotated[
+        float, typer.Option("--duty", metavar="SHARE", min=0.01, max=0.99, help="Compute duty.")
+    ] = 0.8,
+    swing: Annotated[
+        float, typer.Option("--swing", metavar="MW", min=0.0, help="Swing, MW.")
+    ] = 66.7,
+    floor: Annotated[
+        float, typer.Option("--floor", metavar="MW", min=0.0, help="Idle floor, MW.")
+    ] = 11.1,
+    duration: Annotated[
+        float, typer.Option("--duration", metavar="SECONDS", min=1.0, help="Record, s.")
+    ] = 600.0,
+    rate: Annotated[
+        float, typer.Option("--rate", metavar="HZ", min=0.1, help="Meter rate, Hz.")
+    ] = 20.0,
     jitter: Annotated[
-        float, typer.Option("--jitter", min=0.0, help="Period jitter (share).")
+        float, typer.Option("--jitter", metavar="SHARE", min=0.0, help="Period jitter (share).")
     ] = 0.0,
-    ramp: Annotated[float, typer.Option("--ramp", min=0.0, help="Edge ramp, s.")] = 0.0,
+    ramp: Annotated[
+        float, typer.Option("--ramp", metavar="SECONDS", min=0.0, help="Edge ramp, s.")
+    ] = 0.0,
     comm: Annotated[
-        float, typer.Option("--comm", min=0.0, max=1.0, help="Comm-phase power, share of swing.")
+        float,
+        typer.Option(
+            "--comm", metavar="SHARE", min=0.0, max=1.0, help="Comm-phase power, share of swing."
+        ),
     ] = 0.0,
-    noise: Annotated[float, typer.Option("--noise", min=0.0, help="Meter noise, MW.")] = 0.0,
+    noise: Annotated[
+        float, typer.Option("--noise", metavar="MW", min=0.0, help="Meter noise, MW.")
+    ] = 0.0,
     missing: Annotated[
-        float, typer.Option("--missing", min=0.0, max=0.9, help="Share of samples dropped.")
+        float,
+        typer.Option(
+            "--missing", metavar="SHARE", min=0.0, max=0.9, help="Share of samples dropped."
+        ),
     ] = 0.0,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", metavar="N", help="Random seed.")] = 0,
     smooth: Annotated[
-        float, typer.Option("--smooth", min=0.0, help="First-order smoothing time constant, s.")
+        float,
+        typer.Option(
+            "--smooth", metavar="SECONDS", min=0.0, help="First-order smoothing time constant, s."
+        ),
     ] = 0.0,
     nvidia_smi: Annotated[
         int | None,
         typer.Option(
             "--nvidia-smi",
+            metavar="GPUS",
             min=1,
             help="Write the nvidia-smi CSV of a node of this many GPUs (board power from "
             "--tdp and --idle; --swing, --floor and --noise are then ignored).",
         ),
     ] = None,
-    tdp: Annotated[float, typer.Option("--tdp", min=0.0, help="Board compute power, W.")] = 700.0,
-    idle: Annotated[float, typer.Option("--idle", min=0.0, help="Board idle power, W.")] = 100.0,
+    tdp: Annotated[
+        float, typer.Option("--tdp", metavar="W", min=0.0, help="Board compute power, W.")
+    ] = 700.0,
+    idle: Annotated[
+        float, typer.Option("--idle", metavar="W", min=0.0, help="Board idle power, W.")
+    ] = 100.0,
     spread: Annotated[
-        float, typer.Option("--spread", min=0.0, help="Per-GPU reading noise, W (nvidia-smi).")
+        float,
+        typer.Option(
+            "--spread", metavar="W", min=0.0, help="Per-GPU reading noise, W (nvidia-smi)."
+        ),
     ] = 0.0,
     averaged: Annotated[
         bool,
@@ -616,7 +719,7 @@ def synth_command(
     """Write a synthetic power trace of known parameters (for testing telemetry checks).
 
     A plain CSV (time_s, power_mw) of grid-side power, or with --nvidia-smi N the CSV that
-    ``nvidia-smi --query-gpu=timestamp,index,power.draw --format=csv`` writes for N GPUs.
+    "nvidia-smi --query-gpu=timestamp,index,power.draw --format=csv" writes for N GPUs.
     """
     from .files import write_text_atomic
     from .synth import nvidia_smi_csv, synthesize
@@ -718,34 +821,44 @@ def _print_verify_table(result) -> None:
 @app.command("verify")
 @handles_bad_input
 def verify_command(
-    trace: Annotated[str, typer.Argument(help="Power trace: plain or nvidia-smi CSV.")],
-    case: Annotated[str, typer.Option("--case", help="Case file or packaged case name.")],
-    job: Annotated[str, typer.Option("--job", help="The job's name in the case.")],
-    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
-        OptFormat.table
-    ),
+    trace: Annotated[
+        str, typer.Argument(metavar="TRACE", help="Power trace: plain or nvidia-smi CSV.")
+    ],
+    case: Annotated[
+        str, typer.Option("--case", metavar="CASE", help="Case file or packaged case name.")
+    ],
+    job: Annotated[str, typer.Option("--job", metavar="NAME", help="The job's name in the case.")],
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
     gpus_in_trace: Annotated[
         int | None,
         typer.Option(
             "--gpus-in-trace",
+            metavar="GPUS",
             min=1,
             help="GPUs whose board power the trace sums (default: an nvidia-smi trace's own "
             "count; a plain trace is the job's grid-side power).",
         ),
     ] = None,
     period_tol: Annotated[
-        float, typer.Option("--period-tol", min=0.0, help="Relative period tolerance.")
+        float,
+        typer.Option("--period-tol", metavar="SHARE", min=0.0, help="Relative period tolerance."),
     ] = 0.01,
     duty_tol: Annotated[
-        float, typer.Option("--duty-tol", min=0.0, help="Absolute duty tolerance.")
+        float, typer.Option("--duty-tol", metavar="SHARE", min=0.0, help="Absolute duty tolerance.")
     ] = 0.05,
     amplitude_tol: Annotated[
-        float, typer.Option("--amplitude-tol", min=0.0, help="Relative amplitude tolerance.")
+        float,
+        typer.Option(
+            "--amplitude-tol", metavar="SHARE", min=0.0, help="Relative amplitude tolerance."
+        ),
     ] = 0.02,
     meter_averaging: Annotated[
         float | None,
         typer.Option(
             "--meter-averaging",
+            metavar="SECONDS",
             min=0.0,
             help="The meter's averaging window, s (default: 1 for nvidia-smi power.draw, "
             "0 for power.draw.instant and plain traces).",
@@ -781,25 +894,31 @@ def verify_command(
 @handles_bad_input
 def modes_command(
     case: Annotated[
-        str, typer.Argument(help="Dynamic case file (ANDES xlsx/json, PSS/E raw) or ANDES name.")
+        str,
+        typer.Argument(
+            metavar="CASE", help="Dynamic case file (ANDES xlsx/json, PSS/E raw) or ANDES name."
+        ),
     ],
     dyr: Annotated[
-        str | None, typer.Option("--dyr", help="PSS/E dyr file beside a raw file.")
+        str | None, typer.Option("--dyr", metavar="FILE", help="PSS/E dyr file beside a raw file.")
     ] = None,
-    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
-        OptFormat.table
-    ),
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
     write_case: Annotated[
         str | None,
         typer.Option(
             "--write-case",
+            metavar="FILE",
             help="Write the inter-area modes as the areas and modes of a case file (YAML).",
         ),
     ] = None,
     template: Annotated[
         str | None,
         typer.Option(
-            "--template", help="With --write-case: keep this case's other fields (sites, jobs)."
+            "--template",
+            metavar="CASE",
+            help="With --write-case: keep this case's other fields (sites, jobs).",
         ),
     ] = None,
     local: Annotated[
@@ -808,7 +927,10 @@ def modes_command(
 ) -> None:
     """Electromechanical modes of a dynamic network case: frequency, damping, coherent groups.
 
-    Needs the optional extra: pip install 'advisor[network]'.
+    Needs the optional extra (ANDES):
+
+    \b
+      pip install 'advisor[network]'
     """
     import yaml
 
@@ -897,38 +1019,60 @@ def modes_command(
 @app.command("validate")
 @handles_bad_input
 def validate_command(
-    case: Annotated[str, typer.Argument(help="Case file with a network grid (grid: ...).")],
+    case: Annotated[
+        str, typer.Argument(metavar="CASE", help="Case file with a network grid (grid: ...).")
+    ],
     jobs: Annotated[
-        list[str], typer.Option("--job", help="A job whose square wave to simulate (repeat).")
+        list[str],
+        typer.Option("--job", metavar="NAME", help="A job whose square wave to simulate (repeat)."),
     ],
     periods: Annotated[
         list[str],
-        typer.Option("--periods", help="Iteration periods to simulate, s (1,2.5,4 or repeat)."),
+        typer.Option(
+            "--periods",
+            metavar="SECONDS",
+            help="Iteration periods to simulate, s (1,2.5,4 or repeat).",
+        ),
     ],
-    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
-        OptFormat.table
-    ),
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
     harmonics: Annotated[
-        int | None, typer.Option("--harmonics", min=1, help="Lines compared (the case's).")
+        int | None,
+        typer.Option("--harmonics", metavar="N", min=1, help="Lines compared (the case's)."),
     ] = None,
     duration: Annotated[
-        float, typer.Option("--duration", min=10.0, help="Simulated time per period, s.")
+        float,
+        typer.Option(
+            "--duration", metavar="SECONDS", min=10.0, help="Simulated time per period, s."
+        ),
     ] = 60.0,
     settle: Annotated[
-        float, typer.Option("--settle", min=0.0, help="Start of the steady window, s.")
+        float,
+        typer.Option("--settle", metavar="SECONDS", min=0.0, help="Start of the steady window, s."),
     ] = 30.0,
     workers: Annotated[
-        int, typer.Option("--workers", min=1, help="Simulations at once (one core each).")
+        int,
+        typer.Option("--workers", metavar="N", min=1, help="Simulations at once (one core each)."),
     ] = 1,
     out: Annotated[
         str | None,
         typer.Option(
-            "--out", help="Folder for summary, lines, curves (CSV), validation.json and .png."
+            "--out",
+            metavar="DIR",
+            help="Folder for summary, lines, curves (CSV), validation.json and .png.",
         ),
     ] = None,
 ) -> None:
-    """Simulate jobs' square waves at their buses in ANDES; compare the steady lines with the
-    network response and the two-area screen (needs advisor[network]; ~40 s a period)."""
+    """Simulate jobs' square waves at their buses in ANDES and compare with the screens.
+
+    The steady lines of each simulation are compared with the network's frequency response and
+    with the two-area screen. About 40 s of computing a period. Needs the optional extra
+    (ANDES):
+
+    \b
+      pip install 'advisor[network]'
+    """
     from .files import check_out_dir
     from .jsonable import jsonable
     from .network.validate import VALIDATION_FILES, check_periods, validation
@@ -1030,42 +1174,66 @@ SWEEP_FILES = (
 @app.command("sweep")
 @handles_bad_input
 def sweep_command(
-    case: Annotated[str, typer.Argument(help="Case file (YAML) or packaged case name.")],
+    case: Annotated[
+        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
+    ],
     scenarios: Annotated[
         str | None,
-        typer.Option("--scenarios", help="Scenario table, CSV or .parquet (hour, <mode>.*, ...)."),
+        typer.Option(
+            "--scenarios",
+            metavar="FILE",
+            help="Scenario table, CSV or .parquet (hour, <mode>.*, ...).",
+        ),
     ] = None,
     monte_carlo: Annotated[
-        int | None, typer.Option("--monte-carlo", min=1, help="Instead: this many draws.")
+        int | None,
+        typer.Option("--monte-carlo", metavar="N", min=1, help="Instead: this many draws."),
     ] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo draws.")] = 0,
+    seed: Annotated[
+        int, typer.Option("--seed", metavar="N", help="Seed of the Monte Carlo draws.")
+    ] = 0,
     damping_sigma: Annotated[
-        float, typer.Option("--damping-sigma", min=0.0, help="Lognormal sigma of damping.")
+        float,
+        typer.Option(
+            "--damping-sigma", metavar="SIGMA", min=0.0, help="Lognormal sigma of damping."
+        ),
     ] = 0.0,
     frequency_sigma: Annotated[
-        float, typer.Option("--frequency-sigma", min=0.0, help="Lognormal sigma of f_k.")
+        float,
+        typer.Option("--frequency-sigma", metavar="SIGMA", min=0.0, help="Lognormal sigma of f_k."),
     ] = 0.0,
     energy_sigma: Annotated[
-        float, typer.Option("--energy-sigma", min=0.0, help="Lognormal sigma of area energies.")
+        float,
+        typer.Option(
+            "--energy-sigma", metavar="SIGMA", min=0.0, help="Lognormal sigma of area energies."
+        ),
     ] = 0.0,
     inertia_steps: Annotated[
         int | None,
-        typer.Option("--inertia-decline", min=1, help="Instead: this many steps of decline."),
+        typer.Option(
+            "--inertia-decline", metavar="STEPS", min=1, help="Instead: this many steps of decline."
+        ),
     ] = None,
     share: Annotated[
-        float, typer.Option("--share", min=0.0, help="Share of inertia replaced per step.")
+        float,
+        typer.Option(
+            "--share", metavar="SHARE", min=0.0, help="Share of inertia replaced per step."
+        ),
     ] = 0.02,
-    fmt: Annotated[OptFormat, typer.Option("--format", "-f", help="Output format.")] = (
-        OptFormat.table
-    ),
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
     out: Annotated[
         str | None,
-        typer.Option("--out", help="Folder for jobs, fleet and summary tables (CSV, Parquet)."),
+        typer.Option(
+            "--out", metavar="DIR", help="Folder for jobs, fleet and summary tables (CSV, Parquet)."
+        ),
     ] = None,
     workers: Annotated[
         int | None,
         typer.Option(
             "--workers",
+            metavar="N",
             min=1,
             help="Workers of a local dask cluster (default: one per core when the sweep has "
             "more than one block; 1 runs in this process).",
@@ -1073,7 +1241,11 @@ def sweep_command(
     ] = None,
     scheduler: Annotated[
         str | None,
-        typer.Option("--scheduler", help="Address of an existing dask scheduler to run on."),
+        typer.Option(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="Address of an existing dask scheduler to run on.",
+        ),
     ] = None,
     windows: Annotated[
         bool,
@@ -1082,7 +1254,11 @@ def sweep_command(
     fraction: Annotated[
         float,
         typer.Option(
-            "--fraction", min=0.0, max=1.0, help="With --windows: safe in this share of hours."
+            "--fraction",
+            metavar="SHARE",
+            min=0.0,
+            max=1.0,
+            help="With --windows: safe in this share of hours.",
         ),
     ] = 0.95,
     optimize: Annotated[
@@ -1092,12 +1268,18 @@ def sweep_command(
     time_limit: Annotated[
         float | None,
         typer.Option(
-            "--time-limit", min=0.0, help="With --optimize: each solve's time limit [s] (none)."
+            "--time-limit",
+            metavar="SECONDS",
+            min=0.0,
+            help="With --optimize: each solve's time limit, s (default: none).",
         ),
     ] = None,
 ) -> None:
-    """Screen the case in every scenario: hours in violation per job, the fleet per hour, and
-    with --optimize the plan per hour."""
+    """Screen the case in every scenario: per job the hours in violation, the fleet per hour.
+
+    With --windows also each job's safe windows of T_iter over the hours, with --optimize also
+    the optimiser's plan in every hour.
+    """
     from .case import load_case
     from .scenarios import inertia_decline, read_scenarios
     from .scenarios import monte_carlo as draw
@@ -1404,6 +1586,11 @@ def _root(
     ] = False,
 ) -> None:
     """Pre-dispatch resonance screening of AI training schedules against grid modes."""
+
+
+# every command's help through _Command (plain text, see there)
+for _info in app.registered_commands:
+    _info.cls = _Command
 
 
 def main() -> None:
