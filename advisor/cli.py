@@ -15,7 +15,7 @@ import json
 import math
 import sys
 from collections.abc import Callable
-from typing import Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import numpy as np
 import typer
@@ -24,7 +24,13 @@ from rich.table import Table
 
 from . import __version__
 from .errors import CaseError
-from .screen import ScreenResult, screen
+
+if TYPE_CHECKING:
+    from .screen import ScreenResult
+
+# Each command imports what it runs when it runs it: the optimiser (cvxpy and its solvers),
+# matplotlib, dask and ANDES cost seconds to import, which --help and the commands that do not
+# use them should not wait for (tests/test_startup.py, benchmarks/bench_startup.py).
 
 __all__ = ["app", "main"]
 
@@ -297,6 +303,8 @@ def screen_command(
 
         result = network_screen(loaded)
     else:
+        from .screen import screen
+
         result = screen(loaded)
     if fmt is Format.json:
         sys.stdout.write(result.to_json() + "\n")

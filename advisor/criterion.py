@@ -28,8 +28,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import sparse
-from scipy.optimize import minimize_scalar
 
 from .coefficients import Study, line_coefficients_hz
 from .grid import frequency_gain_hz_per_w
@@ -315,7 +313,10 @@ def _line_fleet_of_mode(
     gap[g, rank] = apart[anchor, other]
     group_anchor = anchor[firsts]
     anchors, row = np.unique(group_anchor, return_inverse=True)
-    # the sum over other jobs at each anchor, as a sparse (anchors x groups) product
+    # the sum over other jobs at each anchor, as a sparse (anchors x groups) product; scipy.sparse
+    # is imported here, not by the screen of one case, which does not need it
+    from scipy import sparse
+
     to_anchor = sparse.csc_array(
         (np.ones(firsts.size), (row, np.arange(firsts.size))), shape=(anchors.size, firsts.size)
     )
@@ -480,6 +481,10 @@ def danger_bands(
         is_dip = (mid < excess_hz[:-2]) & (mid <= excess_hz[2:]) & (mid > 0) & (mid < near_hz)
         for sign, mask in ((-1.0, is_peak), (1.0, is_dip)):
             for i, row in zip(*np.nonzero(mask), strict=True):
+                # imported here, when a sample is refined: scipy.optimize takes about 0.2 s to
+                # import, which a screen with no sample near the limit need not wait for
+                from scipy.optimize import minimize_scalar
+
                 lo, hi = periods_s[i], periods_s[i + 2]
                 res = minimize_scalar(
                     lambda t, row=row, sign=sign: (
