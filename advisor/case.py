@@ -529,14 +529,24 @@ def _key_problems(data: Any, path: str):
             yield from _key_problems(item, f"{path}[{i}]")
 
 
-def packaged_cases() -> dict[str, Path]:
-    """The case files shipped with the package, by name (file stem)."""
+def packaged_dir() -> Path | None:
+    """The folder of the files shipped with the package, or None.
+
+    ``advisor/cases`` in an installed wheel (pyproject's force-include of ``cases/``), else the
+    repository's ``cases/`` beside the package in a source checkout.
+    """
     roots = [resources.files("advisor") / "cases", Path(__file__).resolve().parents[1] / "cases"]
     for root in roots:
         root = Path(str(root))
         if root.is_dir():
-            return {p.stem: p for p in sorted(root.glob("*.yaml"))}
-    return {}
+            return root
+    return None
+
+
+def packaged_cases() -> dict[str, Path]:
+    """The case files shipped with the package, by name (file stem)."""
+    root = packaged_dir()
+    return {} if root is None else {p.stem: p for p in sorted(root.glob("*.yaml"))}
 
 
 def _resolve(case: str | Path) -> Path:

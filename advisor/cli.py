@@ -830,7 +830,12 @@ def _print_verify_table(result) -> None:
 @handles_bad_input
 def verify_command(
     trace: Annotated[
-        str, typer.Argument(metavar="TRACE", help="Power trace: plain or nvidia-smi CSV.")
+        str,
+        typer.Argument(
+            metavar="TRACE",
+            help="Power trace: plain or nvidia-smi CSV, or a packaged trace's name (advisor "
+            "cases lists them).",
+        ),
     ],
     case: Annotated[
         str, typer.Option("--case", metavar="CASE", help="Case file or packaged case name.")
@@ -1574,11 +1579,24 @@ class _Engine:
 
 @app.command("cases")
 def cases_command() -> None:
-    """List the packaged cases."""
-    from .case import packaged_cases
+    """List the packaged cases and the packaged power traces, each by name and file.
 
-    for name, path in packaged_cases().items():
-        print(f"{name}\t{path}")
+    A command that takes a case (CASE, --case) takes a packaged case's name; advisor verify
+    takes a packaged trace's name for its TRACE.
+    """
+    from .case import packaged_cases
+    from .telemetry import packaged_traces
+
+    for title, files in (
+        ("Packaged cases (CASE, --case):", packaged_cases()),
+        ("Packaged power traces (TRACE of advisor verify):", packaged_traces()),
+    ):
+        print(title)
+        width = max((len(name) for name in files), default=0)
+        for name, path in files.items():
+            print(f"  {name:<{width}}  {path}")
+        if not files:
+            print("  none")
 
 
 def _version(value: bool) -> None:

@@ -17,6 +17,7 @@ from the fitted waveform; the jitter as the share of the signal's variance off t
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,9 +26,10 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
+from .case import packaged_dir
 from .errors import CaseError, Problem
 
-__all__ = ["LineEstimate", "Trace", "estimate_lines", "read_trace"]
+__all__ = ["LineEstimate", "Trace", "estimate_lines", "packaged_traces", "read_trace"]
 
 _UNITS = {"power_w": 1.0, "power_kw": 1e3, "power_mw": 1e6}
 
@@ -72,8 +74,51 @@ def _times(df: pd.DataFrame, source: str) -> NDArray:
     return t
 
 
+def packaged_traces() -> dict[str, Path]:
+    """The example power traces shipped with the package (``cases/telemetry/*.csv``), by name
+    (file stem)."""
+    root = packaged_dir()
+    folder = None if root is None else root / "telemetry"
+    if folder is None or not folder.is_dir():
+        return {}
+    return {p.stem: p for p in sorted(folder.glob("*.csv"))}
+
+
+def resolve_trace(trace: str | Path) -> Path:
+    """The file of a trace given as a path, or as the name of a packaged trace.
+
+    A file at ``trace`` wins; else a bare name (no folder, no suffix) of
+    :func:`packaged_traces`, as case names resolve to packaged cases.
+
+    Raises
+    ------
+    CaseError
+        When ``trace`` is neither, naming it and listing the packaged traces.
+    """
+    path = Path(trace)
+    if path.is_file():
+        return path
+    packaged = packaged_traces()
+    if isinstance(trace, str) and trace in packaged:
+        return packaged[trace]
+    if path.exists():
+        raise CaseError.single(str(trace), "", "is not a file")
+    names = ", ".join(packaged) or "none"
+    if path.suffix or len(path.parts) > 1:
+        raise CaseError.single(str(trace), "", f"no such file (packaged traces, by name: {names})")
+    raise CaseError.single(
+        str(trace), "", f"no such file, and no packaged trace of that name (packaged: {names})"
+    )
+
+
 def read_trace(path: str | Path) -> Trace:
-    """Read a plain or nvidia-smi power CSV; check order, duplicates, NaNs and gaps."""
+    """Read a plain or nvidia-smi power CSV; check order, duplicates, NaNs and gaps.
+
+    ``path`` is a file, or the name of a packaged trace (:func:`resolve_trace`); an open text
+    stream is read as it is.
+    """
+    if isinstance(path, (str, os.PathLike)):
+        path = resolve_trace(path)
     source = str(path)
     try:
         df = pd.read_csv(path, skipinitialspace=True)
