@@ -1379,11 +1379,22 @@ def sweep_command(
             tables = {"jobs": result.jobs, "fleet": result.fleet, "summary": result.summary}
             if plans is not None:
                 tables.update(plans=plans.hours, plan_jobs=plans.jobs, plan_summary=plans.summary)
+            parquet = True
             for name, df in tables.items():
                 write_csv(df, tmp / f"{name}.csv")
                 # Parquet needs pyarrow (advisor[sweep]); the CSV is written either way
-                with contextlib.suppress(ImportError):
-                    df.to_parquet(tmp / f"{name}.parquet", index=False)
+                if parquet:
+                    try:
+                        df.to_parquet(tmp / f"{name}.parquet", index=False)
+                    except ImportError:
+                        parquet = False
+                        skipped = (
+                            f"no Parquet tables in {out}, only CSV: writing Parquet needs "
+                            "pyarrow (pip install 'advisor[sweep]')"
+                        )
+                        notes.append(skipped)
+                        if quiet:  # the table form prints its notes on stderr at the end
+                            print(f"note: {skipped}", file=sys.stderr)
             write_csv(table.to_frame(), tmp / "scenarios.csv")
             from . import plots
             from .sweep import n_star_map
@@ -1466,8 +1477,10 @@ def sweep_command(
         con.print(w)
     if plans is not None:
         _print_plans(con, plans)
+    from rich.markup import escape
+
     for note in notes:
-        _console(stderr=True).print(f"[yellow]note:[/] {note}")
+        _console(stderr=True).print(f"[yellow]note:[/] {escape(note)}")
     if lost or (safe is not None and not safe["complete"].all()):
         raise typer.Exit(1)
 
@@ -1475,14 +1488,8 @@ def sweep_command(
 def _print_plans(con, plans) -> None:
     """The optimiser over the hours: statuses, the plan value's spread, per job what moved."""
     h = plans.hours
-    counts = h["status"].value_counts()
     share = h["value_share"].astype(float)
-    told = ", ".join(f"{counts[k]:,} {k}" for k in ("optimal", "feasible", "infeasible", "failed")
-                     if k in counts)  # fmt: skip
-    con.print(
-        f"The optimiser in {len(h):,} scenarios: {told} (in {int((~h['solved']).sum()):,} of them "
-        "the request fits, no solve)."
-    )
+    con.print(_plans_sentence(h), markup=False, highlight=False)
     if share.notna().any():
         worst = int(share.idxmin())
         planned = int(share.notna().sum())
@@ -1499,6 +1506,34 @@ def _print_plans(con, plans) -> None:
         at = "-" if _missing(r.least_gpus_hour) else f"{r.least_gpus_hour:g}"
         t.add_row(r.job, f"{r.hours_changed:,}", f"{r.hours_resized:,}", least, at)
     con.print(t)
+
+
+#: Statuses of the optimiser, in the order a summary names them.
+STATUS_ORDER = ("optimal", "feasible", "infeasible", "failed")
+
+
+def _status_counts(statuses) -> str:
+    """``"3 optimal, 1 feasible"``: each status present, in :data:`STATUS_ORDER` then any other."""
+    counts = statuses.value_counts()
+    order = [k for k in STATUS_ORDER if k in counts] + sorted(set(counts.index) - {*STATUS_ORDER})
+    return ", ".join(f"{counts[k]:,} {k}" for k in order)
+
+
+def _plans_sentence(hours) -> str:
+    """One sentence on a sweep's plans table: the scenarios where the request fits (no solve)
+    and, apart, those the optimiser solved, each with its statuses (``solved``, ``status``)."""
+    fits = hours[~hours["solved"].astype(bool)]
+    solved = hours[hours["solved"].astype(bool)]
+    parts = []
+    if len(fits):
+        all_of = "all " if len(solved) == 0 and len(fits) > 1 else ""
+        parts.append(
+            f"the request fits in {all_of}{len(fits):,} ({_status_counts(fits['status'])}, "
+            "no solve)"
+        )
+    if len(solved):
+        parts.append(f"{len(solved):,} solved ({_status_counts(solved['status'])})")
+    return f"The optimiser in {len(hours):,} scenarios: " + "; ".join(parts or ["none"]) + "."
 
 
 def _missing(x) -> bool:

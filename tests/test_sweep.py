@@ -655,7 +655,8 @@ def test_sweep_command_optimize_writes_the_plans(tmp_path, fleet_plans):
     text = CliRunner().invoke(app, args)
     assert text.exit_code == 0, text.output
     fits = int((~ref.hours["solved"]).sum())
-    assert f"in {fits} of them the request fits, no solve" in text.stdout
+    assert f"the request fits in {fits} (" in text.stdout
+    assert f"{len(ref.hours) - fits} solved (" in text.stdout
     assert f"least {ref.hours['value_share'].min():.4f}" in text.stdout
 
 
