@@ -77,6 +77,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # plain click help: rich's markup took "[network]" in "pip install 'advisor[network]'" for a
+    # style tag and dropped it, and kept the docstrings' line ends (tests/test_cli_help.py)
     rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
