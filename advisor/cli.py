@@ -20,7 +20,9 @@ from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from . import __version__
 from .errors import CaseError
@@ -357,9 +359,9 @@ def _print_optimize_table(result) -> None:
     con.print(head)
     reason = result.status_reason()
     if reason:
-        con.print(f"  {reason}", style="yellow")
+        con.print(f"  {reason}", style="yellow", markup=False)
     for note in result.notes:
-        con.print(f"  {note}", style="dim")
+        con.print(f"  {note}", style="dim", markup=False)
     if result.time_domain:
         _print_time_domain(con, "as planned", result.time_domain)
     if not result.plan.empty:
@@ -369,7 +371,7 @@ def _print_optimize_table(result) -> None:
         for r in result.plan.itertuples(index=False):
             steps = "—" if r.steps is None or r.steps != r.steps else f"{int(r.steps)}"
             t.add_row(
-                r.job,
+                Text(r.job),
                 f"{r.n_gpu:,d}",
                 f"{r.requested_gpus:,d}",
                 f"{r.iteration_period_s:.3f}",
@@ -381,7 +383,7 @@ def _print_optimize_table(result) -> None:
         con.print(t)
         capped = result.capped_throughput_note()
         if capped:
-            con.print(f"  {capped}.", style="dim")
+            con.print(f"  {capped}.", style="dim", markup=False)
     costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (
@@ -400,13 +402,13 @@ def _print_optimize_table(result) -> None:
             t.add_column(col, justify="right" if col in right else "left", overflow="fold")
         for r in result.instructions.itertuples(index=False):
             row = [
-                r.job,
+                Text(r.job),
                 f"{r.rank}{' ★' if r.recommended and costs else ''}",
-                r.action,
-                r.detail,
+                Text(r.action),
+                Text(r.detail),
                 f"{100 * r.throughput_change:+.1f} %",
                 _fmt(r.margin_mhz, 3),
-                r.binding,
+                Text(r.binding),
             ]
             if costs:
                 row.append(_fmt(r.cost_per_day, 0, thousands=True))
@@ -453,28 +455,29 @@ def _print_optimize_table(result) -> None:
         t.add_column("job")
         t.add_column("windows", overflow="fold")
         for job, windows in result.windows.items():
-            t.add_row(job, _windows_text(windows))
+            t.add_row(Text(job), _windows_text(windows))
         con.print(t)
     if result.diagnosis:
         d = result.diagnosis
-        con.print(f"[bold red]{d.get('message', '')}[/]")
+        con.print(d.get("message", ""), style="bold red", markup=False)
         for b in d.get("binding", []):
             jobs = ", ".join(f"{x['job']} {x['deviation_mhz']:.2f} mHz" for x in b["jobs"][:5])
             con.print(
                 f"  {b['mode']} at {b['area']}: +{b['excess_mhz']:.2f} mHz over the "
-                f"limit; at min_gpus: {jobs}"
+                f"limit; at min_gpus: {jobs}",
+                markup=False,
             )
         for c in d.get("changes", []):
-            con.print(f"  fix: {c['detail']}")
+            con.print(f"  fix: {c['detail']}", markup=False)
 
 
 def _print_time_domain(con: Console, what: str, check: dict[str, Any]) -> None:
     """The time-domain verdict (:func:`advisor.simulate.time_domain_check`, JSON form), red
     where the run exceeds the limit."""
     if check["exceeds"]:
-        con.print(f"[bold red]TIME DOMAIN[/]: {what}, {check['sentence']}.")
+        con.print(f"[bold red]TIME DOMAIN[/]: {escape(what)}, {escape(check['sentence'])}.")
     else:
-        con.print(f"time domain: {what}, {check['sentence']}.", style="dim")
+        con.print(f"time domain: {what}, {check['sentence']}.", style="dim", markup=False)
 
 
 @app.command("optimize")
@@ -798,8 +801,8 @@ def _print_verify_table(result) -> None:
     d = result.to_dict()
     colour = "green" if result.conforms and result.safe else "bold red"
     con.print(f"[bold]{result.job}[/]: [{colour}]{result.verdict}[/]")
-    con.print(f"  declared in {result.case.name} ({result.case.source})")
-    con.print(f"  trace {result.trace.source}")
+    con.print(f"  declared in {result.case.name} ({result.case.source})", markup=False)
+    con.print(f"  trace {result.trace.source}", markup=False)
     data, est = d["data"], d["estimate"]
     board = data["gpus_in_trace"]
     side = (
@@ -817,7 +820,7 @@ def _print_verify_table(result) -> None:
         f"{100 * est['jitter']:.2f} % of the variance off the lines"
     )
     for note in result.notes:
-        con.print(f"  {note}", style="dim")
+        con.print(f"  {note}", style="dim", markup=False)
     t = Table(title="Checks against the declared schedule", title_justify="left")
     for col in ("check", "result", "detail"):
         t.add_column(col, overflow="fold")
@@ -1497,8 +1500,6 @@ def sweep_command(
         con.print(w)
     if plans is not None:
         _print_plans(con, plans)
-    from rich.markup import escape
-
     for note in notes:
         _console(stderr=True).print(f"[yellow]note:[/] {escape(note)}")
     if lost or (safe is not None and not safe["complete"].all()):

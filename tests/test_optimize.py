@@ -666,3 +666,21 @@ def test_a_feasible_status_and_a_capped_theta_are_explained():
     assert fits.status == "optimal"
     assert fits.status_reason() is None
     assert fits.capped_throughput_note() is None
+
+
+def test_library_text_in_the_tables_is_printed_as_is_not_as_markup(capsys):
+    # a note, an instruction's detail or a diagnosis may hold brackets (pip install
+    # 'advisor[network]'): rich would take [network] for markup and drop it (issue 13, item 6's
+    # kind of damage, outside the help texts)
+    import dataclasses
+
+    from advisor.cli import _print_optimize_table
+
+    result = optimize("fleet", remedies=False)
+    said = "needs the extra: pip install 'advisor[network]' [bold]as typed[/bold]"
+    instructions = result.instructions.copy()
+    instructions.loc[instructions.index[0], "detail"] = said
+    shown = dataclasses.replace(result, notes=[said], instructions=instructions)
+    _print_optimize_table(shown)
+    out = " ".join(capsys.readouterr().out.split())
+    assert out.count("pip install 'advisor[network]' [bold]as typed[/bold]") == 2
