@@ -1416,8 +1416,6 @@ def sweep_command(
                             "pyarrow (pip install 'advisor[sweep]')"
                         )
                         notes.append(skipped)
-                        if quiet:  # the table form prints its notes on stderr at the end
-                            print(f"note: {skipped}", file=sys.stderr)
             write_csv(table.to_frame(), tmp / "scenarios.csv")
             from . import plots
             from .sweep import n_star_map
@@ -1457,6 +1455,8 @@ def sweep_command(
         data["failed"] = lost
         data["notes"] = notes
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
+        for note in notes:  # on stderr in either form, as the README says
+            print(f"note: {note}", file=sys.stderr)
         if lost or (safe is not None and not safe["complete"].all()):
             raise typer.Exit(1)
         return

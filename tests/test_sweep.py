@@ -682,6 +682,7 @@ def test_a_network_case_is_swept_on_its_two_area_modes_and_says_so():
     assert got.exit_code == 0, got.output
     data = json.loads(got.stdout)
     assert any("two-area modes" in n for n in data["notes"])
+    assert "note: screened on the case's two-area modes" in got.stderr  # stderr in JSON form too
     ref = sweep_screen(load_case("ieee39-network"), monte_carlo(load_case("ieee39-network"), 3, 0))
     assert [r["deviation_mhz"] for r in data["fleet"]] == pytest.approx(
         ref.fleet["deviation_mhz"].tolist(), rel=1e-12
