@@ -1627,7 +1627,7 @@ class _Engine:
 
             n = self.workers or os.cpu_count() or 1
             cluster = self._stack.enter_context(
-                LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=None)
+                LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=":0")
             )
             client = Client(cluster)
         self._client = self._stack.enter_context(client)

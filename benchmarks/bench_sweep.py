@@ -264,7 +264,7 @@ class Cluster:
                 n_workers=self.workers,
                 threads_per_worker=1,
                 processes=True,
-                dashboard_address=None,
+                dashboard_address=":0",
             )
             self.client = Client(self.cluster)
             self.client.wait_for_workers(self.workers)

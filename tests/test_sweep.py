@@ -321,7 +321,7 @@ def test_distributed_sweep_is_identical_to_the_serial_run():
     seen = []
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True
+            n_workers=2, threads_per_worker=1, dashboard_address=":0", processes=True
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
@@ -539,7 +539,7 @@ def test_distributed_optimisation_survives_a_killed_worker(fleet_plans):
     killed, in_flight = [], []
     with (
         distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, dashboard_address=None, processes=True
+            n_workers=2, threads_per_worker=1, dashboard_address=":0", processes=True
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
@@ -581,7 +581,7 @@ def test_a_task_that_keeps_failing_leaves_its_hour_failed_and_the_rest_whole(
         return real(case_, scenarios, s, time_limit_s)
 
     monkeypatch.setattr(sweep_module, "_plan_hour", flaky)
-    with distributed.Client(processes=False, n_workers=1, dashboard_address=None) as client:
+    with distributed.Client(processes=False, n_workers=1, dashboard_address=":0") as client:
         got = sweep_optimize(case, sc, client=client)
     assert got.failed == [sc.hours[lost]]
     row = got.hours.iloc[lost]
@@ -612,7 +612,7 @@ def test_a_lost_screen_block_is_marked_and_the_rest_kept(monkeypatch):
         return real(case_, scenarios, rows)
 
     monkeypatch.setattr(sweep_module, "_screen_block", flaky)
-    with distributed.Client(processes=False, n_workers=1, dashboard_address=None) as client:
+    with distributed.Client(processes=False, n_workers=1, dashboard_address=":0") as client:
         got = sweep_screen(case, sc, client=client, block_floats=20_000)
     first = sweep_module.blocks(case, sc, 20_000)[0]
     lost = sc.hours[first].tolist()
@@ -667,7 +667,7 @@ def test_windows_on_a_cluster_are_the_serial_windows():
     case = load_case("three-area")
     sc = monte_carlo(case, 40, seed=3, damping_sigma=0.3, frequency_sigma=0.05)
     serial = sweep_windows(case, sc, 0.9, points=120, block_floats=5_000)
-    with distributed.Client(processes=False, n_workers=2, dashboard_address=None) as client:
+    with distributed.Client(processes=False, n_workers=2, dashboard_address=":0") as client:
         spread = sweep_windows(case, sc, 0.9, points=120, client=client, block_floats=5_000)
     pd.testing.assert_frame_equal(serial, spread)
     assert any(len(w) for w in serial["windows_all"])  # windows to compare
@@ -711,7 +711,7 @@ def test_lost_windows_are_not_reported_and_the_command_exits_1(tmp_path, monkeyp
 
     monkeypatch.setattr(sweep_module, "_window_block", flaky)
     with distributed.LocalCluster(
-        n_workers=1, processes=False, dashboard_address=None
+        n_workers=1, processes=False, dashboard_address=":0"
     ) as cluster, distributed.Client(cluster) as client:  # fmt: skip
         got = sweep_windows(case, sc, 0.8, client=client)
         assert got["complete"].tolist() == [j != 1 for j in range(len(case.jobs))]
@@ -743,7 +743,7 @@ def test_a_sweep_with_every_block_lost_names_no_worst_hour(monkeypatch):
         raise MemoryError("worker out of memory")
 
     monkeypatch.setattr(sweep_module, "_screen_block", lost)
-    with distributed.Client(processes=False, n_workers=1, dashboard_address=None) as client:
+    with distributed.Client(processes=False, n_workers=1, dashboard_address=":0") as client:
         got = sweep_screen(case, sc, client=client)
     assert got.failed == sc.hours.tolist()
     assert (got.summary["hours"] == 0).all()
@@ -810,3 +810,30 @@ def test_a_bad_cell_names_its_value_plainly(tmp_path):
         read_scenarios(table, case)
     assert "(got 1.5)" in str(err.value)
     assert "line 3" in str(err.value)
+
+
+def test_a_local_cluster_starts_while_the_dashboard_port_is_taken():
+    # distributed's scheduler serves HTTP on 8787 unless told otherwise and warns when that port
+    # is taken (another cluster, a second sweep): the command's cluster asks for any free port
+    distributed = pytest.importorskip("distributed")  # advisor[sweep], as CI does
+    import socket
+
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    assert distributed
+    held = socket.socket()
+    try:
+        held.bind(("", 8787))
+        held.listen()
+    except OSError:
+        pass  # already taken by someone else: the condition this test sets up
+    try:
+        got = CliRunner().invoke(
+            app, ["sweep", "three-area", "--monte-carlo", "3", "--workers", "2", "-f", "json"]
+        )
+    finally:
+        held.close()
+    assert got.exit_code == 0, got.output
+    assert "already in use" not in got.stderr
