@@ -7,25 +7,30 @@ resonance and add 0.4 mHz at the instant of the fundamental's peak. The paper pr
 its numerically integrated steady state, 1 % below the exact value, which we take as the error of
 its fixed-step integration. At T = 2.5 s the steady peak is 10.1 mHz, below the 11.6 mHz sum of
 the fundamental and second harmonic (the two lines do not peak together).
+
+References (none shares code with the package; :mod:`tests.paper_reference`): the steady peaks
+from the square wave's Fourier series through the oscillator of eq. (4)
+(``steady_peak_fourier_hz``, derivation in its docstring); peaks and crossing times from scipy's
+``solve_ivp`` of the two-area swing equations with the paper's Table II numbers
+(``two_area_response``); eq. (5) and eq. (6) written out.
 """
 
 from __future__ import annotations
 
-import itertools
+import functools
 import math
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
 from advisor import screen
 from advisor.case import case_from_dict, load_case
 from advisor.cli import app
-from advisor.coefficients import Study
 from advisor.simulate import simulate, square_wave_switches
+from tests import paper_reference as ref
 
 runner = CliRunner()
 
@@ -40,75 +45,51 @@ def z03(result):
     return result.results.set_index("mode").loc["inter-area-z0.03"]
 
 
+#: The paper's resonant job (Sec. IV-D): 100 000 H100 at d = 0.8, T = 1/f_k, in area 1.
+RESONANT = {"area": 1, "power_w": 100_000 * ref.SWING_W, "period_s": 1 / 0.6, "duty": 0.8}
+
+
+@functools.cache
+def reference_crossing_s(phase_s: float = 0.0) -> float:
+    """First crossing of 50 mHz by the resonant job from rest, by solve_ivp [s]."""
+    job = dict(RESONANT, phase_s=phase_s)
+    return ref.two_area_response([job], 30.0, ref.FK_HZ, 0.03, limit_hz=0.050)["crossing_s"]
+
+
 def test_sec4d_resonant_crossing_and_steady_peak():
     res = simulate(case_from_dict(ieee39_with(iteration_period_s=1 / 0.6)), duration_s=300)
     row = z03(res)
-    assert round(row["crossing_time_s"], 1) == 9.8
-    assert row["steady_peak_mhz"] == pytest.approx(74.76, rel=0.01)  # eq. (6) fundamental
-    assert round(row["steady_peak_mhz"], 1) == 75.2  # the exact ideal square wave
+    assert row["crossing_time_s"] == pytest.approx(reference_crossing_s(), abs=1e-6)
+    assert round(row["crossing_time_s"], 1) == 9.8  # the paper's figure
+    # eq. (6) at the fundamental a_1 = (2/pi) dP sin(pi d): 74.8 mHz
+    fundamental_w = 100_000 * ref.line_amplitude_w(1, 0.8)
+    eq6_hz = ref.B**2 * fundamental_w * ref.FS_HZ / (8 * math.pi * ref.E_EQ_J * 0.03 * ref.FK_HZ)
+    assert row["steady_peak_mhz"] == pytest.approx(eq6_hz * 1e3, rel=0.01)
+    # the exact ideal square wave, every harmonic through the oscillator: 75.2 mHz
+    exact_hz = ref.steady_peak_fourier_hz(1 / 0.6, 0.8, 100_000, ref.FK_HZ, 0.03)
+    assert row["steady_peak_mhz"] == pytest.approx(exact_hz * 1e3, rel=1e-5)
+    assert round(exact_hz * 1e3, 1) == 75.2
 
 
 def test_sec4d_crossing_depends_on_the_starting_phase():
-    # starting in the communication phase gives 10.1 s (issue 4): the mean arrives later
+    # starting in the communication phase (issue 4): the mean arrives later, 10.1 s
     t = 1 / 0.6
     res = simulate(case_from_dict(ieee39_with(iteration_period_s=t, phase_s=0.8 * t)), 300)
-    assert round(z03(res)["crossing_time_s"], 1) == 10.1
+    expected = reference_crossing_s(0.8 * t)
+    assert z03(res)["crossing_time_s"] == pytest.approx(expected, abs=1e-6)
+    assert expected > reference_crossing_s() + 0.2
 
 
 def test_sec4d_off_resonance_steady_peak():
     res = simulate(case_from_dict(ieee39_with(iteration_period_s=2.5)), duration_s=400)
     row = z03(res)
-    assert round(row["steady_peak_mhz"], 1) == 10.1
-    assert row["steady_peak_mhz"] < 11.6
+    exact_hz = ref.steady_peak_fourier_hz(2.5, 0.8, 100_000, ref.FK_HZ, 0.03)
+    assert row["steady_peak_mhz"] == pytest.approx(exact_hz * 1e3, rel=1e-5)  # 10.1 mHz
+    # the fundamental and second harmonic from the paper's lines and eq. (5): 11.6 mHz together
+    two_lines_hz = 100_000 * ref.per_gpu_lines_hz(2.5, 0.8, 2, ref.FK_HZ, 0.03).sum()
+    assert row["steady_peak_mhz"] < two_lines_hz * 1e3
     assert math.isnan(row["crossing_time_s"])
     assert row["startup_overshoot"] > 1.0  # the start-up beats above the steady state
-
-
-def reference_peak(case, duration_s: float) -> tuple[float, float]:
-    """Peak |Δf| of mode 0 at observed area 0 by scipy's solve_ivp (tight tolerances)."""
-    study = Study.from_case(case)
-    g = study.grid
-    wk = 2 * math.pi * g.frequency_hz[0]
-    z = g.damping_ratio[0]
-    gain = 2 * math.pi * g.nominal_frequency_hz / (2 * g.equivalent_energy_j[0])
-    fl = study.fleet
-    b = g.participation[0, fl.area_index]
-    switches = [
-        square_wave_switches(fl.iteration_period_s[j], fl.duty[j], 0.0, 0.0, duration_s)
-        for j in range(len(case.jobs))
-    ]
-    edges = np.unique(np.concatenate([s[0] for s in switches] + [[duration_s]]))
-
-    def u(t):
-        total = 0.0
-        for j, (times, levels) in enumerate(switches):
-            i = np.searchsorted(times, t, side="right") - 1
-            if i >= 0:
-                total += levels[i] * b[j] * fl.n_gpu[j] * fl.swing_w[j]
-        return total
-
-    x = np.zeros(2)
-    peak, steady = 0.0, 0.0
-    for a, c in itertools.pairwise(edges):
-        uu = u(0.5 * (a + c))
-        sol = solve_ivp(
-            lambda t, x, uu=uu: [x[1], -2 * z * wk * x[1] - wk * wk * x[0] + gain * uu],
-            (a, c),
-            x,
-            rtol=1e-10,
-            atol=1e-14,
-            dense_output=True,
-        )
-        tt = np.linspace(a, c, 200)
-        if a < 0.75 * duration_s < c:  # the steady window opens inside this segment
-            tt = np.sort(np.append(tt, 0.75 * duration_s))
-        v = np.abs(sol.sol(tt)[1])
-        peak = max(peak, v.max())
-        if c >= 0.75 * duration_s:
-            steady = max(steady, v[tt >= 0.75 * duration_s].max(initial=0))
-        x = sol.y[:, -1]
-    scale = abs(g.participation[0, study.observed[0]]) / (2 * math.pi)
-    return peak * scale * 1e3, steady * scale * 1e3
 
 
 @settings(max_examples=8, deadline=None)
@@ -122,9 +103,14 @@ def test_two_jobs_agree_with_solve_ivp(t1, d1, t2, d2):
     )
     case = case_from_dict(data)
     res = simulate(case, duration_s=60).results.iloc[0]
-    peak, steady = reference_peak(case, 60)
-    assert res["peak_mhz"] == pytest.approx(peak, rel=2e-3)
-    assert res["steady_peak_mhz"] == pytest.approx(steady, rel=2e-3)
+    # the same two jobs in the two-area swing equations (paper Table II), by solve_ivp
+    jobs = [
+        {"area": 1, "power_w": 100_000 * ref.SWING_W, "period_s": t1, "duty": d1},
+        {"area": 2, "power_w": 80_000 * ref.SWING_W, "period_s": t2, "duty": d2},
+    ]
+    expected = ref.two_area_response(jobs, 60.0, ref.FK_HZ, 0.03)
+    assert res["peak_mhz"] == pytest.approx(expected["peak_hz"][0] * 1e3, rel=1e-6)
+    assert res["steady_peak_mhz"] == pytest.approx(expected["steady_peak_hz"][0] * 1e3, rel=1e-6)
 
 
 @settings(max_examples=20, deadline=None)
@@ -140,11 +126,8 @@ def test_steady_peak_never_exceeds_the_envelope(period, duty, zeta):
     data["harmonics"] = n_max
     case = case_from_dict(data)
     envelope_mhz = screen(case).jobs.iloc[0]["deviation_mhz"]
-    study = Study.from_case(case)
-    g = study.grid
-    b = abs(g.participation[0, 0]) ** 2
-    c = b * g.nominal_frequency_hz / (4 * math.pi * g.equivalent_energy_j[0])
-    swing = study.fleet.n_gpu[0] * study.fleet.swing_w[0]
+    c = ref.B**2 * ref.FS_HZ / (4 * math.pi * ref.E_EQ_J)  # paper Table II
+    swing = 100_000 * ref.SWING_W
     tail_mhz = 4 / math.pi * swing * c / ((1 / period) * n_max) * 1e3
     steady = simulate(case, duration_s=max(200.0, 12 / (zeta * 2 * math.pi * 0.6))).results
     assert steady.iloc[0]["steady_peak_mhz"] <= envelope_mhz + tail_mhz
@@ -154,7 +137,8 @@ def test_job_before_its_start_draws_only_its_floor():
     res = simulate(case_from_dict(ieee39_with(start_s=50.0)), duration_s=49.0)
     assert res.results["peak_mhz"].max() == 0.0
     late = simulate(case_from_dict(ieee39_with(start_s=50.0)), duration_s=300)
-    assert z03(late)["crossing_time_s"] == pytest.approx(50 + 9.8038, abs=0.01)
+    # time-invariant: the crossing from rest at t = 0, shifted by the start
+    assert z03(late)["crossing_time_s"] == pytest.approx(50 + reference_crossing_s(), abs=1e-6)
 
 
 def test_switches_of_a_square_wave():
@@ -194,7 +178,6 @@ def test_a_sinusoid_reproduces_eq5():
     # a single sinusoidal injection P sin(2π f t), as a piecewise-linear input of 4 000 points
     # per period (interpolation error ~ (2π/4000)²/8 = 3e-7, filtered further by the mode):
     # the steady speed amplitude gives eq. (5) to 1e-6
-    from advisor.grid import frequency_gain_hz_per_w
     from advisor.simulate import modal_speed
 
     fk, zeta, f, e_eq, b, p = 0.6, 0.05, 0.45, 18e9, 0.64, 25e6
@@ -207,7 +190,7 @@ def test_a_sinusoid_reproduces_eq5():
     times, speed, _ = modal_speed(t[:-1], force[:-1], slope, t[-1], wk, zeta)
     steady = np.abs(speed[times >= 0.75 * end]).max()
     simulated = b * steady / (2 * math.pi)
-    expected = float(frequency_gain_hz_per_w(f, fk, zeta, e_eq, b, b) * p)
+    expected = float(ref.modal_gain_hz_per_w(f, fk, zeta, e_eq, b, b) * p)  # eq. (5)
     assert simulated == pytest.approx(expected, rel=1e-6)
 
 
