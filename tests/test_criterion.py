@@ -4,6 +4,12 @@ The reference for band edges under the ``line`` rule is derived here in closed f
 line n of per-GPU coefficient c_n(f) = K_n f / sqrt((f_k² - f²)² + (2ζ f_k f)²), a job of N GPUs
 exceeds the limit L when (f_k²/f - f)² < X² with X² = (N K_n / L)² - (2ζ f_k)²; if X² > 0 that is
 f in (f_lo, f_hi), the roots of f² ± X f - f_k² = 0, i.e. T = n/f in (n/f_hi, n/f_lo).
+
+K_n comes from the paper, written out in the test (not read off the package's tensor): eq. (5)
+is c_n(f) = |b_a b_o| f_s a_n f / (4π E_eq sqrt(...)), so K_n = |b_a b_o| f_s a_n / (4π E_eq),
+with the square-wave line a_n = (2/(nπ)) ΔP |sin(nπd)|, ΔP = (P_TDP - P_idle)/η = 600 W / 0.9
+(H100, eq. 2), E_eq = E_1E_2/(E_1+E_2), b_a = E_2/(E_1+E_2) for the job in area 1 and
+|b_o| = E_2/(E_1+E_2) observed in area 1, E_1/(E_1+E_2) in area 2 (Sec. III-A).
 """
 
 from __future__ import annotations
@@ -143,20 +149,27 @@ def test_band_edges_satisfy_n_star_equals_plan(p):
             assert job_n_star(study, 0.5 * (gap_lo + gap_hi)) >= plan
 
 
-def closed_form_line_bands(study: Study) -> list[list[float]]:
-    """Danger bands of job 0 under the line rule, derived in the module docstring."""
+def paper_k_n(p: dict, n: int) -> float:
+    """K_n of the module docstring from the paper's data: eq. (5) and the square-wave line."""
+    e1, e2 = p["e1"] * 1e9, p["e2"] * 1e9  # GW s -> J
+    b_a = e2 / (e1 + e2)
+    b_o = e1 / (e1 + e2) if p["observe_other"] else e2 / (e1 + e2)
+    e_eq = e1 * e2 / (e1 + e2)
+    swing_w = (700.0 - 100.0) / 0.9
+    a_n = 2.0 / (n * math.pi) * swing_w * abs(math.sin(n * math.pi * p["duty"]))
+    return b_a * b_o * 60.0 * a_n / (4 * math.pi * e_eq)
+
+
+def closed_form_line_bands(p: dict, study: Study) -> list[list[float]]:
+    """Danger bands of job 0 under the line rule, derived in the module docstring; only the
+    scan range (what the bands are sought over) comes from the package."""
     scan = study_scan_grid_s(study)
     lo, hi = scan[0], scan[-1]
-    fk, z = study.grid.frequency_hz[0], study.grid.damping_ratio[0]
-    n_plan = study.fleet.n_gpu[0]
+    fk, z, n_plan, limit_hz = p["fk"], p["zeta"], p["gpus"], 0.050
     bands = []
-    for n in study.harmonics:
-        # K_n = c_n(f) sqrt(...) / f, read off the tensor at any period
-        t = 1.234
-        _, c = study.coefficients(iteration_period_s=[t], harmonics=[n])
-        f = n / t
-        k_n = c[0, 0, 0, 0] * math.hypot(fk**2 - f**2, 2 * z * fk * f) / f
-        x2 = (n_plan * k_n / study.limit_hz) ** 2 - (2 * z * fk) ** 2
+    for n in range(1, 11):  # two_area_data counts 10 harmonics
+        k_n = paper_k_n(p, n)
+        x2 = (n_plan * k_n / limit_hz) ** 2 - (2 * z * fk) ** 2
         if x2 <= 0:
             continue
         x = math.sqrt(x2)
@@ -180,7 +193,7 @@ def closed_form_line_bands(study: Study) -> list[list[float]]:
 def test_line_bands_match_closed_form(p):
     study = study_for(dict(p, rule="line"))
     got = job_danger_bands(study)[0]
-    want = closed_form_line_bands(study)
+    want = closed_form_line_bands(p, study)
     assert len(got) == len(want)
     for g, w in zip(got, want, strict=True):
         assert g == pytest.approx(w, abs=1e-6)  # edges to 1e-6 s, as the issue asks
