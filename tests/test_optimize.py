@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from collections import Counter
 
 import numpy as np
 import pandas as pd
@@ -157,44 +158,155 @@ def plan_passes_screen(case, result) -> bool:
     return bool((res.fleet["verdict"] == "safe").all())
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.lists(job_spec, min_size=1, max_size=3), st.sampled_from(["envelope", "line"]))
-def test_optimiser_matches_enumeration(specs, rule):
-    case = case_from_dict(fleet_data(specs, rule))
-    best = enumerate_optimum(case)
-    result = optimize(case, remedies=False)
-    if best is None:
-        assert result.status == "infeasible"
-        assert result.diagnosis["binding"]
-        return
-    slack = sum(j.priority for j in case.jobs)  # less than one GPU per job lost to flooring
-    assert result.status == "optimal"
-    assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
-    # the bound is a true bound, and the plan passes the screening core
-    assert result.upper_bound >= result.objective
-    assert result.upper_bound >= best - slack
-    assert plan_passes_screen(case, result)
-    # sizes within their bounds, schedules admissible
+#: The four kinds of fleet the enumeration and bound tests draw, by where the limit L sits among
+#: the loads of the fleet (largest row of sum_j c_j N_j, the package's per-GPU coefficients):
+#: ``fits`` L at or above the request's load; ``schedule`` the request at full size is over L but
+#: another choice of schedules at full size is within it (only a changed schedule fits);
+#: ``binds`` no choice of schedules fits at full size but one fits at the smallest sizes (the
+#: limit cuts a size); ``infeasible`` not even the smallest sizes fit under any schedule.
+KINDS = ("fits", "schedule", "binds", "infeasible")
+
+
+def fleet_loads(case) -> dict[str, float]:
+    """The request's load and the smallest largest-row load over every choice of schedules, at
+    full and at the smallest sizes [Hz] (the boundaries between the :data:`KINDS`)."""
+    study = Study.from_case(case)
     opts = fleet_options(case)
-    for j, (job, row) in enumerate(zip(case.jobs, result.plan.itertuples(), strict=True)):
-        assert job.smallest_gpus <= row.n_gpu <= job.gpus
-        xs = opts.of(j)
-        assert np.any(np.isclose(opts.period_s[xs], row.iteration_period_s, rtol=1e-12))
+    k, o, _, _ = study.shape
+    dev = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty).reshape(k * o, -1)
+    full = np.array([j.gpus for j in case.jobs], float)
+    small = np.array([j.smallest_gpus for j in case.jobs], float)
+    combos = [np.array(c) for c in itertools.product(*[opts.of(j) for j in range(len(full))])]
+    return {
+        "request": float((dev[:, np.flatnonzero(opts.is_request)] @ full).max()),
+        "full": min(float((dev[:, c] @ full).max()) for c in combos),
+        "smallest": min(float((dev[:, c] @ small).max()) for c in combos),
+    }
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.lists(job_spec, min_size=1, max_size=4))
-def test_relaxation_bound_is_never_below_the_optimum(specs):
-    case = case_from_dict(fleet_data(specs))
-    p = _build(case, Study.from_case(case))
-    bound = _relaxation(p).relax()
-    result = optimize(case, remedies=False)
-    if result.status == "optimal":
-        assert bound.status == "optimal"
-        assert bound.bound >= result.objective
-        # and the bound from the LP's multipliers is at least the LP's own optimum, up to the
-        # interior-point tolerance
-        assert bound.bound >= bound.objective * (1 - 1e-6)
+def kind_of(loads: dict[str, float], limit_hz: float) -> str:
+    if limit_hz >= loads["request"]:
+        return "fits"
+    if limit_hz >= loads["full"]:
+        return "schedule"
+    if limit_hz >= loads["smallest"]:
+        return "binds"
+    return "infeasible"
+
+
+@st.composite
+def fleets(draw, kind: str, max_jobs: int = 3):
+    """(specs, rule, limit [mHz], kind reached): a fleet of :data:`job_spec` and a limit placed
+    inside the interval of ``kind``. For ``schedule`` job 0 is put on resonance with mode m2
+    (site c, T = 1/0.6 s) with options off it, for ``binds`` job 0 may shrink to 0 and for
+    ``infeasible`` it may not shrink, so that the kind's interval is rarely empty; where it is,
+    the fleet is of another kind, and the tests count the kinds they actually ran."""
+    specs = draw(st.lists(job_spec, min_size=1, max_size=max_jobs))
+    if kind == "schedule":
+        opts = draw(st.lists(option, min_size=1, max_size=3))
+        specs[0] = dict(
+            specs[0], site="sc", period=1 / 0.6, duty=0.5, accumulation=False, options=opts
+        )
+    if kind == "binds":
+        specs[0] = dict(specs[0], min_frac=0.0)
+    if kind == "infeasible":
+        specs[0] = dict(specs[0], min_frac=1.0)
+    rule = draw(st.sampled_from(["envelope", "line"]))
+    u = draw(st.floats(0.05, 0.95))
+    loads = fleet_loads(case_from_dict(fleet_data(specs, rule)))
+    lo, hi = {
+        "fits": (loads["request"] * 1.01, loads["request"] * 2.0),
+        "schedule": (loads["full"], loads["request"]),
+        "binds": (loads["smallest"], loads["full"]),
+        "infeasible": (loads["smallest"] * 0.3, loads["smallest"] * 0.99),
+    }[kind]
+    limit_hz = lo + u * (hi - lo)
+    if limit_hz <= 0:  # a fleet that does not reach any observed area: everything fits
+        limit_hz = 0.030
+    return specs, rule, limit_hz * 1e3, kind_of(loads, limit_hz)
+
+
+def assert_kind_reached(seen: Counter, kind: str, share: float = 0.8) -> None:
+    """At least ``share`` of the examples drawn for ``kind`` are of that kind."""
+    total = sum(seen.values())
+    assert total >= 4, seen
+    assert seen[kind] >= share * total, (kind, dict(seen))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_optimiser_matches_enumeration(kind):
+    """The optimiser's objective against the enumeration, over fleets of every kind (the limit
+    binding, infeasible, only a changed schedule fitting, the request fitting), six of each, of
+    which at least 80 % must be of the kind drawn: the proportions are asserted, so a change of the
+    strategy cannot make the test trivial (it once drew 37 of 40 fleets whose request fits)."""
+    seen: Counter = Counter()
+
+    @settings(max_examples=6, deadline=None)
+    @given(fleets(kind))
+    def check(fleet):
+        specs, rule, limit_mhz, reached = fleet
+        case = case_from_dict(fleet_data(specs, rule, limit_mhz))
+        best = enumerate_optimum(case)
+        result = optimize(case, remedies=False)
+        seen[reached] += 1
+        if reached == "infeasible":
+            assert best is None
+        if best is None:
+            assert reached == "infeasible"
+            assert result.status == "infeasible"
+            assert result.diagnosis["binding"]
+            return
+        slack = sum(j.priority for j in case.jobs)  # less than one GPU per job lost to flooring
+        assert result.status == "optimal"
+        assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
+        # the bound is a true bound, and the plan passes the screening core
+        assert result.upper_bound >= result.objective
+        assert result.upper_bound >= best - slack
+        assert plan_passes_screen(case, result)
+        # sizes within their bounds, schedules admissible
+        opts = fleet_options(case)
+        asked = fits = True
+        for j, (job, row) in enumerate(zip(case.jobs, result.plan.itertuples(), strict=True)):
+            assert job.smallest_gpus <= row.n_gpu <= job.gpus
+            xs = opts.of(j)
+            assert np.any(np.isclose(opts.period_s[xs], row.iteration_period_s, rtol=1e-12))
+            asked &= bool(np.isclose(row.iteration_period_s, opts.period_s[xs[0]], rtol=1e-12))
+            fits &= row.n_gpu == job.gpus
+        if reached == "binds":  # no schedule fits at full size: the plan cuts a job
+            assert not fits
+        if reached == "schedule" and fits:  # at full size, the plan is not the request
+            assert not asked
+
+    check()
+    assert_kind_reached(seen, kind)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_relaxation_bound_is_never_below_the_optimum(kind):
+    """The relaxation's bound against the optimum, over the same kinds of fleet in asserted
+    proportions (with up to four jobs, five of each kind)."""
+    seen: Counter = Counter()
+
+    @settings(max_examples=5, deadline=None)
+    @given(fleets(kind, max_jobs=4))
+    def check(fleet):
+        specs, rule, limit_mhz, reached = fleet
+        seen[reached] += 1
+        case = case_from_dict(fleet_data(specs, rule, limit_mhz))
+        p = _build(case, Study.from_case(case))
+        bound = _relaxation(p).relax()
+        result = optimize(case, remedies=False)
+        if reached == "infeasible":
+            assert result.status == "infeasible"
+        if result.status == "optimal":
+            assert bound.status == "optimal"
+            assert bound.bound >= result.objective
+            # and the bound from the LP's multipliers is at least the LP's own optimum, up to
+            # the interior-point tolerance
+            assert bound.bound >= bound.objective * (1 - 1e-6)
+
+    check()
+    assert_kind_reached(seen, kind)
 
 
 def test_request_kept_when_it_fits():
