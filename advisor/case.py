@@ -229,7 +229,11 @@ class NetworkGrid(_Strict):
     """A dynamic network model in place of the two-area reduction (``advisor[network]``).
 
     Every site gives its ``bus``; the screen then uses the network's own frequency response from
-    each site's bus to every observed bus and to every area's centre of inertia.
+    each site's bus to every observed bus, to the centres of inertia of machine groups and to
+    single machines' speeds. Without ``observe_groups``, ``observe_bus_areas`` and
+    ``observe_machines``, the centres observed are the coherent groups of the network's
+    inter-area modes (``advisor modes``). Machines and buses are checked against the model when
+    it is loaded.
     """
 
     model: Literal["network"]
@@ -238,6 +242,29 @@ class NetworkGrid(_Strict):
     observe_buses: list[Annotated[int, Field(ge=0)] | Name] = Field(
         default_factory=list, description="Buses whose frequency is checked."
     )
+    observe_groups: dict[Name, list[Annotated[int, Field(ge=0)] | Name]] | None = Field(
+        None,
+        min_length=1,
+        description="Machine groups whose centre-of-inertia frequency is checked: name -> "
+        "machines (ANDES idx, e.g. GENROU_1) or buses (every machine there).",
+    )
+    observe_bus_areas: list[Annotated[int, Field(ge=0)] | Name] | None = Field(
+        None, min_length=1, description="ANDES Bus.area areas whose centre of inertia is checked."
+    )
+    observe_machines: list[Annotated[int, Field(ge=0)] | Name] | None = Field(
+        None,
+        min_length=1,
+        description="Single machines (ANDES idx, or the bus of one) whose speed is checked.",
+    )
+
+    @field_validator("observe_groups")
+    @classmethod
+    def _groups_not_empty(cls, v):
+        for name, members in (v or {}).items():
+            if not members:
+                msg = f"group {name!r} names no machine"
+                raise ValueError(msg)
+        return v
 
 
 class Costs(_Strict):

@@ -955,6 +955,7 @@ def validate_command(
         "case_file": case,
         "jobs": {j: {"swing_w": w} for j, w in result.swing_w.items()},
         "two_area_area": result.outputs,
+        "network": result.provenance,
         "summary": summary.to_dict(orient="records"),
         "lines": result.lines.to_dict(orient="records"),
     }
@@ -964,6 +965,12 @@ def validate_command(
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         return
     con = _console()
+    added = result.provenance.get("operating_point", {}).get("added_loads_mw", {})
+    con.print(
+        "operating point: the case's with the sites' mean draw added ("
+        + (", ".join(f"bus {b}: {mw:,.1f} MW" for b, mw in added.items()) or "none")
+        + "); each wave swings about it"
+    )
     for job, w in result.swing_w.items():
         bus = summary.loc[summary["job"] == job, "bus"].iloc[0]
         con.print(f"[bold]{job}[/] at bus {bus}: {w / 1e6:,.1f} MW square wave")

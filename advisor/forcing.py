@@ -38,6 +38,7 @@ __all__ = [
     "harmonic_amplitude_w",
     "harmonic_frequency_hz",
     "harmonic_orders",
+    "mean_power_w",
     "peak_power_w",
     "sin_n_pi_d",
     "swing_per_gpu_w",
@@ -124,6 +125,21 @@ def floor_power_w(n_gpu: ArrayLike, idle_w: ArrayLike, efficiency: ArrayLike) ->
 def peak_power_w(n_gpu: ArrayLike, tdp_w: ArrayLike, efficiency: ArrayLike) -> NDArray:
     r"""Grid-side compute-phase peak :math:`N P_\mathrm{TDP} / \eta` [W]."""
     return np.asarray(n_gpu, dtype=float) * np.asarray(tdp_w, float) / np.asarray(efficiency)
+
+
+def mean_power_w(
+    n_gpu: ArrayLike, duty: ArrayLike, tdp_w: ArrayLike, idle_w: ArrayLike, efficiency: ArrayLike
+) -> NDArray:
+    r"""Grid-side mean draw of a cluster over a period [W]: the floor plus the duty's share of
+    the swing, :math:`N (d P_\mathrm{TDP} + (1 - d) P_\mathrm{idle}) / \eta`.
+
+    Examples
+    --------
+    >>> round(float(mean_power_w(150_000, 0.8, 700.0, 100.0, 0.9)) / 1e6, 3)
+    96.667
+    """
+    floor = floor_power_w(n_gpu, idle_w, efficiency)
+    return floor + np.asarray(duty, float) * swing_power_w(n_gpu, tdp_w, idle_w, efficiency)
 
 
 def harmonic_orders(harmonics: int) -> NDArray:

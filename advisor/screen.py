@@ -28,6 +28,7 @@ from .criterion import (
 )
 from .forcing import harmonic_amplitude_w
 from .grid import crossing_time_s, tie_line_swing_w
+from .jsonable import jsonable
 
 __all__ = ["FLEET_COLUMNS", "JOB_COLUMNS", "ScreenResult", "screen"]
 
@@ -75,15 +76,21 @@ class ScreenResult:
     scan_periods_s : tuple of float
         The periods the danger bands were sought over [s]: the case's ``scan_periods_s``,
         widened to hold every requested period.
+    network : dict or None
+        On a network grid: the model, the operating point it was linearised about and the
+        outputs' machines (:func:`advisor.network.lines.network_provenance`).
     """
 
     case: Case
     jobs: pd.DataFrame
     fleet: pd.DataFrame
     scan_periods_s: tuple[float, float]
+    network: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form: ``jobs`` and ``fleet`` as lists of rows, non-finite numbers as None."""
+        """The JSON form: ``jobs`` and ``fleet`` as lists of rows, non-finite numbers as None;
+        on a network grid, ``network``: the model and the operating point screened on."""
+        extra = {} if self.network is None else {"network": jsonable(self.network)}
         return {
             "case": self.case.name,
             "source": self.case.source,
@@ -93,6 +100,7 @@ class ScreenResult:
             "scan_periods_s": list(self.scan_periods_s),
             "jobs": [_clean(r) for r in self.jobs.to_dict(orient="records")],
             "fleet": [_clean(r) for r in self.fleet.to_dict(orient="records")],
+            **extra,
         }
 
     def to_json(self, indent: int | None = 2) -> str:

@@ -8,14 +8,20 @@ frequencies (for the optimiser's relaxation over padding cells). Line n of a job
 deviates output o by :math:`|H_{o,\mathrm{bus}}(j2\pi n/T)|\,a_n(d)` (:mod:`.response`).
 :func:`network_study` turns a case with a network grid into a :class:`~advisor.coefficients.Study`
 on it: each job's "area" is its bus among the injection buses, the observed "areas" are the
-outputs (the observed buses, then every area's centre of inertia), as in
-:func:`advisor.network.screen.network_screen`.
+outputs (:func:`observed_outputs`: the observed buses, then the centres of inertia of machine
+groups and single machines' speeds), as in :func:`advisor.network.screen.network_screen`.
+
+The network is linearised about the case's operating point (:func:`case_network`): the case as
+shipped with every site's mean draw added at its bus as a constant-power load
+(:func:`site_loads_w`), since a campus draws its mean power all the while its wave swings about
+it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from dataclasses import field as _field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,12 +29,25 @@ from numpy.typing import ArrayLike, NDArray
 from ..case import Case
 from ..coefficients import Study
 from ..errors import CaseError
-from ..forcing import harmonic_amplitude_w
-from .model import NetworkModel, area_machines, load_network
-from .modes import eigen
+from ..forcing import harmonic_amplitude_w, mean_power_w
+from .model import CACHE_SIZE, NetworkModel, UnknownBus, area_machines, load_network
+from .modes import NetworkMode, eigen, electromechanical_modes
 from .response import ModalResponse, modal_response
 
-__all__ = ["MODE_NAME", "NetworkLines", "check_buses", "network_study"]
+__all__ = [
+    "MODE_NAME",
+    "NetworkLines",
+    "Outputs",
+    "case_network",
+    "check_buses",
+    "default_centres",
+    "network_eigen",
+    "network_modes",
+    "network_provenance",
+    "network_study",
+    "observed_outputs",
+    "site_loads_w",
+]
 
 MODE_NAME = "network"
 #: Band of the electromechanical modes whose resonances period scans must resolve [Hz].
@@ -57,6 +76,9 @@ class NetworkLines:
         The network's modes in the electromechanical band [Hz], [-], for period scans.
     nominal_frequency_hz : float
         Synchronous frequency [Hz].
+    provenance : dict
+        The model, the operating point it was linearised about and the outputs' machines, for
+        the record (:func:`network_provenance`).
     """
 
     mode_names: tuple[str, ...]
@@ -66,6 +88,7 @@ class NetworkLines:
     mode_frequency_hz: NDArray
     mode_damping_ratio: NDArray
     nominal_frequency_hz: float
+    provenance: dict = _field(default_factory=dict)
 
     def coincidence_hz(self, f_hz: ArrayLike) -> NDArray:
         r"""Under the ``line`` rule, a line at ``f_hz`` and a line of another job add when closer
@@ -178,6 +201,207 @@ class NetworkLines:
         return np.maximum(0.0, value - slope * 0.5 * (hi - lo))[None]
 
 
+def site_loads_w(case: Case) -> dict:
+    """Each site bus's mean draw [W]: the sum over the jobs there of their mean grid-side power
+    at the requested size and duty (:func:`advisor.forcing.mean_power_w`), keyed by the bus as
+    the case gives it."""
+    fl = Study.from_case(case).fleet
+    mean = mean_power_w(fl.n_gpu, fl.duty, fl.tdp_w, fl.idle_w, fl.efficiency)
+    out: dict = {}
+    for job, watts in zip(case.jobs, mean, strict=True):
+        bus = case.sites[job.site].bus
+        out[bus] = out.get(bus, 0.0) + float(watts)
+    return out
+
+
+def case_network(case: Case) -> NetworkModel:
+    """The case's network linearised about its operating point: every site's mean draw added
+    at its bus (:func:`site_loads_w`); loaded once per process and operating point.
+
+    Raises
+    ------
+    CaseError
+        When the case has no network grid, or names a site bus the model does not have
+        (``sites.NAME.bus``).
+    """
+    if case.grid is None:
+        raise CaseError.single(case.source, "grid", "the case has no network grid model")
+    try:
+        return load_network(case.grid.case, case.grid.dyr, site_loads_w(case))
+    except UnknownBus as err:
+        name = next(n for n, s in case.sites.items() if str(s.bus) == str(err.bus))
+        raise CaseError.single(
+            case.source, f"sites.{name}.bus", f"no such bus in {case.grid.case}", err.bus
+        ) from None
+
+
+_MEMO: dict[int, tuple[NetworkModel, dict]] = {}
+
+
+def _memo(model: NetworkModel) -> dict:
+    """Results kept per model object (its eigensolution, its modes), as many as models cached."""
+    key = id(model)
+    if key not in _MEMO or _MEMO[key][0] is not model:
+        _MEMO[key] = (model, {})
+        while len(_MEMO) > CACHE_SIZE:
+            _MEMO.pop(next(iter(_MEMO)))
+    return _MEMO[key][1]
+
+
+def network_eigen(model: NetworkModel):
+    """:func:`advisor.network.modes.eigen` of the model, computed once per model."""
+    memo = _memo(model)
+    if "eigen" not in memo:
+        memo["eigen"] = eigen(model)
+    return memo["eigen"]
+
+
+def network_modes(model: NetworkModel) -> list[NetworkMode]:
+    """:func:`advisor.network.modes.electromechanical_modes` of the model, once per model."""
+    memo = _memo(model)
+    if "modes" not in memo:
+        memo["modes"] = electromechanical_modes(model)
+    return memo["modes"]
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What a network screen observes.
+
+    Attributes
+    ----------
+    buses : tuple
+        Observed buses, as the case gives them (outputs ``bus B``: the bus's frequency).
+    centres : dict
+        Output name -> machine indices of the model: ``area NAME`` the centre-of-inertia
+        frequency of a group, ``machine NAME`` a single machine's speed.
+    origin : str
+        Where the centres come from, in words.
+    """
+
+    buses: tuple
+    centres: dict[str, NDArray]
+    origin: str
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every output's name: the buses, then the centres."""
+        return tuple([f"bus {b}" for b in self.buses] + list(self.centres))
+
+
+def _bus_order(bus) -> tuple:
+    text = str(bus)
+    return (0, int(text), "") if text.isdigit() else (1, 0, text)
+
+
+def default_centres(model: NetworkModel) -> tuple[dict[str, NDArray], str]:
+    """The coherent groups of the network's inter-area modes (:func:`network_modes`, kind
+    ``inter-area``; each mode's two groups, named by their machines' buses as ``advisor modes
+    --write-case`` names areas), and a description; ANDES's ``Bus.area`` areas when the
+    network has no inter-area mode."""
+    inter = [m for m in network_modes(model) if m.kind == "inter-area"]
+    out: dict[str, NDArray] = {}
+    for mode in inter:
+        for group in mode.groups:
+            idx = np.sort(np.asarray(group, dtype=int))
+            if idx.size == 0:
+                continue
+            buses = sorted({str(b) for b in model.machine_bus[idx]}, key=_bus_order)
+            out.setdefault("area buses_" + "_".join(buses), idx)
+    if out:
+        modes = ", ".join(f"{m.frequency_hz:.3f} Hz" for m in inter)
+        return out, f"coherent groups of the inter-area mode(s) at {modes}"
+    areas = {f"area {a}": idx for a, idx in area_machines(model).items()}
+    return areas, "ANDES Bus.area areas (the network has no inter-area mode)"
+
+
+def _machine_indices(model: NetworkModel, item, source: str, field_path: str) -> NDArray:
+    """Machines named by their ANDES idx, or every machine at a bus given by its number."""
+    names = list(model.machine_names)
+    if isinstance(item, str) and item in names:
+        return np.array([names.index(item)])
+    at = np.flatnonzero([str(b) == str(item) for b in model.machine_bus])
+    if at.size:
+        return at
+    known = ", ".join(names[:12]) + (" ..." if len(names) > 12 else "")
+    raise CaseError.single(
+        source, field_path, f"no such machine, nor a bus with one (machines: {known})", item
+    )
+
+
+def observed_outputs(case: Case, model: NetworkModel) -> Outputs:
+    """The outputs of a network case: ``grid.observe_buses``, then the centres of inertia of
+    ``grid.observe_groups`` and ``grid.observe_bus_areas`` and the speeds of
+    ``grid.observe_machines``; when the case names none of these three, the coherent groups
+    of the network's inter-area modes (:func:`default_centres`).
+
+    Raises
+    ------
+    CaseError
+        A machine, bus or area the model does not have, or two outputs of one name, naming the
+        case's field (``grid.observe_groups.north[1]``).
+    """
+    grid = case.grid
+    src = case.source
+    centres: dict[str, NDArray] = {}
+    named = []
+
+    def put(name: str, idx: NDArray, field_path: str, value) -> None:
+        if name in centres:
+            raise CaseError.single(src, field_path, f"a second output named {name!r}", value)
+        centres[name] = idx
+
+    for gname, members in (grid.observe_groups or {}).items():
+        parts = [
+            _machine_indices(model, m, src, f"grid.observe_groups.{gname}[{i}]")
+            for i, m in enumerate(members)
+        ]
+        put(f"area {gname}", np.unique(np.concatenate(parts)), f"grid.observe_groups.{gname}",
+            gname)  # fmt: skip
+        named.append("groups")
+    if grid.observe_bus_areas:
+        areas = area_machines(model)
+        for i, a in enumerate(grid.observe_bus_areas):
+            if str(a) not in areas:
+                raise CaseError.single(
+                    src, f"grid.observe_bus_areas[{i}]",
+                    f"no area with a machine (areas: {', '.join(areas)})", a,
+                )  # fmt: skip
+            put(f"area {a}", areas[str(a)], f"grid.observe_bus_areas[{i}]", a)
+        named.append("ANDES Bus.area areas")
+    for i, m in enumerate(grid.observe_machines or ()):
+        where = f"grid.observe_machines[{i}]"
+        idx = _machine_indices(model, m, src, where)
+        if idx.size != 1:
+            raise CaseError.single(src, where, f"{idx.size} machines at that bus: name one", m)
+        put(f"machine {model.machine_names[idx[0]]}", idx, where, m)
+        named.append("machines")
+    if named:
+        origin = "named in the case"
+    else:
+        centres, origin = default_centres(model)
+    return Outputs(tuple(grid.observe_buses), centres, origin)
+
+
+def network_provenance(case: Case, model: NetworkModel, outputs: Outputs) -> dict:
+    """What a network result rests on: the model file and its SHA-256, the operating point
+    it was linearised about (the loads added per bus, the power flow's result), and the
+    machines of each centre observed."""
+    return {
+        "model": model.source,
+        "sha256": model.sha256,
+        "operating_point": dict(model.operating_point),
+        "site_loads_mw": {str(b): round(w / 1e6, 6) for b, w in site_loads_w(case).items()},
+        "outputs": {
+            "origin": outputs.origin,
+            "buses": [str(b) for b in outputs.buses],
+            "centres": {
+                name: [model.machine_names[i] for i in idx] for name, idx in outputs.centres.items()
+            },
+        },
+    }
+
+
 def check_buses(case: Case, model: NetworkModel) -> None:
     """Every observed bus and every site's bus is in the model.
 
@@ -200,6 +424,8 @@ def check_buses(case: Case, model: NetworkModel) -> None:
 def network_study(case: Case, model: NetworkModel | None = None) -> Study:
     """The :class:`~advisor.coefficients.Study` of a case on its network grid model.
 
+    ``model`` defaults to :func:`case_network` (the case's operating point, mean loads added).
+
     Raises
     ------
     CaseError
@@ -207,20 +433,21 @@ def network_study(case: Case, model: NetworkModel | None = None) -> Study:
     """
     if case.grid is None:
         raise CaseError.single(case.source, "grid", "the case has no network grid model")
-    model = model or load_network(case.grid.case, case.grid.dyr)
+    model = model or case_network(case)
     check_buses(case, model)
     base = Study.from_case(case)
-    buses = list(case.grid.observe_buses)
-    areas = area_machines(model)
-    outputs = tuple([f"bus {b}" for b in buses] + [f"area {a}" for a in areas])
-    eig = eigen(model)
+    observed = observed_outputs(case, model)
+    buses = list(observed.buses)
+    outputs = observed.names
+    eig = network_eigen(model)
     injection, responses, index = [], [], []
     for job in case.jobs:
         bus = case.sites[job.site].bus
         key = model.bus_ids[model.bus_position(bus)]
         if key not in injection:
             injection.append(key)
-            responses.append(modal_response(model, bus, buses, areas, eig=eig))
+            resp = modal_response(model, bus, buses, observed.centres, eig=eig)
+            responses.append(dataclasses.replace(resp, outputs=outputs))
         index.append(injection.index(key))
     lam = eig[0]
     f = lam.imag / (2 * np.pi)
@@ -235,6 +462,7 @@ def network_study(case: Case, model: NetworkModel | None = None) -> Study:
         mode_frequency_hz=f[band],
         mode_damping_ratio=np.clip(zeta, 1e-3, 1.0),
         nominal_frequency_hz=model.nominal_frequency_hz,
+        provenance=network_provenance(case, model, observed),
     )
     fleet = dataclasses.replace(base.fleet, area_index=np.asarray(index, dtype=int))
     return dataclasses.replace(

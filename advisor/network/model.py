@@ -29,6 +29,8 @@ import hashlib
 import io
 import logging
 import warnings
+from collections import OrderedDict
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,9 +38,31 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from ..errors import CaseError
+from ..errors import CaseError, Problem
 
-__all__ = ["NetworkModel", "area_machines", "load_network"]
+__all__ = [
+    "CACHE_SIZE",
+    "LOAD_PREFIX",
+    "NetworkModel",
+    "UnknownBus",
+    "add_constant_power_loads",
+    "area_machines",
+    "bus_key",
+    "load_network",
+]
+
+#: Operating points kept in memory by :func:`load_network` (each a few MB for IEEE 39).
+CACHE_SIZE = 8
+#: Prefix of the ``idx`` of the PQ and ZIP devices :func:`add_constant_power_loads` adds.
+LOAD_PREFIX = "advisor_load_"
+
+
+class UnknownBus(CaseError):
+    """A load was asked for at a bus the model does not have (``bus`` holds it)."""
+
+    def __init__(self, source: str, bus, known: str) -> None:
+        super().__init__(source, [Problem("loads", f"no such bus (buses: {known})", bus)])
+        self.bus = bus
 
 
 def _andes():
@@ -139,8 +163,12 @@ def _resolve(case: str | Path, andes) -> tuple[str, Path | None]:
     )
 
 
-def load_network(case: str | Path, dyr: str | Path | None = None) -> NetworkModel:
-    """Load a dynamic case, solve its power flow, initialise it and linearise it.
+def load_network(
+    case: str | Path,
+    dyr: str | Path | None = None,
+    loads_w: Mapping | None = None,
+) -> NetworkModel:
+    """Load a dynamic case, add loads, solve its power flow, initialise it and linearise it.
 
     Parameters
     ----------
@@ -149,22 +177,113 @@ def load_network(case: str | Path, dyr: str | Path | None = None) -> NetworkMode
         case shipped with ANDES (``"ieee39/ieee39_full.xlsx"``).
     dyr : str or pathlib.Path, optional
         The PSS/E ``dyr`` file of dynamic data beside a ``raw`` file.
+    loads_w : mapping, optional
+        Bus (case number or name) -> active power [W] to add there as a constant-power load
+        before the power flow (:func:`add_constant_power_loads`): the operating point to
+        linearise about. Default none: the case as shipped.
+
+    Returns
+    -------
+    NetworkModel
+        Cached in memory per model file, dyr file and loads (their SHA-256 and values, the
+        :data:`CACHE_SIZE` most recent): the same operating point is loaded once per process.
+        Treat it as read-only.
 
     Raises
     ------
     CaseError
         When the file cannot be read, the power flow does not converge, the case has no
-        synchronous machine, or the initialisation fails; naming the file.
+        synchronous machine, or the initialisation fails; naming the file. :class:`UnknownBus`
+        when a load's bus is not in the model.
     """
     andes = _andes()
     source, path = _resolve(case, andes)
-    kwargs = {"setup": True, "no_output": True, "default_config": True}
+    kwargs = {"setup": False, "no_output": True, "default_config": True}
     if dyr is not None:
         if not Path(dyr).is_file():
             raise CaseError.single(str(dyr), "", "no such file")
         kwargs["addfile"] = str(dyr)
+    loads = _load_items(loads_w)
+    key = (
+        _sha256(path),
+        _sha256(Path(dyr)) if dyr is not None else None,
+        tuple((str(b), w) for b, w in loads),
+    )
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
     with _quiet():
-        return _load(andes, source, path, kwargs)
+        model = _load(andes, source, path, kwargs, loads)
+    _CACHE[key] = model
+    while len(_CACHE) > CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return model
+
+
+_CACHE: OrderedDict[tuple, NetworkModel] = OrderedDict()
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _load_items(loads_w: Mapping | None) -> list[tuple[object, float]]:
+    """The loads as (bus, W) in a fixed order (by the bus's text), zero loads left out."""
+    items = [(b, float(w)) for b, w in (loads_w or {}).items() if float(w) != 0.0]
+    return sorted(items, key=lambda x: str(x[0]))
+
+
+def add_constant_power_loads(
+    ss, loads: list[tuple[object, float]], source: str, first: int = 0
+) -> list[tuple[str, object]]:
+    r"""Add each load as a PQ device (:math:`P`, :math:`Q = 0`) with a ZIP at 100 % constant
+    power on it, to a system not yet set up; returns each ZIP's ``idx`` and ANDES bus, in order.
+
+    ANDES turns a plain PQ load into a constant impedance for dynamics; the ZIP keeps the
+    added load at constant power in the linearisation and in simulation, as a data centre's
+    power electronics draw it; ``first`` numbers the devices' ``idx``. Reactive power is taken
+    as zero: the campus's front ends (active power-factor correction) run at about unity power
+    factor, and a modest reactive draw moves the voltages, not the electromechanical response
+    compared here.
+
+    Raises
+    ------
+    UnknownBus
+        When a bus is not in the model.
+    """
+    zips = []
+    for i, (bus, watts) in enumerate(loads, start=first):
+        key = bus_key(ss, bus, source)
+        pq, zp = f"{LOAD_PREFIX}pq_{i}", f"{LOAD_PREFIX}zip_{i}"
+        ss.add("PQ", {"idx": pq, "bus": key, "p0": watts / (ss.config.mva * 1e6), "q0": 0.0})
+        ss.add(
+            "ZIP",
+            {"idx": zp, "pq": pq, "kpp": 100.0, "kpi": 0.0, "kpz": 0.0,
+             "kqp": 100.0, "kqi": 0.0, "kqz": 0.0},
+        )  # fmt: skip
+        zips.append((zp, key))
+    return zips
+
+
+def bus_key(ss, bus, source: str):
+    """The ANDES ``idx`` of a bus given by its number or name.
+
+    Raises
+    ------
+    UnknownBus
+        When the model has no such bus.
+    """
+    ids = list(ss.Bus.idx.v)
+    if bus in ids:
+        return bus
+    names = [str(x) for x in ss.Bus.name.v]
+    if str(bus) in names:
+        return ids[names.index(str(bus))]
+    text = [str(x) for x in ids]
+    if str(bus) in text:
+        return ids[text.index(str(bus))]
+    known = ", ".join(text[:12]) + (" ..." if len(ids) > 12 else "")
+    raise UnknownBus(source, bus, known)
 
 
 @contextlib.contextmanager
@@ -176,23 +295,35 @@ def _quiet():
         yield
 
 
-def _load(andes, source: str, path: Path, kwargs: dict) -> NetworkModel:
+def _load(
+    andes, source: str, path: Path, kwargs: dict, loads: list[tuple[object, float]]
+) -> NetworkModel:
     try:
         ss = andes.load(str(path), **kwargs)
     except Exception as err:  # ANDES's parsers raise many kinds
         raise CaseError.single(source, "", f"ANDES cannot read the case: {err}") from None
     if ss is None:
         raise CaseError.single(source, "", "ANDES cannot read the case")
+    base_load_mw = float(np.sum(ss.PQ.p0.v) * ss.config.mva) if ss.PQ.n else 0.0
+    add_constant_power_loads(ss, loads, source)
+    try:
+        ss.setup()
+    except Exception as err:
+        raise CaseError.single(source, "", f"ANDES cannot set the case up: {err}") from None
     ss.PFlow.run()
     if not ss.PFlow.converged:
+        added = f" with {sum(w for _, w in loads) / 1e6:.1f} MW added" if loads else ""
         raise CaseError.single(
             source,
             "power flow",
-            f"did not converge ({ss.PFlow.niter} iterations, mismatch {ss.PFlow.mis[-1]:.3g} pu)",
+            f"did not converge{added} ({ss.PFlow.niter} iterations, "
+            f"mismatch {ss.PFlow.mis[-1]:.3g} pu)",
         )
     machines = [m for m in ("GENROU", "GENCLS") if getattr(ss, m).n > 0]
     if not machines:
         raise CaseError.single(source, "", "the case has no synchronous machine (GENROU, GENCLS)")
+    op = _operating_point(ss, loads, base_load_mw)
+    op["andes"] = str(andes.__version__)
     ok = ss.TDS.init()
     if ok is False or not ss.TDS.initialized:
         raise CaseError.single(source, "", "the dynamic initialisation failed")
@@ -206,15 +337,9 @@ def _load(andes, source: str, path: Path, kwargs: dict) -> NetworkModel:
     bus_ids = tuple(ss.Bus.idx.v)
     bus_angle = n + np.asarray(ss.Bus.a.a, dtype=int)
     mach_names, mach_bus, energy, omega, delta = _machines(ss)
-    op = {
-        "load_mw": float(np.sum(ss.PQ.p0.v) * ss.config.mva) if ss.PQ.n else 0.0,
-        "power_flow_iterations": int(ss.PFlow.niter),
-        "andes": str(andes.__version__),
-    }
-    sha = hashlib.sha256(path.read_bytes()).hexdigest() if path is not None else None
     return NetworkModel(
         source=source,
-        sha256=sha,
+        sha256=_sha256(path) if path is not None else None,
         base_mva=float(ss.config.mva),
         nominal_frequency_hz=float(ss.config.freq),
         jacobian=jac,
@@ -231,6 +356,43 @@ def _load(andes, source: str, path: Path, kwargs: dict) -> NetworkModel:
         machine_delta=delta,
         operating_point=op,
     )
+
+
+def _operating_point(ss, loads: list[tuple[object, float]], base_load_mw: float) -> dict:
+    """The power flow's result, for the record: loads added [MW per bus], total load and
+    generation [MW], the slack's output [MW], the loaded buses' voltages [pu, deg]."""
+    mva = ss.config.mva
+    gen_p = 0.0
+    for name in ("PV", "Slack"):
+        dev = getattr(ss, name)
+        if dev.n:
+            gen_p += float(np.sum(np.asarray(dev.p.v) * np.asarray(dev.u.v)))
+    slack = float(np.sum(np.asarray(ss.Slack.p.v) * np.asarray(ss.Slack.u.v))) if ss.Slack.n else 0
+    ids = list(ss.Bus.idx.v)
+    added = {}
+    voltage = {}
+    for dev_i in range(ss.PQ.n):
+        idx = ss.PQ.idx.v[dev_i]
+        if str(idx).startswith(LOAD_PREFIX):
+            bus = ss.PQ.bus.v[dev_i]
+            added[str(bus)] = added.get(str(bus), 0.0) + float(ss.PQ.p0.v[dev_i]) * mva
+            k = ids.index(bus)
+            voltage[str(bus)] = {
+                "v_pu": round(float(ss.Bus.v.v[k]), 6),
+                "angle_deg": round(float(np.degrees(ss.Bus.a.v[k])), 4),
+            }
+    return {
+        "added_loads_mw": {b: round(w, 6) for b, w in added.items()},
+        "added_reactive_mvar": 0.0,
+        "added_load_model": "constant power (PQ + ZIP 100 % P), unity power factor",
+        "case_load_mw": round(base_load_mw, 6),
+        "load_mw": round(base_load_mw + sum(added.values()), 6),
+        "generation_mw": round(gen_p * mva, 6),
+        "slack_generation_mw": round(slack * mva, 6),
+        "loaded_bus_voltages": voltage,
+        "power_flow_iterations": int(ss.PFlow.niter),
+        "power_flow_converged": bool(ss.PFlow.converged),
+    }
 
 
 def _machines(ss) -> tuple[tuple[str, ...], NDArray, NDArray, NDArray, NDArray]:

@@ -35,6 +35,9 @@ __all__ = ["network_screen"]
 def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -> ScreenResult:
     """Screen a case on its network model (``case.grid``); the same tables as :func:`screen`.
 
+    ``model`` defaults to the case's network at its operating point, every site's mean draw
+    added (:func:`advisor.network.lines.case_network`); the result's ``network`` records it.
+
     Raises
     ------
     CaseError
@@ -128,4 +131,10 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
             "verdict": np.where(fleet_dev[0] <= lim, "safe", "unsafe"),
         }
     )[FLEET_COLUMNS]
-    return ScreenResult(case=case, jobs=table, fleet=fleet, scan_periods_s=(float(lo), float(hi)))
+    return ScreenResult(
+        case=case,
+        jobs=table,
+        fleet=fleet,
+        scan_periods_s=(float(lo), float(hi)),
+        network=grid.provenance,
+    )

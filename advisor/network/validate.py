@@ -19,10 +19,11 @@ the case's own modes: :func:`validation` tabulates all three per line and under 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,8 +35,27 @@ from ..coefficients import Study, line_coefficients_hz
 from ..criterion import rule_deviation_per_gpu_hz
 from ..errors import CaseError
 from ..forcing import harmonic_amplitude_w, swing_power_w
-from .lines import check_buses
-from .model import NetworkModel, _andes, _machines, _quiet, _resolve, area_machines, load_network
+from .lines import (
+    case_network,
+    check_buses,
+    default_centres,
+    network_eigen,
+    network_modes,
+    network_provenance,
+    observed_outputs,
+    site_loads_w,
+)
+from .model import (
+    NetworkModel,
+    _andes,
+    _load_items,
+    _machines,
+    _quiet,
+    _resolve,
+    add_constant_power_loads,
+    bus_key,
+    load_network,
+)
 from .response import frequency_response
 
 __all__ = [
@@ -103,9 +123,10 @@ def simulate_lines(
     duration_s: float = 60.0,
     settle_s: float = 30.0,
     observe_buses: Sequence = (),
-    areas: Mapping[str, Sequence[int]] | None = None,
+    centres: Mapping[str, Sequence[int]] | None = None,
     dyr: str | None = None,
     model: NetworkModel | None = None,
+    loads_w: Mapping | None = None,
 ) -> pd.DataFrame:
     """Line amplitudes of bus and centre-of-inertia frequencies, simulated and linear.
 
@@ -118,8 +139,8 @@ def simulate_lines(
     periods_s : sequence of float
         Iteration periods to simulate [s].
     duty, swing_w : float
-        The square wave's duty [-] and grid-side swing [W] (its floor is left out: a constant
-        load moves the operating point by a little, not the lines).
+        The square wave's duty [-] and grid-side swing [W]. The wave swings about the bus's
+        mean load in ``loads_w`` (its floor and mean are part of the operating point).
     harmonics : int
         Lines fitted and compared (those above :data:`MAX_LINE_HZ` are left out).
     duration_s, settle_s : float
@@ -127,24 +148,30 @@ def simulate_lines(
         whole periods.
     observe_buses : sequence
         Buses whose frequency to compare.
-    areas : mapping, optional
-        Name -> machine indices (of the model) whose centre of inertia to compare; default every
-        area of the case (:func:`advisor.network.model.area_machines`).
+    centres : mapping, optional
+        Output name -> machine indices (of the model) whose centre of inertia to compare (one
+        machine: its speed); default the coherent groups of the inter-area modes
+        (:func:`advisor.network.lines.default_centres`).
     dyr : str, optional
         PSS/E dyr file beside a raw case.
     model : NetworkModel, optional
-        The linearised case, when loaded before.
+        The linearised case at the operating point of ``loads_w``, when loaded before.
+    loads_w : mapping, optional
+        The operating point: bus -> mean load [W] added as a constant-power load, in the
+        simulation and in the linearisation alike (every site's mean draw, for a case:
+        :func:`advisor.network.lines.site_loads_w`). Default none: the case as shipped, the
+        wave then swinging about zero.
 
     Returns
     -------
     pandas.DataFrame
         ``iteration_period_s, output, harmonic, frequency_hz, simulated_mhz, network_mhz,
-        ratio`` (outputs named ``bus B`` and ``area A``).
+        ratio``.
     """
     andes = _andes()
     source, path = _resolve(network_case, andes)
-    model = model or load_network(network_case, dyr)
-    areas = area_machines(model) if areas is None else dict(areas)
+    model = model or load_network(network_case, dyr, loads_w)
+    centres = default_centres(model)[0] if centres is None else dict(centres)
     observe_buses = list(observe_buses)
     rows = []
     check_periods([float(p) for p in periods_s], duration_s, settle_s)
@@ -152,8 +179,9 @@ def simulate_lines(
         n = np.arange(1, harmonics + 1)
         n = n[n / period <= MAX_LINE_HZ]  # the fundamental is, by check_periods
         t, omega, theta = _simulate(
-            andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses
-        )
+            andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses,
+            _load_items(loads_w),
+        )  # fmt: skip
         keep = t >= duration_s - period * math.floor((duration_s - settle_s) / period) - 1e-9
         tt = t[keep]
         arg = 2 * math.pi * np.outer(tt, n) / period
@@ -163,14 +191,14 @@ def simulate_lines(
         if tt.size < 2 * design.shape[1]:
             raise CaseError.single(source, "", "the steady window holds too few samples", settle_s)
         amp = harmonic_amplitude_w(n, duty, swing_w)
-        lin_bus, lin_area = frequency_response(model, bus, n / period, observe_buses, areas)
+        lin_bus, lin_area = frequency_response(model, bus, n / period, observe_buses, centres)
         series, linear, scale = [], [], []
         for q in range(len(observe_buses)):
             series.append(theta[:, q])
             linear.append(np.abs(lin_bus[:, q]) * amp)
             scale.append(n / period)  # |Δf_n| = (n/T) |θ_n|
         fs = model.nominal_frequency_hz
-        for q, machines in enumerate(areas.values()):
+        for q, machines in enumerate(centres.values()):
             idx = np.asarray(machines, dtype=int)
             e = model.machine_energy_j[idx]
             series.append((omega[:, idx] @ e) / e.sum() * fs)
@@ -179,7 +207,7 @@ def simulate_lines(
         coef = np.linalg.lstsq(design, np.stack(series, axis=1)[keep], rcond=None)[0]
         k = n.size
         sim = np.hypot(coef[2 : 2 + k], coef[2 + k :]).T * np.asarray(scale)  # (Q, N)
-        names = [f"bus {b}" for b in observe_buses] + [f"area {a}" for a in areas]
+        names = [f"bus {b}" for b in observe_buses] + list(centres)
         for q, name in enumerate(names):
             for i, h in enumerate(n):
                 net = linear[q][i]
@@ -197,28 +225,21 @@ def simulate_lines(
     return pd.DataFrame(rows)
 
 
-def _simulate(andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses):
+def _simulate(
+    andes, source, path, dyr, bus, period, duty, swing_w, duration_s, observe_buses, loads
+):
     """Times [s], rotor speeds [pu] of every machine (the model's order) and the observed buses'
-    angles [rad] under the square wave."""
+    angles [rad] under the square wave, about the operating point of ``loads`` [(bus, W)]."""
     kwargs = {"setup": False, "no_output": True, "default_config": True}
     if dyr is not None:
         kwargs["addfile"] = str(dyr)
     with _quiet():
         ss = andes.load(str(path), **kwargs)
-        ss.add("PQ", {"idx": "PQ_advisor", "bus": bus, "p0": 0.0, "q0": 0.0})
-        ss.add(
-            "ZIP",
-            {
-                "idx": "ZIP_advisor",
-                "pq": "PQ_advisor",
-                "kpp": 100.0,
-                "kpi": 0.0,
-                "kpz": 0.0,
-                "kqp": 100.0,
-                "kqi": 0.0,
-                "kqz": 0.0,
-            },
-        )
+        driven = bus_key(ss, bus, source)
+        zips = add_constant_power_loads(ss, loads, source)
+        mine = [z for z, b in zips if b == driven]
+        if not mine:  # no mean load at the bus: a load of zero mean carries the wave
+            mine = [z for z, _ in add_constant_power_loads(ss, [(bus, 0.0)], source, len(zips))]
         ss.setup()
         ss.PFlow.run()
         if not ss.PFlow.converged:
@@ -228,17 +249,20 @@ def _simulate(andes, source, path, dyr, bus, period, duty, swing_w, duration_s, 
         ss.TDS.config.no_tqdm = 1
         ss.TDS.config.tol = NEWTON_TOL
         ss.TDS.init()
-        zip_i = ss.ZIP.idx.v.index("ZIP_advisor")
+        zip_i = ss.ZIP.idx.v.index(mine[0])
         pp0 = ss.ZIP.pp0.v  # after init: the arrays are reallocated there
+        base_pu = float(pp0[zip_i])  # the bus's mean load, as the power flow took it
         on_pu = swing_w / (ss.config.mva * 1e6)
         on_share = _on_share(period, duty)
 
         def pert(t, system):
             # the value set at t acts at the step's end t + h: the wave's mean over the step
             # around it, so that its edges fall between steps as they do in time (a sampled
-            # wave would move them to the steps and change the duty); about the case's
-            # operating point: the job's mean load is part of it
-            pp0[zip_i] = on_pu * (on_share(t + 0.5 * SIM_STEP_S, t + 1.5 * SIM_STEP_S) - duty)
+            # wave would move them to the steps and change the duty); about the bus's mean
+            # load, which is part of the operating point
+            pp0[zip_i] = base_pu + on_pu * (
+                on_share(t + 0.5 * SIM_STEP_S, t + 1.5 * SIM_STEP_S) - duty
+            )
 
         ss.TDS.callpert = pert
         ss.TDS.run()
@@ -300,6 +324,9 @@ class Validation:
         as ``summary``).
     case_name : str
         The case's name.
+    provenance : dict
+        The model, the operating point simulated and linearised about, and the outputs'
+        machines (:func:`advisor.network.lines.network_provenance`).
     """
 
     lines: pd.DataFrame
@@ -308,40 +335,44 @@ class Validation:
     outputs: dict
     curves: pd.DataFrame
     case_name: str = ""
+    provenance: dict = field(default_factory=dict)
 
 
-def two_area_outputs(
-    case: Case, model: NetworkModel
-) -> tuple[dict[str, NDArray], dict[str, str | None]]:
-    """Centres of inertia of the case's two-area areas, and each output's two-area area.
+def two_area_outputs(case: Case, model: NetworkModel, outputs=None) -> dict[str, str | None]:
+    """Each output of the network screen (:func:`advisor.network.lines.observed_outputs`) ->
+    the case's two-area area it is compared with (None: no two-area figure).
 
     The case's areas are identified with machines of the model when they are the areas
     ``advisor modes --write-case`` writes for the model's inter-area modes
-    (:func:`advisor.network.casefile.area_members`); a bus then belongs to the area it swings
+    (:func:`advisor.network.casefile.area_members`): a centre ``area X`` then has the two-area
+    figure of area X when it holds the same machines, and a bus that of the area it swings
     with (:func:`advisor.network.casefile.bus_areas`). Otherwise only the site buses have a
-    two-area figure (their site's area), and no area's centre of inertia is compared.
+    two-area figure (their site's area).
     """
     from .casefile import area_members, bus_areas
-    from .modes import electromechanical_modes
 
-    inter = [m for m in electromechanical_modes(model) if m.kind == "inter-area"]
+    outputs = outputs or observed_outputs(case, model)
+    inter = [m for m in network_modes(model) if m.kind == "inter-area"]
     members = area_members(model, inter) if inter else {}
     matched = bool(members) and set(members) <= set(case.areas)
-    groups = members if matched else {}
     where = bus_areas(model, inter) if matched else {}
     by_bus = {}
     for site in case.sites.values():
         if site.bus is not None:
             by_bus[model.bus_ids[model.bus_position(site.bus)]] = site.area
-    outputs: dict[str, str | None] = {}
-    for b in case.grid.observe_buses:
+    out: dict[str, str | None] = {}
+    for b in outputs.buses:
         key = model.bus_ids[model.bus_position(b)]
-        outputs[f"bus {b}"] = where.get(key, by_bus.get(key))
-    for a in area_machines(model):
-        outputs[f"area {a}"] = None
-    for g in groups:
-        outputs[f"area {g}"] = g
-    return groups, outputs
+        out[f"bus {b}"] = where.get(key, by_bus.get(key))
+    for name, idx in outputs.centres.items():
+        area = name.removeprefix("area ") if name.startswith("area ") else None
+        same = (
+            matched
+            and area in members
+            and set(np.asarray(members[area]).tolist()) == set(np.asarray(idx).tolist())
+        )
+        out[name] = area if same else None
+    return out
 
 
 def validation(
@@ -356,11 +387,13 @@ def validation(
 ) -> Validation:
     """Simulate jobs' square waves at their buses and compare with both screens.
 
-    Every job is simulated alone at each period (its requested duty and size), and each output
-    of the network screen (the observed buses, every area's centre of inertia) plus the case's
-    two-area areas (:func:`two_area_outputs`) is compared line by line and under the case's
-    rule over the lines fitted (up to ``harmonics``, default the case's, and
-    :data:`MAX_LINE_HZ`).
+    Every job is simulated alone at each period (its requested duty and size), swinging about
+    the case's operating point (every site's mean draw added at its bus as a constant-power
+    load, :func:`advisor.network.lines.site_loads_w`), which is also the point the network
+    response is linearised about. Each output of the network screen (the observed buses and
+    centres, :func:`advisor.network.lines.observed_outputs`), with the two-area figure of
+    :func:`two_area_outputs`, is compared line by line and under the case's rule over the lines
+    fitted (up to ``harmonics``, default the case's, and :data:`MAX_LINE_HZ`).
 
     Parameters
     ----------
@@ -377,7 +410,8 @@ def validation(
     workers : int
         Simulations run at once (processes); each takes one core.
     model : NetworkModel, optional
-        The case's linearised network, when loaded before.
+        The case's network at its operating point (:func:`advisor.network.lines.case_network`),
+        when loaded before.
 
     Raises
     ------
@@ -396,10 +430,12 @@ def validation(
     if settle_s >= duration_s:
         raise CaseError.single("settle_s", "", f"must be below duration_s {duration_s:g}", settle_s)
     check_periods(periods_s, duration_s, settle_s)
-    model = model or load_network(case.grid.case, case.grid.dyr)
+    model = model or case_network(case)
     check_buses(case, model)
-    groups, outputs = two_area_outputs(case, model)
-    areas = {**area_machines(model), **groups}
+    observed = observed_outputs(case, model)
+    outputs = two_area_outputs(case, model, observed)
+    centres = observed.centres
+    loads = site_loads_w(case)
     harmonics = int(harmonics or case.harmonics)
     swing, tasks = {}, []
     for name in jobs:
@@ -413,9 +449,10 @@ def validation(
         "harmonics": harmonics,
         "duration_s": duration_s,
         "settle_s": settle_s,
-        "observe_buses": list(case.grid.observe_buses),
-        "areas": areas,
+        "observe_buses": list(observed.buses),
+        "centres": centres,
         "dyr": case.grid.dyr,
+        "loads_w": loads,
     }
     if workers > 1 and len(tasks) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -437,9 +474,15 @@ def validation(
     top = lines.groupby(["job", "iteration_period_s", "output"])["network_mhz"].transform("max")
     lines["strong"] = lines["network_mhz"] >= STRONG_LINE * top
     summary = _summary(lines, case.rule)
-    curves = _curves(case, model, jobs, periods_s, harmonics, areas, outputs)
+    curves = _curves(case, model, jobs, periods_s, harmonics, observed, outputs)
     return Validation(
-        lines[LINE_COLUMNS], summary[SUMMARY_COLUMNS], swing, outputs, curves, case.name
+        lines[LINE_COLUMNS],
+        summary[SUMMARY_COLUMNS],
+        swing,
+        outputs,
+        curves,
+        case.name,
+        network_provenance(case, model, observed),
     )
 
 
@@ -473,7 +516,7 @@ def check_periods(
             )  # fmt: skip
 
 
-def _curves(case, model, jobs, periods_s, harmonics, areas, outputs, points: int = 400):
+def _curves(case, model, jobs, periods_s, harmonics, observed, outputs, points: int = 400):
     """Both linear screens over a fine grid of periods (see :class:`Validation`)."""
     from .response import modal_response
 
@@ -485,12 +528,14 @@ def _curves(case, model, jobs, periods_s, harmonics, areas, outputs, points: int
     study = Study.from_case(case)
     grid, fl = study.grid, study.fleet
     index = {a: i for i, a in enumerate(grid.area_names)}
-    observe = list(case.grid.observe_buses)
+    observe = list(observed.buses)
+    eig = network_eigen(model)
     frames = []
     for name in jobs:
         j = list(fl.names).index(name)
         bus = case.sites[case.jobs[j].site].bus
-        resp = modal_response(model, bus, observe, areas)
+        resp = modal_response(model, bus, observe, observed.centres, eig=eig)
+        resp = dataclasses.replace(resp, outputs=observed.names)
         amp = harmonic_amplitude_w(n, fl.duty[j], fl.swing_w[j] * fl.n_gpu[j])
         net = np.abs(resp(f)) * amp[None, :, None] * fitted[..., None]  # (P, N, Q)
         net = rule_deviation_per_gpu_hz(np.moveaxis(net, 1, -1), case.rule)  # (P, Q)

@@ -113,6 +113,9 @@ class OptimizeResult:
     remedies : dict or None
         The hardware alternatives for the whole request, no schedule changed
         (:func:`advisor.remedies.request_remedies`); None when not asked for.
+    network : dict or None
+        Planned on a network grid: the model, the operating point it was linearised about and
+        the outputs' machines (:func:`advisor.network.lines.network_provenance`).
     """
 
     case: Case
@@ -128,6 +131,7 @@ class OptimizeResult:
     notes: list[str] = field(default_factory=list)
     requested_objective: float = 0.0
     remedies: dict[str, Any] | None = None
+    network: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (non-finite numbers as None)."""
@@ -146,6 +150,7 @@ class OptimizeResult:
                 "diagnosis": self.diagnosis,
                 "remedies": self.remedies,
                 "notes": self.notes,
+                **({} if self.network is None else {"network": self.network}),
             }
         )
 
@@ -375,6 +380,7 @@ def optimize(
         result.remedies = request_remedies(case, study)
     if where:
         result.notes.append(where)
+    result.network = getattr(study.grid, "provenance", None)
     return result
 
 
