@@ -6,14 +6,15 @@ The case is ``cases/ieee39-network.yaml`` (ANDES's IEEE 39-bus dynamic model) an
 (``--job``, default ``frontier`` at bus 12); ``--periods`` (default 200) iteration periods are
 log-spaced over 1-10 s. Everything runs in one process, one core.
 
-*Network response.* The fixed cost, once per model: :func:`advisor.network.load_network` (read,
-power flow, initialise, linearise) and :func:`advisor.network.modes.eigen` (the dense
-generalised eigensolve). Then, per job: :func:`advisor.network.modal_response` (partial
-fractions over the modes at the job's bus, with its check against direct solves) and the
-evaluation of every line n = 1..10 at every period and every output (the observed buses and each
-area's centre of inertia), reduced under the case's rule: that is the screen's work for the job
-over the periods. The direct path, one sparse LU solve of the pencil per line frequency
-(:func:`advisor.network.frequency_response`, 200 × 10 solves), is timed too. Best of
+*Network response.* The fixed cost, once per model: :func:`advisor.network.lines.case_network`
+(read, add the sites' mean draw, power flow, initialise, linearise) and
+:func:`advisor.network.modes.eigen` (the dense generalised eigensolve). Then, per job:
+:func:`advisor.network.modal_response` (partial fractions over the modes at the job's bus, with
+its check against direct solves) and the evaluation of every line n = 1..10 at every period and
+every output (the observed buses and the centres of inertia the screen observes), reduced under
+the case's rule: that is the screen's work for the job over the periods. The direct path, one
+sparse LU solve of the pencil per line frequency (:func:`advisor.network.frequency_response`,
+200 × 10 solves), is timed too. Best of
 ``--repeats`` (default 3) for the per-job parts, :func:`time.perf_counter`, gc off.
 
 *Simulation.* :func:`advisor.network.validate.simulate_lines` at ``--simulate`` (default 3)
@@ -54,8 +55,8 @@ import numpy as np
 from advisor.case import load_case
 from advisor.criterion import rule_deviation_per_gpu_hz
 from advisor.forcing import harmonic_amplitude_w, swing_power_w
-from advisor.network import frequency_response, load_network, modal_response
-from advisor.network.model import area_machines
+from advisor.network import frequency_response, modal_response
+from advisor.network.lines import case_network, observed_outputs, site_loads_w
 from advisor.network.modes import eigen
 from advisor.network.validate import STRONG_LINE, simulate_lines
 
@@ -97,12 +98,12 @@ def main(argv=None) -> int:
     observe = list(case.grid.observe_buses)
 
     t0 = time.perf_counter()
-    model = load_network(case.grid.case, case.grid.dyr)
+    model = case_network(case)  # the case's operating point, its sites' mean draw added
     t_load = time.perf_counter() - t0
     t0 = time.perf_counter()
     eig = eigen(model)
     t_eig = time.perf_counter() - t0
-    areas = area_machines(model)
+    areas = observed_outputs(case, model).centres
     amp = harmonic_amplitude_w(n, spec.requested_duty, swing)
 
     def by_modes():
@@ -134,9 +135,10 @@ def main(argv=None) -> int:
             swing,
             harmonics=case.harmonics,
             observe_buses=observe,
-            areas=areas,
+            centres=areas,
             dyr=case.grid.dyr,
             model=model,
+            loads_w=site_loads_w(case),
         )
         dt = time.perf_counter() - t0
         top = df.groupby("output")["network_mhz"].transform("max")

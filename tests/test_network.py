@@ -231,22 +231,89 @@ def _deviation_direct_hz(model, bus, period_s, duty, n_gpu, observe, areas):
     return n_gpu * (np.abs(np.hstack([hb, ha])) * a[:, None]).max(axis=0)
 
 
-def test_network_screen_is_the_networks_response(model, network_result):
-    from advisor.network.model import area_machines
+NINE = "area buses_30_31_32_33_34_35_36_37_38"
+BUS39 = "area buses_39"
 
-    buses, areas = [12, 36], area_machines(model)
+
+def _coherent_groups(model) -> dict:
+    """The two coherent groups of the IEEE 39 inter-area mode, built by hand from the notes
+    (../shared/notes/andes.md: the machine at bus 39 against the nine New England machines),
+    as the screen names them."""
+    return {
+        NINE: np.flatnonzero(model.machine_bus != 39),
+        BUS39: np.flatnonzero(model.machine_bus == 39),
+    }
+
+
+def test_network_screen_is_the_networks_response(model, network_result):
+    # issue 14: with no observe_groups / observe_machines the centres observed are the two
+    # coherent groups of the 0.641 Hz inter-area mode (not ANDES's Bus.area areas, whose area 1
+    # holds machines of both groups), checked against direct sparse solves with the groups
+    # built by hand
+    buses, areas = [12, 36], _coherent_groups(model)
     jobs = network_result.jobs
     for name, bus, period, gpus in (("frontier", 12, 1.559, 1e6), ("second", 36, 2.5, 1e5)):
         got = jobs[jobs["job"] == name]["deviation_mhz"].to_numpy()
         ref = _deviation_direct_hz(model, bus, period, 0.8, gpus, buses, areas) * 1e3
         assert got == pytest.approx(ref, rel=1e-8)
-    assert set(network_result.fleet["area"]) == {"bus 12", "bus 36", "area 1", "area 2"}
+    assert list(network_result.fleet["area"]) == ["bus 12", "bus 36", NINE, BUS39]
+    net = network_result.to_dict()["network"]
+    assert net["outputs"]["centres"][BUS39] == ["GENROU_10"]
+    assert "inter-area" in net["outputs"]["origin"]
+
+
+def test_observed_machines_and_groups_named_in_the_case(model):
+    # issue 14: a case names its own groups (by machine or by bus) and single machines; a
+    # machine's output is its speed, f_s * d(omega) (a centre of inertia of one machine)
+    from advisor.case import case_from_dict
+    from advisor.network.screen import network_screen
+
+    data = yaml.safe_load(yaml.safe_dump(NETWORK_CASE))
+    data["grid"]["observe_groups"] = {"south": ["GENROU_3", 33], "ny": [39]}
+    data["grid"]["observe_machines"] = ["GENROU_5"]
+    result = network_screen(case_from_dict(data), model=model)
+    assert list(result.fleet["area"]) == [
+        "bus 12", "bus 36", "area south", "area ny", "machine GENROU_5"
+    ]  # fmt: skip
+    names = list(model.machine_names)
+    areas = {
+        "south": [names.index("GENROU_3"), int(np.flatnonzero(model.machine_bus == 33)[0])],
+        "ny": [names.index("GENROU_10")],
+        "g5": [names.index("GENROU_5")],
+    }
+    jobs = result.jobs
+    got = jobs[jobs["job"] == "frontier"]["deviation_mhz"].to_numpy()
+    ref = _deviation_direct_hz(model, 12, 1.559, 0.8, 1e6, [12, 36], areas) * 1e3
+    assert got == pytest.approx(ref, rel=1e-8)
+    # the machine's own speed swings more than the group it belongs to in the default outputs
+    default = network_screen(case_from_dict(NETWORK_CASE), model=model).jobs
+    nine = default[(default["job"] == "frontier") & (default["area"] == NINE)]
+    assert got[-1] > float(nine["deviation_mhz"].iloc[0])
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "where"),
+    [
+        ("observe_machines", ["GENROU_99"], "grid.observe_machines[0]"),
+        ("observe_groups", {"north": ["GENROU_1", "nobody"]}, "grid.observe_groups.north[1]"),
+        ("observe_bus_areas", [7], "grid.observe_bus_areas[0]"),
+    ],
+)
+def test_unknown_machine_names_the_field(tmp_path, field, value, where):
+    data = yaml.safe_load(yaml.safe_dump(NETWORK_CASE))
+    data["grid"][field] = value
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    got = runner.invoke(app, ["screen", str(path)])
+    assert got.exit_code == 2
+    assert str(path) in got.stderr
+    assert where in got.stderr
+    assert "no such" in got.stderr or "no area" in got.stderr
+    assert "Traceback" not in got.stderr
 
 
 def test_network_danger_band_edges_sit_on_the_limit(model, network_result):
-    from advisor.network.model import area_machines
-
-    buses, areas = [12, 36], area_machines(model)
+    buses, areas = [12, 36], _coherent_groups(model)
     rows = network_result.jobs
     row = rows[(rows["job"] == "frontier") & (rows["area"] == "bus 12")].iloc[0]
     assert row["verdict"] == "unsafe"
@@ -293,7 +360,7 @@ def test_nonlinear_simulation_agrees_with_the_network_response(bus, period_s):
     from advisor.network.validate import simulate_lines
 
     df = simulate_lines(CASE, bus, [period_s], 0.8, 100e6, harmonics=3, observe_buses=[bus])
-    assert set(df["output"]) == {f"bus {bus}", "area 1", "area 2"}
+    assert set(df["output"]) == {f"bus {bus}", NINE, BUS39}
     strong = df[df["network_mhz"] > 0.1 * df.groupby("output")["network_mhz"].transform("max")]
     assert len(strong) >= 6
     assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
@@ -320,12 +387,17 @@ def test_validate_command(tmp_path):
     assert got["jobs"]["second"]["swing_w"] == pytest.approx(150_000 * 600 / 0.9)
     top = max(got["lines"], key=lambda r: r["network_mhz"])
     assert top["ratio"] == pytest.approx(1.0, abs=0.10)
-    # no two-area figure on an ANDES area; the site's bus takes its site's area
-    assert got["two_area_area"]["area 1"] is None
+    # no two-area figure on a group the case's areas are not; the site's bus takes its site's
+    # area
+    assert got["two_area_area"][BUS39] is None
     assert got["two_area_area"]["bus 36"] == "new_england"
     rows = {r["output"]: r for r in got["summary"]}
     assert rows["bus 36"]["two_area_mhz"] > 0
-    assert rows["area 1"]["two_area_mhz"] is None  # NaN in the table, null in JSON
+    assert rows[BUS39]["two_area_mhz"] is None  # NaN in the table, null in JSON
+    # the operating point simulated and linearised about: both sites' mean draw
+    # N (d TDP + (1 - d) idle) / eta, 1e6 x 580 / 0.9 W at bus 12 and 150 000 x 580 / 0.9 at 36
+    added = got["network"]["operating_point"]["added_loads_mw"]
+    assert added == pytest.approx({"12": 1e6 * 580 / 0.9 / 1e6, "36": 0.15 * 580 / 0.9})
     assert sorted(p.name for p in out_dir.iterdir()) == [
         "curves.csv", "lines.csv", "summary.csv", "validation.json", "validation.png"
     ]  # fmt: skip
@@ -391,7 +463,7 @@ VALIDATION = Path(__file__).resolve().parents[1] / "reports"
     ("folder", "buses"),
     [("ieee39-network-validation", {12, 16}), ("ieee39-network-held-out", {3, 24})],
 )
-def test_committed_validation_meets_the_acceptance_bound(model, folder, buses):
+def test_committed_validation_meets_the_acceptance_bound(folder, buses):
     # issue 5: the network-response screen within 10 % of the nonlinear simulation at every
     # period from 1 to 10 s, at the observed buses and the centres of inertia, loads at two
     # buses (12, 16) and, held out, at two others with other duties and periods
@@ -406,26 +478,36 @@ def test_committed_validation_meets_the_acceptance_bound(model, folder, buses):
     assert periods[-1] >= 8.5
     assert periods.size >= 7
     outputs = set(summary["output"])
-    assert {"bus 12", "bus 16", "bus 3", "bus 24", "area 1", "area 2"} <= outputs
+    assert outputs == {"bus 12", "bus 16", "bus 3", "bus 24", NINE, BUS39}
     assert summary["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
     strong = lines[lines["strong"]]
     assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
-    # the tables are current: the network column is today's response at the lines' frequencies
+    # the tables are current: the network column is today's response at the lines'
+    # frequencies, about the case's operating point (issue 13: every site's mean draw
+    # N (d TDP + (1 - d) idle) / eta added at its bus), which validation.json names
+    import json
+
     from advisor.forcing import harmonic_amplitude_w
-    from advisor.network.model import area_machines
 
     case = load_case(VALIDATION.parent / "cases" / "ieee39-network.yaml")
+    mean_mw = {  # d = 0.8, 0.8, 0.7, 0.6; 150 000 H100 (700 / 100 W) each, eta 0.9
+        str(j.site.removeprefix("bus")): 0.15 * (j.duty * 700 + (1 - j.duty) * 100) / 0.9
+        for j in case.jobs
+    }
+    recorded = json.loads((VALIDATION / folder / "validation.json").read_text())["network"]
+    assert recorded["operating_point"]["added_loads_mw"] == pytest.approx(mean_mw, abs=1e-6)
+    model = load_network(CASE, loads_w={int(b): mw * 1e6 for b, mw in mean_mw.items()})
     duty = {j.name: j.requested_duty for j in case.jobs}
     swing = json_swing(VALIDATION / folder / "validation.json")
-    areas = area_machines(model)
+    areas = _coherent_groups(model)
     for (job, bus, period), g in lines.groupby(["job", "bus", "iteration_period_s"]):
-        g = g[g["output"].isin(["bus 12", "area 1", "area 2"])]
+        g = g[g["output"].isin(["bus 12", NINE, BUS39])]
         n = g["harmonic"].unique()
         hb, ha = frequency_response(model, int(bus), n / period, [12], areas)
         want = np.abs(np.hstack([hb, ha])) * harmonic_amplitude_w(n, duty[job], swing[job])[:, None]
         keys = zip(g["output"], g["harmonic"], strict=True)
         net = dict(zip(keys, g["network_mhz"], strict=True))
-        for q, out in enumerate(["bus 12", "area 1", "area 2"]):
+        for q, out in enumerate(["bus 12", NINE, BUS39]):
             for i, k in enumerate(n):
                 assert net[(out, k)] == pytest.approx(want[i, q] * 1e3, rel=1e-6, abs=1e-12)
     # a vanished harmonic (sin(n pi d) = 0: n = 5 at d = 0.8 and 0.6, n = 10 at d = 0.7) has
@@ -448,18 +530,15 @@ def test_two_area_outputs_match_the_written_areas(model):
     from advisor.network.validate import two_area_outputs
 
     case = load_case(VALIDATION.parent / "cases" / "ieee39-network.yaml")
-    groups, outputs = two_area_outputs(case, model)
+    outputs = two_area_outputs(case, model)
     nine = "buses_30_31_32_33_34_35_36_37_38"
-    assert set(groups) == {nine, "buses_39"}
-    assert list(model.machine_bus[groups["buses_39"]]) == [39]
-    assert outputs["area buses_39"] == "buses_39"
-    assert outputs["area 1"] is None
+    assert outputs[BUS39] == "buses_39"
+    assert outputs[NINE] == nine
     assert outputs["bus 12"] == nine
     # areas named otherwise: only a site's bus has a two-area figure, its site's area
     from advisor.case import case_from_dict
 
     other = case_from_dict(NETWORK_CASE)
-    groups, outputs = two_area_outputs(other, model)
-    assert groups == {}
-    assert outputs == {"bus 12": "new_england", "bus 36": "new_england", "area 1": None,
-                       "area 2": None}  # fmt: skip
+    outputs = two_area_outputs(other, model)
+    assert outputs == {"bus 12": "new_england", "bus 36": "new_england", NINE: None,
+                       BUS39: None}  # fmt: skip

@@ -19,8 +19,7 @@ from advisor import optimize
 from advisor.case import case_from_dict
 from advisor.forcing import harmonic_amplitude_w
 from advisor.network import frequency_response, load_network
-from advisor.network.lines import network_study
-from advisor.network.model import area_machines
+from advisor.network.lines import case_network, network_study
 from advisor.network.screen import network_screen
 
 pytestmark = pytest.mark.network
@@ -73,16 +72,28 @@ def study(model):
     return network_study(case_from_dict(PLAN_CASE), model)
 
 
+@pytest.fixture(scope="module")
+def loaded():
+    """The network at the case's operating point (every site's mean draw added), as the
+    optimiser plans on it."""
+    return case_network(case_from_dict(PLAN_CASE))
+
+
 def _direct_lines_hz(model, bus, period_s, duty, swing_w, n):
-    """|H| a_n per GPU from direct sparse solves, outputs (bus 12, bus 16, area 1, area 2)."""
-    hb, ha = frequency_response(model, bus, n / period_s, [12, 16], area_machines(model))
+    """|H| a_n per GPU from direct sparse solves, outputs (bus 12, bus 16, then the centres of
+    inertia of the inter-area mode's coherent groups: the nine New England machines, bus 39)."""
+    groups = {"ne": np.flatnonzero(model.machine_bus != 39), "ny": model.machine_bus == 39}
+    groups["ny"] = np.flatnonzero(groups["ny"])
+    hb, ha = frequency_response(model, bus, n / period_s, [12, 16], groups)
     return np.abs(np.hstack([hb, ha])) * harmonic_amplitude_w(n, duty, swing_w)[:, None]
 
 
 def test_network_study_lines_are_the_network_response(model, study):
     f, c = study.coefficients()  # (1, O, J, N)
     assert c.shape == (1, 4, 3, 10)
-    assert study.grid.area_names == ("bus 12", "bus 16", "area 1", "area 2")
+    assert study.grid.area_names == (
+        "bus 12", "bus 16", "area buses_30_31_32_33_34_35_36_37_38", "area buses_39"
+    )  # fmt: skip
     n = np.arange(1, 11)
     fl = study.fleet
     for j, bus in enumerate((12, 16, 16)):
@@ -119,9 +130,20 @@ def planned(model):
     return optimize(case_from_dict(PLAN_CASE))
 
 
-def test_optimizer_plans_on_the_network_and_the_plan_passes_its_screen(model, planned):
+def test_optimizer_plans_on_the_network_and_the_plan_passes_its_screen(loaded, planned):
+    # planned at the request's operating point (issue 13), which its JSON names
+    model = loaded
     case = case_from_dict(PLAN_CASE)
     assert any("network response" in note for note in planned.notes)
+    added = planned.to_dict()["network"]["operating_point"]["added_loads_mw"]
+    # N (d TDP + (1 - d) idle) / eta: alpha 600 000 at d = 6 x 0.45 / (6 x 0.45 + 0.72),
+    # beta 700 000 at 0.7 and gamma 300 000 at 0.8 (at bus 16 together)
+    d_alpha = 2.7 / 3.42
+    want = {
+        "12": 0.6 * (d_alpha * 700 + (1 - d_alpha) * 100) / 0.9,
+        "16": (0.7 * (0.7 * 700 + 0.3 * 100) + 0.3 * (0.8 * 700 + 0.2 * 100)) / 0.9,
+    }
+    assert added == pytest.approx(want, abs=1e-6)  # recorded to the watt
     assert planned.status in ("optimal", "feasible")
     assert planned.upper_bound >= planned.objective
     # the request is unsafe on the network (beta near a resonance at bus 16) ...
@@ -161,7 +183,10 @@ def test_optimizer_on_the_network_prices_the_hardware_remedies(planned):
     assert rem["floors"]["status"] == "optimal"
     assert any("network at" in str(v) for v in rem["floors"].values())
     hardware = planned.instructions[planned.instructions["action"] == "power floor"]
-    assert len(hardware) == 3
+    # one per job the plan changes
+    changed = set(planned.plan.loc[planned.plan["changed"], "job"])
+    assert len(changed) >= 2
+    assert set(hardware["job"]) == changed
     assert hardware["binding"].str.startswith("network at").all()
 
 

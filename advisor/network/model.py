@@ -228,8 +228,10 @@ def _sha256(path: Path) -> str:
 
 
 def _load_items(loads_w: Mapping | None) -> list[tuple[object, float]]:
-    """The loads as (bus, W) in a fixed order (by the bus's text), zero loads left out."""
-    items = [(b, float(w)) for b, w in (loads_w or {}).items() if float(w) != 0.0]
+    """The loads as (bus, W) in a fixed order (by the bus's text), rounded to the milliwatt
+    (one operating point whatever the last bits of a sum), zero loads left out."""
+    items = [(b, round(float(w), 3)) for b, w in (loads_w or {}).items()]
+    items = [(b, w) for b, w in items if w != 0.0]
     return sorted(items, key=lambda x: str(x[0]))
 
 
