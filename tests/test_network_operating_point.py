@@ -14,6 +14,8 @@ barely moves).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -135,3 +137,52 @@ def test_simulation_with_the_mean_load_agrees_with_the_loaded_linearisation():
     assert rule_bias.max() > 1.06  # well outside the 3 % the loaded linearisation meets
     assert fundamental_bias.min() > 1.06  # conservative on every output's fundamental ...
     assert fundamental_bias.max() > 1.12  # ... by more than 12 % somewhere
+
+
+REPORT = Path(__file__).resolve().parents[1] / "reports" / "ieee39-network-bus21"
+
+
+def test_committed_25_mw_study_is_within_3_percent():
+    # issue 13's goal on the committed study (reports/validate-network.sh, not run here): a
+    # 25 MW wave at bus 21 beside a 150 000-GPU campus, T_iter 1-10 s, ANDES with the 121 MW
+    # mean in the case against the network at that operating point: within 3 % on every output
+    # under the case's rule at every period (measured 0.990-1.007). Per line it is within
+    # 0.917-1.015: the low one is the second harmonic at bus 12 for T = 1.5 s (1.33 Hz), on the
+    # steep flank of a zero of that response (-25 % per 0.03 Hz), where the trapezoid rule's
+    # frequency warping at 1/32 s (0.6 % at 1.33 Hz) moves it by several per cent.
+    import json
+
+    import pandas as pd
+
+    summary = pd.read_csv(REPORT / "summary.csv")
+    lines = pd.read_csv(REPORT / "lines.csv")
+    periods = np.sort(summary["iteration_period_s"].unique())
+    assert periods[0] <= 1.0
+    assert periods[-1] >= 10.0
+    assert periods.size >= 10
+    assert set(summary["output"]) == {
+        "bus 21", "bus 12", "bus 16", "area buses_30_31_32_33_34_35_36_37_38", "area buses_39"
+    }  # fmt: skip
+    assert summary["ratio"].to_numpy() == pytest.approx(1.0, abs=0.03)
+    strong = lines[lines["strong"]]
+    assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
+    recorded = json.loads((REPORT / "validation.json").read_text())["network"]
+    assert recorded["operating_point"]["added_loads_mw"] == {
+        "21": pytest.approx(MEAN_W / 1e6, abs=1e-6)
+    }
+    # the table is current: its network column is today's response at that operating point
+    model = load_network(CASE, loads_w={21: MEAN_W})
+    groups = {
+        "ne": np.flatnonzero(model.machine_bus != 39),
+        "ny": np.flatnonzero(model.machine_bus == 39),
+    }
+    order = ["bus 21", "bus 12", "bus 16", "area buses_30_31_32_33_34_35_36_37_38",
+             "area buses_39"]  # fmt: skip
+    for period, g in lines.groupby("iteration_period_s"):
+        n = np.sort(g["harmonic"].unique())
+        hb, ha = frequency_response(model, 21, n / period, [21, 12, 16], groups)
+        want = np.abs(np.hstack([hb, ha])) * harmonic_amplitude_w(n, 0.8, SWING_W)[:, None]
+        got = g.set_index(["output", "harmonic"])["network_mhz"]
+        for q, out in enumerate(order):
+            for i, k in enumerate(n):
+                assert got[(out, k)] == pytest.approx(want[i, q] * 1e3, rel=1e-6, abs=1e-12)
