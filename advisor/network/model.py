@@ -63,6 +63,10 @@ class UnknownBus(CaseError):
     def __init__(self, source: str, bus, known: str) -> None:
         super().__init__(source, [Problem("loads", f"no such bus (buses: {known})", bus)])
         self.bus = bus
+        self.known = known
+
+    def __reduce__(self):  # raised in a worker process, it must cross back
+        return (UnknownBus, (self.source, self.bus, self.known))
 
 
 def _andes():
