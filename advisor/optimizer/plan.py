@@ -117,6 +117,9 @@ class OptimizeResult:
         The plan simulated from rest (:func:`advisor.simulate.time_domain_check`, its JSON
         form: does the start-up exceed the limit, and what fixes it); None when not checked
         (no plan, ``remedies=False``, or a plan on a network response).
+    network : dict or None
+        Planned on a network grid: the model, the operating point it was linearised about and
+        the outputs' machines (:func:`advisor.network.lines.network_provenance`).
     """
 
     case: Case
@@ -133,6 +136,7 @@ class OptimizeResult:
     requested_objective: float = 0.0
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
+    network: dict[str, Any] | None = None
 
     def status_reason(self) -> str | None:
         """Why a plan is ``feasible`` and not ``optimal``, in one line (None otherwise).
@@ -194,6 +198,7 @@ class OptimizeResult:
                 "remedies": self.remedies,
                 "time_domain": self.time_domain,
                 "notes": self.notes,
+                **({} if self.network is None else {"network": self.network}),
             }
         )
 
@@ -425,6 +430,7 @@ def optimize(
             _check_time_domain(result)
     if where:
         result.notes.append(where)
+    result.network = getattr(study.grid, "provenance", None)
     return result
 
 
