@@ -391,7 +391,9 @@ def network_provenance(case: Case, model: NetworkModel, outputs: Outputs) -> dic
         "model": model.source,
         "sha256": model.sha256,
         "operating_point": dict(model.operating_point),
-        "site_loads_mw": {str(b): round(w / 1e6, 6) for b, w in site_loads_w(case).items()},
+        # the loads the model was linearised with (the request's, or a plan's when the optimiser
+        # re-linearises at its plan's operating point)
+        "site_loads_mw": dict(model.operating_point.get("added_loads_mw", {})),
         "outputs": {
             "origin": outputs.origin,
             "buses": [str(b) for b in outputs.buses],

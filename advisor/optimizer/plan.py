@@ -420,10 +420,13 @@ def optimize(
 
         study = network_study(case)
         where = f"planned on the network response of {case.grid.case}"
+        study, result = _plan_at_its_operating_point(
+            case, study, _optimize(case, study, time_limit_s, remedies), time_limit_s, remedies
+        )
     else:
         study = Study.from_case(case)
         where = "planned on the case's two-area modes" if case.grid is not None else None
-    result = _optimize(case, study, time_limit_s, remedies)
+        result = _optimize(case, study, time_limit_s, remedies)
     if remedies:
         result.remedies = request_remedies(case, study)
         if case.grid is None or two_area:
@@ -432,6 +435,68 @@ def optimize(
         result.notes.append(where)
     result.network = getattr(study.grid, "provenance", None)
     return result
+
+
+#: Times a network plan is re-planned on the network linearised at its own operating point
+#: before the optimiser gives up (each costs a load, a power flow and an eigensolve).
+OPERATING_POINT_ROUNDS = 3
+
+
+def _plan_at_its_operating_point(
+    case: Case, study: Study, result: OptimizeResult, time_limit_s: float | None, remedies: bool
+) -> tuple[Study, OptimizeResult]:
+    """A network plan that holds at its own operating point.
+
+    The network is linearised about the request's operating point (every site's mean draw at
+    the requested sizes and duties), but a plan that resizes or reschedules jobs moves the mean
+    draws, and the response with them (a lighter load gave up to 17 % more at bus 21 of
+    IEEE 39). So the plan is screened again on the network linearised at its own mean draws
+    (:func:`advisor.network.screen.network_screen` of the planned case): where it passes, it
+    stands; where it fails, the fleet is planned again on that linearisation, and so on, at most
+    :data:`OPERATING_POINT_ROUNDS` times. A plan still failing at its own operating point is
+    reported ``failed``, never as a plan.
+    """
+    from ..network.lines import case_network, network_study
+    from ..network.screen import network_screen
+    from ..simulate import planned_case
+
+    for _ in range(OPERATING_POINT_ROUNDS):
+        if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
+            return study, result
+        planned = planned_case(case, result)
+        check = network_screen(planned)
+        loads = ", ".join(
+            f"bus {b} {w:,.1f} MW"
+            for b, w in check.network["operating_point"]["added_loads_mw"].items()
+        )
+        if check.safe:
+            least = min(check.jobs["margin_mhz"].min(), check.fleet["margin_mhz"].min())
+            result.notes.append(
+                f"the plan screened again on the network linearised at its own operating "
+                f"point ({loads or 'no load added'}): within the limit, least margin "
+                f"{least:.3f} mHz"
+            )
+            return study, result
+        worst = check.fleet.sort_values("margin_mhz").iloc[0]
+        note = (
+            f"a plan exceeded the limit at its own operating point ({loads}; fleet "
+            f"{worst['deviation_mhz']:.2f} mHz at {worst['area']}): planned again on the "
+            "network linearised there"
+        )
+        study = network_study(case, case_network(planned))
+        result = _optimize(case, study, time_limit_s, remedies)
+        result.notes.append(note)
+    planned_some = not result.plan.empty and (result.plan["n_gpu"] > 0).any()
+    if planned_some and not network_screen(planned_case(case, result)).safe:
+        result.notes.append(
+            f"after {OPERATING_POINT_ROUNDS} re-linearisations the plan still exceeds the "
+            "limit at its own operating point: no plan is reported"
+        )
+        result.status = st.FAILED
+        result.plan = result.plan.iloc[0:0]
+        result.instructions = result.instructions.iloc[0:0]
+        result.windows = {}
+    return study, result
 
 
 def _check_time_domain(result: OptimizeResult) -> None:
