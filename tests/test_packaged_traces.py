@@ -52,7 +52,9 @@ def test_a_name_reads_the_same_samples_as_the_file(name, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # nothing of that name here
     by_name = read_trace(name)
     by_path = read_trace(TELEMETRY / f"{name}.csv")
-    assert Path(by_name.source).resolve() == (TELEMETRY / f"{name}.csv").resolve()
+    # the packaged copy: the source tree's file in an editable install, the wheel's otherwise
+    assert Path(by_name.source).name == f"{name}.csv"
+    assert Path(by_name.source).read_bytes() == (TELEMETRY / f"{name}.csv").read_bytes()
     assert by_name.power_w.shape == by_path.power_w.shape
     assert (by_name.power_w == by_path.power_w).all()
     assert (by_name.time_s == by_path.time_s).all()
