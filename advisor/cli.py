@@ -567,6 +567,8 @@ def simulate_command(
     """Simulate the jobs' square waves exactly; peak deviation per mode and observed area."""
     from .simulate import simulate
 
+    if plot:
+        _check_figure_path("--plot", plot)  # before the work
     try:
         result = simulate(
             case,
@@ -579,12 +581,8 @@ def simulate_command(
     except ValueError as err:  # a ramp longer than a phase, no plan to simulate
         raise CaseError.single(str(case), "", str(err)) from None
     if plot:
-        from pathlib import Path
-
         from . import plots
 
-        if Path(plot).suffix.lower() not in (".png", ".svg"):
-            raise CaseError.single("--plot", "", "give the figure file, ending .png or .svg", plot)
         plots.save(plots.response(case, duration_s=result.duration_s, plan=plan), plot)
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
@@ -639,12 +637,10 @@ def plot_command(
     ] = False,
 ) -> None:
     """Draw the resonance map (Fig. 3), the floor chart (Fig. 5) or the response (Fig. 4)."""
-    from pathlib import Path
 
     from . import plots
 
-    if not out or Path(out).suffix.lower() not in (".png", ".svg"):
-        raise CaseError.single("--out", "", "give the figure file, ending .png or .svg", out)
+    _check_figure_path("--out", out)
     if kind is PlotKind.map:
         from .optimizer import optimize
 
@@ -654,6 +650,17 @@ def plot_command(
     else:
         fig = plots.response(case)
     print(plots.save(fig, out))
+
+
+def _check_figure_path(flag: str, out: str) -> None:
+    """A figure file to write: ending .png or .svg, in a folder that exists (before any work)."""
+    from pathlib import Path
+
+    if not out or Path(out).suffix.lower() not in (".png", ".svg"):
+        raise CaseError.single(flag, "", "give the figure file, ending .png or .svg", out)
+    folder = Path(out).parent
+    if not folder.is_dir():
+        raise CaseError.single(flag, "", "no such folder to write into", str(folder))
 
 
 @app.command("report")

@@ -26,6 +26,7 @@ from .criterion import (
     rule_deviation_per_gpu_hz,
     study_scan_grid_s,
 )
+from .errors import CaseError
 from .forcing import harmonic_amplitude_w
 
 __all__ = [
@@ -352,7 +353,10 @@ def save(fig: Figure, out: str | Path) -> Path:
     if out.suffix.lower() not in (".png", ".svg"):
         msg = f"{out}: the figure must be a .png or .svg file"
         raise ValueError(msg)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    folder = out.parent if str(out.parent) else Path(".")
+    if not folder.is_dir():  # a mistyped path must not leave folders behind
+        plt.close(fig)
+        raise CaseError.single(str(out), "", "no such folder to write into", str(folder))
     fig.savefig(out, bbox_inches="tight")
     plt.close(fig)
     return out

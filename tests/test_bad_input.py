@@ -888,3 +888,21 @@ def test_control_character_gives_one_line_with_a_location(tmp_path):
     assert len(message.splitlines()) == 1, message
     assert "<unicode string>" not in message
     assert message.startswith(f"{path}: line 1, ")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["plot", "map", "ieee39", "--out", "{missing}/map.png"],
+        ["simulate", "ieee39", "--duration", "10", "--plot", "{missing}/resp.svg"],
+        ["synth", "{missing}/trace.csv"],
+    ],
+)
+def test_a_figure_or_trace_in_a_missing_folder_is_refused_and_creates_nothing(tmp_path, args):
+    # a mistyped path must not leave folders behind (a new-user trial found plot creating them)
+    missing = tmp_path / "no" / "such"
+    got = runner.invoke(app, [a.format(missing=missing) for a in args])
+    assert got.exit_code == 2, got.output
+    assert "no such folder to write into" in got.stderr
+    assert "Traceback" not in got.stderr
+    assert not (tmp_path / "no").exists()
