@@ -92,8 +92,15 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def _console(stderr: bool = False) -> Console:
+    """A console on stdout (or stderr): the terminal's width, or where the output is not a
+    terminal, ``COLUMNS`` if set, else 200 columns."""
+    import os
+
     file = sys.stderr if stderr else sys.stdout
-    width = None if file.isatty() else 200
+    width = None
+    if not file.isatty():
+        columns = os.environ.get("COLUMNS", "")
+        width = int(columns) if columns.isdigit() and int(columns) >= 40 else 200
     return Console(file=file, width=width, soft_wrap=False)
 
 
@@ -168,6 +175,66 @@ _JOB_TABLE = [
 ]
 
 
+#: A job table wider than the terminal is printed in parts, each repeating the row's names.
+_ROW_NAMES = ("job", "mode", "area")
+#: The narrowest a column of names may be made before it folds [characters].
+NAME_COLUMN_MIN = 12
+
+
+def _plain_len(cell: Any) -> int:
+    text = cell.plain if isinstance(cell, Text) else Text.from_markup(str(cell)).plain
+    return max((len(line) for line in text.splitlines()), default=0)
+
+
+def _table_of(title: str, columns: list, cells: list[list], keep) -> Table:
+    """A table of the ``keep`` columns: numbers never cut (a column as wide as its widest
+    number), names and bands folded, but never narrower than :data:`NAME_COLUMN_MIN`."""
+    t = Table(title=title, title_justify="left")
+    chosen = [i for i, (col, _) in enumerate(columns) if col in keep]
+    for i in chosen:
+        col, justify = columns[i]
+        widest = max([len(col)] + [_plain_len(row[i]) for row in cells])
+        number = justify == "right"
+        t.add_column(
+            col,
+            justify=justify,
+            no_wrap=number,
+            overflow="fold",
+            min_width=widest if number else min(widest, NAME_COLUMN_MIN),
+        )
+    for row in cells:
+        t.add_row(*(row[i] for i in chosen))
+    return t
+
+
+def _print_wide_table(con: Console, title: str, columns: list, cells: list[list]) -> None:
+    """``cells`` as one table where the terminal holds it, else in as few parts as hold, each
+    with the row's names (:data:`_ROW_NAMES`) and the next columns in order that fit beside
+    them (a column that fits nowhere gets a part of its own and folds)."""
+    from rich.measure import Measurement
+
+    unbounded = con.options.update(max_width=100_000)  # the width it needs, not the one it has
+
+    def fits(keep) -> bool:
+        table = _table_of(title, columns, cells, keep)
+        return Measurement.get(con, unbounded, table).maximum <= con.width
+
+    names = [col for col, _ in columns]
+    if fits(names):
+        con.print(_table_of(title, columns, cells, names))
+        return
+    keys = [c for c in names if c in _ROW_NAMES]
+    rest = [c for c in names if c not in _ROW_NAMES]
+    parts: list[list[str]] = []
+    while rest:
+        part = [rest.pop(0)]
+        while rest and fits(keys + part + rest[:1]):
+            part.append(rest.pop(0))
+        parts.append(part)
+    for k, part in enumerate(parts, start=1):
+        con.print(_table_of(f"{title} ({k} of {len(parts)})", columns, cells, keys + part))
+
+
 def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     con = _console()
     case = result.case
@@ -182,33 +249,30 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     hidden = int((~reaches).sum())
     if not show_all:
         jobs = jobs[reaches]
-    t = Table(title="Jobs, each alone at its requested schedule", title_justify="left")
-    for col, justify in _JOB_TABLE:
-        number = justify == "right"
-        t.add_column(
-            col, justify=justify, no_wrap=number, overflow="ellipsis" if number else "fold"
-        )
     open_band = False
+    cells = []
     for r in jobs.itertuples(index=False):
         bands = _bands_text(r.danger_bands, scan)
         open_band |= "*" in bands
-        t.add_row(
-            r.job,
-            r.mode,
-            r.area,
-            f"{r.n_gpu:,d}",
-            _fmt(r.iteration_period_s, 3),
-            _fmt(r.duty, 2),
-            _whole_gpus(r.n_star),
-            _whole_gpus(r.n_star_harmonic),
-            _whole_gpus(r.n_star_min),
-            _fmt(r.deviation_mhz, 2),
-            _verdict_text(r.verdict),
-            bands,
-            _fmt(r.crossing_time_s, 1),
-            _fmt(r.tie_line_mw, 1),
+        cells.append(
+            [
+                Text(r.job),
+                Text(r.mode),
+                Text(r.area),
+                f"{r.n_gpu:,d}",
+                _fmt(r.iteration_period_s, 3),
+                _fmt(r.duty, 2),
+                _whole_gpus(r.n_star),
+                _whole_gpus(r.n_star_harmonic),
+                _whole_gpus(r.n_star_min),
+                _fmt(r.deviation_mhz, 2),
+                _verdict_text(r.verdict),
+                bands,
+                _fmt(r.crossing_time_s, 1),
+                _fmt(r.tie_line_mw, 1),
+            ]
         )
-    con.print(t)
+    _print_wide_table(con, "Jobs, each alone at its requested schedule", _JOB_TABLE, cells)
     notes = []
     if hidden and not show_all:
         notes.append(

@@ -266,3 +266,42 @@ def test_size_limits_are_shown_as_whole_gpus_that_pass(tmp_path):
     page = (report("ieee39", tmp_path / "r") / "report.html").read_text()
     assert f"<td>{floor:,d}</td>" in page
     assert f"{floor + 1:,d}" not in page
+
+
+@pytest.mark.parametrize("width", [80, 100, 120])
+def test_the_job_table_keeps_every_column_whole_in_a_narrow_terminal(width):
+    # a new-user trial: at 80-120 columns rich squeezed the names and the verdict to nothing
+    # and cut numbers ("111,4…"); now the table is split into parts that each fit, every part
+    # repeating the row's job, mode and area
+    import math
+
+    got = runner.invoke(app, ["screen", "three-area"], env={"COLUMNS": str(width)})
+    assert got.exit_code == 0
+    lines = got.stdout.splitlines()
+    assert max(len(line) for line in lines) <= width
+    text = got.stdout
+    for header in ("GPUs", "T_iter s", "N* fund.", "N* rule", "N*_min", "Δf mHz", "verdict",
+                   "danger bands s", "t_cross s", "tie MW"):  # fmt: skip
+        assert header in text, header
+    rows = screen("three-area").jobs
+    rows = rows[rows["deviation_mhz"] > 0]
+    parts = text.count("Jobs, each alone at its requested schedule (")
+    assert parts >= 2
+    for r in rows.itertuples(index=False):
+        row_starts = [ln for ln in lines if ln.startswith(f"│ {r.job} ")]
+        assert (
+            len([ln for ln in row_starts if f" {r.mode} " in ln and f" {r.area} " in ln]) >= parts
+        )
+        for number in (
+            f"{r.n_gpu:,d}",
+            f"{math.floor(r.n_star_harmonic):,d}",
+            f"{r.deviation_mhz:.2f}",
+        ):
+            assert number in text, number
+    assert "…" not in text  # nothing cut
+
+
+def test_a_wide_terminal_gets_the_job_table_whole():
+    got = runner.invoke(app, ["screen", "three-area"], env={"COLUMNS": "250"})
+    assert "Jobs, each alone at its requested schedule (" not in got.stdout
+    assert "Jobs, each alone at its requested schedule" in got.stdout
