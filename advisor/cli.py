@@ -302,6 +302,12 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     bad_fleet = result.fleet[result.fleet["verdict"] != "safe"]
     if bad_jobs.empty and bad_fleet.empty:
         con.print("[green]Every job and the fleet are within the limit on every mode and area.[/]")
+        con.print(
+            "This is the steady state: a job started from rest can overshoot it for a while "
+            "(most just outside a danger band); advisor simulate checks the start and names "
+            "the soft start that avoids an overshoot.",
+            style="dim",
+        )
         return
     con.print(
         f"[bold red]UNSAFE[/]: {len(bad_jobs)} of {len(result.jobs)} job rows, "
@@ -834,7 +840,8 @@ def synth_command(
     """Write a synthetic power trace of known parameters (for testing telemetry checks).
 
     A plain CSV (time_s, power_mw) of grid-side power, or with --nvidia-smi N the CSV that
-    "nvidia-smi --query-gpu=timestamp,index,power.draw --format=csv" writes for N GPUs.
+    "nvidia-smi --query-gpu=timestamp,index,power.draw.instant --format=csv" writes for N GPUs
+    (power.draw, a 1 s mean, with --averaged).
     """
     from .files import write_text_atomic
     from .synth import nvidia_smi_csv, synthesize
@@ -1413,6 +1420,8 @@ def sweep_command(
     elif monte_carlo is not None:
         table = draw(loaded, monte_carlo, seed, damping_sigma, frequency_sigma, energy_sigma)
     else:
+        if not 0.0 <= share < 1.0:
+            raise CaseError.single("--share", "", "must lie in [0, 1)", share)
         table = inertia_decline(loaded, inertia_steps, share)
     if windows and fraction <= 0:
         raise CaseError.single("--fraction", "", "must be above 0", fraction)

@@ -191,6 +191,7 @@ code{background:#f5f5f5;padding:0 .2em;overflow-wrap:anywhere}
 body{max-width:none;margin:0;padding:0;font-size:9pt}
 .wide{overflow:visible}
 table{font-size:7.5pt}tr,figure{break-inside:avoid}th,td{padding:.15em .3em}
+figure svg{max-height:240mm;width:auto}
 h2{break-after:avoid}
 }
 """

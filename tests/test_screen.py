@@ -305,3 +305,21 @@ def test_a_wide_terminal_gets_the_job_table_whole():
     got = runner.invoke(app, ["screen", "three-area"], env={"COLUMNS": "250"})
     assert "Jobs, each alone at its requested schedule (" not in got.stdout
     assert "Jobs, each alone at its requested schedule" in got.stdout
+
+
+def test_a_passing_screen_points_to_the_start_up_check(tmp_path):
+    # the screen is the steady state; a start from rest can exceed the limit although every row
+    # passes (tests/test_simulate.py builds such a case), so a passing table says where to look
+    import yaml
+
+    from advisor.case import case_from_dict
+    from tests.conftest import two_area_data
+
+    data = two_area_data()
+    data["jobs"][0]["gpus"] = 20_000
+    assert screen(case_from_dict(data)).safe
+    path = tmp_path / "case.yaml"
+    path.write_text(yaml.safe_dump(data))
+    got = runner.invoke(app, ["screen", str(path)])
+    assert got.exit_code == 0
+    assert "advisor simulate checks the start" in " ".join(got.stdout.split())

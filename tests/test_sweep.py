@@ -837,3 +837,13 @@ def test_a_local_cluster_starts_while_the_dashboard_port_is_taken():
         held.close()
     assert got.exit_code == 0, got.output
     assert "already in use" not in got.stderr
+
+
+def test_an_inertia_share_out_of_range_names_the_flag():
+    from typer.testing import CliRunner
+
+    from advisor.cli import app
+
+    got = CliRunner().invoke(app, ["sweep", "fleet", "--inertia-decline", "3", "--share", "2"])
+    assert got.exit_code == 2
+    assert "error: --share: must lie in [0, 1) (got 2.0)" in got.stderr
