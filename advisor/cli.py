@@ -668,14 +668,17 @@ def simulate_command(
         )
     )
     t = Table()
-    for col in ("mode", "area", "peak mHz", "steady peak mHz", "crossing s", "overshoot"):
+    cols = ("mode", "area", "peak mHz", "steady peak mHz", "steady bound mHz", "crossing s",
+            "overshoot")  # fmt: skip
+    for col in cols:
         t.add_column(col, justify="left" if col in ("mode", "area") else "right")
     for r in result.results.itertuples(index=False):
         t.add_row(
-            r.mode,
-            r.area,
+            Text(r.mode),
+            Text(r.area),
             _fmt(r.peak_mhz, 2),
             _fmt(r.steady_peak_mhz, 2),
+            _fmt(r.steady_bound_mhz, 2),
             _fmt(r.crossing_time_s, 2),
             _fmt(r.startup_overshoot, 3),
         )

@@ -49,6 +49,7 @@ __all__ = [
     "planned_case",
     "simulate",
     "square_wave_switches",
+    "steady_bound_mhz",
     "time_domain_check",
 ]
 
@@ -57,6 +58,7 @@ RESULT_COLUMNS = [
     "area",
     "peak_mhz",
     "steady_peak_mhz",
+    "steady_bound_mhz",
     "crossing_time_s",
     "startup_overshoot",
     "startup_violation",
@@ -112,10 +114,13 @@ class SimulationResult:
     results : pandas.DataFrame
         One row per mode × observed area (:data:`RESULT_COLUMNS`): ``peak_mhz`` the largest
         :math:`|\\Delta f|` over the run, ``steady_peak_mhz`` over its last quarter,
-        ``crossing_time_s`` the first time :math:`|\\Delta f|` exceeds the limit (``nan`` if
-        never), ``startup_overshoot`` the peak over the steady peak, ``startup_violation``
-        whether the start-up exceeds the limit although the steady state does not, and then
-        ``soft_start_s`` and ``soft_start_peak_mhz``: the peak left by ramping the jobs in.
+        ``steady_bound_mhz`` the most the steady state can reach (:func:`steady_bound_mhz`:
+        each job's own steady peak, added; unsynchronised jobs beat up to it over long times,
+        so the last quarter of one run can be below it), ``crossing_time_s`` the first time
+        :math:`|\\Delta f|` exceeds the limit (``nan`` if never), ``startup_overshoot`` the
+        peak over the steady bound, ``startup_violation`` whether the start-up exceeds the limit
+        although the steady state (its bound) does not, and then ``soft_start_s`` and
+        ``soft_start_peak_mhz``: the peak left by ramping the jobs in.
     traces : dict
         Per mode: ``time_s`` and ``speed_rad_s`` (:math:`\\dot\\delta`) sampled at the switching
         instants and extrema, for plots.
@@ -362,6 +367,40 @@ def modal_speed(
     return times[order], signed[order], (edges, y0, v0, vp, sigma, wd, wk)
 
 
+def steady_bound_mhz(
+    case: Case, duration_s: float, ramp_s: float = 0.0, comm_power_w: float | None = None
+) -> NDArray:
+    r"""The most the fleet's steady state can reach, per mode and observed area [mHz].
+
+    Each job alone settles to a periodic response :math:`y_j(t)` of its own period; the fleet's
+    steady response is their sum, so :math:`|\sum_j y_j(t)| \le \sum_j \max_t |y_j(t)|` at
+    every instant (the triangle inequality), and where the periods are incommensurate the
+    relative phases come arbitrarily close to any alignment, so the sum of peaks is also the
+    supremum: unsynchronised jobs beat up to it, over times as long as the inverse of their
+    frequency differences, which one run's last quarter need not reach. Each job's peak is the
+    last quarter of its own run from ``t = 0`` over ``duration_s`` (at least 7.5 modal time
+    constants at the default duration, so the start's transient has decayed to
+    :math:`e^{-7.5} \approx 5.5\times10^{-4}` of itself), with the same ramps and
+    communication power; how a job starts does not change its steady state.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (rows,), in the order of :func:`simulate`'s rows (mode, then observed area).
+    """
+    from .case import case_from_dict
+
+    data = case.model_dump()
+    total = None
+    for job in data["jobs"]:
+        alone = dict(job, start_s=0.0, phase_s=0.0)
+        one = case_from_dict(dict(data, jobs=[alone]), case.source)
+        peaks = simulate(one, duration_s, False, ramp_s, comm_power_w, _bound=False).results
+        part = peaks["steady_peak_mhz"].to_numpy(float)
+        total = part if total is None else total + part
+    return total
+
+
 def simulate(
     case: str | Path | Case,
     duration_s: float | None = None,
@@ -370,6 +409,7 @@ def simulate(
     comm_power_w: float | None = None,
     soft_start_s: float = 0.0,
     soft_start_check_s: float | None = None,
+    _bound: bool = True,
 ) -> SimulationResult:
     """Simulate the case's jobs (or the optimiser's plan) exactly; peaks per mode and area.
 
@@ -436,21 +476,24 @@ def simulate(
                     "peak_mhz": peak * 1e3,
                     "steady_peak_mhz": steady_peak * 1e3,
                     "crossing_time_s": crossing,
-                    "startup_overshoot": peak / steady_peak if steady_peak > 0 else math.nan,
                 }
             )
     table = pd.DataFrame(rows, columns=RESULT_COLUMNS)
     lim_mhz = limit * 1e3
-    table["startup_violation"] = (table["peak_mhz"] > lim_mhz) & (
-        table["steady_peak_mhz"] <= lim_mhz
-    )
+    bound = table["steady_peak_mhz"].to_numpy(float)
+    if _bound and len(case.jobs) > 1:
+        bound = np.maximum(bound, steady_bound_mhz(case, end, ramp_s, comm_power_w))
+    table["steady_bound_mhz"] = bound
+    with np.errstate(divide="ignore", invalid="ignore"):
+        table["startup_overshoot"] = np.where(bound > 0, table["peak_mhz"] / bound, np.nan)
+    table["startup_violation"] = (table["peak_mhz"] > lim_mhz) & (bound <= lim_mhz)
     table["soft_start_s"] = math.nan
     table["soft_start_peak_mhz"] = math.nan
-    if table["startup_violation"].any() and soft_start_s == 0:
+    if table["startup_violation"].any() and soft_start_s == 0 and _bound:
         # how much a soft start removes: ramp every job in over five of the slowest modal time
         # constants (whole seconds, so that the length stated is the length simulated)
         soft = soft_start_check_s or float(math.ceil(min(5.0 * float(np.max(taus)), 0.5 * end)))
-        again = simulate(case, end, False, ramp_s, comm_power_w, soft).results
+        again = simulate(case, end, False, ramp_s, comm_power_w, soft, _bound=False).results
         table["soft_start_s"] = soft
         table["soft_start_peak_mhz"] = again["peak_mhz"].to_numpy()
     return SimulationResult(case, end, table, traces, float(soft_start_s))
@@ -471,7 +514,9 @@ class TimeDomainCheck:
     crossing_time_s : float
         When that row first exceeds the limit [s] (``nan`` if never).
     steady_exceeds : bool
-        Some row exceeds the limit in the run's last quarter (its steady state).
+        Some row's steady state exceeds the limit: in the run's last quarter, or in its bound
+        (``steady_bound_mhz``: the jobs' own steady peaks added, which unsynchronised jobs beat
+        up to).
     startup_exceeds : bool
         Some row exceeds the limit only while starting (``startup_violation``).
     soft_start_s : float
@@ -480,6 +525,8 @@ class TimeDomainCheck:
         The largest peak of that repeated run over every row [mHz] (``nan`` if not run).
     started_soft_s : float
         The soft start the run itself had [s] (0: from rest at full swing).
+    steady_bound_mhz, steady_bound_mode, steady_bound_area : float, str, str
+        The largest steady bound over the rows [mHz] and its row.
     """
 
     limit_mhz: float
@@ -492,6 +539,9 @@ class TimeDomainCheck:
     soft_start_s: float
     soft_start_peak_mhz: float
     started_soft_s: float = 0.0
+    steady_bound_mhz: float = 0.0
+    steady_bound_mode: str = ""
+    steady_bound_area: str = ""
 
     @property
     def exceeds(self) -> bool:
@@ -515,9 +565,10 @@ class TimeDomainCheck:
         The response is linear in the sizes, so scaling every job by
         ``limit_mhz / peak_mhz`` scales every peak to at most the limit (floored to 0.1 %).
         """
-        if self.peak_mhz <= 0:
+        most = max(self.peak_mhz, self.steady_bound_mhz)
+        if most <= 0:
             return 1.0
-        return math.floor(1000.0 * self.limit_mhz / self.peak_mhz) / 1000.0
+        return math.floor(1000.0 * self.limit_mhz / most) / 1000.0
 
     def _soft_start_text(self) -> str:
         return (
@@ -565,9 +616,23 @@ class TimeDomainCheck:
                 if self.started_soft_s > 0
                 else "from rest"
             )
+            bound = (
+                f"; its steady state reaches at most {self.steady_bound_mhz:.2f} mHz, each "
+                "job's own peak added"
+                if self.steady_bound_mhz > self.peak_mhz
+                else ""
+            )
             return (
                 f"the simulation {start} stays within the limit (peak {self.peak_mhz:.2f} mHz "
-                f"against {self.limit_mhz:g} mHz)"
+                f"against {self.limit_mhz:g} mHz{bound})"
+            )
+        if self.steady_exceeds and self.steady_bound_mhz > self.limit_mhz >= self.peak_mhz:
+            return (
+                f"the simulation stays within the limit (peak {self.peak_mhz:.2f} mHz), but the "
+                f"jobs' steady responses reach {self.steady_bound_mhz:.2f} mHz against "
+                f"{self.limit_mhz:g} mHz on {self.steady_bound_mode} at "
+                f"{self.steady_bound_area} when their phases align (each job's own steady peak, "
+                f"added; unsynchronised jobs beat up to it): {self.remedy()}"
             )
         if self.steady_exceeds:
             return f"the simulated steady state exceeds the limit ({where}): {self.remedy()}"
@@ -606,6 +671,7 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
     res = sim.results
     i = int(res["peak_mhz"].to_numpy().argmax())
     worst = res.iloc[i]
+    bound_row = res.iloc[int(res["steady_bound_mhz"].to_numpy().argmax())]
     soft = res["soft_start_peak_mhz"].to_numpy(float)
     ran = np.isfinite(soft)
     return TimeDomainCheck(
@@ -614,11 +680,16 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
         mode=str(worst["mode"]),
         area=str(worst["area"]),
         crossing_time_s=float(worst["crossing_time_s"]),
-        steady_exceeds=bool((res["steady_peak_mhz"] > limit_mhz).any()),
+        steady_exceeds=bool(
+            ((res["steady_peak_mhz"] > limit_mhz) | (res["steady_bound_mhz"] > limit_mhz)).any()
+        ),
         startup_exceeds=bool(res["startup_violation"].any()),
         soft_start_s=float(res["soft_start_s"].max()) if ran.any() else math.nan,
         soft_start_peak_mhz=float(soft[ran].max()) if ran.any() else math.nan,
         started_soft_s=float(sim.started_soft_s),
+        steady_bound_mhz=float(bound_row["steady_bound_mhz"]),
+        steady_bound_mode=str(bound_row["mode"]),
+        steady_bound_area=str(bound_row["area"]),
     )
 
 

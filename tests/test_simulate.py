@@ -325,3 +325,37 @@ def test_simulate_command_names_the_start_up_violation_and_its_soft_start(tmp_pa
     steady = " ".join(runner.invoke(app, ["simulate", "ieee39"]).output.split())
     assert "TIME DOMAIN: as requested, the simulated steady state exceeds the limit" in steady
     assert "soft start" not in steady
+
+
+def test_the_steady_bound_adds_each_jobs_own_steady_peak():
+    # a new-user trial: with unsynchronised jobs the last quarter of one run is not the steady
+    # state (the fleet plan's 22.1 mHz became 26.4 mHz over 600 s) and the "start-up overshoot"
+    # was their beating. The steady state is bounded by each job's own periodic peak, added
+    # (the triangle inequality; the supremum where the periods are incommensurate): the
+    # reference is each job's peak from its Fourier series (tests/paper_reference.py)
+    from advisor.simulate import time_domain_check
+    from tests.conftest import two_area_data
+
+    data = two_area_data()
+    job = data["jobs"][0]
+    data["jobs"] = [
+        dict(job, name="a", gpus=20_000, iteration_period_s=1.70),
+        dict(job, name="b", gpus=20_000, iteration_period_s=1.62),
+    ]
+    data["max_deviation_mhz"] = 24.0
+    case = case_from_dict(data)
+    res = simulate(case)
+    row = res.results.iloc[0]
+    each = [ref.steady_peak_fourier_hz(t, 0.8, 20_000, 0.6, 0.03) * 1e3 for t in (1.70, 1.62)]
+    assert row["steady_bound_mhz"] == pytest.approx(sum(each), rel=1e-4)  # 12.80 + 11.56 mHz
+    assert row["peak_mhz"] < 24.0 < row["steady_bound_mhz"]  # this run stays within, the bound not
+    assert not row["startup_violation"]
+    check = time_domain_check(res)
+    assert check.exceeds
+    assert check.steady_exceeds
+    assert "when their phases align" in check.sentence()
+    assert check.size_share == math.floor(1000 * 24.0 / row["steady_bound_mhz"]) / 1000
+    # one job: its bound is its own steady peak
+    alone = simulate(case_from_dict(dict(data, jobs=data["jobs"][:1]))).results.iloc[0]
+    assert alone["steady_bound_mhz"] == alone["steady_peak_mhz"]
+    assert alone["steady_bound_mhz"] == pytest.approx(each[0], rel=1e-4)
