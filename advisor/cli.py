@@ -350,11 +350,13 @@ def screen_command(
         Format, typer.Option("--format", "-f", metavar="[table|json|csv]", help="Output format.")
     ] = Format.table,
     table: Annotated[
-        CsvTable,
+        CsvTable | None,
         typer.Option(
-            "--table", metavar="[jobs|fleet]", help="With --format csv: which table to print."
+            "--table",
+            metavar="[jobs|fleet]",
+            help="With --format csv: which table to print (default jobs).",
         ),
-    ] = CsvTable.jobs,
+    ] = None,
     check: Annotated[
         bool, typer.Option("--check", help="Exit with code 1 when any row is unsafe.")
     ] = False,
@@ -379,6 +381,8 @@ def screen_command(
     """
     from .case import load_case
 
+    if table is not None and fmt is not Format.csv:
+        raise CaseError.single("--table", "", "applies to --format csv only", table.value)
     loaded = load_case(case)
     if loaded.grid is not None and not two_area:
         from .network.screen import network_screen
@@ -391,7 +395,7 @@ def screen_command(
     if fmt is Format.json:
         sys.stdout.write(result.to_json() + "\n")
     elif fmt is Format.csv:
-        sys.stdout.write(_csv(result, table))
+        sys.stdout.write(_csv(result, table or CsvTable.jobs))
     else:
         _print_screen_table(result, show_all)
     if check and not result.safe:

@@ -482,9 +482,9 @@ def _checks(
             "measured": mean,
             "lower": floor_w * (1 - a_tol),
             "upper": peak_w * (1 + a_tol),
-            "detail": f"mean {mean / 1e6:,.3f} MW, within the declared idle floor "
-            f"{floor_w / 1e6:,.3f} MW and peak {peak_w / 1e6:,.3f} MW at the grid? (a unit or "
-            "--gpus-in-trace slip shows here)",
+            "detail": f"mean {mean / 1e6:,.3f} MW against the declared idle floor "
+            f"{floor_w / 1e6:,.3f} MW and peak {peak_w / 1e6:,.3f} MW at the grid (it must lie "
+            "between them: a unit or --gpus-in-trace slip shows here)",
         },
         {
             "check": "lines",

@@ -323,3 +323,13 @@ def test_a_passing_screen_points_to_the_start_up_check(tmp_path):
     got = runner.invoke(app, ["screen", str(path)])
     assert got.exit_code == 0
     assert "advisor simulate checks the start" in " ".join(got.stdout.split())
+
+
+def test_table_choice_without_csv_is_refused():
+    # --table picks the CSV table; with another format it used to be ignored without a word
+    got = runner.invoke(app, ["screen", "ieee39", "--table", "fleet"])
+    assert got.exit_code == 2
+    assert "error: --table: applies to --format csv only (got 'fleet')" in got.stderr
+    csv_out = runner.invoke(app, ["screen", "ieee39", "--format", "csv", "--table", "fleet"])
+    assert csv_out.exit_code == 0
+    assert csv_out.stdout.splitlines()[0].startswith("mode,area,deviation_mhz")
