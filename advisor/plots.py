@@ -262,11 +262,17 @@ def validation_figure(result, title: str = "", limit_mhz: float | None = None) -
                 out = outs[c]
                 cv = curves[(curves["job"] == job) & (curves["output"] == out)]
                 sm = summary[(summary["job"] == job) & (summary["output"] == out)]
-                ax.plot(cv["iteration_period_s"], cv["network_mhz"], lw=1.6, label="network")
+                # a curve of one period is a point: draw it as a marker, or it is not seen
+                point = len(cv) < 2
+                ax.plot(
+                    cv["iteration_period_s"], cv["network_mhz"], lw=1.6, label="network",
+                    marker="s" if point else None, ms=5,
+                )  # fmt: skip
                 if cv["two_area_mhz"].notna().any():
                     ax.plot(
-                        cv["iteration_period_s"], cv["two_area_mhz"], "--", lw=1.2, label="two-area"
-                    )
+                        cv["iteration_period_s"], cv["two_area_mhz"], "--", lw=1.2,
+                        label="two-area", marker="^" if point else None, ms=5,
+                    )  # fmt: skip
                 ax.plot(
                     sm["iteration_period_s"], sm["simulated_mhz"], "o", ms=4, label="simulation"
                 )

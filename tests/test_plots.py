@@ -70,3 +70,31 @@ def test_map_log_axes_are_labelled_at_readable_ticks():
     for ax in panels:
         legend = ax.get_legend()
         assert min(t.get_fontsize() for t in legend.get_texts()) >= 8
+
+
+def test_a_validation_of_one_period_shows_both_screens_as_points():
+    # a new-user trial: `advisor validate --periods 2.5` drew the simulation's dot only, the
+    # network and two-area "curves" being single points drawn as lines of no length
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from advisor import plots
+
+    summary = pd.DataFrame(
+        {"job": ["j"], "bus": [12], "output": ["bus 12"], "iteration_period_s": [2.5],
+         "simulated_mhz": [10.0]}
+    )  # fmt: skip
+    curves = pd.DataFrame(
+        {"job": ["j", "j"], "output": ["bus 12", "area a"], "iteration_period_s": [2.5, 2.5],
+         "network_mhz": [9.9, 5.0], "two_area_mhz": [12.0, 6.0]}
+    )  # fmt: skip
+    result = SimpleNamespace(
+        summary=summary, curves=curves, outputs={"bus 12": None, "area a": "a"}
+    )
+    fig = plots.validation_figure(result)
+    ax = fig.axes[0]
+    drawn = {line.get_label(): line for line in ax.get_lines()}
+    assert drawn["network"].get_marker() not in (None, "None", "")
+    assert drawn["two-area"].get_marker() not in (None, "None", "")
+    plots.plt.close(fig)
