@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from .case import Case, load_case
-from .coefficients import Study
+from .coefficients import Fleet, Study
 from .grid import time_constant_s
 
 __all__ = [
@@ -367,6 +367,17 @@ def modal_speed(
     return times[order], signed[order], (edges, y0, v0, vp, sigma, wd, wk)
 
 
+@dataclass(frozen=True)
+class _OneJob:
+    """What :func:`_modal_input` reads of a case (its jobs), for one job alone."""
+
+    job: Any
+
+    @property
+    def jobs(self) -> list:
+        return [self.job]
+
+
 def steady_bound_mhz(
     case: Case, duration_s: float, ramp_s: float = 0.0, comm_power_w: float | None = None
 ) -> NDArray:
@@ -388,17 +399,35 @@ def steady_bound_mhz(
     numpy.ndarray
         Shape (rows,), in the order of :func:`simulate`'s rows (mode, then observed area).
     """
-    from .case import case_from_dict
+    import dataclasses
 
-    data = case.model_dump()
-    total = None
-    for job in data["jobs"]:
-        alone = dict(job, start_s=0.0, phase_s=0.0)
-        one = case_from_dict(dict(data, jobs=[alone]), case.source)
-        peaks = simulate(one, duration_s, False, ramp_s, comm_power_w, _bound=False).results
-        part = peaks["steady_peak_mhz"].to_numpy(float)
-        total = part if total is None else total + part
-    return total
+    study = Study.from_case(case)
+    grid, fl = study.grid, study.fleet
+    end = float(duration_s)
+    quarter = 0.75 * end
+    gains = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j)
+    peaks = np.zeros(len(grid.mode_names))  # sum over jobs of each one's steady speed peak
+    for j, job in enumerate(case.jobs):
+        # the job alone, started at t = 0 (how it starts does not move its steady state)
+        only = {f.name: getattr(fl, f.name)[j : j + 1] for f in dataclasses.fields(fl)}
+        one = dataclasses.replace(study, fleet=Fleet(**only))
+        alone = job.model_copy(update={"start_s": 0.0, "phase_s": 0.0})
+        t, u, du = _modal_input(one, _OneJob(alone), end, ramp_s, comm_power_w, 0.0)
+        for k in range(len(grid.mode_names)):
+            wk = 2.0 * math.pi * grid.frequency_hz[k]
+            times, signed, segs = modal_speed(
+                t, gains[k] * u[:, k], gains[k] * du[:, k], end, wk, float(grid.damping_ratio[k])
+            )
+            times, signed = _with_point(times, signed, segs, quarter)
+            steady = times >= quarter
+            peaks[k] += float(np.abs(signed[steady]).max()) if steady.any() else 0.0
+    return np.array(
+        [
+            abs(grid.participation[k, o]) / (2.0 * math.pi) * peaks[k] * 1e3
+            for k in range(len(grid.mode_names))
+            for o in study.observed
+        ]
+    )
 
 
 def simulate(
