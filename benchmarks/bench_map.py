@@ -32,13 +32,21 @@ loop
     The loop does the same work as the library, with no shortcut for a job that does not reach
     a mode. It runs on a coarser grid (default 2 000 periods, a subset of the vectorised grid);
     both are normalised to evaluations per second.
+numpy
+    What a user fluent in numpy would write: the same scalar formulae as one broadcast
+    expression over the full (period, mode, observed area, job, harmonic) tensor, with no
+    blocking and no factoring of the axes, then the rule's sum or max over harmonics. It runs
+    on a subset of the grid holding at most ``NUMPY_MAX_ELEMENTS`` (30 million) elements of the
+    five-axis tensor, about 240 MB per temporary (default up to 20 000 periods).
 
-Before anything is reported the loop's values are checked against the vectorised ones at the
-loop's periods to ``rtol = 1e-12`` (``inf`` where a job does not reach a mode must match
-exactly); a mismatch raises and the benchmark exits non-zero. Each path is timed with
+Before anything is reported the loop's and the numpy expression's values are checked against
+the vectorised ones at their periods to ``rtol = 1e-12`` (``inf`` where a job does not reach a
+mode must match exactly); a mismatch raises and the benchmark exits non-zero. Each path is
+timed with
 :func:`time.perf_counter`, garbage collection off, as the best of several repeats (default 5
 for the vectorised map, 3 for the loop). The machine is shared and noisy, so the figure that
-matters is the speed-up, vectorised evaluations per second over the loop's.
+matters is the speed-up, vectorised evaluations per second over the loop's and over the
+numpy expression's, both measured in the same process.
 
 The other hot path, :func:`advisor.criterion.job_danger_bands`, is timed too (seconds per call,
 best of 3).
@@ -61,6 +69,7 @@ import datetime as dt
 import gc
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -80,6 +89,8 @@ DEFAULT_CASES = ("ieee39", "three-area", str(Path(__file__).parent / "cases" / "
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "map.json"
 #: Relative tolerance of the loop against the vectorised map.
 RTOL = 1e-12
+#: Largest (P, K, O, J, N) tensor of the one-expression numpy baseline [elements].
+NUMPY_MAX_ELEMENTS = 30_000_000
 
 R = TypeVar("R")
 
@@ -158,6 +169,40 @@ def loop_map(study: Study, periods_s: Sequence[float]) -> list[float]:
     return out
 
 
+def numpy_map(study: Study, periods_s: NDArray) -> NDArray:
+    """The same map as one broadcast numpy expression over (P, K, O, J, N), no blocking [GPUs].
+
+    The amplitude :math:`a_n = (2/\\pi) s |\\sin(n\\pi d)|/n` (0 for a vanished harmonic),
+    the gain of eq. (8) and the rule's reduction over harmonics, written as a user would.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (P, K, O, J); ``inf`` where the job does not reach the mode.
+    """
+    g, fl = study.grid, study.fleet
+    pi = np.pi
+    n = study.harmonics.astype(float)  # (N,)
+    x = n[None, :] * fl.duty[:, None]  # (J, N)
+    sn = np.abs(np.sin(pi * (x - np.round(x))))
+    a = np.where(sn < SIN_VANISHED, 0.0, (2.0 / pi) * fl.swing_w[:, None] * sn / n)  # (J, N)
+    b = np.abs(g.participation[:, None, fl.area_index] * g.participation[:, study.observed, None])
+    fk = g.frequency_hz[None, :, None, None, None]
+    zeta = g.damping_ratio[None, :, None, None, None]
+    e_eq = g.equivalent_energy_j[None, :, None, None, None]
+    f = n / periods_s[:, None, None, None, None]  # (P, 1, 1, 1, N)
+    c = (
+        b[None, :, :, :, None]
+        * g.nominal_frequency_hz
+        * f
+        / (4.0 * pi * e_eq * np.sqrt((fk**2 - f**2) ** 2 + (2.0 * zeta * fk * f) ** 2))
+        * a[None, None, None, :, :]
+    )
+    dev = c.max(axis=-1) if study.rule == "line" else c.sum(axis=-1)
+    with np.errstate(divide="ignore"):
+        return np.where(dev > 0.0, study.limit_hz / dev, np.inf)
+
+
 # ---- timing -----------------------------------------------------------------------------------
 def best_of(fn: Callable[[], R], repeats: int) -> tuple[float, R]:
     """Best wall time of ``repeats`` calls of ``fn`` [s], and the last result."""
@@ -227,12 +272,21 @@ def bench_case(ref: str, args: argparse.Namespace) -> dict[str, Any]:
     loop = np.array(loop_flat, dtype=float).reshape(len(loop_periods), k, o, j)
     checked = check(loop, vec[idx])
 
+    # the numpy expression on at most NUMPY_MAX_ELEMENTS of the (P, K, O, J, N) tensor
+    n_np = min(args.numpy_periods, max(2, NUMPY_MAX_ELEMENTS // (rows * n)))
+    np_idx = loop_indices(periods.size, min(n_np, periods.size))
+    np_periods = periods[np_idx]
+    np_s, np_map = best_of(lambda: numpy_map(study, np_periods), args.numpy_repeats)
+    checked_np = check(np_map, vec[np_idx])
+
     bands_s, bands = best_of(lambda: job_danger_bands(study), args.band_repeats)
 
     vec_evals = periods.size * rows
     loop_evals = len(loop_periods) * rows
     vec_rate = vec_evals / vec_s
     loop_rate = loop_evals / loop_s
+    np_evals = np_periods.size * rows
+    np_rate = np_evals / np_s
     return {
         "case": ref,
         "name": case.name,
@@ -253,8 +307,18 @@ def bench_case(ref: str, args: argparse.Namespace) -> dict[str, Any]:
             "best_seconds": loop_s,
             "evals_per_second": loop_rate,
         },
+        "numpy": {
+            "periods": int(np_periods.size),
+            "evaluations": int(np_evals),
+            "tensor_elements": int(np_periods.size * rows * n),
+            "repeats": args.numpy_repeats,
+            "best_seconds": np_s,
+            "evals_per_second": np_rate,
+        },
         "speedup": vec_rate / loop_rate,
+        "speedup_over_numpy": vec_rate / np_rate,
         "check": checked,
+        "check_numpy": checked_np,
         "job_danger_bands": {
             "repeats": args.band_repeats,
             "seconds_per_call": bands_s,
@@ -278,14 +342,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--periods", type=int, default=20_000, help="vectorised grid size")
     p.add_argument("--loop-periods", type=int, default=2_000, help="loop grid size")
+    p.add_argument(
+        "--numpy-periods", type=int, default=20_000, help="numpy one-expression grid size (cap)"
+    )
     p.add_argument("--repeats", type=int, default=5, help="repeats of the vectorised map")
+    p.add_argument("--numpy-repeats", type=int, default=3, help="repeats of the numpy expression")
     p.add_argument("--loop-repeats", type=int, default=3, help="repeats of the loop")
     p.add_argument("--band-repeats", type=int, default=3, help="repeats of job_danger_bands")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON results file")
     args = p.parse_args(argv)
-    if args.periods < 2 or args.loop_periods < 2:
-        p.error("--periods and --loop-periods must be at least 2")
-    if min(args.repeats, args.loop_repeats, args.band_repeats) < 1:
+    if min(args.periods, args.loop_periods, args.numpy_periods) < 2:
+        p.error("--periods, --loop-periods and --numpy-periods must be at least 2")
+    if min(args.repeats, args.loop_repeats, args.numpy_repeats, args.band_repeats) < 1:
         p.error("repeats must be at least 1")
     args.case = args.case or list(DEFAULT_CASES)
     return args
@@ -296,7 +364,7 @@ def summary(result: dict[str, Any]) -> str:
     lines = []
     for c in result["cases"]:
         s = c["shape"]
-        v, lo, b = c["vectorised"], c["loop"], c["job_danger_bands"]
+        v, lo, b, nu = c["vectorised"], c["loop"], c["job_danger_bands"], c["numpy"]
         lines += [
             f"{c['case']} ({c['rule']} rule; K={s['modes']} O={s['observed_areas']} "
             f"J={s['jobs']} N={s['harmonics']})",
@@ -304,8 +372,12 @@ def summary(result: dict[str, Any]) -> str:
             f"  ({v['best_seconds'] * 1e3:.1f} ms, best of {v['repeats']})",
             f"  loop       {lo['periods']:>7,} periods  {lo['evals_per_second']:>14,.0f} evals/s"
             f"  ({lo['best_seconds'] * 1e3:.1f} ms, best of {lo['repeats']})",
-            f"  speed-up   {c['speedup']:,.0f}x   (max rel. diff "
-            f"{c['check']['max_relative_difference']:.1e} <= {c['check']['rtol']:.0e})",
+            f"  numpy      {nu['periods']:>7,} periods  {nu['evals_per_second']:>14,.0f} evals/s"
+            f"  ({nu['best_seconds'] * 1e3:.1f} ms, best of {nu['repeats']})",
+            f"  speed-up   {c['speedup']:,.0f}x over the loop (max rel. diff "
+            f"{c['check']['max_relative_difference']:.1e} <= {c['check']['rtol']:.0e}), "
+            f"{c['speedup_over_numpy']:,.1f}x over numpy (max rel. diff "
+            f"{c['check_numpy']['max_relative_difference']:.1e})",
             f"  job_danger_bands {b['seconds_per_call'] * 1e3:.1f} ms per call "
             f"({b['bands']} bands over {b['rows']} rows, best of {b['repeats']})",
         ]
@@ -331,12 +403,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             "loop_periods": args.loop_periods,
             "repeats": args.repeats,
             "loop_repeats": args.loop_repeats,
+            "numpy_periods": args.numpy_periods,
+            "numpy_repeats": args.numpy_repeats,
+            "numpy_max_elements": NUMPY_MAX_ELEMENTS,
             "band_repeats": args.band_repeats,
             "evaluation": "one N* value per (period, mode, observed area, job)",
             "timer": "time.perf_counter, gc disabled, best of repeats",
+            "load_average_before": list(os.getloadavg()),
         },
         "cases": [bench_case(ref, args) for ref in args.case],
     }
+    result["load_average_after"] = list(os.getloadavg())
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(summary(result))

@@ -2,9 +2,9 @@ r"""Benchmark of the fleet optimiser: solve time and gap against fleet size, and
 
 What is measured
 ----------------
-For each fleet size N (default 10, 30, 100 and 300 jobs) a synthetic fleet is built on the fixed
-grid of ``benchmarks/make_fleet.py`` (four areas, three modes, every area observed, envelope rule,
-10 harmonics, 50 mHz):
+For each fleet size N (default 10, 30 and 100 jobs; 300 with ``--sizes``) a synthetic fleet is
+built on the fixed grid of ``benchmarks/make_fleet.py`` (four areas, three modes, every area
+observed, envelope rule, 10 harmonics, 50 mHz):
 
 - the requests (site, GPU model, size, period, duty) are those of ``make_fleet.fleet_case(N,
   seed)``; its grid is used as it is and its jobs are extended. Draws go job by job, so up to
@@ -36,6 +36,23 @@ on row r, computed from :class:`advisor.coefficients.Study` and
 :math:`\lceil 1.001\, sN_j \rceil`. Its value is :math:`s \sum_j p_j N_j`, and the benchmark
 reports the ratio of the optimiser's objective to it.
 
+The *planner's baselines* are written directly against scipy, on coefficient tensors taken
+from the package's public functions (``Study.coefficients`` at each option's period and duty,
+then ``rule_deviation_per_gpu_hz``: the point is the solver formulation, not the physics):
+
+- *LP at the requested schedules* (``scipy.optimize.linprog``, HiGHS): maximise
+  :math:`\sum_j p_j N_j` subject to the same (mode, area) rows at the requested schedules, the
+  sizes continuous in [min_gpus, gpus], then floored. When the fleet at its ``min_gpus`` alone
+  is over the limit this LP is infeasible, so it is solved a second time with the sizes in
+  [0, gpus] (min_gpus ignored, as the naive remedy does);
+- *plain MILP* (``scipy.optimize.milp``, HiGHS, relative gap 1e-7, the same time limit): the
+  optimiser's programme written out by hand, a binary per (job, option), whole GPUs per
+  (job, option) between min_gpus and gpus times the binary, one option per job, the same rows.
+  Its plan's value, HiGHS's bound and gap, the worst row as a fraction of the limit and
+  whether ``advisor.screen`` finds the plan safe are recorded.
+
+Each is timed around the solver call; building the tensors is timed on its own.
+
 Every plan is verified independently of the optimiser before anything is written: each job's
 size lies within [min_gpus, gpus] and its schedule is one of its own options; the objective is
 recomputed from the plan table; and ``advisor.screen`` of the plan (jobs at their planned sizes
@@ -51,7 +68,7 @@ From the repository root, with the package installed::
     python benchmarks/bench_optimize.py
     python benchmarks/bench_optimize.py --sizes 10 30 --time-limit 20 --out /tmp/optimize.json
 
-Options: ``--sizes`` (default 10 30 100 300), ``--time-limit`` (seconds for the mixed-integer
+Options: ``--sizes`` (default 10 30 100), ``--time-limit`` (seconds for the mixed-integer
 solve, default 60), ``--seed`` (default 0), ``--overload`` (default 3), ``--out`` (default
 ``benchmarks/results/optimize.json``). The JSON holds the machine facts, the settings and, per
 size, the fleet's shape, the optimiser's result, the naive remedy and the verification. A table
@@ -64,6 +81,7 @@ import argparse
 import datetime as dt
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -71,16 +89,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 from machine import machine_facts
 from make_fleet import fleet_case
 from numpy.typing import NDArray
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 
 import advisor
 from advisor.case import Case, case_from_dict
 from advisor.coefficients import Study
 from advisor.criterion import rule_deviation_per_gpu_hz
 
-DEFAULT_SIZES = (10, 30, 100, 300)
+DEFAULT_SIZES = (10, 30, 100)
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "optimize.json"
 #: Benchmarked schedules per job besides the request.
 EXTRA_OPTIONS = 11
@@ -224,6 +244,160 @@ def naive_remedy(data: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+# ---- the planner's own baselines: an LP and a plain MILP with scipy -------------------------
+def option_tensors(data: dict[str, Any]) -> dict[str, NDArray]:
+    r"""Per-GPU deviation and value of every (job, option) column, from the package's functions.
+
+    Column x = i * J + j is job j at option i (i = 0 its request, throughput 1). The deviation
+    of each (mode, observed area) row is ``rule_deviation_per_gpu_hz`` of
+    ``Study.coefficients`` at that option's period and duty (envelope rule: linear in sizes);
+    the value is :math:`p_j \min(1, \theta)`.
+    """
+    study = Study.from_case(case_from_dict(data))
+    jobs = data["jobs"]
+    opts = [
+        [(j["iteration_period_s"], j["duty"], 1.0)]
+        + [(o["iteration_period_s"], o["duty"], o["throughput"]) for o in j["schedule"]["options"]]
+        for j in jobs
+    ]
+    n_opt = len(opts[0])
+    cols, values = [], []
+    priority = np.array([j["priority"] for j in jobs], dtype=float)
+    for i in range(n_opt):
+        t = np.array([o[i][0] for o in opts], dtype=float)
+        d = np.array([o[i][1] for o in opts], dtype=float)
+        theta = np.array([o[i][2] for o in opts], dtype=float)
+        _, c = study.coefficients(iteration_period_s=t, duty=d)
+        per_gpu = rule_deviation_per_gpu_hz(c, study.rule)  # (K, O, J)
+        cols.append(per_gpu.reshape(-1, len(jobs)))
+        values.append(priority * np.minimum(1.0, theta))
+    return {
+        "deviation": np.hstack(cols),  # (R, X) [Hz per GPU]
+        "value": np.concatenate(values),  # (X,)
+        "job": np.tile(np.arange(len(jobs)), n_opt),
+        "smallest": np.array([j["min_gpus"] for j in jobs], dtype=float),
+        "largest": np.array([j["gpus"] for j in jobs], dtype=float),
+    }
+
+
+def lp_baseline(data: dict[str, Any], tensors: dict[str, NDArray], lower: str) -> dict[str, Any]:
+    r"""The LP over sizes at the requested schedules (HiGHS by ``linprog``), then floored.
+
+    Maximise :math:`\sum_j p_j N_j` subject to the same rows at the requested schedules, with
+    :math:`N_j` continuous in [min_gpus, gpus] (``lower = "min_gpus"``) or [0, gpus]
+    (``lower = "zero"``: min_gpus ignored, as the naive remedy does); then every size floored.
+    """
+    limit = data["max_deviation_mhz"] * 1e-3
+    n_jobs = len(data["jobs"])
+    c_req = tensors["deviation"][:, :n_jobs] / limit  # rows as fractions of the limit
+    value = tensors["value"][:n_jobs]
+    lo = tensors["smallest"] if lower == "min_gpus" else np.zeros(n_jobs)
+    start = time.perf_counter()
+    res = linprog(
+        -value,
+        A_ub=c_req,
+        b_ub=np.ones(c_req.shape[0]),
+        bounds=list(zip(lo, tensors["largest"], strict=True)),
+        method="highs",
+    )
+    seconds = time.perf_counter() - start
+    out: dict[str, Any] = {"lower_bound": lower, "seconds": seconds, "status": res.message}
+    if not res.success:
+        return {**out, "feasible": False, "value_continuous": None, "value": None}
+    sizes = np.floor(res.x + 1e-9)
+    sizes = np.maximum(sizes, lo)
+    worst = float((c_req @ sizes).max())
+    return {
+        **out,
+        "feasible": True,
+        "value_continuous": float(-res.fun),
+        "value": float(value @ sizes),
+        "worst_row_fraction_of_limit": worst,
+        "screen_safe": screen_safe(data, sizes.astype(int)),
+    }
+
+
+def milp_baseline(
+    data: dict[str, Any], tensors: dict[str, NDArray], time_limit_s: float
+) -> dict[str, Any]:
+    r"""The plain MILP of the same problem, written directly for scipy's ``milp`` (HiGHS).
+
+    Variables z_x (binary: job j(x) takes option x) and m_x (whole GPUs at it);
+    :math:`\max \sum_x v_x m_x` s.t. :math:`\sum_{x \in j} z_x = 1`,
+    :math:`\underline N_j z_x \le m_x \le \overline N_j z_x`, and every row
+    :math:`\sum_x C_{rx} m_x / \Delta f_\max \le 1`; relative gap 1e-7.
+    """
+    limit = data["max_deviation_mhz"] * 1e-3
+    dev, value, job = tensors["deviation"] / limit, tensors["value"], tensors["job"]
+    n_jobs, x = tensors["smallest"].size, job.size
+    lo, hi = tensors["smallest"][job], tensors["largest"][job]
+    eye = sp.identity(x, format="csr")
+    assign = sp.csr_matrix((np.ones(x), (job, np.arange(x))), shape=(n_jobs, x))
+    zero_rows = sp.csr_matrix((dev.shape[0], x))
+    a = sp.vstack(
+        [
+            sp.hstack([assign, sp.csr_matrix((n_jobs, x))]),
+            sp.hstack([-sp.diags(lo), eye]),  # m - lo z >= 0
+            sp.hstack([-sp.diags(hi), eye]),  # m - hi z <= 0
+            sp.hstack([zero_rows, sp.csr_matrix(dev)]),
+        ],
+        format="csr",
+    )
+    n_rows = dev.shape[0]
+    lb = np.concatenate(
+        [np.ones(n_jobs), np.zeros(x), np.full(x, -np.inf), np.full(n_rows, -np.inf)]
+    )
+    ub = np.concatenate([np.ones(n_jobs), np.full(x, np.inf), np.zeros(x), np.ones(dev.shape[0])])
+    start = time.perf_counter()
+    res = milp(
+        np.concatenate([np.zeros(x), -value]),
+        constraints=LinearConstraint(a, lb, ub),
+        integrality=np.ones(2 * x),
+        bounds=Bounds(np.zeros(2 * x), np.concatenate([np.ones(x), hi])),
+        options={"mip_rel_gap": 1e-7, "time_limit": time_limit_s, "disp": False},
+    )
+    seconds = time.perf_counter() - start
+    out: dict[str, Any] = {"seconds": seconds, "status": int(res.status), "message": res.message}
+    if res.x is None:
+        return {**out, "value": None}
+    m = np.round(res.x[x:])
+    chosen = np.round(res.x[:x]).astype(bool)
+    sizes = np.zeros(n_jobs)
+    for col in np.flatnonzero(chosen):
+        sizes[job[col]] = m[col]
+    worst = float((dev @ m).max())
+    # the screen of the MILP's plan, jobs at their chosen options' schedules
+    opts = [
+        [(j["iteration_period_s"], j["duty"])]
+        + [(o["iteration_period_s"], o["duty"]) for o in j["schedule"]["options"]]
+        for j in data["jobs"]
+    ]
+    pick = [int(np.flatnonzero(chosen & (job == j))[0]) // n_jobs for j in range(n_jobs)]
+    periods = [opts[j][i][0] for j, i in enumerate(pick)]
+    duties = [opts[j][i][1] for j, i in enumerate(pick)]
+    return {
+        **out,
+        "value": float(value @ m),
+        "dual_bound": float(-res.mip_dual_bound) if res.mip_dual_bound is not None else None,
+        "gap": float(res.mip_gap) if res.mip_gap is not None else None,
+        "worst_row_fraction_of_limit": worst,
+        "screen_safe": screen_safe(data, sizes.astype(int), periods, duties),
+    }
+
+
+def screen_safe(
+    data: dict[str, Any],
+    sizes: Sequence[int],
+    periods_s: Sequence[float] | None = None,
+    duties: Sequence[float] | None = None,
+) -> bool:
+    """Whether ``advisor.screen`` finds every fleet row safe at these sizes and schedules."""
+    if not any(sizes):
+        return True
+    fleet = advisor.screen(case_from_dict(fixed_jobs(data, sizes, periods_s, duties))).fleet
+    return bool((fleet["verdict"] == "safe").all())
+
+
 # ---- verification of a plan -------------------------------------------------------------------
 def verify_plan(data: dict[str, Any], result: Any) -> dict[str, Any]:
     """Check a plan independently of the optimiser; raise ``AssertionError`` if it is wrong."""
@@ -311,6 +485,12 @@ def bench_size(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
     hardware = priced.instructions["action"].isin(["power floor", "storage"])
 
     naive = naive_remedy(data)
+    start = time.perf_counter()
+    tensors = option_tensors(data)
+    tensor_seconds = time.perf_counter() - start
+    lp = lp_baseline(data, tensors, "min_gpus")
+    lp_zero = lp_baseline(data, tensors, "zero")
+    plain = milp_baseline(data, tensors, args.time_limit)
     has_plan = result.objective is not None and not result.plan.empty
     verified = verify_plan(data, result) if has_plan else None
     ratio = result.objective / naive["value"] if has_plan and naive["value"] > 0 else None
@@ -356,6 +536,11 @@ def bench_size(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
             else None
         ),
         "verification": verified,
+        "baseline_tensor_seconds": tensor_seconds,
+        "lp_requested": lp,
+        "lp_requested_no_min": lp_zero,
+        "milp_scipy": plain,
+        "milp_scipy_seconds_with_tensors": plain["seconds"] + tensor_seconds,
     }
 
 
@@ -401,6 +586,15 @@ def summary(result: dict[str, Any]) -> str:
             f"{_num(s['gap'], '8.1e')} {s['wall_seconds']:>7.1f} {s['solve_seconds']:>7.1f}  "
             f"{s['naive']['factor']:>7.4f} {s['naive']['value']:>12,.0f} "
             f"{_num(s['ratio_to_naive'], '6.3f')} {s['remedies_time_ratio']:>7.2f}"
+        )
+    for s in result["sizes"]:
+        lp, lz, mp = s["lp_requested"], s["lp_requested_no_min"], s["milp_scipy"]
+        lines.append(
+            f"{s['jobs']} jobs baselines: LP at requests {_num(lp['value'], ',.0f')} "
+            f"({lp['seconds']:.3f} s); LP, min_gpus 0 {_num(lz['value'], ',.0f')} "
+            f"({lz['seconds']:.3f} s); scipy milp {_num(mp['value'], ',.0f')} "
+            f"({mp['seconds']:.1f} s, gap {_num(mp.get('gap'), '.1e')}, safe "
+            f"{mp.get('screen_safe')}); tensors {s['baseline_tensor_seconds']:.2f} s"
         )
     for s in result["sizes"]:
         if s["notes"]:
@@ -481,9 +675,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             "node_gpus": NODE_GPUS,
             "grid": "benchmarks/make_fleet.py: four areas, three modes, envelope rule, 50 mHz",
             "timer": "time.perf_counter around advisor.optimize, one run per size",
+            "load_average_before": list(os.getloadavg()),
         },
         "sizes": sizes,
         "time_growth": growth(sizes),
+        "load_average_after": list(os.getloadavg()),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")

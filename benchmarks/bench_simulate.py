@@ -1,68 +1,78 @@
-r"""Benchmark of the time-domain simulation: simulated seconds per wall second, against solve_ivp.
+r"""Benchmark of the time-domain simulation against the baselines a user would write.
 
 What is measured
 ----------------
 For each fleet size N (default 1, 10 and 100 jobs) the case is the synthetic fleet of
 ``benchmarks/make_fleet.py`` (``fleet_case(N, seed)``: four areas, three modes, every area
 observed), built with :func:`advisor.case.case_from_dict`. Jobs are drawn one after another, so
-N = 1 is the first job of the larger fleets. Each job is an ideal square wave from t = 0.
+N = 1 is the first job of the larger fleets. Each job is an ideal square wave from t = 0. Every
+method simulates the same ``--duration`` (default 60 s) from rest, in the same process; each
+is timed with :func:`time.perf_counter`, garbage collection off, best of ``--repeats`` /
+``--ivp-repeats`` (default 3).
 
-*Advisor.* ``advisor.simulate.simulate(case, duration_s=--duration)`` (default 600 simulated
-seconds) is timed with :func:`time.perf_counter`, garbage collection off, best of ``--repeats``
-(default 3). Its rate is ``duration / wall`` in simulated seconds per wall second. The figure
-counts everything the call does: the input, every mode, the peaks, the crossings and, where the
-start-up is flagged, the soft-start re-run (recorded as ``soft_start_rerun``).
+*Advisor.* ``advisor.simulate.simulate(case, duration_s=--duration)``: everything the call
+does (the input, every mode, the peaks, the crossings, ``steady_bound_mhz`` and, where the
+start-up is flagged, the soft-start re-run). It is timed again with the private flag
+``_bound=False``, which leaves out ``steady_bound_mhz`` (each job's own steady peak, which no
+baseline computes); its peaks must equal the full call's to 1e-12 ("core").
 
-*Reference.* The same ODE is integrated with :func:`scipy.integrate.solve_ivp` (``--method``,
-default DOP853, rtol 1e-8). The ODE is the one in the module docstring of
-:mod:`advisor.simulate`:
+*Baselines*, all on the ODE of the module docstring of :mod:`advisor.simulate`,
 
 .. math::
 
     \ddot\delta_k + 2\zeta_k\omega_k\dot\delta_k + \omega_k^2\delta_k
     = \frac{\omega_s}{2E_{\mathrm{eq},k}} \sum_j b_{k,\mathrm{site}(j)} N_j\,
-      \Delta P_j\, s_j(t).
+      \Delta P_j\, s_j(t),
 
-All K modes are integrated together as one system of 2K states. The switching instants of
-every job are computed here, independently of the package. The solver restarts at every one of
-them and carries the state across, because the input is constant between two instants (as
-``reference_peak`` in ``tests/test_simulate.py`` does). The duration is ``--ivp-duration``
-(default 60 s), since solve_ivp is slow. ``atol`` is ``1e-12`` times each state's static
-scale :math:`\max_t |F_k| / \omega_k^2` (displacement) or :math:`/\omega_k` (speed). Each
-segment's dense output is sampled at ``--points`` (default 50) evenly spaced instants for the
-peak of :math:`|\dot\delta_k|`. The timed part is building the input, integrating and
-sampling, best of ``--ivp-repeats`` (default 3) after one short warm-up run. The rate is
-``ivp duration / wall``.
+with the square waves and switching instants computed here, independently of the package, and
+each mode's peak :math:`\max_t|\dot\delta_k|`:
 
-*Ratio.* The ratio is the advisor's rate over solve_ivp's, for each N, both in the same process.
-The two durations differ, and the advisor has a fixed cost per call. So the advisor is also
-timed at the ivp duration, and that ratio is recorded too (``ratio_same_duration``).
+``ivp_restarted``
+    :func:`scipy.integrate.solve_ivp` (``--method``, default DOP853, rtol 1e-8, atol 1e-12
+    times each state's static scale), all K modes as one system of 2K states, restarted at every
+    switching instant with the state carried across (as ``reference_peak`` in
+    ``tests/test_simulate.py``); ``--points`` (50) dense-output samples per segment.
+``ivp_events``
+    One solve_ivp call over the whole run, same tolerances, the forcing looked up on its segment
+    in the right-hand side (not restarted at the switches); an event per mode at zero
+    acceleration finds the speed's turning points, and ``t_eval`` at the switching instants
+    catches the kinks.
+``lsim_dt…``
+    :func:`scipy.signal.lsim` of each mode's transfer function :math:`s/(s^2 + 2\zeta\omega s +
+    \omega^2)` (forcing to speed) on the grid ``0, dt, …, duration`` (``--grid-dt``, default 1 ms
+    and 0.1 ms), the square waves sampled on the grid and interpolated linearly (lsim's
+    default); the peak is the largest sample.
+``expm_dt…``
+    Matrix-exponential stepping: :func:`scipy.linalg.expm` of the augmented 2K-state system once
+    (zero-order hold over one step), then a Python loop over the steps, the input of each step
+    the square waves at its midpoint; the peak is the largest sample.
 
-*Peak check.* For every (mode, observed area) row, the reference peak
-:math:`|b_{ko}| \max|\dot\delta_k| / 2\pi` must agree with the advisor's ``peak_mhz`` to
-0.5 %. The advisor is run over the ivp duration for this. Rows that a mode does not reach
-must be 0 in both. Sampling finds a value at or slightly below the true peak. The sampled peak
-is therefore also refined: the best sample of each mode is polished by a bounded scalar search
-on the dense output between its neighbouring samples, and the result recorded. The number of
-segments of the reference input must equal the number of breakpoints the package builds
-(:func:`advisor.simulate.job_breakpoints`). A failed check raises ``AssertionError`` after the
-JSON is written.
+*Accuracy.* The exact peak is the advisor's ``peak_mhz`` (closed-form extrema on every
+segment). It is checked against ``ivp_restarted`` first: every (mode, observed area) row must
+agree to 0.5 %, sampled and refined (the best sample polished by a bounded scalar search on the
+dense output); rows that no job reaches must be 0 on both sides; the reference input must have
+as many segments as the package's breakpoints (:func:`advisor.simulate.job_breakpoints`). A
+failed check raises ``AssertionError`` after the JSON is written. Each baseline's error is then
+the largest :math:`|\mathrm{peak}/\mathrm{exact} - 1|` over the rows.
+
+*Ratio.* A baseline's wall time over the advisor's (``ratio``) and over the core's
+(``ratio_to_core``), same duration, same process.
 
 How to run
 ----------
 From the repository root, with the package installed::
 
     python benchmarks/bench_simulate.py
-    python benchmarks/bench_simulate.py --jobs 1 10 --duration 300 --ivp-duration 30 \
+    python benchmarks/bench_simulate.py --jobs 1 10 --duration 30 --grid-dt 1e-3 \
         --out /tmp/simulate.json
 
-Options: ``--jobs`` (default 1 10 100), ``--duration`` (advisor, default 600 s),
-``--ivp-duration`` (default 60 s), ``--repeats`` (advisor, default 3), ``--ivp-repeats``
-(default 3), ``--method`` (RK45 or DOP853, default DOP853), ``--points`` (samples per segment,
-default 50), ``--seed`` (default 0), ``--out`` (default ``benchmarks/results/simulate.json``).
-The JSON holds the machine facts, the settings and, for each N, the segment counts, the
-advisor's and solve_ivp's wall times and rates, the ratio and the peak check row by row. A table
-is printed.
+Options: ``--jobs`` (default 1 10 100), ``--duration`` (every method, default 60 s),
+``--grid-dt`` (lsim and expm steps, default 1e-3 1e-4 s), ``--repeats`` (advisor, default 3),
+``--ivp-repeats`` (every baseline, default 3), ``--method`` (RK45 or DOP853, default DOP853),
+``--points`` (samples per segment, default 50), ``--seed`` (default 0), ``--out`` (default
+``benchmarks/results/simulate.json``). The JSON holds the machine facts, the load average before
+and after, the settings and, for each N, the segments, the advisor's wall times, every
+baseline's wall time, ratios and peak error, and the peak check row by row. A table is printed.
 """
 
 from __future__ import annotations
@@ -72,6 +82,7 @@ import datetime as dt
 import gc
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -84,7 +95,9 @@ from machine import machine_facts
 from make_fleet import fleet_case
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
+from scipy.signal import lsim
 
 from advisor.case import Case, case_from_dict
 from advisor.coefficients import Study
@@ -294,6 +307,138 @@ def refined_peak(run: IvpRun, k: int) -> float:
     return max(float(run.peak_speed[k]), -float(res.fun))
 
 
+# ---- the baselines a user would write ---------------------------------------------------------
+def grid_forcing(case: Case, inp: ModalInput, t: NDArray) -> NDArray:
+    """Every mode's forcing sampled at the instants ``t``: (len(t), K) [rad/s²]."""
+    study = Study.from_case(case)
+    g, fl = study.grid, study.fleet
+    levels = np.column_stack(
+        [
+            job_level(t, fl.iteration_period_s[j], fl.duty[j], job.start_s, job.phase_s)
+            for j, job in enumerate(case.jobs)
+        ]
+    )  # (P, J)
+    gain = 2.0 * math.pi * g.nominal_frequency_hz / (2.0 * g.equivalent_energy_j)
+    weight = gain[:, None] * g.participation[:, fl.area_index] * (fl.n_gpu * fl.swing_w)[None, :]
+    return levels @ weight.T
+
+
+def lsim_peaks(case: Case, inp: ModalInput, end_s: float, dt_s: float) -> NDArray:
+    r"""Peak |speed| per mode [rad/s] by ``scipy.signal.lsim`` of each mode's transfer function.
+
+    The transfer function from the forcing to the speed is :math:`s/(s^2 + 2\zeta\omega s +
+    \omega^2)`; the input is the square waves sampled on the grid ``0, dt, ..., end`` and
+    interpolated linearly between samples (lsim's default); the peak is the largest sample.
+    """
+    t = np.arange(0.0, end_s + 0.5 * dt_s, dt_s)
+    u = grid_forcing(case, inp, t)
+    peak = np.zeros(inp.omega.size)
+    for k, (w, z) in enumerate(zip(inp.omega, inp.zeta, strict=True)):
+        if not np.any(u[:, k]):
+            continue
+        _, y, _ = lsim(([1.0, 0.0], [1.0, 2.0 * z * w, w * w]), u[:, k], t)
+        peak[k] = np.abs(y).max()
+    return peak
+
+
+def expm_peaks(case: Case, inp: ModalInput, end_s: float, dt_s: float) -> NDArray:
+    """Peak |speed| per mode [rad/s] by matrix-exponential stepping on a fixed grid.
+
+    All modes as one linear system of 2K states; :func:`scipy.linalg.expm` of the augmented
+    matrix once gives the exact step for an input held constant over each step (zero-order
+    hold); the input of each step is the square waves at the step's midpoint. A Python loop
+    steps the state; the peak is the largest |speed| at the grid instants.
+    """
+    k = inp.omega.size
+    a = np.zeros((2 * k, 2 * k))
+    a[:k, k:] = np.eye(k)
+    a[k:, :k] = -np.diag(inp.omega**2)
+    a[k:, k:] = -np.diag(2.0 * inp.zeta * inp.omega)
+    b = np.vstack([np.zeros((k, k)), np.eye(k)])
+    m = np.zeros((3 * k, 3 * k))
+    m[: 2 * k, : 2 * k] = a * dt_s
+    m[: 2 * k, 2 * k :] = b * dt_s
+    em = expm(m)
+    ad, bd = em[: 2 * k, : 2 * k], em[: 2 * k, 2 * k :]
+    steps = round(end_s / dt_s)
+    u = grid_forcing(case, inp, (np.arange(steps) + 0.5) * dt_s)
+    x = np.zeros(2 * k)
+    speeds = np.empty((steps, k))
+    for i in range(steps):
+        x = ad @ x + bd @ u[i]
+        speeds[i] = x[k:]
+    return np.abs(speeds).max(axis=0)
+
+
+def ivp_events_peaks(inp: ModalInput, method: str) -> tuple[NDArray, int, int]:
+    """Peak |speed| per mode [rad/s] by one solve_ivp call over the whole run, with events.
+
+    The right-hand side looks the forcing up on its segment (``searchsorted``), so the solver
+    is not restarted at the switches; its step control meets each jump by rejecting steps. An
+    event per mode at zero acceleration finds the speed's turning points; the speed at every
+    switching instant (``t_eval``) catches the kinks where the forcing jumps. Same tolerances
+    as the restarted reference. Returns the peaks, right-hand-side calls and steps.
+    """
+    k = inp.omega.size
+    w2 = inp.omega**2
+    damp = 2.0 * inp.zeta * inp.omega
+    scale = np.abs(inp.force).max(axis=0) if inp.force.size else np.zeros(k)
+    atol = np.maximum(IVP_ATOL_FRACTION * np.concatenate([scale / w2, scale / inp.omega]), 1e-300)
+    edges, force = inp.edges, inp.force
+    last = force.shape[0] - 1
+
+    def f_at(t: float) -> NDArray:
+        return force[min(int(np.searchsorted(edges, t, side="right")) - 1, last)]
+
+    def rhs(t: float, y: NDArray) -> NDArray:
+        d, v = y[:k], y[k:]
+        return np.concatenate([v, f_at(t) - damp * v - w2 * d])
+
+    def turning(m: int) -> Callable[[float, NDArray], float]:
+        def event(t: float, y: NDArray) -> float:
+            return float(f_at(t)[m] - damp[m] * y[k + m] - w2[m] * y[m])
+
+        return event
+
+    sol = solve_ivp(
+        rhs,
+        (float(edges[0]), float(edges[-1])),
+        np.zeros(2 * k),
+        method=method,
+        rtol=IVP_RTOL,
+        atol=atol,
+        t_eval=edges,
+        events=[turning(m) for m in range(k)],
+    )
+    if not sol.success:
+        msg = f"solve_ivp (one call) failed: {sol.message}"
+        raise RuntimeError(msg)
+    peak = np.abs(sol.y[k:]).max(axis=1)
+    for m in range(k):
+        if sol.y_events[m].size:
+            peak[m] = max(peak[m], float(np.abs(sol.y_events[m][:, k + m]).max()))
+    return peak, int(sol.nfev), int(sol.t.size)
+
+
+def peak_error(peak_speed: NDArray, inp: ModalInput, table: Any) -> float:
+    """Largest |peak / exact − 1| over the (mode, area) rows the fleet reaches.
+
+    The exact peak is the advisor's ``peak_mhz`` (closed-form extrema of each segment, checked
+    against the restarted solve_ivp to 0.5 % and, refined, to about 1e-10). A row no job
+    reaches must be 0 for the method too, or the error is infinite.
+    """
+    worst = 0.0
+    for k, mode in enumerate(inp.modes):
+        for o, area in enumerate(inp.areas):
+            exact = float(table.loc[(mode, area), "peak_mhz"])
+            got = float(peak_speed[k] * inp.observe[k, o] * 1e3)
+            if exact > 0:
+                worst = max(worst, abs(got / exact - 1.0))
+            elif got != 0.0:
+                worst = math.inf
+    return worst
+
+
 # ---- one fleet --------------------------------------------------------------------------------
 def peak_check(case: Case, inp: ModalInput, run: IvpRun, duration_s: float) -> dict[str, Any]:
     """Compare the reference peaks with the advisor's ``peak_mhz`` over the same duration."""
@@ -338,78 +483,116 @@ def peak_check(case: Case, inp: ModalInput, run: IvpRun, duration_s: float) -> d
 
 
 def bench_fleet(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
-    """Time the advisor and solve_ivp on one fleet and check their peaks agree."""
+    """Time the advisor and every baseline over the same duration; their peak errors."""
     case = case_from_dict(fleet_case(n_jobs, args.seed))
     study = Study.from_case(case)
     k, o, _, _ = study.shape
+    dur = args.duration
 
-    # the input the two sides see must be the same: same segments at both durations
-    segments = {}
-    for name, dur in (("advisor", args.duration), ("ivp", args.ivp_duration)):
-        ours = int(switching_edges(case, dur).size - 1)
-        theirs = package_segments(case, dur)
-        if ours != theirs:
-            msg = f"{n_jobs} jobs, {dur:g} s: {ours} reference segments, package has {theirs}"
-            raise AssertionError(msg)
-        segments[name] = ours
+    # the input every side sees must be the same: the same segments
+    ours = int(switching_edges(case, dur).size - 1)
+    theirs = package_segments(case, dur)
+    if ours != theirs:
+        msg = f"{n_jobs} jobs, {dur:g} s: {ours} reference segments, package has {theirs}"
+        raise AssertionError(msg)
 
-    def run_advisor(dur: float) -> Any:
-        return simulate(case, duration_s=dur)
-
-    wall, walls, res = best_of(lambda: run_advisor(args.duration), args.repeats)
-    wall_short, walls_short, res_short = best_of(
-        lambda: run_advisor(args.ivp_duration), args.repeats
+    wall, walls, res = best_of(lambda: simulate(case, duration_s=dur), args.repeats)
+    table = res.results.set_index(["mode", "area"])
+    # the same run without steady_bound_mhz (each job's own steady peak, which no baseline
+    # computes), through the private flag: the peaks over the run must be the same
+    core_wall, core_walls, core = best_of(
+        lambda: simulate(case, duration_s=dur, _bound=False), args.repeats
+    )
+    np.testing.assert_allclose(
+        core.results["peak_mhz"].to_numpy(), res.results["peak_mhz"].to_numpy(), rtol=1e-12
     )
 
     def run_ivp() -> tuple[ModalInput, IvpRun]:
-        inp = reference_input(case, args.ivp_duration)
+        inp = reference_input(case, dur)
         return inp, integrate(inp, args.method, args.points)
 
-    warm = reference_input(case, min(args.ivp_duration, 5.0))
+    warm = reference_input(case, min(dur, 5.0))
     integrate(warm, args.method, args.points)  # first calls pay for imports and caches
     ivp_wall, ivp_walls, (inp, run) = best_of(run_ivp, args.ivp_repeats)
-    check = peak_check(case, inp, run, args.ivp_duration)
+    check = peak_check(case, inp, run, dur)
+    refined = np.array([refined_peak(run, m) for m in range(k)])
 
-    adv_rate = args.duration / wall
-    adv_rate_short = args.ivp_duration / wall_short
-    ivp_rate = args.ivp_duration / ivp_wall
+    baselines: dict[str, dict[str, Any]] = {}
+
+    def record(name: str, wall_s: float, walls_s: list[float], peak: NDArray, **extra: Any) -> None:
+        baselines[name] = {
+            "wall_s": wall_s,
+            "walls_s": walls_s,
+            "sim_s_per_wall_s": dur / wall_s,
+            "ratio": wall_s / wall,
+            "ratio_to_core": wall_s / core_wall,
+            "peak_rel_error": peak_error(peak, inp, table),
+            **extra,
+        }
+
+    record(
+        "ivp_restarted",
+        ivp_wall,
+        ivp_walls,
+        run.peak_speed,
+        refined_peak_rel_error=peak_error(refined, inp, table),
+        rhs_evaluations=run.nfev,
+        steps=run.steps,
+        description=f"solve_ivp {args.method} restarted at each switch, "
+        f"{args.points} dense samples per segment",
+    )
+    ev_wall, ev_walls, (ev_peak, ev_nfev, _) = best_of(
+        lambda: ivp_events_peaks(reference_input(case, dur), args.method), args.ivp_repeats
+    )
+    record(
+        "ivp_events",
+        ev_wall,
+        ev_walls,
+        ev_peak,
+        rhs_evaluations=ev_nfev,
+        description=f"one solve_ivp {args.method} call, piecewise-constant rhs, events at zero "
+        "acceleration, speed at every switch",
+    )
+    for dt_s in args.grid_dt:
+        lw, lws, lp = best_of(lambda dt_s=dt_s: lsim_peaks(case, inp, dur, dt_s), args.ivp_repeats)
+        record(
+            f"lsim_dt{dt_s:g}",
+            lw,
+            lws,
+            lp,
+            grid_dt_s=dt_s,
+            description=f"scipy.signal.lsim per mode, grid {dt_s:g} s, linear interpolation",
+        )
+        ew, ews, ep = best_of(lambda dt_s=dt_s: expm_peaks(case, inp, dur, dt_s), args.ivp_repeats)
+        record(
+            f"expm_dt{dt_s:g}",
+            ew,
+            ews,
+            ep,
+            grid_dt_s=dt_s,
+            description=f"expm once (zero-order hold, {dt_s:g} s), Python loop over steps",
+        )
+
     return {
         "jobs": n_jobs,
         "modes": k,
         "observed_areas": o,
+        "duration_s": dur,
+        "segments": ours,
         "advisor": {
-            "duration_s": args.duration,
-            "segments": segments["advisor"],
             "wall_s": wall,
             "walls_s": walls,
-            "sim_s_per_wall_s": adv_rate,
-            "segments_per_wall_s": segments["advisor"] / wall,
+            "sim_s_per_wall_s": dur / wall,
+            "segments_per_wall_s": ours / wall,
             "soft_start_rerun": bool(res.results["soft_start_s"].notna().any()),
         },
-        "advisor_at_ivp_duration": {
-            "duration_s": args.ivp_duration,
-            "segments": segments["ivp"],
-            "wall_s": wall_short,
-            "walls_s": walls_short,
-            "sim_s_per_wall_s": adv_rate_short,
-            "soft_start_rerun": bool(res_short.results["soft_start_s"].notna().any()),
+        "advisor_core": {
+            "what": "simulate(..., _bound=False): the same peaks, without steady_bound_mhz",
+            "wall_s": core_wall,
+            "walls_s": core_walls,
+            "sim_s_per_wall_s": dur / core_wall,
         },
-        "ivp": {
-            "method": args.method,
-            "rtol": IVP_RTOL,
-            "atol_fraction_of_scale": IVP_ATOL_FRACTION,
-            "points_per_segment": args.points,
-            "duration_s": args.ivp_duration,
-            "segments": segments["ivp"],
-            "wall_s": ivp_wall,
-            "walls_s": ivp_walls,
-            "sim_s_per_wall_s": ivp_rate,
-            "segments_per_wall_s": segments["ivp"] / ivp_wall,
-            "rhs_evaluations": run.nfev,
-            "steps": run.steps,
-        },
-        "ratio": adv_rate / ivp_rate,
-        "ratio_same_duration": adv_rate_short / ivp_rate,
+        "baselines": baselines,
         "peak_check": check,
     }
 
@@ -425,29 +608,27 @@ def _rate(x: float) -> str:
 
 
 def summary(result: dict[str, Any]) -> str:
-    """The table of rates and the peak check."""
+    """The table of wall times, ratios and peak errors."""
     s0 = result["settings"]
-    head = (
-        f"{'jobs':>5} | {'segs':>6} {'advisor ms':>10} {'sim-s/s':>9} | {'segs':>5} "
-        f"{'ivp s':>7} {'sim-s/s':>8} | {'ratio':>8} {'same T':>8} | "
-        f"{'peak diff (sampled / refined)':>30}"
-    )
     lines = [
-        f"advisor over {s0['duration_s']:g} s, solve_ivp ({s0['method']}) over "
-        f"{s0['ivp_duration_s']:g} s; ratio = advisor sim-s/s over solve_ivp's",
-        head,
-        "-" * len(head),
+        f"every method over {s0['duration_s']:g} simulated s; ratio = baseline wall / advisor "
+        "wall (same process); error = max |peak / exact - 1| over the rows",
     ]
     for s in result["fleets"]:
-        a, i, c = s["advisor"], s["ivp"], s["peak_check"]
+        a = s["advisor"]
         lines.append(
-            f"{s['jobs']:>5} | {a['segments']:>6} {a['wall_s'] * 1e3:>10.2f} "
-            f"{_rate(a['sim_s_per_wall_s']):>9} | {i['segments']:>5} {i['wall_s']:>7.2f} "
-            f"{_rate(i['sim_s_per_wall_s']):>8} | {s['ratio']:>7.0f}x "
-            f"{s['ratio_same_duration']:>7.0f}x | "
-            f"{c['max_abs_rel_diff_sampled']:>10.1e} / {c['max_abs_rel_diff_refined']:.1e} "
-            f"{'ok' if c['passed'] else 'FAILED'}"
+            f"{s['jobs']} jobs, {s['segments']} segments: advisor {a['wall_s'] * 1e3:.2f} ms "
+            f"({_rate(a['sim_s_per_wall_s'])} sim-s/s), without the steady bound "
+            f"{s['advisor_core']['wall_s'] * 1e3:.2f} ms; peak check "
+            f"{s['peak_check']['max_abs_rel_diff_refined']:.1e} "
+            f"{'ok' if s['peak_check']['passed'] else 'FAILED'}"
         )
+        for name, b in s["baselines"].items():
+            lines.append(
+                f"   {name:<16} {b['wall_s']:>8.3f} s  {b['ratio']:>8.1f}x  "
+                f"{b['ratio_to_core']:>8.1f}x  "
+                f"error {b['peak_rel_error']:.1e}"
+            )
     return "\n".join(lines)
 
 
@@ -455,18 +636,25 @@ def summary(result: dict[str, Any]) -> str:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """The options (see the module docstring)."""
     p = argparse.ArgumentParser(
-        description="Time advisor.simulate in simulated seconds per wall second against "
-        "scipy's solve_ivp on the same input, and check their peaks agree."
+        description="Time advisor.simulate against the baselines a user would write (solve_ivp, "
+        "scipy.signal.lsim, matrix-exponential stepping) over the same simulated time, and "
+        "their peak errors."
     )
     p.add_argument(
         "--jobs", type=int, nargs="+", default=list(DEFAULT_JOBS), help="fleet sizes (jobs)"
     )
-    p.add_argument("--duration", type=float, default=600.0, help="advisor's simulated time [s]")
     p.add_argument(
-        "--ivp-duration", type=float, default=60.0, help="solve_ivp's simulated time [s]"
+        "--duration", type=float, default=60.0, help="simulated time of every method [s]"
+    )
+    p.add_argument(
+        "--grid-dt",
+        type=float,
+        nargs="+",
+        default=[1e-3, 1e-4],
+        help="time steps of the lsim and expm grids [s]",
     )
     p.add_argument("--repeats", type=int, default=3, help="advisor runs, best kept")
-    p.add_argument("--ivp-repeats", type=int, default=3, help="solve_ivp runs, best kept")
+    p.add_argument("--ivp-repeats", type=int, default=3, help="baseline runs, best kept")
     p.add_argument("--method", choices=("RK45", "DOP853"), default="DOP853")
     p.add_argument("--points", type=int, default=50, help="samples of each segment's speed")
     p.add_argument("--seed", type=int, default=0, help="seed of the fleets")
@@ -474,8 +662,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if min(args.jobs) < 1:
         p.error("--jobs must be at least 1")
-    if not (args.duration > 0 and args.ivp_duration > 0):
-        p.error("--duration and --ivp-duration must be positive")
+    if not args.duration > 0:
+        p.error("--duration must be positive")
+    if min(args.grid_dt) <= 0:
+        p.error("--grid-dt must be positive")
     if min(args.repeats, args.ivp_repeats) < 1:
         p.error("--repeats and --ivp-repeats must be at least 1")
     if args.points < 2:
@@ -492,10 +682,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for n in args.jobs:
         fleets.append(bench_fleet(n, args))
         s = fleets[-1]
+        ratios = ", ".join(f"{k} {b['ratio']:.0f}x" for k, b in s["baselines"].items())
         print(
-            f"{n} jobs: advisor {_rate(s['advisor']['sim_s_per_wall_s'])} sim-s/s, solve_ivp "
-            f"{_rate(s['ivp']['sim_s_per_wall_s'])} sim-s/s, ratio {s['ratio']:.0f}, peak "
-            f"check {'ok' if s['peak_check']['passed'] else 'FAILED'}",
+            f"{n} jobs: advisor {_rate(s['advisor']['sim_s_per_wall_s'])} sim-s/s; {ratios}; "
+            f"peak check {'ok' if s['peak_check']['passed'] else 'FAILED'}",
             file=sys.stderr,
             flush=True,
         )
@@ -507,7 +697,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "settings": {
             "jobs": args.jobs,
             "duration_s": args.duration,
-            "ivp_duration_s": args.ivp_duration,
+            "grid_dt_s": args.grid_dt,
             "repeats": args.repeats,
             "ivp_repeats": args.ivp_repeats,
             "method": args.method,
@@ -518,8 +708,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             "seed": args.seed,
             "grid": "benchmarks/make_fleet.py: four areas, three modes, every area observed",
             "timer": "time.perf_counter, gc disabled, best of repeats",
+            "load_average_before": list(os.getloadavg()),
         },
         "fleets": fleets,
+        "load_average_after": list(os.getloadavg()),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
