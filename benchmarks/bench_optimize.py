@@ -645,6 +645,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark, write the JSON, print the summary."""
     args = parse_args(argv)
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    load_before = list(os.getloadavg())
     facts = machine_facts()
     sizes = []
     for n in args.sizes:
@@ -675,7 +676,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "node_gpus": NODE_GPUS,
             "grid": "benchmarks/make_fleet.py: four areas, three modes, envelope rule, 50 mHz",
             "timer": "time.perf_counter around advisor.optimize, one run per size",
-            "load_average_before": list(os.getloadavg()),
+            "load_average_before": load_before,
         },
         "sizes": sizes,
         "time_growth": growth(sizes),

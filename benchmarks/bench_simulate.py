@@ -677,6 +677,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark, write the JSON, print the summary; raise if a peak check failed."""
     args = parse_args(argv)
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    load_before = list(os.getloadavg())
     facts = machine_facts()
     fleets = []
     for n in args.jobs:
@@ -708,7 +709,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "seed": args.seed,
             "grid": "benchmarks/make_fleet.py: four areas, three modes, every area observed",
             "timer": "time.perf_counter, gc disabled, best of repeats",
-            "load_average_before": list(os.getloadavg()),
+            "load_average_before": load_before,
         },
         "fleets": fleets,
         "load_average_after": list(os.getloadavg()),
