@@ -56,9 +56,12 @@ BASE_TESTS = [
     "tests/test_grid.py",
     "tests/test_criterion.py",
     "tests/test_paper.py",
+    # the docstring examples of forcing, grid, criterion, coefficients and case, as the suite runs
+    # them
+    "tests/test_screen.py::test_docstring_examples",
 ]
 MODULES: dict[str, tuple[str, list[str]]] = {
-    "forcing": ("advisor/forcing.py", ["tests/test_forcing.py"]),
+    "forcing": ("advisor/forcing.py", ["tests/test_forcing.py", "tests/test_mutation_gaps.py"]),
     "grid": ("advisor/grid.py", ["tests/test_grid.py"]),
     "coefficients": ("advisor/coefficients.py", ["tests/test_paper.py"]),
     "criterion": ("advisor/criterion.py", ["tests/test_criterion.py"]),
