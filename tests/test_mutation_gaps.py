@@ -45,3 +45,14 @@ def test_catalogue_tdp_is_the_data_sheet_figure(name, tdp_w):
 def test_h200_idle_is_the_h100_idle_of_the_paper():
     """The H200's idle is taken as the H100's, which is the paper's Table I figure (about 100 W)."""
     assert GPU_CATALOGUE["H200"].idle_w == GPU_CATALOGUE["H100"].idle_w == 100.0
+
+
+def test_efficiency_is_in_the_half_open_interval():
+    """eta_PS is in (0, 1] (the check's message): a lossless chain, eta = 1, is allowed and the
+    grid-side swing is then the board swing P_TDP - P_idle; eta = 0 is refused (no division by
+    zero into an infinite swing)."""
+    assert float(swing_per_gpu_w(700.0, 100.0, 1.0)) == pytest.approx(600.0, rel=1e-12)
+    with pytest.raises(ValueError, match=r"efficiency must be in \(0, 1\]"):
+        swing_per_gpu_w(700.0, 100.0, 0.0)
+    with pytest.raises(ValueError, match=r"efficiency must be in \(0, 1\]"):
+        swing_per_gpu_w(700.0, 100.0, 1.01)
