@@ -64,7 +64,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "forcing": ("advisor/forcing.py", ["tests/test_forcing.py", "tests/test_mutation_gaps.py"]),
     "grid": ("advisor/grid.py", ["tests/test_grid.py"]),
     "coefficients": ("advisor/coefficients.py", ["tests/test_paper.py"]),
-    "criterion": ("advisor/criterion.py", ["tests/test_criterion.py"]),
+    "criterion": ("advisor/criterion.py", ["tests/test_criterion.py", "tests/test_remedies.py"]),
     "optimizer/discrete": (
         "advisor/optimizer/discrete.py",
         ["tests/test_seeded_bugs.py", "tests/test_optimize.py"],
@@ -318,10 +318,14 @@ class Scratch:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
+#: Slower files run last for a module, after the fast ones have had their chance to kill.
+LAST_TESTS: dict[str, list[str]] = {"grid": ["tests/test_optimize.py"]}
+
+
 def tests_for(module: str) -> list[str]:
-    """The module's own tests first, then the shared fast files."""
+    """The module's own tests first, then the shared fast files, then its slower ones."""
     own = MODULES[module][1]
-    return [*own, *(t for t in BASE_TESTS if t not in own)]
+    return [*own, *(t for t in BASE_TESTS if t not in own), *LAST_TESTS.get(module, [])]
 
 
 def _key(path: str, line: int, description: str) -> str:
