@@ -275,7 +275,7 @@ class Scratch:
 
     def __init__(self) -> None:
         self.dir = Path(tempfile.mkdtemp(prefix="advisor-mutation-"))
-        for name in ("advisor", "cases", "tests"):
+        for name in ("advisor", "cases", "tests", "reports"):
             shutil.copytree(
                 ROOT / name, self.dir / name, ignore=shutil.ignore_patterns("__pycache__")
             )
