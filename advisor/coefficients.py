@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .case import Case
-from .forcing import harmonic_amplitude_w, harmonic_orders, swing_per_gpu_w
+from .forcing import harmonic_amplitude_w, harmonic_frequency_hz, harmonic_orders, swing_per_gpu_w
 from .grid import GWS_TO_J, ModalGrid, frequency_gain_hz_per_w
 
 __all__ = ["Fleet", "Study", "line_coefficients_hz"]
@@ -75,7 +75,7 @@ def line_coefficients_hz(
     mode, inj, obs = (np.asarray(x) for x in (mode, injection_area, observed_area))
     period = np.asarray(iteration_period_s, dtype=float)[..., None]
     # each factor is computed over the axes it depends on; only the product is full size
-    f_hz = n / period
+    f_hz = harmonic_frequency_hz(n, period)
     amplitude_w = harmonic_amplitude_w(
         n, np.asarray(duty, float)[..., None], np.asarray(swing_w, float)[..., None]
     )

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..case import Case
 from ..coefficients import Study
 from ..errors import CaseError
-from ..forcing import harmonic_amplitude_w, mean_power_w
+from ..forcing import harmonic_amplitude_w, harmonic_frequency_hz, mean_power_w
 from .model import CACHE_SIZE, NetworkModel, UnknownBus, area_machines, load_network
 from .modes import NetworkMode, eigen, electromechanical_modes
 from .response import ModalResponse, modal_response
@@ -151,7 +151,7 @@ class NetworkLines:
             *(np.shape(x) for x in (mode, injection, observed, iteration_period_s, duty, swing_w))
         )
         period = np.broadcast_to(np.asarray(iteration_period_s, float), shape)[..., None]
-        f_hz = np.broadcast_to(n / period, (*shape, n.size))
+        f_hz = np.broadcast_to(harmonic_frequency_hz(n, period), (*shape, n.size))
         amplitude = harmonic_amplitude_w(
             n,
             np.broadcast_to(np.asarray(duty, float), shape)[..., None],
