@@ -77,22 +77,26 @@ def test_the_study_keeps_the_case_scan_range():
 
 def test_fit_sizes_sheds_from_the_job_loading_the_row_most():
     """fit_sizes by hand, in units of u = 2^-20 Hz (about 1e-6 Hz, a GPU's deviation; a power of
-    two, so every sum here is exact). One row, 1 u and 2 u per GPU, limit 12 u, planned 10 and 2
-    GPUs: the row is 14 u, 2 u over; job 0 loads it most (10 u against 4 u) and sheds
-    ceil(2 / 1) = 2 GPUs: (8, 2), 12 u. One job of 3 u per GPU planned at 5 (15 u, limit 10 u)
-    sheds ceil(5 / 3) = 2: 3 GPUs. It sheds just enough at once, not a GPU at a time: at 10 and 4
-    GPUs (18 u, 6 u over) job 0 (10 u against 8 u) sheds 6, (4, 4); one GPU at a time would
-    alternate between the jobs and stop at (6, 3). Over the limit by u/16 (6e-8 Hz, far above the
-    round-off allowance of 1e-12 of the limit) is over: with the limit 12 u - u/16, (8, 2), at
-    12 u, sheds one, (7, 2). A solver's whole number a little under (3.9999999) is that whole
-    number, a half (4.5) is floored; below the smallest sizes no plan fits."""
+    two, so every sum here is exact). A plan must be FIT_RTOL = 1e-12 of the limit inside it,
+    so a row exactly on the limit is over by 1e-12 of it. One row, 1 u and 2 u per GPU, limit
+    12 u, planned 10 and 2 GPUs: the row is 14 u, 2 u (and 1.2e-11 u) over; job 0 loads it most
+    (10 u against 4 u) and sheds ceil(2 + 1.2e-11) = 3 GPUs: (7, 2), 11 u. One job of 3 u per GPU
+    planned at 5 (15 u, limit 10 u) sheds ceil(5 / 3) = 2: 3 GPUs. It sheds just enough at once,
+    not a GPU at a time: at 10 and 4 GPUs (18 u, 6 u over) job 0 (10 u against 8 u) sheds 7,
+    (3, 4); one GPU at a time would alternate between the jobs and stop at (5, 3). Over the
+    limit by u/16 (6e-8 Hz) is over: with the limit 12 u - u/16, (8, 2), at 12 u, sheds one,
+    (7, 2); with the limit 12 u + u/16 it is within and stays. A solver's whole number a little
+    under (3.9999999) is that whole number, a half (4.5) is floored; below the smallest sizes no
+    plan fits."""
     u, one = 2.0**-20, np.zeros(1)
     got = fit_sizes(np.array([[1.0, 2.0]]) * u, np.array([10.0, 2.0]), np.zeros(2), 12 * u)
-    assert got.tolist() == [8, 2]
+    assert got.tolist() == [7, 2]
     got = fit_sizes(np.array([[1.0, 2.0]]) * u, np.array([10.0, 4.0]), np.zeros(2), 12 * u)
-    assert got.tolist() == [4, 4]
+    assert got.tolist() == [3, 4]
     got = fit_sizes(np.array([[1.0, 2.0]]) * u, np.array([8.0, 2.0]), np.zeros(2), 12 * u - u / 16)
     assert got.tolist() == [7, 2]
+    got = fit_sizes(np.array([[1.0, 2.0]]) * u, np.array([8.0, 2.0]), np.zeros(2), 12 * u + u / 16)
+    assert got.tolist() == [8, 2]
     assert fit_sizes(np.array([[3 * u]]), np.array([5.0]), one, 10 * u).tolist() == [3]
     assert fit_sizes(np.array([[u]]), np.array([3.9999999]), one, 100 * u).tolist() == [4]
     assert fit_sizes(np.array([[u]]), np.array([4.5]), one, 100 * u).tolist() == [4]
@@ -255,7 +259,7 @@ def small_objective_programme() -> Programme:
     solver's units: job 0's only option is worth 1 per GPU (so the objective's scale, its largest
     weight, is 1) but takes 2 limits per GPU, so it holds none; the other options are worth
     0.5e-5 to 1.5e-5 per GPU, and the rows hold about half of their largest sizes."""
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(3)  # one on which HiGHS stops at its absolute gap
     jobs, per_job, rows = 6, 3, 4
     job = np.repeat(np.arange(jobs), per_job)
     deviation = rng.uniform(0.5, 1.5, (rows, job.size)) * 2 * 0.05 / (3000 * jobs)
@@ -301,7 +305,7 @@ def test_a_solve_stopped_with_its_gap_open_is_not_optimal():
     MIP_REL_GAP. The advisor must then report ``feasible``. (A node or time budget needs no such
     care: HiGHS reports a limit, which status.py maps to ``feasible`` whatever the gap.)
     Reference: the optimum of the same programme written for scipy's milp (here the plan returned
-    happens to be optimal, yet HiGHS's own bound, 7e-6 above it, does not prove it)."""
+    happens to be optimal, yet HiGHS's own bound, 4e-6 above it, does not prove it)."""
     prog = small_objective_programme()
     sol = prog.solve()
     best = scipy_optimum(prog)

@@ -33,7 +33,7 @@ from advisor.optimizer.options import (
     option_coefficients_hz,
     padding_cell_bounds,
 )
-from advisor.optimizer.plan import _build, _relaxation
+from advisor.optimizer.plan import _build, _relaxation, _round
 
 runner = CliRunner()
 
@@ -261,7 +261,9 @@ def test_optimiser_matches_enumeration(kind):
         assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
         # the bound is a true bound, and the plan passes the screening core
         assert result.upper_bound >= result.objective
-        assert result.upper_bound >= best - slack
+        # (HiGHS's bound is over the plans 1e-9 of the limit inside it, discrete.ROW_MARGIN:
+        # the enumeration's best at the limit itself may be a GPU above it, within the slack)
+        assert result.upper_bound >= (best - slack) * (1 - 1e-12)
         assert plan_passes_screen(case, result)
         # sizes within their bounds, schedules admissible
         opts = fleet_options(case)
@@ -533,7 +535,7 @@ def test_line_rule_plans_pass_the_screen_fleet_check():
     assert plan_passes_screen(case, res)
 
 
-def test_time_limit_without_incumbent_falls_back_to_rounding():
+def test_a_time_limit_returns_at_least_the_rounding():
     rng = np.random.default_rng(3)
     specs = []
     for _ in range(60):
@@ -559,11 +561,16 @@ def test_time_limit_without_incumbent_falls_back_to_rounding():
         )
     case = case_from_dict(fleet_data(specs, limit=10.0))
     res = optimize(case, time_limit_s=0.01, remedies=False)
-    assert res.status in ("feasible", "optimal")
-    # 0.01 s is too short for HiGHS to find a plan on this fleet: the rounding must step in
-    assert any("no incumbent" in n for n in res.notes)
-    assert "plan from a rounding of the relaxation" in res.notes
+    # 0.01 s is too short for HiGHS to prove anything on this fleet; it starts from the
+    # rounding of the relaxation, so the plan is at least that good, and never called optimal
+    assert res.status == "feasible"
+    assert any("time limit" in n for n in res.notes)
+    p = _build(case, Study.from_case(case))
+    rounded = _round(p, p.programme.vertex())
+    assert rounded is not None
+    assert res.objective >= rounded.objective * (1 - 1e-12)
     assert res.gap is not None
+    assert res.gap > 0
     assert plan_passes_screen(case, res)
 
 
@@ -680,9 +687,10 @@ def test_the_tie_break_has_a_node_budget_not_a_clock(monkeypatch):
     calls = []
     real = discrete.Programme.solve
 
-    def spy(self, time_limit_s=None, move_cost=None, value_at_least=None, node_limit=None):
+    def spy(self, time_limit_s=None, move_cost=None, value_at_least=None, node_limit=None,
+            **kwargs):  # fmt: skip
         calls.append((move_cost is not None, time_limit_s, node_limit))
-        return real(self, time_limit_s, move_cost, value_at_least, node_limit)
+        return real(self, time_limit_s, move_cost, value_at_least, node_limit, **kwargs)
 
     monkeypatch.setattr(discrete.Programme, "solve", spy)
     first = optimize(load_case("fleet"), remedies=False)
@@ -796,3 +804,34 @@ def test_library_text_in_the_tables_is_printed_as_is_not_as_markup(capsys):
     _print_optimize_table(shown)
     out = " ".join(capsys.readouterr().out.split())
     assert out.count("pip install 'advisor[network]' [bold]as typed[/bold]") == 2
+
+
+def test_found_by_hypothesis_a_plan_on_the_limit_and_a_start_presolve_solves():
+    """Two fleets hypothesis found (test_optimiser_matches_enumeration), against the enumeration.
+
+    One job whose limit binds exactly at 250 GPUs: the optimiser's sums put it within 1e-12 over
+    the limit and it was called optimal, while the screen, whose verdict has no tolerance, found
+    it unsafe; plans now keep every row 1e-12 of the limit inside (discrete.FIT_RTOL), so 249.
+    Two jobs where HiGHS's presolve solves the whole programme: HiGHS 1.16 then returned the
+    start it was given (the rounding, 17 030.5) as its point with the optimum's objective
+    (17 997); the point is now checked against the objective and solved again without it."""
+    one = [{"site": "sa", "gpus": 5000, "min_frac": 0.0, "period": 1.2, "duty": 0.9,
+            "priority": 0.5, "options": [], "accumulation": False}]  # fmt: skip
+    case = case_from_dict(fleet_data(one, "envelope", 0.014012319497662499))
+    res = optimize(case, remedies=False)
+    best = enumerate_optimum(case)
+    assert res.status == "optimal"
+    assert best - 0.5 <= res.objective <= best  # at most one GPU of priority 0.5 below
+    assert plan_passes_screen(case, res)
+    two = [
+        {"site": "sc", "gpus": 5000, "min_frac": 0.0, "period": 1.6666666666666667, "duty": 0.5,
+         "priority": 0.5, "options": [{"iteration_period_s": 2.0, "duty": 0.5, "throughput": 1.0}],
+         "accumulation": False},
+        {"site": "sa", "gpus": 30994, "min_frac": 0.0, "period": 2.0, "duty": 0.5,
+         "priority": 0.5, "options": [], "accumulation": True},
+    ]  # fmt: skip
+    case = case_from_dict(fleet_data(two, "envelope", 8.142916519681956))
+    res = optimize(case, remedies=False)
+    assert res.status == "optimal"
+    assert res.objective == pytest.approx(enumerate_optimum(case), rel=1e-12)
+    assert plan_passes_screen(case, res)

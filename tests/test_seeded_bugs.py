@@ -20,11 +20,10 @@ in ``Study.from_case``
 the verdict made strict: ``screen._verdict``       ``test_verdict_at_exactly_the_limit_is_safe``
 uses ``deviation_hz < limit_hz``
 the optimiser's rows allowed to 1.001 x the        ``test_optimiser_meets_the_brute_force_
-limit: ``discrete.Programme._model`` appends       optimum_where_the_limit_binds``; also
-``scaled @ m <= 1.001``                            ``tests/test_optimize.py::test_optimiser_
-                                                   matches_enumeration[binds]`` and ``test_
-                                                   relaxation_bound_is_never_below_the_
-                                                   optimum[binds|schedule]``
+limit: ``discrete.Programme._highs_lp`` sets       optimum_where_the_limit_binds``; also
+the rows' right-hand side to                       ``tests/test_optimize.py::test_optimiser_
+``units * 1.001``                                  matches_enumeration[binds|schedule]``
+                                                   (re-checked 2026-12-17)
 wrong sign of the second group's participation:    ``test_jobs_on_opposite_sides_of_the_mode_
 ``grid.participations_from_groups`` uses           drive_it_in_antiphase``
 ``one * (e2 / total) + two * (e1 / total)``

@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import status as st
-from .discrete import Programme, quiet_stdout
+from .discrete import ROW_MARGIN, ROW_UNITS, Programme, quiet_stdout
 
 if TYPE_CHECKING:
     from .plan import _Problem
@@ -48,7 +48,8 @@ def _base(prog: Programme):
     m = cp.Variable(x, integer=True)
     rows = np.flatnonzero(np.any(prog.deviation > 0, axis=1))
     assign = sp.csr_matrix((np.ones(x), (prog.job, np.arange(x))), shape=(prog.n_jobs, x))
-    scaled = prog.deviation[rows] / prog.limit_hz
+    # rows in units of 1/ROW_UNITS limit, as the plan's programme (discrete.ROW_UNITS)
+    scaled = prog.deviation[rows] * (ROW_UNITS / prog.limit_hz)
     return z, m, rows, assign, scaled, prog.smallest[prog.job], prog.largest[prog.job]
 
 
@@ -57,7 +58,7 @@ def _elastic(prog: Programme, time_limit_s: float):
     z, m, rows, assign, scaled, lo, hi = _base(prog)
     slack = cp.Variable(rows.size, nonneg=True)
     cons = [assign @ z == 1, m >= cp.multiply(lo, z), m <= cp.multiply(hi, z)]
-    cons.append(scaled @ m <= 1.0 + slack)
+    cons.append(scaled @ m <= ROW_UNITS * (1.0 + slack))
     small = 1e-9 / max(1.0, float(hi.max()))
     problem = cp.Problem(cp.Minimize(cp.sum(slack) + small * cp.sum(m)), cons)
     if not _solve_quiet(problem, time_limit_s) or slack.value is None:
@@ -73,7 +74,8 @@ def _fewest_gpus_removed(prog: Programme, time_limit_s: float):
     cut = cp.Variable(prog.job.size, nonneg=True)  # GPUs below the minimum, per option
     cons = [assign @ z == 1, m >= cp.multiply(lo, z) - cut, m <= cp.multiply(hi, z), cut <= lo]
     if rows.size:
-        cons.append(scaled @ m <= 1.0)
+        # as the plan's rows: ROW_MARGIN inside the limit, so that the minima it proposes fit
+        cons.append(scaled @ m <= ROW_UNITS * (1.0 - ROW_MARGIN))
     problem = cp.Problem(cp.Minimize(cp.sum(cut)), cons)
     if not _solve_quiet(problem, time_limit_s) or cut.value is None:
         return None

@@ -11,9 +11,12 @@ Columns are schedule options x (each of one job j(x)); rows r are (mode, observe
 
 with :math:`z_x \\in \\{0, 1\\}` the choice of option, :math:`m_x` the GPUs at it (whole
 numbers), :math:`v_x = p_j \\min(1, \\theta_x)` and :math:`C_{rx}` the per-GPU deviation of the
-option under the case's rule. Solved through cvxpy: HiGHS for the mixed-integer programme,
-Clarabel for the relaxation (:math:`z \\in [0, 1]`, :math:`m` real), whose optimum is an upper
-bound of the integer one. Statuses go through :mod:`advisor.optimizer.status`.
+option under the case's rule. The mixed-integer programme is built once as sparse matrices and
+handed to HiGHS directly (highspy: cvxpy's canonicalisation of 2 400 columns cost more than small
+solves); the relaxation (:math:`z \\in [0, 1]`, :math:`m` real), whose optimum is an upper bound of
+the integer one, is solved through cvxpy with Clarabel. :meth:`Programme.restrict` drops the
+columns and sizes that no plan worth a given value can use (a Lagrangian argument, exact), which
+leaves HiGHS a programme a fifth of the size. Statuses go through :mod:`advisor.optimizer.status`.
 """
 
 from __future__ import annotations
@@ -24,20 +27,45 @@ import sys
 import time
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cvxpy as cp
+import highspy
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from . import status as st
 
-__all__ = ["FIT_RTOL", "Programme", "Solution", "fit_sizes", "quiet_stdout"]
+__all__ = [
+    "FIT_RTOL",
+    "ROW_MARGIN",
+    "ROW_UNITS",
+    "Programme",
+    "Solution",
+    "fit_sizes",
+    "quiet_stdout",
+]
 
-#: A plan meets a row when its deviation is within this relative round-off of the limit: the
-#: floating-point error of summing the screening core's numbers, nothing more.
+#: A plan is kept this share of the limit inside it on every row (in the optimiser's sums), so
+#: that the screening core's own sums of the same numbers, in another order, find it within the
+#: limit too (the screen's verdict has no tolerance: a plan on the limit to the last bit was once
+#: called unsafe by it).
 FIT_RTOL = 1e-12
+
+#: The mixed-integer programme's rows hold each deviation this share of the limit inside it:
+#: beyond HiGHS's feasibility tolerance (1e-10 of the limit, :data:`ROW_UNITS`), so that every
+#: point HiGHS returns meets :data:`FIT_RTOL` without shedding a GPU (which would cost the
+#: proof of optimality). "Optimal" is then proven among the plans that keep every row 1e-9 of
+#: the limit inside it; a plan between would exceed the limit by less than a part in 1e9 of it.
+ROW_MARGIN = 1e-9
+
+#: The deviation rows are handed to HiGHS in units of 1/ROW_UNITS of the limit (right-hand side
+#: ROW_UNITS): its absolute feasibility tolerances (1e-6 primal and MIP) are then 1e-10 of the
+#: limit, so that whole sizes rarely need fitting afterwards (:func:`fit_sizes`), without the
+#: tolerances themselves tightened (1e-9 on rows of unit right-hand side made the root's cut loop
+#: of the tie-break five times slower on 100 jobs).
+ROW_UNITS = 1e4
 
 
 def fit_sizes(
@@ -45,9 +73,9 @@ def fit_sizes(
 ) -> NDArray | None:
     """Whole sizes that meet every row exactly, shedding as few GPUs as needed.
 
-    Solvers meet constraints to their tolerances (HiGHS: 1e-7 of the limit); a plan is only
-    reported once it meets them in exact arithmetic of the screening core's numbers. While a row
-    is over, the job loading it most among those above their smallest size sheds just enough.
+    Solvers meet constraints to their tolerances; a plan is only reported once it meets every
+    row :data:`FIT_RTOL` of the limit inside it in the screening core's numbers. While a row is
+    over, the job loading it most among those above their smallest size sheds just enough.
 
     Parameters
     ----------
@@ -66,8 +94,8 @@ def fit_sizes(
     sizes = np.floor(np.asarray(sizes, float) + 1e-6)
     sizes = np.maximum(sizes, smallest)
     for _ in range(10 * sizes.size + 10):
-        excess = deviation @ sizes - limit_hz
-        if np.all(excess <= FIT_RTOL * limit_hz):
+        excess = deviation @ sizes - limit_hz * (1.0 - FIT_RTOL)
+        if np.all(excess <= 0.0):
             return sizes.astype(int)
         worst = int(np.argmax(excess))
         room = (sizes > smallest) & (deviation[worst] > 0)
@@ -124,6 +152,9 @@ class Solution:
         Wall time of the solve [s].
     detail : str
         The solver's own status, for the record.
+    duals : numpy.ndarray or None
+        For a relaxation: multipliers of the rows with a deviation, in the objective's units per
+        limit (the ``y`` of :meth:`Programme.lagrangian_bound`).
     """
 
     status: str
@@ -133,6 +164,7 @@ class Solution:
     m: NDArray | None
     seconds: float
     detail: str
+    duals: NDArray | None = None
 
 
 @dataclass(frozen=True)
@@ -151,6 +183,9 @@ class Programme:
         Job of each option, shape (X,).
     smallest, largest : numpy.ndarray
         Size bounds of each job, shape (J,) [GPUs].
+    lowest, highest : numpy.ndarray, optional
+        Tighter size bounds of each option, shape (X,) [GPUs] (:meth:`restrict`); by default
+        the job's.
     """
 
     deviation: NDArray
@@ -159,19 +194,31 @@ class Programme:
     job: NDArray
     smallest: NDArray
     largest: NDArray
+    lowest: NDArray | None = None
+    highest: NDArray | None = None
 
     @property
     def n_jobs(self) -> int:
         return int(self.smallest.size)
+
+    def sizes(self) -> tuple[NDArray, NDArray]:
+        """Size bounds of each option, shape (X,) each [GPUs]."""
+        lo = self.smallest[self.job] if self.lowest is None else self.lowest
+        hi = self.largest[self.job] if self.highest is None else self.highest
+        return np.asarray(lo, float), np.asarray(hi, float)
+
+    def _rows(self) -> NDArray:
+        """Rows some option loads (the others cannot bind)."""
+        return np.flatnonzero(np.any(self.deviation > 0, axis=1))
 
     def _model(self, relaxed: bool):
         x = self.job.size
         z = cp.Variable(x, name="z", nonneg=True) if relaxed else cp.Variable(x, boolean=True)
         m = cp.Variable(x, name="m", nonneg=True) if relaxed else cp.Variable(x, integer=True)
         assign = sp.csr_matrix((np.ones(x), (self.job, np.arange(x))), shape=(self.n_jobs, x))
-        lo, hi = self.smallest[self.job], self.largest[self.job]
+        lo, hi = self.sizes()
         # rows scaled by the limit: deviations become fractions of the limit, near 1
-        rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
+        rows = self._rows()
         scaled = self.deviation[rows] / self.limit_hz
         cons = [assign @ z == 1, m >= cp.multiply(lo, z), m <= cp.multiply(hi, z)]
         if relaxed:
@@ -180,12 +227,59 @@ class Programme:
             cons.append(scaled @ m <= 1.0)
         return z, m, cons
 
+    def _highs_lp(self, cost: NDArray, value_row: NDArray | None, value_at_least: float):
+        """The mixed-integer programme as HiGHS's own sparse model.
+
+        Columns ``[z, m]``; rows: one option per job (``= 1``), ``lo_x z_x - m_x <= 0``,
+        ``m_x - hi_x z_x <= 0``, the deviation rows in units of 1/ROW_UNITS limit (``<=
+        ROW_UNITS (1 - ROW_MARGIN)``), and for the tie-break the value row (``>=
+        value_at_least``). Every column is integer.
+        """
+        x = self.job.size
+        inf = highspy.kHighsInf
+        lo, hi = self.sizes()
+        rows = self._rows()
+        eye = sp.identity(x, format="csr")
+        blocks = [
+            [sp.csr_matrix((np.ones(x), (self.job, np.arange(x))), shape=(self.n_jobs, x)), None],
+            [sp.diags(lo, format="csr"), -eye],
+            [-sp.diags(hi, format="csr"), eye],
+        ]
+        row_lo = [np.ones(self.n_jobs), np.full(2 * x, -inf)]
+        row_hi = [np.ones(self.n_jobs), np.zeros(2 * x)]
+        if rows.size:
+            units = ROW_UNITS
+            blocks.append([None, sp.csr_matrix(self.deviation[rows] * (units / self.limit_hz))])
+            row_lo.append(np.full(rows.size, -inf))
+            row_hi.append(np.full(rows.size, units * (1.0 - ROW_MARGIN)))
+        if value_row is not None:
+            blocks.append([None, sp.csr_matrix(value_row[None, :])])
+            row_lo.append(np.array([value_at_least]))
+            row_hi.append(np.array([inf]))
+        a = sp.bmat(blocks, format="csc")
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = 2 * x, a.shape[0]
+        lp.col_cost_ = np.asarray(cost, float)
+        lp.col_lower_ = np.zeros(2 * x)
+        lp.col_upper_ = np.concatenate([np.ones(x), hi])
+        lp.row_lower_ = np.concatenate(row_lo)
+        lp.row_upper_ = np.concatenate(row_hi)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = a.indptr
+        lp.a_matrix_.index_ = a.indices
+        lp.a_matrix_.value_ = a.data
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = 2 * x, a.shape[0]
+        lp.integrality_ = [highspy.HighsVarType.kInteger] * (2 * x)
+        return lp
+
     def solve(
         self,
         time_limit_s: float | None = None,
         move_cost: NDArray | None = None,
         value_at_least: float | None = None,
         node_limit: int | None = None,
+        start: Solution | None = None,
+        rel_gap: float = st.MIP_REL_GAP,
     ) -> Solution:
         """Solve the mixed-integer programme with HiGHS.
 
@@ -199,55 +293,99 @@ class Programme:
         node_limit : int, optional
             Branch-and-bound nodes HiGHS may explore (``mip_max_nodes``): unlike a wall-time
             limit, the same on every machine and under any load.
+        start : Solution, optional
+            A plan of this programme (``z``, ``m``) HiGHS starts from as its incumbent.
+        rel_gap : float
+            The relative gap at which HiGHS stops; the status is ``optimal`` only within
+            :data:`~advisor.optimizer.status.MIP_REL_GAP` whatever it is.
         """
-        z, m, cons = self._model(relaxed=False)
+        x = self.job.size
+        scale = self.value_scale
         if move_cost is not None:
-            cons.append((self.value / self.value_scale) @ m >= value_at_least / self.value_scale)
-            problem = cp.Problem(cp.Minimize(move_cost @ z), cons)
-        else:
-            problem = cp.Problem(cp.Maximize((self.value / self.value_scale) @ m), cons)
-        opts = {
-            "mip_rel_gap": st.MIP_REL_GAP,
-            # rows are fractions of the limit: meet them to 1e-9, so that whole sizes rarely
-            # need fitting afterwards (fit_sizes)
-            "mip_feasibility_tolerance": 1e-9,
-            "primal_feasibility_tolerance": 1e-9,
-            "output_flag": False,
-            "log_to_console": False,
-        }
-        if time_limit_s is not None:
-            opts["time_limit"] = float(max(time_limit_s, 0.01))
-        if node_limit is not None:  # a budget that does not depend on the machine's load
-            opts["mip_max_nodes"] = int(node_limit)
-        start = time.perf_counter()
-        try:
-            with quiet_stdout():
-                problem.solve(solver=cp.HIGHS, **opts)
-        except cp.SolverError as err:
-            return Solution(
-                st.FAILED, None, None, None, None, time.perf_counter() - start, str(err)
-            )
-        seconds = time.perf_counter() - start
-        info = problem.solver_stats.extra_stats if problem.solver_stats else None
-        gap = getattr(info, "mip_gap", None)
-        proven = gap is not None and np.isfinite(gap) and gap <= st.MIP_REL_GAP * 1.0001
-        status = st.from_cvxpy(problem.status, proven=proven)
-        # a time limit before any incumbent still returns a (meaningless) point: HiGHS says so in
-        # its primal solution status (2 = feasible)
-        has_point = getattr(info, "primal_solution_status", 2) == 2
-        if not st.has_solution(status) or not has_point or z.value is None or m.value is None:
-            detail = str(problem.status) + ("" if has_point else ", no incumbent")
-            status = status if status == st.INFEASIBLE else st.FAILED
-            return Solution(
-                status, None, self._dual_bound(info, move_cost), None, None, seconds, detail
-            )
-        zv = np.round(z.value)
-        mv = np.round(m.value)
+            cost = np.concatenate([np.asarray(move_cost, float), np.zeros(x)])
+            lp = self._highs_lp(cost, self.value / scale, value_at_least / scale)
+        else:  # HiGHS minimises: the negative value, in units of the largest weight
+            lp = self._highs_lp(np.concatenate([np.zeros(x), -self.value / scale]), None, 0.0)
+        begin = time.perf_counter()
+        with quiet_stdout():
+            h = highspy.Highs()
+            for key, val in {
+                "output_flag": False,
+                "log_to_console": False,
+                "mip_rel_gap": float(rel_gap),
+                **({} if time_limit_s is None else {"time_limit": float(max(time_limit_s, 0.01))}),
+                # a budget that does not depend on the machine's load
+                **({} if node_limit is None else {"mip_max_nodes": int(node_limit)}),
+            }.items():
+                h.setOptionValue(key, val)
+            ok = h.passModel(lp) == highspy.HighsStatus.kOk
+            if ok and start is not None and start.z is not None and start.m is not None:
+                given = highspy.HighsSolution()
+                given.col_value = np.concatenate([start.z, start.m]).astype(float).tolist()
+                given.value_valid = True
+                h.setSolution(given)
+            run = h.run() if ok else highspy.HighsStatus.kError
+        seconds = time.perf_counter() - begin
+        if run == highspy.HighsStatus.kError:
+            return Solution(st.FAILED, None, None, None, None, seconds, "HiGHS error")
+        model = h.getModelStatus()
+        info = h.getInfo()
+        gap = info.mip_gap
+        proven = np.isfinite(gap) and gap <= st.MIP_REL_GAP * 1.0001
+        has_point = info.primal_solution_status == 2  # kSolutionStatusFeasible
+        status = st.from_highs(model.name, has_point=has_point, proven=proven)
+        detail = h.modelStatusToString(model).lower()
+        bound = self._dual_bound(info.mip_dual_bound, move_cost)
+        if not st.has_solution(status):
+            detail += "" if has_point or status == st.INFEASIBLE else ", no incumbent"
+            return Solution(status, None, bound if has_point else None, None, None, seconds,
+                            detail)  # fmt: skip
+        col = np.asarray(h.getSolution().col_value, float)
+        reported = float(info.objective_function_value)
+        if abs(float(lp.col_cost_ @ col) - reported) > 1e-9 * max(1.0, abs(reported)):
+            # HiGHS 1.16 returns the start it was given, not its optimum, when presolve solves
+            # the whole programme (seen on two jobs; cf. ERGO-Code/HiGHS#907): solve again
+            # without it; a point that still does not have HiGHS's objective is no point
+            if start is not None:
+                return self.solve(time_limit_s=time_limit_s, move_cost=move_cost,
+                                  value_at_least=value_at_least, node_limit=node_limit,
+                                  rel_gap=rel_gap)  # fmt: skip
+            return Solution(st.FAILED, None, None, None, None, seconds, "point off its objective")
+        zv, mv = np.round(col[:x]), np.round(col[x:])
         if not np.allclose(np.bincount(self.job, weights=zv, minlength=self.n_jobs), 1.0):
             return Solution(st.FAILED, None, None, None, None, seconds, "malformed point")
-        objective = float(self.value @ mv)
-        bound = self._dual_bound(info, move_cost)
-        return Solution(status, objective, bound, zv, mv, seconds, str(problem.status))
+        return Solution(status, float(self.value @ mv), bound, zv, mv, seconds, detail)
+
+    def vertex(self) -> Solution:
+        """The relaxation solved to a vertex by HiGHS's simplex: a point for rounding, no bound.
+
+        At a vertex at most as many jobs as rows split their choice or sit between their size
+        bounds, where an interior point (:meth:`relax`) spreads ties over many; the bound and
+        the multipliers come from :meth:`relax`.
+        """
+        x = self.job.size
+        lp = self._highs_lp(np.concatenate([np.zeros(x), -self.value / self.value_scale]), None, 0)
+        lp.integrality_ = []
+        begin = time.perf_counter()
+        with quiet_stdout():
+            h = highspy.Highs()
+            h.setOptionValue("output_flag", False)
+            h.setOptionValue("log_to_console", False)
+            ok = h.passModel(lp) == highspy.HighsStatus.kOk and h.run() == highspy.HighsStatus.kOk
+        seconds = time.perf_counter() - begin
+        if not ok or h.getModelStatus().name != "kOptimal":
+            detail = h.modelStatusToString(h.getModelStatus()).lower() if ok else "HiGHS error"
+            return Solution(st.FAILED, None, None, None, None, seconds, detail)
+        sol = h.getSolution()
+        col = np.asarray(sol.col_value, float)
+        rows = self._rows()
+        # the deviation rows follow the 2X + J others; HiGHS minimises -v/scale with the rows
+        # in units of 1/ROW_UNITS limit: a row's multiplier in the objective's units per limit
+        first = self.n_jobs + 2 * x
+        dual = np.asarray(sol.row_dual, float)[first : first + rows.size]
+        y = np.clip(-dual * ROW_UNITS * self.value_scale, 0.0, None)
+        return Solution(st.FEASIBLE, float(self.value @ col[x:]), self.lagrangian_bound(y),
+                        col[:x], col[x:], seconds, "vertex", y)  # fmt: skip
 
     @property
     def value_scale(self) -> float:
@@ -255,15 +393,11 @@ class Programme:
         top = float(np.max(np.abs(self.value))) if self.value.size else 1.0
         return top if top > 0 else 1.0
 
-    def _dual_bound(self, info, move_cost) -> float | None:
+    def _dual_bound(self, dual: float | None, move_cost) -> float | None:
         """HiGHS's proven MIP bound of the objective (it minimises the negative value)."""
-        scale = self.value_scale
-        if move_cost is not None or info is None:
+        if move_cost is not None or dual is None or not np.isfinite(dual):
             return None
-        dual = getattr(info, "mip_dual_bound", None)
-        if dual is None or not np.isfinite(dual):
-            return None
-        return float(-dual) * scale
+        return float(-dual) * self.value_scale
 
     def relax(self) -> Solution:
         """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`."""
@@ -283,11 +417,26 @@ class Programme:
             # an inaccurate relaxation is no bound; an infeasible one proves the MILP infeasible
             return Solution(status, None, None, None, None, seconds, str(problem.status))
         value = float(problem.value) * self.value_scale
-        rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
+        rows = self._rows()
         dual = cons[-1].dual_value if rows.size else np.zeros(0)
         y = np.zeros(0) if dual is None else np.asarray(dual) * self.value_scale
         bound = self.lagrangian_bound(y)
-        return Solution(status, value, bound, z.value, m.value, seconds, str(problem.status))
+        return Solution(status, value, bound, z.value, m.value, seconds, str(problem.status), y)
+
+    def _priced(self, y: NDArray) -> tuple[float, NDArray, NDArray, NDArray, NDArray]:
+        """The Lagrangian at ``y``: (its bound L, priced weights p_x = v_x - w_x, each option's
+        best b_x = max(p_x lo_x, p_x hi_x), each job's best B_j, per option), see
+        :meth:`lagrangian_bound`."""
+        rows = self._rows()
+        y = np.clip(np.asarray(y, float), 0.0, None)
+        w = (self.deviation[rows] / self.limit_hz).T @ y if rows.size else 0.0
+        priced = self.value - w
+        lo, hi = self.sizes()
+        best_per_option = np.maximum(priced * hi, priced * lo)
+        best = np.full(self.n_jobs, -np.inf)
+        np.maximum.at(best, self.job, best_per_option)
+        total = float(np.sum(y) + np.sum(best))
+        return total + 1e-12 * abs(total), priced, best_per_option, best[self.job], y
 
     def lagrangian_bound(self, y: NDArray) -> float:
         r"""An upper bound from any multipliers ``y >= 0`` of the (scaled) deviation rows.
@@ -299,13 +448,83 @@ class Programme:
         whatever the accuracy of the solver that produced ``y`` (the interior-point optimum
         itself is only accurate to its tolerances, and is not used as the bound).
         """
-        rows = np.flatnonzero(np.any(self.deviation > 0, axis=1))
-        y = np.clip(np.asarray(y, float), 0.0, None)
-        w = (self.deviation[rows] / self.limit_hz).T @ y if rows.size else 0.0
-        priced = self.value - w
-        lo, hi = self.smallest[self.job], self.largest[self.job]
-        best_per_option = np.where(priced > 0, priced * hi, priced * lo)
-        best = np.full(self.n_jobs, -np.inf)
-        np.maximum.at(best, self.job, best_per_option)
-        total = float(np.sum(y) + np.sum(best))
-        return total + 1e-12 * abs(total)
+        return self._priced(y)[0]
+
+    def restrict(self, y: NDArray, worth: float) -> tuple[Programme, NDArray]:
+        r"""The options and sizes a plan worth at least ``worth`` can use; nothing else.
+
+        Derivation. For multipliers :math:`y \ge 0` of the scaled rows
+        :math:`\sum_x \tilde C_{rx} m_x \le 1` and :math:`w = \tilde C^\mathsf{T} y`, every
+        plan (job j at option :math:`x_j`, size :math:`m_j \in [\underline m_x, \overline
+        m_x]`) satisfies
+
+        .. math::
+
+            V = \sum_j v_{x_j} m_j \le \sum_j v_{x_j} m_j
+            + \sum_r y_r \Big(1 - \sum_j \tilde C_{r x_j} m_j\Big)
+            = L(y) - \sum_j \big(B_j - p_{x_j} m_j\big),
+
+        with :math:`p_x = v_x - w_x`, :math:`b_x = \max(p_x \underline m_x, p_x \overline m_x)`,
+        :math:`B_j = \max_{x \in j} b_x` and :math:`L(y) = \sum_r y_r + \sum_j B_j`
+        (:meth:`lagrangian_bound`). Every term :math:`B_j - p_{x_j} m_j` is non-negative, so a
+        plan with :math:`V \ge` ``worth`` has each term at most :math:`s = L(y) -` ``worth``:
+        option x is usable only if :math:`B_j - b_x \le s`, and then only at sizes with
+        :math:`p_x m \ge B_j - s` (a lower size bound where :math:`p_x > 0`, an upper one where
+        :math:`p_x < 0`). This holds for any :math:`y \ge 0` and any plan, integer or not, so
+        it drops no plan worth ``worth``: the programme restricted is exact above ``worth``,
+        and a plan of it is a plan of this programme. It is reduced-cost fixing done before
+        the solve, with the interior-point duals of the relaxation: the closer ``worth`` is to
+        the optimum, the less is left (on 100 jobs x 12 options at a plan within 1e-4 of the
+        optimum, about a fifth of the options). The slack is widened by 1e-9 of the values
+        and size bounds are rounded outwards, so floating point can only keep more.
+
+        Parameters
+        ----------
+        y : numpy.ndarray
+            Multipliers of the rows with a deviation (``Solution.duals`` of :meth:`relax`).
+        worth : float
+            The least value of the plans to keep (an incumbent's value, for the optimum).
+
+        Returns
+        -------
+        (Programme, numpy.ndarray)
+            The programme over the options kept, with their tightened sizes, and the indices
+            of those options in this programme.
+        """
+        total, priced, option_best, job_best, _ = self._priced(y)
+        slack = total - worth + 1e-9 * (abs(total) + abs(worth))
+        need = job_best - slack  # p_x m >= need for a plan worth `worth`
+        keep = option_best >= need
+        lo, hi = self.sizes()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            edge = need / priced
+            margin = 1e-6 * np.maximum(1.0, np.abs(edge))
+            lo = np.where(priced > 0, np.maximum(lo, np.ceil(edge - margin)), lo)
+            hi = np.where(priced < 0, np.minimum(hi, np.floor(edge + margin)), hi)
+        keep &= lo <= hi
+        cols = np.flatnonzero(keep)
+        sub = Programme(
+            deviation=self.deviation[:, cols],
+            limit_hz=self.limit_hz,
+            value=self.value[cols],
+            job=self.job[cols],
+            smallest=self.smallest,
+            largest=self.largest,
+            lowest=lo[cols],
+            highest=hi[cols],
+        )
+        return sub, cols
+
+    def expand(self, sol: Solution, cols: NDArray, size: int) -> Solution:
+        """A solution of the programme restricted to ``cols`` as one of ``size`` options."""
+        if sol.z is None or sol.m is None:
+            return sol
+        z, m = np.zeros(size), np.zeros(size)
+        z[cols], m[cols] = sol.z, sol.m
+        return replace(sol, z=z, m=m)
+
+    def take(self, sol: Solution, cols: NDArray) -> Solution:
+        """A solution of this programme on the options ``cols`` only (they hold its plan)."""
+        if sol.z is None or sol.m is None:
+            return sol
+        return replace(sol, z=np.asarray(sol.z)[cols], m=np.asarray(sol.m)[cols])

@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
+from scipy.optimize import linprog
 
 from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study, line_coefficients_hz
@@ -280,32 +281,131 @@ def _move_cost(opts: Options) -> NDArray:
 
 
 def _round(p: _Problem, relaxed: Solution) -> Solution | None:
-    """A feasible plan from a relaxation: each job's heaviest option, sizes fitted and floored."""
+    """A feasible plan from a relaxation: each job's heaviest option, then whole sizes.
+
+    With the options fixed, the sizes' LP is solved to a vertex (HiGHS's dual simplex, through
+    scipy), where at most as many jobs as rows sit strictly between their bounds; those are
+    floored, and the room left on the rows is filled greedily (:func:`_fill`). On 100 jobs x 12
+    options this lands within about 1e-5 of the optimum, which leaves :meth:`Programme.restrict`
+    little to keep.
+    """
     prog = p.programme
     weight = relaxed.m if relaxed.m is not None else relaxed.z
     choice = np.array([xs[np.argmax(weight[xs])] for xs in map(p.opts.of, range(prog.n_jobs))])
-    fixed = Programme(
-        prog.deviation[:, choice],
-        prog.limit_hz,
-        prog.value[choice],
-        np.arange(prog.n_jobs),
-        prog.smallest,
-        prog.largest,
+    dev = prog.deviation[:, choice]
+    value = prog.value[choice]
+    rows = np.flatnonzero(np.any(dev > 0, axis=1))
+    start = time.perf_counter()
+    res = linprog(
+        -value / prog.value_scale,
+        A_ub=dev[rows] / prog.limit_hz if rows.size else None,
+        b_ub=np.ones(rows.size) if rows.size else None,
+        bounds=np.column_stack([prog.smallest, prog.largest]),
+        method="highs-ds",
     )
-    sizes = fixed.relax()
-    if sizes.m is None:
+    if res.status != 0 or res.x is None:  # infeasible at the heaviest options, or a failure
         return None
-    m = np.floor(np.asarray(sizes.m) * (1 + 1e-12))
-    m = np.clip(m, prog.smallest, prog.largest)
-    if np.any(prog.deviation[:, choice] @ m > prog.limit_hz * (1 + 1e-12)):
+    m = np.clip(np.floor(res.x * (1 + 1e-12)), prog.smallest, prog.largest)
+    m = fit_sizes(dev, m, prog.smallest, prog.limit_hz)
+    if m is None:
         return None
+    m = _fill(dev, value, m.astype(float), prog.largest, prog.limit_hz)
     z = np.zeros(prog.job.size)
     z[choice] = 1
     mm = np.zeros(prog.job.size)
     mm[choice] = m
-    return Solution(
-        st.FEASIBLE, float(prog.value @ mm), None, z, mm, sizes.seconds, "rounded relaxation"
+    seconds = time.perf_counter() - start
+    return Solution(st.FEASIBLE, float(prog.value @ mm), None, z, mm, seconds, "rounded relaxation")
+
+
+def _fill(dev: NDArray, value: NDArray, sizes: NDArray, largest: NDArray, limit_hz: float):
+    """Whole GPUs added where the rows leave room, the most valuable per limit used first.
+
+    Each job in turn (by value per GPU over its largest share of the room left) takes the
+    whole GPUs that fit on every row, up to its largest size; the rows stay :data:`FIT_RTOL` of
+    the limit inside it.
+    """
+    sizes = sizes.copy()
+    room = limit_hz * (1 - FIT_RTOL) - dev @ sizes
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.max(np.where(dev > 0, dev / np.maximum(room, 1e-300)[:, None], 0.0), axis=0)
+        order = np.argsort(-np.where(share > 0, value / share, np.inf), kind="stable")
+    for j in order:
+        if sizes[j] >= largest[j] or value[j] <= 0:
+            continue
+        load = dev[:, j]
+        on = load > 0
+        fits = np.floor(np.min(room[on] / load[on])) if on.any() else largest[j] - sizes[j]
+        add = float(np.clip(fits, 0.0, largest[j] - sizes[j]))
+        while add > 0 and np.any(load * add > room):  # round-off at the last GPU
+            add -= 1.0
+        if add > 0:
+            sizes[j] += add
+            room -= load * add
+    return sizes
+
+
+def _one_hot(p: _Problem, choice: NDArray, gpus: NDArray, value: float, detail: str) -> Solution:
+    """A plan (each job's option and size) as a point of the programme."""
+    z, m = np.zeros(p.programme.job.size), np.zeros(p.programme.job.size)
+    z[choice], m[choice] = 1.0, gpus
+    return Solution(st.FEASIBLE, value, None, z, m, 0.0, detail)
+
+
+def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) -> Solution:
+    """The mixed-integer programme solved over what a plan better than a rounding can use.
+
+    A rounding of the relaxation ``own`` is a plan worth V; :meth:`Programme.restrict` keeps
+    the options and sizes of every plan worth at least V (exact, by weak duality with the
+    relaxation's multipliers), and HiGHS solves that, starting from the rounding. A plan left
+    out is worth less than V, so the bound of the whole programme is the larger of HiGHS's bound
+    and V. Without a relaxation or a rounding, the whole programme is solved.
+    """
+    prog = p.programme
+    if not st.has_solution(own.status) or own.duals is None:
+        return prog.solve(time_limit_s=time_limit_s)
+    vertex = prog.vertex()
+    rounded = _round(p, vertex if st.has_solution(vertex.status) else own)
+    fitted = _fit(p, rounded) if rounded is not None else None
+    if fitted is None:
+        return prog.solve(time_limit_s=time_limit_s)
+    choice, gpus, worth, _ = fitted
+    incumbent = _one_hot(p, choice, gpus, worth, "rounded relaxation")
+    sub, cols = prog.restrict(own.duals, worth)
+    sol = sub.solve(time_limit_s=time_limit_s, start=prog.take(incumbent, cols))
+    if not st.has_solution(sol.status) or sol.objective is None:
+        if sol.status == st.INFEASIBLE:  # round-off against the incumbent: solve it all
+            return prog.solve(time_limit_s=time_limit_s)
+        return sol
+    sol = prog.expand(sol, cols, prog.job.size)
+    if sol.bound is not None:
+        sol = replace(sol, bound=max(sol.bound, worth))
+    return sol
+
+
+def _tie_break(p: _Problem, own: Solution, choice, gpus, worth: float, cap: float | None):
+    """Fewest moves among the plans worth at least ``worth``, within a node budget.
+
+    Solved over the options and sizes such plans can use (:meth:`Programme.restrict`, exact),
+    starting from the plan found, which is one of them.
+    """
+    prog = p.programme
+    plan = _one_hot(p, choice, gpus, float(prog.value[choice] @ gpus), "plan")
+    move = _move_cost(p.opts)
+    if own.duals is None:
+        sub, cols = prog, np.arange(prog.job.size)
+    else:
+        sub, cols = prog.restrict(own.duals, worth)
+        if not np.all(np.isin(choice, cols)):  # round-off: the plan must be a point of it
+            sub, cols = prog, np.arange(prog.job.size)
+    tie = sub.solve(
+        time_limit_s=cap,
+        move_cost=move[cols],
+        value_at_least=worth,
+        node_limit=TIE_BREAK_NODES,
+        start=prog.take(plan, cols),
     )
+    return prog.expand(tie, cols, prog.job.size)
 
 
 def _elapsed(start: float) -> float:
@@ -339,7 +439,7 @@ def _passes_screen(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray
     """The plan through the screening core: the optimiser's rows and the screen's fleet rule."""
     jobs = np.arange(len(p.case.jobs))
     k, o, _, _ = p.study.shape
-    limit = p.programme.limit_hz * (1 + FIT_RTOL)
+    limit = p.programme.limit_hz  # as the screen's verdict: no tolerance
     c = option_coefficients_hz(p.study, jobs, periods, duties).reshape(k * o, -1)
     if np.any(c @ gpus.astype(float) > limit):
         return False
@@ -376,7 +476,7 @@ def _keep_requests(p: _Problem, choice: NDArray, gpus: NDArray) -> NDArray:
             if prog.value[y] < prog.value[x] * (1 - 1e-12):
                 continue
             trial = used + (prog.deviation[:, y] - prog.deviation[:, x]) * gpus[j]
-            if np.all(trial <= prog.limit_hz):
+            if np.all(trial <= prog.limit_hz * (1 - FIT_RTOL)):
                 choice[j], used = y, trial
                 break
     return choice
@@ -573,7 +673,8 @@ def _optimize(
     if upper is None:
         notes.append(f"no upper bound: the relaxation ended {bound.detail}")
 
-    sol = prog.solve(time_limit_s=_left(time_limit_s, start))
+    own = bound if not has_padding else prog.relax()  # the discrete programme's own relaxation
+    sol = _solve_restricted(p, own, _left(time_limit_s, start))
     if sol.status == st.INFEASIBLE and not has_padding:
         why = "the mixed-integer programme is infeasible"
         return _infeasible(p, start, requested, why, time_limit_s)
@@ -621,12 +722,7 @@ def _optimize(
         cap = None if time_limit_s is None else time_limit_s - _elapsed(start)
         tol = 1e-9 * max(1.0, abs(value))
         if cap is None or cap > 0.05:
-            tie = prog.solve(
-                time_limit_s=cap,
-                move_cost=_move_cost(p.opts),
-                value_at_least=value - tol,
-                node_limit=TIE_BREAK_NODES,
-            )
+            tie = _tie_break(p, own, choice, gpus, value - tol, cap)
             tied = _fit(p, tie) if st.has_solution(tie.status) else None
             if tied is not None and tied[2] >= value - tol:
                 choice, gpus, value, _ = tied

@@ -13,8 +13,9 @@ The advisor reports four statuses:
 ``failed``
     anything else: a solver error, an unbounded or unknown status, an inaccurate infeasibility.
 
-Solvers: cvxpy's statuses (HiGHS for the mixed-integer programme, Clarabel for the convex
-relaxation) and IPOPT's return statuses (through casadi).
+Solvers: HiGHS's own model statuses (the mixed-integer programme, handed to HiGHS directly through
+highspy), cvxpy's statuses (Clarabel for the convex relaxations, HiGHS for the other programmes)
+and IPOPT's return statuses (through casadi).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ __all__ = [
     "OPTIMAL",
     "STATUSES",
     "from_cvxpy",
+    "from_highs",
     "from_ipopt",
     "has_solution",
 ]
@@ -53,6 +55,24 @@ _CVXPY = {
     cp.UNBOUNDED_INACCURATE: FAILED,
     cp.INFEASIBLE_OR_UNBOUNDED: FAILED,
     cp.SOLVER_ERROR: FAILED,
+}
+
+#: HiGHS model status (``Highs.getModelStatus().name``) -> advisor status, for a solve that
+#: returned a primal point: a limit with an incumbent is ``feasible``; ``kOptimal`` is
+#: ``optimal`` only with the gap proven (:func:`from_highs`).
+_HIGHS = {
+    "kOptimal": OPTIMAL,
+    "kTimeLimit": FEASIBLE,
+    "kIterationLimit": FEASIBLE,
+    "kSolutionLimit": FEASIBLE,  # also the node limit (mip_max_nodes)
+    "kObjectiveBound": FEASIBLE,
+    "kObjectiveTarget": FEASIBLE,
+    "kInterrupt": FEASIBLE,
+    "kHighsInterrupt": FEASIBLE,
+    "kMemoryLimit": FEASIBLE,
+    "kInfeasible": INFEASIBLE,
+    # everything else (kUnbounded, kUnboundedOrInfeasible, kModelEmpty, kNotset, kLoadError,
+    # kModelError, kPresolveError, kSolveError, kPostsolveError, kUnknown) is a failure
 }
 
 #: IPOPT return status (casadi ``stats()["return_status"]``) -> advisor status.
@@ -86,6 +106,30 @@ def from_cvxpy(status: str | None, *, proven: bool = True) -> str:
         an ``optimal`` status without it is only ``feasible``.
     """
     mapped = _CVXPY.get(status, FAILED) if status is not None else FAILED
+    if mapped == OPTIMAL and not proven:
+        return FEASIBLE
+    return mapped
+
+
+def from_highs(model_status: str, *, has_point: bool, proven: bool) -> str:
+    """Map a HiGHS model status of a mixed-integer solve.
+
+    Parameters
+    ----------
+    model_status : str
+        ``Highs.getModelStatus().name``, e.g. ``"kOptimal"``, ``"kTimeLimit"``.
+    has_point : bool
+        Whether HiGHS returned a feasible primal point (``info.primal_solution_status == 2``):
+        a limit reached before any incumbent is ``failed``, not ``feasible``.
+    proven : bool
+        Whether the reported relative gap is within :data:`MIP_REL_GAP`: ``kOptimal`` without
+        it (HiGHS also stops at its absolute gap) is only ``feasible``.
+    """
+    mapped = _HIGHS.get(model_status, FAILED)
+    if mapped == INFEASIBLE:
+        return INFEASIBLE
+    if not has_point:
+        return FAILED
     if mapped == OPTIMAL and not proven:
         return FEASIBLE
     return mapped

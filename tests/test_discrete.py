@@ -1,0 +1,139 @@
+"""The restricted programme and the vertex of the relaxation (advisor.optimizer.discrete).
+
+References: every integer plan of small programmes enumerated by brute force (itertools over
+each job's option and size), and scipy's ``linprog`` for the relaxation's optimum.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from scipy.optimize import linprog
+
+from advisor.optimizer import status as st
+from advisor.optimizer.discrete import Programme
+
+
+def small_programme(seed: int) -> Programme:
+    """Four jobs of three options, sizes 0-6 GPUs (job 0 at least 2), two rows that bind."""
+    rng = np.random.default_rng(seed)
+    jobs, per_job = 4, 3
+    job = np.repeat(np.arange(jobs), per_job)
+    deviation = rng.uniform(0.0, 1.0, (2, job.size)) * 0.05 / 10.0  # ~ a tenth of a limit/GPU
+    value = rng.uniform(0.5, 1.5, job.size)
+    smallest = np.array([2.0, 0.0, 0.0, 0.0])
+    return Programme(deviation=deviation, limit_hz=0.05, value=value, job=job,
+                     smallest=smallest, largest=np.full(jobs, 6.0))  # fmt: skip
+
+
+def every_plan(prog: Programme) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every integer plan meeting the rows, by brute force (each combination of options, then
+    every whole size of every job within its bounds at once): options (P, J), sizes (P, J),
+    values (P,)."""
+    lo, hi = prog.sizes()
+    per_job = [np.flatnonzero(prog.job == j) for j in range(prog.n_jobs)]
+    options, sizes = [], []
+    for combo in itertools.product(*per_job):
+        xs = list(combo)
+        grids = np.meshgrid(*[np.arange(lo[x], hi[x] + 1) for x in xs], indexing="ij")
+        m = np.stack([g.ravel() for g in grids], axis=1)  # (plans, jobs)
+        ok = np.all(m @ prog.deviation[:, xs].T <= prog.limit_hz * (1 + 1e-12), axis=1)
+        sizes.append(m[ok])
+        options.append(np.tile(xs, (int(ok.sum()), 1)))
+    options, sizes = np.concatenate(options), np.concatenate(sizes).astype(float)
+    return options, sizes, np.sum(prog.value[options] * sizes, axis=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_restrict_keeps_every_plan_worth_the_floor_and_drops_something(seed):
+    """Weak duality (Programme.restrict's docstring): every plan worth at least the floor uses
+    only options kept, at sizes within their tightened bounds; at a floor near the optimum the
+    restriction removes options or narrows sizes (else the test would prove nothing)."""
+    prog = small_programme(seed)
+    options, sizes, values = every_plan(prog)
+    best = values.max()
+    y = prog.vertex().duals
+    assert y is not None
+    for floor in (0.0, 0.9 * best, 0.99 * best, best):
+        sub, cols = prog.restrict(y, floor)
+        lo, hi = sub.sizes()
+        where = np.full(prog.job.size, -1)
+        where[cols] = np.arange(cols.size)
+        worth = values >= floor
+        at = where[options[worth]]
+        assert np.all(at >= 0)  # every option of every such plan is kept
+        assert np.all(lo[at] <= sizes[worth])
+        assert np.all(sizes[worth] <= hi[at])
+    sub, cols = prog.restrict(y, best)
+    lo, hi = sub.sizes()
+    full_lo, full_hi = prog.sizes()
+    narrowed = cols.size < prog.job.size or np.any(lo > full_lo[cols]) or np.any(hi < full_hi[cols])
+    assert narrowed
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_restricted_solve_finds_the_brute_force_optimum(seed):
+    """Solving the programme restricted at a plan's value finds the best plan (brute force)."""
+    prog = small_programme(seed)
+    values = every_plan(prog)[2]
+    best = values.max()
+    worst_kept = float(np.median(values))  # a middling plan as floor
+    sub, cols = prog.restrict(prog.vertex().duals, worst_kept)
+    sol = sub.solve()
+    assert sol.status == st.OPTIMAL
+    assert sol.objective == pytest.approx(best, rel=1e-9)
+    full = prog.expand(sol, cols, prog.job.size)
+    assert float(prog.value @ full.m) == pytest.approx(best, rel=1e-9)
+    assert np.all(prog.deviation @ full.m <= prog.limit_hz * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_vertex_is_the_relaxation_optimum_and_its_duals_bound_every_plan(seed):
+    """The relaxation at a vertex (HiGHS's simplex) has linprog's optimum, and the Lagrangian
+    bound of its multipliers is above every integer plan and within round-off of that optimum
+    (LP duality: the bound of the optimal multipliers is the LP optimum)."""
+    prog = small_programme(seed)
+    x = prog.job.size
+    lo, hi = prog.sizes()
+    assign = np.zeros((prog.n_jobs, 2 * x))
+    assign[prog.job, np.arange(x)] = 1.0
+    a_ub = np.vstack([
+        np.hstack([np.diag(lo), -np.eye(x)]),  # lo z - m <= 0
+        np.hstack([-np.diag(hi), np.eye(x)]),  # m - hi z <= 0
+        np.hstack([np.zeros((2, x)), prog.deviation / prog.limit_hz]),
+    ])  # fmt: skip
+    b_ub = np.concatenate([np.zeros(2 * x), np.ones(2)])
+    ref = linprog(np.concatenate([np.zeros(x), -prog.value]), A_ub=a_ub, b_ub=b_ub,
+                  A_eq=assign, b_eq=np.ones(prog.n_jobs), bounds=(0, None))  # fmt: skip
+    assert ref.status == 0
+    vertex = prog.vertex()
+    assert vertex.objective == pytest.approx(-ref.fun, rel=1e-9)
+    best = every_plan(prog)[2].max()
+    assert vertex.bound >= best
+    assert vertex.bound == pytest.approx(-ref.fun, rel=1e-7)
+    # at a vertex at most as many jobs as rows split their choice
+    split = [j for j in range(prog.n_jobs) if np.max(vertex.z[prog.job == j]) < 1 - 1e-9]
+    assert len(split) <= 2
+
+
+@pytest.mark.parametrize(
+    ("model", "has_point", "proven", "expected"),
+    [
+        ("kOptimal", True, True, st.OPTIMAL),
+        ("kOptimal", True, False, st.FEASIBLE),  # stopped at HiGHS's absolute gap
+        ("kTimeLimit", True, True, st.FEASIBLE),
+        ("kSolutionLimit", True, False, st.FEASIBLE),  # the node budget
+        ("kTimeLimit", False, False, st.FAILED),  # a limit before any incumbent
+        ("kInfeasible", False, False, st.INFEASIBLE),
+        ("kUnboundedOrInfeasible", False, False, st.FAILED),  # not proven infeasible
+        ("kUnbounded", True, True, st.FAILED),
+        ("kSolveError", True, True, st.FAILED),
+        ("kSomethingNew", True, True, st.FAILED),
+    ],
+)
+def test_highs_statuses_map_in_one_place(model, has_point, proven, expected):
+    """status.from_highs: optimal only when HiGHS says so *and* the gap is proven; a point
+    without a proof is feasible; infeasible only when proven; anything else failed."""
+    assert st.from_highs(model, has_point=has_point, proven=proven) == expected
