@@ -365,13 +365,15 @@ def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) ->
     if not st.has_solution(own.status) or own.duals is None:
         return prog.solve(time_limit_s=time_limit_s)
     vertex = prog.vertex()
-    rounded = _round(p, vertex if st.has_solution(vertex.status) else own)
+    usable = st.has_solution(vertex.status) and vertex.duals is not None
+    rounded = _round(p, vertex if usable else own)
     fitted = _fit(p, rounded) if rounded is not None else None
     if fitted is None:
         return prog.solve(time_limit_s=time_limit_s)
     choice, gpus, worth, _ = fitted
     incumbent = _one_hot(p, choice, gpus, worth, "rounded relaxation")
-    sub, cols = prog.restrict(own.duals, worth)
+    # HiGHS's multipliers at the vertex (exact to the simplex's tolerance; any y >= 0 is valid)
+    sub, cols = prog.restrict(vertex.duals if usable else own.duals, worth)
     sol = sub.solve(time_limit_s=time_limit_s, start=prog.take(incumbent, cols))
     if not st.has_solution(sol.status) or sol.objective is None:
         if sol.status == st.INFEASIBLE:  # round-off against the incumbent: solve it all
