@@ -155,6 +155,8 @@ class Solution:
     duals : numpy.ndarray or None
         For a relaxation: multipliers of the rows with a deviation, in the objective's units per
         limit (the ``y`` of :meth:`Programme.lagrangian_bound`).
+    nodes : int or None
+        Branch-and-bound nodes HiGHS explored (the solve's work, whatever the machine's load).
     """
 
     status: str
@@ -165,6 +167,7 @@ class Solution:
     seconds: float
     detail: str
     duals: NDArray | None = None
+    nodes: int | None = None
 
 
 @dataclass(frozen=True)
@@ -354,7 +357,8 @@ class Programme:
         zv, mv = np.round(col[:x]), np.round(col[x:])
         if not np.allclose(np.bincount(self.job, weights=zv, minlength=self.n_jobs), 1.0):
             return Solution(st.FAILED, None, None, None, None, seconds, "malformed point")
-        return Solution(status, float(self.value @ mv), bound, zv, mv, seconds, detail)
+        return Solution(status, float(self.value @ mv), bound, zv, mv, seconds, detail,
+                        nodes=int(info.mip_node_count))  # fmt: skip
 
     def vertex(self) -> Solution:
         """The relaxation solved to a vertex by HiGHS's simplex: a point for rounding, no bound.
