@@ -48,9 +48,21 @@ The upper figure, and why it is not optimistic
     * :math:`\sigma_e` is the disturbance's standard deviation through the mode, its spectrum
       taken as flat at the mode: the meter's white noise (from the median of the second
       differences, which a piecewise-smooth wave leaves alone) plus the aliases, the continuum
-      above that noise near the Nyquist frequency carried to :math:`m f_s \mp f_k` with a
-      spectrum falling as :math:`1/f^2` (a power with jumps; ramps make it fall faster), put
-      through :math:`|H_k|^2` (Parseval).
+      :math:`L` above that noise near the Nyquist frequency (at :math:`f_r = 0.84 f_N`) carried
+      to :math:`m f_s \mp f_k`, put through :math:`|H_k|^2` (Parseval). What folds onto
+      :math:`f_k` is :math:`\sum_m S(m f_s \mp f_k)`, power the samples cannot show; it is
+      bounded by how fast the power's spectrum can fall. A power with jumps falls as
+      :math:`1/f^2` (the transform of an edge of height :math:`J` is :math:`J/(2\pi f)`), so
+      :math:`S(f) \le L\,(f_r/f)^2`: the allowance for a square wave without ramps, kept
+      whenever the record does not prove more. White noise up to the Nyquist frequency needs
+      none: its samples are white whatever folded into them, and the noise term holds all of
+      it. An edge that is a ramp no steeper than :math:`J/r` has the transform
+      :math:`J\,\mathrm{sinc}(f r)/(2\pi f)` (linear), below :math:`J \min(1, 1/(\pi f r))/
+      (2\pi f)` for every ramp of :math:`r` or longer; the record proves :math:`r` only when
+      every sample in the middle of the swing is on an edge and the edges are seen at every
+      sampling phase (:func:`ramp_time_s`, its lower 2-standard-error bound), and then
+      :math:`S(f) \le L\,(f_r/f)^2\,g(f)^2/g(f_r)^2`, :math:`g(f) = \min(1, 1/(\pi f r))`.
+      The ramp bound is not applied to an averaging meter's record (its ramps are its own).
       :math:`t^*` is one instant, not chosen by the disturbance, so :math:`|e(t^*)| \le
       2\sigma_e` with 95 % probability (Gaussian disturbance); this term is a statistical
       bound, the others are sure.
@@ -66,14 +78,18 @@ The upper figure, and why it is not optimistic
       60 s of a mode with τ = 53 s).
     * the cosine bounds what a grid four times finer than the samples can miss of a response
       dominated by the mode's own frequency.
-    * :math:`\bar a_n = \min\big((2/\pi)\Delta P,\; 2 m \Delta P/(\pi n)\big)` bounds line n of
-      any power within the declared envelope :math:`\Delta P` that crosses between its levels
-      :math:`m` times a period (a line is at most :math:`(2/\pi)` times the swing, and at most
-      the total variation per period over :math:`\pi n`); lines "unseen" are those above the
-      meter's Nyquist frequency or in the bins an averaging meter hides, each at the least
-      frequency of its jitter spread, where :math:`|H_k|` (falling above :math:`f_k`) is
-      largest. The sum is taken to :math:`10^4` harmonics; its tail is below :math:`10^{-4}`
-      of it.
+    * :math:`\bar a_n = \min\big((2/\pi)\Delta P,\; 2 m \Delta P\,g(n f_0)/(\pi n)\big)` bounds
+      line n of any power within the declared envelope :math:`\Delta P` that crosses between
+      its levels :math:`m` times a period (a line is at most :math:`(2/\pi)` times the swing,
+      and at most the total variation per period over :math:`\pi n`; with ramps of at least
+      :math:`r` proven, :math:`g = \min(1, 1/(\pi f r))` as above: the power's slope then
+      rises to at most :math:`\Delta P/r` and back at each of the :math:`2m` edges, a total
+      variation of :math:`4m\Delta P/r` per period, and integrating by parts twice a line is
+      at most :math:`2\,TV(\dot p)/(T\omega_n^2) = 2m\Delta P/(\pi^2 n^2 f_0 r)`); lines
+      "unseen" are those above the meter's Nyquist frequency or in the bins an averaging
+      meter hides, each at the least frequency of its jitter spread, where :math:`|H_k|`
+      (falling above :math:`f_k`) is largest. The sum is taken to :math:`10^4` harmonics; its
+      tail is below :math:`10^{-4}` of it.
 
 The bound :func:`envelope_bound_s`
     Whatever its shape, jitter or meter, a power that stays within :math:`[P_\mathrm{lo},
@@ -100,6 +116,7 @@ __all__ = [
     "TracePeaks",
     "envelope_bound_s",
     "level_crossings",
+    "ramp_time_s",
     "speed_transfer_s",
     "trace_mode_peaks",
 ]
@@ -116,6 +133,11 @@ UPSAMPLE = 4
 DISTURBANCE_SIGMAS = 2.0
 #: Harmonics summed in the bound of the unseen lines.
 MAX_HARMONIC = 10_000
+#: Fraction of the swing at either end of an edge left out of the ramp measurement (the middle
+#: 80 % of the swing is where the edges' samples are counted).
+RAMP_BAND = 0.1
+#: Edges needed before the record's ramps count as evidence.
+RAMP_MIN_EDGES = 50
 
 
 def speed_transfer_s(
@@ -215,6 +237,71 @@ def level_crossings(
     return lo, hi, rising_s, falling_s, duty
 
 
+def ramp_time_s(time_s: NDArray, power_w: NDArray, period_s: float) -> float:
+    r"""Least duration of the trace's edges the record proves [s]; 0 without evidence.
+
+    Each edge is taken as a ramp whose steepest slope is its mean slope across the middle of
+    the swing (a linear ramp; a smoother edge's high frequencies fall faster still). The time an
+    edge spends between :math:`P_\mathrm{lo} + qW` and :math:`P_\mathrm{hi} - qW` (:math:`q` =
+    :data:`RAMP_BAND`, :math:`W` the swing of :func:`level_crossings`) is :math:`(1-2q)\,r`;
+    at sampling phases spread over the sample interval, the samples an edge puts there number
+    :math:`(1-2q)\,r/\Delta t` on average. The mean over the edges less two of its standard
+    errors, over :math:`(1-2q)/\Delta t`, is returned.
+
+    The record is evidence only when every sample in the middle of the swing lies on an edge
+    (within a tenth of a period of a crossing: nothing else, no spike, step, drift or
+    telegraph noise, crosses the middle; an edge cut by the record's start or end is left
+    out), the meter's white noise is below a fifth of
+    :math:`qW` (noise alone puts no sample there), there are :data:`RAMP_MIN_EDGES` edges or
+    more, and the crossings fall at every phase of the sample interval (each quarter holds a
+    tenth of them: a meter in step with the wave sees every edge at the same phase, and its
+    count says nothing of the ramp). Otherwise 0: edges taken as jumps.
+    """
+    t = np.asarray(time_s, float)
+    p = np.asarray(power_w, float)
+    if t.size < 4:
+        return 0.0
+    lo, hi, rising, falling, _ = level_crossings(t, p)
+    width = hi - lo
+    cross = np.sort(np.concatenate([rising, falling]))
+    if not width > 0 or cross.size < RAMP_MIN_EDGES:
+        return 0.0
+    d2 = np.diff(p, 2)
+    noise_sd = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0)
+    if noise_sd > RAMP_BAND * width / 5.0:
+        return 0.0
+    # the sampling phase of each crossing: where between its two samples it falls
+    k = np.clip(np.searchsorted(t, cross), 1, t.size - 1)
+    phase = (cross - t[k - 1]) / (t[k] - t[k - 1])
+    quarters = np.bincount(np.clip((4.0 * phase).astype(int), 0, 3), minlength=4)
+    if quarters.min() < 0.1 * cross.size:
+        return 0.0
+    inside = (p > lo + RAMP_BAND * width) & (p < hi - RAMP_BAND * width)
+    # an edge cut by the record's start or end has no crossing: its samples are left out
+    reach = 0.1 * period_s
+    inside &= (t >= cross[0] - reach) & (t <= cross[-1] + reach)
+    t_in = t[inside]
+    j = np.clip(np.searchsorted(cross, t_in), 1, cross.size - 1)
+    nearer = np.where(np.abs(t_in - cross[j - 1]) <= np.abs(cross[j] - t_in), j - 1, j)
+    if np.any(np.abs(t_in - cross[nearer]) > reach):
+        return 0.0
+    counts = np.bincount(nearer, minlength=cross.size).astype(float)
+    step = float(np.mean(np.diff(t)))
+    per_count = step / (1.0 - 2.0 * RAMP_BAND)
+    low = counts.mean() - 2.0 * counts.std(ddof=1) / math.sqrt(cross.size)
+    return max(0.0, low * per_count)
+
+
+def _ramp_gain(f_hz: NDArray, ramp_s: float) -> NDArray:
+    r"""Envelope of a linear ramp's spectrum, :math:`\min(1, 1/(\pi f r))` [-] (its
+    :math:`|\mathrm{sinc}(f r)|` without the nulls, so that ramps of any duration above
+    :math:`r` stay below it)."""
+    f = np.asarray(f_hz, float)
+    if ramp_s <= 0:
+        return np.ones_like(f)
+    return np.minimum(1.0, 1.0 / (math.pi * np.maximum(f, 1e-300) * ramp_s))
+
+
 @dataclass(frozen=True)
 class TracePeaks:
     """Peak modal speed of each mode driven by a trace, per unit forcing gain.
@@ -235,6 +322,9 @@ class TracePeaks:
         The figure that is not optimistic (module doc).
     stretches : int
         Stretches of the record between gaps that were long enough.
+    ramp_s : float
+        Least duration of the edges the record proves (:func:`ramp_time_s`), 0 without
+        evidence [s].
     """
 
     central: NDArray
@@ -242,6 +332,7 @@ class TracePeaks:
     unseen: NDArray
     upper: NDArray
     stretches: int
+    ramp_s: float = 0.0
 
 
 def trace_mode_peaks(
@@ -296,6 +387,8 @@ def trace_mode_peaks(
     bridge = bridge_s if bridge_s is not None else max(0.25 / float(fk.max()), 2.5 * step)
     cuts = np.flatnonzero(np.diff(t) > bridge) + 1
     tau = 1.0 / (zeta * 2.0 * math.pi * fk)
+    # an averaging meter makes ramps of its own: its record proves nothing of the power's edges
+    ramp = ramp_time_s(t, p, period_s) if averaging_s <= 0 else 0.0
     central = np.full(fk.size, np.nan)
     sure = np.full(fk.size, np.nan)
     dist = np.full(fk.size, np.nan)
@@ -309,14 +402,14 @@ def trace_mode_peaks(
         x = np.interp(grid, ts, p[idx])
         x = x - x.mean()
         peak, sure_s, sd = _stretch(
-            x, step, fk, zeta, tau, period_s, averaging_s, min_meter_gain, swing_bound_w
+            x, step, fk, zeta, tau, period_s, averaging_s, min_meter_gain, swing_bound_w, ramp
         )
         central = np.fmax(central, peak)
         sure = np.fmax(sure, sure_s)
         dist = np.fmax(dist, sd)
     unseen = _unseen_bound(
         fk, zeta, period_s, step, swing_bound_w, averaging_s, min_meter_gain,
-        crossings_per_period, period_spread,
+        crossings_per_period, period_spread, ramp,
     )  # fmt: skip
     if declared_lines_w is not None:
         a_decl = np.asarray(declared_lines_w, float)
@@ -326,14 +419,14 @@ def trace_mode_peaks(
         central = central + (mag * a_decl * hid).sum(axis=1)
     grid_factor = 1.0 / np.cos(math.pi * fk * step / UPSAMPLE)
     upper = (np.fmax(central, sure) + DISTURBANCE_SIGMAS * dist) * grid_factor + unseen
-    return TracePeaks(central, dist, unseen, upper, used)
+    return TracePeaks(central, dist, unseen, upper, used, ramp)
 
 
 def _meter_gain(f_hz: NDArray, averaging_s: float) -> NDArray:
     return np.sinc(f_hz * averaging_s) if averaging_s > 0 else np.ones_like(f_hz)
 
 
-def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w):
+def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w, ramp_s):
     """Peak response and disturbance standard deviation of one uniform stretch, per mode."""
     if averaging_s > 0:
         # a meter's first readings may average less than a window: the record starts after one
@@ -398,7 +491,9 @@ def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w):
         start = width * np.exp(-sigma * t_rec) / (sigma * math.sqrt(1.0 - zeta[m] ** 2))
         late = t_rec >= settle
         sure[m] = float((rec[late] + start[late]).max())
-        fold = float(np.sum((f_ref / (m_fs - fk[m])) ** 2 + (f_ref / (m_fs + fk[m])) ** 2))
+        images = np.concatenate([m_fs - fk[m], m_fs + fk[m]])
+        roll = (_ramp_gain(images, ramp_s) / _ramp_gain(np.array([f_ref]), ramp_s)) ** 2
+        fold = float(np.sum((f_ref / images) ** 2 * roll))
         var_w = noise + max(0.0, level - noise) * fold
         # Parseval: var(y) = var_w * (1/M) * sum over all M bins of |H|^2
         h2 = np.abs(h) ** 2
@@ -415,14 +510,18 @@ def _hidden(f_hz, step, averaging_s, min_gain, spread):
     )
 
 
-def _unseen_bound(fk, zeta, period_s, step, swing_w, averaging_s, min_gain, m_cross, spread):
+def _unseen_bound(
+    fk, zeta, period_s, step, swing_w, averaging_s, min_gain, m_cross, spread, ramp_s
+):
     """Sum of |H(n f0)| over the lines the meter cannot show, each at its bound (module doc)."""
     n = np.arange(1, MAX_HARMONIC + 1, dtype=float)
     f = n / period_s
     hidden = _hidden(f, step, averaging_s, min_gain, spread)
     if not hidden.any():
         return np.zeros(fk.size)
-    a_bar = np.minimum(2.0 / math.pi * swing_w, 2.0 * m_cross * swing_w / (math.pi * n))
+    a_bar = np.minimum(
+        2.0 / math.pi * swing_w, 2.0 * m_cross * swing_w / (math.pi * n) * _ramp_gain(f, ramp_s)
+    )
     # |H| is unimodal with its peak at f_k: its largest value over a line's spread is at f_k
     # clipped to the spread
     f_eval = np.clip(fk[:, None], f * max(0.0, 1.0 - 3.0 * spread), f * (1.0 + 3.0 * spread))

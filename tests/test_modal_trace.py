@@ -13,7 +13,12 @@ import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from advisor.modal_trace import envelope_bound_s, level_crossings, speed_transfer_s
+from advisor.modal_trace import (
+    envelope_bound_s,
+    level_crossings,
+    ramp_time_s,
+    speed_transfer_s,
+)
 from tests import paper_reference as ref
 
 
@@ -69,3 +74,46 @@ def test_crossings_give_duty_and_period_of_a_jittered_wave_exactly():
     assert rising.size == true.size
     assert np.abs(rising - true).max() <= 0.05
     assert duty == pytest.approx(0.7, abs=0.01)
+
+
+def _trapezoid_record(ramp_s, jitter, rate_hz, seed, telegraph_w=0.0):
+    """A two-level wave (0 and 1, duty 0.7, mean period 2 s) with linear edges of ``ramp_s``,
+    each period drawn around the mean, sampled at ``rate_hz`` from a random clock phase, white
+    noise of 0.5 % of the swing; optionally random telegraph noise of ``telegraph_w`` (a level
+    flipping at 2 per second on average) added."""
+    rng = np.random.default_rng(seed)
+    periods = 2.0 * (1 + jitter * rng.standard_normal(400))
+    starts = np.concatenate([[0.0], np.cumsum(periods)])
+    times = np.stack([starts[:-1], starts[:-1] + ramp_s, starts[:-1] + 0.7 * periods,
+                      starts[:-1] + 0.7 * periods + ramp_s], axis=1).ravel()  # fmt: skip
+    levels = np.tile([0.0, 1.0, 1.0, 0.0], periods.size)
+    t = np.arange(1.0, 600.0, 1.0 / rate_hz) + rng.uniform(0.0, 1.0 / rate_hz)
+    p = np.interp(t, times, levels) + 0.005 * rng.standard_normal(t.size)
+    if telegraph_w:
+        flips = np.cumsum(rng.exponential(0.5, 3000))
+        p = p + telegraph_w * (np.searchsorted(flips, t) % 2)
+    return t, p
+
+
+def test_the_ramps_the_record_proves_are_no_longer_than_the_true_ones():
+    """Linear edges of 0.05 s (one sample interval at 20 Hz, two at 40 Hz):
+    the duration proven is below the generator's and not far below it (2 standard errors of
+    ~300 edges)."""
+    for rate_hz in (20.0, 40.0):
+        t, p = _trapezoid_record(0.05, 0.02, rate_hz, seed=3)
+        r = ramp_time_s(t, p, 2.0)
+        assert 0.6 * 0.05 <= r <= 0.05
+
+
+@pytest.mark.parametrize(
+    ("ramp_s", "jitter", "rate_hz", "telegraph_w", "why"),
+    [
+        (0.0, 0.02, 20.0, 0.0, "jumps: no sample in the middle of the swing"),
+        (0.05, 0.0, 20.0, 0.0, "a meter in step: 40 samples a period, every edge one phase"),
+        (0.05, 0.02, 20.0, 0.3, "telegraph noise crosses the middle of the swing"),
+    ],
+)
+def test_no_ramp_is_proven_without_evidence(ramp_s, jitter, rate_hz, telegraph_w, why):
+    """Without evidence the edges are jumps (module doc: the aliases' allowance falls as 1/f^2)."""
+    t, p = _trapezoid_record(ramp_s, jitter, rate_hz, seed=4, telegraph_w=telegraph_w)
+    assert ramp_time_s(t, p, 2.0) == 0.0, why

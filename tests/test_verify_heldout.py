@@ -55,24 +55,42 @@ def _wave(period_s, jitter, ramp_s, start_s, end_s, rng):
     return np.array(times), np.array(levels), np.array(rises)
 
 
-def _exact_mhz(times, levels, zeta, start_s):
+def _exact_mhz(times, levels, zeta, start_s, grid_s=5e-3, telegraph=None):
     """Largest |Δf_1| over [0, DURATION_S] of the noise-free power (module doc) [mHz]."""
-    grid = np.arange(start_s, DURATION_S, 5e-3)
+    grid = np.arange(start_s, DURATION_S, grid_s)
     p = SWING_W * np.interp(grid, times, levels)
+    if telegraph is not None:
+        p = p + telegraph(grid)
     wk = 2 * math.pi * F_K
     k = B * B * FS_HZ / (2 * E_EQ_J)
     _, y, _ = signal.lsim(([k, 0.0], [1.0, 2 * zeta * wk, wk * wk]), p - p.mean(), grid - start_s)
     return 1e3 * float(np.abs(y[grid >= 0.0]).max())
 
 
-def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01):
+def _telegraph(flips_per_s, amplitude, start_s, seed):
+    """Random telegraph power: ``amplitude`` times the swing, its sign flipping at Poisson
+    instants, ``flips_per_s`` on average (spectrum flat to about flips_per_s / π, then 1/f²)."""
+    rng = np.random.default_rng(seed + 1000)
+    span = DURATION_S - start_s + 1.0
+    flips = start_s + np.cumsum(rng.exponential(1.0 / flips_per_s, int(2 * span * flips_per_s)))
+    return lambda at: amplitude * SWING_W * (np.searchsorted(flips, at) % 2 - 0.5)
+
+
+def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ramp_s=0.05,
+              telegraph=None):  # fmt: skip
+    """A held-out trace judged by verify: ``(result, exact response [mHz], mean period [s])``;
+    ``telegraph`` = (flips per second, amplitude over the swing) adds random telegraph power,
+    part of the power the mode sees; edges of less than 0.02 s are simulated on a 1 ms grid."""
     rng = np.random.default_rng(seed)
     warm = 10.0 / (zeta * 2 * math.pi * F_K)
-    times, levels, rises = _wave(period_s, jitter, 0.05, -warm, DURATION_S, rng)
-    exact = _exact_mhz(times, levels, zeta, -warm)
+    times, levels, rises = _wave(period_s, jitter, ramp_s, -warm, DURATION_S, rng)
+    extra = _telegraph(*telegraph, -warm, seed) if telegraph else None
+    exact = _exact_mhz(times, levels, zeta, -warm, 1e-3 if ramp_s < 0.02 else 5e-3, extra)
     step = 1.0 / rate_hz
     t = np.arange(0.0, DURATION_S - step, step) + rng.uniform(0.0, step)
     p = FLOOR_W + SWING_W * np.interp(t, times, levels)
+    if extra is not None:
+        p = p + extra(t)
     p = p + noise * SWING_W * rng.standard_normal(t.size)
     data = two_area_data(rule=rule)
     data["modes"][0].update(frequency_hz=F_K, damping_ratio=zeta)
@@ -85,17 +103,18 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01):
 
 
 # (period, jitter, damping, most the upper figure may be over the exact one): in a danger band
-# (T = 1/f_k), at its edge, off resonance, slow. The issue's goal is 1.10; off resonance (T = 2.5 s,
-# a 12 mHz response, a quarter of the limit) the aliases' allowance takes 1.17 (measured), and the
-# goal is not met there: the allowance carries the continuum near the Nyquist frequency to the
-# frequencies that fold onto the mode as 1/f^2, which a wave with 0.05 s ramps beats by far.
+# (T = 1/f_k), at its edge, off resonance, slow. The issue's goal is 1.10, met in every case at
+# 20 Hz (measured 1.010-1.074; off resonance, T = 2.5 s, a 12 mHz response, 1.074: it was 1.168
+# while the aliases' allowance carried the continuum near the Nyquist frequency to the
+# frequencies that fold onto the mode as 1/f^2; the edges' ramps the record proves,
+# modal_trace.ramp_time_s, now bound how fast it falls).
 CASES = [
     (1 / 0.6, 0.00, 0.03, 1.10),
     (1 / 0.6, 0.02, 0.03, 1.10),
     (1 / 0.6, 0.03, 0.10, 1.10),
     (1.75, 0.02, 0.03, 1.10),
     (1.75, 0.03, 0.10, 1.10),
-    (2.5, 0.02, 0.03, 1.20),
+    (2.5, 0.02, 0.03, 1.10),
     (3.31, 0.01, 0.05, 1.10),
     (5.0, 0.03, 0.03, 1.10),
 ]
@@ -237,3 +256,4 @@ def test_a_short_record_of_a_lightly_damped_mode_is_not_optimistic(duration_s, z
         DURATION_S = saved
     row = res.modes.iloc[0]
     assert row.deviation_upper_mhz >= exact
+
