@@ -256,4 +256,3 @@ def test_a_short_record_of_a_lightly_damped_mode_is_not_optimistic(duration_s, z
         DURATION_S = saved
     row = res.modes.iloc[0]
     assert row.deviation_upper_mhz >= exact
-
