@@ -26,6 +26,7 @@ import pytest
 from scipy import signal
 
 from advisor.case import case_from_dict
+from advisor.modal_trace import trace_mode_peaks
 from advisor.verify import verify
 from tests.conftest import E1_GWS, E2_GWS, two_area_data
 
@@ -256,3 +257,93 @@ def test_a_short_record_of_a_lightly_damped_mode_is_not_optimistic(duration_s, z
         DURATION_S = saved
     row = res.modes.iloc[0]
     assert row.deviation_upper_mhz >= exact
+
+
+# Traces whose unseen spectrum is as bad as the aliases' allowance lets it be (issue 15, item 1):
+# (period, jitter, meter [Hz], damping, ramp [s], white noise over the swing, telegraph, seed).
+HARD = [
+    # (a) an ideal square wave (edges of 5 ms: a tenth of the meter's interval or less): its
+    # continuum falls as 1/f² to the folding frequencies, no ramp to prove anything faster
+    (2.5, 0.02, 20.0, 0.03, 0.005, 0.01, None, 7),
+    (2.5, 0.02, 10.0, 0.03, 0.005, 0.01, None, 7),
+    # (b) white meter noise of 10 % of the swing: the noise term is most of the disturbance
+    (2.5, 0.02, 20.0, 0.03, 0.05, 0.10, None, 7),
+    # (c) random telegraph power of 30 % of the swing flipping 40 times a second: flat to about
+    # 13 Hz, past the 10 Hz Nyquist frequency (real power, in the exact response too)
+    (2.5, 0.02, 20.0, 0.03, 0.05, 0.01, (40.0, 0.30), 7),
+]
+
+
+@pytest.mark.parametrize(
+    ("period_s", "jitter", "rate_hz", "zeta", "ramp_s", "noise", "telegraph", "seed"), HARD
+)
+def test_a_trace_the_record_cannot_see_through_is_not_optimistic(
+    period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
+):
+    """Off resonance (T = 2.5 s, the case where aliases weigh most against the response), the
+    verdict's figure stays above the exact response of the power (telegraph included, meter
+    noise not) when nothing proves the spectrum falls faster than 1/f² (module doc). Measured
+    1.32-1.57. The peak alone cannot catch a short allowance here: the disturbance raises the
+    largest magnitude over 600 s (the central figure 1.10-1.23 of the exact response; 1.14-1.27
+    with the whole disturbance term seeded to zero), so the next test checks the allowance
+    itself against what the samples get wrong."""
+    res, exact, _ = _held_out(
+        period_s, jitter, rate_hz, zeta, seed, noise=noise, ramp_s=ramp_s, telegraph=telegraph
+    )
+    assert res.modes.iloc[0].deviation_upper_mhz >= exact
+
+
+def _sampling_error_ws(period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed):
+    """What the samples get wrong of the mode's response, and what the allowance allows.
+
+    The response of the band-limited signal the samples define (their DFT times the speed
+    transfer s/(s² + 2ζω_k s + ω_k²), circular over the record) less the exact response of the
+    continuous noise-free power (lsim, warmed up ten time constants), both per unit forcing
+    gain, over the record after twenty time constants (the circular start gone): its standard
+    deviation is what the disturbance term of the upper figure stands for (aliases, noise).
+    Returns ``(true_std, allowed_std)`` [W s], the latter
+    :attr:`advisor.modal_trace.TracePeaks.disturbance_std` of the same samples.
+    """
+    rng = np.random.default_rng(seed)
+    wk = 2 * math.pi * F_K
+    warm = 10.0 / (zeta * wk)
+    times, levels, _ = _wave(period_s, jitter, ramp_s, -warm, DURATION_S, rng)
+    extra = _telegraph(*telegraph, -warm, seed) if telegraph else (lambda at: 0.0 * at)
+    grid = np.arange(-warm, DURATION_S, 1e-3 if ramp_s < 0.02 else 5e-3)
+    power = SWING_W * np.interp(grid, times, levels) + extra(grid)
+    _, y, _ = signal.lsim(([1.0, 0.0], [1.0, 2 * zeta * wk, wk * wk]), power - power.mean(),
+                          grid + warm)  # fmt: skip
+    step = 1.0 / rate_hz
+    t = np.arange(0.0, DURATION_S - step, step) + rng.uniform(0.0, step)
+    p = FLOOR_W + SWING_W * np.interp(t, times, levels) + extra(t)
+    p = p + noise * SWING_W * rng.standard_normal(t.size)
+    w = 2 * math.pi * np.fft.rfftfreq(t.size, step)
+    sampled = np.fft.irfft(
+        1j * w / (wk * wk - w * w + 2j * zeta * wk * w) * np.fft.rfft(p - p.mean()), n=t.size
+    )
+    late = t > 20.0 / (zeta * wk)
+    error = sampled[late] - np.interp(t[late], grid, y)
+    allowed = trace_mode_peaks(t, p, [F_K], [zeta], period_s, SWING_W).disturbance_std[0]
+    return float(np.std(error)), float(allowed)
+
+
+@pytest.mark.parametrize(
+    ("period_s", "jitter", "rate_hz", "zeta", "ramp_s", "noise", "telegraph", "seed"), HARD
+)
+def test_the_disturbance_allowed_covers_what_the_samples_get_wrong(
+    period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
+):
+    """The upper figure's 2σ term stands for the difference between the sampled and the true
+    response (module doc of :mod:`advisor.modal_trace`): its σ is at least that difference's
+    standard deviation, measured. Tolerance 0.8: the measured σ over ~420 s of a response with
+    τ = 8.8 s has a standard error of about 7 % (the variance of a narrow-band process measured
+    over D has a relative error of about sqrt(τ/D)). Measured: 1.35 and 0.94 for the ideal
+    squares (at 10 Hz the 1/f² law carried from 4.2 Hz, where the jitter's skirts are still
+    flat), 1.11 for the white noise, 1.61 for the telegraph power; with the aliases' allowance
+    seeded to zero 0.21 and 0.17 for the ideal squares, with the noise term seeded to zero 0.32
+    for the white noise and 0.00 for the telegraph power (white in its samples: all of it in
+    the noise term)."""
+    true_std, allowed_std = _sampling_error_ws(
+        period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
+    )
+    assert allowed_std >= 0.8 * true_std
