@@ -327,8 +327,18 @@ def _sampling_error_ws(period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph
     return float(np.std(error)), float(allowed)
 
 
+# and traces whose ramps the record proves (0.042 and 0.048 s of 0.05 s, 0.094 s of 0.1 s): the
+# allowance then falls as the ramps make the spectrum fall (module doc)
+PROVEN = [
+    (2.5, 0.02, 20.0, 0.03, 0.05, 0.01, None, 7),
+    (2.5, 0.02, 20.0, 0.03, 0.10, 0.01, None, 7),
+    (1 / 0.6, 0.02, 20.0, 0.03, 0.05, 0.01, None, 7),
+]
+
+
 @pytest.mark.parametrize(
-    ("period_s", "jitter", "rate_hz", "zeta", "ramp_s", "noise", "telegraph", "seed"), HARD
+    ("period_s", "jitter", "rate_hz", "zeta", "ramp_s", "noise", "telegraph", "seed"),
+    HARD + PROVEN,
 )
 def test_the_disturbance_allowed_covers_what_the_samples_get_wrong(
     period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
@@ -339,10 +349,11 @@ def test_the_disturbance_allowed_covers_what_the_samples_get_wrong(
     τ = 8.8 s has a standard error of about 7 % (the variance of a narrow-band process measured
     over D has a relative error of about sqrt(τ/D)). Measured: 1.35 and 0.94 for the ideal
     squares (at 10 Hz the 1/f² law carried from 4.2 Hz, where the jitter's skirts are still
-    flat), 1.11 for the white noise, 1.61 for the telegraph power; with the aliases' allowance
-    seeded to zero 0.21 and 0.17 for the ideal squares, with the noise term seeded to zero 0.32
-    for the white noise and 0.00 for the telegraph power (white in its samples: all of it in
-    the noise term)."""
+    flat), 1.11 for the white noise, 1.61 for the telegraph power, 1.80, 1.18 and 2.06 with the
+    ramps proven. Seeded bugs it catches: the aliases' allowance zero (ideal squares 0.21 and
+    0.17), the noise term zero (white noise 0.32; telegraph power 0.00, white in its samples,
+    all of it in the noise term), a ramp of 0.05 s taken without evidence (ideal squares 0.50
+    and 0.51)."""
     true_std, allowed_std = _sampling_error_ws(
         period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
     )
