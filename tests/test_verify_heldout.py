@@ -26,6 +26,7 @@ import pytest
 from scipy import signal
 
 from advisor.case import case_from_dict
+from advisor.modal_trace import trace_mode_peaks
 from advisor.verify import verify
 from tests.conftest import E1_GWS, E2_GWS, two_area_data
 
@@ -55,24 +56,42 @@ def _wave(period_s, jitter, ramp_s, start_s, end_s, rng):
     return np.array(times), np.array(levels), np.array(rises)
 
 
-def _exact_mhz(times, levels, zeta, start_s):
+def _exact_mhz(times, levels, zeta, start_s, grid_s=5e-3, telegraph=None):
     """Largest |Δf_1| over [0, DURATION_S] of the noise-free power (module doc) [mHz]."""
-    grid = np.arange(start_s, DURATION_S, 5e-3)
+    grid = np.arange(start_s, DURATION_S, grid_s)
     p = SWING_W * np.interp(grid, times, levels)
+    if telegraph is not None:
+        p = p + telegraph(grid)
     wk = 2 * math.pi * F_K
     k = B * B * FS_HZ / (2 * E_EQ_J)
     _, y, _ = signal.lsim(([k, 0.0], [1.0, 2 * zeta * wk, wk * wk]), p - p.mean(), grid - start_s)
     return 1e3 * float(np.abs(y[grid >= 0.0]).max())
 
 
-def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01):
+def _telegraph(flips_per_s, amplitude, start_s, seed):
+    """Random telegraph power: ``amplitude`` times the swing, its sign flipping at Poisson
+    instants, ``flips_per_s`` on average (spectrum flat to about flips_per_s / π, then 1/f²)."""
+    rng = np.random.default_rng(seed + 1000)
+    span = DURATION_S - start_s + 1.0
+    flips = start_s + np.cumsum(rng.exponential(1.0 / flips_per_s, int(2 * span * flips_per_s)))
+    return lambda at: amplitude * SWING_W * (np.searchsorted(flips, at) % 2 - 0.5)
+
+
+def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ramp_s=0.05,
+              telegraph=None):  # fmt: skip
+    """A held-out trace judged by verify: ``(result, exact response [mHz], mean period [s])``;
+    ``telegraph`` = (flips per second, amplitude over the swing) adds random telegraph power,
+    part of the power the mode sees; edges of less than 0.02 s are simulated on a 1 ms grid."""
     rng = np.random.default_rng(seed)
     warm = 10.0 / (zeta * 2 * math.pi * F_K)
-    times, levels, rises = _wave(period_s, jitter, 0.05, -warm, DURATION_S, rng)
-    exact = _exact_mhz(times, levels, zeta, -warm)
+    times, levels, rises = _wave(period_s, jitter, ramp_s, -warm, DURATION_S, rng)
+    extra = _telegraph(*telegraph, -warm, seed) if telegraph else None
+    exact = _exact_mhz(times, levels, zeta, -warm, 1e-3 if ramp_s < 0.02 else 5e-3, extra)
     step = 1.0 / rate_hz
     t = np.arange(0.0, DURATION_S - step, step) + rng.uniform(0.0, step)
     p = FLOOR_W + SWING_W * np.interp(t, times, levels)
+    if extra is not None:
+        p = p + extra(t)
     p = p + noise * SWING_W * rng.standard_normal(t.size)
     data = two_area_data(rule=rule)
     data["modes"][0].update(frequency_hz=F_K, damping_ratio=zeta)
@@ -85,17 +104,18 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01):
 
 
 # (period, jitter, damping, most the upper figure may be over the exact one): in a danger band
-# (T = 1/f_k), at its edge, off resonance, slow. The issue's goal is 1.10; off resonance (T = 2.5 s,
-# a 12 mHz response, a quarter of the limit) the aliases' allowance takes 1.17 (measured), and the
-# goal is not met there: the allowance carries the continuum near the Nyquist frequency to the
-# frequencies that fold onto the mode as 1/f^2, which a wave with 0.05 s ramps beats by far.
+# (T = 1/f_k), at its edge, off resonance, slow. The issue's goal is 1.10, met in every case at
+# 20 Hz (measured 1.010-1.074; off resonance, T = 2.5 s, a 12 mHz response, 1.074: it was 1.168
+# while the aliases' allowance carried the continuum near the Nyquist frequency to the
+# frequencies that fold onto the mode as 1/f^2; the edges' ramps the record proves,
+# modal_trace.ramp_time_s, now bound how fast it falls).
 CASES = [
     (1 / 0.6, 0.00, 0.03, 1.10),
     (1 / 0.6, 0.02, 0.03, 1.10),
     (1 / 0.6, 0.03, 0.10, 1.10),
     (1.75, 0.02, 0.03, 1.10),
     (1.75, 0.03, 0.10, 1.10),
-    (2.5, 0.02, 0.03, 1.20),
+    (2.5, 0.02, 0.03, 1.10),
     (3.31, 0.01, 0.05, 1.10),
     (5.0, 0.03, 0.03, 1.10),
 ]
@@ -237,3 +257,104 @@ def test_a_short_record_of_a_lightly_damped_mode_is_not_optimistic(duration_s, z
         DURATION_S = saved
     row = res.modes.iloc[0]
     assert row.deviation_upper_mhz >= exact
+
+
+# Traces whose unseen spectrum is as bad as the aliases' allowance lets it be (issue 15, item 1):
+# (period, jitter, meter [Hz], damping, ramp [s], white noise over the swing, telegraph, seed).
+HARD = [
+    # (a) an ideal square wave (edges of 5 ms: a tenth of the meter's interval or less): its
+    # continuum falls as 1/f² to the folding frequencies, no ramp to prove anything faster
+    (2.5, 0.02, 20.0, 0.03, 0.005, 0.01, None, 7),
+    (2.5, 0.02, 10.0, 0.03, 0.005, 0.01, None, 7),
+    # (b) white meter noise of 10 % of the swing: the noise term is most of the disturbance
+    (2.5, 0.02, 20.0, 0.03, 0.05, 0.10, None, 7),
+    # (c) random telegraph power of 30 % of the swing flipping 40 times a second: flat to about
+    # 13 Hz, past the 10 Hz Nyquist frequency (real power, in the exact response too)
+    (2.5, 0.02, 20.0, 0.03, 0.05, 0.01, (40.0, 0.30), 7),
+]
+
+
+@pytest.mark.parametrize(
+    ("period_s", "jitter", "rate_hz", "zeta", "ramp_s", "noise", "telegraph", "seed"), HARD
+)
+def test_a_trace_the_record_cannot_see_through_is_not_optimistic(
+    period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
+):
+    """Off resonance (T = 2.5 s, the case where aliases weigh most against the response), the
+    verdict's figure stays above the exact response of the power (telegraph included, meter
+    noise not) when nothing proves the spectrum falls faster than 1/f² (module doc). Measured
+    1.32-1.57. The peak alone cannot catch a short allowance here: the disturbance raises the
+    largest magnitude over 600 s (the central figure 1.10-1.23 of the exact response; 1.14-1.27
+    with the whole disturbance term seeded to zero), so the next test checks the allowance
+    itself against what the samples get wrong."""
+    res, exact, _ = _held_out(
+        period_s, jitter, rate_hz, zeta, seed, noise=noise, ramp_s=ramp_s, telegraph=telegraph
+    )
+    assert res.modes.iloc[0].deviation_upper_mhz >= exact
+
+
+def _sampling_error_ws(period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed):
+    """What the samples get wrong of the mode's response, and what the allowance allows.
+
+    The response of the band-limited signal the samples define (their DFT times the speed
+    transfer s/(s² + 2ζω_k s + ω_k²), circular over the record) less the exact response of the
+    continuous noise-free power (lsim, warmed up ten time constants), both per unit forcing
+    gain, over the record after twenty time constants (the circular start gone): its standard
+    deviation is what the disturbance term of the upper figure stands for (aliases, noise).
+    Returns ``(true_std, allowed_std)`` [W s], the latter
+    :attr:`advisor.modal_trace.TracePeaks.disturbance_std` of the same samples.
+    """
+    rng = np.random.default_rng(seed)
+    wk = 2 * math.pi * F_K
+    warm = 10.0 / (zeta * wk)
+    times, levels, _ = _wave(period_s, jitter, ramp_s, -warm, DURATION_S, rng)
+    extra = _telegraph(*telegraph, -warm, seed) if telegraph else (lambda at: 0.0 * at)
+    grid = np.arange(-warm, DURATION_S, 1e-3 if ramp_s < 0.02 else 5e-3)
+    power = SWING_W * np.interp(grid, times, levels) + extra(grid)
+    _, y, _ = signal.lsim(([1.0, 0.0], [1.0, 2 * zeta * wk, wk * wk]), power - power.mean(),
+                          grid + warm)  # fmt: skip
+    step = 1.0 / rate_hz
+    t = np.arange(0.0, DURATION_S - step, step) + rng.uniform(0.0, step)
+    p = FLOOR_W + SWING_W * np.interp(t, times, levels) + extra(t)
+    p = p + noise * SWING_W * rng.standard_normal(t.size)
+    w = 2 * math.pi * np.fft.rfftfreq(t.size, step)
+    sampled = np.fft.irfft(
+        1j * w / (wk * wk - w * w + 2j * zeta * wk * w) * np.fft.rfft(p - p.mean()), n=t.size
+    )
+    late = t > 20.0 / (zeta * wk)
+    error = sampled[late] - np.interp(t[late], grid, y)
+    allowed = trace_mode_peaks(t, p, [F_K], [zeta], period_s, SWING_W).disturbance_std[0]
+    return float(np.std(error)), float(allowed)
+
+
+# and traces whose ramps the record proves (0.042 and 0.048 s of 0.05 s, 0.094 s of 0.1 s): the
+# allowance then falls as the ramps make the spectrum fall (module doc)
+PROVEN = [
+    (2.5, 0.02, 20.0, 0.03, 0.05, 0.01, None, 7),
+    (2.5, 0.02, 20.0, 0.03, 0.10, 0.01, None, 7),
+    (1 / 0.6, 0.02, 20.0, 0.03, 0.05, 0.01, None, 7),
+]
+
+
+@pytest.mark.parametrize(
+    ("period_s", "jitter", "rate_hz", "zeta", "ramp_s", "noise", "telegraph", "seed"),
+    HARD + PROVEN,
+)
+def test_the_disturbance_allowed_covers_what_the_samples_get_wrong(
+    period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
+):
+    """The upper figure's 2σ term stands for the difference between the sampled and the true
+    response (module doc of :mod:`advisor.modal_trace`): its σ is at least that difference's
+    standard deviation, measured. Tolerance 0.8: the measured σ over ~420 s of a response with
+    τ = 8.8 s has a standard error of about 7 % (the variance of a narrow-band process measured
+    over D has a relative error of about sqrt(τ/D)). Measured: 1.35 and 0.94 for the ideal
+    squares (at 10 Hz the 1/f² law carried from 4.2 Hz, where the jitter's skirts are still
+    flat), 1.11 for the white noise, 1.61 for the telegraph power, 1.80, 1.18 and 2.06 with the
+    ramps proven. Seeded bugs it catches: the aliases' allowance zero (ideal squares 0.21 and
+    0.17), the noise term zero (white noise 0.32; telegraph power 0.00, white in its samples,
+    all of it in the noise term), a ramp of 0.05 s taken without evidence (ideal squares 0.50
+    and 0.51)."""
+    true_std, allowed_std = _sampling_error_ws(
+        period_s, jitter, rate_hz, zeta, ramp_s, noise, telegraph, seed
+    )
+    assert allowed_std >= 0.8 * true_std
