@@ -20,13 +20,18 @@ Energy storage
     :math:`w(t) = \sum_n y_n u_n(t)` (:math:`u_n` line n of the ideal square wave) needs the power
     rating :math:`\max_t |w|` and the energy :math:`\max_t W - \min_t W` per cycle,
     :math:`W = \int w\,dt`. Both are convex in :math:`y`, so the cheapest store that brings every
-    row within the limit is a linear programme over a grid of one period (cvxpy, HiGHS),
-    weighted by the case's storage prices (by the rating alone without them).
+    row within the limit is a linear programme over a grid of one period, weighted by the
+    case's storage prices (by the rating alone without them). It is built as sparse matrices
+    and handed to HiGHS directly (highspy), with the rating in swings and the energy in
+    swing-periods, and only the points of the period that bind are added to it (constraint
+    generation, :func:`_storage_lp`). Through cvxpy, unscaled, HiGHS stopped short of the
+    optimum on large fleets while calling it optimal (the 100-job benchmark fleet's stores
+    2.4 % dearer than the optimum) and took 3-7 s a solve there; now 0.1-0.5 s
+    (``tests/test_storage_lp.py``, ``docs/architecture.md``).
 
 Both programmes are linear and go to HiGHS, whose simplex vertices leave the lines and jobs
-that need nothing at exactly zero; measured on a 60-job fleet, one store per job: 1.2 s with
-HiGHS at 128 points a period against 3.1 s with Clarabel, whose interior points also left the
-total rating 0.3 % higher after they were fitted onto the rows.
+that need nothing at exactly zero (Clarabel's interior points, measured on a 60-job fleet,
+left the total rating 0.3 % higher after they were fitted onto the rows).
 
 References
 ----------
@@ -40,6 +45,7 @@ import math
 from dataclasses import dataclass
 
 import cvxpy as cp
+import highspy
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
@@ -329,14 +335,43 @@ class StorageDesign:
         return [int(i + 1) for i in np.flatnonzero(self.removed > 1e-3)]
 
 
-def _line_waves(harmonics, period_s, duty, swing_w, points):
-    """Line n of the square wave over one period and its integral: (N, M) [W], (N, M) [J]."""
-    n = np.asarray(harmonics, float)[:, None]
-    t = np.arange(points)[None, :] * period_s / points
-    # signed amplitude; exactly 0 for a vanished harmonic (the reduced sine of forcing.py)
-    amp = harmonic_amplitude_w(n, duty, swing_w) * np.sign(np.sin(n * math.pi * duty))
-    arg = 2 * math.pi * n * (t - 0.5 * duty * period_s) / period_s
-    return amp * np.cos(arg), amp * np.sin(arg) * period_s / (2 * math.pi * n)
+def _phasors(harmonics, periods_s, duties, swings_w) -> tuple[NDArray, NDArray, NDArray]:
+    r"""Each job's lines as phasors on the period's own clock, shapes (J, N).
+
+    From the start of the compute phase, line n of the square wave is :math:`a_n \cos(2\pi n
+    (t/T - d/2)) = p_n \cos(2\pi n t/T) + q_n \sin(2\pi n t/T)` with :math:`p_n = a_n
+    \cos(\pi n d)`, :math:`q_n = a_n \sin(\pi n d)` [W] and :math:`a_n` the signed amplitude
+    (exactly 0 for a vanished harmonic, the reduced sine of forcing.py); its integral is
+    :math:`k_n (p_n \sin(2\pi n t/T) - q_n \cos(2\pi n t/T))` with :math:`k_n = T/(2\pi n)`
+    [s]. Returns ``p``, ``q`` and ``k``.
+    """
+    n = np.asarray(harmonics, float)[None, :]
+    period = np.asarray(periods_s, float)[:, None]
+    duty = np.asarray(duties, float)[:, None]
+    swing = np.asarray(swings_w, float)[:, None]
+    amp = harmonic_amplitude_w(n, duty, swing) * np.sign(np.sin(n * math.pi * duty))
+    return (
+        amp * np.cos(n * math.pi * duty),
+        amp * np.sin(n * math.pi * duty),
+        period / (2 * math.pi * n),
+    )
+
+
+def _clock(harmonics, points: int) -> tuple[NDArray, NDArray]:
+    r""":math:`\cos` and :math:`\sin` of :math:`2\pi n t/T` at the ``points`` points
+    :math:`t/T = k/M` of one period, shape (N, M); the angle reduced exactly
+    (:math:`nk \bmod M`)."""
+    n = np.asarray(harmonics, int)[:, None]
+    angle = 2 * math.pi * ((n * np.arange(points)[None, :]) % points) / points
+    return np.cos(angle), np.sin(angle)
+
+
+def _line_waves_jobs(harmonics, periods_s, duties, swings_w, points):
+    """Line n of each job's square wave over one period and its integral, on ``points`` points
+    from the start of its compute phase: (J, N, M) [W], (J, N, M) [J] (:func:`_phasors`)."""
+    p, q, k = (x[:, :, None] for x in _phasors(harmonics, periods_s, duties, swings_w))
+    cos, sin = _clock(harmonics, points)
+    return p * cos + q * sin, k * (p * sin - q * cos)
 
 
 def storage_for_lines(
@@ -414,31 +449,48 @@ def fleet_storage(case: str | Case, study: Study | None = None) -> list[StorageD
 def _fit_shares(dev: NDArray, ys: NDArray, budget: NDArray, rule: str) -> NDArray:
     """Shares of the lines removed, onto the rows exactly.
 
-    An interior-point point meets the rows to its tolerance and leaves round-off shares on
-    lines it does not need. Shares below 1e-3 (else below 1e-6) are dropped, and what is left
-    of the others is shrunk by the one factor f in [0, 1] (largest, found by bisection: the
-    rows grow with f) that meets every row; if dropping them leaves no such factor, every
-    share is kept and shrunk alike.
+    A solver's point meets the rows to its tolerance and may leave round-off shares on lines
+    it does not need. Shares below 1e-3 (else below 1e-6) are dropped, and what is left of the
+    others is shrunk by the one factor f in [0, 1] (largest, found by bisection: the rows grow
+    with f) that meets every row; if dropping them leaves no such factor, every share is kept
+    and shrunk alike.
+
+    ``dev`` (R, J, N) [Hz] and ``ys`` (J, N); ``budget`` (R,) [Hz] shared by the jobs: one
+    factor for them all; or (R, J): each job against its own column, with its own factor (the
+    jobs' bisections run side by side).
     """
+    shared = budget.ndim == 1
+    n_jobs = ys.shape[0]
+    groups = 1 if shared else n_jobs
 
     def excess(shares, active, f):
-        left = np.where(active, f * (1 - shares), 1 - shares)
-        used = rule_deviation_per_gpu_hz(dev * left[None], rule).sum(axis=1)
-        return float(np.max(used - budget))
+        f_job = np.broadcast_to(f, (n_jobs,)) if shared else f
+        left = np.where(active, f_job[:, None] * (1 - shares), 1 - shares)
+        per_job = rule_deviation_per_gpu_hz(dev * left[None], rule)  # (R, J)
+        if shared:
+            return np.max(per_job.sum(axis=1) - budget, keepdims=True)
+        return np.max(per_job - budget, axis=0, initial=-np.inf)
 
+    def of_jobs(per_group):
+        return np.broadcast_to(per_group, (n_jobs,)) if shared else per_group
+
+    shares, active = ys.copy(), np.zeros(ys.shape, bool)
+    chosen = np.zeros(groups, bool)  # groups whose rows a factor can meet
     for drop in (1e-3, 1e-6, 0.0):
-        shares = np.where(ys < drop, 0.0, ys)
-        active = shares > 0
-        if excess(shares, active, 0.0) > 0:
-            continue
-        lo, hi = 0.0, 1.0
-        if excess(shares, active, 1.0) <= 0:
-            return shares
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if excess(shares, active, mid) <= 0 else (lo, mid)
-        return np.where(active, 1 - lo * (1 - shares), 0.0)
-    return ys
+        kept = np.where(ys < drop, 0.0, ys)
+        ok = ~chosen & (excess(kept, kept > 0, np.zeros(groups)) <= 0)
+        take = of_jobs(ok)
+        shares[take], active[take] = kept[take], kept[take] > 0
+        chosen |= ok
+    lo, hi = np.zeros(groups), np.ones(groups)
+    whole = excess(shares, active, hi) <= 0  # the shares meet the rows as they are
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        ok = excess(shares, active, mid) <= 0
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    f = of_jobs(np.where(whole, 1.0, lo))[:, None]
+    fitted = np.where(active, 1 - f * (1 - shares), 0.0)
+    return np.where(of_jobs(chosen)[:, None], fitted, ys)
 
 
 def storage_each(
@@ -454,8 +506,10 @@ def storage_each(
     """:func:`storage_for_lines` for several jobs at once, each against its own budgets.
 
     ``line_deviation_hz`` has shape (R, J, N) and ``budget_hz`` (R, J): job j's rows are
-    ``budget_hz[:, j]``. The programmes are independent, so one solve of them stacked is each
-    job's own optimum (the objective is a sum over jobs); it spares the per-solve overhead.
+    ``budget_hz[:, j]``. The programmes are independent, so one solve of them stacked, as
+    independent blocks of one programme, is each job's own optimum (the objective is a sum over
+    jobs); it spares the per-solve overhead. One status for all: if the solve fails, every
+    job's design carries it (NaN shares and figures).
     """
     return _storage(
         np.asarray(line_deviation_hz, float),
@@ -472,7 +526,7 @@ def storage_each(
 def _storage(dev, budget, rule, harmonics, periods, duties, swings, costs):
     """The storage programme over jobs: dev (R, J, N) [Hz]; budget (R,) [Hz] shared by the jobs,
     or (R, J) for independent jobs (then a job over its budget without a store gets None)."""
-    r_rows, n_jobs, n_lines = dev.shape
+    _, n_jobs, n_lines = dev.shape
     independent = budget.ndim == 2
     zero = StorageDesign(st.OPTIMAL, np.zeros(n_lines), 0.0, 0.0, 0.0)
     per_job = rule_deviation_per_gpu_hz(dev, rule)  # (R, J)
@@ -487,89 +541,281 @@ def _storage(dev, budget, rule, harmonics, periods, duties, swings, costs):
             return None
         if np.all(per_job.sum(axis=1) <= budget):
             return [zero] * n_jobs
+        hopeless = np.zeros(n_jobs, bool)
         live = np.ones(n_jobs, bool)
-    costs_ = costs or Costs()
-    c_p = costs_.storage_power_per_kw_day or 0.0
-    c_e = costs_.storage_energy_per_kwh_day or 0.0
-    m = STORAGE_GRID_POINTS
-    # every job's lines over one period, as sparse blocks: row i*M + t, column i*N + n
-    blocks_u, blocks_s, upper = [], [], []
-    for i in range(n_jobs):
-        u, big_u = _line_waves(harmonics, periods[i], duties[i], swings[i], m)
-        blocks_u.append(sp.csr_array(u.T))
-        blocks_s.append(sp.csr_array(big_u.T))
-        present = np.abs(u).max(axis=1) > 0  # a vanished harmonic has no line to remove
-        reaches = dev[:, i, :].max(axis=0) > 0
-        upper.append(np.where(present & reaches & live[i], 1.0, 0.0))
-    out_w = sp.block_diag(blocks_u, format="csr")  # (J M, J N) [W per share]
-    soc_j = sp.block_diag(blocks_s, format="csr")  # (J M, J N) [J per share]
-    repeat = sp.kron(sp.eye(n_jobs, format="csr"), np.ones((m, 1)), format="csr")  # (J M, J)
-    y = cp.Variable(n_jobs * n_lines)
-    rating = cp.Variable(n_jobs)
-    e_hi, e_lo = cp.Variable(n_jobs), cp.Variable(n_jobs)
-    w, soc = out_w @ y, soc_j @ y
-    cons = [y >= 0, y <= np.concatenate(upper)]
-    cons += [w <= repeat @ rating, -w <= repeat @ rating]
-    cons += [soc <= repeat @ e_hi, soc >= repeat @ e_lo]
-    # scale: rating in swings, energy in swing-periods, so that every term is near one
-    p_unit = np.maximum(np.asarray(swings, float), 1.0)
-    e_unit = p_unit * np.asarray(periods, float)
-    price_scale = max(c_p, c_e) * p_unit / 1e3
-    if np.all(price_scale > 0):
-        cost = c_p * rating / 1e3 + c_e * (e_hi - e_lo) / J_PER_KWH  # [currency/day] per job
-        objective = cp.sum(cp.multiply(1 / price_scale, cost)) + 1e-6 * cp.sum(
-            cp.multiply(1 / p_unit, rating)
-        )
-    else:
-        objective = cp.sum(cp.multiply(1 / p_unit, rating)) + 1e-3 * cp.sum(
-            cp.multiply(1 / e_unit, e_hi - e_lo)
-        )
-    flat = dev.reshape(r_rows, n_jobs * n_lines)  # column i*N + n
-    if independent:
-        # job i's rows against its own budgets: block i of rows, block i of columns
-        jobs = np.flatnonzero(live)
-        if rule == "envelope":
-            blocks = sp.block_diag([sp.csr_array(dev[:, i, :]) for i in jobs], format="csr")
-            cols = np.concatenate([i * n_lines + np.arange(n_lines) for i in jobs])
-            need = np.concatenate([dev[:, i, :].sum(axis=1) - budget[:, i] for i in jobs])
-            cons.append(blocks @ y[cols] >= need)
-        else:
-            rr, ii, nn = np.nonzero((dev > 0) & live[None, :, None])
-            cons.append(cp.multiply(dev[rr, ii, nn], 1 - y[ii * n_lines + nn]) <= budget[rr, ii])
-    elif rule == "envelope":
-        cons.append(flat @ y >= flat.sum(axis=1) - budget)
-    else:
-        top = cp.Variable(r_rows * n_jobs)  # each job's largest line left on a row
-        rr, cc = np.nonzero(flat > 0)
-        cons.append(cp.multiply(flat[rr, cc], 1 - y[cc]) <= top[rr * n_jobs + cc // n_lines])
-        per_row = sp.kron(sp.eye(r_rows, format="csr"), np.ones((1, n_jobs)), format="csr")
-        cons += [top >= 0, per_row @ top <= budget]
-    status = _solve(cp.Problem(cp.Minimize(objective), cons))
-    if not st.has_solution(status) or y.value is None:
+    periods, duties = np.asarray(periods, float), np.asarray(duties, float)
+    swings = np.asarray(swings, float)
+    u, big_u = _line_waves_jobs(harmonics, periods, duties, swings, STORAGE_GRID_POINTS)
+    present = np.abs(u).max(axis=2) > 0  # (J, N): a vanished harmonic has no line to remove
+    reaches = dev.max(axis=0) > 0  # (J, N)
+    upper = (present & reaches & live[:, None]).astype(float)
+    status, shares = _storage_lp(dev, budget, rule, u, big_u, upper, periods, swings, costs)
+    if not st.has_solution(status):
         bad = StorageDesign(status, np.full(n_lines, np.nan), math.nan, math.nan, math.nan)
         return [bad] * n_jobs
-    shares = np.clip(np.asarray(y.value, float), 0.0, 1.0).reshape(n_jobs, n_lines)
     if independent:
         ys = shares.copy()
-        for i in np.flatnonzero(live):
-            ys[i] = _fit_shares(dev[:, i : i + 1], shares[i : i + 1], budget[:, i], rule)[0]
+        ys[live] = _fit_shares(dev[:, live], shares[live], budget[:, live], rule)
     else:
         ys = _fit_shares(dev, shares, budget, rule)
-    out = []
-    for i in range(n_jobs):
-        if independent and hopeless[i]:
-            out.append(None)
-            continue
-        if not ys[i].any():
-            out.append(zero)
-            continue
-        # rating and state of charge of the final shares on a grid eight times finer
-        u, big_u = _line_waves(harmonics, periods[i], duties[i], swings[i], 8 * STORAGE_GRID_POINTS)
-        w, soc = ys[i] @ u, ys[i] @ big_u
-        discharged = float(np.clip(w, 0, None).mean() * periods[i])  # J per cycle
-        rte = costs_.storage_round_trip_efficiency
-        loss = discharged * (1 / rte - 1) * SECONDS_PER_DAY / periods[i] / J_PER_MWH
-        out.append(StorageDesign(status, ys[i], float(np.abs(w).max()), float(np.ptp(soc)), loss))
+    return _designs(ys, hopeless, status, harmonics, periods, duties, swings, costs or Costs())
+
+
+def _objective(jobs, periods, swings, costs):
+    """Cost of each job's rating and energy in the programme's units, (2, J') [per unit].
+
+    The rating is taken in swings and the energy in swing-periods, so that every term is near
+    one. With prices: their cost per day (scaled by the larger price and the swing) and 1e-6 of
+    the rating to choose among equal costs; without: the rating, and 1e-3 of the energy.
+    """
+    costs = costs or Costs()
+    c_p = costs.storage_power_per_kw_day or 0.0
+    c_e = costs.storage_energy_per_kwh_day or 0.0
+    p_unit = np.maximum(swings[jobs], 1.0)
+    e_unit = p_unit * periods[jobs]
+    if max(c_p, c_e) > 0:
+        price_scale = max(c_p, c_e) * p_unit / 1e3
+        on_p = c_p * p_unit / 1e3 / price_scale + 1e-6
+        on_e = c_e * e_unit / J_PER_KWH / price_scale
+    else:
+        on_p, on_e = np.ones(jobs.size), np.full(jobs.size, 1e-3)
+    return np.stack([on_p, on_e]), p_unit, e_unit
+
+
+#: Points of the period the storage programme starts from, per job (evenly spaced); the other
+#: points of the grid are added where the solution exceeds them (constraint generation).
+STORAGE_START_POINTS = 16
+#: A point of the grid whose rating or state-of-charge bound the solution exceeds by more than
+#: this is added to the programme [swings, swing-periods].
+STORAGE_CUT_TOL = 1e-9
+#: HiGHS options of the storage programme (a test may set an iteration limit).
+HIGHS_OPTIONS: dict[str, object] = {}
+
+
+def _storage_lp(dev, budget, rule, u, big_u, upper, periods, swings, costs):
+    r"""The least-cost shares of each job's lines that a store removes: a linear programme.
+
+    Per job i in the programme, the shares :math:`y_{in} \in [0, \bar y_{in}]`, the rating
+    :math:`P_i \ge |\sum_n y_{in} u_{in}(t)|` and the state-of-charge bounds
+    :math:`E^-_i \le \sum_n y_{in} U_{in}(t) \le E^+_i` on the M points of one period, and the
+    rows (:func:`_budget_rows`); the cost (:func:`_objective`) is linear in the rating and
+    :math:`E^+_i - E^-_i`. The rating is taken in swings and the energy in swing-periods.
+
+    Built as sparse matrices and solved by HiGHS (:func:`_highs_model`) without a modelling layer,
+    all jobs in one programme (independent jobs as independent blocks of it). Of the 4 M
+    constraints of a job's period only a few bind at the optimum: the programme starts from
+    :data:`STORAGE_START_POINTS` of them, and every round adds each point where the solution
+    exceeds a bound by more than :data:`STORAGE_CUT_TOL` and more than at its neighbours, until
+    none does; the optimum of the last round then meets every point of the grid, so it is the
+    optimum of the whole programme (it is that of a relaxation of it).
+
+    Returns
+    -------
+    tuple of (str, numpy.ndarray)
+        The advisor status and the shares, shape (J, N), clipped to [0, 1] (zero for the jobs
+        left out: those with no line to remove).
+    """
+    n_all, n_lines = upper.shape
+    shares = np.zeros((n_all, n_lines))
+    jobs = np.flatnonzero(upper.any(axis=1))
+    n_jobs, m = jobs.size, u.shape[2]
+    if n_jobs == 0:
+        return st.OPTIMAL, shares
+    n_y = n_jobs * n_lines
+    weights, p_unit, e_unit = _objective(jobs, periods, swings, costs)
+    waves = np.stack([u[jobs] / p_unit[:, None, None], big_u[jobs] / e_unit[:, None, None]])
+    y_lo, rows, rows_lo, rows_hi, n_top = _budget_rows(dev, budget, rule, jobs)
+    y_hi = upper[jobs].ravel()
+    if np.any(y_lo > y_hi):
+        return st.INFEASIBLE, shares  # a line would have to go that the store cannot remove
+    n_cols = n_y + 3 * n_jobs + n_top
+    # columns: y (job-major, N a job), rating, energy high, energy low, then the tops (if any)
+    col_lo = np.concatenate([y_lo, np.zeros(n_jobs), np.full(2 * n_jobs, -np.inf), np.zeros(n_top)])
+    col_hi = np.concatenate([y_hi, np.full(3 * n_jobs + n_top, np.inf)])
+    cost = np.concatenate([np.zeros(n_y), weights[0], weights[1], -weights[1], np.zeros(n_top)])
+    rows = sp.hstack([rows[:, :n_y], sp.csr_array((rows.shape[0], 3 * n_jobs)), rows[:, n_y:]])
+    # the rating's points for every job; the state of charge's only where it has a price
+    priced_e = weights[1] > 0
+    present = np.zeros((4, n_jobs, m), bool)
+    start = np.zeros(m, bool)
+    start[:: max(1, m // STORAGE_START_POINTS)] = True
+    present[:2] = start
+    present[2:] = start & priced_e[:, None]
+    first = sp.vstack([rows, _wave_rows(waves, present, n_cols)], format="csr")
+    lo = np.concatenate([rows_lo, _wave_bounds(present)[0]])
+    hi = np.concatenate([rows_hi, _wave_bounds(present)[1]])
+    h = _highs_model(cost, first, lo, hi, col_lo, col_hi)
+    for _ in range(4 * m * n_jobs + 1):  # a round adds at least one of the 4 M J' points
+        with quiet_stdout():
+            h.run()
+        status = st.from_highs(h.getModelStatus(), h.getInfo().primal_solution_status == 2)
+        if not st.has_solution(status):
+            return status, shares
+        x = np.asarray(h.getSolution().col_value, float)
+        y = x[:n_y].reshape(n_jobs, n_lines)
+        bound = x[n_y : n_y + 3 * n_jobs].reshape(3, n_jobs)[:, :, None]
+        w = np.einsum("jn,jnm->jm", y, waves[0])
+        soc = np.einsum("jn,jnm->jm", y, waves[1])
+        excess = np.stack([w - bound[0], -w - bound[0], soc - bound[1], bound[2] - soc])
+        excess[2:, ~priced_e] = -np.inf
+        excess[present] = -np.inf
+        cut = (
+            (excess > STORAGE_CUT_TOL)
+            & (excess >= np.roll(excess, 1, axis=2))
+            & (excess >= np.roll(excess, -1, axis=2))
+        )
+        if not cut.any():
+            shares[jobs] = np.clip(y, 0.0, 1.0)
+            return status, shares
+        present |= cut
+        new = _wave_rows(waves, cut, n_cols)
+        new_lo, new_hi = _wave_bounds(cut)
+        h.addRows(new.shape[0], new_lo, new_hi, new.nnz, new.indptr, new.indices, new.data)
+    return st.FAILED, shares  # not reached: every point would be in the programme by now
+
+
+def _budget_rows(dev, budget, rule, jobs):
+    """The rows' constraints of the storage programme on the shares of the jobs ``jobs``.
+
+    ``budget`` (R,) is shared by all the jobs (the others' lines stay as they are); (R, J)
+    holds one column of budgets per job. ``envelope``: the lines left on a row,
+    :math:`\\sum_n d_{rn}(1 - y_n)`, within its budget (a row per job and row when
+    independent), each row scaled to one. ``line`` for one job or independent jobs: each line
+    left within the budget, a lower bound on its share. ``line`` for several jobs sharing the
+    rows: each job's largest line left on a row, a column :math:`t_{ri} \\ge d_{rin}(1 -
+    y_{in})` in units of the largest budget, the row's sum of them within its budget.
+
+    Returns
+    -------
+    tuple
+        Lower bounds on the shares (J' N,) (``-inf`` where none), the rows over the columns
+        ``[y, t]`` (CSR), their lower and upper bounds, and the number of columns t.
+    """
+    r_rows, n_all, n_lines = dev.shape
+    n_jobs = jobs.size
+    n_y = n_jobs * n_lines
+    sub = dev[:, jobs, :]  # (R, J', N)
+    if budget.ndim == 2:
+        left = budget[:, jobs]  # (R, J')
+    else:
+        rest = np.setdiff1d(np.arange(n_all), jobs)
+        if rule == "envelope":
+            left = budget - dev[:, rest, :].sum(axis=(1, 2))
+        else:
+            left = budget - np.clip(dev[:, rest, :], 0, None).max(axis=2, initial=0).sum(axis=1)
+        left = np.broadcast_to(left[:, None], (r_rows, n_jobs))
+    if rule == "envelope":
+        # sum_n d (1 - y) <= b, i.e. d @ y >= sum_n d - b
+        if budget.ndim == 2:
+            rr, ii = np.meshgrid(np.arange(r_rows), np.arange(n_jobs), indexing="ij")
+            rr, ii = rr.ravel(), ii.ravel()
+            scale = np.maximum(np.abs(sub).max(axis=2), 1e-300).ravel()  # (R J',)
+            coef = sub.reshape(-1, n_lines) / scale[:, None]
+            cols = ii[:, None] * n_lines + np.arange(n_lines)
+            a = sp.csr_array(
+                (coef.ravel(), (np.repeat(np.arange(rr.size), n_lines), cols.ravel())),
+                shape=(rr.size, n_y),
+            )
+            need = (sub.sum(axis=2) - left).ravel() / scale
+        else:
+            scale = np.maximum(np.abs(sub).max(axis=(1, 2)), 1e-300)
+            a = sp.csr_array(sub.reshape(r_rows, n_y) / scale[:, None])
+            need = (sub.sum(axis=(1, 2)) - left[:, 0]) / scale
+        return np.zeros(n_y), a, need, np.full(need.size, np.inf), 0
+    if budget.ndim == 2 or n_jobs == 1:
+        # each line on its own: d (1 - y) <= b, i.e. y >= 1 - b / d
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(sub > 0, 1 - left[:, :, None] / sub, -np.inf).max(axis=0)
+        return np.clip(need, 0.0, None).ravel(), sp.csr_array((0, n_y)), np.zeros(0), np.zeros(0), 0
+    unit = max(float(np.abs(budget).max()), 1e-300)
+    rr, ii, nn = np.nonzero(sub > 0)
+    k = rr.size
+    n_top = r_rows * n_jobs
+    # d y + t >= d (the line left within its row's top), in units of the largest budget
+    line = sp.csr_array(
+        (
+            np.concatenate([sub[rr, ii, nn] / unit, np.ones(k)]),
+            (np.tile(np.arange(k), 2), np.concatenate([ii * n_lines + nn, n_y + rr * n_jobs + ii])),
+        ),
+        shape=(k, n_y + n_top),
+    )
+    per_row = sp.hstack(
+        [sp.csr_array((r_rows, n_y)), sp.kron(sp.eye(r_rows), np.ones((1, n_jobs)))],
+        format="csr",
+    )
+    a = sp.vstack([line, per_row], format="csr")
+    lo = np.concatenate([sub[rr, ii, nn] / unit, np.full(r_rows, -np.inf)])
+    hi = np.concatenate([np.full(k, np.inf), left[:, 0] / unit])
+    return np.zeros(n_y), a, lo, hi, n_top
+
+
+def _wave_rows(waves: NDArray, pick: NDArray, n_cols: int) -> sp.csr_array:
+    """Rows of the rating and state-of-charge bounds at the points ``pick`` (4, J', M): kind 0
+    :math:`w - P`, 1 :math:`w + P`, 2 :math:`U - E^+`, 3 :math:`U - E^-`, over the columns
+    of :func:`_storage_lp`; ``waves`` (2, J', N, M) the lines and their integrals per share."""
+    _, n_jobs, n_lines, _ = waves.shape
+    kk, ii, tt = np.nonzero(pick)
+    k = kk.size
+    coef = waves[kk // 2, ii, :, tt]  # (K, N)
+    y_cols = ii[:, None] * n_lines + np.arange(n_lines)
+    aux = n_jobs * n_lines + np.where(kk < 2, 0, np.where(kk == 2, 1, 2)) * n_jobs + ii
+    rows = np.concatenate([np.repeat(np.arange(k), n_lines), np.arange(k)])
+    cols = np.concatenate([y_cols.ravel(), aux])
+    vals = np.concatenate([coef.ravel(), np.where(kk == 1, 1.0, -1.0)])
+    keep = vals != 0  # a vanished line has no coefficient
+    return sp.csr_array((vals[keep], (rows[keep], cols[keep])), shape=(k, n_cols))
+
+
+def _wave_bounds(pick: NDArray) -> tuple[NDArray, NDArray]:
+    """Bounds of the rows of :func:`_wave_rows`: kinds 0 and 2 at most 0, 1 and 3 at least 0."""
+    kk = np.nonzero(pick)[0]
+    upper_only = (kk == 0) | (kk == 2)
+    return np.where(upper_only, -np.inf, 0.0), np.where(upper_only, 0.0, np.inf)
+
+
+def _highs_model(cost, a, row_lo, row_hi, col_lo, col_hi) -> highspy.Highs:
+    """HiGHS (highspy, no modelling layer) loaded with: minimise ``cost @ x`` over ``row_lo <=
+    a x <= row_hi``, ``col_lo <= x <= col_hi``; silent, with :data:`HIGHS_OPTIONS`."""
+    a = sp.csc_array(a)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = a.shape[1], a.shape[0]
+    lp.col_cost_ = np.asarray(cost, float)
+    lp.col_lower_, lp.col_upper_ = np.asarray(col_lo, float), np.asarray(col_hi, float)
+    lp.row_lower_, lp.row_upper_ = np.asarray(row_lo, float), np.asarray(row_hi, float)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = a.indptr
+    lp.a_matrix_.index_ = a.indices
+    lp.a_matrix_.value_ = a.data
+    with quiet_stdout():
+        h = highspy.Highs()
+        h.setOptionValue("output_flag", False)
+        for key, value in HIGHS_OPTIONS.items():
+            h.setOptionValue(key, value)
+        h.passModel(lp)
+    return h
+
+
+def _designs(ys, hopeless, status, harmonics, periods, duties, swings, costs):
+    """Each job's store from its final shares: rating and state of charge on a grid eight
+    times finer than the programme's, round-trip losses at the case's efficiency."""
+    n_lines = ys.shape[1]
+    zero = StorageDesign(st.OPTIMAL, np.zeros(n_lines), 0.0, 0.0, 0.0)
+    out: list[StorageDesign | None] = [None if h else zero for h in hopeless]
+    used = np.flatnonzero(ys.any(axis=1) & ~hopeless)
+    if used.size == 0:
+        return out
+    p, q, k = _phasors(harmonics, periods[used], duties[used], swings[used])
+    cos, sin = _clock(harmonics, 8 * STORAGE_GRID_POINTS)
+    y = ys[used]
+    # einsum, not BLAS: a small product through a threaded BLAS can cost 30 ms on busy cores
+    w = np.einsum("jn,nm->jm", y * p, cos) + np.einsum("jn,nm->jm", y * q, sin)  # output [W]
+    soc = np.einsum("jn,nm->jm", y * k * p, sin) - np.einsum("jn,nm->jm", y * k * q, cos)  # [J]
+    discharged = np.clip(w, 0, None).mean(axis=1) * periods[used]  # J per cycle
+    rte = costs.storage_round_trip_efficiency
+    loss = discharged * (1 / rte - 1) * SECONDS_PER_DAY / periods[used] / J_PER_MWH
+    rating, energy = np.abs(w).max(axis=1), np.ptp(soc, axis=1)
+    for j, i in enumerate(used):
+        out[i] = StorageDesign(status, ys[i], float(rating[j]), float(energy[j]), float(loss[j]))
     return out
 
 

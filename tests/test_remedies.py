@@ -187,11 +187,13 @@ def test_storage_brings_the_binding_row_exactly_to_the_limit():
 def test_storage_never_acts_on_a_vanished_harmonic():
     data = case_data("ieee39")
     data["jobs"][0]["duty"] = 0.5  # even harmonics vanish
-    data["jobs"][0]["iteration_period_s"] = 2 / 0.6  # harmonic 2 on the mode, but it is absent
-    data["jobs"][0]["gpus"] = 400_000
+    data["jobs"][0]["iteration_period_s"] = 5.0  # harmonic 3 on the 0.6 Hz mode, 2 and 4 absent
+    data["jobs"][0]["gpus"] = 400_000  # 170 mHz against 50 (the screen): a store is needed
     case = case_from_dict(data)
     res = fleet_storage(case)
     assert res is not None
+    assert res[0].power_w > 0
+    assert 3 in res[0].lines
     assert np.all(res[0].removed[1::2] == 0.0)
 
 

@@ -14,7 +14,8 @@ The advisor reports four statuses:
     anything else: a solver error, an unbounded or unknown status, an inaccurate infeasibility.
 
 Solvers: cvxpy's statuses (HiGHS for the mixed-integer programme, Clarabel for the convex
-relaxation) and IPOPT's return statuses (through casadi).
+relaxation), IPOPT's return statuses (through casadi) and HiGHS's own model statuses
+(highspy, for the stores' linear programme).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ __all__ = [
     "OPTIMAL",
     "STATUSES",
     "from_cvxpy",
+    "from_highs",
     "from_ipopt",
     "has_solution",
 ]
@@ -99,3 +101,38 @@ def from_ipopt(return_status: str) -> str:
 def has_solution(status: str) -> bool:
     """Whether a solve with this advisor status returned a point worth re-checking."""
     return status in (OPTIMAL, FEASIBLE)
+
+
+def from_highs(model_status, primal_feasible: bool) -> str:
+    """Map HiGHS's model status (highspy, a linear programme solved without a modelling layer).
+
+    Parameters
+    ----------
+    model_status : highspy.HighsModelStatus
+        ``Highs.getModelStatus()`` after ``run()``.
+    primal_feasible : bool
+        Whether HiGHS's ``primal_solution_status`` says its point is feasible.
+
+    ``optimal`` only when HiGHS proved it and its point is feasible (an optimal status whose
+    unscaled point is not is ``feasible``: a point, no proof); a limit with a feasible point
+    is ``feasible``, without one ``failed``; everything else but a proof of infeasibility is
+    ``failed``.
+    """
+    import highspy
+
+    m = highspy.HighsModelStatus
+    if model_status == m.kOptimal:
+        return OPTIMAL if primal_feasible else FEASIBLE
+    if model_status == m.kInfeasible:
+        return INFEASIBLE
+    limits = (
+        m.kTimeLimit,
+        m.kIterationLimit,
+        m.kSolutionLimit,
+        m.kInterrupt,
+        m.kObjectiveBound,
+        m.kObjectiveTarget,
+    )
+    if model_status in limits and primal_feasible:
+        return FEASIBLE
+    return FAILED
