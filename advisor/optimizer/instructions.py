@@ -391,6 +391,11 @@ def time_domain_rows(
     return rows
 
 
+#: Floats of one block of the windows' scan (jobs × periods × rows × harmonics), so that memory
+#: stays bounded whatever the fleet.
+_WINDOW_BLOCK_ELEMENTS = 2_000_000
+
+
 def _duty_model(job, duty_plan: float):
     """Duty as the period moves along the job's knob: t_comp or all-reduce fixed, else held."""
     sched = job.schedule
@@ -401,6 +406,15 @@ def _duty_model(job, duty_plan: float):
         ar = sched.allreduce_s
         return (lambda t: (t - ar) / t), ar
     return (lambda t: np.full_like(np.asarray(t, float), duty_plan)), 0.0
+
+
+def _duties(kind: NDArray, fixed_s: NDArray, duty_plan: NDArray, t: NDArray, jobs: NDArray):
+    """The duty of each (job, period) column as the period moves along the job's knob
+    (:func:`_duty_model`, vectorised): ``kind`` 1 padding (``fixed_s`` the compute time),
+    2 accumulation (``fixed_s`` the all-reduce time), 0 the planned duty held [-]."""
+    k, f = kind[jobs], fixed_s[jobs]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(k == 1, f / t, np.where(k == 2, (t - f) / t, duty_plan[jobs]))
 
 
 def safe_windows(
@@ -417,38 +431,67 @@ def safe_windows(
     The job is taken at its planned size (its requested size if the plan defers it), with the
     duty its knob implies as the period moves (padding: t_comp fixed; accumulation: the
     all-reduce time fixed; otherwise the planned duty), over the scan range of the screen.
+    Only the rows the job reaches can bind it (its site and the area both in the mode).
+
+    Vectorised over jobs: the jobs whose windows start at the same period share one scan grid,
+    and their largest excesses over the rows they reach are the rows of one call of
+    :func:`advisor.criterion.danger_bands` (one bisection for all of them).
     """
     scan = study_scan_grid_s(study)
-    out = []
+    n_jobs = len(case.jobs)
+    size = np.array(
+        [float(gpus[j] if gpus[j] > 0 else job.gpus) for j, job in enumerate(case.jobs)]
+    )
+    used = deviation[:, choice] @ gpus
+    budget = limit_hz - (used[:, None] - deviation[:, choice] * gpus)  # (R, J), _budget's
+    kind, fixed, lows = np.zeros(n_jobs, int), np.zeros(n_jobs), np.zeros(n_jobs)
     for j, job in enumerate(case.jobs):
-        n = float(gpus[j] if gpus[j] > 0 else job.gpus)
-        budget = _budget(deviation, limit_hz, choice, gpus, j)
-        duty_of, floor_s = _duty_model(job, float(opts.duty[choice[j]]))
-        lo = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
-        hi = float(scan[-1])
-        if not lo < hi:
-            out.append([])
-            continue
-        f_peak, z_peak = study.grid.resonances()
-        periods = scan_grid_s(lo, hi, z_peak, study.harmonics[None, :] / f_peak[:, None])
+        _, floor_s = _duty_model(job, 0.0)
+        kind[j] = 1 if isinstance(job.schedule, PaddingSchedule) else 0
+        kind[j] = 2 if isinstance(job.schedule, AccumulationSchedule) else kind[j]
+        fixed[j] = floor_s
+        lows[j] = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
+    duty_plan = np.asarray(opts.duty, float)[np.asarray(choice, int)]
+    hi = float(scan[-1])
+    n_obs = len(study.observed)
+    k_idx, o_idx = np.divmod(np.arange(budget.shape[0]), n_obs)
+    reach = study.grid.reaches(
+        k_idx[:, None], study.fleet.area_index[None, :], study.observed[o_idx][:, None]
+    )  # (R, J)
+    out: list[list[list[float]]] = [[] for _ in range(n_jobs)]
+    for j in range(n_jobs):
+        if lows[j] < hi and not reach[:, j].any():
+            out[j] = [[float(lows[j]), hi]]
+    scanned = (lows < hi) & reach.any(axis=0)
+    f_peak, z_peak = study.grid.resonances()
+    peaks = study.harmonics[None, :] / f_peak[:, None]
 
-        # only the rows the job reaches can bind it (its site and the area both in the mode)
-        k_idx, o_idx = np.divmod(np.arange(budget.size), len(study.observed))
-        reach = study.grid.reaches(k_idx, study.fleet.area_index[j], study.observed[o_idx])
-        if not reach.any():
-            out.append([[lo, hi]])
-            continue
+    def excess_at(t: NDArray, jobs: NDArray) -> NDArray:
+        """The largest excess over the rows each job reaches, at (period, job) columns [Hz]."""
+        c = option_coefficients_hz(study, jobs, t, _duties(kind, fixed, duty_plan, t, jobs))
+        left = size[jobs] * c.reshape(-1, t.size) - budget[:, jobs]
+        return np.max(np.where(reach[:, jobs], left, -np.inf), axis=0)
 
-        def excess_at(
-            t: NDArray, rows=None, j=j, n=n, budget=budget[reach], duty_of=duty_of, reach=reach
-        ):
-            t = np.asarray(t, float)
-            c = option_coefficients_hz(study, np.full(t.size, j), t, duty_of(t))
-            return np.max(n * c.reshape(-1, t.size)[reach] - budget[:, None], axis=0)
-
-        excess = excess_at(periods)[:, None]
-        (bands,) = danger_bands(periods, excess, excess_at, near_hz=0.02 * limit_hz)
-        edges = [lo, *[e for b in bands for e in b], hi]
-        windows = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
-        out.append(windows)
+    for lo in np.unique(lows[scanned]):
+        group = np.flatnonzero(scanned & (lows == lo))
+        periods = scan_grid_s(float(lo), hi, z_peak, peaks)
+        per_block = max(
+            1, _WINDOW_BLOCK_ELEMENTS // (periods.size * deviation.shape[0] * peaks.shape[1])
+        )
+        excess = np.empty((periods.size, group.size))
+        for b in range(0, group.size, per_block):
+            jobs = group[b : b + per_block]
+            t = np.repeat(periods[None, :], jobs.size, axis=0).ravel()
+            excess[:, b : b + jobs.size] = (
+                excess_at(t, np.repeat(jobs, periods.size)).reshape(jobs.size, periods.size).T
+            )
+        bands = danger_bands(
+            periods,
+            excess,
+            lambda t, rows, group=group: excess_at(t, group[rows]),
+            near_hz=0.02 * limit_hz,
+        )
+        for j, job_bands in zip(group, bands, strict=True):
+            edges = [float(lo), *[e for band in job_bands for e in band], hi]
+            out[j] = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
     return out
