@@ -2,10 +2,10 @@
 
 The reference below is ``instructions.safe_windows`` as it stood before issue 16 (commit
 72b0401): one scan and one :func:`advisor.criterion.danger_bands` per job, written out here
-with its own budget and duty model. The vectorised windows bisect every job's band edges
-together, so an edge is bracketed at least as tightly as before: both brackets hold the same
-crossing and are at most ``BAND_XTOL_S`` wide, so the edges (their midpoints) agree within
-``BAND_XTOL_S``; the number of windows must be the same.
+with its own budget and duty model. The vectorised windows run the same search per job, only
+with their evaluations batched, so the windows are expected to the bit; the check allows what
+a different bracketing would (the edges are midpoints of brackets at most ``BAND_XTOL_S`` wide
+around the same crossing, so within ``BAND_XTOL_S``), and the same number of windows.
 
 The plans are drawn at random (one option per job and a size in [0, its request], some jobs
 deferred), so the windows are checked against every kind of knob and away from the optimiser.
@@ -151,22 +151,69 @@ def test_windows_on_the_benchmark_fleet_equal_the_loop_over_jobs():
     assert sum(len(w) for w in new) > len(new)  # the windows are not all the whole scan
 
 
-def test_jobs_on_one_scan_grid_share_one_search(monkeypatch):
-    # the vectorisation itself: the 30 benchmark jobs (every one on the options knob, so on the
-    # screen's own scan grid) go through danger_bands together, once, not once per job
+def test_the_jobs_searches_share_their_evaluations(monkeypatch):
+    # the vectorisation itself, on 30 benchmark jobs: the loop over jobs evaluates the lines
+    # once per job and step of its search; side by side, one call answers every job's step
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import bench_optimize
 
-    from advisor.optimizer import instructions
+    from advisor import coefficients
+    from advisor.optimizer import instructions, options
 
-    calls = []
+    calls = {"new": 0, "loop": 0}
 
-    def counted(periods, excess, excess_at, near_hz):
-        calls.append(excess.shape[1])
-        return danger_bands(periods, excess, excess_at, near_hz=near_hz)
+    def counted(key):
+        def line_coefficients_hz(*args, **kwargs):
+            calls[key] += 1
+            return coefficients.line_coefficients_hz(*args, **kwargs)
 
-    monkeypatch.setattr(instructions, "danger_bands", counted)
+        return line_coefficients_hz
+
     case = case_from_dict(bench_optimize.fleet_data(30, 0, 3.0))
     study, opts, deviation, limit, choice, gpus = random_plan(case, 0)
-    safe_windows(case, study, opts, deviation, limit, choice, gpus)
-    assert calls == [30]
+    monkeypatch.setattr(instructions, "line_coefficients_hz", counted("new"))
+    new = safe_windows(case, study, opts, deviation, limit, choice, gpus)
+    monkeypatch.setattr(options, "line_coefficients_hz", counted("loop"))
+    old = reference_windows(case, study, opts, deviation, limit, choice, gpus)
+    assert new == old  # the same searches: the same windows, to the bit
+    assert calls["new"] * 3 < calls["loop"]  # measured: 43 against 177
+
+
+def test_an_error_in_a_search_or_an_evaluation_is_raised_and_nothing_hangs():
+    import threading
+
+    from advisor.optimizer.instructions import _side_by_side
+
+    def evaluate(t, jobs):
+        if np.any(t < 0):
+            raise ValueError("bad period")
+        return 2.0 * t
+
+    def fine(ask):
+        return [float(ask(np.array([1.0, 2.0]), np.array([0, 0]))[1]) for _ in range(3)]
+
+    def bad_search(ask):
+        ask(np.array([1.0]), np.array([0]))
+        raise RuntimeError("search failed")
+
+    def bad_point(ask):
+        return ask(np.array([-1.0]), np.array([0]))
+
+    outcome = {}
+
+    def run(name, searches):
+        try:
+            outcome[name] = _side_by_side(searches, evaluate)
+        except Exception as exc:  # the error the caller sees
+            outcome[name] = exc
+
+    cases = {"ok": [fine] * 5, "search": [fine, bad_search, fine], "point": [fine, bad_point]}
+    threads = [threading.Thread(target=run, args=item, daemon=True) for item in cases.items()]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=30)
+        assert not thread.is_alive()
+    assert outcome["ok"] == [[4.0, 4.0, 4.0]] * 5  # each search's own answers
+    assert isinstance(outcome["search"], RuntimeError)
+    assert isinstance(outcome["point"], ValueError)

@@ -8,13 +8,16 @@ planned, which leaves each (mode, observed area) row a budget
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..case import AccumulationSchedule, Case, PaddingSchedule
-from ..coefficients import Study
+from ..coefficients import Study, line_coefficients_hz
 from ..criterion import danger_bands, rule_deviation_per_gpu_hz, scan_grid_s, study_scan_grid_s
 from ..remedies import (
     HOURS_PER_DAY,
@@ -28,9 +31,9 @@ from ..remedies import (
     storage_each,
     throughput_cost_per_day,
 )
-from ..smoothing import describe, floor_remedy
+from ..smoothing import describe, fleet_amplitudes_w, floor_remedy
 from . import status as st
-from .options import Options, option_coefficients_hz
+from .options import Options
 
 __all__ = [
     "Alternative",
@@ -434,8 +437,12 @@ def safe_windows(
     Only the rows the job reaches can bind it (its site and the area both in the mode).
 
     Vectorised over jobs: the jobs whose windows start at the same period share one scan grid,
-    and their largest excesses over the rows they reach are the rows of one call of
-    :func:`advisor.criterion.danger_bands` (one bisection for all of them).
+    on which their largest excesses over the rows they reach are computed in blocks of jobs.
+    Each job's bands are then searched by :func:`advisor.criterion.danger_bands` on its own, as
+    a loop over jobs would (so the windows are the loop's), but the searches run side by side
+    and every evaluation they ask for is answered in one vectorised call
+    (:func:`_side_by_side`): the refinements near the limit and the bisections of every job
+    cost about as many calls as the longest job's alone.
     """
     scan = study_scan_grid_s(study)
     n_jobs = len(case.jobs)
@@ -466,10 +473,31 @@ def safe_windows(
     f_peak, z_peak = study.grid.resonances()
     peaks = study.harmonics[None, :] / f_peak[:, None]
 
+    fl, k, o = study.fleet, len(study.grid.mode_names), len(study.observed)
+    near = 0.02 * limit_hz
+
     def excess_at(t: NDArray, jobs: NDArray) -> NDArray:
-        """The largest excess over the rows each job reaches, at (period, job) columns [Hz]."""
-        c = option_coefficients_hz(study, jobs, t, _duties(kind, fixed, duty_plan, t, jobs))
-        left = size[jobs] * c.reshape(-1, t.size) - budget[:, jobs]
+        """The largest excess over the rows each job reaches, at periods ``t`` and ``jobs``
+        broadcasting to a shape S [Hz]. The lines' gains depend on the period alone, so a scan
+        passes ``t`` (P, 1) and ``jobs`` (1, J'): they are computed over the periods only."""
+        t, jobs = np.asarray(t, float), np.asarray(jobs, int)
+        lead = (1,) * max(t.ndim, jobs.ndim)
+        period, duty = t[None, None], _duties(kind, fixed, duty_plan, t, jobs)[None, None]
+        _, c = line_coefficients_hz(
+            study.grid,
+            study.harmonics,
+            np.arange(k).reshape(k, 1, *lead),
+            fl.area_index[jobs][None, None],
+            study.observed.reshape(1, o, *lead),
+            period,
+            duty,
+            fl.swing_w[jobs][None, None],
+            amplitude_w=fleet_amplitudes_w(
+                fl, study.harmonics, period, duty, jobs=jobs[None, None]
+            ),
+        )
+        c = rule_deviation_per_gpu_hz(c, study.rule)
+        left = size[jobs] * c.reshape(k * o, *c.shape[2:]) - budget[:, jobs]
         return np.max(np.where(reach[:, jobs], left, -np.inf), axis=0)
 
     for lo in np.unique(lows[scanned]):
@@ -481,17 +509,102 @@ def safe_windows(
         excess = np.empty((periods.size, group.size))
         for b in range(0, group.size, per_block):
             jobs = group[b : b + per_block]
-            t = np.repeat(periods[None, :], jobs.size, axis=0).ravel()
-            excess[:, b : b + jobs.size] = (
-                excess_at(t, np.repeat(jobs, periods.size)).reshape(jobs.size, periods.size).T
-            )
-        bands = danger_bands(
-            periods,
-            excess,
-            lambda t, rows, group=group: excess_at(t, group[rows]),
-            near_hz=0.02 * limit_hz,
-        )
+            excess[:, b : b + jobs.size] = excess_at(periods[:, None], jobs[None, :])
+        searches = [
+            partial(_search, periods=periods, excess=excess[:, col : col + 1], job=j, near=near)
+            for col, j in enumerate(group)
+        ]
+        bands = _side_by_side(searches, excess_at)
         for j, job_bands in zip(group, bands, strict=True):
             edges = [float(lo), *[e for band in job_bands for e in band], hi]
             out[j] = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
     return out
+
+
+def _search(ask, periods: NDArray, excess: NDArray, job: int, near: float) -> list:
+    """One job's danger bands on its scan (``excess`` (P, 1) [Hz]), its evaluations asked of
+    ``ask(t, jobs)`` (:func:`_side_by_side`)."""
+
+    def one(t: NDArray, rows: NDArray) -> NDArray:
+        return ask(t, np.full(np.size(t), job))
+
+    return danger_bands(periods, excess, one, near_hz=near)[0]
+
+
+#: Most band searches run side by side (threads); more jobs share them in turn.
+_SEARCH_THREADS = 128
+
+
+class _Answers:
+    """One vectorised evaluation for the requests of several searches in threads.
+
+    A search asks for the excess at a few (period, job) columns and waits until every search
+    still running has asked (or finished); then one call of ``evaluate`` answers them all.
+    """
+
+    def __init__(self, evaluate: Callable[[NDArray, NDArray], NDArray], searches: int):
+        self._evaluate = evaluate
+        self._cv = threading.Condition()
+        self._running = searches
+        self._asked: dict[int, tuple[NDArray, NDArray]] = {}
+        self._answers: dict[int, object] = {}
+
+    def ask(self, t: NDArray, jobs: NDArray) -> NDArray:
+        key = threading.get_ident()
+        with self._cv:
+            self._asked[key] = (np.atleast_1d(np.asarray(t, float)), np.atleast_1d(jobs))
+            self._answer_all_if_asked()
+            while key not in self._answers:
+                self._cv.wait()
+            answer = self._answers.pop(key)
+        if isinstance(answer, BaseException):
+            raise answer
+        return answer
+
+    def finished(self) -> None:
+        with self._cv:
+            self._running -= 1
+            self._answer_all_if_asked()
+
+    def _answer_all_if_asked(self) -> None:
+        if not self._asked or len(self._asked) < self._running:
+            return
+        keys = list(self._asked)
+        t = np.concatenate([self._asked[k][0] for k in keys])
+        jobs = np.concatenate([self._asked[k][1] for k in keys])
+        cuts = np.cumsum([self._asked[k][0].size for k in keys])[:-1]
+        self._asked.clear()
+        try:
+            values: list = np.split(self._evaluate(t, jobs), cuts)
+        except Exception as exc:  # every search waiting gets it, none hangs
+            values = [exc] * len(keys)
+        self._answers.update(zip(keys, values, strict=True))
+        self._cv.notify_all()
+
+
+def _side_by_side(searches: list[Callable], evaluate: Callable[[NDArray, NDArray], NDArray]):
+    """Run ``searches`` (each ``search(ask) -> result``, ``ask(t, jobs) -> excess``) side by
+    side in threads, their evaluations batched into calls of ``evaluate``; their results in
+    order. An exception in a search or an evaluation is raised here."""
+    n_threads = min(len(searches), _SEARCH_THREADS)
+    answers = _Answers(evaluate, n_threads)
+    results: list = [None] * len(searches)
+
+    def run(first: int) -> None:
+        try:
+            for i in range(first, len(searches), n_threads):
+                results[i] = searches[i](answers.ask)
+        except BaseException as exc:
+            results[first] = exc
+        finally:
+            answers.finished()
+
+    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(n_threads)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for result in results:
+        if isinstance(result, BaseException):
+            raise result
+    return results
