@@ -584,7 +584,7 @@ def _objective(jobs, periods, swings, costs):
 
 #: Points of the period the storage programme starts from, per job (evenly spaced); the other
 #: points of the grid are added where the solution exceeds them (constraint generation).
-STORAGE_START_POINTS = 16
+STORAGE_START_POINTS = 4
 #: A point of the grid whose rating or state-of-charge bound the solution exceeds by more than
 #: this is added to the programme [swings, swing-periods].
 STORAGE_CUT_TOL = 1e-9
