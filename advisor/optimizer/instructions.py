@@ -476,17 +476,20 @@ def safe_windows(
     fl, k, o = study.fleet, len(study.grid.mode_names), len(study.observed)
     near = 0.02 * limit_hz
 
-    def excess_at(t: NDArray, jobs: NDArray) -> NDArray:
+    def excess_at(t: NDArray, jobs: NDArray, modes: NDArray | None = None) -> NDArray:
         """The largest excess over the rows each job reaches, at periods ``t`` and ``jobs``
         broadcasting to a shape S [Hz]. The lines' gains depend on the period alone, so a scan
-        passes ``t`` (P, 1) and ``jobs`` (1, J'): they are computed over the periods only."""
+        passes ``t`` (P, 1) and ``jobs`` (1, J'): they are computed over the periods only;
+        ``modes`` (default all) may leave out modes none of the jobs reaches."""
         t, jobs = np.asarray(t, float), np.asarray(jobs, int)
+        modes = np.arange(k) if modes is None else modes
+        rows = (modes[:, None] * o + np.arange(o)).ravel()
         lead = (1,) * max(t.ndim, jobs.ndim)
         period, duty = t[None, None], _duties(kind, fixed, duty_plan, t, jobs)[None, None]
         _, c = line_coefficients_hz(
             study.grid,
             study.harmonics,
-            np.arange(k).reshape(k, 1, *lead),
+            modes.reshape(-1, 1, *lead),
             fl.area_index[jobs][None, None],
             study.observed.reshape(1, o, *lead),
             period,
@@ -497,19 +500,25 @@ def safe_windows(
             ),
         )
         c = rule_deviation_per_gpu_hz(c, study.rule)
-        left = size[jobs] * c.reshape(k * o, *c.shape[2:]) - budget[:, jobs]
-        return np.max(np.where(reach[:, jobs], left, -np.inf), axis=0)
+        left = size[jobs] * c.reshape(rows.size, *c.shape[2:]) - budget[rows][:, jobs]
+        return np.max(np.where(reach[rows][:, jobs], left, -np.inf), axis=0)
 
+    reached_modes = reach.reshape(k, o, n_jobs).any(axis=1)  # (K, J)
     for lo in np.unique(lows[scanned]):
         group = np.flatnonzero(scanned & (lows == lo))
         periods = scan_grid_s(float(lo), hi, z_peak, peaks)
-        per_block = max(
-            1, _WINDOW_BLOCK_ELEMENTS // (periods.size * deviation.shape[0] * peaks.shape[1])
-        )
         excess = np.empty((periods.size, group.size))
-        for b in range(0, group.size, per_block):
-            jobs = group[b : b + per_block]
-            excess[:, b : b + jobs.size] = excess_at(periods[:, None], jobs[None, :])
+        # the scan in blocks of jobs that reach the same modes (the others' rows left out)
+        _, pattern = np.unique(reached_modes[:, group].T, axis=0, return_inverse=True)
+        for same in np.unique(pattern):
+            cols = np.flatnonzero(pattern.ravel() == same)
+            modes = np.flatnonzero(reached_modes[:, group[cols[0]]])
+            per_block = max(
+                1, _WINDOW_BLOCK_ELEMENTS // (periods.size * modes.size * o * peaks.shape[1])
+            )
+            for b in range(0, cols.size, per_block):
+                part = cols[b : b + per_block]
+                excess[:, part] = excess_at(periods[:, None], group[part][None, :], modes)
         searches = [
             partial(_search, periods=periods, excess=excess[:, col : col + 1], job=j, near=near)
             for col, j in enumerate(group)
