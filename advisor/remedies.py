@@ -26,8 +26,9 @@ Energy storage
     swing-periods, and only the points of the period that bind are added to it (constraint
     generation, :func:`_storage_lp`). Through cvxpy, unscaled, HiGHS stopped short of the
     optimum on large fleets while calling it optimal (the 100-job benchmark fleet's stores
-    2.4 % dearer than the optimum) and took 3-7 s a solve there; now 0.1-0.5 s
-    (``tests/test_storage_lp.py``, ``docs/architecture.md``).
+    2.4 % dearer than the optimum) and took 6.9 s for the fleet's stores and 15.1 s for one
+    store per changed job there; now 0.40 s and 0.26 s, measured on the same inputs on a loaded
+    2-core machine (``tests/test_storage_lp.py``, ``docs/architecture.md``).
 
 Both programmes are linear and go to HiGHS, whose simplex vertices leave the lines and jobs
 that need nothing at exactly zero (Clarabel's interior points, measured on a 60-job fleet,
