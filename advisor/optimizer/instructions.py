@@ -453,9 +453,11 @@ def safe_windows(
     budget = limit_hz - (used[:, None] - deviation[:, choice] * gpus)  # (R, J), _budget's
     kind, fixed, lows = np.zeros(n_jobs, int), np.zeros(n_jobs), np.zeros(n_jobs)
     for j, job in enumerate(case.jobs):
-        _, floor_s = _duty_model(job, 0.0)
-        kind[j] = 1 if isinstance(job.schedule, PaddingSchedule) else 0
-        kind[j] = 2 if isinstance(job.schedule, AccumulationSchedule) else kind[j]
+        _, floor_s = _duty_model(job, 0.0)  # the time its knob holds fixed, if any
+        sched = job.schedule
+        kind[j] = (
+            1 if isinstance(sched, PaddingSchedule) else 2 * isinstance(sched, AccumulationSchedule)
+        )
         fixed[j] = floor_s
         lows[j] = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
     duty_plan = np.asarray(opts.duty, float)[np.asarray(choice, int)]
