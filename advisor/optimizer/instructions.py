@@ -8,13 +8,16 @@ planned, which leaves each (mode, observed area) row a budget
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..case import AccumulationSchedule, Case, PaddingSchedule
-from ..coefficients import Study
+from ..coefficients import Study, line_coefficients_hz
 from ..criterion import danger_bands, rule_deviation_per_gpu_hz, scan_grid_s, study_scan_grid_s
 from ..remedies import (
     HOURS_PER_DAY,
@@ -28,9 +31,9 @@ from ..remedies import (
     storage_each,
     throughput_cost_per_day,
 )
-from ..smoothing import describe, floor_remedy
+from ..smoothing import describe, fleet_amplitudes_w, floor_remedy
 from . import status as st
-from .options import Options, option_coefficients_hz
+from .options import Options
 
 __all__ = [
     "Alternative",
@@ -391,6 +394,11 @@ def time_domain_rows(
     return rows
 
 
+#: Floats of one block of the windows' scan (jobs × periods × rows × harmonics), so that memory
+#: stays bounded whatever the fleet.
+_WINDOW_BLOCK_ELEMENTS = 2_000_000
+
+
 def _duty_model(job, duty_plan: float):
     """Duty as the period moves along the job's knob: t_comp or all-reduce fixed, else held."""
     sched = job.schedule
@@ -401,6 +409,15 @@ def _duty_model(job, duty_plan: float):
         ar = sched.allreduce_s
         return (lambda t: (t - ar) / t), ar
     return (lambda t: np.full_like(np.asarray(t, float), duty_plan)), 0.0
+
+
+def _duties(kind: NDArray, fixed_s: NDArray, duty_plan: NDArray, t: NDArray, jobs: NDArray):
+    """The duty of each (job, period) column as the period moves along the job's knob
+    (:func:`_duty_model`, vectorised): ``kind`` 1 padding (``fixed_s`` the compute time),
+    2 accumulation (``fixed_s`` the all-reduce time), 0 the planned duty held [-]."""
+    k, f = kind[jobs], fixed_s[jobs]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(k == 1, f / t, np.where(k == 2, (t - f) / t, duty_plan[jobs]))
 
 
 def safe_windows(
@@ -417,38 +434,188 @@ def safe_windows(
     The job is taken at its planned size (its requested size if the plan defers it), with the
     duty its knob implies as the period moves (padding: t_comp fixed; accumulation: the
     all-reduce time fixed; otherwise the planned duty), over the scan range of the screen.
+    Only the rows the job reaches can bind it (its site and the area both in the mode).
+
+    Vectorised over jobs: the jobs whose windows start at the same period share one scan grid,
+    on which their largest excesses over the rows they reach are computed in blocks of jobs.
+    Each job's bands are then searched by :func:`advisor.criterion.danger_bands` on its own, as
+    a loop over jobs would (so the windows are the loop's), but the searches run side by side
+    and every evaluation they ask for is answered in one vectorised call
+    (:func:`_side_by_side`): the refinements near the limit and the bisections of every job
+    cost about as many calls as the longest job's alone.
     """
     scan = study_scan_grid_s(study)
-    out = []
+    n_jobs = len(case.jobs)
+    size = np.array(
+        [float(gpus[j] if gpus[j] > 0 else job.gpus) for j, job in enumerate(case.jobs)]
+    )
+    used = deviation[:, choice] @ gpus
+    budget = limit_hz - (used[:, None] - deviation[:, choice] * gpus)  # (R, J), _budget's
+    kind, fixed, lows = np.zeros(n_jobs, int), np.zeros(n_jobs), np.zeros(n_jobs)
     for j, job in enumerate(case.jobs):
-        n = float(gpus[j] if gpus[j] > 0 else job.gpus)
-        budget = _budget(deviation, limit_hz, choice, gpus, j)
-        duty_of, floor_s = _duty_model(job, float(opts.duty[choice[j]]))
-        lo = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
-        hi = float(scan[-1])
-        if not lo < hi:
-            out.append([])
-            continue
-        f_peak, z_peak = study.grid.resonances()
-        periods = scan_grid_s(lo, hi, z_peak, study.harmonics[None, :] / f_peak[:, None])
+        _, floor_s = _duty_model(job, 0.0)  # the time its knob holds fixed, if any
+        sched = job.schedule
+        kind[j] = (
+            1 if isinstance(sched, PaddingSchedule) else 2 * isinstance(sched, AccumulationSchedule)
+        )
+        fixed[j] = floor_s
+        lows[j] = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
+    duty_plan = np.asarray(opts.duty, float)[np.asarray(choice, int)]
+    hi = float(scan[-1])
+    n_obs = len(study.observed)
+    k_idx, o_idx = np.divmod(np.arange(budget.shape[0]), n_obs)
+    reach = study.grid.reaches(
+        k_idx[:, None], study.fleet.area_index[None, :], study.observed[o_idx][:, None]
+    )  # (R, J)
+    out: list[list[list[float]]] = [[] for _ in range(n_jobs)]
+    for j in range(n_jobs):
+        if lows[j] < hi and not reach[:, j].any():
+            out[j] = [[float(lows[j]), hi]]
+    scanned = (lows < hi) & reach.any(axis=0)
+    f_peak, z_peak = study.grid.resonances()
+    peaks = study.harmonics[None, :] / f_peak[:, None]
 
-        # only the rows the job reaches can bind it (its site and the area both in the mode)
-        k_idx, o_idx = np.divmod(np.arange(budget.size), len(study.observed))
-        reach = study.grid.reaches(k_idx, study.fleet.area_index[j], study.observed[o_idx])
-        if not reach.any():
-            out.append([[lo, hi]])
-            continue
+    fl, k, o = study.fleet, len(study.grid.mode_names), len(study.observed)
+    near = 0.02 * limit_hz
 
-        def excess_at(
-            t: NDArray, rows=None, j=j, n=n, budget=budget[reach], duty_of=duty_of, reach=reach
-        ):
-            t = np.asarray(t, float)
-            c = option_coefficients_hz(study, np.full(t.size, j), t, duty_of(t))
-            return np.max(n * c.reshape(-1, t.size)[reach] - budget[:, None], axis=0)
+    def excess_at(t: NDArray, jobs: NDArray, modes: NDArray | None = None) -> NDArray:
+        """The largest excess over the rows each job reaches, at periods ``t`` and ``jobs``
+        broadcasting to a shape S [Hz]. The lines' gains depend on the period alone, so a scan
+        passes ``t`` (P, 1) and ``jobs`` (1, J'): they are computed over the periods only;
+        ``modes`` (default all) may leave out modes none of the jobs reaches."""
+        t, jobs = np.asarray(t, float), np.asarray(jobs, int)
+        modes = np.arange(k) if modes is None else modes
+        rows = (modes[:, None] * o + np.arange(o)).ravel()
+        lead = (1,) * max(t.ndim, jobs.ndim)
+        period, duty = t[None, None], _duties(kind, fixed, duty_plan, t, jobs)[None, None]
+        _, c = line_coefficients_hz(
+            study.grid,
+            study.harmonics,
+            modes.reshape(-1, 1, *lead),
+            fl.area_index[jobs][None, None],
+            study.observed.reshape(1, o, *lead),
+            period,
+            duty,
+            fl.swing_w[jobs][None, None],
+            amplitude_w=fleet_amplitudes_w(
+                fl, study.harmonics, period, duty, jobs=jobs[None, None]
+            ),
+        )
+        c = rule_deviation_per_gpu_hz(c, study.rule)
+        left = size[jobs] * c.reshape(rows.size, *c.shape[2:]) - budget[rows][:, jobs]
+        return np.max(np.where(reach[rows][:, jobs], left, -np.inf), axis=0)
 
-        excess = excess_at(periods)[:, None]
-        (bands,) = danger_bands(periods, excess, excess_at, near_hz=0.02 * limit_hz)
-        edges = [lo, *[e for b in bands for e in b], hi]
-        windows = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
-        out.append(windows)
+    reached_modes = reach.reshape(k, o, n_jobs).any(axis=1)  # (K, J)
+    for lo in np.unique(lows[scanned]):
+        group = np.flatnonzero(scanned & (lows == lo))
+        periods = scan_grid_s(float(lo), hi, z_peak, peaks)
+        excess = np.empty((periods.size, group.size))
+        # the scan in blocks of jobs that reach the same modes (the others' rows left out)
+        _, pattern = np.unique(reached_modes[:, group].T, axis=0, return_inverse=True)
+        for same in np.unique(pattern):
+            cols = np.flatnonzero(pattern.ravel() == same)
+            modes = np.flatnonzero(reached_modes[:, group[cols[0]]])
+            per_block = max(
+                1, _WINDOW_BLOCK_ELEMENTS // (periods.size * modes.size * o * peaks.shape[1])
+            )
+            for b in range(0, cols.size, per_block):
+                part = cols[b : b + per_block]
+                excess[:, part] = excess_at(periods[:, None], group[part][None, :], modes)
+        searches = [
+            partial(_search, periods=periods, excess=excess[:, col : col + 1], job=j, near=near)
+            for col, j in enumerate(group)
+        ]
+        bands = _side_by_side(searches, excess_at)
+        for j, job_bands in zip(group, bands, strict=True):
+            edges = [float(lo), *[e for band in job_bands for e in band], hi]
+            out[j] = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
     return out
+
+
+def _search(ask, periods: NDArray, excess: NDArray, job: int, near: float) -> list:
+    """One job's danger bands on its scan (``excess`` (P, 1) [Hz]), its evaluations asked of
+    ``ask(t, jobs)`` (:func:`_side_by_side`)."""
+
+    def one(t: NDArray, rows: NDArray) -> NDArray:
+        return ask(t, np.full(np.size(t), job))
+
+    return danger_bands(periods, excess, one, near_hz=near)[0]
+
+
+#: Most band searches run side by side (threads); more jobs share them in turn.
+_SEARCH_THREADS = 128
+
+
+class _Answers:
+    """One vectorised evaluation for the requests of several searches in threads.
+
+    A search asks for the excess at a few (period, job) columns and waits until every search
+    still running has asked (or finished); then one call of ``evaluate`` answers them all.
+    """
+
+    def __init__(self, evaluate: Callable[[NDArray, NDArray], NDArray], searches: int):
+        self._evaluate = evaluate
+        self._cv = threading.Condition()
+        self._running = searches
+        self._asked: dict[int, tuple[NDArray, NDArray]] = {}
+        self._answers: dict[int, object] = {}
+
+    def ask(self, t: NDArray, jobs: NDArray) -> NDArray:
+        key = threading.get_ident()
+        with self._cv:
+            self._asked[key] = (np.atleast_1d(np.asarray(t, float)), np.atleast_1d(jobs))
+            self._answer_all_if_asked()
+            while key not in self._answers:
+                self._cv.wait()
+            answer = self._answers.pop(key)
+        if isinstance(answer, BaseException):
+            raise answer
+        return answer
+
+    def finished(self) -> None:
+        with self._cv:
+            self._running -= 1
+            self._answer_all_if_asked()
+
+    def _answer_all_if_asked(self) -> None:
+        if not self._asked or len(self._asked) < self._running:
+            return
+        keys = list(self._asked)
+        t = np.concatenate([self._asked[k][0] for k in keys])
+        jobs = np.concatenate([self._asked[k][1] for k in keys])
+        cuts = np.cumsum([self._asked[k][0].size for k in keys])[:-1]
+        self._asked.clear()
+        try:
+            values: list = np.split(self._evaluate(t, jobs), cuts)
+        except Exception as exc:  # every search waiting gets it, none hangs
+            values = [exc] * len(keys)
+        self._answers.update(zip(keys, values, strict=True))
+        self._cv.notify_all()
+
+
+def _side_by_side(searches: list[Callable], evaluate: Callable[[NDArray, NDArray], NDArray]):
+    """Run ``searches`` (each ``search(ask) -> result``, ``ask(t, jobs) -> excess``) side by
+    side in threads, their evaluations batched into calls of ``evaluate``; their results in
+    order. An exception in a search or an evaluation is raised here."""
+    n_threads = min(len(searches), _SEARCH_THREADS)
+    answers = _Answers(evaluate, n_threads)
+    results: list = [None] * len(searches)
+
+    def run(first: int) -> None:
+        try:
+            for i in range(first, len(searches), n_threads):
+                results[i] = searches[i](answers.ask)
+        except BaseException as exc:
+            results[first] = exc
+        finally:
+            answers.finished()
+
+    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(n_threads)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    for result in results:
+        if isinstance(result, BaseException):
+            raise result
+    return results

@@ -13,9 +13,9 @@ The advisor reports four statuses:
 ``failed``
     anything else: a solver error, an unbounded or unknown status, an inaccurate infeasibility.
 
-Solvers: HiGHS's own model statuses (the mixed-integer programme, handed to HiGHS directly through
-highspy), cvxpy's statuses (Clarabel for the convex relaxations, HiGHS for the other programmes)
-and IPOPT's return statuses (through casadi).
+Solvers: HiGHS's own model statuses (highspy, without a modelling layer: the mixed-integer
+programme, its vertex and the stores' linear programme), cvxpy's statuses (Clarabel for the
+convex relaxations, HiGHS for the other programmes) and IPOPT's return statuses (through casadi).
 """
 
 from __future__ import annotations
@@ -111,27 +111,32 @@ def from_cvxpy(status: str | None, *, proven: bool = True) -> str:
     return mapped
 
 
-def from_highs(model_status: str, *, has_point: bool, proven: bool) -> str:
-    """Map a HiGHS model status of a mixed-integer solve.
+def from_highs(model_status, has_point: bool, *, proven: bool = True) -> str:
+    """Map a HiGHS model status (highspy, a programme solved without a modelling layer).
 
     Parameters
     ----------
-    model_status : str
-        ``Highs.getModelStatus().name``, e.g. ``"kOptimal"``, ``"kTimeLimit"``.
+    model_status : highspy.HighsModelStatus or str
+        ``Highs.getModelStatus()`` after ``run()``, or its name (``"kOptimal"``).
     has_point : bool
-        Whether HiGHS returned a feasible primal point (``info.primal_solution_status == 2``):
-        a limit reached before any incumbent is ``failed``, not ``feasible``.
+        Whether HiGHS calls its primal point feasible (``info.primal_solution_status == 2``).
     proven : bool
-        Whether the reported relative gap is within :data:`MIP_REL_GAP`: ``kOptimal`` without
-        it (HiGHS also stops at its absolute gap) is only ``feasible``.
+        For a mixed-integer solve, whether the reported relative gap is within
+        :data:`MIP_REL_GAP` (HiGHS also stops, and says optimal, at its absolute gap).
+
+    ``optimal`` only when HiGHS says so, its point is feasible and the gap is proven; an optimal
+    status without either is ``feasible`` (a point, no proof: it must pass the re-check); a limit
+    with a feasible point is ``feasible``, without one ``failed``; everything else but a proof of
+    infeasibility is ``failed``.
     """
-    mapped = _HIGHS.get(model_status, FAILED)
+    name = getattr(model_status, "name", model_status)
+    mapped = _HIGHS.get(str(name), FAILED)
     if mapped == INFEASIBLE:
         return INFEASIBLE
+    if mapped == OPTIMAL:
+        return OPTIMAL if has_point and proven else FEASIBLE
     if not has_point:
         return FAILED
-    if mapped == OPTIMAL and not proven:
-        return FEASIBLE
     return mapped
 
 
