@@ -279,8 +279,8 @@ def test_write_case_options_without_write_case(args):
 
 
 # ---- a third ANDES case: NPCC, 140 buses, 48 machines, six areas ----------------------------
-# (the dense eigensolve takes 35-55 s here on two shared cores; WECC's 2 404 variables take
-# about 2 min, too slow for the suite)
+# (the reduced eigen path takes about 1 s here, the dense one took 35-55 s on two shared cores:
+# tests/test_network_sparse.py compares them; the load and the modes stay with the slow tests)
 NPCC = "npcc/npcc.xlsx"
 
 
@@ -290,7 +290,7 @@ def npcc():
     return model, electromechanical_modes(model)
 
 
-@pytest.mark.slow  # the dense eigensolve of NPCC's pencil: 35-55 s (.ci/run runs the slow tests)
+@pytest.mark.slow  # NPCC's load and modes: 3-10 s on two shared cores (.ci/run runs them)
 def test_npcc_inter_area_and_local_modes(npcc):
     model, modes = npcc
     inter = [m for m in modes if m.kind == "inter-area"]

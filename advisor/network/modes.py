@@ -1,9 +1,12 @@
 r"""Electromechanical modes of a linearised network: frequency, damping, shapes, coherent groups.
 
 The modes are the finite eigenvalues of the pencil :math:`(J, \mathrm{diag}\,T)` of
-:mod:`advisor.network.model` (the algebraic variables and zero-time-constant states kept, so
-nothing is inverted that may be singular), from one dense generalised eigensolve with left and
-right eigenvectors (LAPACK through scipy; about 8 s for the IEEE 39-bus case's 699 variables).
+:mod:`advisor.network.model` (the algebraic variables and zero-time-constant states kept: the
+honest model, nothing reduced away that may be singular), with left and right eigenvectors.
+:func:`eigen` finds them by a dense eigensolve of an :math:`n_d \times n_d` matrix, :math:`n_d`
+the states with a nonzero time constant, built from one sparse LU of the pencil at a real shift
+(the resolvent form of the Schur complement, below); the dense generalised eigensolve of the
+whole pencil (LAPACK's QZ) stays as the reference, ``method="dense"``.
 A mode is electromechanical when the rotor angles and speeds hold at least
 :data:`ELECTROMECHANICAL_SHARE` of its participation (on the IEEE 39-bus case they hold 10-20 %
 of each of its ten electromechanical modes, the rest being mostly subtransient fluxes and
@@ -17,6 +20,58 @@ largest: heavy equivalents of an external system swing little, e.g. the four 100
 of NPCC's 0.480 Hz mode, at most 0.24 of its largest swing, which carry the counter-swing.) The
 groups' kinetic energies (on each machine's own rating) give the two-group equivalent
 :math:`E_\mathrm{eq} = E_1E_2/(E_1+E_2)` and :math:`B = E_2/(E_1+E_2)` of the screening core.
+
+The eigensolve: a Schur complement in resolvent form
+------------------------------------------------------
+Order the variables as the :math:`n_d` with :math:`T_i \ne 0` (subscript d) and the rest
+(subscript a: the algebraic variables and the zero-time-constant states), so that
+:math:`E = \mathrm{diag}\,T = \mathrm{diag}(T_d, 0)` and
+:math:`J = \begin{bmatrix} A & B \\ C & D \end{bmatrix}`. Where :math:`D` is invertible,
+:math:`Jz = \lambda Ez` splits into :math:`z_a = -D^{-1}Cz_d` and
+:math:`(A - BD^{-1}C)z_d = \lambda T_d z_d`: the finite eigenvalues are those of the Schur
+complement :math:`S = T_d^{-1}(A - BD^{-1}C)`, all :math:`n_d` of them, since
+:math:`\det(J - sE) = \det D\,\det(A - BD^{-1}C - sT_d)` is a polynomial of degree
+:math:`n_d` in s; the pencil's other eigenvalues are infinite (:math:`Ez = 0`). But :math:`D` is
+singular on ANDES's cases (IEEE 39: rank 509 of 529; the IEEE ST stabilisers' filters with
+A1..A6 = 0 leave a state with a time constant tied to an algebraic equation of states only, a
+part of index 2), so :math:`S` does not exist there. Its resolvent does, and needs only
+:math:`J - \sigma E` invertible, :math:`\sigma` not an eigenvalue:
+:math:`Jz = \lambda Ez \iff (J - \sigma E)^{-1}Ez = \nu z` with
+:math:`\nu = 1/(\lambda - \sigma)`, and the infinite eigenvalues (with the chains above them
+in a part of higher index) go to :math:`\nu = 0`. As :math:`E` is zero outside d,
+:math:`(J - \sigma E)^{-1}E` has zero columns outside d; its nonzero eigenvalues are those of
+
+.. math::
+
+    M = \bigl[(J - \sigma E)^{-1}\bigr]_{dd}\,T_d \qquad (n_d \times n_d),
+
+which is :math:`(S - \sigma I)^{-1}` where :math:`D` is invertible (the block inverse's
+dd block is the inverse of the Schur complement of :math:`J - \sigma E`). So
+:math:`\lambda = \sigma + 1/\nu` over the eigenvalues of :math:`M`, and those with
+:math:`\nu = 0` (20 on IEEE 39, 8 on WECC, none on NPCC) come out beyond
+:data:`INFINITE_PER_S` and are dropped, as the dense path drops its infinite ones.
+
+*Right eigenvectors.* From :math:`My = \nu y`: :math:`z = (J - \sigma E)^{-1}Ez/\nu`, i.e.
+:math:`z = [(J - \sigma E)^{-1}]_{:,d}\,T_d\,y/\nu` (its d part is :math:`y`).
+*Left eigenvectors.* :math:`w^HJ = \lambda w^HE \iff w^H(J - \sigma E) = (\lambda - \sigma)w^HE`;
+:math:`q = (J - \sigma E)^Hw = \overline{(\lambda - \sigma)}\,Ew` is zero outside d and
+:math:`q_d^HM = \nu q_d^H`: :math:`q_d` is a left eigenvector of :math:`M`, and
+:math:`w = (J - \sigma E)^{-H}q`, from the d rows of the inverse (the transposed solve with the
+same LU). Both are scaled to unit 2-norm, as LAPACK's are in the dense path; what uses them
+(participation :math:`|w||v|` normalised, shapes relative to a machine, residues
+:math:`(c^\top v)(w^Hb)/(w^HTv)`) does not depend on their scale.
+
+*The shift.* :math:`\sigma` is real (:data:`SHIFTS_PER_S`: the LU, :math:`M` and its
+eigensolve in real arithmetic, conjugate pairs exact) and in the right half-plane, away from
+every eigenvalue of a stable model (at distance 1/s from the angle reference's zero
+eigenvalue). An error :math:`\delta\nu` moves :math:`\lambda` by
+:math:`|\lambda - \sigma|^2\,\delta\nu`: small for the modes of the electromechanical band,
+:math:`|\lambda| < 2\pi \cdot 3` 1/s. Every eigenpair's backward error on the whole pencil,
+:math:`\|Jz - \lambda Ez\| / ((\|J\|_F + |\lambda|\,\|E\|_F)\|z\|)` and the same for
+:math:`w`, must be under :data:`BACKWARD_ERROR`, or the next shift is tried, and after the last
+the dense path is used. Measured against the dense path: every finite eigenvalue of IEEE 39
+(150) and NPCC (334) found, equal to 3e-13 (relative), the eigenvectors to 5e-11 (unit 2-norm,
+phase aligned).
 
 Inter-area or local
 -------------------
@@ -75,8 +130,9 @@ on Kundur):
   Review Group, *Modes of Inter-Area Power Oscillations in the Western Interconnection*, 2021)
   it is not tuned to.
 
-The dense eigensolve takes about 35-55 s on NPCC (1 744 variables) and about 2-4 min on WECC
-(2 404) on two shared cores.
+Timings (two shared cores): the reduced path takes about 1.5 s on WECC (benchmarks/README.md,
+``bench_network_scale.py``); the dense generalised eigensolve of the whole pencil took about
+3-8 s on IEEE 39 (699 variables), 35-55 s on NPCC (1 744) and 90 s-4 min on WECC (2 404).
 
 References
 ----------
@@ -93,16 +149,23 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from .model import NetworkModel
 
 __all__ = [
+    "BACKWARD_ERROR",
     "ELECTROMECHANICAL_SHARE",
+    "INFINITE_PER_S",
     "INTER_AREA_SHARE",
+    "SHIFTS_PER_S",
     "SWING_SHARE",
     "NetworkMode",
+    "backward_error",
     "coherent_regions",
+    "eigen",
     "electromechanical_modes",
     "region_count",
     "region_share",
@@ -115,6 +178,13 @@ ELECTROMECHANICAL_SHARE = 0.08
 SWING_SHARE = 0.25
 #: Region share (modal momentum moving the regions' centres of inertia) of an inter-area mode.
 INTER_AREA_SHARE = 0.5
+#: An eigenvalue of larger modulus counts as infinite [1/s] (both paths of :func:`eigen`).
+INFINITE_PER_S = 1e6
+#: Real shifts of the resolvent [1/s], tried in turn by :func:`eigen` (module docstring).
+SHIFTS_PER_S = (1.0, 2.7, 0.37)
+#: Largest backward error of an eigenpair the reduced path accepts [-] (measured: under 1e-13
+#: on IEEE 39, NPCC and WECC).
+BACKWARD_ERROR = 1e-10
 
 
 @dataclass(frozen=True)
@@ -176,13 +246,100 @@ class NetworkMode:
         return e2 / (e1 + e2)
 
 
-def eigen(model: NetworkModel) -> tuple[NDArray, NDArray, NDArray]:
-    """Finite eigenvalues [1/s] of the linearised DAE and their left and right eigenvectors."""
+def eigen(model: NetworkModel, method: str = "reduced") -> tuple[NDArray, NDArray, NDArray]:
+    """Finite eigenvalues of the pencil :math:`(J, \\mathrm{diag}\\,T)` with their left and
+    right eigenvectors.
+
+    Parameters
+    ----------
+    model : NetworkModel
+        The linearised case.
+    method : {"reduced", "dense"}
+        ``reduced`` (default): the dense eigensolve of the :math:`n_d \\times n_d` resolvent
+        :math:`M` from one sparse LU of :math:`J - \\sigma E` (module docstring), each
+        eigenpair's backward error checked on the whole pencil; the next of
+        :data:`SHIFTS_PER_S`, then the dense path, where it fails. ``dense``: LAPACK's QZ on the
+        whole pencil, the reference.
+
+    Returns
+    -------
+    lam : numpy.ndarray of complex
+        The finite eigenvalues :math:`\\lambda_k` [1/s], shape (P,), in no particular order.
+    left, right : numpy.ndarray of complex
+        :math:`w_k` and :math:`v_k` over every variable (states then algebraic, as
+        :attr:`NetworkModel.variable_names`), unit 2-norm, shape (n + m, P):
+        :math:`w_k^HJ = \\lambda_k w_k^HE` and :math:`Jv_k = \\lambda_k Ev_k`.
+    """
+    if method == "dense":
+        return _eigen_dense(model)
+    if method != "reduced":
+        raise ValueError(f"method must be 'reduced' or 'dense', not {method!r}")
+    for shift in SHIFTS_PER_S:
+        out = _eigen_resolvent(model, shift)
+        if out is not None and np.all(backward_error(model, *out) <= BACKWARD_ERROR):
+            return out
+    return _eigen_dense(model)
+
+
+def _eigen_dense(model: NetworkModel) -> tuple[NDArray, NDArray, NDArray]:
+    """The reference: QZ on the whole pencil, its finite eigenvalues and unit eigenvectors."""
     a = model.jacobian.toarray()
     e = np.diag(model.time_constants)
     lam, left, right = la.eig(a, e, left=True, right=True)
-    finite = np.isfinite(lam) & (np.abs(lam) < 1e6)
+    finite = np.isfinite(lam) & (np.abs(lam) < INFINITE_PER_S)
     return lam[finite], left[:, finite], right[:, finite]
+
+
+def _eigen_resolvent(
+    model: NetworkModel, shift_per_s: float
+) -> tuple[NDArray, NDArray, NDArray] | None:
+    """The finite eigenpairs from :math:`M = [(J - \\sigma E)^{-1}]_{dd}T_d` (module
+    docstring); None when :math:`J - \\sigma E` is exactly singular (the shift is an
+    eigenvalue)."""
+    t = np.asarray(model.time_constants, float)
+    dyn = np.flatnonzero(t != 0)
+    size = t.size
+    pencil = (model.jacobian - shift_per_s * sp.diags(t)).tocsc()
+    try:  # the pencil and its transpose (SuperLU's transposed solve is slower than a second LU)
+        lu, lu_t = spla.splu(pencil), spla.splu(pencil.T.tocsc())
+    except RuntimeError:  # SuperLU: "Factor is exactly singular"
+        return None
+    unit = np.zeros((size, dyn.size))
+    unit[dyn, np.arange(dyn.size)] = 1.0
+    cols = lu.solve(unit)  # the inverse's columns d, (N, n_d)
+    rows = lu_t.solve(unit)  # its rows d, transposed, (N, n_d)
+    nu, q, y = la.eig(cols[dyn] * t[dyn], left=True, right=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = shift_per_s + 1.0 / nu
+    finite = np.isfinite(lam) & (np.abs(lam) < INFINITE_PER_S)
+    lam, nu, q, y = lam[finite], nu[finite], q[:, finite], y[:, finite]
+    right = _real_times(cols, t[dyn, None] * y) / nu
+    left = _real_times(rows, q)  # (J - sigma E)^-H q, J real
+    right /= np.linalg.norm(right, axis=0)
+    left /= np.linalg.norm(left, axis=0)
+    return lam, left, right
+
+
+def _real_times(a: NDArray, b: NDArray) -> NDArray:
+    """``a @ b`` for a real ``a`` and a complex ``b``, in two real products (half the work)."""
+    return a @ b.real + 1j * (a @ b.imag)
+
+
+def backward_error(model: NetworkModel, lam: NDArray, left: NDArray, right: NDArray) -> NDArray:
+    """Each eigenpair's backward error on the pencil, the larger of its right and left ones [-].
+
+    :math:`\\eta = \\|Jv - \\lambda Ev\\|_2 / ((\\|J\\|_F + |\\lambda|\\,\\|E\\|_F)
+    \\|v\\|_2)`, and the same for :math:`w^HJ - \\lambda w^HE`: the smallest relative change
+    of :math:`(J, E)` that makes the pair exact (Higham and Higham, 1998), shape (P,).
+    """
+    jac = model.jacobian
+    t = np.asarray(model.time_constants, float)[:, None]
+    scale = spla.norm(jac) + np.abs(lam) * np.linalg.norm(t)
+    out = []
+    for vec, mat in ((right, jac), (left.conj(), jac.T)):
+        res = np.linalg.norm(mat @ vec - (t * vec) * lam, axis=0)
+        out.append(res / (scale * np.linalg.norm(vec, axis=0)))
+    return np.maximum(*out)
 
 
 def region_count(model: NetworkModel) -> int:
@@ -258,10 +415,11 @@ def _groups(shape: NDArray) -> tuple[NDArray, NDArray]:
 
 
 def electromechanical_modes(
-    model: NetworkModel, f_min_hz: float = 0.05, f_max_hz: float = 3.0
+    model: NetworkModel, f_min_hz: float = 0.05, f_max_hz: float = 3.0, method: str = "reduced"
 ) -> list[NetworkMode]:
-    """The electromechanical modes between ``f_min_hz`` and ``f_max_hz``, by frequency."""
-    lam, left, right = eigen(model)
+    """The electromechanical modes between ``f_min_hz`` and ``f_max_hz`` [Hz], by frequency
+    (``method`` as :func:`eigen`'s)."""
+    lam, left, right = eigen(model, method)
     n = model.n_states
     f = lam.imag / (2 * np.pi)
     keep = (f >= f_min_hz) & (f <= f_max_hz)
