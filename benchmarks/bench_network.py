@@ -8,7 +8,8 @@ log-spaced over 1-10 s. Everything runs in one process, one core.
 
 *Network response.* The fixed cost, once per model: :func:`advisor.network.lines.case_network`
 (read, add the sites' mean draw, power flow, initialise, linearise) and
-:func:`advisor.network.modes.eigen` (the dense generalised eigensolve). Then, per job:
+:func:`advisor.network.modes.eigen` (the eigensolve; the dense generalised one when the results
+below were measured, now the reduced path of ``bench_network_scale.py``). Then, per job:
 :func:`advisor.network.modal_response` (partial fractions over the modes at the job's bus, with
 its check against direct solves) and the evaluation of every line n = 1..10 at every period and
 every output (the observed buses and the centres of inertia the screen observes), reduced under

@@ -17,6 +17,11 @@ process, interleaved, best of ``--repeats`` (default 3) after one untimed warm-u
 too (``--cli``, default on): ``advisor modes CASE --format json`` against a Python process
 running the ANDES steps above, each with its interpreter start and imports.
 
+``--blas-threads N`` sets ``OPENBLAS_NUM_THREADS`` (and ``OMP_``, ``MKL_``) before numpy loads,
+for this process and the commands it times: on two cores shared with other work, OpenBLAS's
+two threads wait on each other (the reduced eigen path of WECC took 1.4 s with one thread and
+6-59 s with two beside three other engineers' jobs; ANDES's EIG slows alike).
+
 *The dense path* (``--dense``): the QZ of the whole pencil once per case, its time and how far
 the reduced path's eigenvalues are from it (every finite one, paired one to one).
 
@@ -37,8 +42,8 @@ How to run
 ----------
 From the repository root, with ``advisor[network]`` installed::
 
-    python benchmarks/bench_network_scale.py             # WECC and NPCC, about 2 min
-    python benchmarks/bench_network_scale.py --dense     # and the dense QZ once: +3-6 min
+    python benchmarks/bench_network_scale.py --blas-threads 1           # WECC and NPCC, 2-3 min
+    python benchmarks/bench_network_scale.py --blas-threads 1 --dense   # the dense QZ too: +5 min
 
 Results are written to ``benchmarks/results/network-scale.json`` and quoted in
 ``benchmarks/README.md``.
@@ -52,12 +57,18 @@ import gc
 import io
 import json
 import logging
+import os
 import shutil
 import subprocess
 import sys
 import time
 import warnings
 from pathlib import Path
+
+if "--blas-threads" in sys.argv[:-1]:  # before numpy loads OpenBLAS (its threads are fixed then)
+    _n = sys.argv[sys.argv.index("--blas-threads") + 1]
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = _n
 
 import numpy as np
 
@@ -276,6 +287,12 @@ def main(argv=None) -> int:
     ap.add_argument("--duty", type=float, default=0.8)
     ap.add_argument("--dense", action="store_true", help="time the dense QZ once per case")
     ap.add_argument("--no-cli", dest="cli", action="store_false")
+    ap.add_argument(
+        "--blas-threads",
+        default=None,
+        help="OPENBLAS_NUM_THREADS (and OMP_, MKL_) for this process and the timed commands; "
+        "default: as the environment says",
+    )
     ap.add_argument("--out", default=str(HERE / "results" / "network-scale.json"))
     args = ap.parse_args(argv)
     if args.bus is not None and args.bus.isdigit():
@@ -289,7 +306,8 @@ def main(argv=None) -> int:
         "cases": cases,
         "wall_s": time.perf_counter() - t0,
         "machine": started,
-        "load_average_at_end": list(__import__("os").getloadavg()),
+        "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default"),
+        "load_average_at_end": list(os.getloadavg()),
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")

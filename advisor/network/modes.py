@@ -70,8 +70,12 @@ eigenvalue). An error :math:`\delta\nu` moves :math:`\lambda` by
 :math:`\|Jz - \lambda Ez\| / ((\|J\|_F + |\lambda|\,\|E\|_F)\|z\|)` and the same for
 :math:`w`, must be under :data:`BACKWARD_ERROR`, or the next shift is tried, and after the last
 the dense path is used. Measured against the dense path: every finite eigenvalue of IEEE 39
-(150) and NPCC (334) found, equal to 3e-13 (relative), the eigenvectors to 5e-11 (unit 2-norm,
-phase aligned).
+(150) and NPCC (334) found, equal to 3e-12 (relative), the band's eigenvectors to 5e-11 (unit
+2-norm, phase aligned); on WECC all 565, the 122 of the 0.05-3 Hz band equal to 4e-11 and the
+16 electromechanical modes to 1.3e-12; the worst, 7e-7, is a double real eigenvalue at
+-38.46 1/s (the two lead-lags of one ST2CUT stabiliser with one time constant: a Jordan block,
+whose eigenvalue any backward-stable method finds only to about the square root of the
+precision; both paths' backward errors there are under 5e-16).
 
 Inter-area or local
 -------------------
@@ -130,9 +134,12 @@ on Kundur):
   Review Group, *Modes of Inter-Area Power Oscillations in the Western Interconnection*, 2021)
   it is not tuned to.
 
-Timings (two shared cores): the reduced path takes about 1.5 s on WECC (benchmarks/README.md,
-``bench_network_scale.py``); the dense generalised eigensolve of the whole pencil took about
-3-8 s on IEEE 39 (699 variables), 35-55 s on NPCC (1 744) and 90 s-4 min on WECC (2 404).
+Timings (``benchmarks/bench_network_scale.py``: two cores shared with other work, one BLAS
+thread, as two OpenBLAS threads there wait on each other and take 5-40 times longer): the
+reduced path takes 1.26 s on WECC (2 404 variables, n_d = 573) and 0.42 s on NPCC (1 744,
+n_d = 334), where the dense QZ of the whole pencil took 211 s and 55 s (3-8 s on IEEE 39's 699);
+``advisor modes`` (load and modes) takes 1.21 times ANDES's own load and eigenanalysis on WECC
+and 1.13 times on NPCC.
 
 References
 ----------
