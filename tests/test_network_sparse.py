@@ -9,14 +9,15 @@ References, from outside the reduced path:
   ``||J v - lam T v|| / ((||J||_F + |lam| ||T||) ||v||)`` (Higham and Higham, *Structured
   backward error and condition of generalized eigenvalue problems*, SIAM J. Matrix Anal. Appl.
   20(2), 1998), computed here on the dense matrices with numpy, not by the code under test.
+* On NPCC, ANDES's own EIG (its reduced state matrix has the pencil's spectrum there).
 * On WECC, where the dense solve takes minutes: ARPACK (scipy ``eigs``) in shift-invert mode on
   the whole sparse pencil, ``(J - s T)^-1 T x = nu x``, at complex shifts across the band.
 
-Tolerances: eigenvalues to 1e-8 (relative; the issue's requirement; measured 3e-13 on IEEE 39
-and NPCC, 1.5e-12 against ARPACK on WECC), unit eigenvectors with aligned phase to 1e-7
-(measured 5e-11: an eigenvector moves by about eps times its condition over the gap to the
-next eigenvalue, and the electromechanical modes are well apart), backward errors to 1e-12
-(LAPACK's are a few times eps; measured under 3e-14).
+Tolerances: eigenvalues to 1e-8 (relative; the issue's requirement; measured 3e-12 against the
+dense path on IEEE 39 and NPCC, 1.5e-12 against ANDES on NPCC and against ARPACK on WECC), unit
+eigenvectors with aligned phase to 1e-7 (measured 5e-11: an eigenvector moves by about eps
+times its condition over the gap to the next eigenvalue, and the electromechanical modes are
+well apart), backward errors to 1e-12 (LAPACK's are a few times eps; measured under 3e-14).
 """
 
 from __future__ import annotations
@@ -270,7 +271,33 @@ def test_npcc_reduced_equals_dense(reduced_only):
         assert _aligned(left_d[:, k], left[:, pair[k]]) < VEC
 
 
-@pytest.mark.slow  # about 10 s: WECC's load, the reduced path and six ARPACK runs
+@pytest.mark.slow  # about 5 s: NPCC's load and ANDES's own
+def test_npcc_reduced_equals_andes_eig(reduced_only):
+    # on NPCC ANDES's reduced state matrix has the pencil's spectrum (on IEEE 39 and WECC it
+    # does not: zero and +1.0 1/s eigenvalues that simulation contradicts, the notes'
+    # spurious modes): each of its 334 eigenvalues is one of the reduced path's, to 1e-8
+    # (measured 1.5e-12)
+    import logging
+    import warnings
+
+    import andes
+
+    andes.config_logger(stream_level=logging.CRITICAL)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ss = andes.load(
+            andes.get_case("npcc/npcc.xlsx"), setup=True, no_output=True, default_config=True
+        )
+        ss.PFlow.run()
+        ss.TDS.init()
+        ss.EIG.run()
+    mu = np.asarray(ss.EIG.mu).ravel()
+    lam, _, _ = reduced_only(load_network("npcc/npcc.xlsx"))
+    assert lam.size == mu.size == 334
+    assert _match(mu, lam)[0] < EIG_REL
+
+
+@pytest.mark.slow  # 10-20 s: WECC's load, the reduced path and six ARPACK runs
 def test_wecc_band_against_arpack_on_the_whole_pencil(reduced_only):
     # ARPACK's eight eigenvalues nearest each shift -0.3 + j 2 pi f (f = 0.4 ... 1.9 Hz) of the
     # whole sparse pencil: each is one of the reduced path's (1e-8), with its right eigenvector,
@@ -290,7 +317,7 @@ def test_wecc_band_against_arpack_on_the_whole_pencil(reduced_only):
             jac.shape, matvec=lambda x, lu=lu: lu.solve((t * x.ravel()).astype(complex)),
             dtype=complex,
         )  # fmt: skip
-        nu, vecs = spla.eigs(op, k=8, tol=1e-14, maxiter=5000)
+        nu, vecs = spla.eigs(op, k=8, ncv=40, tol=1e-14, maxiter=5000)
         found = s + 1.0 / nu
         for val, vec in zip(found, vecs.T, strict=True):
             j = int(np.argmin(np.abs(lam - val)))
