@@ -1,5 +1,6 @@
 """The reduced eigen path (a sparse LU of the pencil at a shift, a dense eigensolve of n_d states)
-against the dense generalised eigensolve of the whole pencil, and against ARPACK on WECC.
+against the dense generalised eigensolve of the whole pencil, ANDES's EIG on NPCC and ARPACK on
+WECC.
 
 References, from outside the reduced path:
 
@@ -257,7 +258,7 @@ def test_unknown_method():
 # ---- NPCC (140 buses, 48 machines) against the dense path; WECC against ARPACK -------------
 
 
-@pytest.mark.slow  # the dense QZ of NPCC's 1 744 variables: 35-55 s on two shared cores
+@pytest.mark.slow  # the dense QZ of NPCC's 1 744 variables: 55 s CPU, 85-126 s wall here
 def test_npcc_reduced_equals_dense(reduced_only):
     model = load_network("npcc/npcc.xlsx")
     lam_d, left_d, right_d = eigen(model, method="dense")
@@ -269,6 +270,20 @@ def test_npcc_reduced_equals_dense(reduced_only):
     for k in _band(lam_d):
         assert _aligned(right_d[:, k], right[:, pair[k]]) < VEC
         assert _aligned(left_d[:, k], left[:, pair[k]]) < VEC
+    # the modes from either: six coherent regions from the five slowest modes' shapes, so each
+    # mode's kind and groups rest on several modes' eigenvectors together
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(network_modes, "eigen", lambda m, method: (lam_d, left_d, right_d))
+        dense = electromechanical_modes(model)
+    got = reduced_only(model, electromechanical_modes)
+    assert len(got) == len(dense) == 44
+    for a, b in zip(dense, got, strict=True):
+        assert abs(b.eigenvalue - a.eigenvalue) < EIG_REL * abs(a.eigenvalue)
+        assert np.max(np.abs(b.shape - a.shape)) < VEC
+        assert np.max(np.abs(b.machine_participation - a.machine_participation)) < VEC
+        assert [g.tolist() for g in b.groups] == [g.tolist() for g in a.groups]
+        assert b.region_share == pytest.approx(a.region_share, abs=VEC)
+        assert b.kind == a.kind
 
 
 @pytest.mark.slow  # about 5 s: NPCC's load and ANDES's own

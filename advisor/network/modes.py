@@ -126,7 +126,8 @@ on Kundur):
 * NPCC, 140 buses, 48 machines, six areas (``npcc/npcc.xlsx``): inter-area at 0.234 Hz (0.99,
   the machines of areas 4-5 against those of 1, 2, 3 and 6), 0.328, 0.353, 0.480, 0.614
   (0.98-1.00) and 0.658 Hz (0.54); the 38 modes at 0.81-2.89 Hz 0.00-0.40. No published
-  eigenvalues of this ANDES case were found to compare with.
+  eigenvalues of this ANDES case were found to compare with; ANDES's own EIG has every one of
+  the pencil's 334 finite eigenvalues, to 1.5e-12 (on IEEE 39 and WECC it does not).
 * WECC, 179 buses, 29 machines, three areas (``wecc/wecc_full.xlsx``): inter-area at 0.500 Hz
   (ζ 0.109; 0.92, machines at buses 5, 10, 44, 158, 161 of area 1 against eleven of area 2);
   the 15 modes at 0.69-1.67 Hz 0.03-0.30. This 179-bus reduction is not the real Western
