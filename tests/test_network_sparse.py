@@ -286,7 +286,7 @@ def test_npcc_reduced_equals_dense(reduced_only):
         assert b.kind == a.kind
 
 
-@pytest.mark.slow  # about 5 s: NPCC's load and ANDES's own
+@pytest.mark.slow  # 5-17 s: NPCC's load and ANDES's own
 def test_npcc_reduced_equals_andes_eig(reduced_only):
     # on NPCC ANDES's reduced state matrix has the pencil's spectrum (on IEEE 39 and WECC it
     # does not: zero and +1.0 1/s eigenvalues that simulation contradicts, the notes'
@@ -312,7 +312,7 @@ def test_npcc_reduced_equals_andes_eig(reduced_only):
     assert _match(mu, lam)[0] < EIG_REL
 
 
-@pytest.mark.slow  # 10-20 s: WECC's load, the reduced path and six ARPACK runs
+@pytest.mark.slow  # 7-45 s: WECC's load, the reduced path and six ARPACK runs
 def test_wecc_band_against_arpack_on_the_whole_pencil(reduced_only):
     # ARPACK's eight eigenvalues nearest each shift -0.3 + j 2 pi f (f = 0.4 ... 1.9 Hz) of the
     # whole sparse pencil: each is one of the reduced path's (1e-8), with its right eigenvector,

@@ -56,15 +56,17 @@ dd block is the inverse of the Schur complement of :math:`J - \sigma E`). So
 *Left eigenvectors.* :math:`w^HJ = \lambda w^HE \iff w^H(J - \sigma E) = (\lambda - \sigma)w^HE`;
 :math:`q = (J - \sigma E)^Hw = \overline{(\lambda - \sigma)}\,Ew` is zero outside d and
 :math:`q_d^HM = \nu q_d^H`: :math:`q_d` is a left eigenvector of :math:`M`, and
-:math:`w = (J - \sigma E)^{-H}q`, from the d rows of the inverse (the transposed solve with the
-same LU). Both are scaled to unit 2-norm, as LAPACK's are in the dense path; what uses them
-(participation :math:`|w||v|` normalised, shapes relative to a machine, residues
-:math:`(c^\top v)(w^Hb)/(w^HTv)`) does not depend on their scale.
+:math:`w = (J - \sigma E)^{-H}q`, from the d rows of the inverse (solves with the transpose, by
+its own sparse LU: SuperLU's transposed solve is the slower). Both are scaled to unit 2-norm,
+as LAPACK's are in the dense path; what uses them (participation :math:`|w||v|` normalised,
+shapes relative to a machine, residues :math:`(c^\top v)(w^Hb)/(w^HTv)`) does not depend on
+their scale.
 
 *The shift.* :math:`\sigma` is real (:data:`SHIFTS_PER_S`: the LU, :math:`M` and its
-eigensolve in real arithmetic, conjugate pairs exact) and in the right half-plane, away from
-every eigenvalue of a stable model (at distance 1/s from the angle reference's zero
-eigenvalue). An error :math:`\delta\nu` moves :math:`\lambda` by
+eigensolve in real arithmetic, conjugate pairs exact) and in the right half-plane: at least
+1/s from every eigenvalue of a stable model, the angle reference's zero eigenvalue the nearest.
+(At :math:`\sigma = 0`, that eigenvalue, IEEE 39's pairs come out with a backward error of
+9e-4 and are refused.) An error :math:`\delta\nu` moves :math:`\lambda` by
 :math:`|\lambda - \sigma|^2\,\delta\nu`: small for the modes of the electromechanical band,
 :math:`|\lambda| < 2\pi \cdot 3` 1/s. Every eigenpair's backward error on the whole pencil,
 :math:`\|Jz - \lambda Ez\| / ((\|J\|_F + |\lambda|\,\|E\|_F)\|z\|)` and the same for
