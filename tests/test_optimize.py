@@ -835,3 +835,93 @@ def test_found_by_hypothesis_a_plan_on_the_limit_and_a_start_presolve_solves():
     assert res.status == "optimal"
     assert res.objective == pytest.approx(enumerate_optimum(case), rel=1e-12)
     assert plan_passes_screen(case, res)
+
+
+def _tie_fleet(seed: int):
+    """3 jobs of 12-20 GPUs of one priority, every option's throughput 1 (so that GPUs move
+    between jobs at no cost in value and plans of equal value abound), the limit at 60 % of the
+    request's worst row; with every plan enumerated (each combination of options, every whole
+    size, every row 1e-9 of the limit inside it as in the programme): the best value, and each
+    plan of that value as (options, sizes, move cost)."""
+    from advisor.optimizer.plan import _move_cost
+
+    rng = np.random.default_rng(seed)
+    specs = [
+        {
+            "site": site,
+            "gpus": int(rng.integers(12, 21)),
+            "min_frac": 0.0,
+            "period": float(rng.uniform(1.5, 6)),
+            "duty": 0.6,
+            "priority": 1.0,
+            "options": [
+                {"iteration_period_s": float(t), "duty": 0.6, "throughput": 1.0}
+                for t in rng.uniform(1.5, 6, 2)
+            ],
+            "accumulation": False,
+        }
+        for site in ("sa", "sb", "sc")
+    ]
+    case = case_from_dict(fleet_data(specs))
+    study = Study.from_case(case)
+    opts = fleet_options(case)
+    k, o, _, _ = study.shape
+    dev = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty).reshape(k * o, -1)
+    ask = np.flatnonzero(opts.is_request)
+    limit_mhz = 0.6 * float((dev[:, ask] @ [s["gpus"] for s in specs]).max()) * 1e3
+    case = case_from_dict(fleet_data(specs, limit=limit_mhz))
+    limit = limit_mhz * 1e-3 * (1 - 1e-9)
+    cost = _move_cost(opts)
+    grids = np.meshgrid(*[np.arange(s["gpus"] + 1) for s in specs], indexing="ij")
+    sizes = np.stack([g.ravel() for g in grids], axis=1).astype(float)
+    plans = []
+    for combo in itertools.product(*[opts.of(j) for j in range(3)]):
+        combo = list(combo)
+        ok = np.all(sizes @ dev[:, combo].T <= limit, axis=1)
+        for m in sizes[ok]:
+            plans.append((combo, m, float(m.sum()), float(cost[combo].sum())))
+    best = max(v for *_, v, _ in plans)
+    top = [(c, m, k) for c, m, v, k in plans if v >= best - 1e-9]
+    return case, opts, cost, best, top
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_tie_break_finds_the_fewest_moves_of_an_enumeration(seed):
+    """The optimiser's plan: the best value of the enumeration (_tie_fleet), and moves as few
+    and as short as those of any plan of that value."""
+    case, opts, cost, best, top = _tie_fleet(seed)
+    res = optimize(case, remedies=False)
+    assert res.status == "optimal"
+    assert res.objective == pytest.approx(best, abs=1e-9)
+    chosen = []
+    for j, row in enumerate(res.plan.itertuples(index=False)):
+        xs = opts.of(j)
+        match = np.isclose(opts.period_s[xs], row.iteration_period_s, rtol=1e-12)
+        chosen.append(int(xs[np.flatnonzero(match)[0]]))
+    assert float(cost[chosen].sum()) == pytest.approx(min(k for *_, k in top), rel=1e-12)
+
+
+def test_the_tie_break_from_the_costliest_plan_of_the_best_value():
+    """plan._tie_break started from the plan of the best value with the most moves (fleets of
+    _tie_fleet) returns a plan of that value with the fewest moves of the enumeration, also
+    where no plan of the fewest moves has the start's sizes, so that GPUs must move between
+    jobs (stage 2, the shared weights): seeds 7, 11, 13, 18 are such fleets (a search of
+    seeds 0-39 found them), 0-2 are not."""
+    from advisor.optimizer.plan import _build, _tie_break
+
+    needs_sizes = 0
+    for seed in (0, 1, 2, 7, 11, 13, 18):
+        case, _, cost, best, top = _tie_fleet(seed)
+        fewest = min(k for *_, k in top)
+        sized = {tuple(m) for _, m, k in top if k <= fewest * (1 + 1e-12)}
+        # the costliest start, one whose sizes no plan of the fewest moves has where there is one
+        starts = sorted(top, key=lambda t: (tuple(t[1]) not in sized, t[2]), reverse=True)
+        combo, m, _ = starts[0]
+        needs_sizes += tuple(m) not in sized
+        p = _build(case, Study.from_case(case))
+        tie = _tie_break(p, p.programme.relax(), np.array(combo), m.astype(int), best * (1 - 1e-9),
+                         None)  # fmt: skip
+        assert tie.status in ("optimal", "feasible")
+        assert float(p.programme.value @ tie.m) >= best * (1 - 1e-9)
+        assert float(cost @ tie.z) == pytest.approx(fewest, rel=1e-12)
+    assert needs_sizes == 4
