@@ -110,8 +110,9 @@ def fleet_data(specs: list[dict], rule: str = "envelope", limit: float = 30.0) -
     return data
 
 
-def enumerate_optimum(case) -> float | None:
-    """Best objective over every combination of options, sizes from an LP (see module doc)."""
+def enumerate_optimum(case, inside: float = 0.0) -> float | None:
+    """Best objective over every combination of options, sizes from an LP (see module doc),
+    every row at most the limit less ``inside`` of it."""
     study = Study.from_case(case)
     opts = fleet_options(case)
     k, o, _, _ = study.shape
@@ -126,7 +127,7 @@ def enumerate_optimum(case) -> float | None:
         res = linprog(
             -value,
             A_ub=dev[:, combo],
-            b_ub=np.full(k * o, study.limit_hz),
+            b_ub=np.full(k * o, study.limit_hz * (1 - inside)),
             bounds=[(jb.smallest_gpus, jb.gpus) for jb in jobs],
             method="highs",
         )
@@ -249,6 +250,12 @@ def test_optimiser_matches_enumeration(kind):
         best = enumerate_optimum(case)
         result = optimize(case, remedies=False)
         seen[reached] += 1
+        if best is not None and enumerate_optimum(case, inside=1e-9) is None:
+            # plans exist only on the limit itself, within 1e-9 of it (hypothesis shrinks to
+            # such knife edges): the screen's own sums decide to the last bit (one such fleet,
+            # 4e-16 mHz over by the screen, is infeasible for the optimiser as for the screen)
+            assert result.status in ("infeasible", "optimal")
+            return
         if reached == "infeasible":
             assert best is None
         if best is None:
