@@ -454,7 +454,9 @@ class Programme:
         """
         return self._priced(y)[0]
 
-    def restrict(self, y: NDArray, worth: float) -> tuple[Programme, NDArray]:
+    def restrict(
+        self, y: NDArray, worth: float, keep: NDArray | None = None
+    ) -> tuple[Programme, NDArray]:
         r"""The options and sizes a plan worth at least ``worth`` can use; nothing else.
 
         Derivation. For multipliers :math:`y \ge 0` of the scaled rows
@@ -488,6 +490,10 @@ class Programme:
             Multipliers of the rows with a deviation (``Solution.duals`` of :meth:`relax`).
         worth : float
             The least value of the plans to keep (an incumbent's value, for the optimum).
+        keep : numpy.ndarray of int, optional
+            Options kept whatever their value, at their full size bounds: an incumbent's, so
+            that it stays a point of the programme when ``worth`` is above its value (the
+            restriction is then a heuristic's, no longer exact).
 
         Returns
         -------
@@ -498,15 +504,20 @@ class Programme:
         total, priced, option_best, job_best, _ = self._priced(y)
         slack = total - worth + 1e-9 * (abs(total) + abs(worth))
         need = job_best - slack  # p_x m >= need for a plan worth `worth`
-        keep = option_best >= need
+        kept = option_best >= need
         lo, hi = self.sizes()
         with np.errstate(divide="ignore", invalid="ignore"):
             edge = need / priced
             margin = 1e-6 * np.maximum(1.0, np.abs(edge))
             lo = np.where(priced > 0, np.maximum(lo, np.ceil(edge - margin)), lo)
             hi = np.where(priced < 0, np.minimum(hi, np.floor(edge + margin)), hi)
-        keep &= lo <= hi
-        cols = np.flatnonzero(keep)
+        kept &= lo <= hi
+        if keep is not None:
+            full_lo, full_hi = self.sizes()
+            forced = np.asarray(keep, int)
+            kept[forced] = True
+            lo[forced], hi[forced] = full_lo[forced], full_hi[forced]
+        cols = np.flatnonzero(kept)
         sub = Programme(
             deviation=self.deviation[:, cols],
             limit_hz=self.limit_hz,
