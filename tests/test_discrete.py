@@ -137,3 +137,22 @@ def test_highs_statuses_map_in_one_place(model, has_point, proven, expected):
     """status.from_highs: optimal only when HiGHS says so *and* the gap is proven; a point
     without a proof is feasible; infeasible only when proven; anything else failed."""
     assert st.from_highs(model, has_point=has_point, proven=proven) == expected
+
+
+def test_restrict_keeps_the_options_it_is_told_to_at_their_full_sizes():
+    """``keep``: with a floor above every plan (1.1 x the brute-force optimum) nothing would be
+    left; the options kept are there, at their full size bounds, so the incumbent they hold is
+    still a point of the restricted programme (the heuristic step of plan._solve_restricted)."""
+    prog = small_programme(0)
+    options, _, values = every_plan(prog)
+    best = values.max()
+    y = prog.vertex().duals
+    sub, cols = prog.restrict(y, 1.1 * best)
+    assert cols.size == 0
+    plan = options[np.argmax(values)]
+    sub, cols = prog.restrict(y, 1.1 * best, keep=plan)
+    np.testing.assert_array_equal(cols, np.sort(plan))
+    lo, hi = sub.sizes()
+    full_lo, full_hi = prog.sizes()
+    np.testing.assert_array_equal(lo, full_lo[cols])
+    np.testing.assert_array_equal(hi, full_hi[cols])
