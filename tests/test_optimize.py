@@ -250,10 +250,11 @@ def test_optimiser_matches_enumeration(kind):
         best = enumerate_optimum(case)
         result = optimize(case, remedies=False)
         seen[reached] += 1
-        if best is not None and enumerate_optimum(case, inside=1e-9) is None:
-            # plans exist only on the limit itself, within 1e-9 of it (hypothesis shrinks to
-            # such knife edges): the screen's own sums decide to the last bit (one such fleet,
-            # 4e-16 mHz over by the screen, is infeasible for the optimiser as for the screen)
+        if best is not None and enumerate_optimum(case, inside=1e-6) is None:
+            # plans exist only on the limit itself, within 1e-6 of it (beyond the LP's own
+            # tolerance; hypothesis shrinks to such knife edges): the screen's own sums decide
+            # to the last bit (one such fleet, 4e-16 mHz over by the screen, is infeasible for
+            # the optimiser as for the screen)
             assert result.status in ("infeasible", "optimal")
             return
         if reached == "infeasible":
