@@ -351,9 +351,8 @@ def test_screen_command_uses_the_network(tmp_path):
     assert {r["mode"] for r in two["jobs"]} == {"inter-area"}
 
 
-@pytest.mark.parametrize(
-    ("bus", "period_s"), [(12, 2.5), pytest.param(36, 4.0, marks=pytest.mark.slow)]
-)
+@pytest.mark.slow  # ANDES simulations, 17 s and more each: in CI's second step
+@pytest.mark.parametrize(("bus", "period_s"), [(12, 2.5), (36, 4.0)])
 def test_nonlinear_simulation_agrees_with_the_network_response(bus, period_s):
     # issue 5's acceptance test, one period per bus here (the sweep is committed under
     # reports/, checked below): ANDES time-domain simulation of a 100 MW square wave (d = 0.8)
@@ -368,6 +367,7 @@ def test_nonlinear_simulation_agrees_with_the_network_response(bus, period_s):
     assert strong["ratio"].to_numpy() == pytest.approx(1.0, abs=0.10)
 
 
+@pytest.mark.slow  # a validation study of ANDES simulations, 21 s: in CI's second step
 def test_validate_command(tmp_path):
     path = tmp_path / "net.yaml"
     data = yaml.safe_load(yaml.safe_dump(NETWORK_CASE))

@@ -97,6 +97,7 @@ def test_unknown_site_bus_names_the_site(tmp_path):
         case_network(case_from_dict(data))
 
 
+@pytest.mark.slow  # an ANDES simulation, 12 s: in CI's second step
 def test_simulation_with_the_mean_load_agrees_with_the_loaded_linearisation():
     # issue 13's acceptance: ANDES simulation of a 25 MW square wave (d = 0.8, T = 3 s) at
     # bus 21, the bus carrying a 121 MW mean draw, against the network response linearised

@@ -46,6 +46,7 @@ jobs:
 )
 
 
+@pytest.mark.slow  # two network plans and their screens, 16 s: in CI's second step
 def test_a_network_plan_is_screened_and_replanned_at_its_own_operating_point():
     case = case_from_dict(CASE)
     # what the optimiser planned before: the plan at the request's operating point, exactly on

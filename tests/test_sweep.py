@@ -337,6 +337,7 @@ def test_distributed_sweep_is_identical_to_the_serial_run():
     pd.testing.assert_frame_equal(serial.summary, spread.summary)
 
 
+@pytest.mark.slow  # waits out the connection timeout, 10 s: in CI's second step
 def test_sweep_command_with_an_unreachable_scheduler():
     pytest.importorskip("distributed")  # installed with the extra advisor[sweep], as CI does
     from typer.testing import CliRunner
