@@ -1,7 +1,29 @@
-r"""Benchmark of the fleet optimiser: solve time and gap against fleet size, and the plan's value.
+r"""Benchmark of the fleet optimiser: the whole command against a plain MILP, and the plan's value.
 
-What is measured
-----------------
+What is measured: the process (the default; issue 16's goals)
+--------------------------------------------------------------
+For each fleet size N (default 100 and 300 jobs; 1000 with ``--sizes 100 300 1000``) the fleet
+below is written as a YAML case with a ``costs:`` block (:data:`COSTS`, so the hardware remedies
+are priced) to a temporary folder, and ``advisor optimize CASE --format json`` is timed as a
+process from start to exit (``time.perf_counter`` around ``subprocess.run``: the console script
+beside this interpreter, with this checkout first on ``PYTHONPATH``; ``--time-limit`` passed on
+when given, none by default, so the plan is proven optimal at HiGHS's relative gap
+``MIP_REL_GAP`` = 1e-7). Its JSON is parsed and the plan verified as below; recorded are status,
+objective, bound, gap, the solver's seconds, and whether every power floor and store among the
+instructions carries a cost and the request's remedies are there. Then, in the same run, the
+*plain MILP* below is timed from the coefficients (``option_tensors``) through the sparse
+matrices to the end of its solve, at the same gap and time limit; the ratio advisor / baseline
+and the *objective agreement* (relative difference of the two objectives, which must be within
+the larger of 1e-7 and the two reported gaps for ``agree``) are recorded, with issue 16's goal
+for the size (:data:`GOALS`) and whether it is met. A process that only imports the command's
+modules is timed once (``import_seconds``): the fixed start-up every size pays.
+
+``--profile N`` also runs N jobs in this process under :mod:`cProfile`, doing what the command
+does (load the YAML file, :func:`advisor.optimize` with the remedies priced, the JSON to a
+string), and writes the :data:`PROFILE_TOP` entries of largest cumulative time to the results.
+
+What is measured: ``--in-process`` (the earlier benchmark)
+-----------------------------------------------------------
 For each fleet size N (default 10, 30 and 100 jobs; 300 with ``--sizes``) a synthetic fleet is
 built on the fixed grid of ``benchmarks/make_fleet.py`` (four areas, three modes, every area
 observed, envelope rule, 10 harmonics, 50 mHz):
@@ -65,31 +87,43 @@ How to run
 ----------
 From the repository root, with the package installed::
 
-    python benchmarks/bench_optimize.py
-    python benchmarks/bench_optimize.py --sizes 10 30 --time-limit 20 --out /tmp/optimize.json
+    python benchmarks/bench_optimize.py                        # 100 and 300 jobs, as a process
+    python benchmarks/bench_optimize.py --sizes 100 300 1000 --profile 100
+    python benchmarks/bench_optimize.py --sizes --profile 300  # the profile alone
+    python benchmarks/bench_optimize.py --in-process           # the earlier benchmark
 
-Options: ``--sizes`` (default 10 30 100), ``--time-limit`` (seconds for the mixed-integer
-solve, default 60), ``--seed`` (default 0), ``--overload`` (default 3), ``--out`` (default
-``benchmarks/results/optimize.json``). The JSON holds the machine facts, the settings and, per
-size, the fleet's shape, the optimiser's result, the naive remedy and the verification. A table
-is printed, with the growth of wall time with N as the exponent a of ``seconds ~ N^a``.
+Options: ``--sizes`` (default 100 300; with ``--in-process`` 10 30 100), ``--time-limit``
+(seconds for the mixed-integer solve; default none, with ``--in-process`` 60), ``--seed``
+(default 0), ``--overload`` (default 3), ``--profile N``, ``--in-process``, ``--out`` (default
+``benchmarks/results/optimize-process.json``; with ``--in-process``
+``benchmarks/results/optimize.json``). The JSON holds the machine facts, the commit, the
+settings and the per-size records; a table is printed (with ``--in-process``, with the growth of
+wall time with N as the exponent a of ``seconds ~ N^a``). The command exits 1 when a size ends
+without a plan, after writing the results; a plan that does not check out raises.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import datetime as dt
 import json
 import math
 import os
+import pstats
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import scipy.sparse as sp
+import yaml
 from machine import machine_facts
 from make_fleet import fleet_case
 from numpy.typing import NDArray
@@ -99,9 +133,35 @@ import advisor
 from advisor.case import Case, case_from_dict
 from advisor.coefficients import Study
 from advisor.criterion import rule_deviation_per_gpu_hz
+from advisor.optimizer.status import MIP_REL_GAP  # the advisor's gap, given the baseline too
 
 DEFAULT_SIZES = (10, 30, 100)
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "optimize.json"
+#: Sizes and results file of the process benchmark (issue 16); 1000 jobs with ``--sizes``.
+DEFAULT_PROCESS_SIZES = (100, 300)
+DEFAULT_PROCESS_OUT = Path(__file__).resolve().parent / "results" / "optimize-process.json"
+#: The checkout whose code the process runs (first on its PYTHONPATH).
+REPO = Path(__file__).resolve().parent.parent
+#: The case's prices (docs/case-format.md's example), so the hardware remedies are priced.
+COSTS = {
+    "currency": "USD",
+    "lost_throughput_per_gpu_hour": 2.0,
+    "energy_per_mwh": 60.0,
+    "storage_power_per_kw_day": 0.12,
+    "storage_energy_per_kwh_day": 0.10,
+    "storage_round_trip_efficiency": 0.9,
+}
+#: The instructions' hardware remedies.
+HARDWARE_ACTIONS = ("power floor", "storage")
+#: Issue 16's goals per size: wall seconds of the process, its ratio to the baseline, and the
+#: proven gap a plan that is not proven optimal must reach.
+GOALS: dict[int, dict[str, float | None]] = {
+    100: {"wall_seconds": 2.0, "ratio_to_baseline": 2.0, "gap_if_not_optimal": None},
+    300: {"wall_seconds": 10.0, "ratio_to_baseline": None, "gap_if_not_optimal": None},
+    1000: {"wall_seconds": 60.0, "ratio_to_baseline": None, "gap_if_not_optimal": 1e-3},
+}
+#: Profile entries kept (largest cumulative time first).
+PROFILE_TOP = 40
 #: Benchmarked schedules per job besides the request.
 EXTRA_OPTIONS = 11
 PERIOD_RANGE_S = (1.0, 10.0)
@@ -318,15 +378,18 @@ def lp_baseline(data: dict[str, Any], tensors: dict[str, NDArray], lower: str) -
 
 
 def milp_baseline(
-    data: dict[str, Any], tensors: dict[str, NDArray], time_limit_s: float
+    data: dict[str, Any], tensors: dict[str, NDArray], time_limit_s: float | None
 ) -> dict[str, Any]:
     r"""The plain MILP of the same problem, written directly for scipy's ``milp`` (HiGHS).
 
     Variables z_x (binary: job j(x) takes option x) and m_x (whole GPUs at it);
     :math:`\max \sum_x v_x m_x` s.t. :math:`\sum_{x \in j} z_x = 1`,
     :math:`\underline N_j z_x \le m_x \le \overline N_j z_x`, and every row
-    :math:`\sum_x C_{rx} m_x / \Delta f_\max \le 1`; relative gap 1e-7.
+    :math:`\sum_x C_{rx} m_x / \Delta f_\max \le 1`; relative gap 1e-7, no time limit when
+    ``time_limit_s`` is None. ``seconds`` is the solve, ``assemble_seconds`` the sparse matrices
+    before it.
     """
+    start_assembly = time.perf_counter()
     limit = data["max_deviation_mhz"] * 1e-3
     dev, value, job = tensors["deviation"] / limit, tensors["value"], tensors["job"]
     n_jobs, x = tensors["smallest"].size, job.size
@@ -348,16 +411,24 @@ def milp_baseline(
         [np.ones(n_jobs), np.zeros(x), np.full(x, -np.inf), np.full(n_rows, -np.inf)]
     )
     ub = np.concatenate([np.ones(n_jobs), np.full(x, np.inf), np.zeros(x), np.ones(dev.shape[0])])
-    start = time.perf_counter()
+    options: dict[str, Any] = {"mip_rel_gap": MIP_REL_GAP, "disp": False}
+    if time_limit_s is not None:
+        options["time_limit"] = time_limit_s
+    assembled = time.perf_counter()
     res = milp(
         np.concatenate([np.zeros(x), -value]),
         constraints=LinearConstraint(a, lb, ub),
         integrality=np.ones(2 * x),
         bounds=Bounds(np.zeros(2 * x), np.concatenate([np.ones(x), hi])),
-        options={"mip_rel_gap": 1e-7, "time_limit": time_limit_s, "disp": False},
+        options=options,
     )
-    seconds = time.perf_counter() - start
-    out: dict[str, Any] = {"seconds": seconds, "status": int(res.status), "message": res.message}
+    seconds = time.perf_counter() - assembled
+    out: dict[str, Any] = {
+        "seconds": seconds,
+        "assemble_seconds": assembled - start_assembly,
+        "status": int(res.status),
+        "message": res.message,
+    }
     if res.x is None:
         return {**out, "value": None}
     m = np.round(res.x[x:])
@@ -544,6 +615,239 @@ def bench_size(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+# ---- the whole process, as issue 16 measures it ----------------------------------------------
+def case_file(data: dict[str, Any], folder: Path) -> Path:
+    """Write the case, with :data:`COSTS` so that the hardware remedies are priced, as YAML."""
+    path = folder / f"fleet{len(data['jobs'])}.yaml"
+    text = yaml.safe_dump({**data, "costs": dict(COSTS)}, sort_keys=False, width=100)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def advisor_command() -> list[str]:
+    """How the ``advisor`` command is started: the console script beside this interpreter (what a
+    user types), else the same entry point through this interpreter."""
+    script = Path(sys.executable).with_name("advisor")
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-c", "from advisor.cli import main; main()"]
+
+
+def process_env() -> dict[str, str]:
+    """This environment with the checkout that holds this file first on ``PYTHONPATH``, so the
+    process runs the code under test, not an installed copy."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
+    return env
+
+
+def run_advisor(path: Path, time_limit_s: float | None) -> dict[str, Any]:
+    """Time ``advisor optimize PATH --format json`` as a process; its exit code and JSON."""
+    argv = [*advisor_command(), "optimize", str(path), "--format", "json"]
+    if time_limit_s is not None:
+        argv += ["--time-limit", f"{time_limit_s:g}"]
+    start = time.perf_counter()
+    done = subprocess.run(argv, capture_output=True, text=True, env=process_env(), check=False)
+    wall = time.perf_counter() - start
+    if done.returncode not in (0, 1):  # 1: infeasible, a result; 2: bad input; 3: solver failed
+        msg = f"{' '.join(argv)} exited {done.returncode}:\n{done.stderr[-4000:]}"
+        raise RuntimeError(msg)
+    return {
+        "argv": argv,
+        "wall_seconds": wall,
+        "exit_code": done.returncode,
+        "output": json.loads(done.stdout),
+    }
+
+
+def import_seconds() -> float:
+    """Wall time of a process that only imports what ``advisor optimize`` imports (the command's
+    fixed start-up cost, part of every size's wall time) [s]."""
+    code = "import advisor.cli, advisor.optimizer.plan, advisor.remedies"
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], env=process_env(), check=True)
+    return time.perf_counter() - start
+
+
+def hardware_pricing(output: dict[str, Any]) -> dict[str, Any]:
+    """Whether the hardware remedies are priced in the command's JSON: every power floor and
+    store among the instructions has a ``cost_per_day``, and the whole request's ``remedies``
+    are there."""
+    hardware = [i for i in output["instructions"] if i["action"] in HARDWARE_ACTIONS]
+    priced = [i for i in hardware if i.get("cost_per_day") is not None]
+    return {
+        "hardware_instructions": len(hardware),
+        "hardware_instructions_priced": len(priced),
+        "request_remedies": output.get("remedies") is not None,
+        "priced": bool(hardware) and len(priced) == len(hardware) and bool(output.get("remedies")),
+    }
+
+
+def objective_agreement(advisor_out: dict[str, Any], base: dict[str, Any]) -> dict[str, Any]:
+    r"""The advisor's and the baseline's objectives side by side.
+
+    Both are proven within their gaps of their own bounds, so on the same programme
+    :math:`|a - b| / \max(a, b) \le \max(g_a, g_b)`, up to HiGHS's feasibility tolerance (1e-6
+    of a row, within which the baseline's plan may sit over the limit: the advisor fits its sizes
+    to the exact rows). ``agree`` applies :data:`MIP_REL_GAP` or the larger reported gap.
+    """
+    a, b = advisor_out.get("objective"), base.get("value")
+    if a is None or b is None:
+        return {"relative_difference": None, "tolerance": None, "agree": None}
+    rel = abs(a - b) / max(abs(a), abs(b), 1e-300)
+    tol = max(MIP_REL_GAP, advisor_out.get("gap") or 0.0, base.get("gap") or 0.0)
+    return {
+        "advisor": a,
+        "baseline": b,
+        "advisor_minus_baseline": a - b,
+        "relative_difference": rel,
+        "tolerance": tol,
+        "agree": rel <= tol,
+        "bounds": {"advisor": advisor_out.get("upper_bound"), "baseline": base.get("dual_bound")},
+    }
+
+
+def goal_met(
+    goal: dict[str, Any] | None, wall: float, ratio: float | None, status: str, gap: float | None
+) -> bool | None:
+    """Whether a size meets its goal of :data:`GOALS` (None: no goal at this size)."""
+    if goal is None:
+        return None
+    ok = wall <= goal["wall_seconds"]
+    if goal.get("ratio_to_baseline") is not None:
+        ok = ok and ratio is not None and ratio <= goal["ratio_to_baseline"]
+    if status == "optimal":
+        return ok
+    limit = goal.get("gap_if_not_optimal")
+    return ok and status == "feasible" and limit is not None and gap is not None and gap <= limit
+
+
+def bench_process(n_jobs: int, args: argparse.Namespace, folder: Path) -> dict[str, Any]:
+    """One size as issue 16 measures it: the whole ``advisor optimize`` process, its plan
+    verified, then the plain MILP baseline (coefficients built, matrices assembled, solved) in
+    the same run."""
+    data = fleet_data(n_jobs, args.seed, args.overload)
+    path = case_file(data, folder)
+    run = run_advisor(path, args.time_limit)
+    out = run["output"]
+    verified = None
+    if out["objective"] is not None and out["plan"]:
+        plan = SimpleNamespace(plan=pd.DataFrame(out["plan"]), objective=out["objective"])
+        verified = verify_plan(data, plan)
+    start = time.perf_counter()
+    tensors = option_tensors(data)
+    tensor_seconds = time.perf_counter() - start
+    base = milp_baseline(data, tensors, args.time_limit)
+    base_seconds = tensor_seconds + base["assemble_seconds"] + base["seconds"]
+    ratio = run["wall_seconds"] / base_seconds
+    goal = GOALS.get(n_jobs)
+    return {
+        "jobs": n_jobs,
+        "options_per_job": 1 + EXTRA_OPTIONS,
+        "columns": n_jobs * (1 + EXTRA_OPTIONS),
+        "case_bytes": path.stat().st_size,
+        "advisor": {
+            "command": " ".join([Path(run["argv"][0]).name, *run["argv"][1:]]),
+            "wall_seconds": run["wall_seconds"],
+            "exit_code": run["exit_code"],
+            "status": out["status"],
+            "objective": out["objective"],
+            "upper_bound": out["upper_bound"],
+            "gap": out["gap"],
+            "solve_seconds": out["solve_seconds"],
+            "notes": out["notes"],
+            "remedies": hardware_pricing(out),
+            "verification": verified,
+        },
+        "baseline": {**base, "tensor_seconds": tensor_seconds, "total_seconds": base_seconds},
+        "ratio_advisor_to_baseline": ratio,
+        "objective_agreement": objective_agreement(out, base),
+        "goal": goal,
+        "goal_met": goal_met(goal, run["wall_seconds"], ratio, out["status"], out["gap"]),
+    }
+
+
+def profile_size(n_jobs: int, args: argparse.Namespace, folder: Path) -> dict[str, Any]:
+    """One size in this process under cProfile, doing what the command does (load the YAML
+    file, :func:`advisor.optimize` with the remedies priced, the JSON written to a string):
+    the :data:`PROFILE_TOP` entries of largest cumulative time."""
+    from advisor.case import load_case
+    from advisor.optimizer import optimize
+
+    path = case_file(fleet_data(n_jobs, args.seed, args.overload), folder)
+
+    def command() -> str:
+        result = optimize(load_case(str(path)), time_limit_s=args.time_limit)
+        return json.dumps(result.to_dict(), indent=2, allow_nan=False)
+
+    profiler = cProfile.Profile()
+    start = time.perf_counter()
+    profiler.runcall(command)
+    wall = time.perf_counter() - start
+    entries = pstats.Stats(profiler).stats  # type: ignore[attr-defined]
+    rows = [
+        {
+            "function": f"{_short(file)}:{line}({name})",
+            "ncalls": ncalls,
+            "tottime_s": tottime,
+            "cumtime_s": cumtime,
+        }
+        for (file, line, name), (_, ncalls, tottime, cumtime, _) in entries.items()
+    ]
+    rows.sort(key=lambda r: -r["cumtime_s"])
+    return {
+        "jobs": n_jobs,
+        "what": "load_case(file); optimize(case, time_limit_s); json.dumps(result.to_dict())",
+        "wall_seconds_under_profile": wall,
+        "top_cumulative": rows[:PROFILE_TOP],
+    }
+
+
+def _short(file: str) -> str:
+    """A profiled file's path from the checkout or site-packages down (shorter JSON)."""
+    for root in (str(REPO) + os.sep, "site-packages" + os.sep):
+        if root in file:
+            return file.split(root, 1)[1]
+    return file
+
+
+def process_summary(result: dict[str, Any]) -> str:
+    """The process table: the advisor against the baseline, per size; the profile's top."""
+    head = (
+        f"{'jobs':>5} {'status':<10} {'gap':>8} {'advisor s':>9} {'baseline s':>10} "
+        f"{'ratio':>6} {'objective':>14} {'rel diff':>8} {'agree':>5} {'priced':>6} "
+        f"{'goal':>18} {'met':>5}"
+    )
+    lines = [head, "-" * len(head)]
+    lines_end = [
+        f"a process that only imports the command's modules: {result['import_seconds']:.2f} s"
+    ]
+    for s in result["sizes"]:
+        a, agree, goal = s["advisor"], s["objective_agreement"], s["goal"]
+        goal_text = "-"
+        if goal is not None:
+            goal_text = f"<= {goal['wall_seconds']:g} s"
+            if goal.get("ratio_to_baseline") is not None:
+                goal_text += f", <= {goal['ratio_to_baseline']:g}x"
+        lines.append(
+            f"{s['jobs']:>5} {a['status']:<10} {_num(a['gap'], '8.1e')} "
+            f"{a['wall_seconds']:>9.2f} {s['baseline']['total_seconds']:>10.2f} "
+            f"{s['ratio_advisor_to_baseline']:>6.2f} {_num(a['objective'], '14,.1f')} "
+            f"{_num(agree['relative_difference'], '8.1e')} {agree['agree']!s:>5} "
+            f"{a['remedies']['priced']!s:>6} {goal_text:>18} {s['goal_met']!s:>5}"
+        )
+    lines += lines_end
+    prof = result.get("profile")
+    if prof:
+        lines.append(
+            f"profile of {prof['jobs']} jobs in this process "
+            f"({prof['wall_seconds_under_profile']:.1f} s under cProfile); cumulative, own, where:"
+        )
+        for r in prof["top_cumulative"][:15]:
+            lines.append(f"  {r['cumtime_s']:8.2f} s {r['tottime_s']:8.2f} s  {r['function']}")
+    return "\n".join(lines)
+
+
 # ---- reporting --------------------------------------------------------------------------------
 def growth(sizes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Exponent a of wall seconds ~ N^a: between successive sizes, and fitted over all."""
@@ -614,14 +918,24 @@ def summary(result: dict[str, Any]) -> str:
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """The options (see the module docstring)."""
     p = argparse.ArgumentParser(
-        description="Time the fleet optimiser against fleet size and compare its plan with "
-        "scaling every job down by one factor."
+        description="Time the whole `advisor optimize CASE --format json` process against a plain "
+        "scipy MILP of the same fleet (issue 16); with --in-process, the optimiser's plan against "
+        "the naive remedy and the LP baselines."
     )
     p.add_argument(
-        "--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES), help="fleet sizes (jobs)"
+        "--sizes",
+        type=int,
+        nargs="*",
+        default=None,
+        help=f"fleet sizes (jobs); default {' '.join(map(str, DEFAULT_PROCESS_SIZES))}, "
+        f"with --in-process {' '.join(map(str, DEFAULT_SIZES))}",
     )
     p.add_argument(
-        "--time-limit", type=float, default=60.0, help="mixed-integer time limit per solve [s]"
+        "--time-limit",
+        type=float,
+        default=None,
+        help="mixed-integer time limit per solve [s]; default none (proven optimal), "
+        "with --in-process 60",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the fleets")
     p.add_argument(
@@ -630,11 +944,33 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=3.0,
         help="requested fleet's worst row as a multiple of the limit",
     )
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON results file")
+    p.add_argument(
+        "--profile",
+        type=int,
+        default=None,
+        metavar="JOBS",
+        help="also run this size in this process under cProfile (top cumulative entries)",
+    )
+    p.add_argument(
+        "--in-process",
+        action="store_true",
+        help="the earlier benchmark: advisor.optimize in this process, the naive remedy, the LPs",
+    )
+    p.add_argument("--out", type=Path, default=None, help="JSON results file")
     args = p.parse_args(argv)
-    if min(args.sizes) < 1:
+    if args.sizes is None:
+        args.sizes = list(DEFAULT_SIZES if args.in_process else DEFAULT_PROCESS_SIZES)
+    if args.in_process and args.time_limit is None:
+        args.time_limit = 60.0
+    if args.out is None:
+        args.out = DEFAULT_OUT if args.in_process else DEFAULT_PROCESS_OUT
+    if not args.sizes and args.profile is None:
+        p.error("nothing to run: give --sizes or --profile")
+    if args.sizes and min(args.sizes) < 1:
         p.error("--sizes must be at least 1")
-    if not args.time_limit > 0:
+    if args.profile is not None and (args.profile < 1 or args.in_process):
+        p.error("--profile takes a size of at least 1, and not with --in-process")
+    if args.time_limit is not None and not args.time_limit > 0:
         p.error("--time-limit must be positive")
     if not args.overload > 0:
         p.error("--overload must be positive")
@@ -642,8 +978,83 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the benchmark, write the JSON, print the summary."""
+    """Run the benchmark (the process one, or ``--in-process``), write the JSON, print it."""
     args = parse_args(argv)
+    return main_in_process(args, argv) if args.in_process else main_process(args, argv)
+
+
+def main_process(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """Issue 16's measurement: each size's whole ``advisor optimize`` process and baseline."""
+    started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    load_before = list(os.getloadavg())
+    facts = machine_facts()
+    imports = import_seconds()
+    sizes = []
+    profile = None
+    with tempfile.TemporaryDirectory(prefix="bench-optimize-") as tmp:
+        for n in args.sizes:
+            sizes.append(bench_process(n, args, Path(tmp)))
+            s = sizes[-1]
+            print(
+                f"{n} jobs: {s['advisor']['status']}, advisor {s['advisor']['wall_seconds']:.2f} s,"
+                f" baseline {s['baseline']['total_seconds']:.2f} s "
+                f"(x{s['ratio_advisor_to_baseline']:.2f}), objectives agree "
+                f"{s['objective_agreement']['agree']}",
+                file=sys.stderr,
+                flush=True,
+            )
+        if args.profile is not None:
+            profile = profile_size(args.profile, args, Path(tmp))
+    result = {
+        "benchmark": "bench_optimize (process)",
+        "timestamp_utc": started,
+        "command": " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])]),
+        "commit": git_commit(),
+        "machine": facts,
+        "settings": {
+            "sizes": args.sizes,
+            "time_limit_s": args.time_limit,
+            "seed": args.seed,
+            "overload": args.overload,
+            "options_per_job": 1 + EXTRA_OPTIONS,
+            "mip_rel_gap": MIP_REL_GAP,
+            "costs": dict(COSTS),
+            "grid": "benchmarks/make_fleet.py: four areas, three modes, envelope rule, 50 mHz",
+            "timer": "time.perf_counter around the advisor process (start to exit) and around "
+            "the baseline's tensors, assembly and solve in this process; one run per size",
+            "load_average_before": load_before,
+        },
+        "import_seconds": imports,
+        "sizes": sizes,
+        "profile": profile,
+        "load_average_after": list(os.getloadavg()),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    print(process_summary(result))
+    print(f"results written to {args.out}")
+    no_plan = [s["jobs"] for s in sizes if s["advisor"]["verification"] is None]
+    if no_plan:
+        print(f"bench_optimize: no plan for {no_plan} jobs (see status and notes)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def git_commit() -> str | None:
+    """The checkout's commit (with ``+dirty`` for uncommitted changes), or None outside git."""
+    try:
+        git = ["git", "-C", str(REPO)]
+        head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run([*git, "status", "--porcelain"], capture_output=True, text=True,
+                               check=True).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
+def main_in_process(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """The earlier benchmark (``--in-process``): write the JSON, print the summary."""
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     load_before = list(os.getloadavg())
     facts = machine_facts()
