@@ -703,6 +703,12 @@ def objective_agreement(advisor_out: dict[str, Any], base: dict[str, Any]) -> di
         "relative_difference": rel,
         "tolerance": tol,
         "agree": rel <= tol,
+        "baseline_screen_safe": base.get("screen_safe"),
+        "note": None
+        if base.get("screen_safe", True)
+        else "the baseline's plan is over the limit within HiGHS's feasibility tolerance (worst "
+        f"row {base.get('worst_row_fraction_of_limit'):.7f} of it; the screen finds it unsafe): "
+        "its value is not attainable, and its bound is the bound of that looser programme",
         "bounds": {"advisor": advisor_out.get("upper_bound"), "baseline": base.get("dual_bound")},
     }
 

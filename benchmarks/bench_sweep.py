@@ -63,16 +63,22 @@ import datetime as dt
 import gc
 import json
 import math
+import os
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from bench_optimize import fleet_data
+import yaml
+from bench_optimize import advisor_command, fleet_data, git_commit, process_env
 from machine import machine_facts
 from make_fleet import fleet_case
 
@@ -85,6 +91,9 @@ from advisor.screen import screen
 from advisor.sweep import sweep_screen
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "sweep.json"
+#: Results of ``--scaling`` (issue 16's sweep at 1 and 2 workers) and its default hours.
+SCALING_OUT = Path(__file__).resolve().parent / "results" / "sweep-scaling.json"
+SCALING_HOURS = 48
 #: Spread of the Monte Carlo scenarios (lognormal sigmas about the case's values).
 SIGMAS = {"damping_sigma": 0.3, "frequency_sigma": 0.05, "energy_sigma": 0.1}
 #: Jobs of the throughput case, of the scenario-growth series and of the planned fleet.
@@ -542,6 +551,234 @@ def bench_cluster_optimize(
     out["cluster"]["plans_agree_with_one_worker"] = True
 
 
+# ---- part 4: the sweep's parallel scaling, as issue 16 measures it ------------------------------
+def scaling_inputs(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
+    """The case file and the scenario table of the scaling runs: ``fleet_data(30)`` as YAML and
+    the first ``--scaling-hours`` rows of the 8 760-hour Monte Carlo table, as Parquet (exact)."""
+    data = fleet_data(JOBS, args.seed, args.overload)
+    case = case_from_dict(data)
+    year = scenarios_for(case, YEAR_HOURS, args.seed)
+    rows = slice(0, min(args.scaling_hours, YEAR_HOURS))
+    sub = Scenarios(
+        year.hours[rows],
+        year.frequency_hz[rows],
+        year.damping_ratio[rows],
+        year.kinetic_energy_j[rows],
+        year.mode_names,
+        year.area_names,
+        year.source,
+    )
+    case_path = folder / "fleet30.yaml"
+    case_path.write_text(yaml.safe_dump(data, sort_keys=False, width=100), encoding="utf-8")
+    table_path = folder / f"hours{len(sub)}.parquet"
+    sub.to_frame().to_parquet(table_path, index=False)
+    fits = advisor.sweep.request_fits(case, sub)
+    return {
+        "case": case,
+        "data": data,
+        "case_path": case_path,
+        "table_path": table_path,
+        "hours": len(sub),
+        "hours_to_solve": int((~fits).sum()),
+    }
+
+
+def _worker_schedstat() -> tuple[int, float, float]:
+    """This worker's pid and, over its threads, seconds on a CPU and waiting for one
+    (``/proc/<pid>/task/*/schedstat``: run and run-queue wait, ns); NaN off Linux."""
+    pid = os.getpid()
+    run = wait = 0
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            fields = (task / "schedstat").read_text().split()
+            run, wait = run + int(fields[0]), wait + int(fields[1])
+    except OSError:
+        return pid, math.nan, math.nan
+    return pid, run * 1e-9, wait * 1e-9
+
+
+def run_sweep_command(inputs: dict[str, Any], args: argparse.Namespace,
+                      where: list[str]) -> dict[str, Any]:  # fmt: skip
+    """Time ``advisor sweep CASE --scenarios TABLE --optimize --format json`` as a process."""
+    argv = [*advisor_command(), "sweep", str(inputs["case_path"]), "--scenarios",
+            str(inputs["table_path"]), "--optimize", "--format", "json", *where]  # fmt: skip
+    if args.time_limit is not None:
+        argv += ["--time-limit", f"{args.time_limit:g}"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load = list(os.getloadavg())
+    start = time.perf_counter()
+    done = subprocess.run(argv, capture_output=True, text=True, env=process_env(), check=False)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        msg = f"{' '.join(argv)} exited {done.returncode}:\n{done.stderr[-4000:]}"
+        raise RuntimeError(msg)
+    out = json.loads(done.stdout)
+    return {
+        "command": " ".join([Path(argv[0]).name, *argv[1:]]),
+        "wall_seconds": wall,
+        "command_cpu_seconds": (after.ru_utime - before.ru_utime)
+        + (after.ru_stime - before.ru_stime),
+        "load_average_before": load,
+        "load_average_after": list(os.getloadavg()),
+        "hours": pd.DataFrame(out["plans"]["hours"]),
+        "jobs": pd.DataFrame(out["plans"]["jobs"]),
+        "failed": out["failed"],
+    }
+
+
+def task_stream_facts(client: Any, since: float) -> dict[str, Any]:
+    """What the scheduler's task stream says about the solves since ``since`` (epoch seconds):
+    per task its compute seconds, per worker its busy seconds."""
+    try:
+        stream = client.get_task_stream(start=since)
+    except Exception as err:  # no task stream on this scheduler
+        return {"unavailable": f"{type(err).__name__}: {err}"}
+    busy: dict[str, float] = {}
+    solves = []
+    for t in stream:
+        compute = [s for s in t.get("startstops", []) if s.get("action") == "compute"]
+        seconds = sum(s["stop"] - s["start"] for s in compute)
+        busy[t["worker"]] = busy.get(t["worker"], 0.0) + seconds
+        if "_plan_hour" in str(t.get("key")):
+            solves.append(seconds)
+    solves_arr = np.array(solves, dtype=float)
+    return {
+        "tasks": len(stream),
+        "plan_tasks": len(solves),
+        "plan_task_seconds": {
+            "sum": float(solves_arr.sum()),
+            "median": float(np.median(solves_arr)) if solves else None,
+            "max": float(solves_arr.max()) if solves else None,
+        },
+        "worker_busy_seconds": sorted(busy.values(), reverse=True),
+    }
+
+
+def scaling_on_cluster(inputs: dict[str, Any], args: argparse.Namespace,
+                       workers: int) -> dict[str, Any]:  # fmt: skip
+    """The command on a fresh LocalCluster of ``workers`` single-threaded processes (``--scheduler``
+    its address): the cluster's start-up apart, the command's wall time, and per worker its CPU
+    and run-queue seconds during the command (``/proc``) and its busy seconds (task stream)."""
+    from dask.distributed import Client, LocalCluster
+
+    start = time.perf_counter()
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0"
+        ) as cluster,  # fmt: skip
+        Client(cluster) as client,
+    ):
+        client.wait_for_workers(workers)
+        started = time.perf_counter() - start
+        client.get_task_stream(start=time.time())  # installs the scheduler's task stream
+        since = time.time()
+        before = client.run(_worker_schedstat)
+        run = run_sweep_command(inputs, args, ["--scheduler", cluster.scheduler_address])
+        after = client.run(_worker_schedstat)
+        stream = task_stream_facts(client, since)
+    per_worker = []
+    for addr, (pid, cpu1, wait1) in after.items():
+        pid0, cpu0, wait0 = before.get(addr, (None, math.nan, math.nan))
+        same = pid0 == pid
+        per_worker.append(
+            {
+                "cpu_seconds": cpu1 - cpu0 if same else None,
+                "run_queue_wait_seconds": wait1 - wait0 if same else None,
+            }
+        )
+    return {"workers": workers, "cluster_startup_seconds": started, **run,
+            "per_worker": per_worker, "task_stream": stream}  # fmt: skip
+
+
+def plan_tables_agree(a: dict[str, Any], b: dict[str, Any]) -> str | None:
+    """None when two runs' plans agree (status and objective per hour to ``RTOL``, every plan
+    row equal), else what differs."""
+    try:
+        check_plans(SimpleNamespace(hours=a["hours"], jobs=a["jobs"]),
+                    SimpleNamespace(hours=b["hours"], jobs=b["jobs"]))  # fmt: skip
+    except AssertionError as err:
+        return str(err)[:2000]
+    return None
+
+
+def bench_scaling(args: argparse.Namespace) -> dict[str, Any]:
+    """``advisor sweep --optimize`` over the hours in this process (``--workers 1``) and on
+    LocalClusters of 1 and 2 workers; speed-up per worker t1 / (2 t2)."""
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
+        inputs = scaling_inputs(args, Path(tmp))
+        log(f"scaling: advisor sweep --optimize over {inputs['hours']} hours x {JOBS} jobs "
+            f"({inputs['hours_to_solve']} to solve)")  # fmt: skip
+        runs: dict[str, dict[str, Any]] = {}
+        log("scaling: --workers 1 (in the command's process)")
+        runs["in_process"] = run_sweep_command(inputs, args, ["--workers", "1"])
+        for w in (1, 2):
+            log(f"scaling: a LocalCluster of {w} worker(s) through --scheduler")
+            runs[f"cluster_{w}"] = scaling_on_cluster(inputs, args, w)
+    disagreements = {
+        name: plan_tables_agree(runs["in_process"], run)
+        for name, run in runs.items()
+        if name != "in_process"
+    }
+    t_in, t1, t2 = (runs[k]["wall_seconds"] for k in ("in_process", "cluster_1", "cluster_2"))
+    hours = runs["in_process"]["hours"]
+    solved = hours["solved"].astype(bool)
+    facts = {
+        name: {k: v for k, v in run.items() if k not in ("hours", "jobs")}
+        | {"solver_seconds_sum": float(run["hours"]["seconds"].sum())}
+        for name, run in runs.items()
+    }
+    return {
+        "what": "advisor sweep CASE --scenarios TABLE --optimize --format json, as a process",
+        "case": inputs["data"]["name"],
+        "jobs": JOBS,
+        "options_per_job": 1 + len(inputs["data"]["jobs"][0]["schedule"]["options"]),
+        "overload": args.overload,
+        "hours": inputs["hours"],
+        "hours_of_year_table": YEAR_HOURS,
+        "subset": f"the first {inputs['hours']} rows of the {YEAR_HOURS}-hour Monte Carlo table",
+        "hours_solved": int(solved.sum()),
+        "time_limit_s": args.time_limit,
+        "status_counts": {str(k): int(v) for k, v in hours["status"].value_counts().items()},
+        "runs": facts,
+        "speedup_per_worker": t1 / (2 * t2),
+        "speedup_per_worker_over_in_process": t_in / (2 * t2),
+        "goal_speedup_per_worker": 0.8,
+        "plans_agree": {k: v is None for k, v in disagreements.items()},
+        "disagreements": {k: v for k, v in disagreements.items() if v is not None},
+        "extrapolated_to_8760_hours": {
+            "note": "EXTRAPOLATED, not measured: wall seconds x 8760 / hours",
+            "cluster_1_s": t1 * YEAR_HOURS / inputs["hours"],
+            "cluster_2_s": t2 * YEAR_HOURS / inputs["hours"],
+        },
+    }
+
+
+def scaling_summary(s: dict[str, Any]) -> str:
+    """A few lines for a person about the scaling part."""
+    lines = [f"scaling: {s['subset']}, {s['hours_solved']} solved, {s['status_counts']}"]
+    for name, run in s["runs"].items():
+        extra = ""
+        if "per_worker" in run:
+            cpu = [w["cpu_seconds"] for w in run["per_worker"]]
+            wait = [w["run_queue_wait_seconds"] for w in run["per_worker"]]
+            extra = (
+                f"; start-up {run['cluster_startup_seconds']:.1f} s apart; workers' CPU "
+                f"{', '.join(f'{c:.1f}' for c in cpu if c is not None)} s, waiting for a CPU "
+                f"{', '.join(f'{c:.1f}' for c in wait if c is not None)} s"
+            )
+        lines.append(
+            f"  {name:<10} {run['wall_seconds']:8.1f} s (solver seconds summed "
+            f"{run['solver_seconds_sum']:.1f}){extra}"
+        )
+    lines.append(
+        f"  speed-up per worker t1/(2 t2) = {s['speedup_per_worker']:.3f} (goal >= 0.8); over "
+        f"the in-process run {s['speedup_per_worker_over_in_process']:.3f}; plans agree "
+        f"{s['plans_agree']}"
+    )
+    return "\n".join(lines)
+
+
 # ---- reporting --------------------------------------------------------------------------------
 def summary(result: dict[str, Any]) -> str:
     """A few lines for a person."""
@@ -656,8 +893,24 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--overload", type=float, default=3.0, help="planned request / limit (3)")
     p.add_argument("--seed", type=int, default=0, help="seed of the fleets and scenarios (0)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON results file")
+    p.add_argument(
+        "--scaling",
+        action="store_true",
+        help="only issue 16's part: advisor sweep --optimize as a process, in process and on "
+        "LocalClusters of 1 and 2 workers",
+    )
+    p.add_argument(
+        "--scaling-hours",
+        type=int,
+        default=SCALING_HOURS,
+        help=f"with --scaling: the first this many hours of the 8760 ({SCALING_HOURS})",
+    )
+    p.add_argument("--out", type=Path, default=None, help="JSON results file")
     args = p.parse_args(argv)
+    if args.out is None:
+        args.out = SCALING_OUT if args.scaling else DEFAULT_OUT
+    if args.scaling_hours < 1:
+        p.error("--scaling-hours must be at least 1")
     base = QUICK if args.quick else DEFAULTS
     for key, value in base.items():
         if getattr(args, key) is None:
@@ -675,8 +928,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the benchmark, write the JSON, print the summary."""
+    """Run the benchmark (or only its scaling part), write the JSON, print the summary."""
     args = parse_args(argv)
+    if args.scaling:
+        return main_scaling(args, argv)
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     facts = machine_facts()
     cluster = None if args.skip_cluster else Cluster(args.workers)
@@ -753,6 +1008,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(summary(result))
     print(f"results written to {args.out}")
     return 0
+
+
+def main_scaling(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """``--scaling``: write the JSON; exit 1 when the runs' plans disagree."""
+    started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    result = {
+        "benchmark": "bench_sweep --scaling",
+        "timestamp_utc": started,
+        "command": " ".join([Path(sys.argv[0]).name, *(sys.argv[1:] if argv is None else argv)]),
+        "commit": git_commit(),
+        "machine": {**machine_facts(), **versions()},
+        "settings": {
+            "jobs": JOBS,
+            "scaling_hours": args.scaling_hours,
+            "time_limit_s": args.time_limit,
+            "overload": args.overload,
+            "seed": args.seed,
+            "monte_carlo": SIGMAS,
+            "timer": "time.perf_counter around each advisor process, start to exit; cluster "
+            "start-up timed apart; one run each",
+        },
+    }
+    result["scaling"] = bench_scaling(args)
+    write(args.out, result)
+    print(scaling_summary(result["scaling"]))
+    print(f"results written to {args.out}")
+    return 0 if all(result["scaling"]["plans_agree"].values()) else 1
 
 
 if __name__ == "__main__":
