@@ -44,12 +44,34 @@ speed-up, the solver's own per-hour seconds, and an *extrapolation* (not a measu
 hours: seconds per hour x 8760 / workers. Without ``sweep_optimize`` the part is skipped and
 recorded as such.
 
+*The sweep's parallel scaling (``--scaling``, issue 16; only this part runs).* The whole
+command ``advisor sweep CASE --scenarios TABLE --optimize --format json`` timed as a process
+(``time.perf_counter`` around ``subprocess.run``, start to exit; the console script beside this
+interpreter, this checkout first on ``PYTHONPATH``, ``--time-limit`` passed on). CASE is
+``bench_optimize.fleet_data(30, seed, overload)`` written as YAML; TABLE is the first
+``--scaling-hours`` (default :data:`SCALING_HOURS`) rows of the 8 760-hour Monte Carlo table
+with the sigmas above, written as Parquet (exact): a stated subset, since every hour of this
+fleet needs a solve of seconds. It runs three times: ``--workers 1`` (the command's own process)
+and ``--scheduler`` at a fresh ``LocalCluster`` of 1 and then 2 single-threaded worker
+processes, whose start-up is timed apart. The speed-up per worker is t1 / (2 t2) over the
+1- and 2-worker clusters (issue 16's goal: at least 0.8), and t_in / (2 t2) against the
+command's own process. Beside each cluster run: per worker, the seconds its threads ran on a CPU
+and waited in the run queue for one (``/proc/<pid>/task/*/schedstat``, read on the worker before
+and after the command: waiting is time the machine's other processes took), its busy seconds and
+each solve task's compute seconds from the scheduler's task stream (idle workers, or one long
+task at the end, show there). The three runs' plans must agree (status and objective per hour to
+rel 1e-9, every plan row equal), or the command exits 1 after writing
+``benchmarks/results/sweep-scaling.json``. A per-hour extrapolation to 8 760 hours is written
+and labelled as one.
+
 How to run
 ----------
 From the repository root, with ``advisor[sweep]`` (dask[distributed], pyarrow) installed::
 
     python benchmarks/bench_sweep.py
     python benchmarks/bench_sweep.py --quick --out /tmp/sweep-quick.json
+    python benchmarks/bench_sweep.py --scaling                   # 48 hours, 1 and 2 workers
+    python benchmarks/bench_sweep.py --scaling --scaling-hours 720 --time-limit 60
 
 ``--quick`` shrinks every part for a smoke run (876 scenarios, 50 looped, growth over 10 30
 jobs and 876 2628 scenarios, 4 planned hours, one repeat); options given with it win. Results
@@ -754,6 +776,43 @@ def bench_scaling(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def scaling_diagnosis(s: dict[str, Any]) -> dict[str, Any]:
+    r"""Why the speed-up per worker is what it is, from the measured seconds of each cluster run.
+
+    Per run: the workers' CPU seconds summed (the work done: more at 2 workers than at 1 means
+    each solve got slower, e.g. by sharing caches and memory bandwidth), and per worker the
+    share of the command's wall time it was runnable, (CPU + run-queue wait) / wall: near 1, the
+    worker always had a task and lost only the CPU the machine's other processes took; well
+    below 1, it sat idle (waiting for tasks: start-up, imports, the serial screen, or the last
+    long task). With :math:`W_w` the CPU seconds and :math:`c_w` the share of a CPU a runnable
+    worker got, :math:`t_w \approx W_w / (w\, u_w\, c_w)`, so the speed-up per worker
+    :math:`t_1 / (2 t_2)` is the product of ``work_ratio`` :math:`W_1/W_2`, the runnable shares'
+    ratio and ``cpu_share_ratio`` :math:`c_2/c_1` (the machine).
+    """
+    out: dict[str, Any] = {}
+    for name in ("cluster_1", "cluster_2"):
+        run = s["runs"][name]
+        workers = [w for w in run["per_worker"] if w["cpu_seconds"] is not None]
+        cpu = sum(w["cpu_seconds"] for w in workers)
+        wait = sum(w["run_queue_wait_seconds"] for w in workers)
+        wall = run["wall_seconds"]
+        out[name] = {
+            "workers_cpu_seconds": cpu,
+            "workers_run_queue_wait_seconds": wait,
+            "runnable_share_per_worker": [
+                (w["cpu_seconds"] + w["run_queue_wait_seconds"]) / wall for w in workers
+            ],
+            "cpu_share_when_runnable": cpu / (cpu + wait) if cpu + wait > 0 else None,
+        }
+    one, two = out["cluster_1"], out["cluster_2"]
+    out["work_ratio_1_over_2"] = one["workers_cpu_seconds"] / two["workers_cpu_seconds"]
+    if one["cpu_share_when_runnable"] and two["cpu_share_when_runnable"]:
+        out["cpu_share_ratio_2_over_1"] = (
+            two["cpu_share_when_runnable"] / one["cpu_share_when_runnable"]
+        )
+    return out
+
+
 def scaling_summary(s: dict[str, Any]) -> str:
     """A few lines for a person about the scaling part."""
     lines = [f"scaling: {s['subset']}, {s['hours_solved']} solved, {s['status_counts']}"]
@@ -776,6 +835,16 @@ def scaling_summary(s: dict[str, Any]) -> str:
         f"the in-process run {s['speedup_per_worker_over_in_process']:.3f}; plans agree "
         f"{s['plans_agree']}"
     )
+    d = s.get("diagnosis")
+    if d:
+        runnable = ", ".join(f"{u:.2f}" for u in d["cluster_2"]["runnable_share_per_worker"])
+        lines.append(
+            f"  work (workers' CPU s) 1 worker {d['cluster_1']['workers_cpu_seconds']:.1f}, "
+            f"2 workers {d['cluster_2']['workers_cpu_seconds']:.1f}; at 2 workers each was "
+            f"runnable {runnable} of the wall time; a runnable worker got "
+            f"{d['cluster_1']['cpu_share_when_runnable']:.2f} of a CPU at 1 worker, "
+            f"{d['cluster_2']['cpu_share_when_runnable']:.2f} at 2"
+        )
     return "\n".join(lines)
 
 
@@ -1031,6 +1100,7 @@ def main_scaling(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         },
     }
     result["scaling"] = bench_scaling(args)
+    result["scaling"]["diagnosis"] = scaling_diagnosis(result["scaling"])
     write(args.out, result)
     print(scaling_summary(result["scaling"]))
     print(f"results written to {args.out}")
