@@ -777,39 +777,52 @@ def bench_scaling(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def scaling_diagnosis(s: dict[str, Any]) -> dict[str, Any]:
-    r"""Why the speed-up per worker is what it is, from the measured seconds of each cluster run.
+    r"""Why the speed-up per worker is what it is, from the measured seconds of the cluster runs.
 
-    Per run: the workers' CPU seconds summed (the work done: more at 2 workers than at 1 means
-    each solve got slower, e.g. by sharing caches and memory bandwidth), and per worker the
-    share of the command's wall time it was runnable, (CPU + run-queue wait) / wall: near 1, the
-    worker always had a task and lost only the CPU the machine's other processes took; well
-    below 1, it sat idle (waiting for tasks: start-up, imports, the serial screen, or the last
-    long task). With :math:`W_w` the CPU seconds and :math:`c_w` the share of a CPU a runnable
-    worker got, :math:`t_w \approx W_w / (w\, u_w\, c_w)`, so the speed-up per worker
-    :math:`t_1 / (2 t_2)` is the product of ``work_ratio`` :math:`W_1/W_2`, the runnable shares'
-    ratio and ``cpu_share_ratio`` :math:`c_2/c_1` (the machine).
+    With w workers, wall time :math:`t_w`, the workers' CPU seconds :math:`W_w` (the work, from
+    ``/proc``) and their busy seconds :math:`B_w` (a task running, from the task stream):
+    the *utilisation* :math:`u_w = B_w / (w\, t_w)` (below 1: a worker sat idle, waiting for
+    tasks: start-up, imports, the serial screen, the last long task) and the *CPU share*
+    :math:`c_w = W_w / B_w` (the share of a CPU a busy worker got: below 1, the machine's other
+    processes or the worker's own threads took the rest). Since :math:`t_w = W_w / (w u_w c_w)`
+    exactly,
+
+    .. math::
+
+        \frac{t_1}{2 t_2} = \frac{W_1}{W_2} \cdot \frac{u_2}{u_1} \cdot \frac{c_2}{c_1}.
+
+    The first two factors are the sweep's (work per solve, and idle workers); the last is the
+    machine's (with other processes busy, two workers share what one would get).
+    ``code_speedup_per_worker`` is the product of the first two: the speed-up per worker on a
+    machine that gives each busy worker the same share of a CPU at 1 and at 2 workers.
     """
     out: dict[str, Any] = {}
     for name in ("cluster_1", "cluster_2"):
         run = s["runs"][name]
-        workers = [w for w in run["per_worker"] if w["cpu_seconds"] is not None]
-        cpu = sum(w["cpu_seconds"] for w in workers)
-        wait = sum(w["run_queue_wait_seconds"] for w in workers)
-        wall = run["wall_seconds"]
+        w, wall = run["workers"], run["wall_seconds"]
+        cpu = sum(x["cpu_seconds"] for x in run["per_worker"] if x["cpu_seconds"] is not None)
+        busy = sum(run["task_stream"].get("worker_busy_seconds", []))
         out[name] = {
             "workers_cpu_seconds": cpu,
-            "workers_run_queue_wait_seconds": wait,
-            "runnable_share_per_worker": [
-                (w["cpu_seconds"] + w["run_queue_wait_seconds"]) / wall for w in workers
-            ],
-            "cpu_share_when_runnable": cpu / (cpu + wait) if cpu + wait > 0 else None,
+            "workers_busy_seconds": busy,
+            "utilisation": busy / (w * wall),
+            "cpu_share_when_busy": cpu / busy if busy > 0 else None,
         }
     one, two = out["cluster_1"], out["cluster_2"]
-    out["work_ratio_1_over_2"] = one["workers_cpu_seconds"] / two["workers_cpu_seconds"]
-    if one["cpu_share_when_runnable"] and two["cpu_share_when_runnable"]:
-        out["cpu_share_ratio_2_over_1"] = (
-            two["cpu_share_when_runnable"] / one["cpu_share_when_runnable"]
-        )
+    work = one["workers_cpu_seconds"] / two["workers_cpu_seconds"]
+    idle = two["utilisation"] / one["utilisation"]
+    machine = None
+    if one["cpu_share_when_busy"] and two["cpu_share_when_busy"]:
+        machine = two["cpu_share_when_busy"] / one["cpu_share_when_busy"]
+    out.update(
+        {
+            "work_ratio_1_over_2": work,
+            "utilisation_ratio_2_over_1": idle,
+            "cpu_share_ratio_2_over_1": machine,
+            "code_speedup_per_worker": work * idle,
+            "product_check": None if machine is None else work * idle * machine,
+        }
+    )
     return out
 
 
@@ -823,7 +836,8 @@ def scaling_summary(s: dict[str, Any]) -> str:
             wait = [w["run_queue_wait_seconds"] for w in run["per_worker"]]
             extra = (
                 f"; start-up {run['cluster_startup_seconds']:.1f} s apart; workers' CPU "
-                f"{', '.join(f'{c:.1f}' for c in cpu if c is not None)} s, waiting for a CPU "
+                f"{', '.join(f'{c:.1f}' for c in cpu if c is not None)} s, its threads "
+                "waiting for a CPU (summed) "
                 f"{', '.join(f'{c:.1f}' for c in wait if c is not None)} s"
             )
         lines.append(
@@ -837,13 +851,17 @@ def scaling_summary(s: dict[str, Any]) -> str:
     )
     d = s.get("diagnosis")
     if d:
-        runnable = ", ".join(f"{u:.2f}" for u in d["cluster_2"]["runnable_share_per_worker"])
+        one, two = d["cluster_1"], d["cluster_2"]
         lines.append(
-            f"  work (workers' CPU s) 1 worker {d['cluster_1']['workers_cpu_seconds']:.1f}, "
-            f"2 workers {d['cluster_2']['workers_cpu_seconds']:.1f}; at 2 workers each was "
-            f"runnable {runnable} of the wall time; a runnable worker got "
-            f"{d['cluster_1']['cpu_share_when_runnable']:.2f} of a CPU at 1 worker, "
-            f"{d['cluster_2']['cpu_share_when_runnable']:.2f} at 2"
+            f"  workers' CPU s {one['workers_cpu_seconds']:.1f} at 1 worker, "
+            f"{two['workers_cpu_seconds']:.1f} at 2; busy {one['utilisation']:.3f} and "
+            f"{two['utilisation']:.3f} of the wall time; a busy worker got "
+            f"{one['cpu_share_when_busy']:.3f} and {two['cpu_share_when_busy']:.3f} of a CPU"
+        )
+        lines.append(
+            f"  = work {d['work_ratio_1_over_2']:.3f} x utilisation "
+            f"{d['utilisation_ratio_2_over_1']:.3f} x CPU share {d['cpu_share_ratio_2_over_1']:.3f}"
+            f"; the sweep's own speed-up per worker {d['code_speedup_per_worker']:.3f}"
         )
     return "\n".join(lines)
 
