@@ -94,7 +94,9 @@ From the repository root, with the package installed::
 
 Options: ``--sizes`` (default 100 300; with ``--in-process`` 10 30 100), ``--time-limit``
 (seconds for the mixed-integer solve; default none, with ``--in-process`` 60), ``--seed``
-(default 0), ``--overload`` (default 3), ``--profile N``, ``--in-process``, ``--out`` (default
+(default 0), ``--overload`` (default 3), ``--profile N``, ``--process-timeout`` (seconds after
+which an advisor process is killed and its size recorded as ``timed out``; default none),
+``--in-process``, ``--out`` (default
 ``benchmarks/results/optimize-process.json``; with ``--in-process``
 ``benchmarks/results/optimize.json``). The JSON holds the machine facts, the commit, the
 settings and the per-size records; a table is printed (with ``--in-process``, with the growth of
@@ -641,13 +643,37 @@ def process_env() -> dict[str, str]:
     return env
 
 
-def run_advisor(path: Path, time_limit_s: float | None) -> dict[str, Any]:
-    """Time ``advisor optimize PATH --format json`` as a process; its exit code and JSON."""
+#: The JSON of a process stopped at ``--process-timeout``: no plan.
+TIMED_OUT = {
+    "status": "timed out",
+    "objective": None,
+    "upper_bound": None,
+    "gap": None,
+    "solve_seconds": None,
+    "plan": [],
+    "instructions": [],
+    "remedies": None,
+    "notes": [],
+}
+
+
+def run_advisor(
+    path: Path, time_limit_s: float | None, timeout_s: float | None = None
+) -> dict[str, Any]:
+    """Time ``advisor optimize PATH --format json`` as a process; its exit code and JSON.
+
+    A process still running after ``timeout_s`` is killed and recorded as ``timed out``.
+    """
     argv = [*advisor_command(), "optimize", str(path), "--format", "json"]
     if time_limit_s is not None:
         argv += ["--time-limit", f"{time_limit_s:g}"]
     start = time.perf_counter()
-    done = subprocess.run(argv, capture_output=True, text=True, env=process_env(), check=False)
+    try:
+        done = subprocess.run(argv, capture_output=True, text=True, env=process_env(),
+                              check=False, timeout=timeout_s)  # fmt: skip
+    except subprocess.TimeoutExpired:  # subprocess.run has killed it
+        wall = time.perf_counter() - start
+        return {"argv": argv, "wall_seconds": wall, "exit_code": None, "output": TIMED_OUT}
     wall = time.perf_counter() - start
     if done.returncode not in (0, 1):  # 1: infeasible, a result; 2: bad input; 3: solver failed
         msg = f"{' '.join(argv)} exited {done.returncode}:\n{done.stderr[-4000:]}"
@@ -734,7 +760,7 @@ def bench_process(n_jobs: int, args: argparse.Namespace, folder: Path) -> dict[s
     the same run."""
     data = fleet_data(n_jobs, args.seed, args.overload)
     path = case_file(data, folder)
-    run = run_advisor(path, args.time_limit)
+    run = run_advisor(path, args.time_limit, args.process_timeout)
     out = run["output"]
     verified = None
     if out["objective"] is not None and out["plan"]:
@@ -956,6 +982,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=None,
         metavar="JOBS",
         help="also run this size in this process under cProfile (top cumulative entries)",
+    )
+    p.add_argument(
+        "--process-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="kill an advisor process still running after this long; recorded as timed out",
     )
     p.add_argument(
         "--in-process",
