@@ -582,12 +582,12 @@ def _hour_rows(hour, res, solved: bool):
     return row, plan
 
 
-def _request_rows(case: Case, hour):
-    """The hour row and plan of a scenario where the request fits: the request, optimal."""
+def _request_rows(case: Case, hour) -> dict:
+    """The hour row of a scenario where the request fits: the request, optimal."""
     from .optimizer.plan import REQUEST_FITS_NOTE
 
     value = float(sum(j.priority * j.gpus for j in case.jobs))
-    row = {
+    return {
         "hour": hour,
         "status": "optimal",
         "objective": value,
@@ -602,18 +602,41 @@ def _request_rows(case: Case, hour):
             + (["planned on the case's two-area modes"] if case.grid is not None else [])
         ),
     }
-    plan = pd.DataFrame(
+
+
+def _request_plans(case: Case, hours: NDArray) -> pd.DataFrame:
+    """The plan rows of all the scenarios ``hours`` where the request fits, in one table: per
+    hour, every job at its request (``PLAN_JOB_COLUMNS``, hour by hour, jobs in case order).
+
+    One table for all of them rather than one per hour: a sweep where most hours fit spent most
+    of its time building those small tables, in this process, while a cluster's workers waited.
+    """
+    jobs = case.jobs
+    count = len(hours)
+    return pd.DataFrame(
         {
-            "hour": hour,
-            "job": [j.name for j in case.jobs],
-            "n_gpu": [j.gpus for j in case.jobs],
-            "iteration_period_s": [j.requested_period_s for j in case.jobs],
-            "duty": [j.requested_duty for j in case.jobs],
+            "hour": np.repeat(np.asarray(hours), len(jobs)),
+            "job": np.tile(np.array([j.name for j in jobs], dtype=object), count),
+            "n_gpu": np.tile(np.array([j.gpus for j in jobs]), count),
+            "iteration_period_s": np.tile(
+                np.array([j.requested_period_s for j in jobs], dtype=float), count
+            ),
+            "duty": np.tile(np.array([j.requested_duty for j in jobs], dtype=float), count),
             "throughput": 1.0,
             "changed": False,
         }
-    )
-    return row, plan
+    )[PLAN_JOB_COLUMNS]
+
+
+def _in_scenario_order(parts: list[tuple[NDArray, pd.DataFrame]]) -> pd.DataFrame:
+    """Plan tables, each with the scenario index of each of its rows, as one table in scenario
+    order (a scenario's rows kept in their order)."""
+    parts = [(s, df) for s, df in parts if len(df)]
+    if not parts:
+        return pd.DataFrame(columns=PLAN_JOB_COLUMNS)
+    table = pd.concat([df for _, df in parts], ignore_index=True)
+    order = np.argsort(np.concatenate([s for s, _ in parts]), kind="stable")
+    return table.iloc[order].reset_index(drop=True)
 
 
 def sweep_optimize(
@@ -658,37 +681,44 @@ def sweep_optimize(
     if fits is None:
         fits = request_fits(case, scenarios)
     todo = [int(s) for s in np.flatnonzero(~fits)]
-    out: dict[int, tuple] = {
-        int(s): _request_rows(case, scenarios.hours[s]) for s in np.flatnonzero(fits)
-    }
-    failed = []
-    if client is None:
-        for count, s in enumerate(todo, start=1):
-            out[s] = _plan_hour(case, scenarios, s, time_limit_s)
-            if progress is not None:
-                progress(count, len(todo))
-    elif todo:
-        from dask.distributed import as_completed
-
+    fitting = np.flatnonzero(fits)
+    futures = []
+    if client is not None and todo:  # the solves first: the workers start on them at once
         case_f, scen_f = client.scatter([case, scenarios], broadcast=True, hash=False)
         futures = client.map(
             _plan_hour, [case_f] * len(todo), [scen_f] * len(todo), todo,
             [time_limit_s] * len(todo), retries=2, pure=False,
         )  # fmt: skip
+    # meanwhile the hours where the request fits, all at once
+    rows: dict[int, dict] = {int(s): _request_rows(case, scenarios.hours[s]) for s in fitting}
+    parts = [(np.repeat(fitting, len(case.jobs)), _request_plans(case, scenarios.hours[fitting]))]
+    failed = []
+
+    def settle(s: int, row: dict, plan: pd.DataFrame | None) -> None:
+        rows[s] = row
+        if plan is not None:
+            parts.append((np.full(len(plan), s), plan))
+
+    if client is None:
+        for count, s in enumerate(todo, start=1):
+            settle(s, *_plan_hour(case, scenarios, s, time_limit_s))
+            if progress is not None:
+                progress(count, len(todo))
+    elif todo:
+        from dask.distributed import as_completed
+
         index = {f.key: s for s, f in zip(todo, futures, strict=True)}
         for count, fut in enumerate(as_completed(futures), start=1):
             s = index[fut.key]
             if fut.status == "finished":
-                out[s] = fut.result()
+                settle(s, *fut.result())
             else:
-                out[s] = _lost_rows(scenarios.hours[s], fut)
+                settle(s, *_lost_rows(scenarios.hours[s], fut))
                 failed.append(scenarios.hours[s])
             if progress is not None:
                 progress(count, len(todo))
-    rows = [out[s][0] for s in range(len(scenarios))]
-    plans = [out[s][1] for s in range(len(scenarios)) if out[s][1] is not None]
-    hours = pd.DataFrame(rows, columns=HOUR_COLUMNS)
-    jobs = pd.concat(plans, ignore_index=True) if plans else pd.DataFrame(columns=PLAN_JOB_COLUMNS)
+    hours = pd.DataFrame([rows[s] for s in range(len(scenarios))], columns=HOUR_COLUMNS)
+    jobs = _in_scenario_order(parts)
     return SweepPlans(
         hours=hours,
         jobs=jobs,

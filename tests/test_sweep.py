@@ -24,7 +24,13 @@ from advisor.case import case_from_dict, load_case, packaged_cases
 from advisor.errors import CaseError
 from advisor.grid import GWS_TO_J
 from advisor.scenarios import Scenarios, inertia_decline, monte_carlo, read_scenarios
-from advisor.sweep import request_fits, sweep_optimize, sweep_screen, sweep_windows
+from advisor.sweep import (
+    PLAN_JOB_COLUMNS,
+    request_fits,
+    sweep_optimize,
+    sweep_screen,
+    sweep_windows,
+)
 
 
 def _data(name: str) -> dict:
@@ -518,6 +524,21 @@ def test_sweep_optimize_is_the_optimiser_one_scenario_at_a_time(fleet_plans):
         mine = got.jobs[got.jobs["job"] == spec.name]
         assert summary.loc[spec.name, "hours_changed"] == mine["changed"].sum()
         assert summary.loc[spec.name, "least_gpus"] == mine["n_gpu"].min()
+
+
+def test_sweep_optimize_tables_are_the_per_hour_plans_in_scenario_order(fleet_plans):
+    # reference: advisor.optimize on each hour's case (which returns the request, unsolved,
+    # where it fits), its plan and hour row, hour after hour: what a loop over the hours gives.
+    # The sweep builds the hours where the request fits in one table, beside the solves, and
+    # must give exactly these tables, dtypes and row order included
+    case, sc, got = fleet_plans
+    data = _data("fleet")
+    refs = [optimize(_case_at(data, sc, s), remedies=False) for s in range(len(sc))]
+    plans = [r.plan.assign(hour=h)[PLAN_JOB_COLUMNS] for r, h in zip(refs, sc.hours, strict=True)]
+    pd.testing.assert_frame_equal(got.jobs, pd.concat(plans, ignore_index=True))
+    assert got.jobs["hour"].tolist() == np.repeat(sc.hours, len(case.jobs)).tolist()
+    assert got.hours["hour"].tolist() == sc.hours.tolist()
+    assert got.hours["note"].tolist() == ["; ".join(r.notes) for r in refs]
 
 
 def screen_fleet_safe(case, sc):
