@@ -59,8 +59,12 @@ command's own process. Beside each cluster run: per worker, the seconds its thre
 and waited in the run queue for one (``/proc/<pid>/task/*/schedstat``, read on the worker before
 and after the command: waiting is time the machine's other processes took), its busy seconds and
 each solve task's compute seconds from the scheduler's task stream (idle workers, or one long
-task at the end, show there). The three runs' plans must agree (status and objective per hour to
-rel 1e-9, every plan row equal), or the command exits 1 after writing
+task at the end, show there). Then the command runs once more (``--workers 1``) over all 8 760
+hours on the fleet scaled to :data:`YEAR_FIT_OVERLOAD` of the limit, where the request fits in
+every hour and nothing is solved: the command's serial part at a full year, which no worker
+shares. The three runs' plans
+must agree (status and objective per hour to rel 1e-9, every plan row equal), or the command
+exits 1 after writing
 ``benchmarks/results/sweep-scaling.json``. A per-hour extrapolation to 8 760 hours is written
 and labelled as one.
 
@@ -116,6 +120,8 @@ DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "sweep.json"
 #: Results of ``--scaling`` (issue 16's sweep at 1 and 2 workers) and its default hours.
 SCALING_OUT = Path(__file__).resolve().parent / "results" / "sweep-scaling.json"
 SCALING_HOURS = 48
+#: The request's worst row, as a multiple of the limit, of the fleet that fits in every hour.
+YEAR_FIT_OVERLOAD = 0.2
 #: Spread of the Monte Carlo scenarios (lognormal sigmas about the case's values).
 SIGMAS = {"damping_sigma": 0.3, "frequency_sigma": 0.05, "energy_sigma": 0.1}
 #: Jobs of the throughput case, of the scenario-growth series and of the planned fleet.
@@ -605,6 +611,26 @@ def scaling_inputs(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     }
 
 
+def year_fitting(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
+    """The command over all 8 760 hours of the table on a fleet whose request fits in every
+    hour (``fleet_data(30)`` scaled to :data:`YEAR_FIT_OVERLOAD` of the limit): no solve, so
+    this is the command's serial part at a full year (screen, fits, the plans' tables, JSON)."""
+    data = fleet_data(JOBS, args.seed, YEAR_FIT_OVERLOAD)
+    case = case_from_dict(data)
+    year = scenarios_for(case, YEAR_HOURS, args.seed)
+    inputs = {"case_path": folder / "fleet30-fits.yaml", "table_path": folder / "year.parquet"}
+    inputs["case_path"].write_text(yaml.safe_dump(data, sort_keys=False, width=100), "utf-8")
+    year.to_frame().to_parquet(inputs["table_path"], index=False)
+    fits = advisor.sweep.request_fits(case, year)
+    run = run_sweep_command(inputs, args, ["--workers", "1"])
+    return {
+        "what": f"{YEAR_HOURS} hours, the request at {YEAR_FIT_OVERLOAD} x the limit in the case",
+        "hours_request_fits": int(fits.sum()),
+        "hours_solved": int(run["hours"]["solved"].astype(bool).sum()),
+        **{k: v for k, v in run.items() if k not in ("hours", "jobs")},
+    }
+
+
 def _worker_schedstat() -> tuple[int, float, float]:
     """This worker's pid and, over its threads, seconds on a CPU and waiting for one
     (``/proc/<pid>/task/*/schedstat``: run and run-queue wait, ns); NaN off Linux."""
@@ -737,6 +763,8 @@ def bench_scaling(args: argparse.Namespace) -> dict[str, Any]:
         for w in (1, 2):
             log(f"scaling: a LocalCluster of {w} worker(s) through --scheduler")
             runs[f"cluster_{w}"] = scaling_on_cluster(inputs, args, w)
+        log(f"scaling: {YEAR_HOURS} hours where the request fits (the serial part), --workers 1")
+        year = year_fitting(args, Path(tmp))
     disagreements = {
         name: plan_tables_agree(runs["in_process"], run)
         for name, run in runs.items()
@@ -768,6 +796,7 @@ def bench_scaling(args: argparse.Namespace) -> dict[str, Any]:
         "goal_speedup_per_worker": 0.8,
         "plans_agree": {k: v is None for k, v in disagreements.items()},
         "disagreements": {k: v for k, v in disagreements.items() if v is not None},
+        "year_request_fits": year,
         "extrapolated_to_8760_hours": {
             "note": "EXTRAPOLATED, not measured: wall seconds x 8760 / hours",
             "cluster_1_s": t1 * YEAR_HOURS / inputs["hours"],
@@ -849,6 +878,12 @@ def scaling_summary(s: dict[str, Any]) -> str:
         f"the in-process run {s['speedup_per_worker_over_in_process']:.3f}; plans agree "
         f"{s['plans_agree']}"
     )
+    y = s.get("year_request_fits")
+    if y:
+        lines.append(
+            f"  {y['what']}: {y['hours_request_fits']} fit, {y['hours_solved']} solved; the "
+            f"command {y['wall_seconds']:.1f} s ({y['command_cpu_seconds']:.1f} CPU s)"
+        )
     d = s.get("diagnosis")
     if d:
         one, two = d["cluster_1"], d["cluster_2"]
