@@ -1026,6 +1026,7 @@ def main_process(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     """Issue 16's measurement: each size's whole ``advisor optimize`` process and baseline."""
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     load_before = list(os.getloadavg())
+    commit = git_commit()  # at the start: the code that runs
     facts = machine_facts()
     imports = import_seconds()
     sizes = []
@@ -1048,7 +1049,7 @@ def main_process(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
         "benchmark": "bench_optimize (process)",
         "timestamp_utc": started,
         "command": " ".join([Path(sys.argv[0]).name, *(argv or sys.argv[1:])]),
-        "commit": git_commit(),
+        "commit": commit,
         "machine": facts,
         "settings": {
             "sizes": args.sizes,

@@ -1135,11 +1135,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 def main_scaling(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
     """``--scaling``: write the JSON; exit 1 when the runs' plans disagree."""
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    commit = git_commit()  # at the start: the code that runs
     result = {
         "benchmark": "bench_sweep --scaling",
         "timestamp_utc": started,
         "command": " ".join([Path(sys.argv[0]).name, *(sys.argv[1:] if argv is None else argv)]),
-        "commit": git_commit(),
+        "commit": commit,
         "machine": {**machine_facts(), **versions()},
         "settings": {
             "jobs": JOBS,
