@@ -126,8 +126,10 @@ def enumerate_optimum(case, inside: float = 0.0) -> float | None:
         )
         res = linprog(
             -value,
-            A_ub=dev[:, combo],
-            b_ub=np.full(k * o, study.limit_hz * (1 - inside)),
+            # rows in units of the limit, so that the LP's absolute tolerance (1e-7) is 1e-7 of
+            # it (in Hz it was a few per cent of a limit of a few mHz)
+            A_ub=dev[:, combo] / study.limit_hz,
+            b_ub=np.full(k * o, 1.0 - inside),
             bounds=[(jb.smallest_gpus, jb.gpus) for jb in jobs],
             method="highs",
         )
@@ -249,14 +251,14 @@ def test_optimiser_matches_enumeration(kind):
         case = case_from_dict(fleet_data(specs, rule, limit_mhz))
         best = enumerate_optimum(case)
         result = optimize(case, remedies=False)
-        seen[reached] += 1
         if best is not None and enumerate_optimum(case, inside=1e-6) is None:
             # plans exist only on the limit itself, within 1e-6 of it (beyond the LP's own
             # tolerance; hypothesis shrinks to such knife edges): the screen's own sums decide
             # to the last bit (one such fleet, 4e-16 mHz over by the screen, is infeasible for
             # the optimiser as for the screen)
             assert result.status in ("infeasible", "optimal")
-            return
+            return  # not counted among the kinds drawn: it is no example of any
+        seen[reached] += 1
         if reached == "infeasible":
             assert best is None
         if best is None:

@@ -762,8 +762,8 @@ def _optimize(
     candidates = [sol] if st.has_solution(sol.status) else []
     if sol.status != st.OPTIMAL and sol.status != st.INFEASIBLE:
         notes.append(f"the mixed-integer solve ended {sol.detail} (time limit)")
-        relaxed = prog.relax()
-        rounded = _round(p, relaxed) if st.has_solution(relaxed.status) else None
+        # the programme's own relaxation, solved above: not solved again
+        rounded = _round(p, own) if st.has_solution(own.status) else None
         if rounded is not None:
             candidates.append(rounded)
     if not candidates and has_padding:
