@@ -163,6 +163,7 @@ def test_modal_response_equals_the_dense_pencils(ieee39, reduced_only):
     assert got.check_error < 1e-8
 
 
+@pytest.mark.slow  # 6-7 s: the fallback paths, not the physics
 def test_a_bad_reduced_result_falls_back_to_the_dense_path(ieee39, monkeypatch):
     # an eigenpair the pencil does not satisfy (here: every eigenvalue's real part turned)
     # fails the backward-error check at every shift, and the dense path answers
@@ -181,6 +182,7 @@ def test_a_bad_reduced_result_falls_back_to_the_dense_path(ieee39, monkeypatch):
     assert shifts == list(network_modes.SHIFTS_PER_S)
 
 
+@pytest.mark.slow  # 6-7 s: the fallback paths, not the physics
 def test_a_shift_at_an_eigenvalue_moves_to_the_next(ieee39, reduced_only, monkeypatch):
     # sigma = 0 is the angle reference's zero eigenvalue (the dense path's smallest: 7e-14):
     # J - 0 T is numerically singular and the pairs from it fail the backward-error check

@@ -552,6 +552,7 @@ def _same_plans(a, b):
     pd.testing.assert_frame_equal(a.summary, b.summary)
 
 
+@pytest.mark.slow  # 8 s: a worker killed and its tasks re-run
 def test_distributed_optimisation_survives_a_killed_worker(fleet_plans):
     # two worker processes; when the first solve comes back, one worker is killed (its
     # process exits): its solve in flight is rerun elsewhere, the nanny starts a new worker,

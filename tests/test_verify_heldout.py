@@ -264,8 +264,9 @@ def test_a_short_record_of_a_lightly_damped_mode_is_not_optimistic(duration_s, z
 HARD = [
     # (a) an ideal square wave (edges of 5 ms: a tenth of the meter's interval or less): its
     # continuum falls as 1/f² to the folding frequencies, no ramp to prove anything faster
-    (2.5, 0.02, 20.0, 0.03, 0.005, 0.01, None, 7),
-    (2.5, 0.02, 10.0, 0.03, 0.005, 0.01, None, 7),
+    # (5 s each: the exact response on a 1 ms grid; in the slow run)
+    pytest.param(2.5, 0.02, 20.0, 0.03, 0.005, 0.01, None, 7, marks=pytest.mark.slow),
+    pytest.param(2.5, 0.02, 10.0, 0.03, 0.005, 0.01, None, 7, marks=pytest.mark.slow),
     # (b) white meter noise of 10 % of the swing: the noise term is most of the disturbance
     (2.5, 0.02, 20.0, 0.03, 0.05, 0.10, None, 7),
     # (c) random telegraph power of 30 % of the swing flipping 40 times a second: flat to about
