@@ -1,6 +1,7 @@
 """Case files: the schema, loading by path or packaged name, and errors with field paths.
 
-A case is a YAML file (schema v1, documented in ``docs/case-format.md``). Loading validates every
+A case is a YAML file (schema v1 or v2, documented in ``docs/case-format.md``; v2 adds the
+placement fields: sites' capacities and jobs' candidate sites). Loading validates every
 field with pydantic (unknown keys are errors, so a typo is never ignored), then checks that every
 name a field refers to exists. Any problem is raised as :class:`advisor.errors.CaseError` naming
 the file, the field path and the value. This module knows no physics.
@@ -119,6 +120,17 @@ class Site(_Strict):
     bus: Annotated[int, Field(ge=0)] | Name | None = Field(
         None, description="Bus of the site in a network model (its number or name)."
     )
+    capacity_gpus: Annotated[int, Field(ge=1, le=10**9), _whole_number(1)] | None = Field(
+        None, description="Most GPUs planned at the site, all jobs together [GPUs] (schema v2)."
+    )
+    capacity_mw: Positive | None = Field(
+        None,
+        description="Most grid-side peak power at the site: every job's compute-phase power "
+        "through the site's efficiency, plus base_load_mw [MW] (schema v2).",
+    )
+    base_load_mw: NonNegative | None = Field(
+        None, description="The site's other load (cooling, CPUs, storage) [MW] (schema v2)."
+    )
 
 
 class ScheduleOption(_Strict):
@@ -195,7 +207,13 @@ class Job(_Strict):
     """A synchronous training job as requested, and what its owner can change."""
 
     name: Name
-    site: Name
+    site: Name = Field(description="Where the job was requested to run.")
+    sites: list[Name] | None = Field(
+        None,
+        min_length=1,
+        description="Where it may run instead, ``site`` among them; absent: only ``site`` "
+        "(schema v2).",
+    )
     gpu_model: Name = "H100"
     gpus: Annotated[int, Field(ge=1, le=10**9), _whole_number(1)] = Field(
         description="Requested cluster size [GPUs]."
@@ -236,6 +254,13 @@ class Job(_Strict):
             return self.schedule.duty(self.schedule.requested_steps)
         assert self.duty is not None  # checked on loading
         return self.duty
+
+    @property
+    def candidate_sites(self) -> list[str]:
+        """The sites the job may run at, its requested ``site`` first."""
+        if self.sites is None:
+            return [self.site]
+        return [self.site] + [s for s in self.sites if s != self.site]
 
     @property
     def smallest_gpus(self) -> int:
@@ -304,14 +329,22 @@ class Costs(_Strict):
     storage_energy_per_kwh_day: NonNegative | None = Field(
         None, description="Storage energy capacity, annualised per day [currency / kWh d]."
     )
+    move_per_gpu_day: NonNegative | None = Field(
+        None,
+        description="Price of one GPU running away from its requested site, per day "
+        "[currency / GPU d] (schema v2).",
+    )
     storage_round_trip_efficiency: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = Field(
         0.9, description="Energy out over energy in of the storage in (0, 1] [-]."
     )
 
 
 class Case(_Strict):
-    """A screening case (schema v1)."""
+    """A screening case (schema v1, or v2 with the placement fields)."""
 
+    schema_version: Literal[1, 2] = Field(
+        1, description="1, or 2 for the placement fields (capacities, candidate sites)."
+    )
     name: Name = "case"
     nominal_frequency_hz: Positive = 60.0
     max_deviation_mhz: Positive = 50.0
@@ -407,6 +440,7 @@ def _reference_problems(case: Case) -> list[Problem]:
             problems.append(
                 Problem(f"sites.{name}.bus", "a site needs its bus on a network grid model")
             )
+    problems.extend(_placement_problems(case))
     for name, spec in case.gpu_models.items():
         if spec.idle_w > spec.tdp_w:
             problems.append(
@@ -427,6 +461,56 @@ def _reference_problems(case: Case) -> list[Problem]:
                     f"jobs[{i}].gpu_model",
                     f"no such GPU model (known: {', '.join(sorted(known_gpus))})",
                     job.gpu_model,
+                )
+            )
+    return problems
+
+
+#: The fields of schema v2 (placement), by where they sit.
+_V2_SITE_FIELDS = ("capacity_gpus", "capacity_mw", "base_load_mw")
+
+
+def _placement_problems(case: Case) -> list[Problem]:
+    """Candidate sites and capacities: their names, and that they need schema v2."""
+    problems: list[Problem] = []
+    v2 = case.schema_version >= 2
+    need = "needs schema_version: 2 (the placement fields)"
+    for name, site in case.sites.items():
+        for field in _V2_SITE_FIELDS:
+            value = getattr(site, field)
+            if value is not None and not v2:
+                problems.append(Problem(f"sites.{name}.{field}", need, value))
+        if (
+            site.capacity_mw is not None
+            and site.base_load_mw is not None
+            and site.base_load_mw > site.capacity_mw
+        ):
+            problems.append(
+                Problem(
+                    f"sites.{name}.base_load_mw",
+                    f"exceeds the site's capacity_mw {site.capacity_mw:g}",
+                    site.base_load_mw,
+                )
+            )
+    if case.costs is not None and case.costs.move_per_gpu_day is not None and not v2:
+        problems.append(Problem("costs.move_per_gpu_day", need, case.costs.move_per_gpu_day))
+    known = ", ".join(case.sites)
+    for i, job in enumerate(case.jobs):
+        if job.sites is None:
+            continue
+        if not v2:
+            problems.append(Problem(f"jobs[{i}].sites", need, job.sites))
+        for k, name in enumerate(job.sites):
+            if name not in case.sites:
+                problems.append(
+                    Problem(f"jobs[{i}].sites[{k}]", f"no such site (known: {known})", name)
+                )
+        for k, dup in _duplicates(job.sites):
+            problems.append(Problem(f"jobs[{i}].sites[{k}]", "site listed twice", dup))
+        if job.site not in job.sites:
+            problems.append(
+                Problem(
+                    f"jobs[{i}].sites", f"must include the job's own site {job.site!r}", job.sites
                 )
             )
     return problems

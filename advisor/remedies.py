@@ -916,6 +916,7 @@ def priced(costs: Costs | None) -> bool:
             costs.energy_per_mwh,
             costs.storage_power_per_kw_day,
             costs.storage_energy_per_kwh_day,
+            costs.move_per_gpu_day,
         )
     )
 

@@ -107,6 +107,7 @@ HEADERS = {
     "steps": "accumulation steps",
     "requested_gpus": "requested GPUs",
     "requested_period_s": "requested T_iter [s]",
+    "requested_site": "requested site",
     "throughput_change": "throughput change [%]",
     "binding": "binding row",
     "recommended": "the plan asks it",

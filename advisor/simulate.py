@@ -762,7 +762,7 @@ def _crossing(times, dev, limit, segs, scale) -> float:
 
 
 def planned_case(case: Case, result=None) -> Case:
-    """The case with every job at the optimiser's planned schedule and size.
+    """The case with every job at the optimiser's planned site, schedule and size.
 
     ``result`` is an :class:`~advisor.optimizer.OptimizeResult` of this case, if one is at hand
     (otherwise the case is optimised here).
@@ -784,6 +784,8 @@ def planned_case(case: Case, result=None) -> Case:
             dict(
                 job,
                 gpus=int(row.n_gpu),
+                site=getattr(row, "site", job["site"]),  # where the plan placed it
+                sites=None,
                 iteration_period_s=float(row.iteration_period_s),
                 duty=float(row.duty),
                 schedule=None,

@@ -95,6 +95,40 @@ def _largest_alone(prog: Programme, j: int, time_limit_s: float) -> int | None:
     return round(sol.objective)
 
 
+def _capacity_binding(p: _Problem, c: int, per_job, order, slack: float) -> dict[str, Any]:
+    """A binding capacity row as the diagnosis names it: the site, what it holds, the jobs."""
+    kind, site = p.capacity_names[c]
+    spec = p.case.sites[site]
+    names = [j.name for j in p.case.jobs]
+    if kind == "capacity_gpus":
+        limit, unit, scale = float(spec.capacity_gpus), "GPUs", spec.capacity_gpus + 0.5
+    else:
+        room = spec.capacity_mw - (spec.base_load_mw or 0.0)
+        limit, unit, scale = float(spec.capacity_mw), "MW", room
+    # rows are in units where the limit stands for the capacity (placement.capacity_rows)
+    to_unit = scale / p.programme.limit_hz
+    need = float(sum(per_job[j] for j in order)) * to_unit
+    base = 0.0 if kind == "capacity_gpus" else float(spec.base_load_mw or 0.0)
+    return {
+        "capacity": kind,
+        "site": site,
+        "limit": limit,
+        "unit": unit,
+        "needed": need + base,
+        "excess": float(slack) * scale,
+        "jobs": [
+            {
+                "job": names[j],
+                "needs": float(per_job[j]) * to_unit,
+                "min_gpus": int(p.programme.smallest[j]),
+            }
+            for j in order
+        ],
+        "detail": f"site {site} needs {need + base:,.1f} {unit} of its {limit:,.0f} {unit} "
+        f"({kind}) at the jobs' min_gpus",
+    }
+
+
 def _change(name: str, was: int, fits: int, detail: str) -> dict[str, Any]:
     return {
         "job": name,
@@ -119,12 +153,16 @@ def diagnose(p: _Problem, time_limit_s: float | None = None) -> dict[str, Any]:
     slack, m = elastic
     binding = []
     causes: dict[int, float] = {}
+    n_dev = len(p.row_names)
     for r in np.flatnonzero(slack > 1e-9):
-        mode, area = p.row_names[r]
         per_job = np.bincount(prog.job, weights=prog.deviation[r] * m, minlength=prog.n_jobs)
         order = [int(j) for j in np.argsort(-per_job) if per_job[j] > 0]
         for j in order:
             causes[j] = causes.get(j, 0.0) + float(per_job[j])
+        if r >= n_dev:  # a site's capacity (rows in units where the limit is the capacity)
+            binding.append(_capacity_binding(p, r - n_dev, per_job, order, slack[r]))
+            continue
+        mode, area = p.row_names[r]
         binding.append(
             {
                 "mode": mode,
@@ -166,10 +204,16 @@ def diagnose(p: _Problem, time_limit_s: float | None = None) -> dict[str, Any]:
                 )
                 changes.append(_change(names[j], was, fits, detail))
             smallest = "lower the min_gpus of " + ", ".join(parts) + " together"
-    worst = max(binding, key=lambda b: b["excess_mhz"]) if binding else None
+    modes = [b for b in binding if "mode" in b]
+    caps = [b for b in binding if "capacity" in b]
+    worst = max(modes, key=lambda b: b["excess_mhz"]) if modes else None
     message = "no plan keeps every mode within the limit at the jobs' min_gpus"
+    if caps and not modes:
+        message = "no plan keeps every site within its capacity at the jobs' min_gpus"
     if worst:
         message += (
             f": {worst['mode']} at {worst['area']} exceeds it by {worst['excess_mhz']:.2f} mHz"
         )
+    for cap in caps:
+        message += f"; {cap['detail']}"
     return {"message": message, "binding": binding, "changes": changes, "smallest_change": smallest}

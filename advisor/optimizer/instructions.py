@@ -110,8 +110,15 @@ def instructions(
     row_names: list[tuple[str, str]],
     alternatives: int = 2,
     study: Study | None = None,
+    moved: dict[int, tuple[str, str]] | None = None,
 ) -> list[Alternative]:
     """Ranked changes for every job whose request the plan does not keep.
+
+    ``case``, ``opts`` and ``deviation`` are those of the plan's placement (each job requested
+    at its planned site); ``moved`` maps each job the plan runs away from its requested site to
+    ``(requested site, planned site)``. A moved job's changes are all at its planned site: the
+    plan's change is a ``move`` (with its reschedule or resize, if any), and each change that
+    runs GPUs there is priced with ``costs.move_per_gpu_day`` per GPU, beside its throughput.
 
     Per job: the plan's change (``recommended``), alternatives (another schedule at the full
     size, a cap of the size at the requested schedule: N* given the rest of the plan,
@@ -125,11 +132,13 @@ def instructions(
     then the hardware remedies.
     """
     rows: list[Alternative] = []
+    moved = moved or {}
     changed = [
         j
         for j, job in enumerate(case.jobs)
-        if not (int(choice[j]) == opts.of(j)[0] and int(gpus[j]) == job.gpus)
+        if j in moved or not (int(choice[j]) == opts.of(j)[0] and int(gpus[j]) == job.gpus)
     ]
+    move_price = None if case.costs is None else case.costs.move_per_gpu_day
     budgets = {j: _budget(deviation, limit_hz, choice, gpus, j) for j in changed}
     stores, lines_of = (
         _stores(case, study, changed, budgets) if study is not None and changed else ({}, {})
@@ -151,15 +160,30 @@ def instructions(
             r = int(rows_[np.argmin(left)])
             return float(left.min()) * 1e3, f"{row_names[r][0]} at {row_names[r][1]}"
 
-        def alt(action: str, detail: str, x: int, n: int, recommended: bool = False, job=job):
+        away = j in moved
+
+        def alt(action: str, detail: str, x: int, n: int, recommended: bool = False, job=job,
+                away=away):  # fmt: skip
             left, where = margin(x, n)
             change = n * min(1.0, float(opts.throughput[x])) / job.gpus - 1.0
             lost_gpu_h = max(0.0, -change) * job.gpus * HOURS_PER_DAY
             cost = throughput_cost_per_day(case.costs, lost_gpu_h)
+            if away and n > 0:  # GPUs running away from the requested site
+                cost = None if cost is None or move_price is None else cost + move_price * n
             return Alternative(job.name, action, detail, change, left, recommended, where, cost)
 
         plan_text = _plan_text(case, opts, x_plan, n_plan, request)
-        rec = alt(_action(x_plan, n_plan, request, job.gpus), plan_text, x_plan, n_plan, True)
+        action = _action(x_plan, n_plan, request, job.gpus)
+        if away and n_plan > 0:
+            t = float(opts.period_s[x_plan])
+            where_to = (
+                f"run {job.name} at {moved[j][1]} (requested at {moved[j][0]}): "
+                f"{n_plan:,} GPUs at T_iter {t:.3f} s"
+            )
+            same = x_plan == request and n_plan == job.gpus
+            plan_text = where_to if same else f"{where_to}; {plan_text}"
+            action = "move" if same else f"move+{action}"
+        rec = alt(action, plan_text, x_plan, n_plan, True)
         # another schedule at the full size
         shifts: list[Alternative] = []
         for x in map(int, xs[1:]):
@@ -322,6 +346,8 @@ def _hardware(
 def _action(x: int, n: int, request: int, requested: int) -> str:
     if n == 0:
         return "defer"
+    if x == request and n == requested:
+        return "keep"
     if x != request and n != requested:
         return "reschedule+resize"
     return "reschedule" if x != request else "resize"

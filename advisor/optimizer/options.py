@@ -62,6 +62,10 @@ class Options:
         Option 0 of each job: its request.
     knob : tuple of str
         Per job: ``fixed``, ``options``, ``accumulation`` or ``padding``.
+    column : numpy.ndarray of int, optional
+        With candidate sites: the (job, site) column of each option, its index in the fleet
+        of :attr:`advisor.optimizer.placement.Placement.expanded` (the coefficients' job
+        index); by default the job itself.
     """
 
     job: NDArray
@@ -71,10 +75,16 @@ class Options:
     steps: NDArray
     is_request: NDArray
     knob: tuple[str, ...]
+    column: NDArray | None = None
 
     def of(self, j: int) -> NDArray:
         """Indices of the options of job ``j`` (its request first)."""
         return np.flatnonzero(self.job == j)
+
+    @property
+    def columns(self) -> NDArray:
+        """The coefficients' job index of each option (:attr:`column`, or the job)."""
+        return self.job if self.column is None else self.column
 
 
 def _job_table(job, padding_points: int) -> tuple[list[float], list[float], list[float], list[int]]:
@@ -115,27 +125,41 @@ def padding_grid_s(requested_s: float, longest_s: float, points: int) -> NDArray
     return np.geomspace(requested_s, longest_s, max(points, 2))
 
 
-def fleet_options(case: Case, padding_points: int = PADDING_GRID_POINTS) -> Options:
-    """The admissible schedules of every job of a case."""
-    cols: dict[str, list] = {k: [] for k in ("job", "period", "duty", "theta", "steps", "req")}
-    knobs = []
-    for j, job in enumerate(case.jobs):
+def fleet_options(
+    case: Case, padding_points: int = PADDING_GRID_POINTS, owner: NDArray | None = None
+) -> Options:
+    """The admissible schedules of every job of a case.
+
+    With ``owner`` (the job of each job of ``case``, which is then a placement's expanded
+    case, :mod:`advisor.optimizer.placement`), the options of each (job, site) column, with
+    ``job`` the owner and ``column`` the column; the request is the first option of a job's
+    first column (its requested site).
+    """
+    cols: dict[str, list] = {
+        k: [] for k in ("job", "column", "period", "duty", "theta", "steps", "req")
+    }
+    knobs: dict[int, str] = {}
+    for v, job in enumerate(case.jobs):
+        j = v if owner is None else int(owner[v])
         periods, duties, thetas, steps = _job_table(job, padding_points)
+        first = j not in knobs
         cols["job"] += [j] * len(periods)
+        cols["column"] += [v] * len(periods)
         cols["period"] += periods
         cols["duty"] += duties
         cols["theta"] += thetas
         cols["steps"] += steps
-        cols["req"] += [True] + [False] * (len(periods) - 1)
-        knobs.append(job.schedule.kind if job.schedule is not None else "fixed")
+        cols["req"] += [first] + [False] * (len(periods) - 1)
+        knobs.setdefault(j, job.schedule.kind if job.schedule is not None else "fixed")
     return Options(
+        column=None if owner is None else np.array(cols["column"], dtype=int),
         job=np.array(cols["job"], dtype=int),
         period_s=np.array(cols["period"], dtype=float),
         duty=np.array(cols["duty"], dtype=float),
         throughput=np.array(cols["theta"], dtype=float),
         steps=np.array(cols["steps"], dtype=int),
         is_request=np.array(cols["req"], dtype=bool),
-        knob=tuple(knobs),
+        knob=tuple(knobs[j] for j in range(len(knobs))),
     )
 
 

@@ -49,6 +49,7 @@ from .options import (
     padding_cell_bounds,
     padding_grid_s,
 )
+from .placement import Placement, capacity_rows, capacity_use, placed_case, placement
 
 __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
 
@@ -65,6 +66,7 @@ TIE_BREAK_NODES = 100
 
 PLAN_COLUMNS = [
     "job",
+    "site",
     "n_gpu",
     "iteration_period_s",
     "duty",
@@ -73,6 +75,7 @@ PLAN_COLUMNS = [
     "steps",
     "requested_gpus",
     "requested_period_s",
+    "requested_site",
 ]
 INSTRUCTION_COLUMNS = [
     "rank",
@@ -207,67 +210,109 @@ class OptimizeResult:
 
 @dataclass(frozen=True)
 class _Problem:
+    """The programme of a case and what its rows and columns stand for.
+
+    With a :class:`~advisor.optimizer.placement.Placement`, ``study`` is the study of its
+    expanded fleet (one job per (job, site) column), the options carry their column, and the
+    programme's rows are the deviation rows (``deviation``, ``row_names``) followed by the
+    sites' capacity rows (``capacity_names``).
+    """
+
     case: Case
     study: Study
     opts: Options
-    deviation: NDArray  # (R, X)
+    deviation: NDArray  # (R, X): the deviation rows only
     programme: Programme
     row_names: list[tuple[str, str]]
+    placement: Placement | None = None
+    capacity_names: tuple[tuple[str, str], ...] = ()
 
 
-def _build(case: Case, study: Study, padding_points: int = PADDING_GRID_POINTS) -> _Problem:
-    opts = fleet_options(case, padding_points)
+def _build(
+    case: Case,
+    study: Study,
+    padding_points: int = PADDING_GRID_POINTS,
+    pl: Placement | None = None,
+) -> _Problem:
+    """The programme of a case (``study`` its study, or its placement's expanded study)."""
+    opts = fleet_options(
+        case if pl is None else pl.expanded, padding_points, None if pl is None else pl.owner
+    )
     k, o, _, _ = study.shape
-    c = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty)
+    c = option_coefficients_hz(study, opts.columns, opts.period_s, opts.duty)
     deviation = c.reshape(k * o, -1)
     priority = np.array([j.priority for j in case.jobs])
     value = priority[opts.job] * np.minimum(1.0, opts.throughput)
+    smallest = np.array([j.smallest_gpus for j in case.jobs], dtype=float)
+    largest = np.array([j.gpus for j in case.jobs], dtype=float)
+    rows, cap_names, closed = np.zeros((0, opts.job.size)), [], np.zeros(opts.job.size, bool)
+    if pl is not None:
+        rows, cap_names, closed = capacity_rows(pl, opts.columns, study.limit_hz)
     prog = Programme(
-        deviation=deviation,
+        deviation=np.vstack([deviation, rows]) if rows.size else deviation,
         limit_hz=study.limit_hz,
         value=value,
         job=opts.job,
-        smallest=np.array([j.smallest_gpus for j in case.jobs], dtype=float),
-        largest=np.array([j.gpus for j in case.jobs], dtype=float),
+        smallest=smallest,
+        largest=largest,
+        lowest=smallest[opts.job] if closed.any() else None,
+        highest=np.where(closed, 0.0, largest[opts.job]) if closed.any() else None,
     )
     names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
-    return _Problem(case, study, opts, deviation, prog, names)
+    return _Problem(case, study, opts, deviation, prog, names, pl, tuple(cap_names))
 
 
 def _relaxation(p: _Problem) -> Programme:
     """The programme whose LP relaxation bounds every admissible plan, padding cells included."""
-    cols_dev, cols_val, cols_job = [], [], []
+    cols_dev, cols_val, cols_job, cols_lo, cols_hi = [], [], [], [], []
     k, o, _, _ = p.study.shape
-    for j, job in enumerate(p.case.jobs):
-        xs = p.opts.of(j)
+    prog = p.programme
+    lo_x, hi_x = prog.sizes()
+    columns = p.opts.columns
+    for v in np.unique(columns):  # each job at each of its sites
+        xs = np.flatnonzero(columns == v)
+        j = int(p.opts.job[xs[0]])
+        job = p.case.jobs[j]
         if _pads(job):
             t0 = job.requested_period_s
             grid = padding_grid_s(t0, job.schedule.max_iteration_period_s, 4 * xs.size)
             if grid.size < 2:
                 grid = np.array([t0, t0])
             c_low, theta_high = padding_cell_bounds(
-                p.study, j, grid[:-1], grid[1:], job.requested_duty * t0, t0
+                p.study, int(v), grid[:-1], grid[1:], job.requested_duty * t0, t0
             )
-            cols_dev.append(c_low.reshape(k * o, -1))
+            cells = grid.size - 1
+            # the capacity rows do not depend on the schedule: the column's own, per cell
+            cap = prog.deviation[k * o :, xs[:1]].repeat(cells, axis=1)
+            cols_dev.append(np.vstack([c_low.reshape(k * o, -1), cap]))
             cols_val.append(job.priority * np.minimum(1.0, theta_high))
-            cols_job.append(np.full(grid.size - 1, j))
+            cols_job.append(np.full(cells, j))
+            cols_lo.append(np.full(cells, lo_x[xs[0]]))
+            cols_hi.append(np.full(cells, hi_x[xs[0]]))
         else:
-            cols_dev.append(p.deviation[:, xs])
-            cols_val.append(p.programme.value[xs])
+            cols_dev.append(prog.deviation[:, xs])
+            cols_val.append(prog.value[xs])
             cols_job.append(np.full(xs.size, j))
+            cols_lo.append(lo_x[xs])
+            cols_hi.append(hi_x[xs])
     return Programme(
         deviation=np.concatenate(cols_dev, axis=1),
-        limit_hz=p.programme.limit_hz,
+        limit_hz=prog.limit_hz,
         value=np.concatenate(cols_val),
         job=np.concatenate(cols_job),
-        smallest=p.programme.smallest,
-        largest=p.programme.largest,
+        smallest=prog.smallest,
+        largest=prog.largest,
+        lowest=None if prog.lowest is None else np.concatenate(cols_lo),
+        highest=None if prog.highest is None else np.concatenate(cols_hi),
     )
 
 
-def _move_cost(opts: Options) -> NDArray:
-    """Cost of leaving the request, lexicographic: first the number of jobs moved, then how far
-    they move (log period and duty). One move costs more than every distance together."""
+def _move_cost(opts: Options, home: NDArray | None = None) -> NDArray:
+    """Cost of leaving the request, lexicographic: first the number of jobs moved to another
+    site, then the number whose schedule changes, then how far the schedules move (log period
+    and duty). One site move costs more than every schedule change together, one schedule
+    change more than every distance together. ``home``: per option, whether it is at its job's
+    requested site (default: every option is)."""
     j = opts.job
     req_t = np.zeros(j.max() + 1)
     req_d = np.zeros(j.max() + 1)
@@ -277,7 +322,21 @@ def _move_cost(opts: Options) -> NDArray:
     per_job = np.zeros(j.max() + 1)
     np.maximum.at(per_job, j, far)
     one_move = 1.0 + float(per_job.sum())
-    return np.where(opts.is_request, 0.0, one_move + far)
+    # the request's schedule: the first option of each (job, site) column
+    columns = opts.columns
+    first = np.r_[True, columns[1:] != columns[:-1]]
+    schedule = np.where(first, 0.0, one_move + far)
+    if home is None:
+        return schedule
+    per_job = np.zeros(j.max() + 1)
+    np.maximum.at(per_job, j, schedule)
+    one_site = 1.0 + float(per_job.sum())
+    return schedule + np.where(home, 0.0, one_site)
+
+
+def _home(p: _Problem) -> NDArray | None:
+    """Per option, whether it is at its job's requested site (None: no placement)."""
+    return None if p.placement is None else p.placement.requested[p.opts.columns]
 
 
 def _round(p: _Problem, relaxed: Solution) -> Solution | None:
@@ -294,22 +353,26 @@ def _round(p: _Problem, relaxed: Solution) -> Solution | None:
     choice = np.array([xs[np.argmax(weight[xs])] for xs in map(p.opts.of, range(prog.n_jobs))])
     dev = prog.deviation[:, choice]
     value = prog.value[choice]
+    lo_x, hi_x = prog.sizes()
+    lo, hi = lo_x[choice], hi_x[choice]
+    if np.any(lo > hi):  # an option closed to this job (a site with no room)
+        return None
     rows = np.flatnonzero(np.any(dev > 0, axis=1))
     start = time.perf_counter()
     res = linprog(
         -value / prog.value_scale,
         A_ub=dev[rows] / prog.limit_hz if rows.size else None,
         b_ub=np.ones(rows.size) if rows.size else None,
-        bounds=np.column_stack([prog.smallest, prog.largest]),
+        bounds=np.column_stack([lo, hi]),
         method="highs-ds",
     )
     if res.status != 0 or res.x is None:  # infeasible at the heaviest options, or a failure
         return None
-    m = np.clip(np.floor(res.x * (1 + 1e-12)), prog.smallest, prog.largest)
-    m = fit_sizes(dev, m, prog.smallest, prog.limit_hz)
+    m = np.clip(np.floor(res.x * (1 + 1e-12)), lo, hi)
+    m = fit_sizes(dev, m, lo, prog.limit_hz)
     if m is None:
         return None
-    m = _fill(dev, value, m.astype(float), prog.largest, prog.limit_hz)
+    m = _fill(dev, value, m.astype(float), hi, prog.limit_hz)
     z = np.zeros(prog.job.size)
     z[choice] = 1
     mm = np.zeros(prog.job.size)
@@ -432,7 +495,7 @@ def _tie_break(p: _Problem, own: Solution, choice, gpus, worth: float, cap: floa
     """
     prog = p.programme
     plan = _one_hot(p, choice, gpus, float(prog.value[choice] @ gpus), "plan")
-    move = _move_cost(p.opts)
+    move = _move_cost(p.opts, _home(p))
     if own.duals is None:
         sub, cols = prog, np.arange(prog.job.size)
     else:
@@ -507,30 +570,43 @@ def _fit(p: _Problem, sol: Solution):
     """A solver's point as a plan that meets every row exactly: (choice, gpus, value, sol)."""
     choice, gpus = _plan_arrays(p, sol)
     prog = p.programme
-    fitted = fit_sizes(p.deviation[:, choice], gpus, prog.smallest, prog.limit_hz)
+    fitted = fit_sizes(prog.deviation[:, choice], gpus, prog.smallest, prog.limit_hz)
     if fitted is None:
         return None
     return choice, fitted, float(prog.value[choice] @ fitted), sol
 
 
-def _passes_screen(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray) -> bool:
-    """The plan through the screening core: the optimiser's rows and the screen's fleet rule."""
-    jobs = np.arange(len(p.case.jobs))
+def _passes_screen(
+    p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray, columns: NDArray | None = None
+) -> bool:
+    """The plan through the screening core: the optimiser's rows, the screen's fleet rule and
+    the sites' capacities. ``columns``: each job's column of the study's fleet (default the
+    job; a placement's (job, site) column)."""
+    jobs = np.arange(len(p.case.jobs)) if columns is None else np.asarray(columns, int)
+    if p.placement is not None:
+        sites = [p.placement.site[v] for v in jobs]
+    else:
+        sites = [job.site for job in p.case.jobs]
+    if not all(u["within"] for u in capacity_use(p.case, sites, gpus)):
+        return False
     k, o, _, _ = p.study.shape
     limit = p.programme.limit_hz  # as the screen's verdict: no tolerance
     c = option_coefficients_hz(p.study, jobs, periods, duties).reshape(k * o, -1)
     if np.any(c @ gpus.astype(float) > limit):
         return False
+    fl = p.study.fleet
     f_hz, lines = line_coefficients_hz(
         p.study.grid,
         p.study.harmonics,
         np.arange(k)[:, None, None],
-        p.study.fleet.area_index[None, None, :],
+        fl.area_index[jobs][None, None, :],
         p.study.observed[None, :, None],
         periods,
         duties,
-        p.study.fleet.swing_w,
-        amplitude_w=fleet_amplitudes_w(p.study.fleet, p.study.harmonics, periods, duties),
+        fl.swing_w[jobs],
+        amplitude_w=fleet_amplitudes_w(
+            fl, p.study.harmonics, periods, duties, jobs=jobs[None, None, :]
+        ),
     )
     fleet = fleet_deviation_hz(
         f_hz, lines, gpus, p.study.rule, coincidence_hz=p.study.grid.coincidence_hz(f_hz[0, 0])
@@ -541,7 +617,7 @@ def _passes_screen(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray
 def _keep_requests(p: _Problem, choice: NDArray, gpus: NDArray) -> NDArray:
     """Greedy tie-break: move a job back towards its request where that loses no value."""
     prog = p.programme
-    cost = _move_cost(p.opts)
+    cost = _move_cost(p.opts, _home(p))
     choice = choice.copy()
     used = prog.deviation[:, choice] @ gpus
     for j in np.argsort(-cost[choice]):
@@ -595,18 +671,20 @@ def optimize(
     OptimizeResult
     """
     case = load_case(case)
+    pl = _placing(case)
     if case.grid is not None and not two_area:
-        from ..network.lines import network_study
+        from ..network.lines import case_network
 
-        study = network_study(case)
+        model = case_network(case)  # the request's operating point
+        study_of = _network_study_of(model)
         where = f"planned on the network response of {case.grid.case}"
-        study, result = _plan_at_its_operating_point(
-            case, study, _optimize(case, study, time_limit_s, remedies), time_limit_s, remedies
-        )
+        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of)
+        study, result = _plan_at_its_operating_point(case, result, time_limit_s, remedies)
     else:
-        study = Study.from_case(case)
+        study_of = Study.from_case
         where = "planned on the case's two-area modes" if case.grid is not None else None
-        result = _optimize(case, study, time_limit_s, remedies)
+        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies)
+        study = Study.from_case(case)
     if remedies:
         result.remedies = request_remedies(case, study)
         if case.grid is None or two_area:
@@ -617,13 +695,25 @@ def optimize(
     return result
 
 
+def _expanded(case: Case, pl: Placement | None) -> Case:
+    """The case whose study the programme is built on: its placement's columns, if any."""
+    return case if pl is None else pl.expanded
+
+
+def _network_study_of(model):
+    """Studies of cases on one linearisation of the network (not each case's own)."""
+    from ..network.lines import network_study
+
+    return lambda c: network_study(c, model)
+
+
 #: Times a network plan is re-planned on the network linearised at its own operating point
 #: before the optimiser gives up (each costs a load, a power flow and an eigensolve).
 OPERATING_POINT_ROUNDS = 3
 
 
 def _plan_at_its_operating_point(
-    case: Case, study: Study, result: OptimizeResult, time_limit_s: float | None, remedies: bool
+    case: Case, result: OptimizeResult, time_limit_s: float | None, remedies: bool
 ) -> tuple[Study, OptimizeResult]:
     """A network plan that holds at its own operating point.
 
@@ -640,6 +730,8 @@ def _plan_at_its_operating_point(
     from ..network.screen import network_screen
     from ..simulate import planned_case
 
+    pl = _placing(case)
+    study = network_study(case)
     for _ in range(OPERATING_POINT_ROUNDS):
         if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
             return study, result
@@ -663,8 +755,9 @@ def _plan_at_its_operating_point(
             f"{worst['deviation_mhz']:.2f} mHz at {worst['area']}): planned again on the "
             "network linearised there"
         )
-        study = network_study(case, case_network(planned))
-        result = _optimize(case, study, time_limit_s, remedies)
+        study_of = _network_study_of(case_network(planned))
+        study = study_of(case)
+        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of)
         result.notes.append(note)
     planned_some = not result.plan.empty and (result.plan["n_gpu"] > 0).any()
     if planned_some and not network_screen(planned_case(case, result)).safe:
@@ -716,17 +809,52 @@ def _check_time_domain(result: OptimizeResult) -> None:
     result.instructions = merged
 
 
+def _placing(case: Case) -> Placement | None:
+    """The case's placement when it has a site to move to or a capacity to keep, else None."""
+    pl = placement(case)
+    return pl if pl.moves or pl.capacities else None
+
+
+def _placed(p: _Problem, choice: NDArray, study_of, points: int) -> tuple[_Problem, NDArray]:
+    """The problem of the case with every job at its chosen site, and the choice in it.
+
+    Each (job, site) column holds the job's options in the same order at every site, so an
+    option's place within its column carries over to the placed case, where the job is
+    requested at that site.
+    """
+    if p.placement is None:
+        return p, choice
+    columns = p.opts.columns[choice]
+    placed = placed_case(p.case, [p.placement.site[v] for v in columns])
+    q = _build(placed, study_of(placed), points)
+    out = np.array(
+        [
+            q.opts.of(j)[0] + int(choice[j] - np.flatnonzero(p.opts.columns == v)[0])
+            for j, v in enumerate(columns)
+        ]
+    )
+    return q, out
+
+
 def _optimize(
-    case: Case, study: Study, time_limit_s: float | None, remedies: bool
+    case: Case,
+    study: Study,
+    time_limit_s: float | None,
+    remedies: bool,
+    study_of=Study.from_case,
 ) -> OptimizeResult:
+    """The plan of a case (module doc); ``study`` is the study of its placement's expanded
+    fleet where it has one (:func:`_placing`), and ``study_of`` gives the study of a case on
+    the same grid (the plan's, with every job at its chosen site)."""
     if time_limit_s is not None and not math.isfinite(time_limit_s):
         time_limit_s = None
     start = time.perf_counter()
-    n_pad = sum(_pads(j) for j in case.jobs)
+    pl = _placing(case)
+    n_pad = sum(len(j.candidate_sites) * _pads(j) for j in case.jobs)
     has_padding = n_pad > 0
     # as fine a padding grid as a budget of columns allows
     points = int(np.clip(PADDING_COLUMNS // max(1, n_pad), PADDING_GRID_POINTS, 400))
-    p = _build(case, study, padding_points=points)
+    p = _build(case, study, padding_points=points, pl=pl)
     prog = p.programme
     notes: list[str] = []
     requested = float(sum(j.priority * j.gpus for j in case.jobs))
@@ -737,12 +865,14 @@ def _optimize(
     ask_gpus = prog.largest.astype(int)
     periods, duties = p.opts.period_s[ask], p.opts.duty[ask]
     if np.all(prog.deviation[:, ask] @ ask_gpus <= prog.limit_hz) and _passes_screen(
-        p, ask_gpus, periods, duties
+        p, ask_gpus, periods, duties, p.opts.columns[ask]
     ):
         value = float(prog.value[ask] @ ask_gpus)
         notes.append(REQUEST_FITS_NOTE)
-        return _result(p, ask, ask_gpus, periods, duties, p.opts.throughput[ask], st.OPTIMAL,
-                       value, requested, 0.0, notes, start, requested, remedies)  # fmt: skip
+        q, ask = _placed(p, ask, study_of, points)
+        return _result(q, ask, ask_gpus, periods, duties, q.opts.throughput[ask], st.OPTIMAL,
+                       value, requested, 0.0, notes, start, requested, remedies,
+                       case)  # fmt: skip
 
     bound = _relaxation(p).relax()
     upper = bound.bound if bound.status == st.OPTIMAL else None
@@ -769,7 +899,8 @@ def _optimize(
     if not candidates and has_padding:
         # nothing on the padding grid; the relaxation over cells does not rule a plan out, so
         # look again on a grid eight times finer before giving up
-        p = _build(case, study, padding_points=8 * points)
+        points *= 8
+        p = _build(case, study, padding_points=points, pl=pl)
         prog = p.programme
         retry = prog.solve(time_limit_s=_left(time_limit_s, start))
         if st.has_solution(retry.status):
@@ -805,6 +936,7 @@ def _optimize(
             if tied is not None and tied[2] >= value - tol:
                 choice, gpus, value, _ = tied
     choice = _keep_requests(p, choice, gpus)
+    p, choice = _placed(p, choice, study_of, points)  # from here each job at its site
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
     thetas = p.opts.throughput[choice]
     status = st.FEASIBLE
@@ -812,7 +944,8 @@ def _optimize(
         from .refine import refine_padding
 
         better = refine_padding(p, choice, gpus, periods, duties, upper)
-        if better is not None:
+        # the refinement knows the modes' rows, not the sites' capacities: kept within them
+        if better is not None and _within_capacity(p.case, better[3]):
             periods, duties, thetas, gpus, note = better
             notes.append(note)
 
@@ -832,14 +965,28 @@ def _optimize(
         status = st.OPTIMAL if proven else st.FEASIBLE
 
     return _result(p, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
-                   notes, start, requested, remedies)  # fmt: skip
+                   notes, start, requested, remedies, case)  # fmt: skip
+
+
+def _within_capacity(case: Case, gpus: NDArray) -> bool:
+    """Whether every site's jobs (each at its ``site``) keep its capacities."""
+    return all(u["within"] for u in capacity_use(case, None, gpus))
 
 
 def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
-            notes, start, requested, remedies) -> OptimizeResult:  # fmt: skip
-    """The plan as a result: its table, instructions and safe windows."""
+            notes, start, requested, remedies, origin: Case) -> OptimizeResult:  # fmt: skip
+    """The plan as a result: its table, instructions and safe windows.
+
+    ``p`` is the problem with every job at its planned site; ``origin`` the case as
+    requested (where each job asked to run), which the result carries.
+    """
     case, prog = p.case, p.programme
-    plan = _plan_table(p, choice, gpus, periods, duties, thetas)
+    plan = _plan_table(p, choice, gpus, periods, duties, thetas, origin)
+    moved = {
+        j: (a.site, b.site)
+        for j, (a, b) in enumerate(zip(origin.jobs, case.jobs, strict=True))
+        if a.site != b.site
+    }
     opts, deviation, choice = _with_plan_columns(p, choice, periods, duties, thetas)
     inst = instructions(
         case,
@@ -850,6 +997,7 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
         gpus,
         p.row_names,
         study=p.study if remedies else None,
+        moved=moved,
     )
     inst_df = pd.DataFrame(
         [{"rank": 0, **{c: getattr(a, c) for c in INSTRUCTION_COLUMNS[1:]}} for a in inst],
@@ -860,7 +1008,7 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
         inst_df["rank"] = inst_df.groupby("job", sort=False).cumcount() + 1
     windows = safe_windows(case, p.study, opts, deviation, prog.limit_hz, choice, gpus)
     return OptimizeResult(
-        case=case,
+        case=origin,
         status=status,
         objective=objective,
         upper_bound=upper,
@@ -899,10 +1047,11 @@ def _with_plan_columns(p: _Problem, choice, periods, duties, thetas):
     return new, np.concatenate([p.deviation, extra.reshape(k * o, -1)], axis=1), choice
 
 
-def _plan_table(p, choice, gpus, periods, duties, thetas) -> pd.DataFrame:
+def _plan_table(p, choice, gpus, periods, duties, thetas, origin: Case) -> pd.DataFrame:
     rows = []
     for j, job in enumerate(p.case.jobs):
-        moved = not (
+        requested_site = origin.jobs[j].site
+        moved = requested_site != job.site or not (
             math.isclose(periods[j], job.requested_period_s, rel_tol=1e-12)
             and math.isclose(duties[j], job.requested_duty, rel_tol=1e-12)
         )
@@ -910,6 +1059,7 @@ def _plan_table(p, choice, gpus, periods, duties, thetas) -> pd.DataFrame:
         rows.append(
             {
                 "job": job.name,
+                "site": job.site,
                 "n_gpu": int(gpus[j]),
                 "iteration_period_s": float(periods[j]),
                 "duty": float(duties[j]),
@@ -918,6 +1068,7 @@ def _plan_table(p, choice, gpus, periods, duties, thetas) -> pd.DataFrame:
                 "steps": steps,
                 "requested_gpus": job.gpus,
                 "requested_period_s": job.requested_period_s,
+                "requested_site": requested_site,
             }
         )
     table = pd.DataFrame(rows, columns=PLAN_COLUMNS)

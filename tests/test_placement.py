@@ -1,0 +1,322 @@
+"""Placement (issue 17): the optimiser chooses where each job runs, within the sites' capacities.
+
+Reference (independent of :mod:`advisor.optimizer.placement` and of the programme): every
+combination of one (site, schedule option) per job is enumerated; for each, the case is written
+again with every job requested at that site and schedule (a schema-v1 job, so the coefficients
+come from the plain screening core, no placement code), and the best whole sizes are found by
+scipy's ``milp`` (integer sizes) under the deviation rows and the capacity rows written out
+here from the case's fields:
+
+    sum_{j at s} N_j <= capacity_gpus_s,
+    sum_{j at s} N_j * tdp_j / efficiency_s <= 1e6 * (capacity_mw_s - base_load_mw_s).
+
+The best of them is the optimum; a plan is correct when its value lies between the optimum of
+the rows held 1e-6 of the limit inside it (the optimiser keeps every row 1e-9 inside,
+``discrete.ROW_MARGIN``) and the optimum on the limit itself.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+
+import numpy as np
+import pytest
+import yaml
+from scipy.optimize import Bounds, LinearConstraint, milp
+from typer.testing import CliRunner
+
+from advisor import optimize
+from advisor.case import case_from_dict, load_case, packaged_cases
+from advisor.cli import app
+from advisor.coefficients import Study
+from advisor.optimizer.options import fleet_options, option_coefficients_hz
+from tests.test_optimize import grid_data
+
+runner = CliRunner()
+
+
+def placement_data(limit_mhz: float = 20.0) -> dict:
+    """Three sites in three areas; ``sa`` holds 50 000 GPUs, ``sb`` 30 MW with 4 MW of its own."""
+    data = grid_data(limit=limit_mhz)
+    data["schema_version"] = 2
+    data["sites"]["sa"]["capacity_gpus"] = 50_000
+    data["sites"]["sb"].update(capacity_mw=30.0, base_load_mw=4.0)
+    return data
+
+
+def _job(name, site, sites, gpus, period, duty, min_gpus=0, options=()):
+    job = {
+        "name": name,
+        "site": site,
+        "sites": list(sites),
+        "gpus": gpus,
+        "iteration_period_s": period,
+        "duty": duty,
+        "min_gpus": min_gpus,
+    }
+    if options:
+        job["schedule"] = {"kind": "options", "options": list(options)}
+    return job
+
+
+def _as_v1(data: dict, sites: list[str], schedules: list[dict]) -> dict:
+    """The case with every job requested at a site and schedule, no candidates (module doc)."""
+    out = copy.deepcopy(data)
+    for job, site, sched in zip(out["jobs"], sites, schedules, strict=True):
+        job.update(site=site, sites=None, schedule=None, **sched)
+    return out
+
+
+def enumerate_placements(data: dict, inside: float = 0.0):
+    """Best value, and per combination (value, moves), of every (site, option) per job."""
+    case = case_from_dict(data)
+    opts = fleet_options(case)
+    per_job = []
+    for j, job in enumerate(case.jobs):
+        scheds = [
+            {"iteration_period_s": float(opts.period_s[x]), "duty": float(opts.duty[x]),
+             "theta": float(opts.throughput[x])}
+            for x in opts.of(j)
+        ]  # fmt: skip
+        per_job.append([(s, sc) for s in job.candidate_sites for sc in scheds])
+    limit = case.max_deviation_mhz * 1e-3
+    best, table = None, []
+    for combo in itertools.product(*per_job):
+        sites = [c[0] for c in combo]
+        scheds = [{k: v for k, v in c[1].items() if k != "theta"} for c in combo]
+        placed = case_from_dict(_as_v1(data, sites, scheds))
+        study = Study.from_case(placed)
+        k, o, _, _ = study.shape
+        jobs = np.arange(len(placed.jobs))
+        periods = np.array([s["iteration_period_s"] for s in scheds])
+        duties = np.array([s["duty"] for s in scheds])
+        dev = option_coefficients_hz(study, jobs, periods, duties).reshape(k * o, -1) / limit
+        rows, ub = [dev], [np.full(k * o, 1.0 - inside)]
+        for name, spec in case.sites.items():
+            at = np.array([s == name for s in sites], float)
+            if spec.capacity_gpus is not None:
+                rows.append(at[None, :])
+                ub.append([spec.capacity_gpus])
+            if spec.capacity_mw is not None:
+                tdp = np.array([case.gpu(jb.gpu_model).tdp_w for jb in case.jobs])
+                rows.append((at * tdp / spec.efficiency)[None, :])
+                ub.append([1e6 * (spec.capacity_mw - (spec.base_load_mw or 0.0))])
+        value = np.array(
+            [jb.priority * min(1.0, c[1]["theta"]) for jb, c in zip(case.jobs, combo, strict=True)]
+        )
+        res = milp(
+            -value,
+            constraints=LinearConstraint(np.vstack(rows), -np.inf, np.concatenate(ub)),
+            integrality=np.ones(len(jobs)),
+            bounds=Bounds([jb.smallest_gpus for jb in case.jobs], [jb.gpus for jb in case.jobs]),
+        )
+        if res.status != 0:
+            continue
+        moves = sum(s != jb.site for s, jb in zip(sites, case.jobs, strict=True))
+        table.append((-res.fun, moves))
+        best = -res.fun if best is None else max(best, -res.fun)
+    return best, table
+
+
+def _capacity_ok(case, plan) -> bool:
+    for name, spec in case.sites.items():
+        at = plan[plan["site"] == name]
+        gpus = int(at["n_gpu"].sum())
+        tdp = np.array([case.gpu(case.jobs[i].gpu_model).tdp_w for i in at.index])
+        mw = float((at["n_gpu"].to_numpy() * tdp).sum()) / spec.efficiency / 1e6
+        if spec.capacity_gpus is not None and gpus > spec.capacity_gpus:
+            return False
+        if spec.capacity_mw is not None and mw + (spec.base_load_mw or 0.0) > spec.capacity_mw:
+            return False
+    return True
+
+
+def _plan_screens_safe(data: dict, plan) -> bool:
+    """The plan written as a v1 case (each job at its planned site, schedule and size),
+    screened by the plain screen."""
+    from advisor import screen
+
+    out = copy.deepcopy(data)
+    jobs = []
+    for job, row in zip(out["jobs"], plan.itertuples(index=False), strict=True):
+        if row.n_gpu == 0:
+            continue
+        job.update(site=row.site, sites=None, schedule=None, gpus=int(row.n_gpu),
+                   iteration_period_s=float(row.iteration_period_s), duty=float(row.duty),
+                   min_gpus=None)  # fmt: skip
+        jobs.append(job)
+    out["jobs"] = jobs
+    return screen(case_from_dict(out)).safe
+
+
+def _random_fleet(seed: int) -> dict:
+    """Two or three jobs, each with two or three candidate sites and up to two options, on the
+    capacities of :func:`placement_data`, a limit drawn so that the request rarely fits."""
+    rng = np.random.default_rng(seed)
+    data = placement_data(float(rng.uniform(8.0, 30.0)))
+    for i in range(int(rng.integers(2, 4))):
+        sites = list(rng.permutation(["sa", "sb", "sc"])[: int(rng.integers(2, 4))])
+        options = [
+            {"iteration_period_s": float(rng.uniform(1.2, 8.0)),
+             "duty": float(rng.uniform(0.3, 0.9)), "throughput": float(rng.uniform(0.7, 1.0))}
+            for _ in range(int(rng.integers(0, 3)))
+        ]  # fmt: skip
+        gpus = int(rng.integers(5_000, 60_000))
+        data["jobs"].append(
+            _job(f"j{i}", sites[0], sites, gpus, float(rng.uniform(1.2, 8.0)),
+                 float(rng.uniform(0.3, 0.9)), int(rng.choice([0, gpus // 2])), options)
+        )  # fmt: skip
+    return data
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_placement_matches_an_enumeration(seed):
+    """The plan's value is the enumerated optimum over sites, schedules and whole sizes (module
+    doc), its bound is valid, it keeps every capacity, passes the plain screen at its sites, and
+    moves no more jobs than the fewest moves of any plan of its value."""
+    data = _random_fleet(seed)
+    best, table = enumerate_placements(data)
+    inside, _ = enumerate_placements(data, inside=1e-6)
+    case = case_from_dict(data)
+    result = optimize(case, remedies=False)
+    if best is None:
+        assert result.status == "infeasible"
+        return
+    assert result.status == "optimal"
+    assert (inside or 0.0) * (1 - 1e-7) - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
+    assert result.upper_bound >= result.objective
+    plan = result.plan
+    assert list(plan["requested_site"]) == [j.site for j in case.jobs]
+    assert all(s in j.candidate_sites for s, j in zip(plan["site"], case.jobs, strict=True))
+    assert _capacity_ok(case, plan)
+    assert _plan_screens_safe(data, plan)
+    moved = int((plan["site"] != plan["requested_site"]).sum())
+    fewest = min(m for v, m in table if v >= result.objective * (1 - 1e-9) - 1e-6)
+    assert moved == fewest
+    assert all(plan.loc[plan["site"] != plan["requested_site"], "changed"])
+
+
+def test_a_resonant_job_moves_to_the_area_outside_the_mode():
+    """Job atlas at sc sits on m2's resonance (T = 1/0.6 s; sc's area c is in m2 and not in m1);
+    area a takes part only in m1 (0.3 Hz), far below atlas's lines, so moving it to sa keeps its
+    full size and schedule, worth more than any reschedule (θ 0.8). Moving is its one change:
+    the instruction says where, and prices the GPUs away at costs.move_per_gpu_day."""
+    data = placement_data(limit_mhz=20.0)
+    data["sites"]["sa"]["capacity_gpus"] = 100_000
+    data["costs"] = {"lost_throughput_per_gpu_hour": 2.0, "move_per_gpu_day": 0.5}
+    data["jobs"] = [
+        _job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5, 0,
+             [{"iteration_period_s": 4.7, "duty": 0.5, "throughput": 0.8}]),
+    ]  # fmt: skip
+    stay = copy.deepcopy(data)
+    stay["jobs"][0]["sites"] = ["sc"]
+    pinned = optimize(case_from_dict(stay), remedies=False)
+    result = optimize(case_from_dict(data), remedies=False)
+    row = result.plan.iloc[0]
+    assert result.status == "optimal"
+    if row.site != "sa" or row.n_gpu != 40_000:
+        pytest.fail(f"expected atlas moved whole to sa, got {row.to_dict()}")
+    assert result.objective > pinned.objective  # pinned, it must lose throughput
+    rec = result.instructions[result.instructions["recommended"]].iloc[0]
+    assert rec.action == "move"
+    assert rec.detail.startswith("run atlas at sa (requested at sc): 40,000 GPUs at T_iter 1.667")
+    assert rec.cost_per_day == pytest.approx(0.5 * 40_000)
+
+
+def test_a_full_site_takes_no_more_than_its_capacity():
+    """Both jobs gain by moving to sa (outside m2), where 80 000 GPUs would fit the modes, but
+    sa holds 50 000: the plan fills it to exactly that (a capacity is a whole number of GPUs,
+    not one less for the programme's margins), and at sc, on m2's resonance, fewer than 10 000
+    fit, so both jobs go to sa."""
+    data = placement_data(limit_mhz=20.0)
+    data["jobs"] = [
+        _job("a1", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5),
+        _job("a2", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5),
+    ]
+    result = optimize(case_from_dict(data), remedies=False)
+    plan = result.plan
+    assert int(plan.loc[plan["site"] == "sa", "n_gpu"].sum()) == 50_000
+    best, _ = enumerate_placements(data)
+    assert result.objective == pytest.approx(best, rel=1e-7)
+
+
+def test_capacity_alone_makes_a_fleet_infeasible_and_the_diagnosis_names_it():
+    """Two jobs that must run whole (min_gpus = gpus) at sb, whose 26 MW of room (30 MW less 4
+    of base load) holds 26e6 * 0.9 / 700 = 33 428 H100s: 40 000 GPUs cannot fit anywhere, and
+    the diagnosis names sb's capacity_mw."""
+    data = placement_data(limit_mhz=500.0)  # no mode binds
+    data["jobs"] = [
+        _job("b1", "sb", ["sb"], 20_000, 3.0, 0.5, 20_000),
+        _job("b2", "sb", ["sb"], 20_000, 5.0, 0.5, 20_000),
+    ]
+    result = optimize(case_from_dict(data), remedies=False)
+    assert result.status == "infeasible"
+    caps = [b for b in result.diagnosis["binding"] if "capacity" in b]
+    assert caps
+    assert caps[0]["site"] == "sb"
+    assert caps[0]["capacity"] == "capacity_mw"
+    # 40 000 H100s at 700 W through 0.9, plus 4 MW of base load
+    assert caps[0]["needed"] == pytest.approx(40_000 * 700 / 0.9 / 1e6 + 4.0, rel=1e-6)
+    assert "site sb" in result.diagnosis["message"]
+
+
+def test_a_version_1_case_loads_unchanged_and_plans_as_before():
+    """Every packaged case is schema v1 (no placement field): it loads with version 1 and its
+    plan has each job at its own site."""
+    for name in packaged_cases():
+        case = load_case(name)
+        assert case.schema_version == 1
+        assert all(j.candidate_sites == [j.site] for j in case.jobs)
+    result = optimize("fleet", remedies=False)
+    assert list(result.plan["site"]) == list(result.plan["requested_site"])
+
+
+BAD = [
+    # (change to the v2 data, field path, words in the message)
+    (lambda d: d.pop("schema_version"), "sites.sa.capacity_gpus", "schema_version: 2"),
+    (lambda d: d["jobs"][0]["sites"].append("nowhere"), "jobs[0].sites[2]", "no such site"),
+    (lambda d: d["jobs"][0]["sites"].append("sa"), "jobs[0].sites[2]", "listed twice"),
+    (lambda d: d["jobs"][0].update(sites=["sa"]), "jobs[0].sites", "own site 'sc'"),
+    (lambda d: d["sites"]["sa"].update(capacity_gpus=0), "sites.sa.capacity_gpus", "greater"),
+    (lambda d: d["sites"]["sb"].update(capacity_mw=-5.0), "sites.sb.capacity_mw", "greater"),
+    (lambda d: d["sites"]["sb"].update(base_load_mw=31.0), "sites.sb.base_load_mw", "exceeds"),
+]
+
+
+@pytest.mark.parametrize(("change", "field", "words"), BAD)
+def test_bad_placement_fields_are_refused_with_their_path(tmp_path, change, field, words):
+    """Exit 2, the file, the field path and the value; no traceback, no plan printed."""
+    data = placement_data()
+    data["jobs"] = [_job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5)]
+    change(data)
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = runner.invoke(app, ["optimize", str(path), "--format", "json"])
+    assert res.exit_code == 2, res.output
+    assert f"{path}: {field}:" in res.output
+    assert words in res.output
+    assert "Traceback" not in res.output
+    assert '"plan"' not in res.output
+
+
+def test_moving_every_job_is_not_chosen_when_one_move_does():
+    """Two identical resonant jobs at sc, one limit that holds one of them whole: moving either to
+    sa (capacity 100 000) gives the optimum, moving both gives the same value; the tie-break
+    moves exactly one (fewest moves first)."""
+    data = placement_data(limit_mhz=20.0)
+    data["sites"]["sa"]["capacity_gpus"] = 100_000
+    one = _job("a1", "sc", ["sc", "sa"], 10_000, 1 / 0.6, 0.5)
+    data["jobs"] = [one, dict(one, name="a2")]
+    # the limit: one job alone at sc exactly fits (its deviation, from the plain screen)
+    from advisor import screen
+
+    alone = copy.deepcopy(data)
+    alone["jobs"] = [dict(one, sites=None)]
+    dev = float(screen(case_from_dict(alone)).jobs["deviation_mhz"].max())
+    data["max_deviation_mhz"] = dev * 1.5  # one fits whole, two do not
+    result = optimize(case_from_dict(data), remedies=False)
+    assert result.objective == pytest.approx(20_000)
+    assert (result.plan["site"] == "sa").sum() == 1
+    assert math.isclose(result.upper_bound, result.objective, rel_tol=1e-7)
