@@ -1247,12 +1247,22 @@ def validate_command(
             help="Folder for summary, lines, curves (CSV), validation.json and .png.",
         ),
     ] = None,
+    plan: Annotated[
+        str | None,
+        typer.Option(
+            "--plan",
+            metavar="FILE",
+            help="A plan of the case (advisor optimize CASE --format json): every job at its "
+            "planned site and size, about the plan's operating point.",
+        ),
+    ] = None,
 ) -> None:
     """Simulate jobs' square waves at their buses in ANDES and compare with the screens.
 
     The steady lines of each simulation are compared with the network's frequency response and
-    with the two-area screen. About 40 s of computing a period. Needs the optional extra
-    (ANDES):
+    with the two-area screen. With --plan, the case is the plan's: each job at the site (bus)
+    and size the optimiser placed it at, the network loaded with the plan's mean draws. About
+    40 s of computing a period. Needs the optional extra (ANDES):
 
     \b
       pip install 'advisor[network]'
@@ -1275,7 +1285,15 @@ def validate_command(
     check_periods(values, duration, settle, "--periods", texts)
     if out is not None:
         check_out_dir(out, VALIDATION_FILES)  # before hours of simulation
-    result = validation(case, jobs, values, harmonics, duration, settle, workers)
+    subject = case
+    if plan is not None:
+        from .case import load_case
+        from .optimizer.planfile import read_plan
+        from .simulate import planned_case
+
+        loaded = load_case(case)
+        subject = planned_case(loaded, plan=read_plan(plan, loaded))
+    result = validation(subject, jobs, values, harmonics, duration, settle, workers)
     summary = result.summary
     worst = summary.loc[summary["ratio"].sub(1).abs().idxmax()] if len(summary) else None
     data = {

@@ -761,23 +761,27 @@ def _crossing(times, dev, limit, segs, scale) -> float:
     return float(brentq(f, lo, hi, xtol=1e-9))
 
 
-def planned_case(case: Case, result=None) -> Case:
+def planned_case(case: Case, result=None, plan: pd.DataFrame | None = None) -> Case:
     """The case with every job at the optimiser's planned site, schedule and size.
 
-    ``result`` is an :class:`~advisor.optimizer.OptimizeResult` of this case, if one is at hand
-    (otherwise the case is optimised here).
+    ``result`` is an :class:`~advisor.optimizer.OptimizeResult` of this case, if one is at hand,
+    or ``plan`` its plan table (one row per job, in the case's order: ``n_gpu``,
+    ``iteration_period_s``, ``duty`` and, where the plan placed jobs, ``site``); otherwise the
+    case is optimised here. Jobs planned at 0 GPUs are left out.
     """
     from .case import case_from_dict
     from .optimizer import optimize
 
-    if result is None:
-        result = optimize(case)
-    if result.plan.empty:
-        msg = f"no plan to simulate: the optimiser ended {result.status}"
-        raise ValueError(msg)
+    if plan is None:
+        if result is None:
+            result = optimize(case)
+        if result.plan.empty:
+            msg = f"no plan to simulate: the optimiser ended {result.status}"
+            raise ValueError(msg)
+        plan = result.plan
     data = case.model_dump()
     jobs = []
-    for job, row in zip(data["jobs"], result.plan.itertuples(index=False), strict=True):
+    for job, row in zip(data["jobs"], plan.itertuples(index=False), strict=True):
         if row.n_gpu == 0:
             continue
         jobs.append(

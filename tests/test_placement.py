@@ -320,3 +320,21 @@ def test_moving_every_job_is_not_chosen_when_one_move_does():
     assert result.objective == pytest.approx(20_000)
     assert (result.plan["site"] == "sa").sum() == 1
     assert math.isclose(result.upper_bound, result.objective, rel_tol=1e-7)
+
+
+def test_a_schedule_change_is_preferred_to_a_move_of_equal_value():
+    """Atlas on m2's resonance at sc may move to sa (outside m2) or switch at sc to a schedule
+    of the same throughput (θ = 1) off resonance: both keep it whole, of equal value. Fewest
+    moves comes first, so it stays at sc and reschedules (a move weighed no more than a schedule
+    change would pick the move: its schedule is the request's)."""
+    data = placement_data(limit_mhz=20.0)
+    data["sites"]["sa"]["capacity_gpus"] = 100_000
+    data["jobs"] = [
+        _job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5, 0,
+             [{"iteration_period_s": 7.9, "duty": 0.5, "throughput": 1.0}]),
+    ]  # fmt: skip
+    result = optimize(case_from_dict(data), remedies=False)
+    row = result.plan.iloc[0]
+    assert result.objective == pytest.approx(40_000)
+    assert row.site == "sc"
+    assert row.iteration_period_s == pytest.approx(7.9)

@@ -125,6 +125,9 @@ class OptimizeResult:
     network : dict or None
         Planned on a network grid: the model, the operating point it was linearised about and
         the outputs' machines (:func:`advisor.network.lines.network_provenance`).
+    least_margin_mhz : float or None
+        The plan's least margin to the limit over the optimiser's own rows (every mode and
+        observed area, under the case's rule), on the model it was planned on [mHz].
     """
 
     case: Case
@@ -139,6 +142,7 @@ class OptimizeResult:
     diagnosis: dict[str, Any] | None = None
     notes: list[str] = field(default_factory=list)
     requested_objective: float = 0.0
+    least_margin_mhz: float | None = None
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
     network: dict[str, Any] | None = None
@@ -196,6 +200,7 @@ class OptimizeResult:
                 "gap": self.gap,
                 "solve_seconds": self.solve_seconds,
                 "requested_objective": self.requested_objective,
+                "least_margin_mhz": self.least_margin_mhz,
                 "plan": self.plan.to_dict(orient="records"),
                 "instructions": self.instructions.to_dict(orient="records"),
                 "safe_windows": self.windows,
@@ -743,10 +748,15 @@ def _plan_at_its_operating_point(
         )
         if check.safe:
             least = min(check.jobs["margin_mhz"].min(), check.fleet["margin_mhz"].min())
+            planned_on = (
+                ""
+                if result.least_margin_mhz is None
+                else f"; on the linearisation it was planned on, {result.least_margin_mhz:.3f} mHz"
+            )
             result.notes.append(
                 f"the plan screened again on the network linearised at its own operating "
                 f"point ({loads or 'no load added'}): within the limit, least margin "
-                f"{least:.3f} mHz"
+                f"{least:.3f} mHz{planned_on}"
             )
             return study, result
         worst = check.fleet.sort_values("margin_mhz").iloc[0]
@@ -1007,6 +1017,8 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
     if not inst_df.empty:
         inst_df["rank"] = inst_df.groupby("job", sort=False).cumcount() + 1
     windows = safe_windows(case, p.study, opts, deviation, prog.limit_hz, choice, gpus)
+    used = deviation[:, choice] @ np.asarray(gpus, float)
+    least = float(prog.limit_hz - used.max()) * 1e3 if used.size else None
     return OptimizeResult(
         case=origin,
         status=status,
@@ -1019,6 +1031,7 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
         windows={j.name: w for j, w in zip(case.jobs, windows, strict=True)},
         notes=notes,
         requested_objective=requested,
+        least_margin_mhz=least,
     )
 
 
