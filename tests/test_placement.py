@@ -338,3 +338,46 @@ def test_a_schedule_change_is_preferred_to_a_move_of_equal_value():
     assert result.objective == pytest.approx(40_000)
     assert row.site == "sc"
     assert row.iteration_period_s == pytest.approx(7.9)
+
+
+def test_safe_windows_at_every_candidate_site_are_what_the_screen_finds_there():
+    """Per job and candidate site, the windows of T_iter beside the rest of the plan: at the
+    middle of every window the plain screen of the plan with the job moved there (at its planned
+    size and duty) is safe, at the middle of every gap between windows it is not; a site the
+    job's planned size would overfill has no window."""
+    from advisor import screen
+
+    data = placement_data(limit_mhz=20.0)
+    data["jobs"] = [
+        _job("atlas", "sc", ["sc", "sa", "sb"], 60_000, 1 / 0.6, 0.5, 0,
+             [{"iteration_period_s": 3.1, "duty": 0.7, "throughput": 0.9}]),
+        _job("bolt", "sa", ["sa", "sb"], 30_000, 3.33, 0.6, 10_000),
+    ]  # fmt: skip
+    result = optimize(case_from_dict(data), remedies=False)
+    plan = result.plan
+    checked = 0
+    for j, name in enumerate(plan["job"]):
+        by_site = result.site_windows[name]
+        assert set(by_site) == set(data["jobs"][j]["sites"])
+        assert by_site[plan.iloc[j].site] == result.windows[name]
+        for site, windows in by_site.items():
+            row = plan.iloc[j]
+            if not windows:  # the size would overfill the site
+                spec = data["sites"][site]
+                here = plan[(plan["site"] == site) & (plan["job"] != name)]["n_gpu"].sum()
+                gpus = here + row.n_gpu
+                mw = gpus * 700 / spec["efficiency"] / 1e6 + spec.get("base_load_mw", 0.0)
+                assert gpus > spec.get("capacity_gpus", math.inf) or mw > spec.get(
+                    "capacity_mw", math.inf
+                )
+                continue
+            edges = [t for w in windows for t in w]
+            inside = [(a + b) / 2 for a, b in windows]
+            gaps = [(b + a) / 2 for b, a in zip(edges[1:-1:2], edges[2::2], strict=True)]
+            for t, safe in [(t, True) for t in inside] + [(t, False) for t in gaps]:
+                moved = plan.copy()
+                moved.loc[j, "site"] = site
+                moved.loc[j, "iteration_period_s"] = t
+                assert _plan_screens_safe(data, moved) == safe, (name, site, t)
+                checked += 1
+    assert checked >= 10

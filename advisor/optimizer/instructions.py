@@ -457,6 +457,10 @@ def safe_windows(
 ) -> list[list[list[float]]]:
     """Per job, the intervals of T_iter at which it fits beside the rest of the plan [s].
 
+    The budget each job has on a row is the plan's (``deviation`` at ``choice`` and ``gpus``);
+    the job itself is evaluated in ``case`` and ``study``, which may put it at another site
+    than the plan's (its windows there beside the plan as it stands).
+
     The job is taken at its planned size (its requested size if the plan defers it), with the
     duty its knob implies as the period moves (padding: t_comp fixed; accumulation: the
     all-reduce time fixed; otherwise the planned duty), over the scan range of the screen.

@@ -128,6 +128,9 @@ class OptimizeResult:
     least_margin_mhz : float or None
         The plan's least margin to the limit over the optimiser's own rows (every mode and
         observed area, under the case's rule), on the model it was planned on [mHz].
+    site_windows : dict
+        Per job with candidate sites: per site (the planned one and every other candidate),
+        the safe intervals of T_iter there beside the rest of the plan [s].
     """
 
     case: Case
@@ -143,6 +146,7 @@ class OptimizeResult:
     notes: list[str] = field(default_factory=list)
     requested_objective: float = 0.0
     least_margin_mhz: float | None = None
+    site_windows: dict[str, dict[str, list[list[float]]]] = field(default_factory=dict)
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
     network: dict[str, Any] | None = None
@@ -204,6 +208,7 @@ class OptimizeResult:
                 "plan": self.plan.to_dict(orient="records"),
                 "instructions": self.instructions.to_dict(orient="records"),
                 "safe_windows": self.windows,
+                "safe_windows_by_site": self.site_windows,
                 "diagnosis": self.diagnosis,
                 "remedies": self.remedies,
                 "time_domain": self.time_domain,
@@ -882,7 +887,7 @@ def _optimize(
         q, ask = _placed(p, ask, study_of, points)
         return _result(q, ask, ask_gpus, periods, duties, q.opts.throughput[ask], st.OPTIMAL,
                        value, requested, 0.0, notes, start, requested, remedies,
-                       case)  # fmt: skip
+                       case, study_of)  # fmt: skip
 
     bound = _relaxation(p).relax()
     upper = bound.bound if bound.status == st.OPTIMAL else None
@@ -975,7 +980,7 @@ def _optimize(
         status = st.OPTIMAL if proven else st.FEASIBLE
 
     return _result(p, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
-                   notes, start, requested, remedies, case)  # fmt: skip
+                   notes, start, requested, remedies, case, study_of)  # fmt: skip
 
 
 def _within_capacity(case: Case, gpus: NDArray) -> bool:
@@ -984,7 +989,8 @@ def _within_capacity(case: Case, gpus: NDArray) -> bool:
 
 
 def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
-            notes, start, requested, remedies, origin: Case) -> OptimizeResult:  # fmt: skip
+            notes, start, requested, remedies, origin: Case,
+            study_of=Study.from_case) -> OptimizeResult:  # fmt: skip
     """The plan as a result: its table, instructions and safe windows.
 
     ``p`` is the problem with every job at its planned site; ``origin`` the case as
@@ -1017,6 +1023,7 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
     if not inst_df.empty:
         inst_df["rank"] = inst_df.groupby("job", sort=False).cumcount() + 1
     windows = safe_windows(case, p.study, opts, deviation, prog.limit_hz, choice, gpus)
+    site_windows = _candidate_windows(p, origin, opts, deviation, choice, gpus, windows, study_of)
     used = deviation[:, choice] @ np.asarray(gpus, float)
     least = float(prog.limit_hz - used.max()) * 1e3 if used.size else None
     return OptimizeResult(
@@ -1032,7 +1039,44 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
         notes=notes,
         requested_objective=requested,
         least_margin_mhz=least,
+        site_windows=site_windows,
     )
+
+
+def _candidate_windows(p, origin, opts, deviation, choice, gpus, windows, study_of):
+    """Per job with candidate sites, its safe windows at each of them beside the plan [s].
+
+    The budget each job has on each row is the plan's (every other job as planned); the r-th
+    other candidate of every job is evaluated in one pass, on the case with those jobs there
+    (:func:`~advisor.optimizer.instructions.safe_windows`, the plan's budgets); none at a site
+    whose capacity the job's planned size would break there. Empty without candidate sites.
+    """
+    case, limit = p.case, p.programme.limit_hz
+    others = [
+        [s for s in o.candidate_sites if s != job.site]
+        for o, job in zip(origin.jobs, case.jobs, strict=True)
+    ]
+    out = {
+        job.name: {job.site: windows[j]}
+        for j, job in enumerate(case.jobs)
+        if len(origin.jobs[j].candidate_sites) > 1
+    }
+    if not out:
+        return {}
+    for r in range(max(len(o) for o in others)):
+        sites = [o[r] if r < len(o) else job.site for o, job in zip(others, case.jobs, strict=True)]
+        variant = placed_case(origin, sites)
+        # the budgets are the plan's (deviation at its choice); the jobs are evaluated there
+        found = safe_windows(variant, study_of(variant), opts, deviation, limit, choice, gpus)
+        planned = [job.site for job in case.jobs]
+        for j, o in enumerate(others):
+            if r < len(o):
+                # at its planned size there, beside the plan: no window where that breaks the
+                # site's capacity (whatever the period)
+                moved = [o[r] if i == j else s for i, s in enumerate(planned)]
+                room = next(u for u in capacity_use(origin, moved, gpus) if u["site"] == o[r])
+                out[case.jobs[j].name][o[r]] = found[j] if room["within"] else []
+    return out
 
 
 def _with_plan_columns(p: _Problem, choice, periods, duties, thetas):
