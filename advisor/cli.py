@@ -580,23 +580,62 @@ def optimize_command(
             "--two-area", help="On a network grid case, plan on its areas and modes instead."
         ),
     ] = False,
+    negotiate: Annotated[
+        bool,
+        typer.Option(
+            "--negotiate",
+            help="Also what to negotiate: each job's flexibility worth, and the cost of "
+            "forcing each site and schedule the plan does not use.",
+        ),
+    ] = False,
 ) -> None:
-    """Plan the fleet: schedules and sizes with the most throughput within every mode's limit.
+    """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
+    limit and every site's capacity.
 
     Exit code 0 with a plan, 1 when no plan fits (infeasible), 2 on bad input, 3 when the
     solvers fail.
     """
     from .optimizer import optimize
 
-    result = optimize(case, time_limit_s=time_limit, two_area=two_area)
+    result = optimize(case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate)
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
     else:
         _print_optimize_table(result)
+        if result.negotiation is not None:
+            _print_negotiation(result.negotiation, result.case)
     if result.status == "infeasible":
         raise typer.Exit(EXIT_INFEASIBLE)
     if result.status == "failed":
         raise typer.Exit(EXIT_FAILED)
+
+
+def _print_negotiation(table: dict, case) -> None:
+    """The negotiation table: per job, what forcing each choice would cost the fleet."""
+    con = _console()
+    currency = case.costs.currency if case.costs is not None else ""
+    t = Table(
+        title=f"What to negotiate (plan value {table['plan_value']:,.1f}; each forced solve "
+        f"within {table['node_limit']} nodes, {table['proven']} of {table['solves']} proven)",
+        title_justify="left",
+    )
+    for col in ("job", "forced", "cost at least", "at most", "share", f"{currency}/day", "status"):
+        t.add_column(col, justify="left" if col in ("job", "forced", "status") else "right")
+    for r in table["rows"]:
+
+        def num(v, fmt=",.1f"):
+            return "—" if v is None else format(v, fmt)
+
+        t.add_row(
+            Text(r["job"]),
+            Text(r["choice"] if r["status"] != "infeasible" else r["choice"] + " (cannot be)"),
+            num(r["cost_low"]),
+            num(r["cost_high"]),
+            "—" if r["cost_share_low"] is None else f"{100 * r['cost_share_low']:.2f} %",
+            num(r["cost_per_day_low"], ",.0f"),
+            r["status"],
+        )
+    con.print(t)
 
 
 @app.command("simulate")

@@ -70,7 +70,8 @@ def _as_v1(data: dict, sites: list[str], schedules: list[dict]) -> dict:
 
 
 def enumerate_placements(data: dict, inside: float = 0.0):
-    """Best value, and per combination (value, moves), of every (site, option) per job."""
+    """Best value, and per combination ``(value, moves, sites, options)`` (each job's site and
+    place in its schedule table, the request 0), of every (site, option) per job."""
     case = case_from_dict(data)
     opts = fleet_options(case)
     per_job = []
@@ -80,12 +81,12 @@ def enumerate_placements(data: dict, inside: float = 0.0):
              "theta": float(opts.throughput[x])}
             for x in opts.of(j)
         ]  # fmt: skip
-        per_job.append([(s, sc) for s in job.candidate_sites for sc in scheds])
+        per_job.append([(s, k, sc) for s in job.candidate_sites for k, sc in enumerate(scheds)])
     limit = case.max_deviation_mhz * 1e-3
     best, table = None, []
     for combo in itertools.product(*per_job):
         sites = [c[0] for c in combo]
-        scheds = [{k: v for k, v in c[1].items() if k != "theta"} for c in combo]
+        scheds = [{k: v for k, v in c[2].items() if k != "theta"} for c in combo]
         placed = case_from_dict(_as_v1(data, sites, scheds))
         study = Study.from_case(placed)
         k, o, _, _ = study.shape
@@ -104,7 +105,7 @@ def enumerate_placements(data: dict, inside: float = 0.0):
                 rows.append((at * tdp / spec.efficiency)[None, :])
                 ub.append([1e6 * (spec.capacity_mw - (spec.base_load_mw or 0.0))])
         value = np.array(
-            [jb.priority * min(1.0, c[1]["theta"]) for jb, c in zip(case.jobs, combo, strict=True)]
+            [jb.priority * min(1.0, c[2]["theta"]) for jb, c in zip(case.jobs, combo, strict=True)]
         )
         res = milp(
             -value,
@@ -115,7 +116,7 @@ def enumerate_placements(data: dict, inside: float = 0.0):
         if res.status != 0:
             continue
         moves = sum(s != jb.site for s, jb in zip(sites, case.jobs, strict=True))
-        table.append((-res.fun, moves))
+        table.append((-res.fun, moves, sites, [c[1] for c in combo]))
         best = -res.fun if best is None else max(best, -res.fun)
     return best, table
 
@@ -193,7 +194,7 @@ def test_placement_matches_an_enumeration(seed):
     assert _capacity_ok(case, plan)
     assert _plan_screens_safe(data, plan)
     moved = int((plan["site"] != plan["requested_site"]).sum())
-    fewest = min(m for v, m in table if v >= result.objective * (1 - 1e-9) - 1e-6)
+    fewest = min(m for v, m, _, _ in table if v >= result.objective * (1 - 1e-9) - 1e-6)
     assert moved == fewest
     assert all(plan.loc[plan["site"] != plan["requested_site"], "changed"])
 
@@ -345,8 +346,6 @@ def test_safe_windows_at_every_candidate_site_are_what_the_screen_finds_there():
     middle of every window the plain screen of the plan with the job moved there (at its planned
     size and duty) is safe, at the middle of every gap between windows it is not; a site the
     job's planned size would overfill has no window."""
-    from advisor import screen
-
     data = placement_data(limit_mhz=20.0)
     data["jobs"] = [
         _job("atlas", "sc", ["sc", "sa", "sb"], 60_000, 1 / 0.6, 0.5, 0,
@@ -381,3 +380,38 @@ def test_safe_windows_at_every_candidate_site_are_what_the_screen_finds_there():
                 assert _plan_screens_safe(data, moved) == safe, (name, site, t)
                 checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("seed", [0, 1, 3])
+def test_the_cost_of_forcing_each_choice_brackets_the_enumeration(seed):
+    """``negotiate``: per job and forced choice (its request, a site, a schedule), the true
+    forced optimum (the enumeration restricted to that choice) lies within the row's
+    [value, bound]; where the row is proven optimal it is the forced optimum; where no
+    combination fits, the row says infeasible."""
+    data = _random_fleet(seed)
+    best, table = enumerate_placements(data)
+    assert best is not None  # seeds whose fleets have a plan to negotiate over
+    case = case_from_dict(data)
+    result = optimize(case, remedies=False, negotiate=True)
+    neg = result.negotiation
+    assert neg["node_limit"] > 0
+    assert neg["rows"]
+    names = [j.name for j in case.jobs]
+    for row in neg["rows"]:
+        j = names.index(row["job"])
+        keep = [
+            v
+            for v, _, sites, options in table
+            if (row["site"] is None or sites[j] == row["site"])
+            and (row["option"] is None or options[j] == row["option"])
+        ]
+        if not keep:
+            assert row["status"] == "infeasible", row
+            continue
+        truth = max(keep)
+        assert row["value"] <= truth * (1 + 1e-9) + 1e-6
+        assert row["bound"] >= truth * (1 - 1e-7) - 1e-6
+        if row["status"] == "optimal":
+            assert row["value"] == pytest.approx(truth, rel=1e-6)
+        # the cost of forcing: never more than the plan's value less the forced optimum
+        assert row["cost_low"] <= result.objective - truth + 1e-6 * result.objective

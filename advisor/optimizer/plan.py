@@ -131,6 +131,9 @@ class OptimizeResult:
     site_windows : dict
         Per job with candidate sites: per site (the planned one and every other candidate),
         the safe intervals of T_iter there beside the rest of the plan [s].
+    negotiation : dict or None
+        With ``negotiate``: the value of each job's flexibility and the cost of forcing each
+        site and schedule it does not use (:func:`advisor.optimizer.negotiate.negotiate`).
     """
 
     case: Case
@@ -147,6 +150,7 @@ class OptimizeResult:
     requested_objective: float = 0.0
     least_margin_mhz: float | None = None
     site_windows: dict[str, dict[str, list[list[float]]]] = field(default_factory=dict)
+    negotiation: dict[str, Any] | None = None
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
     network: dict[str, Any] | None = None
@@ -214,6 +218,7 @@ class OptimizeResult:
                 "time_domain": self.time_domain,
                 "notes": self.notes,
                 **({} if self.network is None else {"network": self.network}),
+                **({} if self.negotiation is None else {"negotiation": self.negotiation}),
             }
         )
 
@@ -657,8 +662,10 @@ def optimize(
     time_limit_s: float | None = None,
     remedies: bool = True,
     two_area: bool = False,
+    negotiate: bool = False,
 ) -> OptimizeResult:
-    """Choose each job's schedule and size for the most throughput within every mode's limit.
+    """Choose each job's site, schedule and size for the most throughput within every mode's
+    limit.
 
     Parameters
     ----------
@@ -675,6 +682,10 @@ def optimize(
         On a case with a network grid (``grid: {model: network, ...}``), plan on its two-area
         ``areas`` and ``modes`` instead of the network's response (which needs
         ``advisor[network]``).
+    negotiate : bool
+        Also the negotiation table (``negotiation``): per job the value of its flexibility, and
+        per site and schedule it does not use the cost of forcing it, by warm-started solves
+        within a node budget (:mod:`advisor.optimizer.negotiate`).
 
     Returns
     -------
@@ -688,12 +699,17 @@ def optimize(
         model = case_network(case)  # the request's operating point
         study_of = _network_study_of(model)
         where = f"planned on the network response of {case.grid.case}"
-        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of)
-        study, result = _plan_at_its_operating_point(case, result, time_limit_s, remedies)
+        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of,
+                           negotiate)  # fmt: skip
+        study, result = _plan_at_its_operating_point(
+            case, result, time_limit_s, remedies, negotiate
+        )
     else:
         study_of = Study.from_case
         where = "planned on the case's two-area modes" if case.grid is not None else None
-        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies)
+        result = _optimize(
+            case, study_of(_expanded(case, pl)), time_limit_s, remedies, negotiate=negotiate
+        )
         study = Study.from_case(case)
     if remedies:
         result.remedies = request_remedies(case, study)
@@ -723,7 +739,11 @@ OPERATING_POINT_ROUNDS = 3
 
 
 def _plan_at_its_operating_point(
-    case: Case, result: OptimizeResult, time_limit_s: float | None, remedies: bool
+    case: Case,
+    result: OptimizeResult,
+    time_limit_s: float | None,
+    remedies: bool,
+    negotiate: bool = False,
 ) -> tuple[Study, OptimizeResult]:
     """A network plan that holds at its own operating point.
 
@@ -772,7 +792,8 @@ def _plan_at_its_operating_point(
         )
         study_of = _network_study_of(case_network(planned))
         study = study_of(case)
-        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of)
+        result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of,
+                           negotiate)  # fmt: skip
         result.notes.append(note)
     planned_some = not result.plan.empty and (result.plan["n_gpu"] > 0).any()
     if planned_some and not network_screen(planned_case(case, result)).safe:
@@ -857,6 +878,7 @@ def _optimize(
     time_limit_s: float | None,
     remedies: bool,
     study_of=Study.from_case,
+    negotiate: bool = False,
 ) -> OptimizeResult:
     """The plan of a case (module doc); ``study`` is the study of its placement's expanded
     fleet where it has one (:func:`_placing`), and ``study_of`` gives the study of a case on
@@ -884,10 +906,13 @@ def _optimize(
     ):
         value = float(prog.value[ask] @ ask_gpus)
         notes.append(REQUEST_FITS_NOTE)
+        table = _negotiation(p, ask, ask_gpus, value) if negotiate else None
         q, ask = _placed(p, ask, study_of, points)
-        return _result(q, ask, ask_gpus, periods, duties, q.opts.throughput[ask], st.OPTIMAL,
-                       value, requested, 0.0, notes, start, requested, remedies,
-                       case, study_of)  # fmt: skip
+        out = _result(q, ask, ask_gpus, periods, duties, q.opts.throughput[ask], st.OPTIMAL,
+                      value, requested, 0.0, notes, start, requested, remedies,
+                      case, study_of)  # fmt: skip
+        out.negotiation = table
+        return out
 
     bound = _relaxation(p).relax()
     upper = bound.bound if bound.status == st.OPTIMAL else None
@@ -951,6 +976,7 @@ def _optimize(
             if tied is not None and tied[2] >= value - tol:
                 choice, gpus, value, _ = tied
     choice = _keep_requests(p, choice, gpus)
+    table = _negotiation(p, choice, gpus, value) if negotiate else None
     p, choice = _placed(p, choice, study_of, points)  # from here each job at its site
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
     thetas = p.opts.throughput[choice]
@@ -979,8 +1005,17 @@ def _optimize(
     if status in (st.OPTIMAL, st.FEASIBLE):
         status = st.OPTIMAL if proven else st.FEASIBLE
 
-    return _result(p, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
-                   notes, start, requested, remedies, case, study_of)  # fmt: skip
+    out = _result(p, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
+                  notes, start, requested, remedies, case, study_of)  # fmt: skip
+    out.negotiation = table
+    return out
+
+
+def _negotiation(p: _Problem, choice: NDArray, gpus: NDArray, value: float) -> dict[str, Any]:
+    """The negotiation table of the plan (``choice``, ``gpus`` in ``p``), as JSON data."""
+    from .negotiate import negotiate
+
+    return negotiate(p, choice, np.asarray(gpus, float), value).to_dict()
 
 
 def _within_capacity(case: Case, gpus: NDArray) -> bool:
