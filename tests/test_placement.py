@@ -415,3 +415,43 @@ def test_the_cost_of_forcing_each_choice_brackets_the_enumeration(seed):
             assert row["value"] == pytest.approx(truth, rel=1e-6)
         # the cost of forcing: never more than the plan's value less the forced optimum
         assert row["cost_low"] <= result.objective - truth + 1e-6 * result.objective
+
+
+def test_a_padding_job_with_candidate_sites_keeps_a_valid_bound_and_its_refinement():
+    """A padding job (t_comp fixed, T free in [T_req, 2 T_req]) at sc on m2's resonance, which
+    may also run at sb (inside m1 and m2 at other weights), beside a fixed job at sb. The bound
+    (the relaxation over padding cells at both sites, then HiGHS's) must hold against a brute
+    force over a dense grid of periods at each site (whole sizes by milp, the plain screen's
+    coefficients), the plan must keep the capacities and pass the plain screen."""
+    data = placement_data(limit_mhz=12.0)
+    # (with sb's capacity_mw the programme of 400 padding periods at two sites takes HiGHS
+    # about a minute at its root: docs/architecture.md, placement; left out here)
+    del data["sites"]["sb"]["capacity_mw"], data["sites"]["sb"]["base_load_mw"]
+    t0 = 1 / 0.6
+    pad = _job("pad", "sc", ["sc", "sb"], 30_000, t0, 0.5)
+    pad.pop("duty")
+    pad.update(duty=0.5, schedule={"kind": "padding", "max_iteration_period_s": 2 * t0})
+    data["jobs"] = [pad, _job("fix", "sb", ["sb"], 20_000, 4.0, 0.6)]
+    case = case_from_dict(data)
+    result = optimize(case, remedies=False)
+    assert result.status in ("optimal", "feasible")
+    assert _capacity_ok(case, result.plan)
+    assert _plan_screens_safe(data, result.plan)
+    # brute force: periods on a dense grid (finer than the optimiser's), each site, milp sizes
+    dense = copy.deepcopy(data)
+    periods = np.geomspace(t0, 2 * t0, 41)
+    dense["jobs"][0]["schedule"] = {
+        "kind": "options",
+        "options": [
+            {
+                "iteration_period_s": float(t),
+                "duty": float(0.5 * t0 / t),
+                "throughput": float(t0 / t),
+            }
+            for t in periods[1:]
+        ],
+    }
+    best, _ = enumerate_placements(dense)
+    assert result.upper_bound >= best * (1 - 1e-9)
+    assert result.objective <= result.upper_bound * (1 + 1e-9)
+    assert result.objective >= best * (1 - 1e-3)  # the grid and its refinement, near the best
