@@ -489,6 +489,7 @@ HOUR_COLUMNS = [
 PLAN_JOB_COLUMNS = [
     "hour",
     "job",
+    "site",
     "n_gpu",
     "iteration_period_s",
     "duty",
@@ -617,6 +618,7 @@ def _request_plans(case: Case, hours: NDArray) -> pd.DataFrame:
         {
             "hour": np.repeat(np.asarray(hours), len(jobs)),
             "job": np.tile(np.array([j.name for j in jobs], dtype=object), count),
+            "site": np.tile(np.array([j.site for j in jobs], dtype=object), count),
             "n_gpu": np.tile(np.array([j.gpus for j in jobs]), count),
             "iteration_period_s": np.tile(
                 np.array([j.requested_period_s for j in jobs], dtype=float), count

@@ -455,3 +455,26 @@ def test_a_padding_job_with_candidate_sites_keeps_a_valid_bound_and_its_refineme
     assert result.upper_bound >= best * (1 - 1e-9)
     assert result.objective <= result.upper_bound * (1 + 1e-9)
     assert result.objective >= best * (1 - 1e-3)  # the grid and its refinement, near the best
+
+
+def test_a_sweep_plans_the_placement_hour_by_hour():
+    """``sweep_optimize`` on a placement case: each hour's plan (sites included) is the
+    optimiser's on the case carrying that hour's modes (Scenarios.case_at)."""
+    from advisor.scenarios import monte_carlo
+    from advisor.sweep import sweep_optimize
+
+    data = placement_data(limit_mhz=20.0)
+    data["jobs"] = [
+        _job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5, 0,
+             [{"iteration_period_s": 4.7, "duty": 0.5, "throughput": 0.8}]),
+        _job("bolt", "sa", ["sa", "sb"], 20_000, 3.2, 0.6),
+    ]  # fmt: skip
+    case = case_from_dict(data)
+    sc = monte_carlo(case, 3, seed=4, damping_sigma=0.3, frequency_sigma=0.05)
+    got = sweep_optimize(case, sc)
+    for s in range(3):
+        ref = optimize(sc.case_at(case, s), remedies=False)
+        row = got.hours.iloc[s]
+        assert row["objective"] == pytest.approx(ref.objective, rel=1e-12)
+        plan = got.jobs[got.jobs["hour"] == sc.hours[s]].reset_index(drop=True)
+        assert list(plan["site"]) == list(ref.plan["site"])
