@@ -89,7 +89,14 @@ The upper figure, and why it is not optimistic
       "unseen" are those above the meter's Nyquist frequency or in the bins an averaging
       meter hides, each at the least frequency of its jitter spread, where :math:`|H_k|`
       (falling above :math:`f_k`) is largest. The sum is taken to :math:`10^4` harmonics; its
-      tail is below :math:`10^{-4}` of it.
+      tail is below :math:`10^{-4}` of it. Every line at its worst phase at once is more than
+      any wave can do: the lines' phases are the edges'. The response to the unseen lines is
+      the edges' kernel :math:`K` (the response to a unit step's unseen lines) summed over the
+      edges, and a power that rises by at most :math:`m\Delta P` and falls by as much a period
+      drives it by at most :math:`m\Delta P(\max K - \min K)`, reached by jumps at the
+      kernel's extremes (:func:`_kernel_bound`, with margins for its grid and the jitter
+      spread; with ramps proven, the same for the slope's kernel). The least of the three
+      bounds is taken: about two thirds of the lines' sum above a meter's Nyquist frequency.
 
 The bound :func:`envelope_bound_s`
     Whatever its shape, jitter or meter, a power that stays within :math:`[P_\mathrm{lo},
@@ -513,7 +520,9 @@ def _hidden(f_hz, step, averaging_s, min_gain, spread):
 def _unseen_bound(
     fk, zeta, period_s, step, swing_w, averaging_s, min_gain, m_cross, spread, ramp_s
 ):
-    """Sum of |H(n f0)| over the lines the meter cannot show, each at its bound (module doc)."""
+    """Bound of the response to the lines the meter cannot show, per mode (module doc): the
+    least of the lines each at its bound and worst phase, and of the edges' kernels
+    (:func:`_kernel_bound`), each a bound of the same response."""
     n = np.arange(1, MAX_HARMONIC + 1, dtype=float)
     f = n / period_s
     hidden = _hidden(f, step, averaging_s, min_gain, spread)
@@ -526,4 +535,75 @@ def _unseen_bound(
     # clipped to the spread
     f_eval = np.clip(fk[:, None], f * max(0.0, 1.0 - 3.0 * spread), f * (1.0 + 3.0 * spread))
     mag = np.abs(speed_transfer_s(f_eval, fk[:, None], zeta[:, None]))
-    return (mag * a_bar * hidden).sum(axis=1)
+    lines = (mag * a_bar * hidden).sum(axis=1)
+    kernels = np.array(
+        [
+            _kernel_bound(float(a), float(z), n[hidden], period_s, spread, m_cross, swing_w, ramp_s)
+            for a, z in zip(fk, zeta, strict=True)
+        ]
+    )
+    return np.minimum(lines, kernels)
+
+
+def _kernel_bound(fk, zeta, n, period_s, spread, m_cross, swing_w, ramp_s):
+    r"""Bound of the response to lines ``n`` of a two-level power, from the edges' kernels [W s].
+
+    In the phase :math:`x = 2\pi t/T` the response to lines :math:`n \in \mathcal N` of a
+    power :math:`p` of period T is :math:`y(x) = \int K(x - s)\,dp(s)` over a period,
+    :math:`K(x) = \sum_{\mathcal N} 2\,\mathrm{Re}[H(n f_0)\,e^{jnx}/(j2\pi n)]` (the line
+    :math:`P_n = \int e^{-jns} dp(s)/(j2\pi n)`, by parts). :math:`dp` rises by at most
+    :math:`m\Delta P` and falls by as much per period, so :math:`|y| \le m\Delta P\,
+    (\max K - \min K)`, reached by jumps at the kernel's extremes. With ramps of at least r
+    proven, :math:`y = \int K_2\,d\dot p`, :math:`K_2(x) = -T\sum 2\,\mathrm{Re}[H(n f_0)
+    e^{jnx}/(2\pi n)^2]`, and :math:`d\dot p` rises by at most :math:`2m\Delta P/r` a period.
+    The least of the two is returned. This is sharper than the lines each at its worst phase
+    (by about half above the Nyquist frequency): the lines' phases are not free, they are the
+    edges', and far above :math:`f_k` all of them peak together only at an edge, where the
+    other edge's kernel is near its opposite extreme only by half.
+
+    Margins keep it a bound: the extremes are taken on a grid of M points, between which
+    :math:`K` moves by at most :math:`(\pi/M)\sum 2|c_n| n`; a period anywhere in the jitter
+    spread changes, in the phase, only :math:`H(n f_0)`, by at most
+    :math:`d_n = \max|H(f) - H(n f_0)|` over the line's spread, which moves either extreme by at
+    most :math:`\sum 2 d_n |c_n|/|H_n|` (:math:`c_n` a line's coefficient of the kernel). With
+    :math:`H = 1/(a + j\xi)`, :math:`a = 2\zeta\omega_k`, :math:`\xi = \omega - \omega_k^2/
+    \omega` (increasing), :math:`|H(f) - H(f')| = |\xi - \xi'|\,|H(f)|\,|H(f')|`, at most
+    the spread's widest :math:`|\Delta\xi|` times :math:`|H(n f_0)|` times the spread's largest
+    :math:`|H|`. A wave whose period wanders within the record is not periodic; its response
+    to the power above the meter's band is the local ringing of each edge (the kernel decays
+    within a few periods of that band), which the periodic kernel at the worst period within
+    the spread bounds as it bounds the lines.
+    """
+    f = n / period_s
+    wk = 2.0 * math.pi * fk
+    h = speed_transfer_s(f, fk, zeta)
+    f_lo, f_hi = f * max(0.0, 1.0 - 3.0 * spread), f * (1.0 + 3.0 * spread)
+
+    def xi(f_hz):
+        w = 2.0 * math.pi * np.maximum(f_hz, 1e-300)
+        return w - wk * wk / w
+
+    wide = np.maximum(np.abs(xi(f_hi) - xi(f)), np.abs(xi(f) - xi(f_lo)))
+    h_most = np.abs(speed_transfer_s(np.clip(fk, f_lo, f_hi), fk, zeta))
+    d = wide * np.abs(h) * h_most
+    size = 1 << max(4, math.ceil(math.log2(8.0 * float(n.max()))))
+    idx = n.astype(int)
+    jump = h / (2j * math.pi * n)
+    best = m_cross * swing_w * _kernel_range(jump, idx, size, d / np.abs(h))
+    if ramp_s > 0:
+        slope = -period_s * h / (2.0 * math.pi * n) ** 2
+        ramp = 2.0 * m_cross * swing_w / ramp_s * _kernel_range(slope, idx, size, d / np.abs(h))
+        best = min(best, ramp)
+    return best
+
+
+def _kernel_range(coef, idx, size, rel_shift):
+    r"""max - min of :math:`K(x) = \sum 2\,\mathrm{Re}[c_n e^{jnx}]` over the phase, with the
+    grid's and the spread's margins (:func:`_kernel_bound`) [units of c]."""
+    spec = np.zeros(size // 2 + 1, complex)
+    spec[idx] = coef
+    k = np.fft.irfft(spec, n=size) * size
+    amp = 2.0 * np.abs(coef)
+    grid = (math.pi / size) * float(np.sum(amp * idx))
+    spread = float(np.sum(amp * rel_shift))
+    return float(k.max() - k.min()) + 2.0 * (grid + spread)

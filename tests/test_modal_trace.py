@@ -14,6 +14,7 @@ import pytest
 from scipy import integrate, signal
 
 from advisor.modal_trace import (
+    _unseen_bound,
     envelope_bound_s,
     level_crossings,
     ramp_time_s,
@@ -117,3 +118,57 @@ def test_no_ramp_is_proven_without_evidence(ramp_s, jitter, rate_hz, telegraph_w
     """Without evidence the edges are jumps (module doc: the aliases' allowance falls as 1/f^2)."""
     t, p = _trapezoid_record(ramp_s, jitter, rate_hz, seed=4, telegraph_w=telegraph_w)
     assert ramp_time_s(t, p, 2.0) == 0.0, why
+
+
+def _worst_unseen_response(period_s, fk, zeta, rate_hz, ramp_s=0.0, harmonics=10_000):
+    """Brute force: the largest response to the lines above the Nyquist frequency of any
+    two-level wave of unit swing, a rise (linear, ``ramp_s``) at 0 and a fall at D T, over 200
+    duties D and a phase grid of 2^15 points; and the lines' sum at their worst phases, each at
+    its total-variation bound 2/(π n) [W s per W].
+
+    The lines are the trapezoid's own Fourier coefficients, (1 - e^{-j2πnD})/(j2πn) times
+    sinc(n f_0 r), through eq. (5)'s transfer (``tests/paper_reference.py`` checks it).
+    """
+    n = np.arange(1, harmonics + 1)
+    f = n / period_s
+    hidden = f >= 0.5 * rate_hz
+    h = speed_transfer_s(f, fk, zeta)
+    size = 1 << 15
+    worst = 0.0
+    for duty in np.linspace(0.0, 1.0, 200, endpoint=False)[1:]:
+        lines = (1 - np.exp(-2j * math.pi * n * duty)) / (2j * math.pi * n) * np.sinc(f * ramp_s)
+        spec = np.zeros(size // 2 + 1, complex)
+        spec[n[hidden]] = (h * lines)[hidden]
+        worst = max(worst, float(np.abs(np.fft.irfft(spec, n=size) * size).max()))
+    return worst, float(np.sum(np.abs(h[hidden]) * 2 / (math.pi * n[hidden])))
+
+
+@pytest.mark.parametrize(
+    ("period_s", "fk", "zeta", "rate_hz"),
+    [(2.5, 0.6, 0.03, 10.0), (1.75, 0.6, 0.1, 10.0), (2.5, 0.6, 0.03, 20.0), (1.2, 1.5, 0.05, 4.0)],
+)
+def test_the_unseen_lines_bound_is_the_worst_two_level_wave_not_every_line_at_once(
+    period_s, fk, zeta, rate_hz
+):
+    """The bound of the lines a meter cannot show (issue 15: 10 Hz) is the edges' kernel range
+    (:func:`advisor.modal_trace._kernel_bound`): at least the worst response of any two-level
+    wave (brute force over duties and phases), within 3 % of it (the wave with its edges at the
+    kernel's extremes reaches it; measured 1.001-1.030, the brute force's duty grid of 1/200
+    short of the extremes by up to 3 %), and about two thirds of every line at its worst phase,
+    the bound before (measured 0.68-0.72). Seeded: max - min taken as -min (the extreme one
+    edge reaches) gives 0.70-0.76 of the brute force; the lines' sum alone fails the 0.75."""
+    worst, every_line = _worst_unseen_response(period_s, fk, zeta, rate_hz)
+    bound = _unseen_bound(np.array([fk]), np.array([zeta]), period_s, 1 / rate_hz, 1.0, 0.0,
+                          0.3, 1.0, 0.0, 0.0)[0]  # fmt: skip
+    assert worst <= bound <= 1.03 * worst
+    assert bound <= 0.75 * every_line
+
+
+def test_with_ramps_proven_the_unseen_bound_still_holds():
+    """Ramps of 0.04 s proven: the bound (the least of the lines and the two kernels) stays
+    above the worst trapezoid with ramps of 0.04 s (brute force as above; measured 1.21).
+    Seeded: the slope's kernel given twice the ramp proven (0.08 s) gives 0.60 of it."""
+    worst, _ = _worst_unseen_response(2.5, 0.6, 0.03, 20.0, ramp_s=0.04)
+    bound = _unseen_bound(np.array([0.6]), np.array([0.03]), 2.5, 0.05, 1.0, 0.0, 0.3, 1.0,
+                          0.0, 0.04)[0]  # fmt: skip
+    assert worst <= bound
