@@ -98,6 +98,43 @@ The upper figure, and why it is not optimistic
       spread; with ramps proven, the same for the slope's kernel). The least of the three
       bounds is taken: about two thirds of the lines' sum above a meter's Nyquist frequency.
 
+The edges' figure (:func:`edge_model`, :func:`edge_error_var`)
+    Where the record proves no ramp for the figure above (:func:`ramp_time_s` is 0: at 10 Hz
+    with ramps of half a sample the crossings' phases cluster and its check of every quarter
+    fails) but shows a two-level wave with linear edges whose sampling phases walk
+    (:func:`edge_model`'s evidence; a record without gaps, an instantaneous meter), its
+    samples say more than the band-limited signal they define: each edge lies between its
+    last sample at one level and its first at the other, and a sample on its ramp places it
+    to within the ramp's uncertainty. The band-limited signal instead locates an edge without
+    a sample on its ramp only to :math:`\pm(\Delta t - r)/2` and puts the rest of its
+    spectrum on aliases and unseen lines. Where the ramps are proven the figure above stands
+    (at 20 Hz 1.004-1.074 of the exact response; the edges' figure there, 1.005-1.014, rests
+    almost wholly on the meter's noise, and one held-out record of eighteen gave 0.999). So
+    the wave is rebuilt from its edges (the levels of
+    :func:`level_crossings`, linear edges of :math:`\hat r` about each midpoint), taken as its
+    exact means over the cells of a grid :data:`EDGE_REFINE` times finer than the samples (the
+    cells' sinc undone), plus the residual (the samples less the rebuilt wave: the noise,
+    the levels' drifts) band-limited onto that grid, and driven through each mode as above
+    (warm-up, grid four times finer). The rebuilt wave carries all of its harmonics: no line
+    is unseen and nothing of it aliases. What differs from the true response is the edges'
+    location errors, to first order impulses :math:`\mp J\delta_i` at the edges, whose
+    variance :math:`\sigma_E^2(t)` :func:`edge_error_var` bounds from each edge's own
+    uncertainty and the correlations the record shows, and the residual's own disturbance
+    :math:`\sigma_r` (as above, of the residual). At the instant :math:`t^*` of the true
+    peak :math:`|y(t^*)| \le |\hat y(t^*)| + 2\sqrt{\sigma_r^2 + \sigma_E^2(t^*)}` with
+    95 % probability, so the upper figure is the largest over the record of that sum (with
+    the start's allowance as above after six time constants, before the grid's cosine); a
+    location error moves the response where it changes, least at its extremes, so
+    :math:`\sigma_E` at the peaks is well below its largest. The central figure is the
+    largest :math:`|\hat y|`. Neglected, second order: the energy an edge moves by
+    :math:`\delta` over :math:`\delta` (:math:`\omega_k\delta/2` of the impulse, 6 % of a
+    30 ms error at 0.6 Hz), and an edge's shape against a linear ramp of :math:`\hat r` (no
+    area, no first moment for an edge symmetric about its midpoint). What no method can take
+    from these samples is where an edge without a sample on its ramp lies within its
+    interval: with about 60 % of the edges so at 10 Hz and ramps of half a sample, the
+    response off resonance (T = 2.5 s, 12 mHz) keeps a location error of about 6 % of it,
+    whose 2σ is 12 %.
+
 The bound :func:`envelope_bound_s`
     Whatever its shape, jitter or meter, a power that stays within :math:`[P_\mathrm{lo},
     P_\mathrm{hi}]` drives the mode's speed by at most :math:`(\Delta P/2)\int_0^\infty
@@ -120,7 +157,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "EdgeModel",
     "TracePeaks",
+    "edge_error_var",
+    "edge_model",
     "envelope_bound_s",
     "level_crossings",
     "ramp_time_s",
@@ -145,6 +185,15 @@ MAX_HARMONIC = 10_000
 RAMP_BAND = 0.1
 #: Edges needed before the record's ramps count as evidence.
 RAMP_MIN_EDGES = 50
+#: Largest correlation allowed between the location errors of edges a period apart for the
+#: edges' figure (their sampling phases then walk; :func:`edge_model`).
+PHASE_WALK_CORRELATION = 0.25
+#: Edges apart up to which the correlation of their location errors is measured.
+EDGE_LAGS = 8
+#: The edges' figure takes the rebuilt wave on a grid this many times finer than the samples.
+EDGE_REFINE = 4
+#: Edges per block for the standard error of the ramp count (:func:`edge_model`).
+EDGE_BLOCK = 16
 
 
 def speed_transfer_s(
@@ -299,6 +348,307 @@ def ramp_time_s(time_s: NDArray, power_w: NDArray, period_s: float) -> float:
     return max(0.0, low * per_count)
 
 
+@dataclass(frozen=True)
+class EdgeModel:
+    """A two-level trace rebuilt from its edges (:func:`edge_model`).
+
+    Attributes
+    ----------
+    mid_s : numpy.ndarray
+        Each edge's midpoint, where it crosses half the swing [s], in time order.
+    sign : numpy.ndarray
+        +1 for a rise, -1 for a fall.
+    sd_s : numpy.ndarray
+        Standard deviation allowed for each midpoint's error [s].
+    correlation : numpy.ndarray
+        Bound of the correlation of two edges' errors, shape (EDGE_LAGS, 2): row k - 1 for
+        edges k apart, column 0 where the first is a rise, 1 a fall [-].
+    ramp_s : float
+        Duration of the rebuilt edges (the count's estimate) [s].
+    ramp_low_s : float
+        The ramp the record proves (the count less two standard errors) [s].
+    low_w, high_w : float
+        The levels [W].
+    step_s : float
+        The sample interval [s].
+    noise_w : float
+        Standard deviation of the meter's white noise [W].
+    """
+
+    mid_s: NDArray
+    sign: NDArray
+    sd_s: NDArray
+    correlation: NDArray
+    ramp_s: float
+    ramp_low_s: float
+    low_w: float
+    high_w: float
+    step_s: float
+    noise_w: float
+
+    def power_w(self, at_s: NDArray) -> NDArray:
+        """The rebuilt power at instants ``at_s``: linear edges of :attr:`ramp_s` about each
+        midpoint, the levels between [W]."""
+        half = 0.5 * self.ramp_s
+        knots = np.stack([self.mid_s - half, self.mid_s + half], axis=1).ravel()
+        rise = self.sign > 0
+        levels = np.stack([np.where(rise, 0.0, 1.0), np.where(rise, 1.0, 0.0)], axis=1).ravel()
+        return self.low_w + (self.high_w - self.low_w) * np.interp(at_s, knots, levels)
+
+
+def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
+    r"""The trace as a two-level wave with linear edges, each located from its samples, and
+    the error allowed for each location; None where the record does not show such a wave
+    whose edges walk over the sampling phases (module doc, "the edges' figure").
+
+    Evidence (else None): :data:`RAMP_MIN_EDGES` edges or more, rises and falls alternating;
+    the meter's white noise below a fifth of :math:`qW` (:data:`RAMP_BAND` q, W the swing);
+    every sample in the middle of the swing on an edge (between the last sample at one level
+    and the first at the other, around a crossing), none of them going back; and the edges a
+    period apart with correlations of at most :data:`PHASE_WALK_CORRELATION` (below).
+
+    Each edge lies between its last sample at the old level, :math:`t_a` (within qW of it),
+    and its first at the new one, :math:`t_b`; the samples between are on the ramp. The ramp
+    is linear, of duration r: the samples an edge puts in the middle :math:`(1-2q)` of the
+    swing number :math:`(1-2q)r/\Delta t` on average when the edges fall at every sampling
+    phase, so their mean count gives :math:`\hat r` and, less two standard errors (from the
+    means of blocks of :data:`EDGE_BLOCK` edges: neighbouring edges see nearby sampling
+    phases, and their counts' own spread gave a bound above the true ramp in one of six
+    records), :math:`r_\mathrm{lo}`. An edge with a sample at a fraction u of
+    its swing has its midpoint at :math:`t_s + (1/2 - u) r`: it is taken at :math:`\hat r`
+    (the mean over its samples), with a standard deviation :math:`|1/2 - u|\,(\hat r -
+    r_\mathrm{lo}) + \hat r\,\sigma_n/W`. An edge without one has its midpoint somewhere in
+    :math:`[t_a + r(1/2 - q),\ t_b - r(1/2 - q)]`, uniformly where the sampling phase is
+    uniform; it is taken at the middle, with the standard deviation of the widest interval,
+    :math:`r = r_\mathrm{lo}`: half-width over :math:`\sqrt 3`.
+
+    Correlations: an edge's error is a function g of its sampling phase :math:`\phi`; two
+    edges a time d apart with d's random part Gaussian of standard deviation s have
+    :math:`|\mathrm{corr}| \le e^{-2\pi^2 s^2/\Delta t^2}` (g's first Fourier term decays
+    slowest). s is measured per lag k = 1..:data:`EDGE_LAGS` and kind of first edge, from the
+    same interval a period later (so a slow drift of the period does not count as random):
+    :math:`s^2 = \mathrm{var}(d_{i+2} - d_i)/2` less the variance the errors themselves add.
+    A meter in step with the wave sees every edge at the same phases: s = 0, correlation 1.
+    """
+    t = np.asarray(time_s, float)
+    p = np.asarray(power_w, float)
+    if t.size < 8:
+        return None
+    step = float(np.median(np.diff(t)))
+    lo, hi, rising, falling, _ = level_crossings(t, p)
+    width = hi - lo
+    cross = np.concatenate([rising, falling])
+    sign = np.concatenate([np.ones(rising.size), -np.ones(falling.size)])
+    order = np.argsort(cross)
+    cross, sign = cross[order], sign[order]
+    if not width > 0 or cross.size < RAMP_MIN_EDGES or np.any(sign[1:] == sign[:-1]):
+        return None
+    d2 = np.diff(p, 2)
+    noise_sd = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0)
+    if noise_sd > RAMP_BAND * width / 5.0:
+        return None
+    u = (p - lo) / width
+    inside = (u > RAMP_BAND) & (u < 1.0 - RAMP_BAND)
+    claimed = np.zeros(t.size, bool)
+    bounds, counts, levels, kept = [], [], [], []
+    for c, s in zip(cross, sign, strict=True):
+        k = int(np.clip(np.searchsorted(t, c), 1, t.size - 1))
+        a, b = k - 1, k
+        while a >= 0 and inside[a]:
+            a -= 1
+        while b < t.size and inside[b]:
+            b += 1
+        if a < 0 or b >= t.size:
+            claimed[max(a, 0) : b] = True  # an edge cut by the record's start or end: left out
+            continue
+        start, end = (u[a], u[b]) if s > 0 else (1.0 - u[a], 1.0 - u[b])
+        if start > RAMP_BAND or end < 1.0 - RAMP_BAND:
+            return None  # an edge that goes back
+        on = np.arange(a + 1, b)
+        progress = u[on] if s > 0 else 1.0 - u[on]
+        if np.any(np.diff(progress) < 0):
+            return None
+        claimed[on] = True
+        kept.append(s)
+        bounds.append((t[a], t[b]))
+        counts.append(on.size)
+        levels.append((t[on], progress))
+    sign = np.asarray(kept, float)
+    n_edges = sign.size
+    if n_edges < RAMP_MIN_EDGES:
+        return None
+    # a sample in the middle of the swing off every edge (before the first edge and after the
+    # last, the record's start and end may cut one: those samples are left out)
+    span = (t >= bounds[0][0]) & (t <= bounds[-1][1])
+    if np.any(inside & ~claimed & span):
+        return None
+    count = np.asarray(counts, float)
+    per_count = step / (1.0 - 2.0 * RAMP_BAND)
+    r_hat = float(count.mean()) * per_count
+    # the standard error from the means of blocks of edges: neighbouring edges see nearby
+    # sampling phases, so their counts are not independent
+    blocks = count[: n_edges - n_edges % EDGE_BLOCK].reshape(-1, EDGE_BLOCK).mean(axis=1)
+    se = float(blocks.std(ddof=1)) / math.sqrt(blocks.size)
+    r_lo = max(0.0, float(count.mean()) - 2.0 * se) * per_count
+    mid, sd = np.empty(n_edges), np.empty(n_edges)
+    for i, ((ta, tb), (ts, prog)) in enumerate(zip(bounds, levels, strict=True)):
+        room = r_lo * (0.5 - RAMP_BAND)
+        if ts.size:
+            est = ts + (0.5 - prog) * r_hat
+            mid[i] = float(np.clip(est.mean(), ta + room, tb - room))
+            sd[i] = float(np.abs(0.5 - prog).max()) * (r_hat - r_lo) + r_hat * noise_sd / width
+        else:
+            mid[i] = 0.5 * (ta + tb)
+            sd[i] = max(0.0, 0.5 * (tb - ta) - room) / math.sqrt(3.0)
+    corr = _phase_correlation(mid, sign, sd, step)
+    if corr is None or corr[1].max() > PHASE_WALK_CORRELATION:
+        return None
+    return EdgeModel(mid, sign, sd, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+
+
+def _phase_correlation(mid, sign, sd, step):
+    """Bound of the correlation of the errors of edges k = 1..EDGE_LAGS apart, per kind of the
+    first edge (:func:`edge_model`); None with too few intervals to tell."""
+    corr = np.ones((EDGE_LAGS, 2))
+    for k in range(1, EDGE_LAGS + 1):
+        if mid.size < k + 8:
+            return None
+        d = mid[k:] - mid[:-k]
+        err = sd[k:] ** 2 + sd[:-k] ** 2
+        first = sign[:-k]
+        for col, kind in enumerate((1.0, -1.0)):
+            dk, ek = d[first == kind], err[first == kind]
+            # the same interval a period later: a slow drift cancels, the walk does not
+            white = 0.5 * float(np.var(dk[1:] - dk[:-1]))
+            s2 = max(0.0, white - float(np.mean(0.5 * (ek[1:] + ek[:-1]))))
+            corr[k - 1, col] = math.exp(-2.0 * math.pi**2 * s2 / step**2)
+    return corr
+
+
+def _impulse_response(t_s: NDArray, fk: float, zeta: float) -> NDArray:
+    r"""The modal speed's impulse response :math:`h_k(t)` [-] (per unit forcing), 0 before
+    0 (:func:`envelope_bound_s`: :math:`\dot x`, :math:`x = e^{-\sigma t}\sin(\omega_d t)/
+    \omega_d`)."""
+    wk = 2.0 * math.pi * fk
+    sigma, wd = zeta * wk, wk * math.sqrt(1.0 - zeta**2)
+    tt = np.maximum(t_s, 0.0)
+    h = np.exp(-sigma * tt) * (np.cos(wd * tt) - sigma / wd * np.sin(wd * tt))
+    return np.where(t_s >= 0.0, h, 0.0)
+
+
+def edge_error_var(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> NDArray:
+    r"""Variance allowed for the response to the edges' location errors at instants ``at_s``
+    [(W s)^2 per unit forcing squared] (module doc, "the edges' figure").
+
+    An edge of height J located :math:`\delta` late moves :math:`J\delta` of energy by
+    :math:`\delta`: to first order an impulse :math:`\mp J\delta` at the edge, a response
+    :math:`\mp J\delta\,h_k(t - m_i)`. With each error's standard deviation
+    :math:`\sigma_i` (:attr:`EdgeModel.sd_s`) and the correlation of two at most
+    :math:`\rho_{ij}` in magnitude (:attr:`EdgeModel.correlation`), whatever its sign, the
+    variance at t is at most
+
+    .. math::
+
+        \sum_i a_i^2\sigma_i^2 + 2\sum_{i<j}|a_i a_j|\,\sigma_i\sigma_j\rho_{ij},
+        \qquad a_i = J\,h_k(t - m_i),
+
+    edges more than :data:`EDGE_LAGS` apart taken as independent (their correlation at most
+    the fourth power of a period's); the meter's noise on the samples that locate an edge
+    adds :math:`(\hat r\sigma_n/W)^2` per edge. Edges more than
+    :data:`WARMUP_TIME_CONSTANTS` time constants back are left out (:math:`e^{-16}` of their
+    variance). The signs are not trusted: a fall and the next rise seen at nearly the same
+    sampling phase have nearly the same error, which partly cancels, but by how much the
+    record does not show. Measured over 24 clock phases at the peaks of the response
+    (tests/test_modal_trace.py): the error 0.6-0.9 of this standard deviation (root mean
+    square); the clock phases' own mean square at the located midpoints, signs trusted, was
+    1.33 of it.
+    """
+    width = model.high_w - model.low_w
+    at = np.asarray(at_s, float)
+    tau = 1.0 / (zeta * 2.0 * math.pi * fk)
+    out = np.empty(at.size)
+    kind = np.where(model.sign > 0, 0, 1)
+    reach = WARMUP_TIME_CONSTANTS * tau
+    order = np.argsort(at)
+    for lo in range(0, at.size, 512):
+        pick = order[lo : lo + 512]
+        chunk = at[pick]
+        # the edges that reach this chunk, and EDGE_LAGS more either side for the pairs
+        first = max(0, int(np.searchsorted(model.mid_s, chunk.min() - reach)) - EDGE_LAGS)
+        last = min(model.mid_s.size, int(np.searchsorted(model.mid_s, chunk.max())) + EDGE_LAGS)
+        mid, sd, kinds = model.mid_s[first:last], model.sd_s[first:last], kind[first:last]
+        lag = chunk[:, None] - mid[None, :]
+        a = width * _impulse_response(lag, fk, zeta) * (lag <= reach)
+        b = np.abs(a) * sd[None, :]
+        var = np.sum(b**2, axis=1)
+        for k in range(1, min(EDGE_LAGS, mid.size - 1) + 1):
+            rho = model.correlation[k - 1, kinds[:-k]]
+            var = var + 2.0 * np.sum(b[:, :-k] * b[:, k:] * rho[None, :], axis=1)
+        noise = (model.ramp_s * model.noise_w / width) ** 2 * np.sum(a**2, axis=1)
+        out[pick] = var + noise
+    return out
+
+
+def _cell_means(model: EdgeModel, start_s: float, step_s: float, size: int) -> NDArray:
+    """Means of the rebuilt power over cells ``[start + i step, start + (i+1) step)`` [W]
+    (exact: the integral of a piecewise-linear function is piecewise quadratic)."""
+    half = 0.5 * model.ramp_s
+    knots = np.stack([model.mid_s - half, model.mid_s + half], axis=1).ravel()
+    rise = model.sign > 0
+    value = np.stack([np.where(rise, 0.0, 1.0), np.where(rise, 1.0, 0.0)], axis=1).ravel()
+    edges = start_s + step_s * np.arange(size + 1)
+    knots = np.concatenate(
+        [[min(edges[0], knots[0]) - 1.0], knots, [max(edges[-1], knots[-1]) + 1.0]]
+    )
+    value = np.concatenate([[value[0]], value, [value[-1]]])
+    seg = np.diff(knots)
+    slope = np.where(seg > 0, np.diff(value) / np.where(seg > 0, seg, 1.0), 0.0)
+    cum = np.concatenate([[0.0], np.cumsum(value[:-1] * seg + 0.5 * slope * seg**2)])
+    j = np.clip(np.searchsorted(knots, edges, side="right") - 1, 0, knots.size - 2)
+    dt = edges - knots[j]
+    integral = cum[j] + value[j] * dt + 0.5 * slope[j] * dt**2
+    level = np.diff(integral) / step_s
+    return model.low_w + (model.high_w - model.low_w) * level
+
+
+def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
+    """Central and upper figures of the edges' figure (module doc), per mode: the rebuilt
+    wave's cell means on a grid :data:`EDGE_REFINE` times finer than the samples plus the
+    residual band-limited onto it, through each mode; the upper figure the largest over the
+    record of the response plus twice the root of the residual's disturbance variance and the
+    location errors' mean square at that instant."""
+    step_f = grid_step / EDGE_REFINE
+    grid = t[0] + grid_step * np.arange(round((t[-1] - t[0]) / grid_step) + 1)
+    residual = np.interp(grid, t, p) - model.power_w(grid)
+    residual = residual - residual.mean()
+    size = EDGE_REFINE * grid.size
+    spec = np.fft.rfft(residual)
+    fine_res = np.fft.irfft(spec, n=size) * EDGE_REFINE
+    z = _cell_means(model, grid[0] - 0.5 * step_f, step_f, size) + fine_res
+    z = z - z.mean()
+    # the residual's own disturbance (noise; what folds onto the modes of what is left)
+    _, _, res_sd = _stretch(
+        residual, grid_step, fk, zeta, tau, period_s, 0.0, 0.3, swing_w, model.ramp_low_s
+    )
+    width = max(float(swing_w), model.high_w - model.low_w)
+    central = np.full(fk.size, np.nan)
+    upper = np.full(fk.size, np.nan)
+    for m in range(fk.size):
+        if not np.isfinite(res_sd[m]):
+            continue
+        rec, _, _ = _mode_response(z, step_f, fk[m], zeta[m], tau[m], period_s, box_s=step_f)
+        t_rec = np.arange(rec.size) * (step_f / UPSAMPLE)
+        coarse = np.arange(0.0, t_rec[-1] + 1.0 / (32.0 * fk[m]), 1.0 / (32.0 * fk[m]))
+        var_e = np.interp(t_rec, coarse, edge_error_var(model, fk[m], zeta[m], grid[0] + coarse))
+        band = DISTURBANCE_SIGMAS * np.sqrt(res_sd[m] ** 2 + var_e)
+        sigma = zeta[m] * 2.0 * math.pi * fk[m]
+        start = width * np.exp(-sigma * t_rec) / (sigma * math.sqrt(1.0 - zeta[m] ** 2))
+        late = t_rec >= SETTLE_TIME_CONSTANTS * tau[m]
+        central[m] = float(rec.max())
+        upper[m] = max(float((rec + band).max()), float((rec + start + band)[late].max()))
+    return central, upper
+
+
 def _ramp_gain(f_hz: NDArray, ramp_s: float) -> NDArray:
     r"""Envelope of a linear ramp's spectrum, :math:`\min(1, 1/(\pi f r))` [-] (its
     :math:`|\mathrm{sinc}(f r)|` without the nulls, so that ramps of any duration above
@@ -332,6 +682,10 @@ class TracePeaks:
     ramp_s : float
         Least duration of the edges the record proves (:func:`ramp_time_s`), 0 without
         evidence [s].
+    edges : int
+        Edges of the wave rebuilt for the edges' figure (:func:`edge_model`), which then gives
+        ``central`` and ``upper`` (``disturbance_std`` and ``unseen`` stay the samples'
+        own); 0 where the record does not show such a wave.
     """
 
     central: NDArray
@@ -340,6 +694,7 @@ class TracePeaks:
     upper: NDArray
     stretches: int
     ramp_s: float = 0.0
+    edges: int = 0
 
 
 def trace_mode_peaks(
@@ -426,7 +781,18 @@ def trace_mode_peaks(
         central = central + (mag * a_decl * hid).sum(axis=1)
     grid_factor = 1.0 / np.cos(math.pi * fk * step / UPSAMPLE)
     upper = (np.fmax(central, sure) + DISTURBANCE_SIGMAS * dist) * grid_factor + unseen
-    return TracePeaks(central, dist, unseen, upper, used, ramp)
+    # the edges' figure where the record proves no ramp for the samples' own figure but shows
+    # a two-level wave whose edges walk over the sampling phases (module doc)
+    plain = averaging_s <= 0 and cuts.size == 0 and used and ramp == 0
+    model = edge_model(t, p) if plain else None
+    if model is None:
+        return TracePeaks(central, dist, unseen, upper, used, ramp)
+    central_e, upper_e = _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_bound_w, step)
+    fine_factor = 1.0 / np.cos(math.pi * fk * step / (EDGE_REFINE * UPSAMPLE))
+    done = np.isfinite(upper_e)
+    central = np.where(done, central_e, central)
+    upper = np.where(done, upper_e * fine_factor, upper)
+    return TracePeaks(central, dist, unseen, upper, used, ramp, model.mid_s.size)
 
 
 def _meter_gain(f_hz: NDArray, averaging_s: float) -> NDArray:
@@ -442,9 +808,6 @@ def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w, r
     # grid's instants before the record: a block of whole samples would repeat at a slightly
     # different frequency, off a lightly damped mode's peak, and one of several periods would
     # put the jitter within it on inter-harmonics)
-    size = int(min(x.size, max(2, round(period_s / step))))
-    first_period = min(x.size, math.ceil(period_s / step) + 1)
-    t_first = step * np.arange(first_period)
     duration = step * (x.size - 1)
     width = max(float(swing_w), float(np.ptp(x)))
     # the disturbance floor from the record itself (no prefix)
@@ -474,21 +837,9 @@ def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w, r
             # too short to see the mode beyond its unknown starting state: no figure
             peaks[m], sure[m], sds[m] = math.nan, math.nan, math.nan
             continue
-        reps = max(1, math.ceil(WARMUP_TIME_CONSTANTS * tau[m] / (size * step)))
-        n_pre = reps * size
-        before = np.mod(-step * np.arange(n_pre, 0, -1), period_s)
-        prefix = np.interp(before, t_first, x[:first_period])
-        # and followed by its own last whole periods: an averaging meter's correction is not
-        # causal, and the circular wrap must not join the record's end to the prefix
-        tail = reps if averaging_s > 0 else 1
-        z = np.concatenate([prefix, x, np.tile(x[x.size - size :], tail)])
-        f = np.fft.rfftfreq(z.size, step)
-        gain = _meter_gain(f, averaging_s)
-        seen = np.abs(gain) >= min_gain
-        h = np.where(seen, speed_transfer_s(f, fk[m], zeta[m]) / np.where(seen, gain, 1.0), 0.0)
-        y = np.fft.irfft(h * np.fft.rfft(z), n=UPSAMPLE * z.size) * UPSAMPLE
-        first = UPSAMPLE * n_pre
-        rec = np.abs(y[first : first + UPSAMPLE * x.size])
+        rec, h, z_size = _mode_response(
+            x, step, fk[m], zeta[m], tau[m], period_s, averaging_s, min_gain
+        )
         peaks[m] = float(rec.max())
         # what the record shows for sure: after the settle time the unknown start (any power
         # within the envelope before the record, against the prefix) is at most
@@ -504,9 +855,39 @@ def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w, r
         var_w = noise + max(0.0, level - noise) * fold
         # Parseval: var(y) = var_w * (1/M) * sum over all M bins of |H|^2
         h2 = np.abs(h) ** 2
-        total = h2[0] + 2.0 * h2[1:].sum() - (h2[-1] if z.size % 2 == 0 else 0.0)
-        sds[m] = math.sqrt(var_w * total / z.size)
+        total = h2[0] + 2.0 * h2[1:].sum() - (h2[-1] if z_size % 2 == 0 else 0.0)
+        sds[m] = math.sqrt(var_w * total / z_size)
     return peaks, sure, sds
+
+
+def _mode_response(x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0.3, box_s=0.0):
+    """|Response| of one mode to the uniform record ``x`` on a grid :data:`UPSAMPLE` times
+    finer (module doc: the record preceded by its first period repeated back over
+    :data:`WARMUP_TIME_CONSTANTS` time constants), the transfer used per bin and the length of
+    the record so extended. ``box_s``: the samples are means over cells of that width, whose
+    sinc is undone."""
+    # the first period repeated back at exactly the period (samples of it interpolated at the
+    # grid's instants before the record: a block of whole samples would repeat at a slightly
+    # different frequency, off a lightly damped mode's peak, and one of several periods would
+    # put the jitter within it on inter-harmonics)
+    size = int(min(x.size, max(2, round(period_s / step))))
+    first_period = min(x.size, math.ceil(period_s / step) + 1)
+    t_first = step * np.arange(first_period)
+    reps = max(1, math.ceil(WARMUP_TIME_CONSTANTS * tau / (size * step)))
+    n_pre = reps * size
+    before = np.mod(-step * np.arange(n_pre, 0, -1), period_s)
+    prefix = np.interp(before, t_first, x[:first_period])
+    # and followed by its own last whole periods: an averaging meter's correction is not
+    # causal, and the circular wrap must not join the record's end to the prefix
+    tail = reps if averaging_s > 0 else 1
+    z = np.concatenate([prefix, x, np.tile(x[x.size - size :], tail)])
+    f = np.fft.rfftfreq(z.size, step)
+    gain = _meter_gain(f, averaging_s) * (np.sinc(f * box_s) if box_s > 0 else 1.0)
+    seen = np.abs(gain) >= min_gain
+    h = np.where(seen, speed_transfer_s(f, fk, zeta) / np.where(seen, gain, 1.0), 0.0)
+    y = np.fft.irfft(h * np.fft.rfft(z), n=UPSAMPLE * z.size) * UPSAMPLE
+    first = UPSAMPLE * n_pre
+    return np.abs(y[first : first + UPSAMPLE * x.size]), h, z.size
 
 
 def _hidden(f_hz, step, averaging_s, min_gain, spread):

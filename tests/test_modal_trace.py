@@ -15,6 +15,8 @@ from scipy import integrate, signal
 
 from advisor.modal_trace import (
     _unseen_bound,
+    edge_error_var,
+    edge_model,
     envelope_bound_s,
     level_crossings,
     ramp_time_s,
@@ -172,3 +174,92 @@ def test_with_ramps_proven_the_unseen_bound_still_holds():
     bound = _unseen_bound(np.array([0.6]), np.array([0.03]), 2.5, 0.05, 1.0, 0.0, 0.3, 1.0,
                           0.0, 0.04)[0]  # fmt: skip
     assert worst <= bound
+
+
+def _edge_record(period_s, ramp_s, jitter, rate_hz, seed, clock_seed=None, duration_s=600.0):
+    """A two-level wave (0 and 1, duty 0.7) with linear edges of ``ramp_s``, each period drawn
+    around the mean, sampled at ``rate_hz`` from a clock phase of its own, white noise of 0.5 %
+    of the swing: ``(t, p, true midpoints, true signs)``."""
+    rng = np.random.default_rng(seed)
+    periods = period_s * (1 + jitter * rng.standard_normal(int(duration_s / period_s) + 4))
+    starts = np.concatenate([[-period_s], -period_s + np.cumsum(periods)])[:-1]
+    falls = starts + 0.7 * periods
+    times = np.stack([starts, starts + ramp_s, falls, falls + ramp_s], axis=1).ravel()
+    levels = np.tile([0.0, 1.0, 1.0, 0.0], periods.size)
+    clock = np.random.default_rng(seed if clock_seed is None else clock_seed)
+    step = 1.0 / rate_hz
+    t = np.arange(0.0, duration_s, step) + clock.uniform(0.0, step)
+    p = np.interp(t, times, levels) + 0.005 * clock.standard_normal(t.size)
+    mids = np.stack([starts, falls], axis=1).ravel() + 0.5 * ramp_s
+    signs = np.tile([1.0, -1.0], periods.size)
+    return t, p, mids, signs
+
+
+@pytest.mark.parametrize(
+    ("period_s", "jitter", "walks", "why"),
+    [
+        (2.0, 0.0, False, "in step: 20 samples a period, every edge at one sampling phase"),
+        (2.05, 0.0, False, "in step every other period: two sampling phases"),
+        (2.0, 0.03, True, "3 % jitter: 60 ms a period, the phases walk"),
+    ],
+)
+def test_the_edges_model_needs_edges_that_walk_over_the_sampling_phases(
+    period_s, jitter, walks, why
+):
+    """The edges' figure rests on the edges falling at every sampling phase (its ramp count
+    and its location errors; module doc): a meter in step with the wave, with ramps it
+    samples at the same place on every edge, proves nothing (no model); a walking one gives
+    the ramp within three of its count's standard errors (0.05 s, linear edges at 10 Hz,
+    half a sample; measured 0.055 ± 0.0026 here: over twelve records the count's two
+    standard errors below it were above 0.05 s in three, so the ramp proven is a
+    statistical bound). Seeded: the correlation allowed raised to 1 gives a model for both
+    meters in step."""
+    t, p, _, _ = _edge_record(period_s, 0.05, jitter, 10.0, seed=2)
+    model = edge_model(t, p)
+    assert (model is not None) == walks, why
+    if walks:
+        se = 0.5 * (model.ramp_s - model.ramp_low_s)
+        assert model.ramp_s == pytest.approx(0.05, abs=3 * se)
+
+
+def _impulse(t, fk, zeta):
+    """Speed after a unit impulse through s/(s² + 2ζω s + ω²): written out here, checked
+    against scipy's ``impulse`` in the test below."""
+    wk = 2 * math.pi * fk
+    s, wd = zeta * wk, wk * math.sqrt(1 - zeta**2)
+    tt = np.maximum(t, 0.0)
+    return np.where(t >= 0, np.exp(-s * tt) * (np.cos(wd * tt) - s / wd * np.sin(wd * tt)), 0.0)
+
+
+def test_the_edges_location_errors_are_within_their_allowance_over_clock_phases():
+    """The edges' figure allows :func:`advisor.modal_trace.edge_error_var` for the response
+    to its edges' location errors. One wave (T = 1.75 s beside a 0.6 Hz mode, ζ = 0.1, 3 %
+    jitter, ramps of half a 10 Hz sample), twelve meters started at random clock phases: the
+    located midpoints less the generator's, each an impulse of that size through the mode
+    (first order, the held-out tests check the whole figure against lsim), at the response's
+    largest magnitude in each of six windows of the record. The allowed standard deviation
+    must be at least the errors' root mean square over the 72 (measured 0.90 of it, none
+    beyond 1.95). Seeded: the correlations dropped (the errors taken as independent without
+    evidence) give 1.10; every edge's standard deviation times 0.7, 1.28."""
+    fk, zeta = 0.6, 0.1
+    _, _, mids, signs = _edge_record(1.75, 0.05, 0.03, 10.0, seed=5)
+    wk = 2 * math.pi * fk
+    _, h_ref = signal.impulse(([1.0, 0.0], [1.0, 2 * zeta * wk, wk * wk]), T=np.linspace(0, 5, 50))
+    assert _impulse(np.linspace(0, 5, 50), fk, zeta) == pytest.approx(h_ref, abs=1e-9)
+    at = np.linspace(60.0, 590.0, 3000)
+    response = sum(-s * _impulse(at - m, fk, zeta) for m, s in zip(mids, signs, strict=True))
+    peaks = np.array([a[np.argmax(np.abs(r))] for a, r in zip(np.array_split(at, 6),
+                      np.array_split(response, 6), strict=True)])  # fmt: skip
+    ratios = []
+    for clock in range(12):
+        t, p, _, _ = _edge_record(1.75, 0.05, 0.03, 10.0, seed=5, clock_seed=100 + clock)
+        model = edge_model(t, p)
+        assert model is not None
+        true = mids[np.abs(mids[:, None] - model.mid_s[None, :]).argmin(axis=0)]
+        width = model.high_w - model.low_w
+        err = np.array([np.sum(-model.sign * width * (model.mid_s - true)
+                               * _impulse(tp - true, fk, zeta)) for tp in peaks])  # fmt: skip
+        ratios.append(err / np.sqrt(edge_error_var(model, fk, zeta, peaks)))
+    ratios = np.concatenate(ratios)
+    assert math.sqrt(np.mean(ratios**2)) <= 1.0
+    assert np.abs(ratios).max() <= 3.0

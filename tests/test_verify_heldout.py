@@ -108,7 +108,10 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ra
 # 20 Hz (measured 1.010-1.074; off resonance, T = 2.5 s, a 12 mHz response, 1.074: it was 1.168
 # while the aliases' allowance carried the continuum near the Nyquist frequency to the
 # frequencies that fold onto the mode as 1/f^2; the edges' ramps the record proves,
-# modal_trace.ramp_time_s, now bound how fast it falls).
+# modal_trace.ramp_time_s, now bound how fast it falls). At 10 Hz (AT_10_HZ below) the record
+# proves no ramp for the samples' own figure, and where the edges walk over the sampling
+# phases the wave rebuilt from its edges gives the figure (modal_trace, "the edges' figure"):
+# 1.025-1.092 but off resonance, 1.236 at T = 2.5 s.
 CASES = [
     (1 / 0.6, 0.00, 0.03, 1.10),
     (1 / 0.6, 0.02, 0.03, 1.10),
@@ -163,14 +166,38 @@ def test_a_10_hz_meter_gives_a_partial_verdict_that_is_not_optimistic():
     assert any("Nyquist" in n for n in res.notes)
 
 
-@pytest.mark.parametrize(("period_s", "jitter", "zeta", "most"), [CASES[k] for k in (1, 4, 5, 7)])
-def test_at_10_hz_the_figure_is_still_not_optimistic(period_s, jitter, zeta, most):
-    """At 10 Hz the harmonics fold back more (ramps of half a sample): the central figure may
-    stand off the exact response (measured 0.96-1.05 over the eight cases), the upper one never
-    below it (1.04-1.30). Four of the eight cases here (all eight: docs/architecture.md)."""
+# The cases of CASES at 10 Hz with the most the upper figure may be over the exact one there:
+# 1.10 (the issue's goal) in and beside the danger band and slow; 1.30 off resonance, T = 2.5 s,
+# where the edges without a sample on their ramps (about 60 % of them) keep a location error no
+# method can take from these samples (measured 1.236; the lead's estimate of that error for
+# ideal edges, dP * 29 ms * sqrt((2/T)/(4 zeta w_k)), is 13 % of the response; with ramps of
+# half a sample the interval is half as wide). Four in the default run, four in the slow one.
+AT_10_HZ = [
+    pytest.param(*CASES[0][:3], 1.10, marks=pytest.mark.slow),
+    pytest.param(*CASES[1][:3], 1.10),
+    pytest.param(*CASES[2][:3], 1.10, marks=pytest.mark.slow),
+    pytest.param(*CASES[3][:3], 1.10, marks=pytest.mark.slow),
+    pytest.param(*CASES[4][:3], 1.10),
+    pytest.param(*CASES[5][:3], 1.30),
+    pytest.param(*CASES[6][:3], 1.10, marks=pytest.mark.slow),
+    pytest.param(*CASES[7][:3], 1.10),
+]
+
+
+@pytest.mark.parametrize(("period_s", "jitter", "zeta", "most"), AT_10_HZ)
+def test_at_10_hz_the_figure_is_within_its_ceiling_and_not_optimistic(period_s, jitter, zeta, most):
+    """At 10 Hz the ramps are half a sample and the record proves none for the samples' own
+    figure (1.04-1.30 of the exact response over the eight cases with it). Where the edges walk
+    over the sampling phases (jitter of 2 % or more here) the wave rebuilt from its edges gives
+    the figure (modal_trace, "the edges' figure"): measured 1.058, 1.078, 1.037, 1.092 in and
+    beside the band, 1.025 at T = 5 s, 1.236 at T = 2.5 s; without jitter (T = 1/f_k) and at
+    1 % (T = 3.31 s) the samples' own, 1.056 and 1.066 (the unseen lines by the edges' kernel).
+    The central figure 0.955-1.076 of the exact response (the largest magnitude over 600 s of
+    a response with a location error of 6 % at T = 2.5 s; docs/architecture.md). Seeded: the
+    edges' figure switched off, 1.152 and 1.171 for the two cases with ζ = 0.1."""
     res, exact, _ = _held_out(period_s, jitter, 10.0, zeta, seed=11)
     row = res.modes.iloc[0]
-    assert row.deviation_upper_mhz >= exact
+    assert exact <= row.deviation_upper_mhz <= most * exact
     assert row.deviation_mhz >= 0.95 * exact
 
 
