@@ -185,11 +185,12 @@ MAX_HARMONIC = 10_000
 RAMP_BAND = 0.1
 #: Edges needed before the record's ramps count as evidence.
 RAMP_MIN_EDGES = 50
-#: Largest correlation allowed between the location errors of edges a period apart for the
-#: edges' figure (their sampling phases then walk; :func:`edge_model`).
-PHASE_WALK_CORRELATION = 0.25
+#: Largest correlation allowed between the location errors of edges whole periods apart (one
+#: to EDGE_LAGS/2 periods) for the edges' figure (their sampling phases then walk, and a meter
+#: whose phases recur within that many periods is in step; :func:`edge_model`).
+PHASE_WALK_CORRELATION = 0.5
 #: Edges apart up to which the correlation of their location errors is measured.
-EDGE_LAGS = 8
+EDGE_LAGS = 16
 #: The edges' figure takes the rebuilt wave on a grid this many times finer than the samples.
 EDGE_REFINE = 4
 #: Edges per block for the standard error of the ramp count (:func:`edge_model`).
@@ -404,8 +405,10 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     Evidence (else None): :data:`RAMP_MIN_EDGES` edges or more, rises and falls alternating;
     the meter's white noise below a fifth of :math:`qW` (:data:`RAMP_BAND` q, W the swing);
     every sample in the middle of the swing on an edge (between the last sample at one level
-    and the first at the other, around a crossing), none of them going back; and the edges a
-    period apart with correlations of at most :data:`PHASE_WALK_CORRELATION` (below).
+    and the first at the other, around a crossing), none of them going back; and the edges
+    one to eight whole periods apart with correlations of at most
+    :data:`PHASE_WALK_CORRELATION` (below: a meter whose sampling phases recur within eight
+    periods, as one of 33.3 samples a period does every three, is in step with the wave).
 
     Each edge lies between its last sample at the old level, :math:`t_a` (within qW of it),
     and its first at the new one, :math:`t_b`; the samples between are on the ramp. The ramp
@@ -425,9 +428,10 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     Correlations: an edge's error is a function g of its sampling phase :math:`\phi`; two
     edges a time d apart with d's random part Gaussian of standard deviation s have
     :math:`|\mathrm{corr}| \le e^{-2\pi^2 s^2/\Delta t^2}` (g's first Fourier term decays
-    slowest). s is measured per lag k = 1..:data:`EDGE_LAGS` and kind of first edge, from the
-    same interval a period later (so a slow drift of the period does not count as random):
-    :math:`s^2 = \mathrm{var}(d_{i+2} - d_i)/2` less the variance the errors themselves add.
+    slowest). s is measured per lag k = 1..:data:`EDGE_LAGS` and kind of first edge, against
+    the next interval of the same kind that does not overlap it, k edges on rounded up to
+    whole periods, :math:`k'` (so a slow drift of the period does not count as random):
+    :math:`s^2 = \mathrm{var}(d_{i+k'} - d_i)/2` less the variance the errors themselves add.
     A meter in step with the wave sees every edge at the same phases: s = 0, correlation 1.
     """
     t = np.asarray(time_s, float)
@@ -501,7 +505,7 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
             mid[i] = 0.5 * (ta + tb)
             sd[i] = max(0.0, 0.5 * (tb - ta) - room) / math.sqrt(3.0)
     corr = _phase_correlation(mid, sign, sd, step)
-    if corr is None or corr[1].max() > PHASE_WALK_CORRELATION:
+    if corr is None or corr[1::2].max() > PHASE_WALK_CORRELATION:
         return None
     return EdgeModel(mid, sign, sd, corr, r_hat, r_lo, lo, hi, step, noise_sd)
 
@@ -516,11 +520,15 @@ def _phase_correlation(mid, sign, sd, step):
         d = mid[k:] - mid[:-k]
         err = sd[k:] ** 2 + sd[:-k] ** 2
         first = sign[:-k]
+        # against the next interval of the same kind that does not overlap it (k edges on,
+        # rounded up to whole periods): a slow drift of the period cancels, the walk does not
+        h = (k + k % 2) // 2
         for col, kind in enumerate((1.0, -1.0)):
             dk, ek = d[first == kind], err[first == kind]
-            # the same interval a period later: a slow drift cancels, the walk does not
-            white = 0.5 * float(np.var(dk[1:] - dk[:-1]))
-            s2 = max(0.0, white - float(np.mean(0.5 * (ek[1:] + ek[:-1]))))
+            if dk.size < h + 4:
+                return None
+            white = 0.5 * float(np.var(dk[h:] - dk[:-h]))
+            s2 = max(0.0, white - float(np.mean(0.5 * (ek[h:] + ek[:-h]))))
             corr[k - 1, col] = math.exp(-2.0 * math.pi**2 * s2 / step**2)
     return corr
 
@@ -552,8 +560,9 @@ def edge_error_var(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> N
         \sum_i a_i^2\sigma_i^2 + 2\sum_{i<j}|a_i a_j|\,\sigma_i\sigma_j\rho_{ij},
         \qquad a_i = J\,h_k(t - m_i),
 
-    edges more than :data:`EDGE_LAGS` apart taken as independent (their correlation at most
-    the fourth power of a period's); the meter's noise on the samples that locate an edge
+    edges more than :data:`EDGE_LAGS` apart taken as independent (the record shows their
+    phases do not recur within eight periods, and a walk's correlation falls as a power of the
+    periods between); the meter's noise on the samples that locate an edge
     adds :math:`(\hat r\sigma_n/W)^2` per edge. Edges more than
     :data:`WARMUP_TIME_CONSTANTS` time constants back are left out (:math:`e^{-16}` of their
     variance). The signs are not trusted: a fall and the next rise seen at nearly the same

@@ -196,15 +196,17 @@ def _edge_record(period_s, ramp_s, jitter, rate_hz, seed, clock_seed=None, durat
 
 
 @pytest.mark.parametrize(
-    ("period_s", "jitter", "walks", "why"),
+    ("period_s", "ramp_s", "jitter", "rate_hz", "walks", "why"),
     [
-        (2.0, 0.0, False, "in step: 20 samples a period, every edge at one sampling phase"),
-        (2.05, 0.0, False, "in step every other period: two sampling phases"),
-        (2.0, 0.03, True, "3 % jitter: 60 ms a period, the phases walk"),
+        (2.0, 0.05, 0.0, 10.0, False, "in step: 20 samples a period, every edge at one phase"),
+        (2.05, 0.05, 0.0, 10.0, False, "in step every other period: two sampling phases"),
+        (2.52, 0.05, 0.0, 10.0, False, "in step every fifth period: five sampling phases"),
+        (1.6666667, 0.0, 0.0, 20.0, False, "33.3 samples a period, ideal edges: three phases"),
+        (2.0, 0.05, 0.03, 10.0, True, "3 % jitter: 60 ms a period, the phases walk"),
     ],
 )
 def test_the_edges_model_needs_edges_that_walk_over_the_sampling_phases(
-    period_s, jitter, walks, why
+    period_s, ramp_s, jitter, rate_hz, walks, why
 ):
     """The edges' figure rests on the edges falling at every sampling phase (its ramp count
     and its location errors; module doc): a meter in step with the wave, with ramps it
@@ -212,9 +214,12 @@ def test_the_edges_model_needs_edges_that_walk_over_the_sampling_phases(
     the ramp within three of its count's standard errors (0.05 s, linear edges at 10 Hz,
     half a sample; measured 0.055 ± 0.0026 here: over twelve records the count's two
     standard errors below it were above 0.05 s in three, so the ramp proven is a
-    statistical bound). Seeded: the correlation allowed raised to 1 gives a model for both
-    meters in step."""
-    t, p, _, _ = _edge_record(period_s, 0.05, jitter, 10.0, seed=2)
+    statistical bound). Seeded: the correlation allowed raised to 1 gives a model for every
+    meter in step; the correlation checked only a period apart (0.04 for the meter of 33.3
+    samples a period, whose phases recur every third period, 1.0 there) gives one for it,
+    the verify figure of tests/test_verify.py's ideal trace then 1.104 of its exact response
+    against a ceiling of 1.10."""
+    t, p, _, _ = _edge_record(period_s, ramp_s, jitter, rate_hz, seed=2)
     model = edge_model(t, p)
     assert (model is not None) == walks, why
     if walks:

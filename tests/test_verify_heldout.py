@@ -111,7 +111,7 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ra
 # modal_trace.ramp_time_s, now bound how fast it falls). At 10 Hz (AT_10_HZ below) the record
 # proves no ramp for the samples' own figure, and where the edges walk over the sampling
 # phases the wave rebuilt from its edges gives the figure (modal_trace, "the edges' figure"):
-# 1.025-1.092 but off resonance, 1.236 at T = 2.5 s.
+# 1.025-1.092 but off resonance, 1.235 at T = 2.5 s.
 CASES = [
     (1 / 0.6, 0.00, 0.03, 1.10),
     (1 / 0.6, 0.02, 0.03, 1.10),
@@ -169,7 +169,7 @@ def test_a_10_hz_meter_gives_a_partial_verdict_that_is_not_optimistic():
 # The cases of CASES at 10 Hz with the most the upper figure may be over the exact one there:
 # 1.10 (the issue's goal) in and beside the danger band and slow; 1.30 off resonance, T = 2.5 s,
 # where the edges without a sample on their ramps (about 60 % of them) keep a location error no
-# method can take from these samples (measured 1.236; the lead's estimate of that error for
+# method can take from these samples (measured 1.235; the lead's estimate of that error for
 # ideal edges, dP * 29 ms * sqrt((2/T)/(4 zeta w_k)), is 13 % of the response; with ramps of
 # half a sample the interval is half as wide). Four in the default run, four in the slow one.
 AT_10_HZ = [
@@ -188,13 +188,13 @@ AT_10_HZ = [
 def test_at_10_hz_the_figure_is_within_its_ceiling_and_not_optimistic(period_s, jitter, zeta, most):
     """At 10 Hz the ramps are half a sample and the record proves none for the samples' own
     figure (1.04-1.30 of the exact response over the eight cases with it). Where the edges walk
-    over the sampling phases (jitter of 2 % or more here) the wave rebuilt from its edges gives
-    the figure (modal_trace, "the edges' figure"): measured 1.058, 1.078, 1.037, 1.092 in and
-    beside the band, 1.025 at T = 5 s, 1.236 at T = 2.5 s; without jitter (T = 1/f_k) and at
-    1 % (T = 3.31 s) the samples' own, 1.056 and 1.066 (the unseen lines by the edges' kernel).
-    The central figure 0.955-1.076 of the exact response (the largest magnitude over 600 s of
-    a response with a location error of 6 % at T = 2.5 s; docs/architecture.md). Seeded: the
-    edges' figure switched off, 1.152 and 1.171 for the two cases with ζ = 0.1."""
+    over the sampling phases (every case with jitter here) the wave rebuilt from its edges gives
+    the figure (modal_trace, "the edges' figure"): measured 1.051, 1.077, 1.027, 1.092 in and
+    beside the band, 1.031 at T = 3.31 s, 1.025 at T = 5 s, 1.235 at T = 2.5 s; without jitter
+    (T = 1/f_k) the samples' own, 1.056 (the unseen lines by the edges' kernel). The central
+    figure 0.955-1.076 of the exact response (the largest magnitude over 600 s of a response
+    with a location error of 6 % at T = 2.5 s; docs/architecture.md). Seeded: the edges'
+    figure switched off, 1.152 and 1.171 for the two cases with ζ = 0.1."""
     res, exact, _ = _held_out(period_s, jitter, 10.0, zeta, seed=11)
     row = res.modes.iloc[0]
     assert exact <= row.deviation_upper_mhz <= most * exact
@@ -311,10 +311,12 @@ def test_a_trace_the_record_cannot_see_through_is_not_optimistic(
     """Off resonance (T = 2.5 s, the case where aliases weigh most against the response), the
     verdict's figure stays above the exact response of the power (telegraph included, meter
     noise not) when nothing proves the spectrum falls faster than 1/f² (module doc). Measured
-    1.32-1.57. The peak alone cannot catch a short allowance here: the disturbance raises the
-    largest magnitude over 600 s (the central figure 1.10-1.23 of the exact response; 1.14-1.27
-    with the whole disturbance term seeded to zero), so the next test checks the allowance
-    itself against what the samples get wrong."""
+    1.49-1.56, and 1.22 for the ideal square at 20 Hz (the ideal squares' edges walk over the
+    sampling phases: the edges' figure, 1.22 and 1.49; tests/test_modal_trace.py checks its
+    allowance over clock phases). The peak alone cannot catch a short allowance here: the
+    disturbance raises the largest magnitude over 600 s (the central figure 1.08-1.23 of the
+    exact response; 1.14-1.27 with the samples' whole disturbance term seeded to zero), so the
+    next test checks the allowance itself against what the samples get wrong."""
     res, exact, _ = _held_out(
         period_s, jitter, rate_hz, zeta, seed, noise=noise, ramp_s=ramp_s, telegraph=telegraph
     )
