@@ -108,7 +108,7 @@ The edges' figure (:func:`edge_model`, :func:`edge_error_var`)
     to within the ramp's uncertainty. The band-limited signal instead locates an edge without
     a sample on its ramp only to :math:`\pm(\Delta t - r)/2` and puts the rest of its
     spectrum on aliases and unseen lines. Where the ramps are proven the figure above stands
-    (at 20 Hz 1.004-1.074 of the exact response; the edges' figure there, 1.005-1.014, rests
+    (at 20 Hz 1.010-1.071 of the exact response; the edges' figure there, 1.005-1.014, rests
     almost wholly on the meter's noise, and one held-out record of eighteen gave 0.999). So
     the wave is rebuilt from its edges (the levels of
     :func:`level_crossings`, linear edges of :math:`\hat r` about each midpoint), taken as its
@@ -416,8 +416,9 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     swing number :math:`(1-2q)r/\Delta t` on average when the edges fall at every sampling
     phase, so their mean count gives :math:`\hat r` and, less two standard errors (from the
     means of blocks of :data:`EDGE_BLOCK` edges: neighbouring edges see nearby sampling
-    phases, and their counts' own spread gave a bound above the true ramp in one of six
-    records), :math:`r_\mathrm{lo}`. An edge with a sample at a fraction u of
+    phases), :math:`r_\mathrm{lo}`. That bound is statistical: in three of twelve records of
+    one wave it was above the true ramp, by at most 6 %, which narrows an edge's interval
+    by about 1 ms of its half-width of 30. An edge with a sample at a fraction u of
     its swing has its midpoint at :math:`t_s + (1/2 - u) r`: it is taken at :math:`\hat r`
     (the mean over its samples), with a standard deviation :math:`|1/2 - u|\,(\hat r -
     r_\mathrm{lo}) + \hat r\,\sigma_n/W`. An edge without one has its midpoint somewhere in

@@ -105,7 +105,7 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ra
 
 # (period, jitter, damping, most the upper figure may be over the exact one): in a danger band
 # (T = 1/f_k), at its edge, off resonance, slow. The issue's goal is 1.10, met in every case at
-# 20 Hz (measured 1.010-1.074; off resonance, T = 2.5 s, a 12 mHz response, 1.074: it was 1.168
+# 20 Hz (measured 1.010-1.071; off resonance, T = 2.5 s, a 12 mHz response, 1.071: it was 1.168
 # while the aliases' allowance carried the continuum near the Nyquist frequency to the
 # frequencies that fold onto the mode as 1/f^2; the edges' ramps the record proves,
 # modal_trace.ramp_time_s, now bound how fast it falls). At 10 Hz (AT_10_HZ below) the record
