@@ -14,6 +14,9 @@ import pytest
 from scipy import integrate, signal
 
 from advisor.modal_trace import (
+    _unseen_bound,
+    edge_error_var,
+    edge_model,
     envelope_bound_s,
     level_crossings,
     ramp_time_s,
@@ -117,3 +120,151 @@ def test_no_ramp_is_proven_without_evidence(ramp_s, jitter, rate_hz, telegraph_w
     """Without evidence the edges are jumps (module doc: the aliases' allowance falls as 1/f^2)."""
     t, p = _trapezoid_record(ramp_s, jitter, rate_hz, seed=4, telegraph_w=telegraph_w)
     assert ramp_time_s(t, p, 2.0) == 0.0, why
+
+
+def _worst_unseen_response(period_s, fk, zeta, rate_hz, ramp_s=0.0, harmonics=10_000):
+    """Brute force: the largest response to the lines above the Nyquist frequency of any
+    two-level wave of unit swing, a rise (linear, ``ramp_s``) at 0 and a fall at D T, over 200
+    duties D and a phase grid of 2^15 points; and the lines' sum at their worst phases, each at
+    its total-variation bound 2/(π n) [W s per W].
+
+    The lines are the trapezoid's own Fourier coefficients, (1 - e^{-j2πnD})/(j2πn) times
+    sinc(n f_0 r), through eq. (5)'s transfer (``tests/paper_reference.py`` checks it).
+    """
+    n = np.arange(1, harmonics + 1)
+    f = n / period_s
+    hidden = f >= 0.5 * rate_hz
+    h = speed_transfer_s(f, fk, zeta)
+    size = 1 << 15
+    worst = 0.0
+    for duty in np.linspace(0.0, 1.0, 200, endpoint=False)[1:]:
+        lines = (1 - np.exp(-2j * math.pi * n * duty)) / (2j * math.pi * n) * np.sinc(f * ramp_s)
+        spec = np.zeros(size // 2 + 1, complex)
+        spec[n[hidden]] = (h * lines)[hidden]
+        worst = max(worst, float(np.abs(np.fft.irfft(spec, n=size) * size).max()))
+    return worst, float(np.sum(np.abs(h[hidden]) * 2 / (math.pi * n[hidden])))
+
+
+@pytest.mark.parametrize(
+    ("period_s", "fk", "zeta", "rate_hz"),
+    [(2.5, 0.6, 0.03, 10.0), (1.75, 0.6, 0.1, 10.0), (2.5, 0.6, 0.03, 20.0), (1.2, 1.5, 0.05, 4.0)],
+)
+def test_the_unseen_lines_bound_is_the_worst_two_level_wave_not_every_line_at_once(
+    period_s, fk, zeta, rate_hz
+):
+    """The bound of the lines a meter cannot show (issue 15: 10 Hz) is the edges' kernel range
+    (:func:`advisor.modal_trace._kernel_bound`): at least the worst response of any two-level
+    wave (brute force over duties and phases), within 3 % of it (the wave with its edges at the
+    kernel's extremes reaches it; measured 1.001-1.030, the brute force's duty grid of 1/200
+    short of the extremes by up to 3 %), and about two thirds of every line at its worst phase,
+    the bound before (measured 0.68-0.72). Seeded: max - min taken as -min (the extreme one
+    edge reaches) gives 0.70-0.76 of the brute force; the lines' sum alone fails the 0.75."""
+    worst, every_line = _worst_unseen_response(period_s, fk, zeta, rate_hz)
+    bound = _unseen_bound(np.array([fk]), np.array([zeta]), period_s, 1 / rate_hz, 1.0, 0.0,
+                          0.3, 1.0, 0.0, 0.0)[0]  # fmt: skip
+    assert worst <= bound <= 1.03 * worst
+    assert bound <= 0.75 * every_line
+
+
+def test_with_ramps_proven_the_unseen_bound_still_holds():
+    """Ramps of 0.04 s proven: the bound (the least of the lines and the two kernels) stays
+    above the worst trapezoid with ramps of 0.04 s (brute force as above; measured 1.21).
+    Seeded: the slope's kernel given twice the ramp proven (0.08 s) gives 0.60 of it."""
+    worst, _ = _worst_unseen_response(2.5, 0.6, 0.03, 20.0, ramp_s=0.04)
+    bound = _unseen_bound(np.array([0.6]), np.array([0.03]), 2.5, 0.05, 1.0, 0.0, 0.3, 1.0,
+                          0.0, 0.04)[0]  # fmt: skip
+    assert worst <= bound
+
+
+def _edge_record(period_s, ramp_s, jitter, rate_hz, seed, clock_seed=None, duration_s=600.0):
+    """A two-level wave (0 and 1, duty 0.7) with linear edges of ``ramp_s``, each period drawn
+    around the mean, sampled at ``rate_hz`` from a clock phase of its own, white noise of 0.5 %
+    of the swing: ``(t, p, true midpoints, true signs)``."""
+    rng = np.random.default_rng(seed)
+    periods = period_s * (1 + jitter * rng.standard_normal(int(duration_s / period_s) + 4))
+    starts = np.concatenate([[-period_s], -period_s + np.cumsum(periods)])[:-1]
+    falls = starts + 0.7 * periods
+    times = np.stack([starts, starts + ramp_s, falls, falls + ramp_s], axis=1).ravel()
+    levels = np.tile([0.0, 1.0, 1.0, 0.0], periods.size)
+    clock = np.random.default_rng(seed if clock_seed is None else clock_seed)
+    step = 1.0 / rate_hz
+    t = np.arange(0.0, duration_s, step) + clock.uniform(0.0, step)
+    p = np.interp(t, times, levels) + 0.005 * clock.standard_normal(t.size)
+    mids = np.stack([starts, falls], axis=1).ravel() + 0.5 * ramp_s
+    signs = np.tile([1.0, -1.0], periods.size)
+    return t, p, mids, signs
+
+
+@pytest.mark.parametrize(
+    ("period_s", "ramp_s", "jitter", "rate_hz", "walks", "why"),
+    [
+        (2.0, 0.05, 0.0, 10.0, False, "in step: 20 samples a period, every edge at one phase"),
+        (2.05, 0.05, 0.0, 10.0, False, "in step every other period: two sampling phases"),
+        (2.52, 0.05, 0.0, 10.0, False, "in step every fifth period: five sampling phases"),
+        (1.6666667, 0.0, 0.0, 20.0, False, "33.3 samples a period, ideal edges: three phases"),
+        (2.0, 0.05, 0.03, 10.0, True, "3 % jitter: 60 ms a period, the phases walk"),
+    ],
+)
+def test_the_edges_model_needs_edges_that_walk_over_the_sampling_phases(
+    period_s, ramp_s, jitter, rate_hz, walks, why
+):
+    """The edges' figure rests on the edges falling at every sampling phase (its ramp count
+    and its location errors; module doc): a meter in step with the wave, with ramps it
+    samples at the same place on every edge, proves nothing (no model); a walking one gives
+    the ramp within three of its count's standard errors (0.05 s, linear edges at 10 Hz,
+    half a sample; measured 0.055 ± 0.0026 here: over twelve records the count's two
+    standard errors below it were above 0.05 s in three, so the ramp proven is a
+    statistical bound). Seeded: the correlation allowed raised to 1 gives a model for every
+    meter in step; the correlation checked only a period apart (0.04 for the meter of 33.3
+    samples a period, whose phases recur every third period, 1.0 there) gives one for it,
+    the verify figure of tests/test_verify.py's ideal trace then 1.104 of its exact response
+    against a ceiling of 1.10."""
+    t, p, _, _ = _edge_record(period_s, ramp_s, jitter, rate_hz, seed=2)
+    model = edge_model(t, p)
+    assert (model is not None) == walks, why
+    if walks:
+        se = 0.5 * (model.ramp_s - model.ramp_low_s)
+        assert model.ramp_s == pytest.approx(0.05, abs=3 * se)
+
+
+def _impulse(t, fk, zeta):
+    """Speed after a unit impulse through s/(s² + 2ζω s + ω²): written out here, checked
+    against scipy's ``impulse`` in the test below."""
+    wk = 2 * math.pi * fk
+    s, wd = zeta * wk, wk * math.sqrt(1 - zeta**2)
+    tt = np.maximum(t, 0.0)
+    return np.where(t >= 0, np.exp(-s * tt) * (np.cos(wd * tt) - s / wd * np.sin(wd * tt)), 0.0)
+
+
+def test_the_edges_location_errors_are_within_their_allowance_over_clock_phases():
+    """The edges' figure allows :func:`advisor.modal_trace.edge_error_var` for the response
+    to its edges' location errors. One wave (T = 1.75 s beside a 0.6 Hz mode, ζ = 0.1, 3 %
+    jitter, ramps of half a 10 Hz sample), twelve meters started at random clock phases: the
+    located midpoints less the generator's, each an impulse of that size through the mode
+    (first order, the held-out tests check the whole figure against lsim), at the response's
+    largest magnitude in each of six windows of the record. The allowed standard deviation
+    must be at least the errors' root mean square over the 72 (measured 0.90 of it, none
+    beyond 1.95). Seeded: the correlations dropped (the errors taken as independent without
+    evidence) give 1.10; every edge's standard deviation times 0.7, 1.28."""
+    fk, zeta = 0.6, 0.1
+    _, _, mids, signs = _edge_record(1.75, 0.05, 0.03, 10.0, seed=5)
+    wk = 2 * math.pi * fk
+    _, h_ref = signal.impulse(([1.0, 0.0], [1.0, 2 * zeta * wk, wk * wk]), T=np.linspace(0, 5, 50))
+    assert _impulse(np.linspace(0, 5, 50), fk, zeta) == pytest.approx(h_ref, abs=1e-9)
+    at = np.linspace(60.0, 590.0, 3000)
+    response = sum(-s * _impulse(at - m, fk, zeta) for m, s in zip(mids, signs, strict=True))
+    peaks = np.array([a[np.argmax(np.abs(r))] for a, r in zip(np.array_split(at, 6),
+                      np.array_split(response, 6), strict=True)])  # fmt: skip
+    ratios = []
+    for clock in range(12):
+        t, p, _, _ = _edge_record(1.75, 0.05, 0.03, 10.0, seed=5, clock_seed=100 + clock)
+        model = edge_model(t, p)
+        assert model is not None
+        true = mids[np.abs(mids[:, None] - model.mid_s[None, :]).argmin(axis=0)]
+        width = model.high_w - model.low_w
+        err = np.array([np.sum(-model.sign * width * (model.mid_s - true)
+                               * _impulse(tp - true, fk, zeta)) for tp in peaks])  # fmt: skip
+        ratios.append(err / np.sqrt(edge_error_var(model, fk, zeta, peaks)))
+    ratios = np.concatenate(ratios)
+    assert math.sqrt(np.mean(ratios**2)) <= 1.0
+    assert np.abs(ratios).max() <= 3.0
