@@ -298,6 +298,9 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
             _verdict_text(r.verdict),
         )
     con.print(f)
+    if result.capacity is not None:
+        _print_capacity_table(con, "Sites, capacity use as requested", result.capacity)
+        _print_capacity_note(con, result.capacity)
     bad_jobs = result.jobs[result.jobs["verdict"] != "safe"]
     bad_fleet = result.fleet[result.fleet["verdict"] != "safe"]
     if bad_jobs.empty and bad_fleet.empty:
@@ -321,6 +324,49 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
         )
     for r in bad_fleet.itertuples(index=False):
         con.print(f"  fleet on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz")
+
+
+def _share_text(used: float, capacity: float | None, share: float | None, unit: str) -> str:
+    """``used`` of ``capacity`` (share %), or ``used`` alone where the site has no capacity."""
+    text = f"{used:,.0f}" if unit == "GPUs" else f"{used:,.1f}"
+    if capacity is None or share is None:
+        return f"{text} (no capacity)"
+    cap = f"{capacity:,.0f}" if unit == "GPUs" else f"{capacity:,.1f}"
+    return f"{text} of {cap} ({100 * share:.0f} %)"
+
+
+def _print_capacity_table(con: Console, title: str, rows: list[dict[str, Any]]) -> None:
+    """Each site's GPUs and grid-side peak MW against its capacities
+    (:func:`advisor.optimizer.placement.capacity_use` rows)."""
+    t = Table(title=title, title_justify="left")
+    t.add_column("site")
+    t.add_column("GPUs", justify="right")
+    t.add_column("peak MW (with base load)", justify="right")
+    t.add_column("within")
+    for r in rows:
+        t.add_row(
+            Text(r["site"]),
+            _share_text(r["gpus"], r["capacity_gpus"], r["gpu_share"], "GPUs"),
+            _share_text(r["peak_mw"], r["capacity_mw"], r["mw_share"], "MW"),
+            "yes" if r["within"] else "[bold yellow]NO[/]",
+        )
+    con.print(t)
+
+
+def _print_capacity_note(con: Console, rows: list[dict[str, Any]]) -> None:
+    """The sites over a capacity (reported, not refused), and what capacity is."""
+    from .screen import CAPACITY_NOTE
+
+    for r in rows:
+        if r["within"]:
+            continue
+        over = []
+        if r["gpu_share"] is not None and r["gpu_share"] > 1:
+            over.append(f"{r['gpus']:,d} GPUs of {r['capacity_gpus']:,d}")
+        if r["mw_share"] is not None and r["mw_share"] > 1:
+            over.append(f"{r['peak_mw']:,.1f} MW of {r['capacity_mw']:,.1f}")
+        con.print(f"[bold yellow]OVER CAPACITY[/]: {escape(r['site'])} asks {' and '.join(over)}.")
+    con.print(f"Sites: {CAPACITY_NOTE}.", style="dim", markup=False)
 
 
 def _whole_gpus(value: float) -> str:

@@ -31,7 +31,14 @@ from .grid import crossing_time_s, tie_line_swing_w
 from .jsonable import jsonable
 from .smoothing import fleet_amplitudes_w
 
-__all__ = ["FLEET_COLUMNS", "JOB_COLUMNS", "ScreenResult", "screen"]
+__all__ = [
+    "CAPACITY_NOTE",
+    "FLEET_COLUMNS",
+    "JOB_COLUMNS",
+    "ScreenResult",
+    "capacity_table",
+    "screen",
+]
 
 #: Columns of :attr:`ScreenResult.jobs`, in order.
 JOB_COLUMNS = [
@@ -53,6 +60,29 @@ JOB_COLUMNS = [
 ]
 #: Columns of :attr:`ScreenResult.fleet`, in order.
 FLEET_COLUMNS = ["mode", "area", "deviation_mhz", "margin_mhz", "verdict"]
+
+#: What the capacity table is, in the output: a site's own limit, outside the modal verdict.
+CAPACITY_NOTE = (
+    "capacity is a site's own limit (its GPUs, its grid connection), not a stability limit: "
+    "a request that breaks it is reported here and does not change the modal verdict; "
+    "advisor optimize plans within it"
+)
+
+
+def capacity_table(case: Case) -> list[dict[str, Any]] | None:
+    """Each site's use of its capacities as requested, or None when no site has a capacity.
+
+    The rows of :func:`advisor.optimizer.placement.capacity_use` (``gpus`` [GPUs], ``peak_mw``:
+    the jobs' grid-side peak power, every GPU at TDP through the site's efficiency, plus
+    ``base_load_mw`` [MW]; ``gpu_share``, ``mw_share`` of the capacities; ``within``).
+    """
+    if not any(
+        s.capacity_gpus is not None or s.capacity_mw is not None for s in case.sites.values()
+    ):
+        return None
+    from .optimizer.placement import capacity_use
+
+    return capacity_use(case)
 
 
 @dataclass(frozen=True)
@@ -80,6 +110,9 @@ class ScreenResult:
     network : dict or None
         On a network grid: the model, the operating point it was linearised about and the
         outputs' machines (:func:`advisor.network.lines.network_provenance`).
+    capacity : list of dict or None
+        When a site has a capacity (schema v2): each site's use of it as requested
+        (:func:`capacity_table`). Reported, not part of :attr:`safe` (:data:`CAPACITY_NOTE`).
     """
 
     case: Case
@@ -87,11 +120,20 @@ class ScreenResult:
     fleet: pd.DataFrame
     scan_periods_s: tuple[float, float]
     network: dict[str, Any] | None = None
+    capacity: list[dict[str, Any]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form: ``jobs`` and ``fleet`` as lists of rows, non-finite numbers as None;
-        on a network grid, ``network``: the model and the operating point screened on."""
+        on a network grid, ``network``: the model and the operating point screened on; when a
+        site has a capacity, ``capacity``: ``within`` (every site within), ``note`` and
+        ``sites`` (:func:`capacity_table`)."""
         extra = {} if self.network is None else {"network": jsonable(self.network)}
+        if self.capacity is not None:
+            extra["capacity"] = {
+                "within": self.capacity_within,
+                "note": CAPACITY_NOTE,
+                "sites": jsonable(self.capacity),
+            }
         return {
             "case": self.case.name,
             "source": self.case.source,
@@ -110,10 +152,16 @@ class ScreenResult:
 
     @property
     def safe(self) -> bool:
-        """True when every job row and every fleet row is within the limit."""
+        """True when every job row and every fleet row is within the limit (the modal verdict;
+        capacities are not in it, :attr:`capacity_within`)."""
         return bool(
             (self.jobs["verdict"] == "safe").all() and (self.fleet["verdict"] == "safe").all()
         )
+
+    @property
+    def capacity_within(self) -> bool:
+        """True when every site is within its capacities as requested (or none has one)."""
+        return all(r["within"] for r in self.capacity or ())
 
 
 def _clean(row: dict[str, Any]) -> dict[str, Any]:
@@ -222,5 +270,9 @@ def screen(case: str | Path | Case) -> ScreenResult:
     )[FLEET_COLUMNS]
     scan = study_scan_grid_s(study)
     return ScreenResult(
-        case=case, jobs=jobs, fleet=fleet, scan_periods_s=(float(scan[0]), float(scan[-1]))
+        case=case,
+        jobs=jobs,
+        fleet=fleet,
+        scan_periods_s=(float(scan[0]), float(scan[-1])),
+        capacity=capacity_table(case),
     )

@@ -25,7 +25,7 @@ from ..criterion import (
     rule_deviation_per_gpu_hz,
     scan_grid_s,
 )
-from ..screen import FLEET_COLUMNS, JOB_COLUMNS, ScreenResult
+from ..screen import FLEET_COLUMNS, JOB_COLUMNS, ScreenResult, capacity_table
 from ..smoothing import fleet_amplitudes_w
 from .lines import MODE_NAME, network_study
 from .model import NetworkModel
@@ -145,4 +145,5 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
         fleet=fleet,
         scan_periods_s=(float(lo), float(hi)),
         network=grid.provenance,
+        capacity=capacity_table(case),
     )

@@ -1,0 +1,152 @@
+"""Placement in the outputs (issue 17, item 3): the screen's capacity table, the CLI tables, the
+report's placement section and figure, and the packaged example ``cases/placement.yaml``.
+
+Hand calculation of a site's use (the case's fields, issue 17's definition): its GPUs are the sum
+of its jobs' ``gpus``; its grid-side peak power is every GPU computing at its TDP through the
+site's power-chain efficiency, plus the site's own ``base_load_mw``:
+
+    peak_mw_s = sum_{j at s} gpus_j * tdp_j / efficiency_s / 1e6 + base_load_mw_s.
+
+The built-in H100 is 700 W at TDP (``gpu_models`` of the case format), so 20 000 H100s at a 0.9
+site draw 20 000 * 700 / 0.9 = 15.556 MW.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from advisor import screen
+from advisor.case import case_from_dict
+from advisor.cli import app
+from tests.test_placement import _job, placement_data
+
+runner = CliRunner()
+
+H100_TDP_W = 700.0
+
+
+def _over_capacity(limit_mhz: float = 20.0) -> dict:
+    """Two jobs: atlas asks 60 000 GPUs at sa, which holds 50 000 (placement_data); b1 20 000 at
+    sb (30 MW, 4 MW of it base load); sc has no capacity and no job."""
+    data = placement_data(limit_mhz)
+    data["jobs"] = [
+        _job("atlas", "sa", ["sa", "sb"], 60_000, 3.0, 0.5),
+        _job("b1", "sb", ["sb"], 20_000, 5.0, 0.5),
+    ]
+    return data
+
+
+def _write(tmp_path, data: dict, name: str = "case.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_the_screen_reports_each_sites_use_against_a_hand_calculation():
+    """Module doc: sa 60 000 GPUs of 50 000 (120 %), over; its peak 60 000 * 700 / 0.9 W with no
+    MW capacity; sb 20 000 * 700 / 0.9 W + 4 MW of 30 MW, within; sc empty."""
+    case = case_from_dict(_over_capacity())
+    assert case.gpu("H100").tdp_w == H100_TDP_W
+    res = screen(case)
+    by_site = {r["site"]: r for r in res.capacity}
+    assert list(by_site) == ["sa", "sb", "sc"]
+    sa, sb, sc = by_site["sa"], by_site["sb"], by_site["sc"]
+    assert sa["gpus"] == 60_000
+    assert sa["capacity_gpus"] == 50_000
+    assert sa["gpu_share"] == pytest.approx(1.2, rel=1e-12)
+    assert sa["peak_mw"] == pytest.approx(60_000 * 700 / 0.9 / 1e6, rel=1e-12)
+    assert sa["capacity_mw"] is None
+    assert sa["mw_share"] is None
+    assert sa["within"] is False
+    sb_mw = 20_000 * 700 / 0.9 / 1e6 + 4.0  # 19.556 MW
+    assert sb["gpus"] == 20_000
+    assert sb["peak_mw"] == pytest.approx(sb_mw, rel=1e-12)
+    assert sb["mw_share"] == pytest.approx(sb_mw / 30.0, rel=1e-12)
+    assert sb["capacity_gpus"] is None
+    assert sb["gpu_share"] is None
+    assert sb["within"] is True
+    assert sc["gpus"] == 0
+    assert sc["peak_mw"] == 0.0
+    assert sc["within"] is True
+    assert res.capacity_within is False
+    out = res.to_dict()["capacity"]
+    assert out["within"] is False
+    assert "not a stability limit" in out["note"]
+    assert [r["site"] for r in out["sites"] if not r["within"]] == ["sa"]
+
+
+def test_a_broken_capacity_does_not_change_the_modal_verdict_or_the_exit_code(tmp_path):
+    """The same fleet with and without the capacities: the job and fleet tables and ``safe`` are
+    the same; ``--check`` exits by the modal verdict alone (0 where every mode passes at a
+    500 mHz limit, 1 at 20 mHz where atlas is on m1's band), the capacity reported either way."""
+    for limit, code in ((500.0, 0), (20.0, 1)):
+        data = _over_capacity(limit)
+        plain = copy.deepcopy(data)
+        plain["sites"]["sa"].pop("capacity_gpus")
+        plain["sites"]["sb"].pop("capacity_mw")
+        plain["sites"]["sb"].pop("base_load_mw")
+        with_cap, without = screen(case_from_dict(data)), screen(case_from_dict(plain))
+        assert without.capacity is None
+        assert with_cap.safe == without.safe == (code == 0)
+        assert with_cap.jobs.equals(without.jobs)
+        assert with_cap.fleet.equals(without.fleet)
+        path = _write(tmp_path, data, f"cap{code}.yaml")
+        res = runner.invoke(app, ["screen", str(path), "--check", "--format", "json"])
+        assert res.exit_code == code, res.output
+        assert json.loads(res.stdout)["capacity"]["within"] is False
+        res = runner.invoke(app, ["screen", str(path), "--check"])
+        assert res.exit_code == code, res.output
+        assert "OVER CAPACITY: sa asks 60,000 GPUs of 50,000." in res.output
+        assert "not a stability limit" in res.output
+
+
+def test_the_screen_table_shows_the_capacity_table(tmp_path):
+    """GPUs of their capacity with the share, MW with base load of its capacity, and a site
+    without a capacity says so; a case with no capacity has no such table or key (v1 output
+    unchanged)."""
+    res = runner.invoke(
+        app, ["screen", str(_write(tmp_path, _over_capacity()))], env={"COLUMNS": "160"}
+    )
+    assert res.exit_code == 0, res.output
+    text = res.output
+    assert "Sites, capacity use as requested" in text
+    assert "60,000 of 50,000 (120 %)" in text
+    assert f"{20_000 * 700 / 0.9 / 1e6 + 4.0:.1f} of 30.0 (65 %)" in text  # 19.6 of 30.0
+    assert "20,000 (no capacity)" in text
+    plain = runner.invoke(app, ["screen", "fleet"], env={"COLUMNS": "160"})
+    assert "capacity" not in plain.output
+    assert "capacity" not in json.loads(
+        runner.invoke(app, ["screen", "fleet", "-f", "json"]).stdout
+    )
+
+
+@pytest.mark.network
+def test_the_network_screen_reports_capacity_too():
+    """On a network grid (the IEEE 39-bus ANDES model of tests/test_network.py): frontier's
+    1 000 000 GPUs at bus12, which holds 900 000, reported over (1.111) and, by the module doc's
+    sum, 1e6 * 700 / 0.9 W at bus12; the modal verdict is the same as without the capacity."""
+    pytest.importorskip("andes")
+    from advisor.network import load_network
+    from advisor.network.screen import network_screen
+    from tests.test_network import CASE, NETWORK_CASE
+
+    model = load_network(CASE)
+    data = copy.deepcopy(NETWORK_CASE)
+    data["schema_version"] = 2
+    data["sites"]["bus12"]["capacity_gpus"] = 900_000
+    res = network_screen(case_from_dict(data), model=model)
+    plain = network_screen(case_from_dict(NETWORK_CASE), model=model)
+    bus12 = {r["site"]: r for r in res.capacity}["bus12"]
+    assert bus12["gpus"] == 1_000_000
+    assert bus12["gpu_share"] == pytest.approx(1e6 / 900_000, rel=1e-12)
+    assert bus12["peak_mw"] == pytest.approx(1e6 * 700 / 0.9 / 1e6, rel=1e-12)
+    assert bus12["within"] is False
+    assert res.to_dict()["capacity"]["within"] is False
+    assert plain.capacity is None
+    assert res.safe == plain.safe
+    assert res.fleet.equals(plain.fleet)
