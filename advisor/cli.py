@@ -462,6 +462,11 @@ def _windows_text(windows: list[list[float]]) -> str:
     return ", ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in windows) or "none"
 
 
+def _site_text(site: str, requested: str) -> Text:
+    """A planned site, with the requested one where the plan moved the job."""
+    return Text(site if site == requested else f"{site} (asked {requested})")
+
+
 def _print_optimize_table(result) -> None:
     from .remedies import priced
 
@@ -486,12 +491,13 @@ def _print_optimize_table(result) -> None:
         _print_time_domain(con, "as planned", result.time_domain)
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
-        for col in ("job", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
-            t.add_column(col, justify="left" if col in ("job", "changed") else "right")
+        for col in ("job", "site", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
+            t.add_column(col, justify="left" if col in ("job", "site", "changed") else "right")
         for r in result.plan.itertuples(index=False):
             steps = "—" if r.steps is None or r.steps != r.steps else f"{int(r.steps)}"
             t.add_row(
                 Text(r.job),
+                _site_text(r.site, r.requested_site),
                 f"{r.n_gpu:,d}",
                 f"{r.requested_gpus:,d}",
                 f"{r.iteration_period_s:.3f}",
@@ -504,6 +510,11 @@ def _print_optimize_table(result) -> None:
         capped = result.capped_throughput_note()
         if capped:
             con.print(f"  {capped}.", style="dim", markup=False)
+        from .report import planned_capacity
+
+        use = planned_capacity(result)
+        if use is not None:
+            _print_capacity_table(con, "Sites, capacity use as planned", use)
     costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (
@@ -583,6 +594,10 @@ def _print_optimize_table(result) -> None:
         d = result.diagnosis
         con.print(d.get("message", ""), style="bold red", markup=False)
         for b in d.get("binding", []):
+            if "capacity" in b:  # a site's capacity (advisor.optimizer.diagnosis)
+                jobs = ", ".join(f"{x['job']} {x['needs']:,.1f} {b['unit']}" for x in b["jobs"][:5])
+                con.print(f"  {b['detail']}; at min_gpus: {jobs}", markup=False)
+                continue
             jobs = ", ".join(f"{x['job']} {x['deviation_mhz']:.2f} mHz" for x in b["jobs"][:5])
             con.print(
                 f"  {b['mode']} at {b['area']}: +{b['excess_mhz']:.2f} mHz over the "

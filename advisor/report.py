@@ -26,10 +26,11 @@ from .case import Case, load_case
 from .coefficients import Study
 from .files import check_out_dir, replaced_dir, write_csv
 from .grid import threshold_angle_rad
-from .screen import screen
+from .optimizer.placement import capacity_use
+from .screen import capacity_table, screen
 from .simulate import time_domain_check
 
-__all__ = ["report"]
+__all__ = ["planned_capacity", "report"]
 
 
 def _versions() -> str:
@@ -342,6 +343,15 @@ def _job_inputs(case: Case) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def planned_capacity(result) -> list[dict[str, Any]] | None:
+    """Each site's use of its capacities as planned (None when no site has a capacity or there
+    is no plan): :func:`advisor.optimizer.placement.capacity_use` at the plan's sites and sizes."""
+    if result.plan.empty or capacity_table(result.case) is None:
+        return None
+    plan = result.plan
+    return capacity_use(result.case, list(plan["site"]), plan["n_gpu"].to_numpy())
 
 
 #: The files :func:`report` writes (a folder holding others is not replaced).

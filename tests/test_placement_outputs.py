@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 
 import pytest
 import yaml
@@ -150,3 +151,63 @@ def test_the_network_screen_reports_capacity_too():
     assert plain.capacity is None
     assert res.safe == plain.safe
     assert res.fleet.equals(plain.fleet)
+
+
+def _moving() -> dict:
+    """tests/test_placement.py's resonant atlas at sc (m2's resonance, T = 1/0.6 s), free to move
+    to sa (capacity 100 000 GPUs): the plan moves it whole (that test proves it)."""
+    data = placement_data(limit_mhz=20.0)
+    data["sites"]["sa"]["capacity_gpus"] = 100_000
+    data["costs"] = {"lost_throughput_per_gpu_hour": 2.0, "move_per_gpu_day": 0.5}
+    data["jobs"] = [
+        _job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5, 0,
+             [{"iteration_period_s": 4.7, "duty": 0.5, "throughput": 0.8}]),
+    ]  # fmt: skip
+    return data
+
+
+def test_the_optimize_table_shows_the_planned_site_and_the_capacity_use(tmp_path):
+    """The plan's row names the site and the one asked where it moved; the sites' use as planned
+    by the module doc's sum: sa 40 000 of 100 000 GPUs (40 %), sb its 4 MW of base load of 30 MW
+    (13 %); the JSON still serialises (no NaN), with both sites in the plan."""
+    path = _write(tmp_path, _moving())
+    res = runner.invoke(app, ["optimize", str(path)], env={"COLUMNS": "160"})
+    assert res.exit_code == 0, res.output
+    row = next(
+        line
+        for line in res.output.splitlines()
+        if line.startswith("│ atlas") and "GPUs" not in line
+    )
+    assert "sa (asked sc)" in row
+    assert "Sites, capacity use as planned" in res.output
+    assert "40,000 of 100,000 (40 %)" in res.output
+    assert f"{4.0:.1f} of 30.0 ({100 * 4.0 / 30.0:.0f} %)" in res.output
+    res = runner.invoke(app, ["optimize", str(path), "--format", "json"])
+    assert res.exit_code == 0, res.output
+    plan = json.loads(res.stdout)["plan"]
+    assert [(r["site"], r["requested_site"]) for r in plan] == [("sa", "sc")]
+
+
+def test_a_job_kept_at_its_site_shows_the_site_alone():
+    """The packaged fleet (schema v1): every job at its own site, no capacity table."""
+    res = runner.invoke(app, ["optimize", "fleet"], env={"COLUMNS": "160"})
+    assert res.exit_code == 0, res.output
+    assert re.search(r"│ atlas +│ dakota +│ 60,000", res.output)
+    assert "(asked " not in res.output
+    assert "capacity use" not in res.output
+
+
+def test_an_infeasible_capacity_is_printed_not_a_traceback(tmp_path):
+    """tests/test_placement.py's two whole jobs at sb: 40 000 H100s need 40 000 * 700 / 0.9 W
+    + 4 MW = 35.1 MW of its 30 MW; the table names it (exit 1), each job's 15.6 MW."""
+    data = placement_data(limit_mhz=500.0)
+    data["jobs"] = [
+        _job("b1", "sb", ["sb"], 20_000, 3.0, 0.5, 20_000),
+        _job("b2", "sb", ["sb"], 20_000, 5.0, 0.5, 20_000),
+    ]
+    res = runner.invoke(app, ["optimize", str(_write(tmp_path, data))], env={"COLUMNS": "200"})
+    assert res.exit_code == 1, res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)
+    need = 40_000 * 700 / 0.9 / 1e6 + 4.0
+    assert f"site sb needs {need:,.1f} MW of its 30 MW (capacity_mw)" in res.output
+    assert f"b1 {20_000 * 700 / 0.9 / 1e6:,.1f} MW" in res.output
