@@ -211,3 +211,37 @@ def test_an_infeasible_capacity_is_printed_not_a_traceback(tmp_path):
     need = 40_000 * 700 / 0.9 / 1e6 + 4.0
     assert f"site sb needs {need:,.1f} MW of its 30 MW (capacity_mw)" in res.output
     assert f"b1 {20_000 * 700 / 0.9 / 1e6:,.1f} MW" in res.output
+
+
+def test_the_packaged_placement_example_moves_jobs_and_keeps_more_than_fixed_sites():
+    """cases/placement.yaml (schema v2, four sites with capacities, five jobs with candidate
+    sites, costs with move_per_gpu_day): its plan is the optimum of tests/test_placement.py's
+    enumeration (every site and schedule per job, whole sizes by scipy's milp), moves at least
+    one job, keeps every capacity, and is worth more than the best plan with every job pinned
+    to its requested site (the same enumeration with no candidates)."""
+    from advisor import optimize
+    from advisor.case import load_case, packaged_cases
+    from tests.test_placement import enumerate_placements
+
+    data = yaml.safe_load(packaged_cases()["placement"].read_text(encoding="utf-8"))
+    case = load_case("placement")
+    assert case.schema_version == 2
+    assert len(case.sites) >= 3
+    assert all(s.capacity_gpus or s.capacity_mw for s in case.sites.values())
+    assert all(len(j.candidate_sites) > 1 for j in case.jobs)
+    assert case.costs.move_per_gpu_day > 0
+    best, _ = enumerate_placements(data)
+    pinned = copy.deepcopy(data)
+    for job in pinned["jobs"]:
+        job["sites"] = None
+    fixed, _ = enumerate_placements(pinned)
+    result = optimize(case, remedies=False)
+    assert result.status == "optimal"
+    assert result.objective == pytest.approx(best, rel=1e-7)
+    assert result.objective > fixed * 1.05  # placement is worth more than 5 % here
+    plan = result.plan
+    assert (plan["site"] != plan["requested_site"]).any()
+    assert screen(case).capacity_within  # the request keeps the capacities too
+    from advisor.report import planned_capacity
+
+    assert all(r["within"] for r in planned_capacity(result))
