@@ -326,18 +326,11 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
         con.print(f"  fleet on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz")
 
 
-def _share_text(used: float, capacity: float | None, share: float | None, unit: str) -> str:
-    """``used`` of ``capacity`` (share %), or ``used`` alone where the site has no capacity."""
-    text = f"{used:,.0f}" if unit == "GPUs" else f"{used:,.1f}"
-    if capacity is None or share is None:
-        return f"{text} (no capacity)"
-    cap = f"{capacity:,.0f}" if unit == "GPUs" else f"{capacity:,.1f}"
-    return f"{text} of {cap} ({100 * share:.0f} %)"
-
-
 def _print_capacity_table(con: Console, title: str, rows: list[dict[str, Any]]) -> None:
     """Each site's GPUs and grid-side peak MW against its capacities
     (:func:`advisor.optimizer.placement.capacity_use` rows)."""
+    from .screen import use_text
+
     t = Table(title=title, title_justify="left")
     t.add_column("site")
     t.add_column("GPUs", justify="right")
@@ -346,8 +339,8 @@ def _print_capacity_table(con: Console, title: str, rows: list[dict[str, Any]]) 
     for r in rows:
         t.add_row(
             Text(r["site"]),
-            _share_text(r["gpus"], r["capacity_gpus"], r["gpu_share"], "GPUs"),
-            _share_text(r["peak_mw"], r["capacity_mw"], r["mw_share"], "MW"),
+            use_text(r["gpus"], r["capacity_gpus"], r["gpu_share"], "GPUs"),
+            use_text(r["peak_mw"], r["capacity_mw"], r["mw_share"], "MW"),
             "yes" if r["within"] else "[bold yellow]NO[/]",
         )
     con.print(t)

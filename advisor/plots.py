@@ -32,6 +32,7 @@ from .forcing import harmonic_amplitude_w
 __all__ = [
     "KINDS",
     "floor_chart",
+    "placement_figure",
     "resonance_map",
     "response",
     "save",
@@ -350,6 +351,91 @@ def sweep_figure(result, maps: dict, limit_mhz: float, plans=None) -> Figure:
             ax.set_title("the optimiser's plan value per hour", fontsize=9)
             ax.legend(fontsize=8, loc="lower right")
         fig.tight_layout()
+    return fig
+
+
+def placement_figure(
+    requested: list[dict], planned: list[dict], jobs: list[dict], title: str = ""
+) -> Figure:
+    """Each site's load against its capacities, requested and planned, and where each job went.
+
+    Parameters
+    ----------
+    requested, planned : list of dict
+        Each site's use as requested and as planned
+        (:func:`advisor.optimizer.placement.capacity_use` rows: ``gpus`` [GPUs], ``peak_mw``
+        [MW] with base load, ``capacity_gpus``, ``capacity_mw``), in the same site order.
+    jobs : list of dict
+        Per job: ``job``, ``requested_site``, ``site`` (planned), ``candidate_sites`` (list),
+        ``requested_gpus`` and ``n_gpu`` (planned) [GPUs].
+    title : str
+        The figure's title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three panels: GPUs per site, peak MW per site (bars: request and plan; black ticks: the
+        capacities), and jobs × sites (open circle: requested, filled: planned, arrow: a move).
+    """
+    sites = [r["site"] for r in requested]
+    y = np.arange(len(sites))
+    h = 0.38
+    with plt.rc_context(_STYLE):
+        fig, axes = plt.subplots(
+            1,
+            3,
+            figsize=(11.0, max(3.2, 0.5 * max(len(sites), len(jobs)) + 1.6)),
+            gridspec_kw={"width_ratios": [1.0, 1.0, 1.2]},
+        )
+        for ax, key, cap, unit in (
+            (axes[0], "gpus", "capacity_gpus", "GPUs"),
+            (axes[1], "peak_mw", "capacity_mw", "MW, peak with base load"),
+        ):
+            ax.barh(y - h / 2, [r[key] for r in requested], h, color="0.7", label="requested")
+            ax.barh(y + h / 2, [r[key] for r in planned], h, color="C0", label="planned")
+            caps = [(i, r[cap]) for i, r in enumerate(requested) if r[cap] is not None]
+            if caps:
+                ax.plot([c for _, c in caps], [i for i, _ in caps], "|", color="k", ms=22,
+                        mew=2.0, label="capacity")  # fmt: skip
+            ax.set_yticks(y, sites)
+            ax.invert_yaxis()
+            ax.set_xlim(left=0.0)
+            ax.set_xlabel(unit)
+            ax.grid(axis="y", visible=False)
+        axes[0].xaxis.set_major_formatter(ticker.FuncFormatter(_gpus_label))
+        axes[0].set_title("GPUs per site", fontsize=10)
+        axes[1].set_title("grid-side peak power per site", fontsize=10)
+        axes[1].tick_params(axis="y", labelleft=False)
+        handles, labels = axes[0].get_legend_handles_labels()
+        ax = axes[2]
+        col = {s: i for i, s in enumerate(sites)}
+        for j, job in enumerate(jobs):
+            xs = [col[s] for s in job["candidate_sites"]]
+            ax.plot(xs, [j] * len(xs), "o", color="0.85", ms=5, zorder=1)
+            a, b = col[job["requested_site"]], col[job["site"]]
+            if a != b:
+                ax.annotate("", xy=(b, j), xytext=(a, j), zorder=2,
+                            arrowprops={"arrowstyle": "->", "color": "C3", "lw": 1.4})  # fmt: skip
+            ax.plot(a, j, "o", mfc="none", mec="k", ms=11, zorder=3)
+            if job["n_gpu"] > 0:
+                ax.plot(b, j, "o", color="C0", ms=7, zorder=4)
+            size = (
+                f"{job['n_gpu']:,d} of {job['requested_gpus']:,d}" if job["n_gpu"] else "deferred"
+            )
+            ax.annotate(size, (b, j),
+                        xytext=(0, 9), textcoords="offset points", ha="center",
+                        fontsize=7)  # fmt: skip
+        ax.set_xticks(np.arange(len(sites)), sites)
+        ax.set_yticks(np.arange(len(jobs)), [job["job"] for job in jobs])
+        ax.set_xlim(-0.5, len(sites) - 0.5)
+        ax.set_ylim(len(jobs) - 0.4, -0.7)
+        ax.set_title("where each job went (○ requested, ● planned)", fontsize=10)
+        ax.grid(visible=False)
+        if title:
+            fig.suptitle(title, fontsize=10)
+        fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
+        fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8,
+                   bbox_to_anchor=(0.36, 0.0), frameon=False)  # fmt: skip
     return fig
 
 

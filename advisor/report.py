@@ -27,10 +27,10 @@ from .coefficients import Study
 from .files import check_out_dir, replaced_dir, write_csv
 from .grid import threshold_angle_rad
 from .optimizer.placement import capacity_use
-from .screen import capacity_table, screen
+from .screen import CAPACITY_NOTE, capacity_table, screen
 from .simulate import time_domain_check
 
-__all__ = ["planned_capacity", "report"]
+__all__ = ["has_placement", "placement_data", "planned_capacity", "report"]
 
 
 def _versions() -> str:
@@ -342,6 +342,8 @@ def _job_inputs(case: Case) -> pd.DataFrame:
                 "knob": j.schedule.kind if j.schedule is not None else "fixed",
             }
         )
+        if len(j.candidate_sites) > 1:
+            rows[-1]["candidate sites"] = ", ".join(j.candidate_sites)
     return pd.DataFrame(rows)
 
 
@@ -352,6 +354,124 @@ def planned_capacity(result) -> list[dict[str, Any]] | None:
         return None
     plan = result.plan
     return capacity_use(result.case, list(plan["site"]), plan["n_gpu"].to_numpy())
+
+
+def has_placement(case: Case) -> bool:
+    """Whether the case places jobs: a job with a candidate site besides its own, or a site
+    with a capacity (schema v2); a v1 case has neither, and its report no placement section."""
+    return any(len(j.candidate_sites) > 1 for j in case.jobs) or capacity_table(case) is not None
+
+
+def placement_data(case: Case, opt) -> dict[str, Any] | None:
+    """The placement section's numbers: where each job runs, and each site's use.
+
+    Returns
+    -------
+    dict or None
+        None without a placement (:func:`has_placement`) or a plan. Else ``jobs``: per job
+        ``job``, ``requested_site``, ``site`` (planned), ``candidate_sites``,
+        ``requested_gpus``, ``n_gpu``, ``requested_period_s``, ``iteration_period_s`` [s] and
+        ``duty``; ``requested`` and ``planned``: each site's use
+        (:func:`advisor.optimizer.placement.capacity_use`: GPUs, peak MW with base load,
+        capacities, shares, ``within``) at the request and at the plan.
+    """
+    if opt is None or opt.plan.empty or not has_placement(case):
+        return None
+    plan = opt.plan
+    jobs = [
+        {
+            "job": row.job,
+            "requested_site": row.requested_site,
+            "site": row.site,
+            "candidate_sites": list(job.candidate_sites),
+            "requested_gpus": int(row.requested_gpus),
+            "n_gpu": int(row.n_gpu),
+            "requested_period_s": float(row.requested_period_s),
+            "iteration_period_s": float(row.iteration_period_s),
+            "duty": float(row.duty),
+        }
+        for row, job in zip(plan.itertuples(index=False), case.jobs, strict=True)
+    ]
+    return {
+        "jobs": jobs,
+        "requested": capacity_use(case),
+        "planned": capacity_use(case, list(plan["site"]), plan["n_gpu"].to_numpy()),
+    }
+
+
+#: Digits of the site table's columns (whole GPUs, MW to 0.1 MW).
+_SITE_DIGITS = {
+    "capacity [GPUs]": 0,
+    "peak MW requested": 1,
+    "peak MW planned": 1,
+    "capacity [MW]": 1,
+}
+
+
+def _site_table(requested: list[dict], planned: list[dict] | None = None) -> pd.DataFrame:
+    """Each site's GPUs and peak MW (requested, and planned when given) beside its capacities
+    ("—" where it has none), and whether it is within them (at the plan when given)."""
+    rows = []
+    for i, r in enumerate(requested):
+        p = None if planned is None else planned[i]
+        row: dict[str, Any] = {"site": r["site"], "GPUs requested": r["gpus"]}
+        if p is not None:
+            row["GPUs planned"] = p["gpus"]
+        row["capacity [GPUs]"] = r["capacity_gpus"]
+        row["peak MW requested"] = r["peak_mw"]
+        if p is not None:
+            row["peak MW planned"] = p["peak_mw"]
+        row["capacity [MW]"] = None if r["capacity_mw"] is None else float(r["capacity_mw"])
+        row["within its capacities" + (" (planned)" if p is not None else "")] = bool(
+            (r if p is None else p)["within"]
+        )
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _over_capacity_text(rows: list[dict]) -> str:
+    """The sites over a capacity as requested, and what capacity is (HTML)."""
+    over = [r["site"] for r in rows if not r["within"]]
+    head = (
+        f"<b>Over capacity as requested: {html.escape(', '.join(over))}</b> (reported, not "
+        "refused). "
+        if over
+        else ""
+    )
+    return f"<p>{head}Capacity use: {html.escape(CAPACITY_NOTE)}.</p>"
+
+
+def _placement_section(case: Case, place: dict[str, Any]) -> list[str]:
+    """The plan's placement: each job's requested and planned site, size and schedule, and
+    each site's use of its capacities, requested and planned (Figure 4)."""
+    jobs = pd.DataFrame(place["jobs"]).drop(columns=["candidate_sites"])
+    jobs = jobs.rename(
+        columns={
+            "site": "planned site",
+            "n_gpu": "planned GPUs",
+            "iteration_period_s": "planned T_iter [s]",
+            "duty": "planned duty",
+        }
+    )
+    moved = [j["job"] for j in place["jobs"] if j["site"] != j["requested_site"]]
+    return [
+        "<h3>Placement: where each job runs, within the sites' capacities</h3>",
+        "<p>"
+        + (
+            f"The plan moves {html.escape(', '.join(moved))} from "
+            + ("its requested site" if len(moved) == 1 else "their requested sites")
+            if moved
+            else "The plan keeps every job at its requested site"
+        )
+        + " (Figure 4). Each site's peak power is its jobs' GPUs at TDP through the site's "
+        "efficiency, plus its base load.</p>",
+        _table(jobs, {"requested_period_s": 3, "planned T_iter [s]": 3, "planned duty": 2}),
+        _table(
+            _site_table(place["requested"], place["planned"]),
+            _SITE_DIGITS,
+        ),
+        _over_capacity_text(place["requested"]),
+    ]
 
 
 #: The files :func:`report` writes (a folder holding others is not replaced).
@@ -403,6 +523,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
             inputs["case_file"] = f"{case.source} (packaged: {packaged.name})"
             inputs["case_sha256"] = _sha256(str(packaged))
     summary = _summary(case, scr.jobs, scr.fleet)
+    place = placement_data(case, opt)
     data: dict[str, Any] = {
         "inputs": inputs,
         "screen": scr.to_dict(),
@@ -413,6 +534,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         "planned_simulation": planned[1].to_dict() if planned else None,
         "modal_data": json.loads(_modal_data(case).to_json(orient="records")),
         "assumptions": _assumptions(case, scr, sim, planned[1] if planned else None, plain=True),
+        **({} if place is None else {"placement": place}),
     }
     figures = {
         "map": _svg(plots.resonance_map(case, plan=opt)),
@@ -426,7 +548,13 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         ),
         "floor": _svg(plots.floor_chart(case)),
     }
-    page = _page(case, scr, summary, sim, opt, planned, figures, inputs)
+    if place is not None:
+        figures["placement"] = _svg(
+            plots.placement_figure(
+                place["requested"], place["planned"], place["jobs"], f"Placement: {case.name}"
+            )
+        )
+    page = _page(case, scr, summary, sim, opt, planned, figures, inputs, place)
 
     with replaced_dir(out_dir, REPORT_FILES) as tmp:
         (tmp / "report.html").write_text(page, encoding="utf-8")
@@ -444,7 +572,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     return out_dir
 
 
-def _plan_section(case, opt, planned) -> list[str]:
+def _plan_section(case, opt, planned, place=None) -> list[str]:
     parts = ["<h2>2. The plan, ranked instructions and safe windows</h2>"]
     if opt.status in ("infeasible", "failed") or opt.plan.empty:
         parts.append(
@@ -454,6 +582,13 @@ def _plan_section(case, opt, planned) -> list[str]:
         if d:
             parts.append(f"<p>{html.escape(d.get('message', ''))}</p>")
             for b in d.get("binding", []):
+                if "capacity" in b:  # a site's capacity (advisor.optimizer.diagnosis)
+                    jobs = ", ".join(f"{x['job']} {x['needs']:,.1f} {b['unit']}" for x in b["jobs"])
+                    parts.append(
+                        f"<p>{html.escape(b['detail'])}; at their min_gpus: "
+                        f"{html.escape(jobs)}.</p>"
+                    )
+                    continue
                 jobs = ", ".join(f"{x['job']} {x['deviation_mhz']:.2f} mHz" for x in b["jobs"])
                 parts.append(
                     f"<p>{html.escape(b['mode'])} at {html.escape(b['area'])}: "
@@ -495,6 +630,7 @@ def _plan_section(case, opt, planned) -> list[str]:
             if opt.capped_throughput_note()
             else ""
         ),
+        *([] if place is None else _placement_section(case, place)),
         (
             f"<p>Instructions: per job, every change ranked by its cost per day in "
             f"{html.escape(case.costs.currency)} from the case's <code>costs</code> (lost "
@@ -630,7 +766,7 @@ def _time_domain_line(what: str, run) -> str:
     return f"<p class='bad'>{text}</p>" if check.exceeds else f"<p>{text}</p>"
 
 
-def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
+def _page(case, scr, summary, sim, opt, planned, figures, inputs, place=None) -> str:
     unsafe = (summary["verdict"] != "safe").any()
     verdict = _banner("As requested", not unsafe, sim)
     reaches = scr.jobs["deviation_mhz"] > 0
@@ -645,8 +781,14 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         "margin), and all jobs together.</p>",
         _table(summary, {"n_star_harmonic": 0}),
     ]
+    if scr.capacity is not None and place is None:  # the plan's section shows it otherwise
+        parts += [
+            "<p>Each site's use of its capacities as requested:</p>",
+            _table(_site_table(scr.capacity), _SITE_DIGITS),
+            _over_capacity_text(scr.capacity),
+        ]
     if opt is not None:
-        parts += _plan_section(case, opt, planned)
+        parts += _plan_section(case, opt, planned, place)
     else:
         parts += [
             "<h2>2. What to change</h2>",
@@ -671,6 +813,15 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs) -> str:
         + ".</figcaption></figure>",
         f"<figure>{figures['floor']}<figcaption>Figure 3. Resonant floor N*_min over the (f_k, "
         "ζ_k) plane, for the mode, job and area named in its title.</figcaption></figure>",
+        (
+            f"<figure>{figures['placement']}<figcaption>Figure 4. Placement: each site's GPUs "
+            "and grid-side peak power (base load included), requested (grey) and planned "
+            "(blue), against its capacities (black ticks); and where each job went among its "
+            "candidate sites (grey dots), from its requested site (open circle) to its planned "
+            "one (filled), with its planned of its requested GPUs.</figcaption></figure>"
+            if "placement" in figures
+            else ""
+        ),
         "<h2>4. Every job, mode and area, as requested</h2>",
         (
             f"<p>{int((~reaches).sum())} rows where a job does not reach a mode at an area "

@@ -85,6 +85,16 @@ def capacity_table(case: Case) -> list[dict[str, Any]] | None:
     return capacity_use(case)
 
 
+def use_text(used: float, capacity: float | None, share: float | None, unit: str) -> str:
+    """A site's use as text: ``used`` of ``capacity`` (share %), or ``used`` alone where the
+    site has no such capacity; ``unit`` ``"GPUs"`` (whole) or ``"MW"`` (0.1 MW)."""
+    text = f"{used:,.0f}" if unit == "GPUs" else f"{used:,.1f}"
+    if capacity is None or share is None:
+        return f"{text} (no capacity)"
+    cap = f"{capacity:,.0f}" if unit == "GPUs" else f"{capacity:,.1f}"
+    return f"{text} of {cap} ({100 * share:.0f} %)"
+
+
 @dataclass(frozen=True)
 class ScreenResult:
     """What the screen found.

@@ -245,3 +245,159 @@ def test_the_packaged_placement_example_moves_jobs_and_keeps_more_than_fixed_sit
     from advisor.report import planned_capacity
 
     assert all(r["within"] for r in planned_capacity(result))
+
+
+@pytest.fixture(scope="module")
+def placement_report(tmp_path_factory):
+    from advisor.report import report
+
+    return report("placement", tmp_path_factory.mktemp("r") / "placement", plan=True)
+
+
+def _hand_use(case, sites: list[str], gpus: list[int]) -> dict[str, tuple[int, float]]:
+    """Module doc: per site, its GPUs and sum gpus * tdp / efficiency / 1e6 + base_load_mw."""
+    out = {}
+    for name, spec in case.sites.items():
+        at = [(job, n) for job, s, n in zip(case.jobs, sites, gpus, strict=True) if s == name]
+        mw = sum(n * case.gpu(job.gpu_model).tdp_w for job, n in at) / spec.efficiency / 1e6
+        out[name] = (sum(n for _, n in at), mw + (spec.base_load_mw or 0.0))
+    return out
+
+
+def test_the_report_has_a_placement_section_with_the_hand_calculated_use(placement_report):
+    """report.json's ``placement``: each job's requested and planned site and size as in the
+    plan; each site's GPUs and peak MW, requested and planned, by the module doc's sum; the HTML
+    has the section, both tables and Figure 4 (a fourth inline SVG)."""
+    from advisor.case import load_case
+
+    case = load_case("placement")
+    data = json.loads((placement_report / "report.json").read_text())
+    place, plan = data["placement"], data["optimize"]["plan"]
+    assert [j["site"] for j in place["jobs"]] == [r["site"] for r in plan]
+    assert [j["requested_site"] for j in place["jobs"]] == [j.site for j in case.jobs]
+    assert [j["n_gpu"] for j in place["jobs"]] == [r["n_gpu"] for r in plan]
+    req = _hand_use(case, [j.site for j in case.jobs], [j.gpus for j in case.jobs])
+    got = _hand_use(case, [r["site"] for r in plan], [r["n_gpu"] for r in plan])
+    for which, hand in (("requested", req), ("planned", got)):
+        for row in place[which]:
+            gpus, mw = hand[row["site"]]
+            assert row["gpus"] == gpus, (which, row)
+            assert row["peak_mw"] == pytest.approx(mw, rel=1e-12), (which, row)
+            cap = case.sites[row["site"]]
+            ok = (cap.capacity_gpus is None or gpus <= cap.capacity_gpus) and (
+                cap.capacity_mw is None or mw <= cap.capacity_mw
+            )
+            assert row["within"] is ok
+    page = (placement_report / "report.html").read_text()
+    assert "Placement: where each job runs, within the sites' capacities" in page
+    assert "The plan moves atlas, cirrus, delta from their requested sites" in page
+    assert page.count("<svg") == 4
+    assert "Figure 4. Placement" in page
+    texas_gpus, texas_mw = got["texas"]
+    assert f"<td>{texas_gpus:,d}</td>" in page
+    assert f"<td>{texas_mw:,.1f}</td>" in page
+    assert "not a stability limit" in page
+
+
+def test_the_placement_figure_draws_the_sites_use_and_the_moves():
+    """The figure's data: the GPU panel's bars are the requested then the planned GPUs per site,
+    the MW panel's the peak MW, the black ticks the capacities where a site has one, and one
+    arrow per moved job (a hand-made fleet: two sites, one job moved, one kept)."""
+    from advisor import plots
+
+    requested = [
+        {"site": "sa", "gpus": 60_000, "peak_mw": 46.7, "capacity_gpus": 50_000,
+         "capacity_mw": None},
+        {"site": "sb", "gpus": 20_000, "peak_mw": 19.6, "capacity_gpus": None,
+         "capacity_mw": 30.0},
+    ]  # fmt: skip
+    planned = [dict(requested[0], gpus=40_000, peak_mw=31.1), dict(requested[1], gpus=40_000)]
+    jobs = [
+        {"job": "atlas", "requested_site": "sa", "site": "sb", "candidate_sites": ["sa", "sb"],
+         "requested_gpus": 60_000, "n_gpu": 20_000},
+        {"job": "b1", "requested_site": "sb", "site": "sb", "candidate_sites": ["sb"],
+         "requested_gpus": 20_000, "n_gpu": 20_000},
+    ]  # fmt: skip
+    fig = plots.placement_figure(requested, planned, jobs)
+    try:
+        gpu_ax, mw_ax, job_ax = fig.axes
+        assert [p.get_width() for p in gpu_ax.patches] == [60_000, 20_000, 40_000, 40_000]
+        assert [p.get_width() for p in mw_ax.patches] == [46.7, 19.6, 31.1, 19.6]
+        (ticks,) = [ln for ln in gpu_ax.lines if ln.get_marker() == "|"]
+        assert list(ticks.get_xdata()) == [50_000]
+        (ticks,) = [ln for ln in mw_ax.lines if ln.get_marker() == "|"]
+        assert list(ticks.get_xdata()) == [30.0]
+        arrows = [t for t in job_ax.texts if getattr(t, "arrow_patch", None) is not None]
+        assert len(arrows) == 1
+        assert arrows[0].xy == (1, 0)  # atlas (row 0) to sb (column 1)
+        assert "20,000 of 60,000" in [t.get_text() for t in job_ax.texts]
+    finally:
+        plots.plt.close(fig)
+
+
+def test_a_v1_report_has_no_placement_section(tmp_path):
+    """The packaged fleet (schema v1, no candidates, no capacity), planned: no placement key,
+    section, capacity table or fourth figure."""
+    from advisor.report import report
+
+    out = report("fleet", tmp_path / "fleet", plan=True)
+    page = (out / "report.html").read_text()
+    data = json.loads((out / "report.json").read_text())
+    assert "placement" not in data
+    assert "capacity" not in data["screen"]
+    assert "Placement" not in page
+    assert "capacity" not in page.lower()
+    assert page.count("<svg") == 3
+
+
+def test_a_report_without_a_plan_shows_the_capacity_use_as_requested(tmp_path):
+    """No --plan, a request over sa's capacity: section 1 carries the sites' use and says it is
+    over capacity, reported, not refused; the verdict banner is the modal one."""
+    from advisor.report import report
+
+    path = _write(tmp_path, _over_capacity(500.0))
+    out = report(path, tmp_path / "r")
+    page = (out / "report.html").read_text()
+    assert "Each site's use of its capacities as requested" in page
+    assert "Over capacity as requested: sa</b> (reported, not refused)" in page
+    assert "As requested: every job and the fleet are within the limit" in page
+    assert "Placement: where each job runs" not in page
+
+
+def test_an_infeasible_capacity_report_names_the_site(tmp_path):
+    """tests/test_placement.py's two whole jobs at sb (35.1 MW of its 30 MW): the report's
+    diagnosis names the site's capacity (it raised KeyError before)."""
+    from advisor.report import report
+
+    data = placement_data(limit_mhz=500.0)
+    data["jobs"] = [
+        _job("b1", "sb", ["sb"], 20_000, 3.0, 0.5, 20_000),
+        _job("b2", "sb", ["sb"], 20_000, 5.0, 0.5, 20_000),
+    ]
+    out = report(_write(tmp_path, data), tmp_path / "r", plan=True)
+    page = (out / "report.html").read_text()
+    need = 40_000 * 700 / 0.9 / 1e6 + 4.0
+    assert "No plan fits" in page
+    assert f"site sb needs {need:,.1f} MW of its 30 MW (capacity_mw)" in page
+
+
+def test_committed_placement_outputs_are_current(close_tree):
+    """reports/placement-optimize.json and the placement report are generated by
+    reports/regenerate.sh (a regression guard; the numbers are checked above against the
+    enumeration and the hand calculation): the plan and its instructions match the code's."""
+    from pathlib import Path
+
+    from advisor import optimize
+
+    reports = Path(__file__).resolve().parents[1] / "reports"
+    committed = json.loads((reports / "placement-optimize.json").read_text())
+    current = optimize("placement").to_dict()
+    assert committed["status"] == current["status"]
+    assert current["objective"] == pytest.approx(committed["objective"], rel=1e-9)
+    close_tree(current["plan"], committed["plan"], path="plan")
+    assert [r["detail"] for r in committed["instructions"]] == [
+        r["detail"] for r in current["instructions"]
+    ]
+    text = (reports / "placement-optimize.txt").read_text()
+    assert "atlas  │ texas (asked dakota)" in text
+    assert "Sites, capacity use as planned" in text
