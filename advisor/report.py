@@ -550,9 +550,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     }
     if place is not None:
         figures["placement"] = _svg(
-            plots.placement_figure(
-                place["requested"], place["planned"], place["jobs"], f"Placement: {case.name}"
-            )
+            plots.placement_figure(place["requested"], place["planned"], place["jobs"], case.name)
         )
     page = _page(case, scr, summary, sim, opt, planned, figures, inputs, place)
 

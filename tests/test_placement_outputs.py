@@ -298,6 +298,7 @@ def test_the_report_has_a_placement_section_with_the_hand_calculated_use(placeme
     assert f"<td>{texas_gpus:,d}</td>" in page
     assert f"<td>{texas_mw:,.1f}</td>" in page
     assert "not a stability limit" in page
+    assert '<td class="t">dakota, texas</td>' in page  # atlas's candidate sites, in the inputs
 
 
 def test_the_placement_figure_draws_the_sites_use_and_the_moves():
