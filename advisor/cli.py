@@ -128,6 +128,7 @@ class Format(str, enum.Enum):
 class CsvTable(str, enum.Enum):
     jobs = "jobs"
     fleet = "fleet"
+    capacity = "capacity"
 
 
 def _fmt(value: float, digits: int = 1, thousands: bool = False) -> str:
@@ -371,7 +372,16 @@ def _whole_gpus(value: float) -> str:
 
 
 def _csv(result: ScreenResult, which: CsvTable) -> str:
-    df = (result.jobs if which is CsvTable.jobs else result.fleet).copy()
+    if which is CsvTable.capacity:
+        if result.capacity is None:
+            raise CaseError.single(
+                "--table", "", "no site of the case has a capacity (schema v2)", which.value
+            )
+        import pandas as pd
+
+        df = pd.DataFrame(result.capacity)
+    else:
+        df = (result.jobs if which is CsvTable.jobs else result.fleet).copy()
     if "danger_bands" in df:
         df["danger_bands"] = df["danger_bands"].map(json.dumps)
     buf = io.StringIO()
@@ -392,8 +402,9 @@ def screen_command(
         CsvTable | None,
         typer.Option(
             "--table",
-            metavar="[jobs|fleet]",
-            help="With --format csv: which table to print (default jobs).",
+            metavar="[jobs|fleet|capacity]",
+            help="With --format csv: which table to print (default jobs; capacity: each "
+            "site's use of its capacities, when a site has one).",
         ),
     ] = None,
     check: Annotated[

@@ -454,3 +454,26 @@ def test_the_case_format_lists_the_placement_errors_as_printed(tmp_path, change)
     first = res.stderr.splitlines()[0]
     message = first.split(f"{path}: ", 1)[1]
     assert " ".join(message.split()) in " ".join(section.split()), message
+
+
+def test_the_capacity_table_as_csv(tmp_path):
+    """``--format csv --table capacity``: one row per site, the module doc's numbers (sa 60 000
+    GPUs, 1.2 of its capacity, over; sb 20 000 * 700 / 0.9 W + 4 MW); refused (exit 2, nothing
+    on standard output) for a case without a capacity."""
+    import csv
+    import io
+
+    path = _write(tmp_path, _over_capacity())
+    res = runner.invoke(app, ["screen", str(path), "--format", "csv", "--table", "capacity"])
+    assert res.exit_code == 0, res.output
+    rows = {r["site"]: r for r in csv.DictReader(io.StringIO(res.stdout))}
+    assert list(rows) == ["sa", "sb", "sc"]
+    assert int(rows["sa"]["gpus"]) == 60_000
+    assert float(rows["sa"]["gpu_share"]) == pytest.approx(1.2, rel=1e-9)
+    assert rows["sa"]["within"] == "False"
+    assert float(rows["sb"]["peak_mw"]) == pytest.approx(20_000 * 700 / 0.9 / 1e6 + 4.0, rel=1e-9)
+    assert rows["sb"]["capacity_gpus"] == ""
+    res = runner.invoke(app, ["screen", "fleet", "--format", "csv", "--table", "capacity"])
+    assert res.exit_code == 2
+    assert res.stdout == ""
+    assert "no site of the case has a capacity" in res.stderr
