@@ -128,6 +128,7 @@ class Format(str, enum.Enum):
 class CsvTable(str, enum.Enum):
     jobs = "jobs"
     fleet = "fleet"
+    capacity = "capacity"
 
 
 def _fmt(value: float, digits: int = 1, thousands: bool = False) -> str:
@@ -298,6 +299,9 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
             _verdict_text(r.verdict),
         )
     con.print(f)
+    if result.capacity is not None:
+        _print_capacity_table(con, "Sites, capacity use as requested", result.capacity)
+        _print_capacity_note(con, result.capacity)
     bad_jobs = result.jobs[result.jobs["verdict"] != "safe"]
     bad_fleet = result.fleet[result.fleet["verdict"] != "safe"]
     if bad_jobs.empty and bad_fleet.empty:
@@ -323,6 +327,42 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
         con.print(f"  fleet on {r.mode} at {r.area}: {r.deviation_mhz:.2f} mHz")
 
 
+def _print_capacity_table(con: Console, title: str, rows: list[dict[str, Any]]) -> None:
+    """Each site's GPUs and grid-side peak MW against its capacities
+    (:func:`advisor.optimizer.placement.capacity_use` rows)."""
+    from .screen import use_text
+
+    t = Table(title=title, title_justify="left")
+    t.add_column("site")
+    t.add_column("GPUs", justify="right")
+    t.add_column("peak MW (with base load)", justify="right")
+    t.add_column("within")
+    for r in rows:
+        t.add_row(
+            Text(r["site"]),
+            use_text(r["gpus"], r["capacity_gpus"], r["gpu_share"], "GPUs"),
+            use_text(r["peak_mw"], r["capacity_mw"], r["mw_share"], "MW"),
+            "yes" if r["within"] else "[bold yellow]NO[/]",
+        )
+    con.print(t)
+
+
+def _print_capacity_note(con: Console, rows: list[dict[str, Any]]) -> None:
+    """The sites over a capacity (reported, not refused), and what capacity is."""
+    from .screen import CAPACITY_NOTE
+
+    for r in rows:
+        if r["within"]:
+            continue
+        over = []
+        if r["gpu_share"] is not None and r["gpu_share"] > 1:
+            over.append(f"{r['gpus']:,d} GPUs of {r['capacity_gpus']:,d}")
+        if r["mw_share"] is not None and r["mw_share"] > 1:
+            over.append(f"{r['peak_mw']:,.1f} MW of {r['capacity_mw']:,.1f}")
+        con.print(f"[bold yellow]OVER CAPACITY[/]: {escape(r['site'])} asks {' and '.join(over)}.")
+    con.print(f"Sites: {CAPACITY_NOTE}.", style="dim", markup=False)
+
+
 def _whole_gpus(value: float) -> str:
     """A size limit as whole GPUs: the floor, the largest whole cluster within it ("—" when
     there is no bound). The JSON keeps the real number."""
@@ -332,7 +372,16 @@ def _whole_gpus(value: float) -> str:
 
 
 def _csv(result: ScreenResult, which: CsvTable) -> str:
-    df = (result.jobs if which is CsvTable.jobs else result.fleet).copy()
+    if which is CsvTable.capacity:
+        if result.capacity is None:
+            raise CaseError.single(
+                "--table", "", "no site of the case has a capacity (schema v2)", which.value
+            )
+        import pandas as pd
+
+        df = pd.DataFrame(result.capacity)
+    else:
+        df = (result.jobs if which is CsvTable.jobs else result.fleet).copy()
     if "danger_bands" in df:
         df["danger_bands"] = df["danger_bands"].map(json.dumps)
     buf = io.StringIO()
@@ -353,8 +402,9 @@ def screen_command(
         CsvTable | None,
         typer.Option(
             "--table",
-            metavar="[jobs|fleet]",
-            help="With --format csv: which table to print (default jobs).",
+            metavar="[jobs|fleet|capacity]",
+            help="With --format csv: which table to print (default jobs; capacity: each "
+            "site's use of its capacities, when a site has one).",
         ),
     ] = None,
     check: Annotated[
@@ -416,6 +466,11 @@ def _windows_text(windows: list[list[float]]) -> str:
     return ", ".join(f"[{lo:.3f}, {hi:.3f}]" for lo, hi in windows) or "none"
 
 
+def _site_text(site: str, requested: str) -> Text:
+    """A planned site, with the requested one where the plan moved the job."""
+    return Text(site if site == requested else f"{site} (asked {requested})")
+
+
 def _print_optimize_table(result) -> None:
     from .remedies import priced
 
@@ -440,12 +495,13 @@ def _print_optimize_table(result) -> None:
         _print_time_domain(con, "as planned", result.time_domain)
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
-        for col in ("job", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
-            t.add_column(col, justify="left" if col in ("job", "changed") else "right")
+        for col in ("job", "site", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
+            t.add_column(col, justify="left" if col in ("job", "site", "changed") else "right")
         for r in result.plan.itertuples(index=False):
             steps = "—" if r.steps is None or r.steps != r.steps else f"{int(r.steps)}"
             t.add_row(
                 Text(r.job),
+                _site_text(r.site, r.requested_site),
                 f"{r.n_gpu:,d}",
                 f"{r.requested_gpus:,d}",
                 f"{r.iteration_period_s:.3f}",
@@ -458,6 +514,11 @@ def _print_optimize_table(result) -> None:
         capped = result.capped_throughput_note()
         if capped:
             con.print(f"  {capped}.", style="dim", markup=False)
+        from .report import planned_capacity
+
+        use = planned_capacity(result)
+        if use is not None:
+            _print_capacity_table(con, "Sites, capacity use as planned", use)
     costs = case.costs if priced(case.costs) else None
     if not result.instructions.empty:
         title = (
@@ -537,6 +598,10 @@ def _print_optimize_table(result) -> None:
         d = result.diagnosis
         con.print(d.get("message", ""), style="bold red", markup=False)
         for b in d.get("binding", []):
+            if "capacity" in b:  # a site's capacity (advisor.optimizer.diagnosis)
+                jobs = ", ".join(f"{x['job']} {x['needs']:,.1f} {b['unit']}" for x in b["jobs"][:5])
+                con.print(f"  {b['detail']}; at min_gpus: {jobs}", markup=False)
+                continue
             jobs = ", ".join(f"{x['job']} {x['deviation_mhz']:.2f} mHz" for x in b["jobs"][:5])
             con.print(
                 f"  {b['mode']} at {b['area']}: +{b['excess_mhz']:.2f} mHz over the "
