@@ -858,13 +858,21 @@ def report_command(
     plan: Annotated[
         bool, typer.Option("--plan", help="Include the optimiser's plan and instructions.")
     ] = False,
+    negotiate: Annotated[
+        bool,
+        typer.Option(
+            "--negotiate", help="With --plan: also what forcing each choice would cost the fleet."
+        ),
+    ] = False,
 ) -> None:
     """Write a compliance report: report.html (self-contained), report.json, CSV tables."""
     from .report import report
 
     if not out:
         raise CaseError.single("--out", "", "give the folder to write the report into")
-    print(report(case, out, plan=plan))
+    if negotiate and not plan:
+        raise CaseError.single("--negotiate", "", "needs --plan (it negotiates over the plan)")
+    print(report(case, out, plan=plan, negotiate=negotiate))
 
 
 @app.command("synth")

@@ -474,6 +474,40 @@ def _placement_section(case: Case, place: dict[str, Any]) -> list[str]:
     ]
 
 
+def _negotiation_section(case: Case, table: dict[str, Any]) -> list[str]:
+    """What to negotiate: per job and forced choice, the cost to the fleet, bracketed."""
+    rows = pd.DataFrame(table["rows"])
+    shown = pd.DataFrame(
+        {
+            "job": rows["job"],
+            "forced choice": rows["choice"],
+            "cost at least [weighted GPUs]": rows["cost_low"],
+            "cost at most [weighted GPUs]": rows["cost_high"],
+            "share of the plan at least [%]": 100 * rows["cost_share_low"].astype(float),
+            "solve": rows["status"],
+        }
+    )
+    priced = rows["cost_per_day_low"].notna().any()
+    if priced:
+        currency = case.costs.currency if case.costs is not None else ""
+        shown.insert(5, f"cost at least [{currency}/day]", rows["cost_per_day_low"])
+    return [
+        "<h3>What to negotiate</h3>",
+        "<p>Per job, the plan with that job pinned to its request (its flexibility's worth to "
+        "the fleet), and forced to each site and schedule the plan does not use: each forced "
+        "programme solved from the plan within "
+        f"{table['node_limit']} branch-and-bound nodes ({table['proven']} of "
+        f"{table['solves']} proven), so each cost lies between the plan's value less the "
+        "forced programme's proven bound (at least) and less its best plan found (at most); "
+        "“infeasible”: the choice cannot be forced at the jobs' min_gpus.</p>",
+        _table(
+            shown,
+            {c: 1 for c in shown.columns if c.startswith("cost")}
+            | {"share of the plan at least [%]": 2},
+        ),
+    ]
+
+
 #: The files :func:`report` writes (a folder holding others is not replaced).
 REPORT_FILES = (
     "report.html",
@@ -486,8 +520,12 @@ REPORT_FILES = (
 )
 
 
-def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> Path:
-    """Write the compliance report of a case into ``out_dir`` (replaced whole)."""
+def report(
+    case: str | Path | Case, out_dir: str | Path, plan: bool = False, negotiate: bool = False
+) -> Path:
+    """Write the compliance report of a case into ``out_dir`` (replaced whole); with ``plan``
+    the optimiser's plan, and with ``negotiate`` also what to negotiate (the cost of forcing
+    each choice, :mod:`advisor.optimizer.negotiate`)."""
     from . import plots
     from .optimizer import optimize
     from .simulate import simulate
@@ -497,7 +535,7 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
     out_dir = Path(out_dir)
     scr = screen(case)
     sim = simulate(case)
-    opt = optimize(case) if plan else None
+    opt = optimize(case, negotiate=negotiate) if plan else None
     planned = None  # the plan screened and simulated, when there is one
     as_planned = None
     if opt is not None and not opt.plan.empty:
@@ -513,7 +551,8 @@ def report(case: str | Path | Case, out_dir: str | Path, plan: bool = False) -> 
         "advisor_version": __version__,
         "libraries": _versions(),
         "generated_utc": now,
-        "command": f"advisor report {case.source}{' --plan' if plan else ''} --out {out_dir}",
+        "command": f"advisor report {case.source}{' --plan' if plan else ''}"
+        f"{' --negotiate' if plan and negotiate else ''} --out {out_dir}",
     }
     if inputs["case_sha256"] is None:
         from .case import packaged_cases
@@ -629,6 +668,7 @@ def _plan_section(case, opt, planned, place=None) -> list[str]:
             else ""
         ),
         *([] if place is None else _placement_section(case, place)),
+        *([] if opt.negotiation is None else _negotiation_section(case, opt.negotiation)),
         (
             f"<p>Instructions: per job, every change ranked by its cost per day in "
             f"{html.escape(case.costs.currency)} from the case's <code>costs</code> (lost "

@@ -264,9 +264,12 @@ def test_capacity_alone_makes_a_fleet_infeasible_and_the_diagnosis_names_it():
 
 
 def test_a_version_1_case_loads_unchanged_and_plans_as_before():
-    """Every packaged case is schema v1 (no placement field): it loads with version 1 and its
-    plan has each job at its own site."""
-    for name in packaged_cases():
+    """Every packaged case but the placement example is schema v1 (no placement field): it
+    loads with version 1 and its plan has each job at its own site."""
+    names = set(packaged_cases())
+    assert "placement" in names
+    assert load_case("placement").schema_version == 2
+    for name in names - {"placement"}:
         case = load_case(name)
         assert case.schema_version == 1
         assert all(j.candidate_sites == [j.site] for j in case.jobs)
@@ -478,3 +481,27 @@ def test_a_sweep_plans_the_placement_hour_by_hour():
         assert row["objective"] == pytest.approx(ref.objective, rel=1e-12)
         plan = got.jobs[got.jobs["hour"] == sc.hours[s]].reset_index(drop=True)
         assert list(plan["site"]) == list(ref.plan["site"])
+
+
+def test_the_report_negotiates_when_asked(tmp_path):
+    """``advisor report --plan --negotiate``: the section lists every row of the optimiser's
+    negotiation table with its bracket; without --negotiate there is no such section, and
+    --negotiate without --plan is refused (exit 2)."""
+    import html as html_lib
+    import json as json_lib
+
+    from advisor.report import report
+
+    out = report("placement", tmp_path / "neg", plan=True, negotiate=True)
+    page = html_lib.unescape((out / "report.html").read_text())
+    table = json_lib.loads((out / "report.json").read_text())["optimize"]["negotiation"]
+    assert "What to negotiate" in page
+    for row in table["rows"]:
+        assert row["choice"] in page
+    assert f"within {table['node_limit']} branch-and-bound nodes" in page
+    plain = report("placement", tmp_path / "plain", plan=True)
+    assert "What to negotiate" not in (plain / "report.html").read_text()
+    res = runner.invoke(app, ["report", "placement", "--negotiate", "--out", str(tmp_path / "x")])
+    assert res.exit_code == 2
+    assert "--negotiate" in res.output
+    assert "needs --plan" in res.output
