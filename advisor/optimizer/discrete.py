@@ -157,6 +157,9 @@ class Solution:
         limit (the ``y`` of :meth:`Programme.lagrangian_bound`).
     nodes : int or None
         Branch-and-bound nodes HiGHS explored (the solve's work, whatever the machine's load).
+    basis : highspy.HighsBasis or None
+        For :meth:`Programme.vertex`: the simplex basis at the vertex, so that a solve of the
+        same LP with other bounds starts from it (:func:`advisor.optimizer.tighten.dive`).
     """
 
     status: str
@@ -168,6 +171,7 @@ class Solution:
     detail: str
     duals: NDArray | None = None
     nodes: int | None = None
+    basis: object | None = None
 
 
 @dataclass(frozen=True)
@@ -389,7 +393,7 @@ class Programme:
         dual = np.asarray(sol.row_dual, float)[first : first + rows.size]
         y = np.clip(-dual * ROW_UNITS * self.value_scale, 0.0, None)
         return Solution(st.FEASIBLE, float(self.value @ col[x:]), self.lagrangian_bound(y),
-                        col[:x], col[x:], seconds, "vertex", y)  # fmt: skip
+                        col[:x], col[x:], seconds, "vertex", y, basis=h.getBasis())  # fmt: skip
 
     @property
     def value_scale(self) -> float:

@@ -50,6 +50,7 @@ from .options import (
     padding_grid_s,
 )
 from .placement import Placement, capacity_rows, capacity_use, placed_case, placement
+from .tighten import rounding_start
 
 __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
 
@@ -444,7 +445,7 @@ def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) ->
         return prog.solve(time_limit_s=time_limit_s)
     vertex = prog.vertex()
     usable = st.has_solution(vertex.status) and vertex.duals is not None
-    rounded = _round(p, vertex if usable else own)
+    rounded = _round(p, rounding_start(prog, vertex if usable else own, p.placement is not None))
     fitted = _fit(p, rounded) if rounded is not None else None
     if fitted is None:
         return prog.solve(time_limit_s=time_limit_s)
