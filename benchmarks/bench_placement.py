@@ -33,7 +33,8 @@ compare at one budget; recorded are status, value, proven bound, gap, wall secon
 solver's seconds, and the two ratios: *value of placement* (plan / fixed sites) and *optimum over
 greedy* (plan / greedy), with the ratio of the plan's proven bound to each baseline's value beside
 them (what the true optimum can be at most). ``--unlimited N`` also plans the fleet of N jobs as
-a library call with no time limit (the default aim, a gap of 1e-7), and records when it ends.
+a library call with no time limit (the default aim, a gap of 1e-7), and records when it ends;
+``--unlimited-cap S`` stops it after S seconds (recorded with its gap then).
 
 Every plan is verified before anything is written (:func:`verify_plan`), independently of the
 optimiser: each job at one of its candidate sites, its size within [min_gpus, gpus] and its
@@ -420,10 +421,13 @@ def bench_fleet(
 
 
 def unlimited_run(n_jobs: int, args: argparse.Namespace) -> dict[str, Any]:
-    """The fleet of ``n_jobs`` (its default candidates) as a library call with no time limit."""
+    """The fleet of ``n_jobs`` (its default candidates) as a library call aiming at the default
+    gap (1e-7), stopped at ``--unlimited-cap`` seconds if given (its status then says so)."""
     fewest, most = next(((f, m) for n, f, m in DEFAULT_FLEETS if n == n_jobs), (3, 5))
     data = placement_fleet(n_jobs, fewest, most, args.seed, args.overload)
-    return {"jobs": n_jobs, "candidate_sites": [fewest, most], **library_run(data, None)}
+    cap = args.unlimited_cap
+    return {"jobs": n_jobs, "candidate_sites": [fewest, most], "time_limit_s": cap,
+            **library_run(data, cap)}  # fmt: skip
 
 
 # ---- reporting ----------------------------------------------------------------------------------
@@ -461,8 +465,8 @@ def summary(result: dict[str, Any]) -> str:
             )
     for u in result["unlimited"]:
         lines.append(
-            f"{u['jobs']} jobs, no time limit: {u['status']}, gap {_num(u['gap'], '.1e')}, "
-            f"{u['wall_seconds']:.1f} s"
+            f"{u['jobs']} jobs, time limit {u['time_limit_s']}: {u['status']}, gap "
+            f"{_num(u['gap'], '.1e')}, {u['wall_seconds']:.1f} s"
         )
     return "\n".join(lines)
 
@@ -477,6 +481,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="time limit of every solve [s], default 10 (5 with --quick)")  # fmt: skip
     p.add_argument("--unlimited", type=int, nargs="*", default=[], metavar="JOBS",
                    help="also plan these sizes with no time limit (library call)")  # fmt: skip
+    p.add_argument("--unlimited-cap", type=float, default=None, metavar="SECONDS",
+                   help="stop the --unlimited runs after this long (default: never)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overload", type=float, default=3.0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)

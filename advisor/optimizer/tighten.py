@@ -2,22 +2,42 @@
 
 The plan's rounding (``plan._round``) takes each job's heaviest option at a vertex of the
 relaxation and solves the sizes' LP at those options. Without sites this lands within about
-1e-5 of the optimum; with a site axis the jobs that the vertex splits are often split between
-sites whose capacities bind, and a job of fixed size (``min_gpus`` = ``gpus``) sent whole to
-its heavier site pushes the others off a capacity or a mode's row: on the placement
-benchmark's 30 jobs x 4 sites x 12 options the rounding kept 92.8 % of the relaxation's value
-(7.2 % gap, where 0.04 % separates the relaxation from the optimum), which left the exact
-restriction almost the whole programme.
+1e-5 of the optimum. With a site axis the jobs that the vertex splits are often split between
+sites whose capacities bind, and a job sent whole to its heavier site (one of fixed size,
+``min_gpus`` = ``gpus``, above all) pushes the others off a capacity or a mode's row. On the
+placement benchmark (``benchmarks/bench_placement.py``) the vertex's rounding was 2.3 % below
+the relaxation's optimum on 30 jobs x 3-5 sites, 8.0 % on the same jobs at 4 sites each and
+0.69 % on 100 jobs x 4 sites, where the proven optimum lies within 0.07 % of it; the exact
+restriction (:meth:`Programme.restrict`) then keeps most of the programme, and HiGHS spends
+its time finding the incumbent the rounding should have given.
 
-:func:`dive` rounds by diving on the relaxation instead: while some job's choice is split at
-the vertex, the largest such job is fixed to the one of its options (among those the vertex
-uses) whose LP, re-solved with the job fixed, is worth most; the LP is re-solved warm by
-HiGHS's dual simplex after each change of bounds. At the end every job has one option, so the
-plan's rounding (``plan._round``) needs only to floor at most as many sizes as there are rows.
-Every point the dive visits is a point of the relaxation restricted by fixings, so its value
-is at most the relaxation's and its final point is a plan of whole options: nothing here is a
-bound, only an incumbent, and the proofs (:meth:`Programme.restrict`, HiGHS's bound) are
-unchanged.
+:func:`dive` rounds by diving on the relaxation instead. While some job's choice is split
+(``z`` spread over more than one option), the split job of largest request is fixed to its
+heaviest option at the current point (``z`` = 1 there, ``z = m = 0`` at its other options),
+and the LP is solved again, warm, by HiGHS's dual simplex from the last basis (the vertex's
+own to begin with, :attr:`Solution.basis`). Sizes stay continuous and every job not fixed stays
+free, so the others re-balance around each fixing. When no job is split every job has one
+option, and the plan's rounding needs only to floor at most as many sizes as there are rows.
+
+Nothing here is a bound or a restriction: every point of the dive is a point of the
+relaxation with some choices fixed, its last point is handed to ``plan._round`` as an
+incumbent, and the proofs (the Lagrangian bound and :meth:`Programme.restrict`, HiGHS's MIP
+bound) are those of the programme, unchanged.
+
+Measured (2 shared vCPUs, load 4-5; the plan's rounding of the dive's point, below the
+relaxation's optimum; fixings made, seconds):
+
+=====================  ========  ==========  ==========  ===========  ===========
+fleet                  vertex    10 fixings  25          50           all (~100+)
+=====================  ========  ==========  ==========  ===========  ===========
+100 jobs x 4 sites     0.69 %    0.28 %      0.22 %      0.080 %      0.070 %
+                                 0.3 s       0.6 s       1.1 s        2.4 s
+300 jobs x 3-5 sites   0.13 %                0.054 %     0.048 %      0.006 %
+                                             2.0 s       3.6 s        18.7 s
+=====================  ========  ==========  ==========  ===========  ===========
+
+The plan's dive (:func:`rounding_start`) makes at most :data:`DIVE_STEPS` fixings: a budget
+of work rather than of time, so that the plan does not depend on the machine's load.
 """
 
 from __future__ import annotations
@@ -30,20 +50,17 @@ import numpy as np
 from . import status as st
 from .discrete import Programme, Solution, quiet_stdout
 
-__all__ = ["DIVE_STEPS", "DIVE_TOL", "DIVE_TRIES", "dive", "rounding_start"]
+__all__ = ["DIVE_STEPS", "DIVE_TOL", "dive", "rounding_start"]
 
-#: A choice ``z_x`` above this (and below 1 - it) counts as split.
+#: A choice ``z_x`` above this counts as used (a job with two used options is split).
 DIVE_TOL = 1e-7
-#: Options of a split job tried at each step (the vertex's heaviest first).
-DIVE_TRIES = 1
-BATCH = 1
-#: Fixings the plan's dive may make (:func:`rounding_start`).
-DIVE_STEPS = 400
+#: Fixings the plan's dive makes at most (module doc).
+DIVE_STEPS = 50
 
 
-def _split_jobs(prog: Programme, z: np.ndarray) -> np.ndarray:
+def split_jobs(prog: Programme, z: np.ndarray) -> np.ndarray:
     """The jobs whose choice is spread over more than one option at ``z``."""
-    used = (z > DIVE_TOL).astype(int)
+    used = (np.asarray(z) > DIVE_TOL).astype(float)
     return np.flatnonzero(np.bincount(prog.job, weights=used, minlength=prog.n_jobs) > 1)
 
 
@@ -55,19 +72,18 @@ def dive(prog: Programme, start: Solution, max_steps: int | None = None) -> Solu
     prog : Programme
         The programme.
     start : Solution
-        A point of its relaxation (the vertex, :meth:`Programme.vertex`), whose split jobs are
-        dived on first, heaviest option first.
+        A point of its relaxation: the vertex (:meth:`Programme.vertex`, whose basis the first
+        solve starts from) or any other (the first solve then starts cold).
     max_steps : int, optional
-        Stop diving after this many fixings (a budget of work, the same on every machine, so
-        that plans do not depend on the machine's load); the point reached is returned (jobs
-        still split are left to ``plan._round``'s heaviest option).
+        Fixings made at most; the point reached is returned, its jobs still split left to
+        ``plan._round``'s heaviest option. None: until no job is split.
 
     Returns
     -------
     Solution
-        ``z`` one-hot on the jobs fixed (and the LP's values on the others), ``m`` the LP's
-        sizes [GPUs], ``objective`` the LP's value at the last point, no bound; ``start``
-        itself when HiGHS fails or ``start`` has no point.
+        ``z`` (one option per job once the dive has ended, the LP's values otherwise), ``m``
+        the LP's sizes [GPUs], ``objective`` their value; no bound. ``start`` itself when the
+        LP cannot be solved (HiGHS's error, or a fixing that leaves no point).
     """
     if start.z is None or start.m is None:
         return start
@@ -75,12 +91,11 @@ def dive(prog: Programme, start: Solution, max_steps: int | None = None) -> Solu
     x = prog.job.size
     lp = prog._highs_lp(np.concatenate([np.zeros(x), -prog.value / prog.value_scale]), None, 0)
     lp.integrality_ = []
-    _, hi_m = prog.sizes()
+    _, highest = prog.sizes()
     with quiet_stdout():
         h = highspy.Highs()
         h.setOptionValue("output_flag", False)
         h.setOptionValue("log_to_console", False)
-        h.setOptionValue("presolve", "off")
         if h.passModel(lp) != highspy.HighsStatus.kOk:
             return start
         if start.basis is not None:
@@ -88,83 +103,50 @@ def dive(prog: Programme, start: Solution, max_steps: int | None = None) -> Solu
         if not _run(h):
             return start
         z, m = _point(h, x)
-        done = np.zeros(prog.n_jobs, dtype=bool)
         steps = 0
-        while max_steps is None or steps < max_steps:
-            steps += 1
-            split = [j for j in _split_jobs(prog, z) if not done[j]]
-            if not split:
+        # a fixed job cannot split again, so at most one fixing per job
+        budget = prog.n_jobs if max_steps is None else min(max_steps, prog.n_jobs)
+        while steps < budget:
+            split = split_jobs(prog, z)
+            if not split.size:
                 break
-            split.sort(key=lambda k: -prog.largest[k])
-            if BATCH > 1 or DIVE_TRIES == 1:
-                pick = split[:BATCH]
-                heaviest = [
-                    xs[np.argmax(z[xs])] for xs in (np.flatnonzero(prog.job == j) for j in pick)
-                ]
-                _fix_many(h, x, prog, np.array(heaviest), hi_m)
-                if not _run(h):
-                    return start
-                done[pick] = True
-                z, m = _point(h, x)
-                continue
-            j = split[0]
-            xs = np.flatnonzero(prog.job == j)
-            tried = xs[np.argsort(-z[xs], kind="stable")][:DIVE_TRIES]
-            tried = tried[z[tried] > DIVE_TOL]
-            best, best_value = None, -np.inf
-            for cand in tried:
-                _fix(h, x, xs, cand, hi_m)
-                if _run(h) and -h.getInfo().objective_function_value > best_value:
-                    best, best_value = cand, -h.getInfo().objective_function_value
-            if best is None:
+            j = int(split[np.argmax(prog.largest[split])])
+            options = np.flatnonzero(prog.job == j)
+            _fix(h, x, options, int(options[np.argmax(z[options])]), highest)
+            if not _run(h):
                 return start
-            if best != tried[-1]:
-                _fix(h, x, xs, best, hi_m)
-                if not _run(h):
-                    return start
-            done[j] = True
             z, m = _point(h, x)
-    value = float(prog.value @ m)
-    return Solution(st.FEASIBLE, value, None, z, m, time.perf_counter() - begin, "dive")
-
-
-def _fix_many(h: highspy.Highs, x: int, prog: Programme, chosen: np.ndarray, hi_m) -> None:
-    """Each job of an option in ``chosen`` at that option only (:func:`_fix`), in one change."""
-    xs = np.flatnonzero(np.isin(prog.job, prog.job[chosen]))
-    if not xs.size:
-        return
-    on = np.isin(xs, chosen)
-    cols = np.concatenate([xs, x + xs]).astype(np.int32)
-    lower = np.concatenate([on.astype(float), np.zeros(xs.size)])
-    upper = np.concatenate([on.astype(float), np.where(on, hi_m[xs], 0.0)])
-    h.changeColsBounds(cols.size, cols, lower, upper)
-
-
-def _run(h: highspy.Highs) -> bool:
-    """Solve the LP in ``h`` (warm); whether it ended optimal."""
-    return h.run() == highspy.HighsStatus.kOk and h.getModelStatus().name == "kOptimal"
-
-
-def _point(h: highspy.Highs, x: int) -> tuple[np.ndarray, np.ndarray]:
-    """The LP's (z, m)."""
-    col = np.asarray(h.getSolution().col_value, float)
-    return col[:x], col[x:]
-
-
-def _fix(h: highspy.Highs, x: int, xs: np.ndarray, chosen: int, hi_m: np.ndarray) -> None:
-    """Job of options ``xs`` at option ``chosen`` only (``z`` = 1 there, 0 and no GPU elsewhere;
-    its size keeps its bounds, through the rows ``lo z <= m <= hi z``)."""
-    cols = np.concatenate([xs, x + xs]).astype(np.int32)
-    lower = np.concatenate([(xs == chosen).astype(float), np.zeros(xs.size)])
-    upper = np.concatenate([(xs == chosen).astype(float), np.where(xs == chosen, hi_m[xs], 0.0)])
-    h.changeColsBounds(cols.size, cols, lower, upper)
+            steps += 1
+    return Solution(st.FEASIBLE, float(prog.value @ m), None, z, m,
+                    time.perf_counter() - begin, f"dive, {steps} fixings")  # fmt: skip
 
 
 def rounding_start(prog: Programme, start: Solution, placing: bool) -> Solution:
     """The point the plan's rounding (``plan._round``) starts from.
 
-    With a placement (``placing``) the :func:`dive` from ``start``; without one, ``start``
-    itself (the vertex's rounding is already within about 1e-5 of the optimum there, and the
-    dive's LPs would cost the issue-16 fleets seconds).
+    With a placement (``placing``), the :func:`dive` from ``start`` within
+    :data:`DIVE_STEPS` fixings; without one, ``start`` itself (the vertex's rounding is within
+    about 1e-5 of the optimum there, and the issue-16 fleets would pay the dive's LPs).
     """
     return dive(prog, start, max_steps=DIVE_STEPS) if placing else start
+
+
+def _run(h: highspy.Highs) -> bool:
+    """Solve the LP held by ``h`` (warm from its last basis); whether it ended optimal."""
+    return h.run() == highspy.HighsStatus.kOk and h.getModelStatus().name == "kOptimal"
+
+
+def _point(h: highspy.Highs, x: int) -> tuple[np.ndarray, np.ndarray]:
+    """The LP's (z, m), shape (X,) each."""
+    col = np.asarray(h.getSolution().col_value, float)
+    return col[:x], col[x:]
+
+
+def _fix(h: highspy.Highs, x: int, options: np.ndarray, chosen: int, highest: np.ndarray):
+    """The job of ``options`` at ``chosen`` only: its ``z`` fixed to 1 there and to 0 (with no
+    GPU) at the others; its size keeps its bounds through the rows ``lo z <= m <= hi z``."""
+    on = options == chosen
+    cols = np.concatenate([options, x + options]).astype(np.int32)
+    lower = np.concatenate([on.astype(float), np.zeros(options.size)])
+    upper = np.concatenate([on.astype(float), np.where(on, highest[options], 0.0)])
+    h.changeColsBounds(cols.size, cols, lower, upper)
