@@ -7,9 +7,9 @@ sites whose capacities bind, and a job sent whole to its heavier site (one of fi
 ``min_gpus`` = ``gpus``, above all) pushes the others off a capacity or a mode's row. On the
 placement benchmark (``benchmarks/bench_placement.py``) the vertex's rounding was 2.3 % below
 the relaxation's optimum on 30 jobs x 3-5 sites, 8.0 % on the same jobs at 4 sites each and
-0.69 % on 100 jobs x 4 sites, where the proven optimum lies within 0.07 % of it; the exact
-restriction (:meth:`Programme.restrict`) then keeps most of the programme, and HiGHS spends
-its time finding the incumbent the rounding should have given.
+0.69 % on 100 jobs x 4 sites, where the best plan found in 300 s is 0.011 % below it; the
+exact restriction (:meth:`Programme.restrict`) then keeps most of the programme, and HiGHS
+spends its time finding the incumbent the rounding should have given.
 
 :func:`dive` rounds by diving on the relaxation instead. While some job's choice is split
 (``z`` spread over more than one option), the split job of largest request is fixed to its
