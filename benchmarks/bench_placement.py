@@ -240,27 +240,28 @@ def verify_plan(data: dict[str, Any], plan: list[dict[str, Any]], objective: flo
     watts_at = dict.fromkeys(data["sites"], 0.0)
     moved = 0
     case = case_from_dict(data)
-    tdp_of = {j.gpu_model: case.gpu(j.gpu_model).tdp_w for j in case.jobs}
-    for job in placed["jobs"]:
+    for job, loaded in zip(placed["jobs"], case.jobs, strict=True):
         row = by_name[job["name"]]
         n, site = int(row["n_gpu"]), row["site"]
         t, d = float(row["iteration_period_s"]), float(row["duty"])
         if site not in job.get("sites", [job["site"]]):
             problems.append(f"{job['name']}: site {site} is not a candidate")
         moved += site != job["site"]
-        if not job["min_gpus"] <= n <= job["gpus"]:
-            problems.append(f"{job['name']}: {n} GPUs outside [{job['min_gpus']}, {job['gpus']}]")
+        least = loaded.smallest_gpus
+        if not least <= n <= job["gpus"]:
+            problems.append(f"{job['name']}: {n} GPUs outside [{least}, {job['gpus']}]")
         choices = [(job["iteration_period_s"], job["duty"], 1.0)] + [
             (o["iteration_period_s"], o["duty"], o["throughput"])
-            for o in job["schedule"]["options"]
+            for o in (job.get("schedule") or {}).get("options", [])
         ]
         match = [c for c in choices if math.isclose(c[0], t) and math.isclose(c[1], d)]
         if not match:
             problems.append(f"{job['name']}: schedule T={t:g} s, d={d:g} is not one of its own")
             continue
-        value += job["priority"] * n * min(1.0, match[0][2])
+        value += loaded.priority * n * min(1.0, match[0][2])
         gpus_at[site] += n
-        watts_at[site] += n * tdp_of[job["gpu_model"]] / data["sites"][site]["efficiency"]
+        tdp = case.gpu(loaded.gpu_model).tdp_w
+        watts_at[site] += n * tdp / data["sites"][site]["efficiency"]
         if n > 0:
             job.update(site=site, gpus=n, iteration_period_s=t, duty=d)
             for key in ("sites", "schedule", "min_gpus"):

@@ -193,3 +193,29 @@ def test_the_greedy_baseline_sends_a_job_where_the_margin_is():
     assert sites[0] == "sb"
     # small at sb: 1 - 60e3*700/0.9/1e8 = 0.533 left; at sa 1 - 20/50 = 0.6: sa
     assert sites[1] == "sa"
+
+
+def test_the_benchmark_refuses_a_plan_over_a_capacity_or_off_its_sites():
+    """The benchmark's verification (bench_placement.verify_plan) passes the optimiser's plan of
+    a small fleet (sa, which holds 50 000 GPUs, full) and refuses it with 8 GPUs more at sa, or
+    with a job at a site it may not use."""
+    from tests.test_placement import _job, placement_data
+
+    data = placement_data(limit_mhz=20.0)
+    data["jobs"] = [
+        _job("a1", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5),
+        _job("a2", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5),
+    ]
+    result = optimize(case_from_dict(data), remedies=False)
+    plan = bench_placement.plan_records(result)
+    bench_placement.verify_plan(data, plan, result.objective)
+    at_sa = sum(r["n_gpu"] for r in plan if r["site"] == "sa")
+    assert at_sa == 50_000  # full
+    over = [dict(r) for r in plan]
+    smaller = min((r for r in over if r["site"] == "sa"), key=lambda r: r["n_gpu"])
+    smaller["n_gpu"] += 8  # still within its job's 40 000, over sa's 50 000
+    with pytest.raises(AssertionError, match="site sa: 50008 GPUs over 50000"):
+        bench_placement.verify_plan(data, over, result.objective + 8)
+    off = [dict(r, site="sb") if i == 0 else dict(r) for i, r in enumerate(plan)]
+    with pytest.raises(AssertionError, match="not a candidate"):
+        bench_placement.verify_plan(data, off, result.objective)
