@@ -505,3 +505,23 @@ def test_the_report_negotiates_when_asked(tmp_path):
     assert res.exit_code == 2
     assert "--negotiate" in res.output
     assert "needs --plan" in res.output
+
+
+def test_with_the_time_limit_used_up_the_incumbent_stands_with_a_valid_bound(monkeypatch):
+    """When less than MIN_SOLVE_S of the time limit is left for the exact step (HiGHS's presolve
+    alone overran a 10 s limit by 3 s on 100 jobs x 4 sites), the heuristic's plan is returned
+    with the Lagrangian bound: the bound must still hold against the enumerated optimum, and the
+    plan must be a checked one."""
+    from advisor.optimizer import plan as plan_module
+
+    monkeypatch.setattr(plan_module, "MIN_SOLVE_S", 1e9)  # every limit is used up
+    data = _random_fleet(2)
+    best, _ = enumerate_placements(data)
+    case = case_from_dict(data)
+    result = optimize(case, time_limit_s=60.0, remedies=False)
+    assert result.status in ("feasible", "optimal")
+    assert result.upper_bound >= best * (1 - 1e-9)
+    assert result.objective <= best * (1 + 1e-9) + 1e-6
+    assert _capacity_ok(case, result.plan)
+    assert _plan_screens_safe(data, result.plan)
+    assert any("time limit" in n for n in result.notes)

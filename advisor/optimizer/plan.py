@@ -436,6 +436,9 @@ def _one_hot(p: _Problem, choice: NDArray, gpus: NDArray, value: float, detail: 
 GUESS_SHARE = 0.1
 GUESS_GAP = 1e-5
 
+#: Under a time limit, the exact step runs only with at least this much of it left [s].
+MIN_SOLVE_S = 0.5
+
 
 def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) -> Solution:
     """The mixed-integer programme solved over what a plan better than an incumbent can use.
@@ -480,7 +483,13 @@ def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) ->
             choice, gpus, worth, _ = better
             incumbent = _one_hot(p, choice, gpus, worth, "restricted heuristic")
     if time_limit_s is not None:
-        time_limit_s = max(0.01, time_limit_s - (time.perf_counter() - begin))
+        time_limit_s -= time.perf_counter() - begin
+        if time_limit_s < MIN_SOLVE_S:
+            # the limit used up: HiGHS's presolve alone would overrun it (by 3 s on 100 jobs x 4
+            # sites); the incumbent stands, with the Lagrangian bound, which holds for any y
+            return replace(
+                incumbent, bound=max(total, worth), detail="at its time limit, with the incumbent"
+            )
     sub, cols = prog.restrict(y, worth)
     sol = sub.solve(time_limit_s=time_limit_s, start=prog.take(incumbent, cols))
     if not st.has_solution(sol.status) or sol.objective is None:
