@@ -20,6 +20,16 @@ settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
 
+
+@pytest.fixture(autouse=True)
+def _no_inherited_terminal_size(monkeypatch):
+    """The command line's tables are as wide as ``COLUMNS`` says where the output is no terminal
+    (200 without it); pytest-xdist's workers inherit COLUMNS=80 from their launcher, which would
+    wrap every table differently from a serial run. A test that wants a width sets its own."""
+    monkeypatch.delenv("COLUMNS", raising=False)
+    monkeypatch.delenv("LINES", raising=False)
+
+
 #: Set by .ci/run, which installs every extra: a test that skips (a missing import, mostly) is
 #: then a failure, so a silently missing extra cannot pass CI as a row of skips.
 NO_SKIP = os.environ.get("ADVISOR_NO_SKIP", "") not in ("", "0")
