@@ -525,3 +525,36 @@ def test_with_the_time_limit_used_up_the_incumbent_stands_with_a_valid_bound(mon
     assert _capacity_ok(case, result.plan)
     assert _plan_screens_safe(data, result.plan)
     assert any("time limit" in n for n in result.notes)
+
+
+def test_among_plans_of_equal_value_the_fewest_gpus_change():
+    """The tie-break's third criterion. Site sb's power (30.0001 MW at efficiency 0.7) binds;
+    job a (priority 2, 700 W GPUs) and job b (priority 1, 350 W GPUs) give the same value per
+    watt, so every plan with 2 N_a + N_b = 60 000 (= floor(30.0001e6 * 0.7 / 350)) is optimal.
+    The fewest GPUs changed is the most GPUs in all: N_b at its request 30 000, N_a 15 000
+    (derived here; the modes do not bind at 500 mHz)."""
+    data = placement_data(limit_mhz=500.0)
+    data["gpu_models"] = {"half": {"tdp_w": 350.0, "idle_w": 50.0}}
+    data["sites"]["sb"].update(capacity_mw=30.0001, base_load_mw=0.0, efficiency=0.7)
+    data["jobs"] = [
+        dict(_job("a", "sb", ["sb"], 20_000, 3.0, 0.5), priority=2.0),
+        dict(_job("b", "sb", ["sb"], 30_000, 5.0, 0.5), gpu_model="half"),
+    ]
+    result = optimize(case_from_dict(data), remedies=False)
+    assert result.objective == pytest.approx(60_000)
+    gpus = dict(zip(result.plan["job"], result.plan["n_gpu"], strict=True))
+    assert gpus == {"a": 15_000, "b": 30_000}
+    # the stage itself, from another plan of the same value (a 20 000, b 20 000: 40 000 GPUs),
+    # which HiGHS's vertex does not happen to give here
+    from advisor.optimizer.discrete import Solution
+    from advisor.optimizer.plan import _build, _fewest_gpus_changed, _placing
+
+    case = case_from_dict(data)
+    pl = _placing(case)
+    p = _build(case, Study.from_case(pl.expanded), pl=pl)
+    z, m = np.zeros(p.opts.job.size), np.zeros(p.opts.job.size)
+    first = [int(p.opts.of(j)[0]) for j in range(2)]
+    z[first], m[first] = 1.0, [20_000, 20_000]
+    other = Solution("feasible", 60_000.0, None, z, m, 0.0, "equal value, fewer GPUs")
+    more = _fewest_gpus_changed(p, other, 60_000.0 - 1e-6, None)
+    assert list(more.m[first]) == [15_000, 30_000]

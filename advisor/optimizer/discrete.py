@@ -287,6 +287,7 @@ class Programme:
         node_limit: int | None = None,
         start: Solution | None = None,
         rel_gap: float = st.MIP_REL_GAP,
+        size_cost: NDArray | None = None,
     ) -> Solution:
         """Solve the mixed-integer programme with HiGHS.
 
@@ -295,8 +296,8 @@ class Programme:
         time_limit_s : float, optional
             Wall-time limit of the solver [s].
         move_cost, value_at_least : optional
-            The tie-break stage: minimise ``move_cost @ z`` among the plans whose value is at
-            least ``value_at_least``.
+            The tie-break stage: minimise ``move_cost @ z`` (plus ``size_cost @ m``) among the
+            plans whose value is at least ``value_at_least``.
         node_limit : int, optional
             Branch-and-bound nodes HiGHS may explore (``mip_max_nodes``): unlike a wall-time
             limit, the same on every machine and under any load.
@@ -305,11 +306,14 @@ class Programme:
         rel_gap : float
             The relative gap at which HiGHS stops; the status is ``optimal`` only within
             :data:`~advisor.optimizer.status.MIP_REL_GAP` whatever it is.
+        size_cost : numpy.ndarray, optional
+            With ``move_cost``: a cost per GPU of each option, shape (X,).
         """
         x = self.job.size
         scale = self.value_scale
         if move_cost is not None:
-            cost = np.concatenate([np.asarray(move_cost, float), np.zeros(x)])
+            per_gpu = np.zeros(x) if size_cost is None else np.asarray(size_cost, float)
+            cost = np.concatenate([np.asarray(move_cost, float), per_gpu])
             lp = self._highs_lp(cost, self.value / scale, value_at_least / scale)
         else:  # HiGHS minimises: the negative value, in units of the largest weight
             lp = self._highs_lp(np.concatenate([np.zeros(x), -self.value / scale]), None, 0.0)
@@ -356,7 +360,7 @@ class Programme:
             if start is not None:
                 return self.solve(time_limit_s=time_limit_s, move_cost=move_cost,
                                   value_at_least=value_at_least, node_limit=node_limit,
-                                  rel_gap=rel_gap)  # fmt: skip
+                                  rel_gap=rel_gap, size_cost=size_cost)  # fmt: skip
             return Solution(st.FAILED, None, None, None, None, seconds, "point off its objective")
         zv, mv = np.round(col[:x]), np.round(col[x:])
         if not np.allclose(np.bincount(self.job, weights=zv, minlength=self.n_jobs), 1.0):

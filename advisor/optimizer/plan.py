@@ -549,7 +549,7 @@ def _tie_break(p: _Problem, own: Solution, choice, gpus, worth: float, cap: floa
         best = plan
     shared = _shared_weights(sub)
     if not shared.any():
-        return best
+        return _fewest_gpus_changed(p, best, worth, cap)
     # stage 2: the options whose weight another job shares at their sizes, the others fixed
     lo2, hi2 = np.where(shared, lo, size), np.where(shared, hi, size)
     keep = np.flatnonzero(lo2 <= hi2)
@@ -563,7 +563,39 @@ def _tie_break(p: _Problem, own: Solution, choice, gpus, worth: float, cap: floa
         node_limit=TIE_BREAK_NODES,
         start=prog.take(best, at),
     )
-    return prog.expand(tie, at, prog.job.size) if st.has_solution(tie.status) else best
+    best = prog.expand(tie, at, prog.job.size) if st.has_solution(tie.status) else best
+    return _fewest_gpus_changed(p, best, worth, cap)
+
+
+def _fewest_gpus_changed(p: _Problem, best: Solution, worth: float, cap: float | None):
+    r"""Stage 3 of the tie-break: at the sites and schedules chosen, the sizes that change the
+    fewest GPUs among the plans worth at least ``worth``.
+
+    A job's GPUs changed are ``gpus - N`` (a plan never asks for more than the request), so the
+    fewest in all is the most GPUs in all: the programme with every job held to its chosen
+    option (the others closed: a lower size bound above the upper leaves z = 0) maximises
+    :math:`\sum m` under the value row, from the plan, within the node budget. It changes a
+    plan only where GPUs can move between options of different weights at no loss of value
+    (the weights in integer relation); otherwise the plan is its own optimum.
+    """
+    prog = p.programme
+    if best.z is None or best.m is None:
+        return best
+    lo, hi = (a.copy() for a in prog.sizes())
+    closed = best.z < 0.5
+    lo[closed], hi[closed] = 1.0, 0.0
+    held = replace(prog, lowest=lo, highest=hi)
+    more = held.solve(
+        time_limit_s=cap,
+        move_cost=np.zeros(prog.job.size),
+        size_cost=-np.ones(prog.job.size),
+        value_at_least=worth,
+        node_limit=TIE_BREAK_NODES,
+        start=best,
+    )
+    if not st.has_solution(more.status) or more.m is None or more.m.sum() <= best.m.sum():
+        return best
+    return more
 
 
 def _shared_weights(prog: Programme) -> NDArray:
