@@ -901,8 +901,11 @@ def _mode_response(x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0
 
 
 def _hidden(f_hz, step, averaging_s, min_gain, spread):
-    """Lines the meter cannot show: at or above its Nyquist frequency (any part of their
-    jitter spread), or where an averaging meter's gain is below ``min_gain``."""
+    """Lines the meter cannot show: those whose whole jitter spread (the line's frequency to
+    within three spreads) lies at or above its Nyquist frequency, or where an averaging meter's
+    gain is below ``min_gain``. A line whose spread reaches below the Nyquist frequency is in
+    the samples; its part above folds back beside the Nyquist frequency, into the continuum
+    that the aliases' allowance carries (:func:`trace_mode_peaks`)."""
     return (f_hz * (1.0 - 3.0 * spread) >= 0.5 / step) | (
         np.abs(_meter_gain(f_hz, averaging_s)) < min_gain
     )
