@@ -138,10 +138,7 @@ def negotiate(p, choice: NDArray, gpus: NDArray, plan_value: float,
     """
     prog, opts, case = p.programme, p.opts, p.case
     columns = opts.columns
-    first = np.r_[True, columns[1:] != columns[:-1]]
-    offset = np.arange(columns.size) - np.maximum.accumulate(
-        np.where(first, np.arange(columns.size), 0)
-    )
+    offset = opts.place
     site_of = (
         np.array([p.placement.site[v] for v in columns], dtype=object)
         if p.placement is not None

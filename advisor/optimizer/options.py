@@ -86,6 +86,16 @@ class Options:
         """The coefficients' job index of each option (:attr:`column`, or the job)."""
         return self.job if self.column is None else self.column
 
+    @property
+    def place(self) -> NDArray:
+        """Each option's place in its (job, site) column's schedule table, the request's
+        schedule 0: the same at every site of a job, since each column lists the job's options
+        in the same order."""
+        columns = self.columns
+        first = np.r_[True, columns[1:] != columns[:-1]]
+        start = np.maximum.accumulate(np.where(first, np.arange(columns.size), 0))
+        return np.arange(columns.size) - start
+
 
 def _job_table(job, padding_points: int) -> tuple[list[float], list[float], list[float], list[int]]:
     t0, d0 = job.requested_period_s, job.requested_duty

@@ -339,9 +339,7 @@ def _move_cost(opts: Options, home: NDArray | None = None) -> NDArray:
     np.maximum.at(per_job, j, far)
     one_move = 1.0 + float(per_job.sum())
     # the request's schedule: the first option of each (job, site) column
-    columns = opts.columns
-    first = np.r_[True, columns[1:] != columns[:-1]]
-    schedule = np.where(first, 0.0, one_move + far)
+    schedule = np.where(opts.place == 0, 0.0, one_move + far)
     if home is None:
         return schedule
     per_job = np.zeros(j.max() + 1)
@@ -905,12 +903,8 @@ def _placed(p: _Problem, choice: NDArray, study_of, points: int) -> tuple[_Probl
     columns = p.opts.columns[choice]
     placed = placed_case(p.case, [p.placement.site[v] for v in columns])
     q = _build(placed, study_of(placed), points)
-    out = np.array(
-        [
-            q.opts.of(j)[0] + int(choice[j] - np.flatnonzero(p.opts.columns == v)[0])
-            for j, v in enumerate(columns)
-        ]
-    )
+    place = p.opts.place[choice]
+    out = np.array([q.opts.of(j)[0] + int(place[j]) for j in range(len(columns))])
     return q, out
 
 
