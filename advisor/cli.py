@@ -639,6 +639,17 @@ def optimize_command(
             help="Time limit of the mixed-integer solve, s.",
         ),
     ] = None,
+    gap: Annotated[
+        float | None,
+        typer.Option(
+            "--gap",
+            metavar="SHARE",
+            min=0.0,
+            max=0.999,
+            help="Stop at a plan proven within this relative gap of the bound (e.g. 0.001); "
+            "the default, 1e-7, is the optimum.",
+        ),
+    ] = None,
     two_area: Annotated[
         bool,
         typer.Option(
@@ -662,7 +673,9 @@ def optimize_command(
     """
     from .optimizer import optimize
 
-    result = optimize(case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate)
+    result = optimize(
+        case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
+    )
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
     else:

@@ -480,24 +480,14 @@ def danger_bands(
         # peaks just below the limit may hide a narrow band, dips just above it a narrow gap
         is_peak = (mid > excess_hz[:-2]) & (mid >= excess_hz[2:]) & (mid <= 0) & (mid > -near_hz)
         is_dip = (mid < excess_hz[:-2]) & (mid <= excess_hz[2:]) & (mid > 0) & (mid < near_hz)
-        for sign, mask in ((-1.0, is_peak), (1.0, is_dip)):
-            for i, row in zip(*np.nonzero(mask), strict=True):
-                # imported here, when a sample is refined: scipy.optimize takes about 0.2 s to
-                # import, which a screen with no sample near the limit need not wait for
-                from scipy.optimize import minimize_scalar
-
-                lo, hi = periods_s[i], periods_s[i + 2]
-                res = minimize_scalar(
-                    lambda t, row=row, sign=sign: (
-                        sign * float(excess_at(np.array([t]), np.array([row]))[0])
-                    ),
-                    bounds=(lo, hi),
-                    method="bounded",
-                    options={"xatol": xtol_s},
-                )
-                value = sign * float(res.fun)
-                if (value > 0) if sign < 0 else (value <= 0):
-                    extra.setdefault(int(row), []).append((float(res.x), value))
+        i_peak, r_peak = np.nonzero(is_peak)
+        i_dip, r_dip = np.nonzero(is_dip)
+        at = np.concatenate([i_peak, i_dip])
+        if at.size:
+            for row, x, value in _refine(periods_s, at, np.concatenate([r_peak, r_dip]),
+                                         np.r_[-np.ones(i_peak.size), np.ones(i_dip.size)],
+                                         excess_at, xtol_s):  # fmt: skip
+                extra.setdefault(row, []).append((x, value))
 
     # brackets of every crossing, per row
     samples: list[tuple[NDArray, NDArray]] = []
@@ -550,6 +540,46 @@ def danger_bands(
             bands.append([start, float(t[-1])])
         out.append(bands)
     return out
+
+
+def _refine(
+    periods_s: NDArray,
+    at: NDArray,
+    rows: NDArray,
+    sign: NDArray,
+    excess_at: Callable[[NDArray, NDArray], NDArray],
+    xtol_s: float,
+) -> list[tuple[int, float, float]]:
+    """The samples :func:`danger_bands` adds: each peak (``sign`` -1) or dip (+1) of the scan,
+    at sample ``at + 1`` of row ``rows``, searched for its extremum between its neighbours.
+
+    All searches run together, elementwise (Chandrupatla's bracketing minimisation,
+    :func:`scipy.optimize.elementwise.find_minimum`, each from the bracket of its three samples
+    and to ``xtol_s``): one vectorised call of ``excess_at`` per iteration for all of them. A
+    peak whose maximum rises above the limit (a band narrower than the grid step) or a dip
+    whose minimum falls to it (a gap) is returned as ``(row, period, excess)``.
+    """
+    # imported here, when a sample is refined: scipy.optimize takes about 0.2 s to import,
+    # which a screen with no sample near the limit need not wait for
+    from scipy.optimize.elementwise import find_minimum
+
+    def f(t: NDArray, r: NDArray, s: NDArray) -> NDArray:
+        t, r, s = np.broadcast_arrays(t, r, s)
+        return (s * excess_at(t.ravel(), r.ravel().astype(int))).reshape(t.shape)
+
+    res = find_minimum(
+        f,
+        (periods_s[at], periods_s[at + 1], periods_s[at + 2]),
+        args=(rows.astype(float), sign),
+        tolerances={"xatol": xtol_s, "xrtol": 0.0},
+    )
+    value = sign * np.asarray(res.f_x, float)
+    x = np.asarray(res.x, float)
+    keep = np.where(sign < 0, value > 0, value <= 0) & np.isfinite(x)
+    return [
+        (int(r), float(t), float(v))
+        for r, t, v in zip(rows[keep], x[keep], value[keep], strict=True)
+    ]
 
 
 def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[list[float]]]:

@@ -658,15 +658,21 @@ TIMED_OUT = {
 
 
 def run_advisor(
-    path: Path, time_limit_s: float | None, timeout_s: float | None = None
+    path: Path,
+    time_limit_s: float | None,
+    timeout_s: float | None = None,
+    gap: float | None = None,
 ) -> dict[str, Any]:
     """Time ``advisor optimize PATH --format json`` as a process; its exit code and JSON.
 
-    A process still running after ``timeout_s`` is killed and recorded as ``timed out``.
+    A process still running after ``timeout_s`` is killed and recorded as ``timed out``;
+    ``gap`` is passed as ``--gap``.
     """
     argv = [*advisor_command(), "optimize", str(path), "--format", "json"]
     if time_limit_s is not None:
         argv += ["--time-limit", f"{time_limit_s:g}"]
+    if gap is not None:
+        argv += ["--gap", f"{gap:g}"]
     start = time.perf_counter()
     try:
         done = subprocess.run(argv, capture_output=True, text=True, env=process_env(),

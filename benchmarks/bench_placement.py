@@ -29,7 +29,9 @@ Each fleet is planned in the same run by:
   case with every job at its greedy site.
 
 ``T`` is ``--time-limit`` (default 10 s, the goal's budget) for every solve, so that the values
-compare at one budget; recorded are status, value, proven bound, gap, wall seconds and the
+compare at one budget, and ``--gap`` (default none: the optimum's 1e-7) the proven relative gap
+at which every solve may stop (``advisor optimize --gap``; the goal's run asks 0.001);
+recorded are status, value, proven bound, gap, wall seconds and the
 solver's seconds, and the two ratios: *value of placement* (plan / fixed sites) and *optimum over
 greedy* (plan / greedy), with the ratio of the plan's proven bound to each baseline's value beside
 them (what the true optimum can be at most). ``--unlimited N`` also plans the fleet of N jobs as
@@ -55,6 +57,8 @@ From the repository root::
     python benchmarks/bench_placement.py                 # 30, 100 and 300 jobs, 10 s each
     python benchmarks/bench_placement.py --quick         # 30 jobs, 5 s: a smoke run
     python benchmarks/bench_placement.py --unlimited 100 # and 100 jobs to the default gap
+    python benchmarks/bench_placement.py --sizes 100 --gap 0.001 \
+        --out benchmarks/results/placement-goal.json     # the goal: a proven 0.1 % gap
 
 Results go to ``benchmarks/results/placement.json`` (``--out`` to change).
 """
@@ -312,11 +316,13 @@ def plan_records(result: Any) -> list[dict[str, Any]]:
     return json.loads(result.plan.to_json(orient="records"))
 
 
-def library_run(data: dict[str, Any], time_limit_s: float | None) -> dict[str, Any]:
+def library_run(
+    data: dict[str, Any], time_limit_s: float | None, gap: float | None = None
+) -> dict[str, Any]:
     """``advisor.optimize`` of the fleet in this process, timed; its plan verified."""
     case = case_from_dict(data)
     start = time.perf_counter()
-    result = advisor.optimize(case, time_limit_s=time_limit_s, remedies=False)
+    result = advisor.optimize(case, time_limit_s=time_limit_s, remedies=False, gap=gap)
     wall = time.perf_counter() - start
     out = {
         "status": result.status,
@@ -333,11 +339,13 @@ def library_run(data: dict[str, Any], time_limit_s: float | None) -> dict[str, A
     return out
 
 
-def process_run(data: dict[str, Any], time_limit_s: float | None, folder: Path) -> dict:
+def process_run(
+    data: dict[str, Any], time_limit_s: float | None, folder: Path, gap: float | None = None
+) -> dict:
     """``advisor optimize CASE --format json`` as a process, timed; its plan verified."""
     path = folder / f"placement{len(data['jobs'])}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False, width=100), encoding="utf-8")
-    run = run_advisor(path, time_limit_s)
+    run = run_advisor(path, time_limit_s, gap=gap)
     got = run["output"]
     out = {
         "argv": run["argv"][1:],
@@ -380,16 +388,16 @@ def bench_fleet(
     case = case_from_dict(data)
     limit = args.time_limit
     say = lambda what: print(f"{n_jobs} jobs: {what}", file=sys.stderr, flush=True)  # noqa: E731
-    proc = process_run(data, limit, folder)
+    proc = process_run(data, limit, folder, args.gap)
     say(f"process {proc['status']}, gap {proc['gap']}, {proc['wall_seconds']:.1f} s")
-    lib = library_run(data, limit)
+    lib = library_run(data, limit, args.gap)
     say(f"library {lib['status']}, gap {lib['gap']}, {lib['wall_seconds']:.1f} s")
-    fixed = library_run(fixed_at(data, [j.site for j in case.jobs]), limit)
+    fixed = library_run(fixed_at(data, [j.site for j in case.jobs]), limit, args.gap)
     say(f"fixed sites {fixed['status']}, {fixed['wall_seconds']:.1f} s")
     start = time.perf_counter()
     sites = greedy_sites(case)
     greedy_seconds = time.perf_counter() - start
-    greedy = library_run(fixed_at(data, sites), limit)
+    greedy = library_run(fixed_at(data, sites), limit, args.gap)
     greedy["placement_seconds"] = greedy_seconds
     greedy["jobs_moved"] = sum(s != j.site for s, j in zip(sites, case.jobs, strict=True))
     say(f"greedy {greedy['status']}, {greedy['wall_seconds']:.1f} s")
@@ -407,6 +415,7 @@ def bench_fleet(
         "gpus_requested": int(sum(j.gpus for j in case.jobs)),
         "requested_value": float(sum(j.priority * j.gpus for j in case.jobs)),
         "time_limit_s": limit,
+        "gap_asked": args.gap,
         "process": proc,
         "library": lib,
         "fixed_sites": fixed,
@@ -484,6 +493,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                    help="also plan these sizes with no time limit (library call)")  # fmt: skip
     p.add_argument("--unlimited-cap", type=float, default=None, metavar="SECONDS",
                    help="stop the --unlimited runs after this long (default: never)")  # fmt: skip
+    p.add_argument("--gap", type=float, default=None, metavar="SHARE",
+                   help="stop every solve at this proven relative gap (advisor's --gap); "
+                   "default the optimum's")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--overload", type=float, default=3.0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
@@ -521,6 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "settings": {
             "fleets": [list(f) for f in args.fleets],
             "time_limit_s": args.time_limit,
+            "gap": args.gap,
             "seed": args.seed,
             "overload": args.overload,
             "gpu_share": GPU_SHARE,

@@ -118,6 +118,52 @@ def test_the_vertex_is_the_relaxation_optimum_and_its_duals_bound_every_plan(see
     assert len(split) <= 2
 
 
+def linked_relaxation_optimum(prog: Programme) -> float:
+    """The one-hot model's LP relaxation (z, m; lo z <= m <= hi z) by scipy's linprog."""
+    x = prog.job.size
+    lo, hi = prog.sizes()
+    assign = np.zeros((prog.n_jobs, 2 * x))
+    assign[prog.job, np.arange(x)] = 1.0
+    a_ub = np.vstack([
+        np.hstack([np.diag(lo), -np.eye(x)]),
+        np.hstack([-np.diag(hi), np.eye(x)]),
+        np.hstack([np.zeros((prog.deviation.shape[0], x)), prog.deviation / prog.limit_hz]),
+    ])  # fmt: skip
+    b_ub = np.concatenate([np.zeros(2 * x), np.ones(prog.deviation.shape[0])])
+    ref = linprog(np.concatenate([np.zeros(x), -prog.value]), A_ub=a_ub, b_ub=b_ub,
+                  A_eq=assign, b_eq=np.ones(prog.n_jobs), bounds=(0, None))  # fmt: skip
+    assert ref.status == 0
+    return -float(ref.fun)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_the_hull_relaxation_has_the_one_hot_relaxations_optimum(seed):
+    """Clarabel on the hull form (each option's weight at its smallest and largest size,
+    ``Programme._hull``) has linprog's optimum of the one-hot model's relaxation: the
+    perspective relaxation of a union of segments is their convex hull. Its point is a point of
+    the one-hot relaxation, and its Lagrangian bound holds above every integer plan."""
+    prog = small_programme(seed)
+    if seed >= 4:  # jobs with a minimum above zero everywhere, and options of one size
+        prog = Programme(prog.deviation, prog.limit_hz, prog.value, prog.job,
+                         np.array([2.0, 1.0, 3.0, 6.0]), prog.largest)  # fmt: skip
+    want = linked_relaxation_optimum(prog)
+    relax = prog.relax()
+    assert relax.status == st.OPTIMAL
+    assert relax.objective == pytest.approx(want, rel=1e-6)  # Clarabel's tolerances
+    assert relax.bound >= every_plan(prog)[2].max()
+    assert relax.bound == pytest.approx(want, rel=1e-6)
+    lo, hi = prog.sizes()
+    z, m = relax.z, relax.m
+    assert np.allclose(np.bincount(prog.job, weights=z, minlength=prog.n_jobs), 1.0, atol=1e-6)
+    assert np.all(m >= lo * z - 1e-6)
+    assert np.all(m <= hi * z + 1e-6)
+    assert np.all(prog.deviation @ m <= prog.limit_hz * (1 + 1e-6))
+    vertex = prog.vertex()  # the same hull as HiGHS's LP: its point reads back the same way
+    assert vertex.objective == pytest.approx(want, rel=1e-9)
+    assert np.all(vertex.m >= lo * vertex.z - 1e-9)
+    assert np.all(vertex.m <= hi * vertex.z + 1e-9)
+
+
 @pytest.mark.parametrize(
     ("model", "has_point", "proven", "expected"),
     [

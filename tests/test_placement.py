@@ -558,3 +558,42 @@ def test_among_plans_of_equal_value_the_fewest_gpus_change():
     other = Solution("feasible", 60_000.0, None, z, m, 0.0, "equal value, fewer GPUs")
     more = _fewest_gpus_changed(p, other, 60_000.0 - 1e-6, None)
     assert list(more.m[first]) == [15_000, 30_000]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_plan_asked_within_a_gap_is_within_it_of_the_enumerated_optimum(seed):
+    """``gap``: the search stops at a plan proven within the gap asked. Against the enumeration
+    (module doc): the plan is worth at least (1 - gap) of the optimum, the bound reported is at
+    least the optimum, the gap reported is (bound - value) / bound and within the one asked, and
+    a plan stopped short of MIP_REL_GAP is ``feasible`` (never ``optimal``), with a note."""
+    asked = 0.05
+    data = _random_fleet(seed)
+    best, _ = enumerate_placements(data)
+    case = case_from_dict(data)
+    result = optimize(case, remedies=False, gap=asked)
+    if best is None:
+        assert result.status == "infeasible"
+        return
+    assert result.objective >= (1 - asked) * best - 1e-6
+    assert result.objective <= best * (1 + 1e-9) + 1e-6
+    assert result.upper_bound >= best * (1 - 1e-9)
+    assert result.gap == pytest.approx(
+        (result.upper_bound - result.objective) / result.upper_bound, abs=1e-12
+    )
+    assert result.gap <= asked
+    stopped = any(n.startswith("the search stopped within the gap asked") for n in result.notes)
+    if result.gap > 1e-7:
+        assert result.status == "feasible"
+    if result.status == "feasible":
+        assert stopped
+    assert _capacity_ok(case, result.plan)
+    assert _plan_screens_safe(data, result.plan)
+
+
+def test_the_gap_is_checked():
+    case = case_from_dict(_random_fleet(0))
+    with pytest.raises(ValueError, match="gap must be in"):
+        optimize(case, remedies=False, gap=1.0)
+    res = runner.invoke(app, ["optimize", "placement", "--gap", "-0.1"])
+    assert res.exit_code == 2
+    assert "--gap" in res.output

@@ -153,7 +153,7 @@ def test_windows_on_the_benchmark_fleet_equal_the_loop_over_jobs():
 
 def test_the_jobs_searches_share_their_evaluations(monkeypatch):
     # the vectorisation itself, on 30 benchmark jobs: the loop over jobs evaluates the lines
-    # once per job and step of its search; side by side, one call answers every job's step
+    # once per job and step of its search; searched together, one call answers every job's step
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import bench_optimize
 
@@ -175,45 +175,7 @@ def test_the_jobs_searches_share_their_evaluations(monkeypatch):
     new = safe_windows(case, study, opts, deviation, limit, choice, gpus)
     monkeypatch.setattr(options, "line_coefficients_hz", counted("loop"))
     old = reference_windows(case, study, opts, deviation, limit, choice, gpus)
-    assert new == old  # the same searches: the same windows, to the bit
+    # the same searches: the same windows, to the bisection's tolerance (a job's bisection
+    # runs on while another job's brackets are wider: its edges only get closer)
+    assert_same_windows(new, old)
     assert calls["new"] * 3 < calls["loop"]  # measured: 43 against 177
-
-
-def test_an_error_in_a_search_or_an_evaluation_is_raised_and_nothing_hangs():
-    import threading
-
-    from advisor.optimizer.instructions import _side_by_side
-
-    def evaluate(t, jobs):
-        if np.any(t < 0):
-            raise ValueError("bad period")
-        return 2.0 * t
-
-    def fine(ask):
-        return [float(ask(np.array([1.0, 2.0]), np.array([0, 0]))[1]) for _ in range(3)]
-
-    def bad_search(ask):
-        ask(np.array([1.0]), np.array([0]))
-        raise RuntimeError("search failed")
-
-    def bad_point(ask):
-        return ask(np.array([-1.0]), np.array([0]))
-
-    outcome = {}
-
-    def run(name, searches):
-        try:
-            outcome[name] = _side_by_side(searches, evaluate)
-        except Exception as exc:  # the error the caller sees
-            outcome[name] = exc
-
-    cases = {"ok": [fine] * 5, "search": [fine, bad_search, fine], "point": [fine, bad_point]}
-    threads = [threading.Thread(target=run, args=item, daemon=True) for item in cases.items()]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(timeout=30)
-        assert not thread.is_alive()
-    assert outcome["ok"] == [[4.0, 4.0, 4.0]] * 5  # each search's own answers
-    assert isinstance(outcome["search"], RuntimeError)
-    assert isinstance(outcome["point"], ValueError)

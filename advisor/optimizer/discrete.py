@@ -218,21 +218,77 @@ class Programme:
         """Rows some option loads (the others cannot bind)."""
         return np.flatnonzero(np.any(self.deviation > 0, axis=1))
 
-    def _model(self, relaxed: bool):
+    def _hull(self):
+        r"""The LP relaxation over each job's convex hull: the model, its two weight vectors.
+
+        Each job's plans are the union over its options of the segments
+        :math:`\{(x, N): lo_x \le N \le hi_x\}`; the relaxation of the one-hot model
+        (:math:`\sum_x z_x = 1`, :math:`lo_x z_x \le m_x \le hi_x z_x`, :math:`0 \le z`) is
+        exactly their convex hull (the perspective formulation of a union of polytopes is
+        ideal, Balas 1979), whose vertices are each option at its smallest and at its largest
+        size. Written in the weights of those vertices, :math:`a_x` at :math:`lo_x` and
+        :math:`b_x` at :math:`hi_x` (:math:`a, b \ge 0`, :math:`\sum_{x \in j} a_x + b_x =
+        1`, :math:`m_x = lo_x a_x + hi_x b_x`, :math:`z_x = a_x + b_x`), the relaxation has the
+        same optimum and the same multipliers of the deviation rows, with no linking rows: an
+        interior-point solve of a third of the iterations here (the 100-job placement
+        benchmark: 32 iterations, 0.6 s, against 106 and 2.2 s).
+        """
         x = self.job.size
-        z = cp.Variable(x, name="z", nonneg=True) if relaxed else cp.Variable(x, boolean=True)
-        m = cp.Variable(x, name="m", nonneg=True) if relaxed else cp.Variable(x, integer=True)
+        a = cp.Variable(x, name="a", nonneg=True)
+        b = cp.Variable(x, name="b", nonneg=True)
         assign = sp.csr_matrix((np.ones(x), (self.job, np.arange(x))), shape=(self.n_jobs, x))
         lo, hi = self.sizes()
+        m = cp.multiply(lo, a) + cp.multiply(hi, b)
         # rows scaled by the limit: deviations become fractions of the limit, near 1
         rows = self._rows()
-        scaled = self.deviation[rows] / self.limit_hz
-        cons = [assign @ z == 1, m >= cp.multiply(lo, z), m <= cp.multiply(hi, z)]
-        if relaxed:
-            cons.append(z <= 1)
+        cons = [assign @ (a + b) == 1]
         if rows.size:
-            cons.append(scaled @ m <= 1.0)
-        return z, m, cons
+            cons.append((self.deviation[rows] / self.limit_hz) @ m <= 1.0)
+        return (a, b), m, cons
+
+    def hull_lp(self):
+        """The relaxation over each job's hull (:meth:`_hull`) as HiGHS's own sparse LP.
+
+        Columns ``[a, b]`` (each option's weight at its smallest and at its largest size, in
+        [0, 1]); rows: one per job (``sum a + b = 1``), then the deviation rows in units of
+        1/ROW_UNITS limit (``<= ROW_UNITS (1 - ROW_MARGIN)``), as in :meth:`_highs_lp`; HiGHS
+        minimises the negative value in units of :attr:`value_scale`. J + R rows where the
+        one-hot model has J + 2X + R: the vertex and the dive's warm solves are that much
+        smaller. :meth:`hull_point` reads ``(z, m)`` back.
+        """
+        x = self.job.size
+        lo, hi = self.sizes()
+        rows = self._rows()
+        assign = sp.csr_matrix((np.ones(x), (self.job, np.arange(x))), shape=(self.n_jobs, x))
+        blocks = [[assign, assign]]
+        row_lo, row_hi = [np.ones(self.n_jobs)], [np.ones(self.n_jobs)]
+        if rows.size:
+            dev = self.deviation[rows] * (ROW_UNITS / self.limit_hz)
+            blocks.append([sp.csr_matrix(dev * lo), sp.csr_matrix(dev * hi)])
+            row_lo.append(np.full(rows.size, -highspy.kHighsInf))
+            row_hi.append(np.full(rows.size, ROW_UNITS * (1.0 - ROW_MARGIN)))
+        a = sp.bmat(blocks, format="csc")
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = 2 * x, a.shape[0]
+        lp.col_cost_ = -np.concatenate([self.value * lo, self.value * hi]) / self.value_scale
+        lp.col_lower_ = np.zeros(2 * x)
+        lp.col_upper_ = np.ones(2 * x)
+        lp.row_lower_ = np.concatenate(row_lo)
+        lp.row_upper_ = np.concatenate(row_hi)
+        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        lp.a_matrix_.start_ = a.indptr
+        lp.a_matrix_.index_ = a.indices
+        lp.a_matrix_.value_ = a.data
+        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = 2 * x, a.shape[0]
+        return lp
+
+    def hull_point(self, col: NDArray) -> tuple[NDArray, NDArray]:
+        """``(z, m)`` of a point ``[a, b]`` of :meth:`hull_lp`: ``z = a + b``,
+        ``m = lo a + hi b`` [GPUs], shape (X,) each."""
+        x = self.job.size
+        col = np.clip(np.asarray(col, float), 0.0, 1.0)
+        lo, hi = self.sizes()
+        return np.clip(col[:x] + col[x:], 0.0, 1.0), lo * col[:x] + hi * col[x:]
 
     def _highs_lp(self, cost: NDArray, value_row: NDArray | None, value_at_least: float):
         """The mixed-integer programme as HiGHS's own sparse model.
@@ -346,6 +402,8 @@ class Programme:
         has_point = info.primal_solution_status == 2  # kSolutionStatusFeasible
         status = st.from_highs(model.name, has_point=has_point, proven=proven)
         detail = h.modelStatusToString(model).lower()
+        if model.name == "kOptimal" and not proven and rel_gap > st.MIP_REL_GAP and gap <= rel_gap:
+            detail = f"{st.WITHIN_GAP} ({rel_gap:g}): HiGHS, proven gap {gap:.2e}"
         bound = self._dual_bound(info.mip_dual_bound, move_cost)
         if not st.has_solution(status):
             detail += "" if has_point or status == st.INFEASIBLE else ", no incumbent"
@@ -375,9 +433,7 @@ class Programme:
         bounds, where an interior point (:meth:`relax`) spreads ties over many; the bound and
         the multipliers come from :meth:`relax`.
         """
-        x = self.job.size
-        lp = self._highs_lp(np.concatenate([np.zeros(x), -self.value / self.value_scale]), None, 0)
-        lp.integrality_ = []
+        lp = self.hull_lp()
         begin = time.perf_counter()
         with quiet_stdout():
             h = highspy.Highs()
@@ -389,15 +445,15 @@ class Programme:
             detail = h.modelStatusToString(h.getModelStatus()).lower() if ok else "HiGHS error"
             return Solution(st.FAILED, None, None, None, None, seconds, detail)
         sol = h.getSolution()
-        col = np.asarray(sol.col_value, float)
+        z, m = self.hull_point(sol.col_value)
         rows = self._rows()
-        # the deviation rows follow the 2X + J others; HiGHS minimises -v/scale with the rows
-        # in units of 1/ROW_UNITS limit: a row's multiplier in the objective's units per limit
-        first = self.n_jobs + 2 * x
+        # the deviation rows follow the J others; HiGHS minimises -v/scale with the rows in
+        # units of 1/ROW_UNITS limit: a row's multiplier in the objective's units per limit
+        first = self.n_jobs
         dual = np.asarray(sol.row_dual, float)[first : first + rows.size]
         y = np.clip(-dual * ROW_UNITS * self.value_scale, 0.0, None)
-        return Solution(st.FEASIBLE, float(self.value @ col[x:]), self.lagrangian_bound(y),
-                        col[:x], col[x:], seconds, "vertex", y, basis=h.getBasis())  # fmt: skip
+        return Solution(st.FEASIBLE, float(self.value @ m), self.lagrangian_bound(y),
+                        z, m, seconds, "vertex", y, basis=h.getBasis())  # fmt: skip
 
     @property
     def value_scale(self) -> float:
@@ -413,7 +469,7 @@ class Programme:
 
     def relax(self) -> Solution:
         """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`."""
-        z, m, cons = self._model(relaxed=True)
+        (a, b), m, cons = self._hull()
         problem = cp.Problem(cp.Maximize((self.value / self.value_scale) @ m), cons)
         start = time.perf_counter()
         try:
@@ -433,7 +489,10 @@ class Programme:
         dual = cons[-1].dual_value if rows.size else np.zeros(0)
         y = np.zeros(0) if dual is None else np.asarray(dual) * self.value_scale
         bound = self.lagrangian_bound(y)
-        return Solution(status, value, bound, z.value, m.value, seconds, str(problem.status), y)
+        z = np.clip(a.value + b.value, 0.0, 1.0)
+        return Solution(
+            status, value, bound, z, np.asarray(m.value), seconds, str(problem.status), y
+        )
 
     def _priced(self, y: NDArray) -> tuple[float, NDArray, NDArray, NDArray, NDArray]:
         """The Lagrangian at ``y``: (its bound L, priced weights p_x = v_x - w_x, each option's

@@ -8,10 +8,7 @@ planned, which leaves each (mode, observed area) row a budget
 from __future__ import annotations
 
 import math
-import threading
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -454,12 +451,15 @@ def safe_windows(
     limit_hz: float,
     choice: NDArray,
     gpus: NDArray,
+    of: NDArray | None = None,
 ) -> list[list[list[float]]]:
     """Per job, the intervals of T_iter at which it fits beside the rest of the plan [s].
 
     The budget each job has on a row is the plan's (``deviation`` at ``choice`` and ``gpus``);
     the job itself is evaluated in ``case`` and ``study``, which may put it at another site
-    than the plan's (its windows there beside the plan as it stands).
+    than the plan's (its windows there beside the plan as it stands). ``of`` gives, for each
+    job of ``case``, the plan's job it stands for (default each its own): a case of several
+    copies of plan jobs at other sites has the windows of each copy beside the rest of the plan.
 
     The job is taken at its planned size (its requested size if the plan defers it), with the
     duty its knob implies as the period moves (padding: t_comp fixed; accumulation: the
@@ -468,19 +468,20 @@ def safe_windows(
 
     Vectorised over jobs: the jobs whose windows start at the same period share one scan grid,
     on which their largest excesses over the rows they reach are computed in blocks of jobs.
-    Each job's bands are then searched by :func:`advisor.criterion.danger_bands` on its own, as
-    a loop over jobs would (so the windows are the loop's), but the searches run side by side
-    and every evaluation they ask for is answered in one vectorised call
-    (:func:`_side_by_side`): the refinements near the limit and the bisections of every job
-    cost about as many calls as the longest job's alone.
+    The group's bands are then searched by one call of :func:`advisor.criterion.danger_bands`,
+    each job a row: its refinements near the limit and its bisections are elementwise, so each
+    job's windows are those a loop over jobs would find, and every iteration of all of them is
+    one vectorised evaluation.
     """
     scan = study_scan_grid_s(study)
     n_jobs = len(case.jobs)
+    of = np.arange(n_jobs) if of is None else np.asarray(of, int)
     size = np.array(
-        [float(gpus[j] if gpus[j] > 0 else job.gpus) for j, job in enumerate(case.jobs)]
+        [float(gpus[i] if gpus[i] > 0 else job.gpus) for i, job in zip(of, case.jobs, strict=True)]
     )
     used = deviation[:, choice] @ gpus
     budget = limit_hz - (used[:, None] - deviation[:, choice] * gpus)  # (R, J), _budget's
+    budget = budget[:, of]
     kind, fixed, lows = np.zeros(n_jobs, int), np.zeros(n_jobs), np.zeros(n_jobs)
     for j, job in enumerate(case.jobs):
         _, floor_s = _duty_model(job, 0.0)  # the time its knob holds fixed, if any
@@ -490,7 +491,7 @@ def safe_windows(
         )
         fixed[j] = floor_s
         lows[j] = max(float(scan[0]), floor_s * 1.02 if floor_s else 0.0)
-    duty_plan = np.asarray(opts.duty, float)[np.asarray(choice, int)]
+    duty_plan = np.asarray(opts.duty, float)[np.asarray(choice, int)[of]]
     hi = float(scan[-1])
     n_obs = len(study.observed)
     k_idx, o_idx = np.divmod(np.arange(budget.shape[0]), n_obs)
@@ -551,101 +552,10 @@ def safe_windows(
             for b in range(0, cols.size, per_block):
                 part = cols[b : b + per_block]
                 excess[:, part] = excess_at(periods[:, None], group[part][None, :], modes)
-        searches = [
-            partial(_search, periods=periods, excess=excess[:, col : col + 1], job=j, near=near)
-            for col, j in enumerate(group)
-        ]
-        bands = _side_by_side(searches, excess_at)
+        bands = danger_bands(
+            periods, excess, lambda t, rows, g=group: excess_at(t, g[rows]), near_hz=near
+        )
         for j, job_bands in zip(group, bands, strict=True):
             edges = [float(lo), *[e for band in job_bands for e in band], hi]
             out[j] = [[a, b] for a, b in zip(edges[0::2], edges[1::2], strict=True) if b - a > 1e-9]
     return out
-
-
-def _search(ask, periods: NDArray, excess: NDArray, job: int, near: float) -> list:
-    """One job's danger bands on its scan (``excess`` (P, 1) [Hz]), its evaluations asked of
-    ``ask(t, jobs)`` (:func:`_side_by_side`)."""
-
-    def one(t: NDArray, rows: NDArray) -> NDArray:
-        return ask(t, np.full(np.size(t), job))
-
-    return danger_bands(periods, excess, one, near_hz=near)[0]
-
-
-#: Most band searches run side by side (threads); more jobs share them in turn.
-_SEARCH_THREADS = 128
-
-
-class _Answers:
-    """One vectorised evaluation for the requests of several searches in threads.
-
-    A search asks for the excess at a few (period, job) columns and waits until every search
-    still running has asked (or finished); then one call of ``evaluate`` answers them all.
-    """
-
-    def __init__(self, evaluate: Callable[[NDArray, NDArray], NDArray], searches: int):
-        self._evaluate = evaluate
-        self._cv = threading.Condition()
-        self._running = searches
-        self._asked: dict[int, tuple[NDArray, NDArray]] = {}
-        self._answers: dict[int, object] = {}
-
-    def ask(self, t: NDArray, jobs: NDArray) -> NDArray:
-        key = threading.get_ident()
-        with self._cv:
-            self._asked[key] = (np.atleast_1d(np.asarray(t, float)), np.atleast_1d(jobs))
-            self._answer_all_if_asked()
-            while key not in self._answers:
-                self._cv.wait()
-            answer = self._answers.pop(key)
-        if isinstance(answer, BaseException):
-            raise answer
-        return answer
-
-    def finished(self) -> None:
-        with self._cv:
-            self._running -= 1
-            self._answer_all_if_asked()
-
-    def _answer_all_if_asked(self) -> None:
-        if not self._asked or len(self._asked) < self._running:
-            return
-        keys = list(self._asked)
-        t = np.concatenate([self._asked[k][0] for k in keys])
-        jobs = np.concatenate([self._asked[k][1] for k in keys])
-        cuts = np.cumsum([self._asked[k][0].size for k in keys])[:-1]
-        self._asked.clear()
-        try:
-            values: list = np.split(self._evaluate(t, jobs), cuts)
-        except Exception as exc:  # every search waiting gets it, none hangs
-            values = [exc] * len(keys)
-        self._answers.update(zip(keys, values, strict=True))
-        self._cv.notify_all()
-
-
-def _side_by_side(searches: list[Callable], evaluate: Callable[[NDArray, NDArray], NDArray]):
-    """Run ``searches`` (each ``search(ask) -> result``, ``ask(t, jobs) -> excess``) side by
-    side in threads, their evaluations batched into calls of ``evaluate``; their results in
-    order. An exception in a search or an evaluation is raised here."""
-    n_threads = min(len(searches), _SEARCH_THREADS)
-    answers = _Answers(evaluate, n_threads)
-    results: list = [None] * len(searches)
-
-    def run(first: int) -> None:
-        try:
-            for i in range(first, len(searches), n_threads):
-                results[i] = searches[i](answers.ask)
-        except BaseException as exc:
-            results[first] = exc
-        finally:
-            answers.finished()
-
-    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(n_threads)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    for result in results:
-        if isinstance(result, BaseException):
-            raise result
-    return results

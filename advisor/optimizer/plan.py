@@ -438,7 +438,22 @@ GUESS_GAP = 1e-5
 MIN_SOLVE_S = 0.5
 
 
-def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) -> Solution:
+def _within(gap: float, bound: float, worth: float) -> bool:
+    """Whether a plan worth ``worth`` is proven within a relative ``gap`` of ``bound``, for a
+    gap wider than the optimum's (at MIP_REL_GAP itself the exact step decides)."""
+    return gap > st.MIP_REL_GAP and bound > 0 and bound - worth <= gap * bound
+
+
+def _stopped_within(incumbent: Solution, gap: float, bound: float, worth: float) -> Solution:
+    """The incumbent as the search's answer at the gap asked, with the Lagrangian bound."""
+    proven = (bound - worth) / bound
+    detail = f"{st.WITHIN_GAP} ({gap:g}): {incumbent.detail}, proven gap {proven:.2e}"
+    return replace(incumbent, bound=max(bound, worth), detail=detail)
+
+
+def _solve_restricted(
+    p: _Problem, own: Solution, time_limit_s: float | None, gap: float = st.MIP_REL_GAP
+) -> Solution:
     """The mixed-integer programme solved over what a plan better than an incumbent can use.
 
     A rounding of the relaxation at its vertex is a plan worth V_0 (:func:`_round`). A
@@ -451,6 +466,11 @@ def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) ->
     whole programme is the larger of HiGHS's bound and V_1. Without a relaxation or a rounding,
     the whole programme is solved.
 
+    With a ``gap`` wider than MIP_REL_GAP asked, each step stops at it, and a plan already within
+    it of the Lagrangian bound (the rounding's or the heuristic's) ends the search, its bound the
+    Lagrangian's: on the 100-job placement benchmark the rounding alone is within 8.0e-4, where
+    HiGHS's root, at 612 options, does not move the bound in 29 s.
+
     Measured on the benchmark fleets (12 options per job; seconds of the plan's solves, the
     exact step alone against heuristic then exact): 100 jobs 3.4 against 1.9, 300 jobs 3.7
     against 2.8, 1 000 jobs 15.3 against 7.2; the exact step keeps 43 %, 48 % and 63 % of the
@@ -458,28 +478,33 @@ def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) ->
     """
     prog = p.programme
     if not st.has_solution(own.status) or own.duals is None:
-        return prog.solve(time_limit_s=time_limit_s)
+        return prog.solve(time_limit_s=time_limit_s, rel_gap=gap)
     vertex = prog.vertex()
     usable = st.has_solution(vertex.status) and vertex.duals is not None
     rounded = _round(p, rounding_start(prog, vertex if usable else own, p.placement is not None))
     fitted = _fit(p, rounded) if rounded is not None else None
     if fitted is None:
-        return prog.solve(time_limit_s=time_limit_s)
+        return prog.solve(time_limit_s=time_limit_s, rel_gap=gap)
     choice, gpus, worth, _ = fitted
     incumbent = _one_hot(p, choice, gpus, worth, "rounded relaxation")
     # HiGHS's multipliers at the vertex (exact to the simplex's tolerance; any y >= 0 is valid)
     y = vertex.duals if usable else own.duals
     total = prog.lagrangian_bound(y)
+    if _within(gap, total, worth):
+        return _stopped_within(incumbent, gap, total, worth)
     begin = time.perf_counter()
     if total > worth:
         guess, cols = prog.restrict(y, total - GUESS_SHARE * (total - worth), keep=choice)
         first = guess.solve(
-            time_limit_s=time_limit_s, start=prog.take(incumbent, cols), rel_gap=GUESS_GAP
-        )
+            time_limit_s=time_limit_s, start=prog.take(incumbent, cols),
+            rel_gap=max(GUESS_GAP, gap),
+        )  # fmt: skip
         better = _fit(p, prog.expand(first, cols, prog.job.size)) if first.m is not None else None
         if better is not None and better[2] > worth:
             choice, gpus, worth, _ = better
             incumbent = _one_hot(p, choice, gpus, worth, "restricted heuristic")
+            if _within(gap, total, worth):
+                return _stopped_within(incumbent, gap, total, worth)
     if time_limit_s is not None:
         time_limit_s -= time.perf_counter() - begin
         if time_limit_s < MIN_SOLVE_S:
@@ -489,10 +514,10 @@ def _solve_restricted(p: _Problem, own: Solution, time_limit_s: float | None) ->
                 incumbent, bound=max(total, worth), detail="at its time limit, with the incumbent"
             )
     sub, cols = prog.restrict(y, worth)
-    sol = sub.solve(time_limit_s=time_limit_s, start=prog.take(incumbent, cols))
+    sol = sub.solve(time_limit_s=time_limit_s, start=prog.take(incumbent, cols), rel_gap=gap)
     if not st.has_solution(sol.status) or sol.objective is None:
         if sol.status == st.INFEASIBLE:  # round-off against the incumbent: solve it all
-            return prog.solve(time_limit_s=time_limit_s)
+            return prog.solve(time_limit_s=time_limit_s, rel_gap=gap)
         return sol
     sol = prog.expand(sol, cols, prog.job.size)
     if sol.bound is not None:
@@ -703,6 +728,7 @@ def optimize(
     remedies: bool = True,
     two_area: bool = False,
     negotiate: bool = False,
+    gap: float | None = None,
 ) -> OptimizeResult:
     """Choose each job's site, schedule and size for the most throughput within every mode's
     limit.
@@ -726,12 +752,22 @@ def optimize(
         Also the negotiation table (``negotiation``): per job the value of its flexibility, and
         per site and schedule it does not use the cost of forcing it, by warm-started solves
         within a node budget (:mod:`advisor.optimizer.negotiate`).
+    gap : float, optional
+        The relative gap at which the search stops, in [0, 1): a plan proven within it of the
+        bound (weak duality at the relaxation's multipliers, or HiGHS's own bound) ends the
+        search. Default :data:`~advisor.optimizer.status.MIP_REL_GAP`, the optimum; a plan
+        stopped at a wider gap is ``feasible`` with its proven gap, never ``optimal``, and is not
+        tie-broken among plans of equal value.
 
     Returns
     -------
     OptimizeResult
     """
     case = load_case(case)
+    gap = st.MIP_REL_GAP if gap is None else float(gap)
+    if not 0.0 <= gap < 1.0:
+        msg = f"gap must be in [0, 1) (got {gap})"
+        raise ValueError(msg)
     pl = _placing(case)
     if case.grid is not None and not two_area:
         from ..network.lines import case_network
@@ -740,15 +776,20 @@ def optimize(
         study_of = _network_study_of(model)
         where = f"planned on the network response of {case.grid.case}"
         result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of,
-                           negotiate)  # fmt: skip
+                           negotiate, gap=gap)  # fmt: skip
         study, result = _plan_at_its_operating_point(
-            case, result, time_limit_s, remedies, negotiate
+            case, result, time_limit_s, remedies, negotiate, gap=gap
         )
     else:
         study_of = Study.from_case
         where = "planned on the case's two-area modes" if case.grid is not None else None
         result = _optimize(
-            case, study_of(_expanded(case, pl)), time_limit_s, remedies, negotiate=negotiate
+            case,
+            study_of(_expanded(case, pl)),
+            time_limit_s,
+            remedies,
+            negotiate=negotiate,
+            gap=gap,
         )
         study = Study.from_case(case)
     if remedies:
@@ -784,6 +825,7 @@ def _plan_at_its_operating_point(
     time_limit_s: float | None,
     remedies: bool,
     negotiate: bool = False,
+    gap: float = st.MIP_REL_GAP,
 ) -> tuple[Study, OptimizeResult]:
     """A network plan that holds at its own operating point.
 
@@ -833,7 +875,7 @@ def _plan_at_its_operating_point(
         study_of = _network_study_of(case_network(planned))
         study = study_of(case)
         result = _optimize(case, study_of(_expanded(case, pl)), time_limit_s, remedies, study_of,
-                           negotiate)  # fmt: skip
+                           negotiate, gap=gap)  # fmt: skip
         result.notes.append(note)
     planned_some = not result.plan.empty and (result.plan["n_gpu"] > 0).any()
     if planned_some and not network_screen(planned_case(case, result)).safe:
@@ -915,6 +957,7 @@ def _optimize(
     remedies: bool,
     study_of=Study.from_case,
     negotiate: bool = False,
+    gap: float = st.MIP_REL_GAP,
 ) -> OptimizeResult:
     """The plan of a case (module doc); ``study`` is the study of its placement's expanded
     fleet where it has one (:func:`_placing`), and ``study_of`` gives the study of a case on
@@ -958,7 +1001,7 @@ def _optimize(
         notes.append(f"no upper bound: the relaxation ended {bound.detail}")
 
     own = bound if not has_padding else prog.relax()  # the discrete programme's own relaxation
-    sol = _solve_restricted(p, own, _left(time_limit_s, start))
+    sol = _solve_restricted(p, own, _left(time_limit_s, start), gap)
     if sol.status == st.INFEASIBLE and not has_padding:
         why = "the mixed-integer programme is infeasible"
         return _infeasible(p, start, requested, why, time_limit_s)
@@ -966,7 +1009,9 @@ def _optimize(
         # HiGHS's MIP bound holds for the discrete problem, which is the whole problem here
         upper = sol.bound if upper is None else min(upper, sol.bound)
     candidates = [sol] if st.has_solution(sol.status) else []
-    if sol.status != st.OPTIMAL and sol.status != st.INFEASIBLE:
+    if sol.detail.startswith(st.WITHIN_GAP):
+        notes.append(f"the search stopped {sol.detail}")
+    elif sol.status != st.OPTIMAL and sol.status != st.INFEASIBLE:
         notes.append(f"the mixed-integer solve ended {sol.detail} (time limit)")
         # the programme's own relaxation, solved above: not solved again
         rounded = _round(p, own) if st.has_solution(own.status) else None
@@ -1117,16 +1162,13 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
 def _candidate_windows(p, origin, opts, deviation, choice, gpus, windows, study_of):
     """Per job with candidate sites, its safe windows at each of them beside the plan [s].
 
-    The budget each job has on each row is the plan's (every other job as planned); the r-th
-    other candidate of every job is evaluated in one pass, on the case with those jobs there
-    (:func:`~advisor.optimizer.instructions.safe_windows`, the plan's budgets); none at a site
-    whose capacity the job's planned size would break there. Empty without candidate sites.
+    The budget each job has on each row is the plan's (every other job as planned); every
+    (job, other candidate site) column of the placement is evaluated in one pass, as a case of
+    those columns (:func:`~advisor.optimizer.instructions.safe_windows` with each column
+    standing for its job: the plan's budgets); none at a site whose capacity the job's planned
+    size would break there. Empty without candidate sites.
     """
     case, limit = p.case, p.programme.limit_hz
-    others = [
-        [s for s in o.candidate_sites if s != job.site]
-        for o, job in zip(origin.jobs, case.jobs, strict=True)
-    ]
     out = {
         job.name: {job.site: windows[j]}
         for j, job in enumerate(case.jobs)
@@ -1134,19 +1176,22 @@ def _candidate_windows(p, origin, opts, deviation, choice, gpus, windows, study_
     }
     if not out:
         return {}
-    for r in range(max(len(o) for o in others)):
-        sites = [o[r] if r < len(o) else job.site for o, job in zip(others, case.jobs, strict=True)]
-        variant = placed_case(origin, sites)
-        # the budgets are the plan's (deviation at its choice); the jobs are evaluated there
-        found = safe_windows(variant, study_of(variant), opts, deviation, limit, choice, gpus)
-        planned = [job.site for job in case.jobs]
-        for j, o in enumerate(others):
-            if r < len(o):
-                # at its planned size there, beside the plan: no window where that breaks the
-                # site's capacity (whatever the period)
-                moved = [o[r] if i == j else s for i, s in enumerate(planned)]
-                room = next(u for u in capacity_use(origin, moved, gpus) if u["site"] == o[r])
-                out[case.jobs[j].name][o[r]] = found[j] if room["within"] else []
+    pl = placement(origin)
+    planned = [job.site for job in case.jobs]
+    cols = [c for c, (j, s) in enumerate(zip(pl.owner, pl.site, strict=True)) if s != planned[j]]
+    if not cols:
+        return out
+    variant = pl.expanded.model_copy(update={"jobs": [pl.expanded.jobs[c] for c in cols]})
+    variant._source = origin.source
+    of = pl.owner[cols]
+    found = safe_windows(variant, study_of(variant), opts, deviation, limit, choice, gpus, of=of)
+    for c, j, w in zip(cols, of, found, strict=True):
+        # at its planned size there, beside the plan: no window where that breaks the site's
+        # capacity (whatever the period)
+        there = pl.site[c]
+        moved = [there if i == j else s for i, s in enumerate(planned)]
+        room = next(u for u in capacity_use(origin, moved, gpus) if u["site"] == there)
+        out[case.jobs[j].name][there] = w if room["within"] else []
     return out
 
 

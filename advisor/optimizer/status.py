@@ -29,6 +29,7 @@ __all__ = [
     "MIP_REL_GAP",
     "OPTIMAL",
     "STATUSES",
+    "WITHIN_GAP",
     "from_cvxpy",
     "from_highs",
     "from_ipopt",
@@ -43,6 +44,10 @@ STATUSES = (OPTIMAL, FEASIBLE, INFEASIBLE, FAILED)
 
 #: Relative MIP gap at which HiGHS may call a mixed-integer solve optimal.
 MIP_REL_GAP = 1e-7
+
+#: How the detail of a solve or search stopped at a wider gap than MIP_REL_GAP, as asked, begins
+#: (its status is ``feasible``: a point within a proven gap, not the optimum).
+WITHIN_GAP = "within the gap asked"
 
 #: cvxpy status -> advisor status, when the point returned is taken at face value.
 _CVXPY = {

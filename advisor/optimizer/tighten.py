@@ -89,9 +89,7 @@ def dive(prog: Programme, start: Solution, max_steps: int | None = None) -> Solu
         return start
     begin = time.perf_counter()
     x = prog.job.size
-    lp = prog._highs_lp(np.concatenate([np.zeros(x), -prog.value / prog.value_scale]), None, 0)
-    lp.integrality_ = []
-    _, highest = prog.sizes()
+    lp = prog.hull_lp()
     with quiet_stdout():
         h = highspy.Highs()
         h.setOptionValue("output_flag", False)
@@ -102,7 +100,7 @@ def dive(prog: Programme, start: Solution, max_steps: int | None = None) -> Solu
             h.setBasis(start.basis)
         if not _run(h):
             return start
-        z, m = _point(h, x)
+        z, m = prog.hull_point(h.getSolution().col_value)
         steps = 0
         # a fixed job cannot split again, so at most one fixing per job
         budget = prog.n_jobs if max_steps is None else min(max_steps, prog.n_jobs)
@@ -112,10 +110,10 @@ def dive(prog: Programme, start: Solution, max_steps: int | None = None) -> Solu
                 break
             j = int(split[np.argmax(prog.largest[split])])
             options = np.flatnonzero(prog.job == j)
-            _fix(h, x, options, int(options[np.argmax(z[options])]), highest)
+            _fix(h, x, options, int(options[np.argmax(z[options])]))
             if not _run(h):
                 return start
-            z, m = _point(h, x)
+            z, m = prog.hull_point(h.getSolution().col_value)
             steps += 1
     return Solution(st.FEASIBLE, float(prog.value @ m), None, z, m,
                     time.perf_counter() - begin, f"dive, {steps} fixings")  # fmt: skip
@@ -136,17 +134,10 @@ def _run(h: highspy.Highs) -> bool:
     return h.run() == highspy.HighsStatus.kOk and h.getModelStatus().name == "kOptimal"
 
 
-def _point(h: highspy.Highs, x: int) -> tuple[np.ndarray, np.ndarray]:
-    """The LP's (z, m), shape (X,) each."""
-    col = np.asarray(h.getSolution().col_value, float)
-    return col[:x], col[x:]
-
-
-def _fix(h: highspy.Highs, x: int, options: np.ndarray, chosen: int, highest: np.ndarray):
-    """The job of ``options`` at ``chosen`` only: its ``z`` fixed to 1 there and to 0 (with no
-    GPU) at the others; its size keeps its bounds through the rows ``lo z <= m <= hi z``."""
-    on = options == chosen
-    cols = np.concatenate([options, x + options]).astype(np.int32)
-    lower = np.concatenate([on.astype(float), np.zeros(options.size)])
-    upper = np.concatenate([on.astype(float), np.where(on, highest[options], 0.0)])
-    h.changeColsBounds(cols.size, cols, lower, upper)
+def _fix(h: highspy.Highs, x: int, options: np.ndarray, chosen: int) -> None:
+    """The job of ``options`` at ``chosen`` only: the weights ``a, b`` of its other options
+    fixed to 0 (:meth:`Programme.hull_lp`); its own row then puts all its weight on
+    ``chosen``, whose size keeps its bounds."""
+    other = options[options != chosen]
+    cols = np.concatenate([other, x + other]).astype(np.int32)
+    h.changeColsBounds(cols.size, cols, np.zeros(cols.size), np.zeros(cols.size))
