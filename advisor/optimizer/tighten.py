@@ -13,9 +13,10 @@ spends its time finding the incumbent the rounding should have given.
 
 :func:`dive` rounds by diving on the relaxation instead. While some job's choice is split
 (``z`` spread over more than one option), the split job of largest request is fixed to its
-heaviest option at the current point (``z`` = 1 there, ``z = m = 0`` at its other options),
-and the LP is solved again, warm, by HiGHS's dual simplex from the last basis (the vertex's
-own to begin with, :attr:`Solution.basis`). Sizes stay continuous and every job not fixed stays
+heaviest option at the current point (its other options' weights fixed to 0 in the hull LP,
+:meth:`Programme.hull_lp`, so that its own row puts it whole there), and the LP is solved again,
+warm, by HiGHS's dual simplex from the last basis (the vertex's own to begin with,
+:attr:`Solution.basis`). Sizes stay continuous and every job not fixed stays
 free, so the others re-balance around each fixing. When no job is split every job has one
 option, and the plan's rounding needs only to floor at most as many sizes as there are rows.
 
@@ -35,6 +36,10 @@ fleet                  vertex    10 fixings  25          50           all (~100+
 300 jobs x 3-5 sites   0.13 %                0.054 %     0.048 %      0.006 %
                                              2.0 s       3.6 s        18.7 s
 =====================  ========  ==========  ==========  ===========  ===========
+
+(Measured on the one-hot LP, lo z <= m <= hi z, before the dive moved to the hull LP of the
+same relaxation in J + R rows for J + 2X + R; on 100 jobs x 4 sites the vertex
+takes 0.24 s for 0.69 s and the 50 fixings about 0.5 s for 0.7 s.)
 
 The plan's dive (:func:`rounding_start`) makes at most :data:`DIVE_STEPS` fixings: a budget
 of work rather than of time, so that the plan does not depend on the machine's load.
