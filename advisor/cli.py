@@ -664,6 +664,15 @@ def optimize_command(
             "forcing each site and schedule the plan does not use.",
         ),
     ] = False,
+    scenarios: Annotated[
+        str | None,
+        typer.Option(
+            "--scenarios",
+            metavar="FILE",
+            help="One plan safe in every hour of a scenario table (CSV or Parquet, as for "
+            "sweep), besides the case's own modes.",
+        ),
+    ] = None,
 ) -> None:
     """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
     limit and every site's capacity.
@@ -673,9 +682,22 @@ def optimize_command(
     """
     from .optimizer import optimize
 
-    result = optimize(
-        case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
-    )
+    if scenarios is not None:
+        from .case import load_case
+        from .optimizer.robust import optimize_robust
+        from .scenarios import read_scenarios
+
+        loaded = load_case(case)
+        if negotiate or two_area:
+            which = "--negotiate" if negotiate else "--two-area"
+            raise CaseError.single(which, "", "does not apply with --scenarios", True)
+        result = optimize_robust(
+            loaded, read_scenarios(scenarios, loaded), time_limit_s=time_limit, gap=gap
+        )
+    else:
+        result = optimize(
+            case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
+        )
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
     else:
@@ -877,6 +899,15 @@ def report_command(
             "--negotiate", help="With --plan: also what forcing each choice would cost the fleet."
         ),
     ] = False,
+    scenarios: Annotated[
+        str | None,
+        typer.Option(
+            "--scenarios",
+            metavar="FILE",
+            help="With --plan: the plan safe in every hour of this scenario table, and its "
+            "margin's distribution over the hours.",
+        ),
+    ] = None,
 ) -> None:
     """Write a compliance report: report.html (self-contained), report.json, CSV tables."""
     from .report import report
@@ -885,7 +916,17 @@ def report_command(
         raise CaseError.single("--out", "", "give the folder to write the report into")
     if negotiate and not plan:
         raise CaseError.single("--negotiate", "", "needs --plan (it negotiates over the plan)")
-    print(report(case, out, plan=plan, negotiate=negotiate))
+    table = None
+    if scenarios is not None:
+        from .case import load_case
+        from .scenarios import read_scenarios
+
+        if not plan or negotiate:
+            why = "needs --plan" if not plan else "does not apply with --negotiate"
+            raise CaseError.single("--scenarios", "", why, scenarios)
+        table = read_scenarios(scenarios, load_case(case))
+    print(report(case, out, plan=plan, negotiate=negotiate, scenarios=table,
+                 scenarios_file=scenarios))  # fmt: skip
 
 
 @app.command("synth")

@@ -474,6 +474,35 @@ def _placement_section(case: Case, place: dict[str, Any]) -> list[str]:
     ]
 
 
+def _robust_section(opt) -> list[str]:
+    """A plan robust over listed hours: what was proved, and its margin's distribution."""
+    if opt.robust is None or opt.hours is None or opt.hours.empty:
+        return []
+    r = opt.robust
+    margin = opt.hours["margin_mhz"].to_numpy()
+    qs = (0.0, 0.01, 0.05, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)
+    dist = pd.DataFrame(
+        {
+            "share of hours at or below": [f"{100 * q:g} %" for q in qs],
+            "margin_mhz": [float(np.quantile(margin, q)) for q in qs],
+        }
+    )
+    worst = opt.hours.nsmallest(5, "margin_mhz")
+    return [
+        "<h3>Robust over the listed hours</h3>",
+        f"<p>The plan is safe in the case's own modes and in every one of the "
+        f"{r['hours_listed']:,} hours listed ({html.escape(str(r['source']))}; "
+        f"{r['hours_distinct']:,} distinct): each was screened with the plan, and "
+        f"{r['hours_in_programme']:,} entered the optimiser's programme as rows, in "
+        f"{r['rounds']} round(s) of its cutting-plane loop. Nothing is claimed about hours "
+        "not listed. The margin kept, per hour (the least over every mode and observed area, "
+        "under the case's rule):</p>",
+        _table(dist, {"margin_mhz": 3}),
+        "<p>The hours with the least margin:</p>",
+        _table(worst, {"deviation_mhz": 3, "margin_mhz": 3}),
+    ]
+
+
 def _negotiation_section(case: Case, table: dict[str, Any]) -> list[str]:
     """What to negotiate: per job and forced choice, the cost to the fleet, bracketed."""
     rows = pd.DataFrame(table["rows"])
@@ -521,11 +550,19 @@ REPORT_FILES = (
 
 
 def report(
-    case: str | Path | Case, out_dir: str | Path, plan: bool = False, negotiate: bool = False
+    case: str | Path | Case,
+    out_dir: str | Path,
+    plan: bool = False,
+    negotiate: bool = False,
+    scenarios=None,
+    scenarios_file: str | None = None,
 ) -> Path:
     """Write the compliance report of a case into ``out_dir`` (replaced whole); with ``plan``
     the optimiser's plan, and with ``negotiate`` also what to negotiate (the cost of forcing
-    each choice, :mod:`advisor.optimizer.negotiate`)."""
+    each choice, :mod:`advisor.optimizer.negotiate`). With ``scenarios``
+    (:class:`advisor.scenarios.Scenarios`, read from ``scenarios_file``) the plan is the one
+    safe in every listed hour (:func:`advisor.optimizer.robust.optimize_robust`), and the
+    report shows its margin's distribution over the hours."""
     from . import plots
     from .optimizer import optimize
     from .simulate import simulate
@@ -535,7 +572,12 @@ def report(
     out_dir = Path(out_dir)
     scr = screen(case)
     sim = simulate(case)
-    opt = optimize(case, negotiate=negotiate) if plan else None
+    if plan and scenarios is not None:
+        from .optimizer.robust import optimize_robust
+
+        opt = optimize_robust(case, scenarios)
+    else:
+        opt = optimize(case, negotiate=negotiate) if plan else None
     planned = None  # the plan screened and simulated, when there is one
     as_planned = None
     if opt is not None and not opt.plan.empty:
@@ -552,7 +594,8 @@ def report(
         "libraries": _versions(),
         "generated_utc": now,
         "command": f"advisor report {case.source}{' --plan' if plan else ''}"
-        f"{' --negotiate' if plan and negotiate else ''} --out {out_dir}",
+        f"{' --negotiate' if plan and negotiate else ''}"
+        f"{f' --scenarios {scenarios_file}' if scenarios_file else ''} --out {out_dir}",
     }
     if inputs["case_sha256"] is None:
         from .case import packaged_cases
@@ -669,6 +712,7 @@ def _plan_section(case, opt, planned, place=None) -> list[str]:
         ),
         *([] if place is None else _placement_section(case, place)),
         *([] if opt.negotiation is None else _negotiation_section(case, opt.negotiation)),
+        *_robust_section(opt),
         (
             f"<p>Instructions: per job, every change ranked by its cost per day in "
             f"{html.escape(case.costs.currency)} from the case's <code>costs</code> (lost "

@@ -25,7 +25,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -135,6 +135,12 @@ class OptimizeResult:
     negotiation : dict or None
         With ``negotiate``: the value of each job's flexibility and the cost of forcing each
         site and schedule it does not use (:func:`advisor.optimizer.negotiate.negotiate`).
+    hours : pandas.DataFrame or None
+        A plan robust over scenarios (:func:`advisor.optimizer.robust.optimize_robust`): per
+        listed hour ``hour, deviation_mhz, margin_mhz, mode, area``, its least margin.
+    robust : dict or None
+        That plan's summary: hours listed, distinct, entered the programme, rounds, the least
+        margin and its quantiles over the hours.
     """
 
     case: Case
@@ -155,6 +161,8 @@ class OptimizeResult:
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
     network: dict[str, Any] | None = None
+    hours: pd.DataFrame | None = None
+    robust: dict[str, Any] | None = None
 
     def status_reason(self) -> str | None:
         """Why a plan is ``feasible`` and not ``optimal``, in one line (None otherwise).
@@ -220,6 +228,8 @@ class OptimizeResult:
                 "notes": self.notes,
                 **({} if self.network is None else {"network": self.network}),
                 **({} if self.negotiation is None else {"negotiation": self.negotiation}),
+                **({} if self.robust is None else {"robust": self.robust}),
+                **({} if self.hours is None else {"hours": self.hours.to_dict(orient="records")}),
             }
         )
 
@@ -232,6 +242,10 @@ class _Problem:
     expanded fleet (one job per (job, site) column), the options carry their column, and the
     programme's rows are the deviation rows (``deviation``, ``row_names``) followed by the
     sites' capacity rows (``capacity_names``).
+
+    With ``extra`` (:class:`ExtraRows`, the scenario-robust plan's hours), the programme's rows
+    are the case's deviation rows, then the extra rows (their names follow the case's in
+    ``row_names``), then the capacity rows; ``deviation`` holds the case's rows only.
     """
 
     case: Case
@@ -242,6 +256,19 @@ class _Problem:
     row_names: list[tuple[str, str]]
     placement: Placement | None = None
     capacity_names: tuple[tuple[str, str], ...] = ()
+    extra: ExtraRows | None = None
+    n_extra: int = 0
+
+
+class ExtraRows(Protocol):
+    """More deviation rows for the programme: ``rows(case, columns, periods_s, duties)`` gives
+    the per-GPU deviation [Hz] of each (column, period, duty) of ``case``'s study on each extra
+    row, shape (R_e, n), and their names, as ``(mode, area)`` pairs the diagnosis prints. Every
+    row is held within the case's limit, like the case's own rows."""
+
+    def __call__(
+        self, case: Case, columns: NDArray, periods_s: NDArray, duties: NDArray
+    ) -> tuple[NDArray, list[tuple[str, str]]]: ...
 
 
 def _build(
@@ -249,8 +276,10 @@ def _build(
     study: Study,
     padding_points: int = PADDING_GRID_POINTS,
     pl: Placement | None = None,
+    extra: ExtraRows | None = None,
 ) -> _Problem:
-    """The programme of a case (``study`` its study, or its placement's expanded study)."""
+    """The programme of a case (``study`` its study, or its placement's expanded study);
+    ``extra`` adds rows (:class:`ExtraRows`) after the case's deviation rows."""
     opts = fleet_options(
         case if pl is None else pl.expanded, padding_points, None if pl is None else pl.owner
     )
@@ -264,8 +293,13 @@ def _build(
     rows, cap_names, closed = np.zeros((0, opts.job.size)), [], np.zeros(opts.job.size, bool)
     if pl is not None:
         rows, cap_names, closed = capacity_rows(pl, opts.columns, study.limit_hz)
+    more, more_names = np.zeros((0, opts.job.size)), []
+    if extra is not None:
+        more, more_names = extra(
+            case if pl is None else pl.expanded, opts.columns, opts.period_s, opts.duty
+        )
     prog = Programme(
-        deviation=np.vstack([deviation, rows]) if rows.size else deviation,
+        deviation=np.vstack([deviation, more, rows]),
         limit_hz=study.limit_hz,
         value=value,
         job=opts.job,
@@ -275,7 +309,8 @@ def _build(
         highest=np.where(closed, 0.0, largest[opts.job]) if closed.any() else None,
     )
     names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
-    return _Problem(case, study, opts, deviation, prog, names, pl, tuple(cap_names))
+    return _Problem(case, study, opts, deviation, prog, names + list(more_names), pl,
+                    tuple(cap_names), extra, len(more_names))  # fmt: skip
 
 
 def _relaxation(p: _Problem) -> Programme:
@@ -298,9 +333,11 @@ def _relaxation(p: _Problem) -> Programme:
                 p.study, int(v), grid[:-1], grid[1:], job.requested_duty * t0, t0
             )
             cells = grid.size - 1
-            # the capacity rows do not depend on the schedule: the column's own, per cell
-            cap = prog.deviation[k * o :, xs[:1]].repeat(cells, axis=1)
-            cols_dev.append(np.vstack([c_low.reshape(k * o, -1), cap]))
+            # the capacity rows do not depend on the schedule: the column's own, per cell;
+            # an extra row (a scenario's) has no cell bound here: 0, which bounds it below
+            cap = prog.deviation[k * o + p.n_extra :, xs[:1]].repeat(cells, axis=1)
+            cols_dev.append(np.vstack([c_low.reshape(k * o, -1), np.zeros((p.n_extra, cells)),
+                                       cap]))  # fmt: skip
             cols_val.append(job.priority * np.minimum(1.0, theta_high))
             cols_job.append(np.full(cells, j))
             cols_lo.append(np.full(cells, lo_x[xs[0]]))
@@ -944,7 +981,7 @@ def _placed(p: _Problem, choice: NDArray, study_of, points: int) -> tuple[_Probl
         return p, choice
     columns = p.opts.columns[choice]
     placed = placed_case(p.case, [p.placement.site[v] for v in columns])
-    q = _build(placed, study_of(placed), points)
+    q = _build(placed, study_of(placed), points, extra=p.extra)
     place = p.opts.place[choice]
     out = np.array([q.opts.of(j)[0] + int(place[j]) for j in range(len(columns))])
     return q, out
@@ -958,6 +995,7 @@ def _optimize(
     study_of=Study.from_case,
     negotiate: bool = False,
     gap: float = st.MIP_REL_GAP,
+    extra: ExtraRows | None = None,
 ) -> OptimizeResult:
     """The plan of a case (module doc); ``study`` is the study of its placement's expanded
     fleet where it has one (:func:`_placing`), and ``study_of`` gives the study of a case on
@@ -970,7 +1008,7 @@ def _optimize(
     has_padding = n_pad > 0
     # as fine a padding grid as a budget of columns allows
     points = int(np.clip(PADDING_COLUMNS // max(1, n_pad), PADDING_GRID_POINTS, 400))
-    p = _build(case, study, padding_points=points, pl=pl)
+    p = _build(case, study, padding_points=points, pl=pl, extra=extra)
     prog = p.programme
     notes: list[str] = []
     requested = float(sum(j.priority * j.gpus for j in case.jobs))
@@ -1021,7 +1059,7 @@ def _optimize(
         # nothing on the padding grid; the relaxation over cells does not rule a plan out, so
         # look again on a grid eight times finer before giving up
         points *= 8
-        p = _build(case, study, padding_points=points, pl=pl)
+        p = _build(case, study, padding_points=points, pl=pl, extra=extra)
         prog = p.programme
         retry = prog.solve(time_limit_s=_left(time_limit_s, start))
         if st.has_solution(retry.status):
@@ -1066,8 +1104,13 @@ def _optimize(
         from .refine import refine_padding
 
         better = refine_padding(p, choice, gpus, periods, duties, upper)
-        # the refinement knows the modes' rows, not the sites' capacities: kept within them
-        if better is not None and _within_capacity(p.case, better[3]):
+        # the refinement knows the modes' rows, not the sites' capacities nor the extra rows:
+        # kept within them
+        if (
+            better is not None
+            and _within_capacity(p.case, better[3])
+            and _within_extra(p, better[3], better[0], better[1])
+        ):
             periods, duties, thetas, gpus, note = better
             notes.append(note)
 
@@ -1097,6 +1140,15 @@ def _negotiation(p: _Problem, choice: NDArray, gpus: NDArray, value: float) -> d
     from .negotiate import negotiate
 
     return negotiate(p, choice, np.asarray(gpus, float), value).to_dict()
+
+
+def _within_extra(p: _Problem, gpus: NDArray, periods: NDArray, duties: NDArray) -> bool:
+    """Whether the jobs of ``p.case`` (each its own column) at these schedules and sizes keep
+    the extra rows (:class:`ExtraRows`) within the limit; True without them."""
+    if p.extra is None:
+        return True
+    rows, _ = p.extra(p.case, np.arange(len(p.case.jobs)), periods, duties)
+    return bool(np.all(rows @ np.asarray(gpus, float) <= p.programme.limit_hz))
 
 
 def _within_capacity(case: Case, gpus: NDArray) -> bool:

@@ -1,0 +1,236 @@
+"""Plans robust over scenarios (issue 18, item 3; advisor.optimizer.robust).
+
+References, independent of the cutting-plane loop under test:
+
+- the optimum of the *whole* robust programme written at once (the case's rows and every hour's
+  rows from the start), solved by scipy's ``milp``;
+- the screening core (``advisor.screen``) of the plan, as a schema-v1 case requested as planned,
+  at every listed hour (``Scenarios.case_at``), row by row.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from scipy.optimize import Bounds, LinearConstraint, milp
+from typer.testing import CliRunner
+
+from advisor.case import case_from_dict
+from advisor.cli import app
+from advisor.coefficients import Study
+from advisor.optimizer import plan as plan_module
+from advisor.optimizer.robust import _HourRows, merge_hours, optimize_robust
+from advisor.scenarios import Scenarios, monte_carlo
+from advisor.screen import screen
+from advisor.simulate import planned_case
+from tests.test_optimize import grid_data
+
+runner = CliRunner()
+
+
+def fleet(seed: int) -> dict:
+    """Three jobs in three areas, each with two or three schedule options, a limit the request
+    breaks in most hours."""
+    rng = np.random.default_rng(seed)
+    data = grid_data(rule="envelope", limit=float(rng.uniform(15.0, 30.0)))
+    for i, site in enumerate(["sa", "sb", "sc"]):
+        options = [
+            {"iteration_period_s": float(rng.uniform(1.2, 8.0)),
+             "duty": float(rng.uniform(0.3, 0.9)), "throughput": float(rng.uniform(0.7, 1.0))}
+            for _ in range(int(rng.integers(1, 3)))
+        ]  # fmt: skip
+        gpus = int(rng.integers(10_000, 60_000))
+        data["jobs"].append({
+            "name": f"j{i}", "site": site, "gpus": gpus,
+            "iteration_period_s": float(rng.uniform(1.2, 8.0)),
+            "duty": float(rng.uniform(0.3, 0.9)),
+            "min_gpus": int(rng.choice([0, gpus // 4])),
+            "schedule": {"kind": "options", "options": options},
+        })  # fmt: skip
+    return data
+
+
+def hours_of(case, seed: int, n: int = 24) -> Scenarios:
+    """``n`` hours drawn about the case's modes, the first two repeated at the end."""
+    sc = monte_carlo(case, n, seed, damping_sigma=0.25, frequency_sigma=0.05, energy_sigma=0.1)
+    pick = np.r_[np.arange(n), 0, 1]
+    return Scenarios(
+        hours=np.arange(pick.size, dtype=float),
+        frequency_hz=sc.frequency_hz[pick],
+        damping_ratio=sc.damping_ratio[pick],
+        kinetic_energy_j=sc.kinetic_energy_j[pick],
+        mode_names=sc.mode_names,
+        area_names=sc.area_names,
+        source="test",
+    )
+
+
+def whole_programme_optimum(case, scenarios: Scenarios) -> float | None:
+    """The robust programme with every hour's rows from the start, by scipy's milp (one option
+    per job, whole GPUs, every row within the limit less HiGHS's margin of the optimiser)."""
+    study = Study.from_case(case)
+    p = plan_module._build(case, study, extra=_HourRows(scenarios, list(range(len(scenarios)))))
+    prog = p.programme
+    x = prog.job.size
+    lo, hi = prog.sizes()
+    assign = np.zeros((prog.n_jobs, 2 * x))
+    assign[prog.job, np.arange(x)] = 1.0
+    eye = np.eye(x)
+    rows = prog.deviation / prog.limit_hz
+    res = milp(
+        np.concatenate([np.zeros(x), -prog.value]),
+        constraints=[
+            LinearConstraint(assign, 1, 1),
+            LinearConstraint(np.hstack([np.diag(lo), -eye]), -np.inf, 0),
+            LinearConstraint(np.hstack([-np.diag(hi), eye]), -np.inf, 0),
+            LinearConstraint(np.hstack([np.zeros_like(rows), rows]), -np.inf, 1.0 - 1e-9),
+        ],
+        integrality=np.ones(2 * x),
+        bounds=Bounds(0, np.concatenate([np.ones(x), hi])),
+        options={"mip_rel_gap": 1e-12},
+    )
+    return None if res.status == 2 else -float(res.fun)
+
+
+def assert_safe_in_every_hour(case, result, scenarios: Scenarios) -> None:
+    planned = planned_case(case, result)
+    for s in range(len(scenarios)):
+        out = screen(scenarios.case_at(planned, s))
+        assert out.safe, f"hour {s}"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_robust_plan_is_the_whole_programmes_optimum_and_safe_every_hour(seed):
+    case = case_from_dict(fleet(seed))
+    scenarios = hours_of(case, seed)
+    best = whole_programme_optimum(case, scenarios)
+    result = optimize_robust(case, scenarios, remedies=False)
+    if best is None:
+        assert result.status == "infeasible"
+        return
+    assert result.status == "optimal"
+    assert result.objective == pytest.approx(best, rel=1e-7)
+    assert result.upper_bound >= best * (1 - 1e-9)
+    assert_safe_in_every_hour(case, result, scenarios)
+    # the loop entered only some of the distinct hours, and merged the two repeated ones
+    assert result.robust["hours_listed"] == len(scenarios)
+    assert result.robust["hours_distinct"] == len(scenarios) - 2
+    assert result.robust["hours_in_programme"] < result.robust["hours_distinct"]
+
+
+def test_the_hours_table_is_the_screens_margin_at_every_hour():
+    """Each listed hour's margin is the screen's least fleet margin there (the case's rule)."""
+    case = case_from_dict(fleet(1))
+    scenarios = hours_of(case, 1)
+    result = optimize_robust(case, scenarios, remedies=False)
+    planned = planned_case(case, result)
+    assert list(result.hours["hour"]) == list(scenarios.hours)
+    for s in range(len(scenarios)):
+        out = screen(scenarios.case_at(planned, s))
+        least = float(out.fleet["margin_mhz"].min())
+        assert result.hours.loc[s, "margin_mhz"] == pytest.approx(least, abs=1e-9)
+    assert result.robust["least_margin_mhz"] == pytest.approx(result.hours["margin_mhz"].min())
+    # the repeated hours (the last two) have the margins of the hours they repeat
+    assert result.hours["margin_mhz"].iloc[-2] == result.hours["margin_mhz"].iloc[0]
+
+
+def test_the_nominal_plan_breaks_some_hour_and_the_robust_one_gives_up_throughput():
+    """The premise: the plan at the case's modes alone is over the limit in some listed hour;
+    the robust plan is worth no more than it (a plan safe in more rows)."""
+    case = case_from_dict(fleet(0))
+    scenarios = hours_of(case, 0)
+    nominal = plan_module.optimize(case, remedies=False)
+    planned = planned_case(case, nominal)
+    assert not all(screen(scenarios.case_at(planned, s)).safe for s in range(len(scenarios)))
+    robust = optimize_robust(case, scenarios, remedies=False)
+    assert robust.objective <= nominal.objective * (1 + 1e-12)
+
+
+def test_merging_keeps_the_first_of_each_and_maps_every_hour():
+    case = case_from_dict(fleet(0))
+    scenarios = hours_of(case, 0, n=5)
+    distinct, of_hour = merge_hours(scenarios)
+    assert len(distinct) == 5
+    assert list(of_hour) == [0, 1, 2, 3, 4, 0, 1]
+    np.testing.assert_array_equal(distinct.frequency_hz, scenarios.frequency_hz[:5])
+
+
+def test_a_loop_that_adds_no_hour_is_caught(monkeypatch):
+    """Seeded bug: a loop that enters no hour's rows plans at the case's modes alone; the
+    re-check at every hour finds that plan over the limit, and no plan is reported."""
+    from advisor.optimizer import robust
+
+    case = case_from_dict(fleet(0))
+    scenarios = hours_of(case, 0)
+    monkeypatch.setattr(robust, "_worst_hours", lambda over, excess, known: [])
+    result = optimize_robust(case, scenarios, remedies=False)
+    assert result.status == "failed"  # the re-check at every hour refuses it
+    assert result.plan.empty
+
+
+def test_the_command_plans_over_a_scenario_file(tmp_path):
+    data = fleet(2)
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    case = case_from_dict(data)
+    scenarios = hours_of(case, 2, n=8)
+    table = tmp_path / "hours.csv"
+    cols = {"hour": scenarios.hours}
+    for k, m in enumerate(case.modes):
+        cols[f"{m.name}.frequency_hz"] = scenarios.frequency_hz[:, k]
+        cols[f"{m.name}.damping_ratio"] = scenarios.damping_ratio[:, k]
+    for a, name in enumerate(case.areas):
+        cols[f"{name}.kinetic_energy_gws"] = scenarios.kinetic_energy_j[:, a] / 1e9
+    import pandas as pd
+
+    pd.DataFrame(cols).to_csv(table, index=False)
+    res = runner.invoke(app, ["optimize", str(path), "--scenarios", str(table), "-f", "json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["robust"]["hours_listed"] == 10
+    assert len(out["hours"]) == 10
+    assert min(h["margin_mhz"] for h in out["hours"]) >= 0.0
+    table_out = runner.invoke(app, ["optimize", str(path), "--scenarios", str(table)])
+    assert table_out.exit_code == 0
+    assert "listed hours" in table_out.output
+    bad = tmp_path / "bad.csv"
+    bad.write_text("hour,m9.frequency_hz\n0,0.5\n", encoding="utf-8")
+    res = runner.invoke(app, ["optimize", str(path), "--scenarios", str(bad)])
+    assert res.exit_code == 2
+    assert "m9" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_the_report_shows_the_margin_over_the_hours(tmp_path):
+    data = fleet(3)
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    case = case_from_dict(data)
+    scenarios = hours_of(case, 3, n=6)
+    table = tmp_path / "hours.csv"
+    cols = {"hour": scenarios.hours}
+    for k, m in enumerate(case.modes):
+        cols[f"{m.name}.frequency_hz"] = scenarios.frequency_hz[:, k]
+        cols[f"{m.name}.damping_ratio"] = scenarios.damping_ratio[:, k]
+    import pandas as pd
+
+    pd.DataFrame(cols).to_csv(table, index=False)
+    out = tmp_path / "rep"
+    res = runner.invoke(
+        app, ["report", str(path), "--plan", "--scenarios", str(table), "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    page = (out / "report.html").read_text(encoding="utf-8")
+    assert "Robust over the listed hours" in page
+    data_out = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    robust = data_out["optimize"]["robust"]
+    assert robust["hours_listed"] == 8
+    hours = data_out["optimize"]["hours"]
+    assert robust["least_margin_mhz"] == pytest.approx(min(h["margin_mhz"] for h in hours))
+    assert "--scenarios" in data_out["inputs"]["command"]
+    res = runner.invoke(app, ["report", str(path), "--scenarios", str(table), "--out", str(out)])
+    assert res.exit_code == 2
+    assert "needs --plan" in res.output
