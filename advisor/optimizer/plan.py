@@ -459,6 +459,16 @@ def _fill(dev: NDArray, value: NDArray, sizes: NDArray, largest: NDArray, limit_
     return sizes
 
 
+def _is_plan_of(prog: Programme, choice: NDArray) -> bool:
+    """Whether ``choice`` gives each job of ``prog`` one of its own options."""
+    choice = np.asarray(choice, int)
+    return bool(
+        choice.shape == (prog.n_jobs,)
+        and np.all((choice >= 0) & (choice < prog.job.size))
+        and np.all(prog.job[np.clip(choice, 0, prog.job.size - 1)] == np.arange(prog.n_jobs))
+    )
+
+
 def _one_hot(p: _Problem, choice: NDArray, gpus: NDArray, value: float, detail: str) -> Solution:
     """A plan (each job's option and size) as a point of the programme."""
     z, m = np.zeros(p.programme.job.size), np.zeros(p.programme.job.size)
@@ -489,7 +499,11 @@ def _stopped_within(incumbent: Solution, gap: float, bound: float, worth: float)
 
 
 def _solve_restricted(
-    p: _Problem, own: Solution, time_limit_s: float | None, gap: float = st.MIP_REL_GAP
+    p: _Problem,
+    own: Solution,
+    time_limit_s: float | None,
+    gap: float = st.MIP_REL_GAP,
+    start: tuple[NDArray, NDArray] | None = None,
 ) -> Solution:
     """The mixed-integer programme solved over what a plan better than an incumbent can use.
 
@@ -508,6 +522,10 @@ def _solve_restricted(
     Lagrangian's: on the 100-job placement benchmark the rounding alone is within 8.0e-4, where
     HiGHS's root, at 612 options, does not move the bound in 29 s.
 
+    ``start`` (each job's option and size, indices of this programme) is a plan known to fit
+    it, e.g. the last round's of a scenario-robust loop: where it fits every row and is worth
+    more than the rounding, it is the incumbent instead.
+
     Measured on the benchmark fleets (12 options per job; seconds of the plan's solves, the
     exact step alone against heuristic then exact): 100 jobs 3.4 against 1.9, 300 jobs 3.7
     against 2.8, 1 000 jobs 15.3 against 7.2; the exact step keeps 43 %, 48 % and 63 % of the
@@ -524,6 +542,11 @@ def _solve_restricted(
         return prog.solve(time_limit_s=time_limit_s, rel_gap=gap)
     choice, gpus, worth, _ = fitted
     incumbent = _one_hot(p, choice, gpus, worth, "rounded relaxation")
+    if start is not None and _is_plan_of(prog, start[0]):
+        given = _fit(p, _one_hot(p, start[0], start[1], 0.0, "plan given"))
+        if given is not None and given[2] > worth:
+            choice, gpus, worth, _ = given
+            incumbent = _one_hot(p, choice, gpus, worth, "plan given")
     # HiGHS's multipliers at the vertex (exact to the simplex's tolerance; any y >= 0 is valid)
     y = vertex.duals if usable else own.duals
     total = prog.lagrangian_bound(y)
@@ -996,6 +1019,7 @@ def _optimize(
     negotiate: bool = False,
     gap: float = st.MIP_REL_GAP,
     extra: ExtraRows | None = None,
+    start_plan: tuple[NDArray, NDArray] | None = None,
 ) -> OptimizeResult:
     """The plan of a case (module doc); ``study`` is the study of its placement's expanded
     fleet where it has one (:func:`_placing`), and ``study_of`` gives the study of a case on
@@ -1039,7 +1063,7 @@ def _optimize(
         notes.append(f"no upper bound: the relaxation ended {bound.detail}")
 
     own = bound if not has_padding else prog.relax()  # the discrete programme's own relaxation
-    sol = _solve_restricted(p, own, _left(time_limit_s, start), gap)
+    sol = _solve_restricted(p, own, _left(time_limit_s, start), gap, start_plan)
     if sol.status == st.INFEASIBLE and not has_padding:
         why = "the mixed-integer programme is infeasible"
         return _infeasible(p, start, requested, why, time_limit_s)
@@ -1095,6 +1119,7 @@ def _optimize(
             if tied is not None and tied[2] >= value - tol:
                 choice, gpus, value, _ = tied
     choice = _keep_requests(p, choice, gpus)
+    grid_plan = (choice.copy(), np.asarray(gpus).copy())  # in this programme's options
     table = _negotiation(p, choice, gpus, value) if negotiate else None
     p, choice = _placed(p, choice, study_of, points)  # from here each job at its site
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
@@ -1132,6 +1157,7 @@ def _optimize(
     out = _result(p, choice, gpus, periods, duties, thetas, status, objective, upper, gap,
                   notes, start, requested, remedies, case, study_of)  # fmt: skip
     out.negotiation = table
+    out._grid_plan = grid_plan  # a warm start for a next solve of the same programme
     return out
 
 

@@ -21,7 +21,9 @@ The rounds start as drafts, solved to a relative gap of :data:`DRAFT_GAP` (1e-4;
 only show which hours bind, and a plan short of the optimum is not tie-broken, nor are its
 remedies priced); once a draft is safe in every hour the rounds go on at the gap asked (by
 default the optimum's), from the hours entered so far, until a plan solved at that gap is safe
-in every hour.
+in every hour. Each round starts from the last round's plan where it still fits (sizes cut to
+the new rows; ``plan._solve_restricted``'s ``start``): a better incumbent than the rounding
+makes the exact restriction smaller.
 
 Why the result holds. Every programme solved is a relaxation of the robust one (a subset of
 its rows), so its proven bound bounds every plan safe in all the hours; the plan returned is
@@ -232,7 +234,10 @@ def optimize_robust(
         left = None if time_limit_s is None else max(0.01, time_limit_s - spent)
         extra = _HourRows(distinct, active) if active else None
         at = DRAFT_GAP if draft else gap_asked
-        result = _optimize(case, study, left, remedies and not draft, gap=at, extra=extra)
+        warm = None if result is None else getattr(result, "_grid_plan", None)
+        result = _optimize(
+            case, study, left, remedies and not draft, gap=at, extra=extra, start_plan=warm
+        )
         if result.plan.empty or not st.has_solution(result.status):
             break
         rows, fleet = _plan_rows(case, result, distinct)
