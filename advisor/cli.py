@@ -673,6 +673,17 @@ def optimize_command(
             "sweep), besides the case's own modes.",
         ),
     ] = None,
+    share: Annotated[
+        float | None,
+        typer.Option(
+            "--share",
+            metavar="Q",
+            min=1e-9,
+            max=1.0,
+            help="With --scenarios: safe in at least this share of the listed hours (e.g. "
+            "0.99), with a proven bound.",
+        ),
+    ] = None,
 ) -> None:
     """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
     limit and every site's capacity.
@@ -692,9 +703,12 @@ def optimize_command(
             which = "--negotiate" if negotiate else "--two-area"
             raise CaseError.single(which, "", "does not apply with --scenarios", True)
         result = optimize_robust(
-            loaded, read_scenarios(scenarios, loaded), time_limit_s=time_limit, gap=gap
-        )
+            loaded, read_scenarios(scenarios, loaded), time_limit_s=time_limit, gap=gap,
+            share=share,
+        )  # fmt: skip
     else:
+        if share is not None:
+            raise CaseError.single("--share", "", "needs --scenarios (a share of its hours)", share)
         result = optimize(
             case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
         )

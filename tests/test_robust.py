@@ -202,6 +202,16 @@ def test_the_command_plans_over_a_scenario_file(tmp_path):
     assert res.exit_code == 2
     assert "m9" in res.output
     assert "Traceback" not in res.output
+    res = runner.invoke(app, ["optimize", str(path), "--share", "0.9"])
+    assert res.exit_code == 2
+    assert "needs --scenarios" in res.output
+    res = runner.invoke(
+        app, ["optimize", str(path), "--scenarios", str(table), "--share", "0.5", "-f", "json"]
+    )
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["robust"]["share_asked"] == 0.5
+    assert out["robust"]["hours_safe"] >= 5  # of 10
 
 
 def test_the_report_shows_the_margin_over_the_hours(tmp_path):
@@ -234,3 +244,60 @@ def test_the_report_shows_the_margin_over_the_hours(tmp_path):
     res = runner.invoke(app, ["report", str(path), "--scenarios", str(table), "--out", str(out)])
     assert res.exit_code == 2
     assert "needs --plan" in res.output
+
+
+def subset_optimum(case, scenarios: Scenarios, keep: np.ndarray) -> float | None:
+    """The whole programme's optimum over the hours where ``keep`` (scipy's milp)."""
+    idx = np.flatnonzero(keep)
+    sub = Scenarios(
+        hours=scenarios.hours[idx],
+        frequency_hz=scenarios.frequency_hz[idx],
+        damping_ratio=scenarios.damping_ratio[idx],
+        kinetic_energy_j=scenarios.kinetic_energy_j[idx],
+        mode_names=scenarios.mode_names,
+        area_names=scenarios.area_names,
+        source="subset",
+    )
+    return whole_programme_optimum(case, sub)
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_a_plan_for_a_share_of_the_hours_is_bracketed_by_the_enumerated_optimum(seed):
+    """``share``: safe in at least q of the listed hours. Reference: every subset of the six
+    hours with at least q * 6 of them, each solved whole by scipy's milp; the best of those is
+    the share's optimum. The plan is worth at most it and at least the plan safe in every
+    hour; the bound reported is at least it; the hours the plan keeps, counted by the screen
+    at every hour, are at least q * 6."""
+    import itertools
+
+    case = case_from_dict(fleet(seed))
+    scenarios = hours_of(case, seed, n=6)
+    distinct, _ = merge_hours(scenarios)
+    six = Scenarios(
+        distinct.hours, distinct.frequency_hz, distinct.damping_ratio,
+        distinct.kinetic_energy_j, distinct.mode_names, distinct.area_names, "six",
+    )  # fmt: skip
+    q = 0.5
+    best = None
+    for size in range(3, 7):
+        for keep_idx in itertools.combinations(range(6), size):
+            keep = np.zeros(6, bool)
+            keep[list(keep_idx)] = True
+            v = subset_optimum(case, six, keep)
+            if v is not None:
+                best = v if best is None else max(best, v)
+    every = optimize_robust(case, six, remedies=False)
+    result = optimize_robust(case, six, remedies=False, share=q)
+    assert best is not None
+    assert result.objective <= best * (1 + 1e-9) + 1e-6
+    if every.objective is not None:
+        assert result.objective >= every.objective * (1 - 1e-12)
+    assert result.upper_bound >= best * (1 - 1e-9)
+    planned = planned_case(case, result)
+    safe = sum(screen(six.case_at(planned, s)).safe for s in range(6))
+    assert safe >= 3
+    assert result.robust["hours_safe"] == safe
+    assert result.robust["hours_allowed_over"] == 3
+    # on these two fleets the plan safe everywhere binds on some hour: removing it pays
+    assert result.robust["hours_removed"] >= 1
+    assert result.objective > every.objective

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -181,6 +182,7 @@ def optimize_robust(
     remedies: bool = True,
     gap: float | None = None,
     max_rounds: int = ROBUST_ROUNDS,
+    share: float | None = None,
 ) -> OptimizeResult:
     """One plan safe in the case's own modes and in every hour of a scenario table (module doc).
 
@@ -198,6 +200,10 @@ def optimize_robust(
         The relative gap at which each round's search stops (:func:`optimize`'s ``gap``).
     max_rounds : int
         Rounds of the cutting-plane loop at most.
+    share : float, optional
+        In (0, 1]: a plan safe in at least this share of the listed hours (and always in the
+        case's own modes), by removing the hours that bind (:func:`_with_share`); default 1,
+        every hour.
 
     Returns
     -------
@@ -217,15 +223,70 @@ def optimize_robust(
             "--two-area, or give its hours' uncertainty as a validated margin",
             case.grid.model,
         )
+    if share is not None and not 0.0 < share <= 1.0:
+        raise CaseError.single("share", "", "must be in (0, 1]", share)
     gap_asked = st.MIP_REL_GAP if gap is None else float(gap)
     start = time.perf_counter()
     distinct, of_hour = merge_hours(scenarios)
-    limit = Study.from_case(case).limit_hz
-    rows, fleet = hour_rows_hz(case, distinct)
-    over = (rows > limit) | (fleet > limit)
-    active = _worst_hours(over, np.maximum(rows, fleet) - limit, set())
     pl = _placing(case)
     study = Study.from_case(_expanded(case, pl))
+    keep = np.ones(len(distinct), bool)
+    loop = lambda keep, warm=None: _loop(  # noqa: E731
+        case, study, distinct, keep, time_limit_s, start, remedies, gap_asked, max_rounds, warm
+    )
+    result, active, rounds = loop(keep)
+    summary: dict[str, Any] = {
+        "hours_listed": len(scenarios),
+        "hours_distinct": len(distinct),
+        "hours_in_programme": len(active),
+        "rounds": rounds,
+        "source": scenarios.source,
+    }
+    if share is not None and share < 1.0:
+        result, summary = _with_share(
+            case, study, pl, distinct, of_hour, share, result, loop, summary
+        )
+    result.solve_seconds = time.perf_counter() - start
+    if not result.plan.empty and st.has_solution(result.status):
+        hours = _hours_table(case, result, distinct, of_hour, scenarios)
+        margin = hours["margin_mhz"].to_numpy()
+        safe = int((margin >= 0).sum())
+        summary |= {
+            "hours_safe": safe,
+            "least_margin_mhz": float(margin.min()),
+            "margin_quantiles_mhz": {
+                q: float(np.quantile(margin, float(q))) for q in ("0.01", "0.1", "0.5", "0.9")
+            },
+        }
+        result.hours = hours
+        which = (
+            f"every one of the {len(scenarios):,} listed hours"
+            if safe == len(scenarios)
+            else f"{safe:,} of the {len(scenarios):,} listed hours "
+            f"({100 * safe / len(scenarios):.2f} %)"
+        )
+        result.notes.append(
+            f"safe in the case's own modes and in {which} ({len(distinct):,} distinct; "
+            f"{summary['hours_in_programme']:,} entered the programme as rows, in "
+            f"{summary['rounds']} round(s)); least margin over the hours "
+            f"{summary['least_margin_mhz']:.3f} mHz; instructions, windows and margins "
+            "elsewhere are at the case's own modes"
+        )
+        if remedies:
+            result.remedies = request_remedies(case, Study.from_case(case))
+            _check_time_domain(result)
+    result.robust = summary
+    return result
+
+
+def _loop(case, study, distinct, keep, time_limit_s, start, remedies, gap_asked, max_rounds,
+          warm=None):  # fmt: skip
+    """The cutting-plane loop (module doc) over the distinct hours where ``keep``: the result,
+    the hours entered (indices of ``distinct``) and the rounds."""
+    limit = study.limit_hz
+    rows, fleet = hour_rows_hz(case, distinct)
+    over = ((rows > limit) | (fleet > limit)) & keep[:, None]
+    active = _worst_hours(over, np.maximum(rows, fleet) - limit, set())
     rounds, result = 0, None
     draft = gap_asked < DRAFT_GAP
     while True:
@@ -234,14 +295,15 @@ def optimize_robust(
         left = None if time_limit_s is None else max(0.01, time_limit_s - spent)
         extra = _HourRows(distinct, active) if active else None
         at = DRAFT_GAP if draft else gap_asked
-        warm = None if result is None else getattr(result, "_grid_plan", None)
+        if result is not None:
+            warm = getattr(result, "_grid_plan", None)
         result = _optimize(
             case, study, left, remedies and not draft, gap=at, extra=extra, start_plan=warm
         )
         if result.plan.empty or not st.has_solution(result.status):
             break
         rows, fleet = _plan_rows(case, result, distinct)
-        over = (rows > limit) | (fleet > limit)
+        over = ((rows > limit) | (fleet > limit)) & keep[:, None]
         if not over.any():
             if draft:  # the hours that bind are in: solve them at the gap asked
                 draft = False
@@ -259,36 +321,130 @@ def optimize_robust(
             result.windows = {}
             break
         active += new
-    result.solve_seconds = time.perf_counter() - start
-    summary = {
-        "hours_listed": len(scenarios),
-        "hours_distinct": len(distinct),
-        "hours_in_programme": len(active),
-        "rounds": rounds,
-        "source": scenarios.source,
+    return result, active, rounds
+
+
+#: Times the share's loop removes the hours that bind and plans again, at most.
+SHARE_ROUNDS = 8
+#: An hour binds the plan when its margin is within this share of the limit (the plans keep
+#: their rows 1e-9 inside, and whole GPUs leave a few parts in a million).
+BINDS = 1e-5
+
+
+def _with_share(case, study, pl, distinct, of_hour, share, result, loop, summary):
+    r"""A plan safe in at least ``share`` of the listed hours, and its proven bound.
+
+    The plan: from the plan safe in every kept hour, the kept hours on which it binds (margin
+    within :data:`BINDS` of the limit), least margin first, are removed while the listed hours they
+    stand for fit in the budget :math:`b = \lfloor (1 - q) S \rfloor`, and the loop plans again
+    over the rest, at most :data:`SHARE_ROUNDS` times. Every plan is counted over *all* the
+    listed hours, so the share it keeps is measured, not assumed: at least
+    :math:`S - b \ge q S`.
+
+    The bound. A plan safe in a set H of at least :math:`\lceil qS \rceil` listed hours is
+    worth at most :math:`\min_{s \in H} U_s`, :math:`U_s` any upper bound of the plans safe
+    in the case's modes and hour s alone; the least of :math:`\lceil qS \rceil` values of the
+    multiset :math:`\{U_s\}` (each listed hour once) is at most its :math:`\lceil qS
+    \rceil`-th largest, which therefore bounds every such plan. :math:`U_s` is the Lagrangian
+    bound at the simplex multipliers of the relaxation with hour s's rows
+    (:meth:`Programme.vertex`, valid whatever their accuracy), computed for the hardest hours
+    (those where the plan safe everywhere has the least margin) until they stand for
+    :math:`2(b + 1)` listed hours; every other hour takes the bound with no hour's rows, which
+    is above each of its :math:`U_s`. Only what is proved is claimed: ``optimal`` only where
+    the plan reaches that bound.
+    """
+    from dataclasses import replace
+
+    from .plan import _build, _relaxation
+
+    s_listed = of_hour.size
+    weight = np.bincount(of_hour, minlength=len(distinct))
+    budget = int(np.floor((1.0 - share) * s_listed + 1e-9))
+    need = int(np.ceil(share * s_listed - 1e-9))
+    limit = study.limit_hz
+    ranked = result
+    if result.plan.empty or not st.has_solution(result.status):
+        # no plan is safe in every hour: the hours ranked by the plan at the case's modes alone
+        ranked, _, _ = loop(np.zeros(len(distinct), bool))
+    if ranked.plan.empty or not st.has_solution(ranked.status):
+        return result, summary  # not even the case's own modes admit a plan
+    rows, fleet = _plan_rows(case, ranked, distinct)
+    margins = limit - np.maximum(rows, fleet).max(axis=1)
+    # the bound (docstring)
+    base = _build(case, study, pl=pl)
+    top = _relaxation(base).vertex().bound
+    bounds = np.full(len(distinct), np.inf if top is None else float(top))
+    covered = 0
+    k, o, _, _ = study.shape
+    for s in np.argsort(margins, kind="stable"):
+        if covered >= 2 * (budget + 1):
+            break
+        more, names = _HourRows(distinct, [int(s)])(
+            base.case if pl is None else pl.expanded, base.opts.columns, base.opts.period_s,
+            base.opts.duty,
+        )  # fmt: skip
+        prog = base.programme
+        dev = np.vstack([prog.deviation[: k * o], more, prog.deviation[k * o :]])
+        p_s = replace(base, programme=replace(prog, deviation=dev), n_extra=len(names))
+        vertex = _relaxation(p_s).vertex()
+        if vertex.bound is not None:
+            bounds[s] = min(bounds[s], vertex.bound)
+        covered += int(weight[s])
+    per_listed = np.sort(bounds[of_hour])[::-1]
+    upper = float(per_listed[need - 1]) if need >= 1 else float(top or np.inf)
+    removed = np.zeros(len(distinct), bool)
+    spent = 0
+    rounds_removed = 0
+    best = result
+    for _ in range(SHARE_ROUNDS):
+        planless = best.plan.empty or not st.has_solution(best.status)
+        if not planless:
+            rows, fleet = _plan_rows(case, best, distinct)
+            margins = limit - np.maximum(rows, fleet).max(axis=1)
+        # with a plan, the hours it binds on; without one, the hardest for the case's own plan
+        binding = [int(s) for s in np.argsort(margins, kind="stable")
+                   if not removed[s] and (planless or margins[s] <= BINDS * limit)]  # fmt: skip
+        picked = []
+        for s in binding:
+            if spent + weight[s] <= budget:
+                picked.append(s)
+                spent += int(weight[s])
+        if not picked:
+            break
+        removed[picked] = True
+        rounds_removed += 1
+        again, active, rounds = loop(~removed, getattr(best, "_grid_plan", None))
+        summary["rounds"] += rounds
+        if again.plan.empty or not st.has_solution(again.status):
+            if planless:
+                continue  # still no plan: remove more of the hardest hours
+            break
+        if planless or again.objective >= best.objective:
+            best = again
+            summary["hours_in_programme"] = len(active)
+    value = best.objective
+    if value is not None and st.has_solution(best.status) and not best.plan.empty:
+        if not np.isfinite(upper) or upper < value * (1 - 1e-7):
+            best.notes.append("no bound over the share: the per-hour bounds did not give one")
+            best.upper_bound, best.gap, best.status = None, None, st.FEASIBLE
+        else:
+            best.upper_bound = max(upper, value)
+            best.gap = max(0.0, (best.upper_bound - value) / best.upper_bound)
+            best.status = st.OPTIMAL if best.gap <= st.MIP_REL_GAP else st.FEASIBLE
+    summary |= {
+        "share_asked": share,
+        "hours_allowed_over": budget,
+        "hours_removed": int(weight[removed].sum()),
+        "removal_rounds": rounds_removed,
+        "bound_hours": covered,
     }
-    if not result.plan.empty and st.has_solution(result.status):
-        hours = _hours_table(case, result, distinct, of_hour, scenarios)
-        margin = hours["margin_mhz"].to_numpy()
-        summary |= {
-            "least_margin_mhz": float(margin.min()),
-            "margin_quantiles_mhz": {
-                q: float(np.quantile(margin, float(q))) for q in ("0.01", "0.1", "0.5", "0.9")
-            },
-        }
-        result.hours = hours
-        result.notes.append(
-            f"safe in the case's own modes and in every one of the {len(scenarios):,} listed "
-            f"hours ({len(distinct):,} distinct; {len(active):,} entered the programme as rows, "
-            f"in {rounds} round(s)); least margin over the hours "
-            f"{summary['least_margin_mhz']:.3f} mHz; instructions, windows and margins "
-            "elsewhere are at the case's own modes"
-        )
-        if remedies:
-            result.remedies = request_remedies(case, Study.from_case(case))
-            _check_time_domain(result)
-    result.robust = summary
-    return result
+    best.notes.append(
+        f"asked safe in at least {100 * share:g} % of the listed hours: the hours that bound "
+        f"the plan removed ({int(weight[removed].sum()):,} listed, in {rounds_removed} "
+        f"round(s)); the bound is the {need:,}-th largest of per-hour relaxation bounds "
+        f"(computed for the {covered:,} hardest listed hours, the case's own for the rest)"
+    )
+    return best, summary
 
 
 def _plan_rows(case: Case, result: OptimizeResult, scenarios: Scenarios):
