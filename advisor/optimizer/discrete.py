@@ -174,6 +174,24 @@ class Solution:
     basis: object | None = None
 
 
+def _highs_model(a, cost: NDArray, col_upper: NDArray, row_lo: list, row_hi: list):
+    """HiGHS's own LP of a sparse matrix ``a`` (CSC), columns in [0, ``col_upper``], rows
+    between the concatenated ``row_lo`` and ``row_hi``."""
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = a.shape[1], a.shape[0]
+    lp.col_cost_ = np.asarray(cost, float)
+    lp.col_lower_ = np.zeros(a.shape[1])
+    lp.col_upper_ = np.asarray(col_upper, float)
+    lp.row_lower_ = np.concatenate(row_lo)
+    lp.row_upper_ = np.concatenate(row_hi)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = a.indptr
+    lp.a_matrix_.index_ = a.indices
+    lp.a_matrix_.value_ = a.data
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = a.shape[1], a.shape[0]
+    return lp
+
+
 @dataclass(frozen=True)
 class Programme:
     """The data of the plan's programme.
@@ -267,20 +285,8 @@ class Programme:
             blocks.append([sp.csr_matrix(dev * lo), sp.csr_matrix(dev * hi)])
             row_lo.append(np.full(rows.size, -highspy.kHighsInf))
             row_hi.append(np.full(rows.size, ROW_UNITS * (1.0 - ROW_MARGIN)))
-        a = sp.bmat(blocks, format="csc")
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = 2 * x, a.shape[0]
-        lp.col_cost_ = -np.concatenate([self.value * lo, self.value * hi]) / self.value_scale
-        lp.col_lower_ = np.zeros(2 * x)
-        lp.col_upper_ = np.ones(2 * x)
-        lp.row_lower_ = np.concatenate(row_lo)
-        lp.row_upper_ = np.concatenate(row_hi)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = a.indptr
-        lp.a_matrix_.index_ = a.indices
-        lp.a_matrix_.value_ = a.data
-        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = 2 * x, a.shape[0]
-        return lp
+        cost = -np.concatenate([self.value * lo, self.value * hi]) / self.value_scale
+        return _highs_model(sp.bmat(blocks, format="csc"), cost, np.ones(2 * x), row_lo, row_hi)
 
     def hull_point(self, col: NDArray) -> tuple[NDArray, NDArray]:
         """``(z, m)`` of a point ``[a, b]`` of :meth:`hull_lp`: ``z = a + b``,
@@ -320,18 +326,7 @@ class Programme:
             row_lo.append(np.array([value_at_least]))
             row_hi.append(np.array([inf]))
         a = sp.bmat(blocks, format="csc")
-        lp = highspy.HighsLp()
-        lp.num_col_, lp.num_row_ = 2 * x, a.shape[0]
-        lp.col_cost_ = np.asarray(cost, float)
-        lp.col_lower_ = np.zeros(2 * x)
-        lp.col_upper_ = np.concatenate([np.ones(x), hi])
-        lp.row_lower_ = np.concatenate(row_lo)
-        lp.row_upper_ = np.concatenate(row_hi)
-        lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        lp.a_matrix_.start_ = a.indptr
-        lp.a_matrix_.index_ = a.indices
-        lp.a_matrix_.value_ = a.data
-        lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = 2 * x, a.shape[0]
+        lp = _highs_model(a, cost, np.concatenate([np.ones(x), hi]), row_lo, row_hi)
         lp.integrality_ = [highspy.HighsVarType.kInteger] * (2 * x)
         return lp
 
