@@ -15,11 +15,14 @@ from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
+    Discriminator,
     Field,
     PrivateAttr,
+    Tag,
     ValidationError,
     field_validator,
 )
@@ -84,12 +87,51 @@ class Area(_Strict):
     kinetic_energy_gws: Positive = Field(description="Stored kinetic energy H·S [GW s].")
 
 
+def _interval_or_scalar(v: Any) -> str:
+    """The tag of a mode field's value: ``"interval"`` for a list ``[lo, hi]``, else
+    ``"scalar"`` (whose own validation says what is wrong with it)."""
+    return "interval" if isinstance(v, (list, tuple)) else "scalar"
+
+
+def _ordered_interval(v: list[float]) -> list[float]:
+    if v[0] > v[1]:
+        msg = "an interval must be [lo, hi] with lo <= hi"
+        raise ValueError(msg)
+    return v
+
+
+def _interval_of(bound: Any):
+    """A scalar of type ``bound``, or an interval ``[lo, hi]`` of two such numbers, lo <= hi."""
+    interval = Annotated[
+        list[bound], Field(min_length=2, max_length=2), AfterValidator(_ordered_interval)
+    ]
+    return Annotated[
+        Annotated[bound, Tag("scalar")] | Annotated[interval, Tag("interval")],
+        Discriminator(_interval_or_scalar),
+    ]
+
+
+#: The tags of :func:`_interval_of`'s union, which are no part of a field path.
+_INTERVAL_TAGS = {"scalar", "interval"}
+
+
 class Mode(_Strict):
-    """An electromechanical mode reduced to two coherent groups of areas."""
+    """An electromechanical mode reduced to two coherent groups of areas.
+
+    ``frequency_hz`` and ``damping_ratio`` are each a number or an interval ``[lo, hi]`` (an
+    uncertain mode: the screen and the plan hold for every mode in the box,
+    :func:`advisor.grid.worst_case_mode`). Read them through :attr:`frequency_bounds_hz`,
+    :attr:`damping_bounds` and the midpoints :attr:`nominal_frequency_hz`,
+    :attr:`nominal_damping_ratio`; the fields themselves may be lists.
+    """
 
     name: Name
-    frequency_hz: Positive = Field(description="Modal frequency f_k [Hz].")
-    damping_ratio: OpenUnit = Field(description="Modal damping ratio ζ_k in (0, 1) [-].")
+    frequency_hz: _interval_of(Positive) = Field(
+        description="Modal frequency f_k [Hz], or an interval [lo, hi] of it."
+    )
+    damping_ratio: _interval_of(OpenUnit) = Field(
+        description="Modal damping ratio ζ_k in (0, 1) [-], or an interval [lo, hi] of it."
+    )
     between: Annotated[list[list[Name]], BeforeValidator(_group)] = Field(
         min_length=2, max_length=2, description="[[areas of group 1], [areas of group 2]]."
     )
@@ -101,6 +143,37 @@ class Mode(_Strict):
             msg = "each of the two groups needs at least one area"
             raise ValueError(msg)
         return v
+
+    @property
+    def uncertain(self) -> bool:
+        """True when the frequency or the damping is given as an interval."""
+        return isinstance(self.frequency_hz, list) or isinstance(self.damping_ratio, list)
+
+    @property
+    def frequency_bounds_hz(self) -> tuple[float, float]:
+        """``(lo, hi)`` of the modal frequency, equal for a scalar [Hz]."""
+        return _bounds(self.frequency_hz)
+
+    @property
+    def damping_bounds(self) -> tuple[float, float]:
+        """``(lo, hi)`` of the damping ratio, equal for a scalar [-]."""
+        return _bounds(self.damping_ratio)
+
+    @property
+    def nominal_frequency_hz(self) -> float:
+        """The frequency, or its interval's midpoint [Hz] (what a simulation runs at)."""
+        return 0.5 * sum(self.frequency_bounds_hz)
+
+    @property
+    def nominal_damping_ratio(self) -> float:
+        """The damping ratio, or its interval's midpoint [-]."""
+        return 0.5 * sum(self.damping_bounds)
+
+
+def _bounds(value: float | list[float]) -> tuple[float, float]:
+    if isinstance(value, list):
+        return float(value[0]), float(value[1])
+    return float(value), float(value)
 
 
 class GpuModelSpec(_Strict):
@@ -427,6 +500,14 @@ def _reference_problems(case: Case) -> list[Problem]:
         for g, group in enumerate(mode.between):
             for j, dup in _duplicates(group):
                 problems.append(Problem(f"modes[{i}].between[{g}][{j}]", "area listed twice", dup))
+        for field in ("frequency_hz", "damping_ratio"):
+            value = getattr(mode, field)
+            if case.grid is not None and isinstance(value, list):
+                msg = (
+                    "an interval belongs to a two-area mode; on a network grid the model's "
+                    "uncertainty enters through its validated margin: give a number"
+                )
+                problems.append(Problem(f"modes[{i}].{field}", msg, value))
     if case.observe is not None:
         for i, area in enumerate(case.observe):
             if area not in areas:
@@ -617,6 +698,8 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     for i, part in enumerate(loc):
         if i and loc[i - 1] == "schedule" and part in _SCHEDULE_TAGS:
             continue  # pydantic's discriminated-union tag, not a key of the file
+        if i and loc[i - 1] in _FRACTIONS | {"frequency_hz"} and part in _INTERVAL_TAGS:
+            continue  # a mode field's scalar-or-interval tag
         if isinstance(part, int):
             out += f"[{part}]"
         else:
@@ -635,6 +718,8 @@ def _pydantic_problems(err: ValidationError) -> list[Problem]:
     problems = []
     for e in err.errors(include_url=False):
         loc = tuple(e["loc"])
+        if len(loc) > 1 and loc[-1] in _INTERVAL_TAGS:
+            loc = loc[:-1]  # a scalar mode field: its own name, for the hints below
         msg = e["msg"]
         if e["type"] == "extra_forbidden":
             problems.append(Problem(_field_path(loc), "unknown key (not in the case schema)"))

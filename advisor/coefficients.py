@@ -10,7 +10,11 @@ schedule (T, d), harmonic ``n``, mode ``k`` and observed area ``o``,
 
 the harmonic amplitude per GPU (:func:`advisor.forcing.harmonic_amplitude_w`) times the modal
 gain (:func:`advisor.grid.frequency_gain_hz_per_w`). A job of :math:`N_j` GPUs deviates the
-observed frequency by :math:`N_j c_{kojn}` through line ``n`` of mode ``k``. The screen reads it
+observed frequency by :math:`N_j c_{kojn}` through line ``n`` of mode ``k``. For an uncertain
+mode (intervals of frequency and damping) each line's gain is at the worst mode of the box for
+that line (:meth:`advisor.grid.ModalGrid.mode_at`), so :math:`c_{kojn}` bounds the line over the
+box exactly, and every sum of them (the ``envelope`` rule, the fleet) is the sum of per-line
+worsts, a safe bound (:func:`advisor.grid.worst_case_mode`). The screen reads it
 at the requested schedules, danger bands over a scan of periods, the optimiser over every
 admissible schedule.
 """
@@ -94,10 +98,12 @@ def line_coefficients_hz(
         )
     # the gain is linear in |b_a b_o|: evaluate it with unit participations over (period, mode)
     # and weight it by the participations and amplitudes over (mode, areas, job)
+    # an uncertain mode's worst frequency and damping for each line (grid.mode_at)
+    fk, zeta = grid.mode_at(f_hz, mode[..., None])
     unit_gain = frequency_gain_hz_per_w(
         f_hz,
-        grid.frequency_hz[mode][..., None],
-        grid.damping_ratio[mode][..., None],
+        fk,
+        zeta,
         grid.equivalent_energy_j[mode][..., None],
         1.0,
         1.0,
@@ -179,7 +185,7 @@ class Study:
         """Turn a validated case into arrays (GW s to J, mHz to Hz)."""
         grid = ModalGrid.from_groups(
             {a: spec.kinetic_energy_gws * GWS_TO_J for a, spec in case.areas.items()},
-            [(m.name, m.frequency_hz, m.damping_ratio, *m.between) for m in case.modes],
+            [(m.name, m.frequency_bounds_hz, m.damping_bounds, *m.between) for m in case.modes],
             case.nominal_frequency_hz,
         )
         area_index = {a: i for i, a in enumerate(grid.area_names)}

@@ -413,7 +413,7 @@ def resonant_floors_gpus(study: Study) -> NDArray:
     numpy.ndarray
         Shape (K, O, J, N).
     """
-    fk = study.grid.frequency_hz[:, None, None]
+    fk = study.grid.peak_frequency_hz[:, None, None]  # an uncertain mode's worst: f_lo
     floors = np.empty(study.shape)
     for i, n in enumerate(study.harmonics):
         _, c = study.coefficients(iteration_period_s=n / fk, harmonics=[n])

@@ -33,6 +33,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,6 +49,7 @@ __all__ = [
     "threshold_angle_rad",
     "tie_line_swing_w",
     "time_constant_s",
+    "worst_case_mode",
 ]
 
 GWS_TO_J = 1e9  #: 1 GW s in J
@@ -110,6 +112,155 @@ def _resonance_denominator_hz2(f_hz, mode_frequency_hz, damping_ratio) -> NDArra
     r""":math:`\sqrt{(f_k^2-f^2)^2 + (2\zeta_k f_k f)^2}` [Hz^2], the oscillator's |1/H|."""
     f, fk, z = (np.asarray(x, float) for x in (f_hz, mode_frequency_hz, damping_ratio))
     return np.hypot(fk * fk - f * f, 2.0 * z * fk * f)
+
+
+def worst_case_mode(
+    f_hz: ArrayLike,
+    frequency_lo_hz: ArrayLike,
+    frequency_hi_hz: ArrayLike,
+    damping_lo: ArrayLike,
+    tie_line: bool = False,
+) -> tuple[NDArray, NDArray]:
+    r"""The mode of a box :math:`[f_{lo}, f_{hi}] \times [\zeta_{lo}, \zeta_{hi}]` that responds
+    most to a line at ``f_hz``: the one every response of an uncertain mode is computed at.
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Line frequency :math:`f > 0` [Hz].
+    frequency_lo_hz, frequency_hi_hz : array_like
+        The modal frequency's interval, :math:`0 < f_{lo} \le f_{hi}` (equal for a known mode)
+        [Hz].
+    damping_lo : array_like
+        The damping ratio's least value :math:`\zeta_{lo}` [-] (the largest never binds).
+    tie_line : bool
+        False (default) for the frequency deviation (:func:`frequency_gain_hz_per_w`, and the
+        angle, :func:`angle_amplitude_rad`): the response :math:`\propto 1/D`; True for the
+        tie-line swing (:func:`tie_line_swing_w`): :math:`\propto f_k^2/D`.
+
+    Returns
+    -------
+    mode_frequency_hz : numpy.ndarray
+        The worst :math:`f_k` in :math:`[f_{lo}, f_{hi}]`, broadcast shape [Hz]; exactly
+        :math:`f_{lo}` or :math:`f_{hi}` where clipped (so a degenerate interval gives the
+        scalar exactly).
+    damping_ratio : numpy.ndarray
+        :math:`\zeta_{lo}`, broadcast to the same shape [-].
+
+    Notes
+    -----
+    Every modal response this module computes for a line of frequency :math:`f` is
+    :math:`R = P\,g(f)\,f_k^{2m}/D` with :math:`D = \sqrt{(f_k^2-f^2)^2+(2\zeta_k f_k f)^2}`
+    (the radical of eq. (5)) and a factor :math:`g(f)` (the line's amplitude, :math:`f_s f/(4\pi
+    E_\mathrm{eq})` and the participations) that does not depend on :math:`f_k` or
+    :math:`\zeta_k`: :math:`E_\mathrm{eq}` and :math:`b` come from the areas' energies, not from
+    the mode's frequency. The frequency deviation, eq. (5), has :math:`m = 0`: its numerator
+    :math:`f` is the *line's* frequency (:math:`\dot\delta` of the forced oscillator), so
+    :math:`f_k` enters through :math:`D` alone. The tie-line swing :math:`T_s|\delta|` has
+    :math:`m = 1` (:math:`T_s \propto f_k^2`).
+
+    *Damping.* :math:`D^2 = (f_k^2-f^2)^2 + 4\zeta^2 f_k^2 f^2` grows strictly with
+    :math:`\zeta > 0`, and the numerator does not depend on it, so for every :math:`f_k` the
+    worst damping is :math:`\zeta_{lo}`, and the maximum over the box is the maximum over
+    :math:`f_k` at :math:`\zeta_{lo}`.
+
+    *Frequency,* :math:`m = 0`. With :math:`x = f_k^2`,
+    :math:`D^2(x) = (x - f^2)^2 + 4\zeta^2 f^2 x` is a convex parabola in :math:`x`:
+    :math:`dD^2/dx = 2(x - f^2) + 4\zeta^2 f^2 = 0` at :math:`x^* = f^2(1 - 2\zeta^2)`. It
+    decreases below :math:`x^*` and increases above, so its least value over
+    :math:`x \in [f_{lo}^2, f_{hi}^2]` is at :math:`x^*` clipped to the interval (at
+    :math:`f_{lo}` when :math:`x^* \le 0`, i.e. :math:`\zeta \ge 1/\sqrt 2`). Since :math:`R`
+    falls with :math:`D`, the worst frequency is :math:`f_k = \sqrt{\mathrm{clip}(x^*)}`.
+
+    *Frequency,* :math:`m = 1`. :math:`R^2 \propto x^2/D^2 = 1/h(u)` with
+    :math:`u = f^2/x > 0` and :math:`h(u) = (1 - u)^2 + 4\zeta^2 u`, again a convex parabola,
+    least at :math:`u^* = 1 - 2\zeta^2`; :math:`u` falls monotonically with :math:`x`, so
+    the worst :math:`u` is :math:`u^*` clipped to :math:`[f^2/f_{hi}^2, f^2/f_{lo}^2]` and
+    :math:`f_k^2 = f^2/\mathrm{clip}(u^*)` (at :math:`f_{hi}` when :math:`u^* \le 0`).
+
+    Both are exact for one line. A *sum* of lines of different frequencies over one shared
+    :math:`f_k` (the ``envelope`` rule, a fleet row) is at most the sum of each line's worst,
+    which is what the advisor uses (a safe bound: :func:`worst_case_sum_check` computes the
+    exact worst of a sum, a one-dimensional search over :math:`f_k` at :math:`\zeta_{lo}`, to
+    measure how far above it the bound sits).
+
+    Examples
+    --------
+    A line at 0.62 Hz and :math:`\zeta \in [0.02, 0.05]`: inside :math:`[0.58, 0.66]` Hz the
+    worst mode sits a hair below the line, :math:`0.62\sqrt{1 - 2\cdot 0.02^2}`:
+
+    >>> fk, z = worst_case_mode(0.62, 0.58, 0.66, 0.02)
+    >>> round(float(fk), 5), float(z)
+    (0.61975, 0.02)
+    >>> float(worst_case_mode(0.5, 0.58, 0.66, 0.02)[0])  # a line below the box: its low end
+    0.58
+    """
+    f, lo, hi, z = np.broadcast_arrays(*(np.asarray(x, float) for x in (
+        f_hz, frequency_lo_hz, frequency_hi_hz, damping_lo)))  # fmt: skip
+    f2 = f * f
+    if tie_line:
+        u = 1.0 - 2.0 * z * z
+        x = f2 / np.maximum(u, np.finfo(float).tiny)
+        x = np.where(u > 0.0, x, np.inf)  # u* <= 0: the highest f_k
+    else:
+        x = f2 * (1.0 - 2.0 * z * z)
+    fk = np.where(x <= lo * lo, lo, np.where(x >= hi * hi, hi, np.sqrt(np.abs(x))))
+    return fk, z.copy()
+
+
+def worst_case_sum_check(
+    f_hz: ArrayLike,
+    weights: ArrayLike,
+    frequency_lo_hz: float,
+    frequency_hi_hz: float,
+    damping_lo: float,
+    samples: int = 4001,
+) -> tuple[float, float]:
+    r"""The exact worst of a sum of lines over one uncertain mode, against the sum of worsts.
+
+    :math:`S(f_k) = \sum_i w_i f_i / D(f_i; f_k, \zeta_{lo})` (each line's deviation per unit of
+    the factor common to the mode, :func:`frequency_gain_hz_per_w` times its amplitude, is
+    :math:`w_i f_i / D`) is maximised over :math:`f_k \in [f_{lo}, f_{hi}]` at
+    :math:`\zeta_{lo}` (the worst damping of every line, :func:`worst_case_mode`): on
+    ``samples`` points, then by a bounded scalar search around the best of them. A check of how
+    tight the advisor's bound is, not used by the screen or the plan.
+
+    Parameters
+    ----------
+    f_hz, weights : array_like
+        Line frequencies [Hz] and non-negative weights [any unit], shape (L,).
+    frequency_lo_hz, frequency_hi_hz, damping_lo : float
+        The box [Hz], [Hz], [-].
+    samples : int
+        Points of the first search.
+
+    Returns
+    -------
+    exact : float
+        :math:`\max_{f_k} S(f_k)`.
+    bound : float
+        :math:`\sum_i \max_{f_k} w_i f_i / D_i`, the advisor's bound, :math:`\ge` exact.
+    """
+    f = np.asarray(f_hz, float)[:, None]
+    w = np.asarray(weights, float)[:, None]
+
+    def total(fk: NDArray) -> NDArray:
+        return (w * f / _resonance_denominator_hz2(f, fk[None, :], damping_lo)).sum(axis=0)
+
+    fks = np.linspace(frequency_lo_hz, frequency_hi_hz, samples)
+    values = total(fks)
+    exact = float(values.max())
+    if samples > 2 and frequency_hi_hz > frequency_lo_hz:
+        from scipy.optimize import minimize_scalar
+
+        i = int(values.argmax())
+        a, b = fks[max(i - 1, 0)], fks[min(i + 1, samples - 1)]
+        res = minimize_scalar(lambda x: -total(np.array([x]))[0], bounds=(a, b), method="bounded",
+                              options={"xatol": 1e-12})  # fmt: skip
+        exact = max(exact, -float(res.fun))
+    fk, z = worst_case_mode(f[:, 0], frequency_lo_hz, frequency_hi_hz, damping_lo)
+    bound = float((w[:, 0] * f[:, 0] / _resonance_denominator_hz2(f[:, 0], fk, z)).sum())
+    return exact, bound
 
 
 def frequency_gain_hz_per_w(
@@ -273,15 +424,22 @@ class ModalGrid:
     area_names : tuple of str
         One name per area, length A.
     frequency_hz : numpy.ndarray
-        Modal frequencies :math:`f_k`, shape (K,) [Hz].
+        Modal frequencies :math:`f_k`, shape (K,) [Hz]: the midpoint of an uncertain mode's
+        interval (what a time-domain simulation runs at; a response is never computed from it
+        for such a mode, :meth:`mode_at`).
     damping_ratio : numpy.ndarray
-        Modal damping ratios :math:`\zeta_k`, shape (K,) [-].
+        Modal damping ratios :math:`\zeta_k`, shape (K,) [-] (the midpoint, likewise).
     equivalent_energy_j : numpy.ndarray
         :math:`E_\mathrm{eq}` of each mode, shape (K,) [J].
     participation : numpy.ndarray
         Signed participation :math:`b` of each area in each mode, shape (K, A) [-].
     nominal_frequency_hz : float
         Synchronous frequency :math:`f_s` [Hz].
+    frequency_bounds_hz : numpy.ndarray or None
+        ``[lo, hi]`` of each mode's frequency, shape (K, 2) [Hz]; None: every mode known
+        (``frequency_hz`` on both ends).
+    damping_bounds : numpy.ndarray or None
+        ``[lo, hi]`` of each mode's damping ratio, shape (K, 2) [-]; None likewise.
     """
 
     mode_names: tuple[str, ...]
@@ -291,12 +449,14 @@ class ModalGrid:
     equivalent_energy_j: NDArray
     participation: NDArray
     nominal_frequency_hz: float = 60.0
+    frequency_bounds_hz: NDArray | None = None
+    damping_bounds: NDArray | None = None
 
     @classmethod
     def from_groups(
         cls,
         area_energy_j: dict[str, float],
-        modes: list[tuple[str, float, float, list[str], list[str]]],
+        modes: list[tuple[str, Any, Any, list[str], list[str]]],
         nominal_frequency_hz: float = 60.0,
     ) -> ModalGrid:
         """Build from area kinetic energies and modes given as two groups of areas.
@@ -306,33 +466,107 @@ class ModalGrid:
         area_energy_j : dict
             Kinetic energy of each area [J].
         modes : list of tuple
-            ``(name, frequency_hz, damping_ratio, group1, group2)`` per mode.
+            ``(name, frequency_hz, damping_ratio, group1, group2)`` per mode; the frequency
+            and the damping each a number or an interval ``(lo, hi)`` [Hz], [-].
         nominal_frequency_hz : float
             Synchronous frequency [Hz].
         """
         areas = tuple(area_energy_j)
         energy = np.array([area_energy_j[a] for a in areas], dtype=float)
         b, e_eq = participations_from_groups(energy, group_masks(areas, [m[3:] for m in modes]))
+        f_box = np.array([np.broadcast_to(np.asarray(m[1], float), 2) for m in modes])
+        z_box = np.array([np.broadcast_to(np.asarray(m[2], float), 2) for m in modes])
+        uncertain = bool((f_box[:, 0] < f_box[:, 1]).any() or (z_box[:, 0] < z_box[:, 1]).any())
         return cls(
             mode_names=tuple(m[0] for m in modes),
             area_names=areas,
-            frequency_hz=np.array([m[1] for m in modes], dtype=float),
-            damping_ratio=np.array([m[2] for m in modes], dtype=float),
+            frequency_hz=0.5 * (f_box[:, 0] + f_box[:, 1]),
+            damping_ratio=0.5 * (z_box[:, 0] + z_box[:, 1]),
             equivalent_energy_j=e_eq,
             participation=b,
             nominal_frequency_hz=float(nominal_frequency_hz),
+            frequency_bounds_hz=f_box if uncertain else None,
+            damping_bounds=z_box if uncertain else None,
         )
+
+    @property
+    def uncertain(self) -> bool:
+        """True when some mode's frequency or damping is an interval of positive width."""
+        return self.frequency_bounds_hz is not None
+
+    def mode_at(
+        self, f_hz: ArrayLike, mode: ArrayLike, tie_line: bool = False
+    ) -> tuple[NDArray, NDArray]:
+        r"""The modal frequency and damping every response to a line is computed at [Hz], [-].
+
+        For a known mode its :attr:`frequency_hz` and :attr:`damping_ratio`; for an uncertain
+        one the worst of its box for that line (:func:`worst_case_mode`, exact per line). Every
+        reader of a mode's frequency or damping that computes a response goes through here.
+
+        Parameters
+        ----------
+        f_hz : array_like
+            Line frequencies [Hz].
+        mode : array_like of int
+            Mode indices broadcasting against ``f_hz``.
+        tie_line : bool
+            The worst for the tie-line swing (:math:`f_k^2/D`) instead of the deviation.
+
+        Returns
+        -------
+        mode_frequency_hz, damping_ratio : numpy.ndarray
+            Broadcasting against ``f_hz`` and ``mode`` (the known modes' values are gathered
+            only over ``mode``'s shape).
+        """
+        mode = np.asarray(mode)
+        if not self.uncertain:
+            return self.frequency_hz[mode], self.damping_ratio[mode]
+        f_box, z_box = self.frequency_bounds_hz, self.damping_bounds
+        return worst_case_mode(
+            f_hz, f_box[mode, 0], f_box[mode, 1], z_box[mode, 0], tie_line=tie_line
+        )
+
+    @property
+    def peak_frequency_hz(self) -> NDArray:
+        """Where each mode's gain peaks, shape (K,) [Hz]: :math:`f_k`, or an uncertain mode's
+        :math:`f_{lo}` (its worst gain over the box peaks there, at :math:`1/(2\\zeta_{lo}
+        f_{lo})` times the gain's other factors; :meth:`gain_lower_bound_hz_per_w`). The
+        resonant floor (eq. 9) and the harmonics' floors are read at it."""
+        if not self.uncertain:
+            return self.frequency_hz
+        return self.frequency_bounds_hz[:, 0]
+
+    def fastest_decay(self) -> tuple[NDArray, NDArray]:
+        r"""The frequency and damping of each mode's box with the shortest time constant
+        :math:`1/(\zeta\omega_k)`: its highest ends, shape (K,) each [Hz], [-]. An uncertain
+        mode's crossing time (eq. 7) is bounded from below with it (:func:`crossing_time_s`
+        falls with the amplitude and rises with the time constant)."""
+        if not self.uncertain:
+            return self.frequency_hz, self.damping_ratio
+        return self.frequency_bounds_hz[:, 1], self.damping_bounds[:, 1]
 
     def coincidence_hz(self, f_hz: ArrayLike) -> NDArray:
         r"""Under the ``line`` rule, a line at ``f_hz`` and a line of another job add on a mode
-        when closer than its half-bandwidth :math:`\zeta_k f_k`, shape (K, *f.shape) [Hz]."""
+        when closer than its half-bandwidth :math:`\zeta_k f_k`, shape (K, *f.shape) [Hz]; for
+        an uncertain mode the widest over its box, :math:`\zeta_{hi} f_{hi}` (more lines
+        coincide, so the fleet's deviation is a bound over the box)."""
         f = np.asarray(f_hz, float)
-        width = (self.damping_ratio * self.frequency_hz).reshape((-1,) + (1,) * f.ndim)
+        if self.uncertain:
+            half = self.damping_bounds[:, 1] * self.frequency_bounds_hz[:, 1]
+        else:
+            half = self.damping_ratio * self.frequency_hz
+        width = half.reshape((-1,) + (1,) * f.ndim)
         return np.broadcast_to(width, (width.shape[0], *f.shape))
 
     def resonances(self) -> tuple[NDArray, NDArray]:
-        """Frequencies [Hz] and damping ratios [-] of the peaks period scans must resolve."""
-        return self.frequency_hz, self.damping_ratio
+        """Frequencies [Hz] and damping ratios [-] of the peaks period scans must resolve: each
+        mode's, or both ends of an uncertain mode's frequency at its least damping (the worst
+        gain over the box peaks at the low end, and bends at the high end), shape (K,) or
+        (2K,)."""
+        if not self.uncertain:
+            return self.frequency_hz, self.damping_ratio
+        z = self.damping_bounds[:, 0]
+        return self.frequency_bounds_hz.T.ravel(), np.concatenate([z, z])
 
     def reaches(self, mode: ArrayLike, injection_area: ArrayLike, observed_area: ArrayLike):
         """Whether a job in an area moves an observed area on a mode (both take part in it)."""
@@ -343,7 +577,15 @@ class ModalGrid:
         self, f_lo_hz: ArrayLike, f_hi_hz: ArrayLike, injection_area, observed_area
     ) -> NDArray:
         r"""The least gain of every mode over :math:`f \in [f_{lo}, f_{hi}]` [Hz/W], shape
-        (K, *S): at an end, since each mode's gain is unimodal in f (peak at :math:`f_k`)."""
+        (K, *S): at an end, since each mode's gain is unimodal in f (peak at :math:`f_k`).
+
+        So is an uncertain mode's worst gain over its box, :math:`G^*(f) = \max_{f_k} G(f;
+        f_k, \zeta_{lo})`: every member peaks at its own :math:`f_k \in [f_{lo}, f_{hi}]`
+        (:math:`f/D = 1/\sqrt{(f_k^2/f - f)^2 + (2\zeta f_k)^2}`), so :math:`G^*` rises below
+        :math:`f_{lo}` and falls above :math:`f_{hi}`; between them the worst member is
+        :func:`worst_case_mode`'s, :math:`f_k = f_{lo}` up to :math:`f_{lo}/\sqrt{1-2\zeta^2}`
+        (falling, being above that member's peak) and then :math:`G^* \propto 1/(2\zeta f
+        \sqrt{1-\zeta^2})` (falling): one peak, at :math:`f_{lo}`."""
         return np.minimum(
             self.gain_hz_per_w(f_lo_hz, injection_area, observed_area),
             self.gain_hz_per_w(f_hi_hz, injection_area, observed_area),
@@ -368,10 +610,11 @@ class ModalGrid:
             np.asarray(f_hz, float), np.asarray(injection_area), np.asarray(observed_area)
         )
         ex = (slice(None),) + (None,) * f.ndim
+        fk, zeta = self.mode_at(f[None, ...], np.arange(len(self.mode_names))[ex])
         return frequency_gain_hz_per_w(
             f[None, ...],
-            self.frequency_hz[ex],
-            self.damping_ratio[ex],
+            fk,
+            zeta,
             self.equivalent_energy_j[ex],
             self.participation[:, inj],
             self.participation[:, obs],

@@ -72,6 +72,16 @@ class Scenarios:
     @classmethod
     def of_case(cls, case: Case, hours, source: str = "the case") -> Scenarios:
         """The case's own operating point, repeated for each of ``hours``."""
+        for k, m in enumerate(case.modes):
+            for field in ("frequency_hz", "damping_ratio"):
+                if isinstance(getattr(m, field), list):
+                    raise CaseError.single(
+                        case.source,
+                        f"modes[{k}].{field}",
+                        "an interval (an uncertain mode) is no operating point of a scenario "
+                        "table, which gives the modes hour by hour: give a number in the case",
+                        getattr(m, field),
+                    )
         hours = np.asarray(hours, float)
         s = hours.size
         f = np.array([m.frequency_hz for m in case.modes], float)

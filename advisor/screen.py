@@ -225,20 +225,21 @@ def screen(case: str | Path | Case) -> ScreenResult:
     deviation = per_gpu * fl.n_gpu
     n_star_fund = n_star_gpus(lim, c[..., 0])
     # resonant floor: the fundamental on the mode, f = f_k
-    fk = grid.frequency_hz
+    # (of an uncertain mode: its worst over the box, the peak of the worst gain at f_lo)
+    fk = grid.peak_frequency_hz
     _, c_res = study.coefficients(iteration_period_s=1.0 / fk[:, None, None], harmonics=[1])
     n_star_floor = n_star_gpus(lim, c_res[..., 0])
     bands = job_danger_bands(study)
 
-    zeta = grid.damping_ratio[:, None, None]
-    crossing = crossing_time_s(deviation, lim, fk[:, None, None], zeta)
+    fast_fk, fast_zeta = grid.fastest_decay()  # an uncertain mode's earliest crossing
+    crossing = crossing_time_s(deviation, lim, fast_fk[:, None, None], fast_zeta[:, None, None])
     smoothed = fleet_amplitudes_w(fl, [1], fl.iteration_period_s, fl.duty)  # a smoothed job's
     per_gpu_w = harmonic_amplitude_w(1, fl.duty, fl.swing_w) if smoothed is None else smoothed[:, 0]
     fundamental_w = per_gpu_w * fl.n_gpu
     b_site = grid.participation[:, fl.area_index]  # (K, J)
-    tie_w = tie_line_swing_w(
-        1.0 / fl.iteration_period_s, fk[:, None], grid.damping_ratio[:, None], b_site, fundamental_w
-    )
+    f_fund = 1.0 / fl.iteration_period_s
+    tie_fk, tie_zeta = grid.mode_at(f_fund, np.arange(k)[:, None], tie_line=True)
+    tie_w = tie_line_swing_w(f_fund, tie_fk, tie_zeta, b_site, fundamental_w)
     tie_w = np.broadcast_to(tie_w[:, None, :], (k, o, j))
 
     kk, oo, jj = np.meshgrid(np.arange(k), np.arange(o), np.arange(j), indexing="ij")
@@ -266,7 +267,7 @@ def screen(case: str | Path | Case) -> ScreenResult:
 
     # lines inside one resonance peak (closer than ζ_k f_k) coincide under the line rule
     fleet_dev = fleet_deviation_hz(
-        f_hz, c, fl.n_gpu, study.rule, coincidence_hz=grid.damping_ratio * fk
+        f_hz, c, fl.n_gpu, study.rule, coincidence_hz=grid.coincidence_hz(0.0)
     )  # (K, O)
     km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
     fleet = pd.DataFrame(
