@@ -527,6 +527,14 @@ class ModalGrid:
         )
 
     @property
+    def frequency_range_hz(self) -> tuple[NDArray, NDArray]:
+        """Each mode's least and greatest frequency, shape (K,) each [Hz] (both
+        :attr:`frequency_hz` for a known mode)."""
+        if not self.uncertain:
+            return self.frequency_hz, self.frequency_hz
+        return self.frequency_bounds_hz[:, 0], self.frequency_bounds_hz[:, 1]
+
+    @property
     def peak_frequency_hz(self) -> NDArray:
         """Where each mode's gain peaks, shape (K,) [Hz]: :math:`f_k`, or an uncertain mode's
         :math:`f_{lo}` (its worst gain over the box peaks there, at :math:`1/(2\\zeta_{lo}

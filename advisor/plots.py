@@ -176,6 +176,11 @@ def floor_chart(case: str | Path | Case) -> Figure:
         cs = ax.contour(ff, zz, floor, levels=levels, colors="k", linewidths=0.8)
         ax.clabel(cs, fmt=lambda v: f"{v / 1e3:g}k", fontsize=8)
         ax.contourf(ff, zz, np.log10(floor), levels=30, cmap="viridis", alpha=0.6)
+        if g.uncertain:  # the box of an uncertain mode
+            (f_lo, f_hi), (z_lo, z_hi) = g.frequency_bounds_hz[0], g.damping_bounds[0]
+            ax.add_patch(
+                plt.Rectangle((f_lo, z_lo), f_hi - f_lo, z_hi - z_lo, fill=False, ec="r", lw=1.2)
+            )
         ax.plot(g.frequency_hz[0], g.damping_ratio[0], "r*", ms=10, label=f"mode {g.mode_names[0]}")
         ax.set_xlabel("modal frequency f_k [Hz]")
         ax.set_ylabel("damping ratio ζ_k [-]")

@@ -239,16 +239,30 @@ def _modal_data(case: Case) -> pd.DataFrame:
         rows.append(
             {
                 "mode": m.name,
-                "f_k [Hz]": m.frequency_hz,
-                "ζ_k": m.damping_ratio,
+                "f_k [Hz]": _value_or_interval(m.frequency_hz),
+                "ζ_k": _value_or_interval(m.damping_ratio),
                 "group 1": ", ".join(m.between[0]),
                 "group 2": ", ".join(m.between[1]),
                 "E_eq [GW s]": g.equivalent_energy_j[k] / 1e9,
                 "B (group 1)": float(g.participation[k, g.area_names.index(m.between[0][0])]),
-                "time constant [s]": 1 / (m.damping_ratio * 2 * math.pi * m.frequency_hz),
+                "time constant [s]": _value_or_interval(
+                    sorted(
+                        1 / (z * 2 * math.pi * f)
+                        for f, z in zip(m.frequency_bounds_hz, m.damping_bounds, strict=True)
+                    )
+                    if m.uncertain
+                    else 1 / (m.damping_ratio * 2 * math.pi * m.frequency_hz)
+                ),
             }
         )
     return pd.DataFrame(rows)
+
+
+def _value_or_interval(value):
+    """A number as it is; an uncertain mode's interval ``[lo, hi]`` as the text ``lo–hi``."""
+    if isinstance(value, list):
+        return f"{value[0]:.4g}–{value[1]:.4g}"
+    return value
 
 
 def _assumptions(case: Case, scr, sim_run, planned_run=None, plain: bool = False) -> list[str]:
@@ -268,7 +282,7 @@ def _assumptions(case: Case, scr, sim_run, planned_run=None, plain: bool = False
         k, o = g.mode_names.index(row.mode), g.area_names.index(row.area)
         b = g.participation[k, o]
         if b:
-            f = g.frequency_hz[k]
+            f = g.peak_frequency_hz[k]  # an uncertain mode's lowest: the largest angle
             angle_now = max(angle_now, float(threshold_angle_rad(row.deviation_mhz / 1e3, b, f)))
             angle_limit = max(angle_limit, float(threshold_angle_rad(study.limit_hz, b, f)))
     ok = angle_now < 0.5

@@ -467,7 +467,10 @@ def simulate(
         :func:`time_domain_check` puts it in words.
 
     Both non-ideal options lower the spectral lines: the ideal square wave is the upper bound
-    the screen rests on.
+    the screen rests on. An uncertain mode (intervals of frequency and damping) is simulated
+    at its nominal mode, the midpoint of its box (:attr:`advisor.grid.ModalGrid.frequency_hz`):
+    a run is one signal of many lines, and no single mode of the box is the worst for all of
+    them; the screen's per-line worst over the box is the safety figure.
     """
     case = load_case(case)
     if plan:

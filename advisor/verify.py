@@ -350,7 +350,7 @@ def verify(
     t_scan = study.scan_periods_s
     t_lo = min(t_scan[0], spec.requested_period_s) / 2.0
     t_hi = max(t_scan[1], spec.requested_period_s) * 2.0
-    f_modes = study.grid.frequency_hz[
+    f_modes = study.grid.frequency_range_hz[1][  # an uncertain mode's highest frequency
         study.grid.participation[:, int(study.fleet.area_index[j])] != 0
     ]
     nyquist = 0.5 / tr.sample_interval_s
@@ -682,7 +682,10 @@ def _through_modes(
 
     The central and upper figures are NaN where the trace gives none: no stretch of two
     periods, or an averaging meter whose gain at the mode's frequency is below
-    :data:`MIN_METER_GAIN`. A mode the job's area takes no part in is exactly 0.
+    :data:`MIN_METER_GAIN`. A mode the job's area takes no part in is exactly 0. An uncertain
+    mode is filtered at its nominal (midpoint) frequency and damping: a trace is one signal of
+    many lines, with no single worst mode of the box; :func:`_safety` keeps the upper figure at
+    least the measured lines' worst over the box.
     """
     grid = study.grid
     inj = int(study.fleet.area_index[j])
@@ -734,10 +737,11 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
     weight = np.abs(grid.participation[:, inj][:, None] * grid.participation[:, obs])  # (K, O)
 
     def gain(f_hz):  # f_hz (K, 1, N) or (1, 1, N) -> unit-participation gain (K, 1, N)
+        fk, zeta = grid.mode_at(f_hz, np.arange(k)[:, None, None])  # an uncertain mode's worst
         return frequency_gain_hz_per_w(
             f_hz,
-            grid.frequency_hz[:, None, None],
-            grid.damping_ratio[:, None, None],
+            fk,
+            zeta,
             grid.equivalent_energy_j[:, None, None],
             1.0,
             1.0,
@@ -745,10 +749,13 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
         )
 
     f_lines = n * est.frequency_hz
-    # the gain peaks at f = f_k, so its largest value over an interval is at f_k clipped to it
+    # the gain peaks at f = f_k (an uncertain mode's worst gain at f_lo,
+    # ModalGrid.peak_frequency_hz), so its largest value over an interval is there, clipped to it
     half = SIGMAS * est.frequency_std_hz * n if math.isfinite(est.frequency_std_hz) else n * 0.0
     f_worst = np.clip(
-        grid.frequency_hz[:, None, None], (f_lines - half)[None, None], (f_lines + half)[None, None]
+        grid.peak_frequency_hz[:, None, None],
+        (f_lines - half)[None, None],
+        (f_lines + half)[None, None],
     )
     lines_est = gain(f_lines[None, None, :]) * weight[..., None] * amp  # (K, O, N)
     lines_up = gain(f_worst) * weight[..., None] * (amp + SIGMAS * amp_std)
@@ -767,6 +774,10 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
     if envelope_holds:
         fig_up = np.minimum(fig_up, through.bound)
         fig_est = np.minimum(fig_est, fig_up)
+    if grid.uncertain:
+        # the trace's own figures and the envelope's bound are at the nominal (midpoint) mode;
+        # the upper figure is never below the measured lines' worst over the box
+        fig_up = np.maximum(fig_up, np.maximum(dev_up, dev_up_all))
 
     km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
     mode_names = np.array(grid.mode_names, dtype=object)[km.ravel()]
@@ -797,7 +808,7 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
     n_gpu[j] = 1.0
     f_all = np.array(np.broadcast_to(f_ideal, c_ideal.shape))
     f_all[:, :, j] = f_lines
-    coincide = grid.damping_ratio * grid.frequency_hz
+    coincide = grid.coincidence_hz(0.0)  # an uncertain mode's widest
     out = []
     for lines_j in (lines_est, lines_up):
         c_all = c_ideal.copy()
