@@ -544,6 +544,41 @@ class ModalGrid:
             return self.frequency_hz
         return self.frequency_bounds_hz[:, 0]
 
+    def sample_modes(
+        self, mode: ArrayLike, f_lines_hz: ArrayLike, points: int = 9
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        r"""Modes of each box to run a time series through, for a figure that has no closed-form
+        worst (a trace's own response): for a known mode itself; for an uncertain one, at its
+        least damping, ``points`` frequencies uniform in :math:`f_k^2` over the interval (both
+        ends) and the worst :math:`f_k` of each line of ``f_lines_hz`` (:meth:`mode_at`).
+
+        Returns
+        -------
+        owner : numpy.ndarray of int
+            The entry of ``mode`` each sample belongs to, shape (M,).
+        mode_frequency_hz, damping_ratio : numpy.ndarray
+            The samples, shape (M,) [Hz], [-].
+        """
+        mode = np.atleast_1d(np.asarray(mode, int))
+        lines = np.asarray(f_lines_hz, float).ravel()
+        owner, fks, zetas = [], [], []
+        for i, k in enumerate(mode):
+            lo, hi = self.frequency_range_hz[0][k], self.frequency_range_hz[1][k]
+            if not self.uncertain or (
+                lo == hi and self.damping_bounds[k, 0] == self.damping_bounds[k, 1]
+            ):
+                fk, zeta = np.array([self.frequency_hz[k]]), np.array([self.damping_ratio[k]])
+            else:
+                grid = np.sqrt(np.linspace(lo * lo, hi * hi, points))
+                grid[0], grid[-1] = lo, hi
+                worst, _ = self.mode_at(lines, np.full(lines.size, k))
+                fk = np.unique(np.concatenate([grid, worst]))
+                zeta = np.full(fk.size, self.damping_bounds[k, 0])
+            owner.append(np.full(fk.size, i))
+            fks.append(fk)
+            zetas.append(zeta)
+        return np.concatenate(owner), np.concatenate(fks), np.concatenate(zetas)
+
     def fastest_decay(self) -> tuple[NDArray, NDArray]:
         r"""The frequency and damping of each mode's box with the shortest time constant
         :math:`1/(\zeta\omega_k)`: its highest ends, shape (K,) each [Hz], [-]. An uncertain

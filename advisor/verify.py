@@ -683,9 +683,11 @@ def _through_modes(
     The central and upper figures are NaN where the trace gives none: no stretch of two
     periods, or an averaging meter whose gain at the mode's frequency is below
     :data:`MIN_METER_GAIN`. A mode the job's area takes no part in is exactly 0. An uncertain
-    mode is filtered at its nominal (midpoint) frequency and damping: a trace is one signal of
-    many lines, with no single worst mode of the box; :func:`_safety` keeps the upper figure at
-    least the measured lines' worst over the box.
+    mode has no closed-form worst for a trace (one signal of many lines): its figures and bound
+    are the largest over samples of its box at its least damping
+    (:meth:`advisor.grid.ModalGrid.sample_modes`: a grid in f_k² and each declared line's worst
+    mode), and :func:`_safety` keeps the upper figure at least the measured lines' worst over the
+    box.
     """
     grid = study.grid
     inj = int(study.fleet.area_index[j])
@@ -696,23 +698,41 @@ def _through_modes(
     central = np.zeros(k)
     upper = np.zeros(k)
     reach = b_inj != 0
+    # an uncertain mode: the largest over samples of its box (ModalGrid.sample_modes)
+    lines_hz = study.harmonics / period_s
+    owner, fk_s, zeta_s = grid.sample_modes(np.flatnonzero(reach), lines_hz)
     if reach.any():
         peaks = trace_mode_peaks(
-            tr.time_s, tr.power_w * scale, grid.frequency_hz[reach], grid.damping_ratio[reach],
+            tr.time_s, tr.power_w * scale, fk_s, zeta_s,
             period_s, swing_w, averaging_s=averaging_s, min_meter_gain=MIN_METER_GAIN,
             period_spread=spread, declared_lines_w=declared_w,
         )  # fmt: skip
         c, u = peaks.central, peaks.upper
         if averaging_s > 0:
-            hidden = np.abs(np.sinc(grid.frequency_hz[reach] * averaging_s)) < MIN_METER_GAIN
+            hidden = np.abs(np.sinc(fk_s * averaging_s)) < MIN_METER_GAIN
             c, u = np.where(hidden, np.nan, c), np.where(hidden, np.nan, u)
-        central[reach], upper[reach] = c, u
+        central[reach] = _largest_of(owner, c, int(reach.sum()))
+        upper[reach] = _largest_of(owner, u, int(reach.sum()))
     # the envelope: the declared swing, or the samples' whole range where that is wider (a spike
     # between the levels the checks measure still drives the mode)
     width_w = max(swing_w, float(np.ptp(tr.power_w)) * scale)
-    bound = 0.5 * width_w * envelope_bound_s(grid.frequency_hz, grid.damping_ratio)
+    bound = np.array(0.5 * width_w * envelope_bound_s(grid.frequency_hz, grid.damping_ratio))
+    if reach.any():
+        bound[reach] = _largest_of(
+            owner, 0.5 * width_w * envelope_bound_s(fk_s, zeta_s), int(reach.sum())
+        )
     to_hz = (per_w * 1.0)[:, None] * weight
     return _Through(central[:, None] * to_hz, upper[:, None] * to_hz, bound[:, None] * to_hz)
+
+
+def _largest_of(owner: NDArray, values: NDArray, groups: int) -> NDArray:
+    """The largest of ``values`` in each group of ``owner`` (0 .. groups - 1); NaN where any
+    value of the group is NaN (a figure the trace does not give at one sample it does not
+    give for the box)."""
+    out = np.full(groups, -np.inf)
+    with np.errstate(invalid="ignore"):
+        np.maximum.at(out, owner, values)
+    return out
 
 
 def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Through,

@@ -34,12 +34,16 @@ the vertex without its damping term:               ``test_worst_mode_is_the_dens
 the midpoint mode in the coefficients:             the same four as the largest damping
 ``ModalGrid.mode_at`` returns the nominal arrays
 for an uncertain grid
+the trace through the midpoint only:               ``test_verify_upper_figure_covers_every_point_
+``ModalGrid.sample_modes`` returns the nominal     of_the_box`` (slow)
+mode for an uncertain grid
 =================================================  ===============================================
 """
 
 from __future__ import annotations
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -351,10 +355,11 @@ def test_danger_bands_contain_every_point_s(screened):
     assert sum(widths) > sum(centre)
 
 
-def test_plan_holds_at_every_point_of_the_box():
+@pytest.mark.parametrize("rule", ["envelope", "line"])
+def test_plan_holds_at_every_point_of_the_box(rule):
     """The optimiser's plan of an interval case, re-screened as scalar cases at every grid point
     of the box: safe everywhere, and on its binding row within the limit at the worst."""
-    for data in (_fleet_data("envelope"), _fleet_data("line")):
+    for data in (_fleet_data(rule),):
         case = case_from_dict(data)
         result = advisor.optimize(case)
         assert result.plan is not None
@@ -408,8 +413,6 @@ def test_degenerate_interval_is_the_scalar_exactly():
 def test_the_documented_example_runs():
     """The interval example of docs/case-format.md loads, screens unsafe where its midpoint
     alone is safe, and plans safely over a grid of its box."""
-    from pathlib import Path
-
     text = (Path(__file__).parents[1] / "docs" / "case-format.md").read_text(encoding="utf-8")
     block = text.split("<!-- uncertain-example -->", 1)[1].split("```yaml", 1)[1]
     data = yaml.safe_load(block.split("```", 1)[0])
@@ -439,3 +442,31 @@ def test_gain_lower_bound_holds_over_a_band_for_an_uncertain_mode():
     f = np.linspace(0.3, 1.0, 7001)
     peak = f[np.argmax(grid.gain_hz_per_w(f, 0, 0)[0])]
     assert abs(peak - F_BOX[0]) <= 1e-4
+
+
+@pytest.mark.slow  # 18 s on 2 cores: eleven line estimations of a 60 s trace
+def test_verify_upper_figure_covers_every_point_of_the_box():
+    """advisor verify of a trace against an interval case: its upper figure (the verdict's) is
+    at least the upper figure against every scalar case of a grid over the box, and the
+    verdict is never safer than the worst point's."""
+    from advisor.synth import synthesize
+    from advisor.telemetry import Trace
+    from advisor.verify import verify
+
+    data = yaml.safe_load(
+        (Path(__file__).parents[1] / "cases" / "uncertain.yaml").read_text(encoding="utf-8")
+    )
+    gpus = data["jobs"][0]["gpus"]
+    wave = synthesize(1.6, 0.8, gpus * 600 / 0.9, gpus * 100 / 0.9, 60, 20, seed=5)
+    trace = Trace(wave.time_s.to_numpy(), wave.power_w.to_numpy(), "synthetic")
+    box = verify(trace, case_from_dict(data), "frontier")
+    worst = 0.0
+    for fk, z in [(fk, Z_BOX[0]) for fk in _x_grid(*F_BOX, 9)] + [(0.62, Z_BOX[1])]:
+        point = verify(trace, _at(data, fk, z), "frontier")
+        up = point.modes["deviation_upper_mhz"].to_numpy()
+        assert np.all(box.modes["deviation_upper_mhz"].to_numpy() >= up * (1 - 1e-12)), (fk, z)
+        fleet = point.fleet["deviation_upper_mhz"].to_numpy()
+        assert np.all(box.fleet["deviation_upper_mhz"].to_numpy() >= fleet * (1 - 1e-12))
+        worst = max(worst, float(up.max()))
+    assert worst > data["max_deviation_mhz"]  # some point of the box is unsafe
+    assert set(box.modes["verdict"]) == {"unsafe"}
