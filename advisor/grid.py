@@ -561,7 +561,7 @@ class ModalGrid:
         """
         mode = np.atleast_1d(np.asarray(mode, int))
         lines = np.asarray(f_lines_hz, float).ravel()
-        owner, fks, zetas = [], [], []
+        owner, fks, zetas = [np.empty(0, int)], [np.empty(0)], [np.empty(0)]
         for i, k in enumerate(mode):
             lo, hi = self.frequency_range_hz[0][k], self.frequency_range_hz[1][k]
             if not self.uncertain or (

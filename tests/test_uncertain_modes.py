@@ -470,3 +470,20 @@ def test_verify_upper_figure_covers_every_point_of_the_box():
         worst = max(worst, float(up.max()))
     assert worst > data["max_deviation_mhz"]  # some point of the box is unsafe
     assert set(box.modes["verdict"]) == {"unsafe"}
+
+
+def test_sample_modes_of_a_box_and_of_none():
+    """The samples of an uncertain mode lie in its box at its least damping, hold both ends and
+    each line's worst mode; a known mode is its own one sample; no mode gives no sample."""
+    grid = Study.from_case(case_from_dict(_fleet_data("envelope"))).grid
+    lines = np.array([0.3, 0.6, 0.625, 0.9])
+    owner, fk, zeta = grid.sample_modes([0, 1], lines, points=5)
+    box = fk[owner == 0]
+    assert box.min() == F_BOX[0]
+    assert box.max() == F_BOX[1]
+    assert np.all(zeta[owner == 0] == Z_BOX[0])
+    for f in (0.6, 0.625):  # inside the box: the vertex f sqrt(1 - 2 zeta_lo^2)
+        assert np.min(np.abs(box - f * np.sqrt(1 - 2 * Z_BOX[0] ** 2))) < 1e-12
+    assert fk[owner == 1].tolist() == [0.3]
+    assert zeta[owner == 1].tolist() == [0.08]
+    assert [x.size for x in grid.sample_modes([], lines)] == [0, 0, 0]
