@@ -110,7 +110,10 @@ class ScreenResult:
         reach the mode]; ``deviation_mhz`` is the job alone at its requested size under the
         rule; ``danger_bands`` the periods [s] where that size fails; ``crossing_time_s`` eq. (7)
         with that deviation as the steady amplitude (``inf`` if within the limit);
-        ``tie_line_mw`` the fundamental's tie-line swing.
+        ``tie_line_mw`` the fundamental's tie-line swing. On an uncertain mode (intervals)
+        every figure holds over its box: deviations and tie-line swings at each line's worst
+        mode, ``n_star_min`` at the box's least floor (f_lo, ζ_lo), ``crossing_time_s`` a lower
+        bound (the worst amplitude with the box's shortest time constant).
     fleet : pandas.DataFrame
         One row per mode × observed area (:data:`FLEET_COLUMNS`): every job together at its
         requested schedule, under the rule.
