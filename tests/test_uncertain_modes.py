@@ -487,3 +487,17 @@ def test_sample_modes_of_a_box_and_of_none():
     assert fk[owner == 1].tolist() == [0.3]
     assert zeta[owner == 1].tolist() == [0.08]
     assert [x.size for x in grid.sample_modes([], lines)] == [0, 0, 0]
+
+
+def test_report_states_the_box_of_an_uncertain_mode():
+    """The report's modal table gives an uncertain mode's intervals and the range of its time
+    constant 1/(zeta 2 pi f_k) over the box's corners (from 1/(0.05 2 pi 0.66) = 4.82 s to
+    1/(0.02 2 pi 0.58) = 13.72 s); a known mode stays a number."""
+    from advisor.report import _modal_data
+
+    table = _modal_data(case_from_dict(_fleet_data("envelope")))
+    assert table["f_k [Hz]"].tolist() == ["0.58–0.66", 0.3]
+    assert table["ζ_k"].tolist() == ["0.02–0.05", 0.08]
+    tau = table["time constant [s]"][0]
+    assert tau == "4.823–13.72"
+    assert table["time constant [s]"][1] == pytest.approx(1 / (0.08 * 2 * np.pi * 0.3), rel=1e-12)
