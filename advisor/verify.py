@@ -350,7 +350,7 @@ def verify(
     t_scan = study.scan_periods_s
     t_lo = min(t_scan[0], spec.requested_period_s) / 2.0
     t_hi = max(t_scan[1], spec.requested_period_s) * 2.0
-    f_modes = study.grid.frequency_hz[
+    f_modes = study.grid.frequency_range_hz[1][  # an uncertain mode's highest frequency
         study.grid.participation[:, int(study.fleet.area_index[j])] != 0
     ]
     nyquist = 0.5 / tr.sample_interval_s
@@ -682,7 +682,12 @@ def _through_modes(
 
     The central and upper figures are NaN where the trace gives none: no stretch of two
     periods, or an averaging meter whose gain at the mode's frequency is below
-    :data:`MIN_METER_GAIN`. A mode the job's area takes no part in is exactly 0.
+    :data:`MIN_METER_GAIN`. A mode the job's area takes no part in is exactly 0. An uncertain
+    mode has no closed-form worst for a trace (one signal of many lines): its figures and bound
+    are the largest over samples of its box at its least damping
+    (:meth:`advisor.grid.ModalGrid.sample_modes`: a grid in f_k² and each declared line's worst
+    mode), and :func:`_safety` keeps the upper figure at least the measured lines' worst over the
+    box.
     """
     grid = study.grid
     inj = int(study.fleet.area_index[j])
@@ -693,23 +698,41 @@ def _through_modes(
     central = np.zeros(k)
     upper = np.zeros(k)
     reach = b_inj != 0
+    # an uncertain mode: the largest over samples of its box (ModalGrid.sample_modes)
+    lines_hz = study.harmonics / period_s
+    owner, fk_s, zeta_s = grid.sample_modes(np.flatnonzero(reach), lines_hz)
     if reach.any():
         peaks = trace_mode_peaks(
-            tr.time_s, tr.power_w * scale, grid.frequency_hz[reach], grid.damping_ratio[reach],
+            tr.time_s, tr.power_w * scale, fk_s, zeta_s,
             period_s, swing_w, averaging_s=averaging_s, min_meter_gain=MIN_METER_GAIN,
             period_spread=spread, declared_lines_w=declared_w,
         )  # fmt: skip
         c, u = peaks.central, peaks.upper
         if averaging_s > 0:
-            hidden = np.abs(np.sinc(grid.frequency_hz[reach] * averaging_s)) < MIN_METER_GAIN
+            hidden = np.abs(np.sinc(fk_s * averaging_s)) < MIN_METER_GAIN
             c, u = np.where(hidden, np.nan, c), np.where(hidden, np.nan, u)
-        central[reach], upper[reach] = c, u
+        central[reach] = _largest_of(owner, c, int(reach.sum()))
+        upper[reach] = _largest_of(owner, u, int(reach.sum()))
     # the envelope: the declared swing, or the samples' whole range where that is wider (a spike
     # between the levels the checks measure still drives the mode)
     width_w = max(swing_w, float(np.ptp(tr.power_w)) * scale)
-    bound = 0.5 * width_w * envelope_bound_s(grid.frequency_hz, grid.damping_ratio)
+    bound = np.array(0.5 * width_w * envelope_bound_s(grid.frequency_hz, grid.damping_ratio))
+    if reach.any():
+        bound[reach] = _largest_of(
+            owner, 0.5 * width_w * envelope_bound_s(fk_s, zeta_s), int(reach.sum())
+        )
     to_hz = (per_w * 1.0)[:, None] * weight
     return _Through(central[:, None] * to_hz, upper[:, None] * to_hz, bound[:, None] * to_hz)
+
+
+def _largest_of(owner: NDArray, values: NDArray, groups: int) -> NDArray:
+    """The largest of ``values`` in each group of ``owner`` (0 .. groups - 1); NaN where any
+    value of the group is NaN (a figure the trace does not give at one sample it does not
+    give for the box)."""
+    out = np.full(groups, -np.inf)
+    with np.errstate(invalid="ignore"):
+        np.maximum.at(out, owner, values)
+    return out
 
 
 def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Through,
@@ -734,10 +757,11 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
     weight = np.abs(grid.participation[:, inj][:, None] * grid.participation[:, obs])  # (K, O)
 
     def gain(f_hz):  # f_hz (K, 1, N) or (1, 1, N) -> unit-participation gain (K, 1, N)
+        fk, zeta = grid.mode_at(f_hz, np.arange(k)[:, None, None])  # an uncertain mode's worst
         return frequency_gain_hz_per_w(
             f_hz,
-            grid.frequency_hz[:, None, None],
-            grid.damping_ratio[:, None, None],
+            fk,
+            zeta,
             grid.equivalent_energy_j[:, None, None],
             1.0,
             1.0,
@@ -745,10 +769,13 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
         )
 
     f_lines = n * est.frequency_hz
-    # the gain peaks at f = f_k, so its largest value over an interval is at f_k clipped to it
+    # the gain peaks at f = f_k (an uncertain mode's worst gain at f_lo,
+    # ModalGrid.peak_frequency_hz), so its largest value over an interval is there, clipped to it
     half = SIGMAS * est.frequency_std_hz * n if math.isfinite(est.frequency_std_hz) else n * 0.0
     f_worst = np.clip(
-        grid.frequency_hz[:, None, None], (f_lines - half)[None, None], (f_lines + half)[None, None]
+        grid.peak_frequency_hz[:, None, None],
+        (f_lines - half)[None, None],
+        (f_lines + half)[None, None],
     )
     lines_est = gain(f_lines[None, None, :]) * weight[..., None] * amp  # (K, O, N)
     lines_up = gain(f_worst) * weight[..., None] * (amp + SIGMAS * amp_std)
@@ -767,6 +794,10 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
     if envelope_holds:
         fig_up = np.minimum(fig_up, through.bound)
         fig_est = np.minimum(fig_est, fig_up)
+    if grid.uncertain:
+        # the trace's own figures and the envelope's bound are at the nominal (midpoint) mode;
+        # the upper figure is never below the measured lines' worst over the box
+        fig_up = np.maximum(fig_up, np.maximum(dev_up, dev_up_all))
 
     km, om = np.meshgrid(np.arange(k), np.arange(o), indexing="ij")
     mode_names = np.array(grid.mode_names, dtype=object)[km.ravel()]
@@ -797,7 +828,7 @@ def _safety(study: Study, j: int, est: LineEstimate, amp, amp_std, through: _Thr
     n_gpu[j] = 1.0
     f_all = np.array(np.broadcast_to(f_ideal, c_ideal.shape))
     f_all[:, :, j] = f_lines
-    coincide = grid.damping_ratio * grid.frequency_hz
+    coincide = grid.coincidence_hz(0.0)  # an uncertain mode's widest
     out = []
     for lines_j in (lines_est, lines_up):
         c_all = c_ideal.copy()
