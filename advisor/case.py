@@ -41,6 +41,7 @@ __all__ = [
     "PowerSmoothing",
     "ScheduleOption",
     "Site",
+    "Startup",
     "load_case",
     "packaged_cases",
     "read_case_data",
@@ -203,6 +204,16 @@ class PowerSmoothing(_Strict):
     )
 
 
+class Startup(_Strict):
+    """How the jobs start (read by the time-domain check only)."""
+
+    stagger_s: NonNegative = Field(
+        0.0,
+        description="Start the jobs in the case's order, each this long after the one before; "
+        "added to each job's own start_s [s].",
+    )
+
+
 class Job(_Strict):
     """A synchronous training job as requested, and what its owner can change."""
 
@@ -358,6 +369,9 @@ class Case(_Strict):
     sites: dict[Name, Site] = Field(min_length=1)
     jobs: list[Job] = Field(min_length=1)
     costs: Costs | None = Field(None, description="Prices the remedies are ranked by.")
+    startup: Startup | None = Field(
+        None, description="How the jobs start: the stagger between consecutive jobs."
+    )
     grid: NetworkGrid | None = Field(
         None, description="Screen on a dynamic network model instead of the two-area reduction."
     )

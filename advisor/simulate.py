@@ -48,11 +48,27 @@ __all__ = [
     "job_breakpoints",
     "modal_speed",
     "planned_case",
+    "shortest_soft_start_s",
+    "shortest_stagger_s",
     "simulate",
+    "soft_start_lost_s",
     "square_wave_switches",
+    "staggered_case",
+    "startup_runs",
     "steady_bound_mhz",
     "time_domain_check",
+    "together_case",
 ]
+
+#: Resolution of the computed soft start and stagger [s]: the length stated is a whole multiple
+#: of it, simulated within the limit, and one step shorter is simulated over it.
+REMEDY_RESOLUTION_S = 0.1
+
+#: Phases of the later jobs' cycles at which a stagger is simulated (:func:`shortest_stagger_s`).
+STAGGER_PHASES = 8
+
+#: The longest soft start or stagger sought, in slowest modal time constants 1/(ζ ω_k) [-].
+REMEDY_MAX_TAUS = 40.0
 
 RESULT_COLUMNS = [
     "mode",
@@ -127,6 +143,11 @@ class SimulationResult:
         instants and extrema, for plots.
     started_soft_s : float
         The soft start this run was asked for [s] (0: every job starts from rest at full swing).
+    stagger_s, stagger_peak_mhz : float
+        Where the start-up exceeds the limit and the case has two jobs or more: the shortest
+        stagger between consecutive jobs' starts (:func:`shortest_stagger_s`) and the run's
+        largest peak with it [mHz] (``nan``: not sought, or none up to
+        :data:`REMEDY_MAX_TAUS` time constants).
     """
 
     case: Case
@@ -134,6 +155,8 @@ class SimulationResult:
     results: pd.DataFrame
     traces: dict[str, dict[str, NDArray]]
     started_soft_s: float = 0.0
+    stagger_s: float = math.nan
+    stagger_peak_mhz: float = math.nan
 
     def deviation_mhz(self, mode: str, area: str, times_s: NDArray) -> NDArray:
         """The signed frequency deviation of ``area`` on ``mode`` at any instants [mHz]."""
@@ -462,9 +485,15 @@ def simulate(
     soft_start_check_s : float, optional
         Where the start-up transient exceeds the limit although the steady state does not
         (``startup_violation``), the run is repeated with every job ramped in over this time
-        (default five of the slowest modal time constants rounded up to whole seconds, at most
-        half the run) and ``soft_start_peak_mhz`` says what the soft start leaves;
-        :func:`time_domain_check` puts it in words.
+        and ``soft_start_peak_mhz`` says what the soft start leaves; by default the time is
+        computed, the shortest soft start whose simulated peak stays within the limit
+        (:func:`shortest_soft_start_s`), and with two jobs or more the shortest stagger of
+        their starts too (:func:`shortest_stagger_s`); :func:`time_domain_check` puts both in
+        words.
+
+    A case's ``startup.stagger_s`` is folded into the jobs' ``start_s`` first
+    (:func:`staggered_case`). The default duration is lengthened by ``soft_start_s``, so that
+    the ramp is followed by as long a run as a start at full swing.
 
     Both non-ideal options lower the spectral lines: the ideal square wave is the upper bound
     the screen rests on.
@@ -472,12 +501,12 @@ def simulate(
     case = load_case(case)
     if plan:
         case = planned_case(case)
+    given = case  # its stagger, if any, not yet folded in
+    case = staggered_case(case)
     study = Study.from_case(case)
     grid = study.grid
-    taus = time_constant_s(grid.frequency_hz, grid.damping_ratio)
     if duration_s is None:
-        longest = float(study.fleet.iteration_period_s.max())
-        duration_s = float(max(120.0, 10.0 * float(np.max(taus)), 30.0 * longest))
+        duration_s = default_duration_s(case) + float(soft_start_s)
     end = float(duration_s)
     t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, soft_start_s)
     rows, traces = [], {}
@@ -520,14 +549,183 @@ def simulate(
     table["startup_violation"] = (table["peak_mhz"] > lim_mhz) & (bound <= lim_mhz)
     table["soft_start_s"] = math.nan
     table["soft_start_peak_mhz"] = math.nan
+    stagger = (math.nan, math.nan)
     if table["startup_violation"].any() and soft_start_s == 0 and _bound:
-        # how much a soft start removes: ramp every job in over five of the slowest modal time
-        # constants (whole seconds, so that the length stated is the length simulated)
-        soft = soft_start_check_s or float(math.ceil(min(5.0 * float(np.max(taus)), 0.5 * end)))
-        again = simulate(case, end, False, ramp_s, comm_power_w, soft, _bound=False).results
+        if soft_start_check_s:  # the soft start asked for
+            soft = float(soft_start_check_s)
+            again = simulate(case, end + soft, False, ramp_s, comm_power_w, soft, _bound=False)
+            peaks = again.results["peak_mhz"].to_numpy()
+        else:  # the shortest that keeps the run within the limit
+            soft, peaks = shortest_soft_start_s(case, end, ramp_s, comm_power_w)
         table["soft_start_s"] = soft
-        table["soft_start_peak_mhz"] = again["peak_mhz"].to_numpy()
-    return SimulationResult(case, end, table, traces, float(soft_start_s))
+        table["soft_start_peak_mhz"] = peaks
+        if len(case.jobs) > 1:
+            s_, p_ = shortest_stagger_s(given, end, ramp_s, comm_power_w)
+            stagger = (s_, float(p_.max()))
+    return SimulationResult(case, end, table, traces, float(soft_start_s), *stagger)
+
+
+def default_duration_s(case: Case) -> float:
+    """The default run [s]: ten of the slowest modal time constants, or thirty of the longest
+    iteration periods, at least 120 s."""
+    study = Study.from_case(case)
+    taus = time_constant_s(study.grid.frequency_hz, study.grid.damping_ratio)
+    longest = float(study.fleet.iteration_period_s.max())
+    return float(max(120.0, 10.0 * float(np.max(taus)), 30.0 * longest))
+
+
+def staggered_case(case: Case, stagger_s: float | None = None) -> Case:
+    """The case with a start stagger folded into its jobs' ``start_s``.
+
+    Job i (in the case's order, from 0) starts ``i * stagger_s`` after its own ``start_s``;
+    ``stagger_s`` defaults to the case's ``startup.stagger_s`` (0 without a ``startup``
+    block). The case returned has no ``startup`` block, so folding twice adds nothing.
+    """
+    if stagger_s is None:
+        stagger_s = case.startup.stagger_s if case.startup is not None else 0.0
+    if case.startup is None and stagger_s == 0:
+        return case
+    jobs = [
+        j.model_copy(update={"start_s": j.start_s + i * float(stagger_s)})
+        for i, j in enumerate(case.jobs)
+    ]
+    return case.model_copy(update={"jobs": jobs, "startup": None})
+
+
+def together_case(case: Case) -> Case:
+    """The case with every job starting at t = 0 (no stagger, every ``start_s`` 0)."""
+    jobs = [j.model_copy(update={"start_s": 0.0}) for j in case.jobs]
+    return case.model_copy(update={"jobs": jobs, "startup": None})
+
+
+def _slowest_tau_s(case: Case) -> float:
+    grid = Study.from_case(case).grid
+    return float(np.max(time_constant_s(grid.frequency_hz, grid.damping_ratio)))
+
+
+def _shortest(peaks_of, limit_mhz: float, from_s: float, first_s: float, cap_s: float):
+    """The shortest length on the grid of :data:`REMEDY_RESOLUTION_S` above ``from_s`` whose
+    run stays within the limit, by bisection on the simulation.
+
+    ``peaks_of(x)`` simulates with length ``x`` and returns the rows' peaks [mHz]; ``from_s``
+    is taken to exceed the limit (the run that asked for a remedy). The bracket is found by
+    doubling from ``first_s`` up to ``cap_s``, then halved to one step: the length returned is
+    simulated within the limit and one step shorter is simulated over it. The peak is not
+    proven monotone in the length, so a shorter length outside the bracket may pass too; the
+    length returned is never unsafe, being the one simulated. Returns ``(cap_s, its peaks)``
+    when even ``cap_s`` exceeds the limit.
+    """
+    step = REMEDY_RESOLUTION_S
+    k_lo = math.floor(from_s / step + 1e-9)
+    cap = max(k_lo + 1, math.ceil(cap_s / step - 1e-9))
+    k_hi = min(cap, max(k_lo + 1, math.ceil(first_s / step - 1e-9)))
+    seen: dict[int, NDArray] = {}
+
+    def peaks(k: int) -> NDArray:
+        if k not in seen:
+            seen[k] = np.asarray(peaks_of(round(k * step, 9)), float)
+        return seen[k]
+
+    while peaks(k_hi).max() > limit_mhz:
+        if k_hi >= cap:
+            return round(k_hi * step, 9), peaks(k_hi)
+        k_lo, k_hi = k_hi, min(cap, 2 * k_hi)
+    while k_hi - k_lo > 1:
+        mid = (k_lo + k_hi) // 2
+        if peaks(mid).max() <= limit_mhz:
+            k_hi = mid
+        else:
+            k_lo = mid
+    return round(k_hi * step, 9), peaks(k_hi)
+
+
+def shortest_soft_start_s(
+    case: Case, duration_s: float, ramp_s: float = 0.0, comm_power_w: float | None = None
+) -> tuple[float, NDArray]:
+    """The shortest soft start (every job's swing ramped in cycle by cycle, to
+    ``(c + 1) T / soft_start_s`` of full in cycle c) whose run from rest stays within the limit.
+
+    Bisection on the simulation (:func:`_shortest`, to :data:`REMEDY_RESOLUTION_S`), each run
+    ``duration_s`` longer than its ramp, from five of the slowest modal time constants up to
+    :data:`REMEDY_MAX_TAUS` of them.
+
+    Returns
+    -------
+    soft_start_s : float
+        The length [s] (the cap if none within it suffices).
+    peaks_mhz : numpy.ndarray
+        Every row's peak of the run with it [mHz], in :func:`simulate`'s order.
+    """
+    tau = _slowest_tau_s(case)
+
+    def peaks_of(soft: float) -> NDArray:
+        run = simulate(case, duration_s + soft, False, ramp_s, comm_power_w, soft, _bound=False)
+        return run.results["peak_mhz"].to_numpy(float)
+
+    return _shortest(peaks_of, float(case.max_deviation_mhz), 0.0, 5.0 * tau, REMEDY_MAX_TAUS * tau)
+
+
+def shortest_stagger_s(
+    case: Case, duration_s: float, ramp_s: float = 0.0, comm_power_w: float | None = None
+) -> tuple[float, NDArray]:
+    """The shortest stagger between consecutive jobs' starts (in the case's order, on top of
+    each job's ``start_s``) whose run stays within the limit, by bisection on the simulation
+    from the case's own ``startup.stagger_s`` (:func:`_shortest`), each run ``duration_s``
+    longer than the last job's delay, up to :data:`REMEDY_MAX_TAUS` slowest time constants.
+
+    A stagger is kept to a second, not to the instant of a cycle: a job that starts a fraction
+    of a period later only shifts its phase against the others, which can lower the peak at
+    one stagger and not at the next. So each stagger is simulated at
+    :data:`STAGGER_PHASES` phases of the later jobs (job i's ``phase_s`` moved by
+    ``i m / STAGGER_PHASES`` of its period, m = 0, 1, ...), and its peak is the largest: a
+    sample of the phases, exhaustive for none but two jobs' relative phase on that grid.
+
+    Returns ``(stagger_s, every row's peak with it [mHz])``, the cap if none within it suffices.
+    """
+    tau = _slowest_tau_s(case)
+    given = case.startup.stagger_s if case.startup is not None else 0.0
+    n = len(case.jobs)
+
+    def shifted(m: int) -> Case:
+        jobs = [
+            j.model_copy(
+                update={
+                    "phase_s": j.phase_s + (i * m / STAGGER_PHASES % 1.0) * j.requested_period_s
+                }
+            )
+            for i, j in enumerate(case.jobs)
+        ]
+        return case.model_copy(update={"jobs": jobs})
+
+    phased = [shifted(m) for m in range(STAGGER_PHASES)]
+
+    def peaks_of(stagger: float) -> NDArray:
+        peaks = [
+            simulate(
+                staggered_case(c, stagger), duration_s + (n - 1) * stagger, False, ramp_s,
+                comm_power_w, 0.0, _bound=False,
+            ).results["peak_mhz"].to_numpy(float)
+            for c in phased
+        ]  # fmt: skip
+        return np.max(peaks, axis=0)
+
+    first = max(2.0 * given, tau)
+    return _shortest(peaks_of, float(case.max_deviation_mhz), given, first, REMEDY_MAX_TAUS * tau)
+
+
+def soft_start_lost_s(period_s: float, soft_start_s: float) -> float:
+    r"""Seconds of full compute a job loses per start to a soft start [s].
+
+    In cycle c of the ramp the job runs at :math:`a_c = \min(1, (c+1)T/S)` of its swing (its
+    compute taken to scale with the power above its floor), so it loses
+    :math:`\sum_c T (1 - a_c)`; for S a whole number m of periods that is
+    :math:`T (m - 1) / 2`, about half the ramp.
+    """
+    if soft_start_s <= 0:
+        return 0.0
+    c = np.arange(math.ceil(soft_start_s / period_s) + 1)
+    share = np.minimum(1.0, (c + 1) * period_s / soft_start_s)
+    return float(np.sum(period_s * (1.0 - share)))
 
 
 @dataclass(frozen=True)
@@ -558,6 +756,10 @@ class TimeDomainCheck:
         The soft start the run itself had [s] (0: from rest at full swing).
     steady_bound_mhz, steady_bound_mode, steady_bound_area : float, str, str
         The largest steady bound over the rows [mHz] and its row.
+    stagger_s, stagger_peak_mhz : float
+        The shortest stagger between consecutive jobs' starts that keeps the run within the
+        limit, and the run's peak with it [mHz] (``nan``: not sought; see
+        :attr:`SimulationResult.stagger_s`).
     """
 
     limit_mhz: float
@@ -573,6 +775,8 @@ class TimeDomainCheck:
     steady_bound_mhz: float = 0.0
     steady_bound_mode: str = ""
     steady_bound_area: str = ""
+    stagger_s: float = math.nan
+    stagger_peak_mhz: float = math.nan
 
     @property
     def exceeds(self) -> bool:
@@ -588,6 +792,31 @@ class TimeDomainCheck:
             and math.isfinite(self.soft_start_peak_mhz)
             and self.soft_start_peak_mhz <= self.limit_mhz
         )
+
+    @property
+    def stagger_suffices(self) -> bool:
+        """Only the start-up exceeds, and the stagger found brings every row within."""
+        return (
+            self.startup_exceeds
+            and not self.steady_exceeds
+            and math.isfinite(self.stagger_peak_mhz)
+            and self.stagger_peak_mhz <= self.limit_mhz
+        )
+
+    def _stagger_text(self) -> str:
+        return (
+            f"start the jobs {self.stagger_s:g} s apart in the case's order (simulated, the "
+            f"peak is then {self.stagger_peak_mhz:.2f} mHz)"
+        )
+
+    def _fixes(self) -> str:
+        """The start-up remedies that suffice, in words ("" when none does)."""
+        fixes = []
+        if self.soft_start_suffices:
+            fixes.append(f"start every job with {self._soft_start_text()}")
+        if self.stagger_suffices:
+            fixes.append(self._stagger_text())
+        return ", or ".join(fixes)
 
     @property
     def size_share(self) -> float:
@@ -615,8 +844,8 @@ class TimeDomainCheck:
             f"run every job at no more than {100 * self.size_share:.1f} % of its GPUs "
             "(the response is linear in the sizes)"
         )
-        if self.soft_start_suffices:
-            return f"start every job with {self._soft_start_text()}"
+        if self._fixes():
+            return self._fixes()
         if self.startup_exceeds and not self.steady_exceeds and self.started_soft_s > 0:
             return (
                 f"start with a soft start longer than {self.started_soft_s:g} s, checked with "
@@ -667,10 +896,12 @@ class TimeDomainCheck:
             )
         if self.steady_exceeds:
             return f"the simulated steady state exceeds the limit ({where}): {self.remedy()}"
-        if self.soft_start_suffices:
+        if self.soft_start_suffices or self.stagger_suffices:
+            fixes = self._fixes().replace("start every job with", "every job is started with")
+            fixes = fixes.replace("start the jobs", "the jobs are started")
             return (
                 f"steady state within the limit; start-up from rest exceeds it ({where}) unless "
-                f"every job is started with {self._soft_start_text()}"
+                f"{fixes}"
             )
         start = (
             f"start-up with a soft start over {self.started_soft_s:g} s"
@@ -687,6 +918,7 @@ class TimeDomainCheck:
             out[key] = None if isinstance(v, float) and not math.isfinite(v) else v
         out["exceeds"] = self.exceeds
         out["soft_start_suffices"] = self.soft_start_suffices
+        out["stagger_suffices"] = self.stagger_suffices
         out["sentence"] = self.sentence()
         out["remedy"] = self.remedy()
         return out
@@ -721,7 +953,34 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
         steady_bound_mhz=float(bound_row["steady_bound_mhz"]),
         steady_bound_mode=str(bound_row["mode"]),
         steady_bound_area=str(bound_row["area"]),
+        stagger_s=float(sim.stagger_s),
+        stagger_peak_mhz=float(sim.stagger_peak_mhz),
     )
+
+
+def startup_runs(case: Case, sim: SimulationResult) -> dict[str, Any]:
+    """The start-up of ``case`` (as ``sim`` ran it, its stagger folded in) beside every job
+    starting together at t = 0, in JSON form.
+
+    Keys: ``stagger_s`` (the case's ``startup.stagger_s``, 0 without it), ``as_given_peak_mhz``
+    (``sim``'s largest peak), ``together_peak_mhz`` (the run with every job at t = 0: ``sim``
+    itself where no job starts late), ``together_exceeds`` and ``limit_mhz``.
+    """
+    limit = float(case.max_deviation_mhz)
+    staggered = case.startup is not None and case.startup.stagger_s > 0
+    late = staggered or any(j.start_s > 0 for j in case.jobs)
+    peak = float(sim.results["peak_mhz"].max())
+    together = peak
+    if late:
+        run = simulate(together_case(case), sim.duration_s, _bound=False)
+        together = float(run.results["peak_mhz"].max())
+    return {
+        "stagger_s": float(case.startup.stagger_s) if case.startup is not None else 0.0,
+        "as_given_peak_mhz": peak,
+        "together_peak_mhz": together,
+        "together_exceeds": together > limit,
+        "limit_mhz": limit,
+    }
 
 
 def _with_point(times: NDArray, speed: NDArray, segs: tuple, at_s: float):

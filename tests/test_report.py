@@ -200,7 +200,7 @@ def test_a_start_up_violation_is_never_a_green_banner(tmp_path, plan):
     cls, text = mine[0]
     assert cls == "warn"  # not green
     assert html.unescape(text).startswith(f"{what}: {check.sentence()}")
-    assert "soft start over 45 s" in text
+    assert "soft start over 21 s" in text  # computed: tests/test_startup_remedies.py
     assert "No start-up transient exceeds" not in page
     data_json = json.loads((out / "report.json").read_text())
     startup = [a for a in data_json["assumptions"] if a.startswith("Start-up.")]

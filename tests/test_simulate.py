@@ -260,9 +260,10 @@ def zero_margin_startup_case(**job):
     return case_from_dict(data)
 
 
-#: Five modal time constants 1/(ζ ω_k) of the two-area mode (ζ = 0.03, f = 0.6 Hz: 8.84 s),
-#: 44.2 s, rounded up to whole seconds: the soft start the simulation tries.
-SOFT_START_S = 45.0
+#: The shortest soft start that keeps this case within the limit, computed by bisection on the
+#: simulation (issue 18, item 4; checked against the closed-form response in
+#: tests/test_startup_remedies.py): 21 s, where five time constants (45 s) were tried before.
+SOFT_START_S = 21.0
 
 
 def test_a_zero_margin_start_from_rest_is_a_violation_with_its_soft_start():
@@ -277,9 +278,8 @@ def test_a_zero_margin_start_from_rest_is_a_violation_with_its_soft_start():
     assert check.exceeds
     assert check.startup_exceeds
     assert not check.steady_exceeds
-    tau = 1 / (0.03 * 2 * math.pi * 0.6)
-    assert check.soft_start_s == SOFT_START_S == math.ceil(5 * tau)
-    # the soft start it names does what it says: the same case ramped in over 45 s stays within
+    assert check.soft_start_s == SOFT_START_S
+    # the soft start it names does what it says: the same case ramped in over 21 s stays within
     soft = simulate(case, soft_start_s=SOFT_START_S).results.iloc[0]
     assert soft["peak_mhz"] <= 40.0
     assert check.soft_start_suffices
@@ -288,7 +288,7 @@ def test_a_zero_margin_start_from_rest_is_a_violation_with_its_soft_start():
     assert text.startswith("steady state within the limit; start-up from rest exceeds it")
     assert f"{row['peak_mhz']:.2f} mHz against 40 mHz" in text
     assert f"first at {row['crossing_time_s']:.1f} s" in text
-    assert "unless every job is started with a soft start over 45 s" in text
+    assert "unless every job is started with a soft start over 21 s" in text
 
 
 def test_a_soft_start_too_short_says_so_and_names_another_change():
@@ -320,7 +320,7 @@ def test_simulate_command_names_the_start_up_violation_and_its_soft_start(tmp_pa
     assert res.exit_code == 0, res.output
     out = " ".join(res.output.split())
     assert "TIME DOMAIN: as requested, steady state within the limit; start-up from rest" in out
-    assert "soft start over 45 s" in out
+    assert "soft start over 21 s" in out
     # the paper's case on resonance exceeds in steady state (75.2 mHz, Sec. IV-D): no soft start
     steady = " ".join(runner.invoke(app, ["simulate", "ieee39"]).output.split())
     assert "TIME DOMAIN: as requested, the simulated steady state exceeds the limit" in steady

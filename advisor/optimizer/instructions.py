@@ -364,20 +364,30 @@ def _plan_text(case: Case, opts: Options, x: int, n: int, request: int) -> str:
 
 
 def time_domain_rows(
-    case: Case, plan_gpus: NDArray, plan_theta: NDArray, check
+    case: Case, plan_gpus: NDArray, plan_theta: NDArray, check, plan_period_s=None
 ) -> list[Alternative]:
-    """Per planned job on a mode the plan's run from rest exceeds: the change that fixes it.
+    """Per planned job, the change that fixes a run from rest that exceeds the limit.
 
     ``check`` is the :class:`~advisor.simulate.TimeDomainCheck` of the plan simulated from rest
-    (``plan_gpus`` its sizes and ``plan_theta`` its throughputs relative to the requests, one
-    per job of ``case``). Where only the start-up exceeds, the row
-    is a soft start of the length the simulation tried (every job ramped in together), marked
-    ``recommended`` beside the plan's change; where the steady state exceeds too, a resize to
-    the share of the sizes at which the run peaks at the limit. Its wording is the check's own
-    (:meth:`~advisor.simulate.TimeDomainCheck.remedy`), so the instructions say what the
-    report and the terminal say. ``throughput_change`` is relative to the request, the plan's
-    change included (a soft start itself loses nothing in steady state).
+    (``plan_gpus`` its sizes, ``plan_theta`` its throughputs relative to the requests and
+    ``plan_period_s`` its periods, default the requested ones, one per job of ``case``).
+    Where only the start-up exceeds, every planned job gets a ``soft start`` row of the
+    computed length (:func:`~advisor.simulate.shortest_soft_start_s`: every job ramped in
+    together) and, where a stagger was found (:func:`~advisor.simulate.shortest_stagger_s`),
+    every planned job after the first a ``stagger start`` row; the remedy that loses fewer
+    GPU-hours in all is ``recommended``. Where the steady state exceeds too, a resize to the
+    share of the sizes at which the run peaks at the limit, on the mode that exceeds. The
+    wording is the check's own (:meth:`~advisor.simulate.TimeDomainCheck.remedy`), so the
+    instructions say what the report and the terminal say.
+
+    ``throughput_change`` is relative to the request, the plan's change included: a soft start
+    or a wait loses the GPU-hours not computed while ramping
+    (:func:`~advisor.simulate.soft_start_lost_s`) or waiting, counted at one start a day
+    (:data:`~advisor.remedies.HOURS_PER_DAY`); ``cost_per_day`` prices them at the case's
+    ``lost_throughput_per_gpu_hour``.
     """
+    from ..simulate import soft_start_lost_s
+
     if not check.exceeds:
         return []
     study = Study.from_case(case)
@@ -393,23 +403,78 @@ def time_domain_rows(
             else ""
         )
     )
+    periods = (
+        np.array([j.requested_period_s for j in case.jobs])
+        if plan_period_s is None
+        else np.asarray(plan_period_s, float)
+    )
+    day_s = HOURS_PER_DAY * 3600.0
+    planned = [j for j in range(len(case.jobs)) if plan_gpus[j] > 0]
+
+    def share_kept(j: int) -> float:
+        return float(plan_gpus[j]) * min(1.0, float(plan_theta[j])) / case.jobs[j].gpus
+
+    def cost(j: int, lost_s: float) -> tuple[float, float, str]:
+        gpu_h = float(plan_gpus[j]) * lost_s / 3600.0
+        change = share_kept(j) * (1.0 - lost_s / day_s) - 1.0
+        text = (
+            f"{gpu_h:,.1f} GPU-h per start ({lost_s:.1f} s of full compute), counted at one "
+            "start a day"
+        )
+        return change, gpu_h, text
+
     rows = []
-    for j, job in enumerate(case.jobs):
-        if plan_gpus[j] <= 0 or study.grid.participation[k, study.fleet.area_index[j]] == 0:
+    if soft:
+        soft_lost = {j: soft_start_lost_s(periods[j], check.soft_start_s) for j in planned}
+        first = planned[0] if planned else 0
+        wait = {j: i * check.stagger_s for i, j in enumerate(planned)}
+        soft_gpu_h = sum(cost(j, soft_lost[j])[1] for j in planned)
+        wait_gpu_h = sum(cost(j, wait[j])[1] for j in planned) if check.stagger_suffices else 0
+        stagger_first = check.stagger_suffices and (
+            not check.soft_start_suffices or wait_gpu_h < soft_gpu_h
+        )
+        left = check.soft_start_peak_mhz if check.soft_start_suffices else check.peak_mhz
+        for j in planned:
+            change, _, text = cost(j, soft_lost[j])
+            rows.append(
+                Alternative(
+                    case.jobs[j].name,
+                    "soft start",
+                    f"{check.remedy()}; the soft start costs {text}; {without}",
+                    float(change),
+                    check.limit_mhz - float(left),
+                    not stagger_first,
+                    where,
+                    cost_per_day=throughput_cost_per_day(case.costs, cost(j, soft_lost[j])[1]),
+                )
+            )
+            if check.stagger_suffices and wait[j] > 0:
+                change, gpu_h, text = cost(j, wait[j])
+                rows.append(
+                    Alternative(
+                        case.jobs[j].name,
+                        "stagger start",
+                        f"start {wait[j]:g} s after {case.jobs[first].name} "
+                        f"({check._stagger_text()}); the wait costs {text}; {without}",
+                        float(change),
+                        check.limit_mhz - float(check.stagger_peak_mhz),
+                        stagger_first,
+                        where,
+                        cost_per_day=throughput_cost_per_day(case.costs, gpu_h),
+                    )
+                )
+        return rows
+    for j in planned:
+        if study.grid.participation[k, study.fleet.area_index[j]] == 0:
             continue
-        share = 1.0 if soft else check.size_share
-        if soft:
-            left = check.soft_start_peak_mhz if check.soft_start_suffices else check.peak_mhz
-        else:
-            left = check.peak_mhz * share
-        change = plan_gpus[j] * share * min(1.0, float(plan_theta[j])) / job.gpus - 1.0
+        share = check.size_share
         rows.append(
             Alternative(
-                job.name,
-                "soft start" if soft else "resize",
+                case.jobs[j].name,
+                "resize",
                 f"{check.remedy()}; {without}",
-                float(change),
-                check.limit_mhz - float(left),
+                float(share_kept(j) * share - 1.0),
+                check.limit_mhz - float(check.peak_mhz * share),
                 True,
                 where,
             )

@@ -894,17 +894,28 @@ def _check_time_domain(result: OptimizeResult) -> None:
     """Simulate the plan from rest; where it exceeds the limit, say so and add the fix
     (a soft start, :func:`~advisor.optimizer.instructions.time_domain_rows`) to the
     instructions, beside each job's own rows."""
-    from ..simulate import planned_case, simulate, time_domain_check
+    from ..simulate import planned_case, simulate, startup_runs, time_domain_check
 
     if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
         return
-    check = time_domain_check(simulate(planned_case(result.case, result)))
+    planned = planned_case(result.case, result)
+    sim = simulate(planned)
+    check = time_domain_check(sim)
     result.time_domain = check.to_dict()
+    runs = startup_runs(planned, sim)
+    result.time_domain["startup"] = runs
+    if runs["together_exceeds"] and not check.exceeds:
+        result.notes.append(
+            f"started together the plan peaks at {runs['together_peak_mhz']:.2f} mHz against "
+            f"{runs['limit_mhz']:g} mHz; with the case's start times (stagger "
+            f"{runs['stagger_s']:g} s) it stays within: keep to them"
+        )
     rows = time_domain_rows(
         result.case,
         result.plan["n_gpu"].to_numpy(),
         result.plan["throughput"].to_numpy(float),
         check,
+        result.plan["iteration_period_s"].to_numpy(float),
     )
     if not rows:
         return

@@ -1,0 +1,278 @@
+r"""Start-up from rest, its computed remedies, stops, and ``optimize --startup`` (issue 18, item 4).
+
+The exact reference is the closed-form response of the paper's two-area mode (eq. 4,
+``eq:swing_forced``), written out here from the swing equation and sharing no code with the
+package:
+
+.. math::
+
+    \ddot\delta + 2\sigma\dot\delta + \omega_k^2\delta = g\,\Delta P(t), \qquad
+    g = \frac{\omega_s b}{2E_\mathrm{eq}}, \quad \sigma = \zeta\omega_k, \quad
+    \omega_d = \omega_k\sqrt{1 - \zeta^2},
+
+observed as :math:`\Delta f = b\dot\delta/(2\pi)` (job and observer both in area 1,
+:math:`b = E_2/(E_1 + E_2)`). From rest, a unit step of the forcing at 0 gives
+:math:`\delta = (1 - e^{-\sigma t}(\cos\omega_d t
++ \tfrac{\sigma}{\omega_d}\sin\omega_d t))/\omega_k^2`, so
+:math:`\dot\delta = e^{-\sigma t}\sin(\omega_d t)/\omega_d` (using
+:math:`\sigma^2 + \omega_d^2 = \omega_k^2`); a unit ramp :math:`t\,H(t)` is the step's integral, so
+its speed is the step's displacement. The system is linear and time-invariant, so a square wave
+switched on at :math:`t_0` (jumps :math:`\pm P` at its edges), a soft start (cycle c's jumps
+scaled by :math:`\min(1, (c+1)T/S)`), a stagger (each job's edges shifted) and a stop (a jump
+of minus the level at the stop) are sums of shifted steps (ramps for ramped edges), evaluated
+here on a dense grid (the sampled maximum is below the true one by at most
+:math:`(\omega_k \Delta t)^2/2 \approx 3\times10^{-5}` of it at :math:`\Delta t` = 2 ms).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from advisor import screen
+from advisor.case import case_from_dict
+from advisor.cli import app
+from advisor.simulate import simulate, time_domain_check
+from tests import paper_reference as ref
+from tests.conftest import two_area_data
+
+runner = CliRunner()
+
+FK_HZ, ZETA, LIMIT_MHZ, PERIOD_S, DUTY = 0.6, 0.03, 40.0, 1.75, 0.8
+WK = 2 * math.pi * FK_HZ
+SIGMA = ZETA * WK
+WD = WK * math.sqrt(1 - ZETA**2)
+GAIN = 2 * math.pi * ref.FS_HZ * ref.B / (2 * ref.E_EQ_J)  # [rad/s² per W]
+DT_S = 0.002
+#: Relative shortfall of a maximum sampled every DT_S below the true one, (ω_k Δt)²/2, doubled.
+SAMPLED = (WK * DT_S) ** 2
+
+
+def step_speed(tau):
+    """:math:`\\dot\\delta` after a unit step of the forcing at tau = 0, from rest [rad/s]."""
+    tau = np.maximum(tau, 0.0)
+    return np.exp(-SIGMA * tau) * np.sin(WD * tau) / WD
+
+
+def ramp_speed(tau):
+    """:math:`\\dot\\delta` after a unit ramp of the forcing from tau = 0, from rest [rad/s]."""
+    tau = np.maximum(tau, 0.0)
+    e = np.exp(-SIGMA * tau)
+    return (1 - e * (np.cos(WD * tau) + SIGMA / WD * np.sin(WD * tau))) / WK**2
+
+
+def job_jumps(gpus, start_s, end_s, soft_s=0.0, phase_s=0.0, stop_s=math.inf):
+    """A square-wave job's jumps of power [(t, ΔP W)]: on at the start of each compute phase,
+    off at its end; a soft start scales cycle c by min(1, (c+1)T/S); a stop at ``stop_s``
+    removes the level it has then."""
+    swing = gpus * ref.SWING_W
+    out, level = [], 0.0
+    cycle0 = start_s - phase_s % PERIOD_S
+    c = 0
+    while cycle0 + c * PERIOD_S < min(end_s, stop_s):
+        a = swing * (min(1.0, (c + 1) * PERIOD_S / soft_s) if soft_s > 0 else 1.0)
+        on, off = max(cycle0 + c * PERIOD_S, start_s), cycle0 + c * PERIOD_S + DUTY * PERIOD_S
+        for t, dp in ((on, a), (off, -a)):
+            if start_s <= t < min(end_s, stop_s) and (dp < 0 or on < off):
+                out.append((t, dp))
+                level += dp
+        c += 1
+    if stop_s < end_s and abs(level) > 0:
+        out.append((stop_s, -level))
+    return out
+
+
+def deviation_mhz(times, jumps, ramps=()):
+    """Δf at area 1 [mHz] from the forcing's jumps [(t, W)] and slope changes [(t, W/s)]."""
+    v = np.zeros_like(times)
+    for t0, dp in jumps:
+        v += dp * step_speed(times - t0)
+    for t0, dr in ramps:
+        v += dr * ramp_speed(times - t0)
+    return ref.B * GAIN * v / (2 * math.pi) * 1e3
+
+
+def peak_mhz(jumps, end_s):
+    times = np.arange(0.0, end_s, DT_S)
+    return float(np.abs(deviation_mhz(times, jumps)).max())
+
+
+def zero_margin_data(**job):
+    """The paper's two-area case, envelope rule, 40 mHz, its job at T = 1.75 s (outside the
+    danger band around the resonant 1.667 s), sized at the floor of its N* under the rule:
+    zero margin in steady state (as tests/test_simulate.py builds it)."""
+    data = two_area_data(rule="envelope", max_deviation_mhz=LIMIT_MHZ)
+    data["jobs"][0].update(iteration_period_s=PERIOD_S, **job)
+    if "gpus" not in job:
+        row = screen(case_from_dict(data)).jobs.iloc[0]
+        data["jobs"][0]["gpus"] = math.floor(row["n_star_harmonic"])
+    return data
+
+
+def two_job_data(share=0.49, **top):
+    """Two copies of the zero-margin job at ``share`` of its size each, at one site."""
+    data = zero_margin_data()
+    job = data["jobs"][0]
+    n = round(share * job["gpus"])
+    data["jobs"] = [dict(job, name="a", gpus=n), dict(job, name="b", gpus=n)]
+    data.update(top)
+    return data
+
+
+# ---- item 1: start-up from rest, the exact reference ----------------------------------------
+def test_the_start_from_rest_is_the_closed_form_step_response():
+    case = case_from_dict(zero_margin_data())
+    n = case.jobs[0].gpus
+    sim = simulate(case, duration_s=60.0)
+    times = np.arange(0.0, 60.0, DT_S)
+    exact = deviation_mhz(times, job_jumps(n, 0.0, 60.0))
+    got = sim.deviation_mhz("inter-area", "area1", times)
+    assert np.max(np.abs(got - exact)) <= 1e-9 * np.max(np.abs(exact))
+    peak = sim.results.iloc[0]["peak_mhz"]
+    assert np.max(np.abs(exact)) <= peak <= np.max(np.abs(exact)) * (1 + SAMPLED)
+
+
+def test_a_ramped_edge_is_the_closed_form_ramp_response():
+    """Edges ramped over 0.1 s: each edge a slope +P/0.1 s, cancelled 0.1 s later."""
+    case = case_from_dict(zero_margin_data())
+    swing = case.jobs[0].gpus * ref.SWING_W
+    r = 0.1
+    ramps = []
+    for t0, dp in job_jumps(case.jobs[0].gpus, 0.0, 30.0):
+        ramps += [(t0, dp / r), (t0 + r, -dp / r)]
+    sim = simulate(case, duration_s=30.0, ramp_s=r)
+    times = np.arange(0.0, 29.5, DT_S)
+    exact = deviation_mhz(times, (), ramps)
+    got = sim.deviation_mhz("inter-area", "area1", times)
+    assert swing > 0
+    assert np.max(np.abs(got - exact)) <= 1e-8 * np.max(np.abs(exact))
+
+
+def test_steady_state_within_the_limit_and_the_start_up_over_it_just_outside_the_band():
+    case = case_from_dict(zero_margin_data())
+    scr = screen(case)
+    assert scr.safe  # the steady screen passes, at zero margin
+    bands = scr.jobs.iloc[0]["danger_bands"]
+    assert not any(lo <= PERIOD_S <= hi for lo, hi in bands)  # outside every danger band
+    steady = ref.steady_peak_fourier_hz(PERIOD_S, DUTY, case.jobs[0].gpus, FK_HZ, ZETA) * 1e3
+    start = peak_mhz(job_jumps(case.jobs[0].gpus, 0.0, 120.0), 120.0)
+    assert steady <= LIMIT_MHZ < start  # 37.90 mHz steady, 42.36 mHz from rest
+    check = time_domain_check(simulate(case))
+    assert check.startup_exceeds
+    assert not check.steady_exceeds
+    assert check.peak_mhz == pytest.approx(start, rel=SAMPLED)
+
+
+def test_the_soft_start_is_the_shortest_the_closed_form_allows():
+    """The soft start stated is computed: within the limit at it, over it 0.1 s shorter (the
+    old check tried five time constants, 45 s, of which 44.9 s holds as well)."""
+    case = case_from_dict(zero_margin_data())
+    check = time_domain_check(simulate(case))
+    s = check.soft_start_s
+    n = case.jobs[0].gpus
+    end = 150.0 + s
+    at = peak_mhz(job_jumps(n, 0.0, end, soft_s=s), end)
+    shorter = peak_mhz(job_jumps(n, 0.0, end, soft_s=s - 0.1), end)
+    assert at <= LIMIT_MHZ < shorter
+    assert check.soft_start_suffices
+    assert check.soft_start_peak_mhz == pytest.approx(at, rel=SAMPLED)
+    assert f"a soft start over {s:g} s" in check.sentence()
+    assert 0 < s < 45.0
+
+
+def test_the_stagger_is_the_shortest_the_closed_form_allows_at_every_phase():
+    """Two jobs at 49 % of the zero-margin size each: together from rest 41.5 mHz; started a
+    stagger s apart (the second at each of eight phases of its cycle) within the limit, and at
+    s - 0.1 s over it at some phase."""
+    case = case_from_dict(two_job_data())
+    check = time_domain_check(simulate(case))
+    n = case.jobs[0].gpus
+    together = peak_mhz(job_jumps(n, 0, 150) + job_jumps(n, 0, 150), 150)
+    assert together > LIMIT_MHZ
+    assert check.stagger_suffices
+    s = check.stagger_s
+
+    def worst(stagger):
+        end = 120.0 + stagger
+        return max(
+            peak_mhz(
+                job_jumps(n, 0, end) + job_jumps(n, stagger, end, phase_s=m / 8 * PERIOD_S), end
+            )
+            for m in range(8)
+        )
+
+    assert worst(s) <= LIMIT_MHZ < worst(s - 0.1)
+    assert check.stagger_peak_mhz == pytest.approx(worst(s), rel=SAMPLED)
+    assert f"start the jobs {s:g} s apart" in check.remedy()
+
+
+def test_the_case_stagger_is_simulated_and_checked_against_the_jobs_together():
+    case = case_from_dict(two_job_data(startup={"stagger_s": 75.0}))
+    sim = simulate(case)
+    n = case.jobs[0].gpus
+    end = sim.duration_s
+    exact = peak_mhz(job_jumps(n, 0, end) + job_jumps(n, 75.0, end), end)
+    assert sim.results.iloc[0]["peak_mhz"] == pytest.approx(exact, rel=SAMPLED)
+    assert exact <= LIMIT_MHZ
+    assert not time_domain_check(sim).exceeds
+
+
+@pytest.mark.parametrize(
+    ("startup", "field"),
+    [({"stagger_s": -1.0}, "startup.stagger_s"), ({"stagger": 1.0}, "startup.stagger")],
+)
+def test_a_bad_stagger_is_a_case_error(tmp_path, startup, field):
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(two_job_data(startup=startup)))
+    res = runner.invoke(app, ["simulate", str(path)])
+    assert res.exit_code == 2
+    assert field in res.output
+    assert "Traceback" not in res.output
+
+
+def test_the_plan_carries_the_soft_start_with_its_cost_in_throughput():
+    """The plan at the zero-margin size from rest: the soft start row, its length computed, its
+    cost the GPU-hours not computed while ramping. A ramp over S = m T (21 s = 12 periods of
+    1.75 s) runs cycle c at (c+1)/m of the swing, so it loses T Σ (1 - (c+1)/m) = T (m-1)/2 =
+    9.625 s of full compute per start; at one start a day the throughput falls by 9.625/86400
+    of the plan's."""
+    from advisor.optimizer import optimize
+
+    data = zero_margin_data()
+    data["jobs"][0].update(gpus=100_000, min_gpus=10_000)
+    case = case_from_dict(data)
+    res = optimize(case)
+    n = int(res.plan["n_gpu"].iloc[0])
+    soft = res.instructions[res.instructions["action"] == "soft start"].iloc[0]
+    s = res.time_domain["soft_start_s"]
+    m = s / PERIOD_S
+    assert m == pytest.approx(round(m), abs=1e-9)  # a whole number of periods here
+    lost = PERIOD_S * (round(m) - 1) / 2
+    assert soft["throughput_change"] == pytest.approx(
+        n / 100_000 * (1 - lost / 86_400) - 1, abs=1e-12
+    )
+    assert f"{n * lost / 3600:,.1f} GPU-h per start" in soft["detail"]
+    assert res.time_domain["startup"]["together_peak_mhz"] > LIMIT_MHZ
+
+
+def test_a_two_job_plan_carries_the_stagger_beside_the_soft_start():
+    from advisor.optimizer import optimize
+
+    res = optimize(case_from_dict(two_job_data()))
+    acts = res.instructions[res.instructions["job"] == "b"]["action"].tolist()
+    assert "soft start" in acts
+    assert "stagger start" in acts
+    row = res.instructions[res.instructions["action"] == "stagger start"].iloc[0]
+    s = res.time_domain["stagger_s"]
+    assert f"start {s:g} s after a" in row["detail"]
+    # job b waits s seconds at its planned size; at one start a day
+    n = int(res.plan["n_gpu"].iloc[1])
+    assert row["throughput_change"] == pytest.approx(
+        n / res.case.jobs[1].gpus * (1 - s / 86_400) - 1, abs=1e-12
+    )
+    # the soft start loses fewer GPU-hours here (about half of 15 s per job against 69 s)
+    assert not bool(row["recommended"])
