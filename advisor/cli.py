@@ -493,6 +493,16 @@ def _print_optimize_table(result) -> None:
         con.print(f"  {note}", style="dim", markup=False)
     if result.time_domain:
         _print_time_domain(con, "as planned", result.time_domain)
+        stops = result.time_domain.get("stops") or []
+        if stops:  # each job stopping at once in steady state, beside the start-up
+            words = ", ".join(f"{x['job']} {x['peak_mhz']:.2f}" for x in stops)
+            over = any(x["exceeds"] for x in stops)
+            con.print(
+                f"  stops at once (peak after, mHz): {words}"
+                + (" - over the limit" if over else ""),
+                style="bold red" if over else "dim",
+                markup=False,
+            )
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
         for col in ("job", "site", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):

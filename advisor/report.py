@@ -706,7 +706,72 @@ def _plan_section(case, opt, planned, place=None) -> list[str]:
         "towards the envelope):</p>",
         _table(p_sim.results, {"startup_overshoot": 3, "crossing_time_s": 2}),
         _time_domain_line("As planned", p_sim),
+        *_startup_and_stops_html(opt.time_domain),
     ]
+    return parts
+
+
+def _startup_and_stops_html(td: dict | None) -> list[str]:
+    """The plan's start-up (as the case starts it and every job together), its computed
+    remedies with their cost, and each job's stop at once in steady state
+    (``time_domain`` of :class:`~advisor.optimizer.OptimizeResult`)."""
+    if not td:
+        return []
+    parts = ["<h3>Start-up and stops of the plan</h3>"]
+    runs = td.get("startup")
+    limit = td["limit_mhz"]
+    if runs:
+        parts.append(
+            f"<p>From rest with the case's start times (stagger {runs['stagger_s']:g} s) the plan "
+            f"peaks at {runs['as_given_peak_mhz']:.2f} mHz; with every job starting together at "
+            f"{runs['together_peak_mhz']:.2f} mHz, against {limit:g} mHz.</p>"
+        )
+    fixes = []
+    if td.get("soft_start_suffices"):
+        fixes.append(
+            f"the shortest soft start within the limit is {td['soft_start_s']:g} s (peak "
+            f"{td['soft_start_peak_mhz']:.2f} mHz)"
+        )
+    if td.get("stagger_suffices"):
+        fixes.append(
+            f"the shortest start stagger within the limit is {td['stagger_s']:g} s (peak "
+            f"{td['stagger_peak_mhz']:.2f} mHz)"
+        )
+    if fixes:
+        parts.append(
+            "<p>Computed by bisection on the simulation, to 0.1 s: "
+            + html.escape("; ".join(fixes))
+            + ". Their cost in GPU-hours per start is in the instructions (soft start, stagger "
+            "start).</p>"
+        )
+    stops = td.get("stops") or []
+    if stops:
+        table = pd.DataFrame(
+            [
+                {
+                    "job stopping": x["job"],
+                    "mode": x["mode"],
+                    "area": x["area"],
+                    "at [s]": x["stop_s"],
+                    "steady peak before [mHz]": x["before_peak_mhz"],
+                    "peak after the stop [mHz]": x["peak_mhz"],
+                    "over the limit": x["exceeds"],
+                }
+                for x in stops
+            ]
+        )
+        parts += [
+            "<p>Each job stopping at once in steady state (a crash, the end of its run, a "
+            "checkpoint pause: its swing and its mean load gone in one step), the others running "
+            "on; simulated exactly, at one instant of the cycles, beside the start-up above:</p>",
+            _table(table, {"at [s]": 1}),
+        ]
+        over = [x["job"] for x in stops if x["exceeds"]]
+        if over:
+            parts.append(
+                f"<p class='bad'>A stop of {html.escape(', '.join(over))} takes the deviation "
+                f"over the {limit:g} mHz limit.</p>"
+            )
     return parts
 
 

@@ -56,6 +56,8 @@ __all__ = [
     "staggered_case",
     "startup_runs",
     "steady_bound_mhz",
+    "stop_check",
+    "stops_summary",
     "time_domain_check",
     "together_case",
 ]
@@ -243,8 +245,21 @@ def job_breakpoints(
     return times[order], jumps[order], slopes[order]
 
 
-def _modal_input(study: Study, case: Case, end_s: float, ramp_s: float, comm_power_w, soft_s):
-    """Breakpoints of every mode's input and its value and slope after each [W], [W/s]."""
+def _stopped(t: NDArray, jump: NDArray, slope: NDArray, stop_s: float):
+    """One job's breakpoints with the job stopped at ``stop_s``: its power back to its floor
+    there in one step (its swing and its mean gone at once), nothing after."""
+    before = t < stop_s
+    t, jump, slope = t[before], jump[before], slope[before]
+    level = float(jump.sum() + np.sum(slope * (stop_s - t)))
+    rate = float(slope.sum())
+    return np.append(t, stop_s), np.append(jump, -level), np.append(slope, -rate)
+
+
+def _modal_input(
+    study: Study, case: Case, end_s: float, ramp_s: float, comm_power_w, soft_s, stops=None
+):
+    """Breakpoints of every mode's input and its value and slope after each [W], [W/s];
+    ``stops`` maps a job's index to the instant it stops at (:func:`_stopped`)."""
     fl = study.fleet
     b = study.grid.participation[:, fl.area_index]  # (K, J)
     ts, jumps, slopes = [], [], []
@@ -264,6 +279,8 @@ def _modal_input(study: Study, case: Case, end_s: float, ramp_s: float, comm_pow
             ramp_s,
             soft_s,
         )
+        if stops and j in stops:
+            t, jump, slope = _stopped(t, jump, slope, stops[j])
         ts.append(t)
         jumps.append(jump[:, None] * b[None, :, j])
         slopes.append(slope[:, None] * b[None, :, j])
@@ -956,6 +973,91 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
         stagger_s=float(sim.stagger_s),
         stagger_peak_mhz=float(sim.stagger_peak_mhz),
     )
+
+
+#: Columns of :func:`stop_check`.
+STOP_COLUMNS = ["job", "mode", "area", "stop_s", "peak_mhz", "before_peak_mhz", "exceeds"]
+
+
+def stop_check(
+    case: str | Path | Case,
+    after_s: float | None = None,
+    ramp_s: float = 0.0,
+    comm_power_w: float | None = None,
+) -> pd.DataFrame:
+    r"""Each job stopping at once in steady state (a crash, the end of its run, a checkpoint
+    pause: its swing and its mean load gone in one step), simulated exactly.
+
+    The jobs start as the case says (its stagger folded in) and run until the last start plus
+    the default duration (:func:`default_duration_s`, at least ten of the slowest modal time
+    constants: the start's transient has decayed to :math:`e^{-10}` of itself); there job j
+    alone stops, the others run on for ``after_s`` more (default half the default duration).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per job, mode and observed area (:data:`STOP_COLUMNS`): ``stop_s`` the instant
+        [s], ``peak_mhz`` the largest :math:`|\Delta f|` from the stop to the end,
+        ``before_peak_mhz`` the largest over the quarter of the run before the stop (the steady
+        state the stop leaves), and ``exceeds`` whether the peak after the stop is over the
+        limit. The stop is simulated at one instant of the jobs' cycles.
+    """
+    case = staggered_case(load_case(case))
+    study = Study.from_case(case)
+    grid = study.grid
+    settle = default_duration_s(case)
+    stop = max(j.start_s for j in case.jobs) + settle
+    end = stop + (0.5 * settle if after_s is None else float(after_s))
+    limit = float(case.max_deviation_mhz)
+    gains = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j)
+    rows = []
+    for j, job in enumerate(case.jobs):
+        t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, 0.0, stops={j: stop})
+        for k, mode in enumerate(grid.mode_names):
+            wk = 2.0 * math.pi * grid.frequency_hz[k]
+            zeta = float(grid.damping_ratio[k])
+            times, signed, segs = modal_speed(
+                t, gains[k] * u[:, k], gains[k] * du[:, k], end, wk, zeta
+            )
+            for at in (0.75 * stop, stop):
+                times, signed = _with_point(times, signed, segs, at)
+            speeds = np.abs(signed)
+            after = times >= stop
+            before = (times >= 0.75 * stop) & (times <= stop)
+            for o in study.observed:
+                scale = abs(grid.participation[k, o]) / (2.0 * math.pi) * 1e3
+                peak = float(speeds[after].max()) * scale
+                rows.append(
+                    {
+                        "job": job.name,
+                        "mode": mode,
+                        "area": grid.area_names[o],
+                        "stop_s": stop,
+                        "peak_mhz": peak,
+                        "before_peak_mhz": float(speeds[before].max()) * scale,
+                        "exceeds": peak > limit,
+                    }
+                )
+    return pd.DataFrame(rows, columns=STOP_COLUMNS)
+
+
+def stops_summary(table: pd.DataFrame) -> list[dict[str, Any]]:
+    """Per job, the row of :func:`stop_check` with the largest peak after its stop (JSON)."""
+    out = []
+    for _, rows in table.groupby("job", sort=False):
+        r = rows.iloc[int(rows["peak_mhz"].to_numpy().argmax())]
+        out.append(
+            {
+                "job": str(r["job"]),
+                "mode": str(r["mode"]),
+                "area": str(r["area"]),
+                "stop_s": float(r["stop_s"]),
+                "peak_mhz": float(r["peak_mhz"]),
+                "before_peak_mhz": float(r["before_peak_mhz"]),
+                "exceeds": bool(r["exceeds"]),
+            }
+        )
+    return out
 
 
 def startup_runs(case: Case, sim: SimulationResult) -> dict[str, Any]:

@@ -276,3 +276,74 @@ def test_a_two_job_plan_carries_the_stagger_beside_the_soft_start():
     )
     # the soft start loses fewer GPU-hours here (about half of 15 s per job against 69 s)
     assert not bool(row["recommended"])
+
+
+# ---- item 2: stops ---------------------------------------------------------------------------
+def test_a_stop_in_steady_state_is_the_closed_form_transient():
+    """The zero-margin job stopped at once after ten time constants: from the stop on, the
+    closed form of its jumps with one more, minus its level, at the stop; the steady state
+    within the limit and the stop over it (the mean load gone in a step)."""
+    from advisor.simulate import stop_check
+
+    case = case_from_dict(zero_margin_data())
+    n = case.jobs[0].gpus
+    table = stop_check(case)
+    row = table.iloc[0]
+    stop, end = row["stop_s"], 1.5 * row["stop_s"]
+    assert stop >= 10 / SIGMA  # steady state: the start's transient below e^-10
+    times = np.arange(stop, end, DT_S)
+    exact = np.abs(deviation_mhz(times, job_jumps(n, 0.0, end, stop_s=stop))).max()
+    assert exact <= row["peak_mhz"] <= exact * (1 + SAMPLED)
+    assert row["before_peak_mhz"] <= LIMIT_MHZ < row["peak_mhz"]
+    assert bool(row["exceeds"])
+
+
+def test_the_stop_of_one_of_two_jobs_is_the_closed_form_transient():
+    from advisor.simulate import stop_check
+
+    case = case_from_dict(two_job_data(startup={"stagger_s": 75.0}))
+    n = case.jobs[0].gpus
+    table = stop_check(case).set_index("job")
+    for name in ("a", "b"):
+        stop = table.loc[name, "stop_s"]
+        end = 1.0 * stop + 0.5 * (stop - 75.0)
+        a = job_jumps(n, 0.0, end, stop_s=stop if name == "a" else math.inf)
+        b = job_jumps(n, 75.0, end, stop_s=stop if name == "b" else math.inf)
+        times = np.arange(stop, end, DT_S)
+        exact = np.abs(deviation_mhz(times, a + b)).max()
+        assert exact <= table.loc[name, "peak_mhz"] <= exact * (1 + SAMPLED)
+
+
+def test_the_plan_reports_each_stop_beside_its_start_up(tmp_path):
+    from advisor.optimizer import optimize
+    from advisor.simulate import stop_check, stops_summary
+
+    data = zero_margin_data()
+    data["jobs"][0].update(gpus=100_000, min_gpus=10_000)
+    res = optimize(case_from_dict(data))
+    stops = res.time_domain["stops"]
+    assert [x["job"] for x in stops] == ["job"]
+    from advisor.simulate import planned_case
+
+    assert stops == stops_summary(stop_check(planned_case(res.case, res)))
+    assert stops[0]["exceeds"]
+    assert any("stopping at once" in n for n in res.notes)
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = " ".join(runner.invoke(app, ["optimize", str(path)]).output.split())
+    assert f"stops at once (peak after, mHz): job {stops[0]['peak_mhz']:.2f}" in out
+
+
+def test_the_report_shows_the_start_up_its_remedies_and_the_stops(tmp_path):
+    import html
+
+    from advisor.report import report
+
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(two_job_data()))
+    page = html.unescape((report(path, tmp_path / "r", plan=True) / "report.html").read_text())
+    assert "Start-up and stops of the plan" in page
+    assert "with every job starting together at" in page
+    assert "the shortest soft start within the limit is" in page
+    assert "the shortest start stagger within the limit is" in page
+    assert "peak after the stop [mHz]" in page

@@ -121,7 +121,10 @@ class OptimizeResult:
         (:func:`advisor.remedies.request_remedies`); None when not asked for.
     time_domain : dict or None
         The plan simulated from rest (:func:`advisor.simulate.time_domain_check`, its JSON
-        form: does the start-up exceed the limit, and what fixes it); None when not checked
+        form: does the start-up exceed the limit, and what fixes it), with ``startup``
+        (:func:`advisor.simulate.startup_runs`: the case's stagger beside every job starting
+        together) and ``stops`` (:func:`advisor.simulate.stops_summary`: per job, the peak
+        after it stops at once in steady state); None when not checked
         (no plan, ``remedies=False``, or a plan on a network response).
     network : dict or None
         Planned on a network grid: the model, the operating point it was linearised about and
@@ -894,7 +897,14 @@ def _check_time_domain(result: OptimizeResult) -> None:
     """Simulate the plan from rest; where it exceeds the limit, say so and add the fix
     (a soft start, :func:`~advisor.optimizer.instructions.time_domain_rows`) to the
     instructions, beside each job's own rows."""
-    from ..simulate import planned_case, simulate, startup_runs, time_domain_check
+    from ..simulate import (
+        planned_case,
+        simulate,
+        startup_runs,
+        stop_check,
+        stops_summary,
+        time_domain_check,
+    )
 
     if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
         return
@@ -904,6 +914,18 @@ def _check_time_domain(result: OptimizeResult) -> None:
     result.time_domain = check.to_dict()
     runs = startup_runs(planned, sim)
     result.time_domain["startup"] = runs
+    stops = stops_summary(stop_check(planned))
+    result.time_domain["stops"] = stops
+    over = [s for s in stops if s["exceeds"]]
+    if over:
+        result.notes.append(
+            "a job stopping at once in steady state (a crash, the end of its run, a checkpoint "
+            "pause) takes the deviation over the limit: "
+            + ", ".join(
+                f"{s['job']} {s['peak_mhz']:.2f} mHz on {s['mode']} at {s['area']}" for s in over
+            )
+            + f" against {runs['limit_mhz']:g} mHz (time_domain.stops)"
+        )
     if runs["together_exceeds"] and not check.exceeds:
         result.notes.append(
             f"started together the plan peaks at {runs['together_peak_mhz']:.2f} mHz against "
