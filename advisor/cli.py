@@ -674,6 +674,14 @@ def optimize_command(
             "forcing each site and schedule the plan does not use.",
         ),
     ] = False,
+    startup: Annotated[
+        bool,
+        typer.Option(
+            "--startup",
+            help="Also bound the start-up from rest within the limit (every job at full swing, "
+            "whatever its phase and start time; two-area modes).",
+        ),
+    ] = False,
 ) -> None:
     """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
     limit and every site's capacity.
@@ -684,7 +692,12 @@ def optimize_command(
     from .optimizer import optimize
 
     result = optimize(
-        case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
+        case,
+        time_limit_s=time_limit,
+        two_area=two_area,
+        negotiate=negotiate,
+        gap=gap,
+        startup=startup,
     )
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")

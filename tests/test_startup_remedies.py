@@ -65,17 +65,19 @@ def ramp_speed(tau):
     return (1 - e * (np.cos(WD * tau) + SIGMA / WD * np.sin(WD * tau))) / WK**2
 
 
-def job_jumps(gpus, start_s, end_s, soft_s=0.0, phase_s=0.0, stop_s=math.inf):
+def job_jumps(
+    gpus, start_s, end_s, soft_s=0.0, phase_s=0.0, stop_s=math.inf, period_s=PERIOD_S, duty=DUTY
+):
     """A square-wave job's jumps of power [(t, ΔP W)]: on at the start of each compute phase,
     off at its end; a soft start scales cycle c by min(1, (c+1)T/S); a stop at ``stop_s``
     removes the level it has then."""
     swing = gpus * ref.SWING_W
     out, level = [], 0.0
-    cycle0 = start_s - phase_s % PERIOD_S
+    cycle0 = start_s - phase_s % period_s
     c = 0
-    while cycle0 + c * PERIOD_S < min(end_s, stop_s):
-        a = swing * (min(1.0, (c + 1) * PERIOD_S / soft_s) if soft_s > 0 else 1.0)
-        on, off = max(cycle0 + c * PERIOD_S, start_s), cycle0 + c * PERIOD_S + DUTY * PERIOD_S
+    while cycle0 + c * period_s < min(end_s, stop_s):
+        a = swing * (min(1.0, (c + 1) * period_s / soft_s) if soft_s > 0 else 1.0)
+        on, off = max(cycle0 + c * period_s, start_s), cycle0 + c * period_s + duty * period_s
         for t, dp in ((on, a), (off, -a)):
             if start_s <= t < min(end_s, stop_s) and (dp < 0 or on < off):
                 out.append((t, dp))
@@ -347,3 +349,119 @@ def test_the_report_shows_the_start_up_its_remedies_and_the_stops(tmp_path):
     assert "the shortest soft start within the limit is" in page
     assert "the shortest start stagger within the limit is" in page
     assert "peak after the stop [mHz]" in page
+
+
+# ---- item 3: optimize --startup ----------------------------------------------------------------
+def test_the_mean_step_peak_is_the_step_response_maximum():
+    from advisor.optimizer.startup import step_peak_s
+
+    tau = np.arange(0.0, 20.0, 1e-5)
+    sampled = np.max(step_speed(tau))
+    assert float(step_peak_s(FK_HZ, ZETA)) == pytest.approx(sampled, rel=1e-9)
+
+
+def test_the_line_factor_bounds_a_line_switched_on_at_every_phase():
+    r"""A line a cos(ωt + ψ) switched on at 0 from rest: its speed, steady plus free, sampled
+    over ψ and t, stays below V (1 + s_max/ω), and the free part's largest amplitude over ψ is
+    s_max Y (the bound of the free oscillation is attained)."""
+    from advisor.optimizer.startup import line_transient_factor
+
+    tau = np.arange(0.0, 60.0, 0.002)[:, None]
+    psi = np.linspace(0.0, 2 * np.pi, 73)[None, :]
+    for f in (0.3, 0.55, 0.6, 0.62, 1 / 1.75, 1.2, 3.0):
+        w = 2 * math.pi * f
+        d = complex(WK**2 - w**2, 2 * ZETA * WK * w)
+        y_amp = 1.0 / abs(d)  # unit forcing amplitude
+        phase = np.angle(1.0 / d)
+        # steady: y = Y cos(ωt + ψ + phase); the free part starts at minus it
+        y0 = -y_amp * np.cos(psi + phase)
+        v0 = y_amp * w * np.sin(psi + phase)
+        free = np.exp(-SIGMA * tau) * (
+            v0 * np.cos(WD * tau) - (WK**2 * y0 + SIGMA * v0) / WD * np.sin(WD * tau)
+        )
+        steady = -w * y_amp * np.sin(w * tau + psi + phase)
+        worst = np.abs(steady + free).max()
+        factor = float(line_transient_factor(f, FK_HZ, ZETA))
+        assert worst <= factor * w * y_amp
+        amp = np.sqrt(v0**2 + ((WK**2 * y0 + SIGMA * v0) / WD) ** 2).max()
+        assert amp == pytest.approx((factor - 1) * w * y_amp, rel=1e-3)
+
+
+@pytest.mark.parametrize("period_s", [1.2, 1.5, 1 / 0.6, 1.75, 2.5, 4.0])
+def test_the_start_up_coefficient_bounds_the_closed_form_start_from_rest(period_s):
+    from advisor.coefficients import Study
+    from advisor.optimizer.startup import startup_coefficients_hz
+
+    data = zero_margin_data(gpus=10_000)
+    data["jobs"][0].update(iteration_period_s=period_s)
+    case = case_from_dict(data)
+    c = startup_coefficients_hz(Study.from_case(case), np.array([0]), [period_s], [DUTY])
+    bound = float(c[0, 0, 0]) * 10_000 * 1e3
+    for phase in (0.0, 0.3 * period_s, 0.85 * period_s):
+        exact = peak_mhz(job_jumps(10_000, 0.0, 150.0, phase_s=phase, period_s=period_s), 150.0)
+        assert exact <= bound
+
+
+def _fleet_request():
+    """Two jobs at 60 % of the zero-margin size each (120 % together), of which 10 % must
+    run: the plan cuts them to the steady limit, and from rest that overshoots."""
+    data = two_job_data(share=0.6)
+    for job in data["jobs"]:
+        job["min_gpus"] = job["gpus"] // 10
+    return data
+
+
+def test_the_startup_plan_stays_within_the_limit_from_rest_and_the_plain_one_does_not():
+    from advisor.optimizer import optimize
+    from advisor.simulate import planned_case
+
+    case = case_from_dict(_fleet_request())
+    plain = optimize(case, remedies=False)
+    held = optimize(case, remedies=False, startup=True)
+    sizes = {}
+    for name, res in (("plain", plain), ("held", held)):
+        planned = planned_case(case, res)
+        gpus = [j.gpus for j in planned.jobs]
+        sizes[name] = gpus
+        end = 150.0
+        jumps = [x for j in planned.jobs for x in job_jumps(j.gpus, 0.0, end, phase_s=j.phase_s)]
+        exact = peak_mhz(jumps, end)
+        if name == "plain":
+            assert exact > LIMIT_MHZ  # the steady-state plan overshoots from rest
+        else:
+            assert exact <= LIMIT_MHZ  # the start-up plan holds (the closed form)
+            assert simulate(planned).results["peak_mhz"].max() <= LIMIT_MHZ
+    assert sum(sizes["held"]) < sum(sizes["plain"])
+    assert any("--startup" in n for n in held.notes)
+
+
+def test_the_startup_rows_bind_the_plan_at_the_bound():
+    """The plan with --startup uses the start-up row to its limit: one more GPU of either job
+    breaks it (the fleet's sum of per-GPU bounds, from advisor.optimizer.startup)."""
+    from advisor.coefficients import Study
+    from advisor.optimizer import optimize
+    from advisor.optimizer.startup import startup_coefficients_hz
+
+    case = case_from_dict(_fleet_request())
+    res = optimize(case, remedies=False, startup=True)
+    n = res.plan["n_gpu"].to_numpy(float)
+    c = startup_coefficients_hz(Study.from_case(case), np.array([0, 1]), [PERIOD_S] * 2, [DUTY] * 2)
+    used = float(c[0, 0] @ n) * 1e3
+    assert used <= LIMIT_MHZ
+    assert used + float(c[0, 0].min()) * 1e3 > LIMIT_MHZ * (1 - 1e-6)
+
+
+def test_optimize_startup_command(tmp_path):
+    import json
+
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(_fleet_request()))
+    res = runner.invoke(app, ["optimize", str(path), "--startup", "-f", "json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["time_domain"]["exceeds"] is False
+    plain = json.loads(runner.invoke(app, ["optimize", str(path), "-f", "json"]).stdout)
+    assert plain["time_domain"]["startup_exceeds"] is True
+    bad = runner.invoke(app, ["optimize", "ieee39-network", "--startup"])
+    assert bad.exit_code == 2
+    assert "--two-area" in bad.output

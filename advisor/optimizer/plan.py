@@ -35,6 +35,7 @@ from scipy.optimize import linprog
 from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study, line_coefficients_hz
 from ..criterion import fleet_deviation_hz
+from ..errors import CaseError
 from ..jsonable import jsonable
 from ..remedies import request_remedies
 from ..smoothing import fleet_amplitudes_w
@@ -50,6 +51,7 @@ from .options import (
     padding_grid_s,
 )
 from .placement import Placement, capacity_rows, capacity_use, placed_case, placement
+from .startup import constraining, startup_rows
 from .tighten import rounding_start
 
 __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
@@ -267,6 +269,8 @@ def _build(
     rows, cap_names, closed = np.zeros((0, opts.job.size)), [], np.zeros(opts.job.size, bool)
     if pl is not None:
         rows, cap_names, closed = capacity_rows(pl, opts.columns, study.limit_hz)
+    # optimize --startup: the start-up bound's rows, last (advisor.optimizer.startup)
+    rows = np.vstack([rows, startup_rows(study, opts.columns, opts.period_s, opts.duty)])
     prog = Programme(
         deviation=np.vstack([deviation, rows]) if rows.size else deviation,
         limit_hz=study.limit_hz,
@@ -279,6 +283,12 @@ def _build(
     )
     names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
     return _Problem(case, study, opts, deviation, prog, names, pl, tuple(cap_names))
+
+
+def _startup_row_count(p: _Problem) -> int:
+    """Rows of ``optimize --startup`` at the end of the programme (0 without it)."""
+    k, o, _, _ = p.study.shape
+    return p.programme.deviation.shape[0] - k * o - len(p.capacity_names)
 
 
 def _relaxation(p: _Problem) -> Programme:
@@ -301,8 +311,10 @@ def _relaxation(p: _Problem) -> Programme:
                 p.study, int(v), grid[:-1], grid[1:], job.requested_duty * t0, t0
             )
             cells = grid.size - 1
-            # the capacity rows do not depend on the schedule: the column's own, per cell
+            # the capacity rows do not depend on the schedule: the column's own, per cell; the
+            # start-up rows (last) do, and 0 is a lower bound of them over any cell
             cap = prog.deviation[k * o :, xs[:1]].repeat(cells, axis=1)
+            cap[cap.shape[0] - _startup_row_count(p) :] = 0.0
             cols_dev.append(np.vstack([c_low.reshape(k * o, -1), cap]))
             cols_val.append(job.priority * np.minimum(1.0, theta_high))
             cols_job.append(np.full(cells, j))
@@ -732,6 +744,7 @@ def optimize(
     two_area: bool = False,
     negotiate: bool = False,
     gap: float | None = None,
+    startup: bool = False,
 ) -> OptimizeResult:
     """Choose each job's site, schedule and size for the most throughput within every mode's
     limit.
@@ -761,11 +774,30 @@ def optimize(
         search. Default :data:`~advisor.optimizer.status.MIP_REL_GAP`, the optimum; a plan
         stopped at a wider gap is ``feasible`` with its proven gap, never ``optimal``, and is not
         tie-broken among plans of equal value.
+    startup : bool
+        Also bound the start-up from rest: a row per mode and observed area whose per-GPU
+        coefficients bound each option's peak from rest at full swing, whatever the jobs'
+        phases and start times (:mod:`advisor.optimizer.startup`); two-area modes only.
 
     Returns
     -------
     OptimizeResult
     """
+    if startup:
+        loaded = load_case(case)
+        if loaded.grid is not None and not two_area:
+            raise CaseError.single(
+                loaded.source,
+                "grid",
+                "optimize --startup bounds the start-up on the two-area modes: add --two-area",
+            )
+        with constraining():
+            result = optimize(case, time_limit_s, remedies, two_area, negotiate, gap)
+        result.notes.append(
+            "the start-up from rest is bounded (--startup): every job's mean step and lines "
+            "switched on at full swing, summed, within the limit"
+        )
+        return result
     case = load_case(case)
     gap = st.MIP_REL_GAP if gap is None else float(gap)
     if not 0.0 <= gap < 1.0:
