@@ -465,3 +465,35 @@ def test_optimize_startup_command(tmp_path):
     bad = runner.invoke(app, ["optimize", "ieee39-network", "--startup"])
     assert bad.exit_code == 2
     assert "--two-area" in bad.output
+
+
+def test_a_fleet_whose_min_gpus_cannot_start_within_the_limit_is_diagnosed_on_its_start_up_row():
+    """At 60 000 GPUs the zero-margin job's steady state holds (its N* is 91 886) but the
+    start-up bound does not (it allows 40 664): infeasible, the binding row the start-up's."""
+    from advisor.optimizer import optimize
+
+    data = zero_margin_data()
+    data["jobs"][0].update(gpus=100_000, min_gpus=60_000)
+    res = optimize(case_from_dict(data), remedies=False, startup=True)
+    assert res.status == "infeasible"
+    rows = [b["mode"] for b in res.diagnosis["binding"] if "mode" in b]
+    assert rows == ["inter-area start-up"]
+    assert optimize(case_from_dict(data), remedies=False).status == "optimal"
+
+
+def test_a_padding_job_planned_with_startup_starts_within_the_limit():
+    """A padding job (its period free up to 3 s): the relaxation's cells bound the start-up rows
+    below by the steady lines and the least mean, and the plan simulated from rest holds."""
+    from advisor.optimizer import optimize
+    from advisor.simulate import planned_case
+
+    data = zero_margin_data()
+    data["jobs"][0].update(
+        gpus=100_000, min_gpus=10_000, schedule={"kind": "padding", "max_iteration_period_s": 3.0}
+    )
+    case = case_from_dict(data)
+    res = optimize(case, startup=True)
+    assert res.status in ("optimal", "feasible")
+    planned = planned_case(case, res)
+    assert simulate(planned).results["peak_mhz"].max() <= LIMIT_MHZ
+    assert res.upper_bound is None or res.upper_bound >= res.objective

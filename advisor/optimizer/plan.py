@@ -51,7 +51,7 @@ from .options import (
     padding_grid_s,
 )
 from .placement import Placement, capacity_rows, capacity_use, placed_case, placement
-from .startup import constraining, startup_rows
+from .startup import constraining, mean_step_hz, startup_rows
 from .tighten import rounding_start
 
 __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
@@ -269,8 +269,10 @@ def _build(
     rows, cap_names, closed = np.zeros((0, opts.job.size)), [], np.zeros(opts.job.size, bool)
     if pl is not None:
         rows, cap_names, closed = capacity_rows(pl, opts.columns, study.limit_hz)
-    # optimize --startup: the start-up bound's rows, last (advisor.optimizer.startup)
-    rows = np.vstack([rows, startup_rows(study, opts.columns, opts.period_s, opts.duty)])
+    # optimize --startup: the start-up bound's rows, named like the deviation rows and after
+    # them, before the capacities (advisor.optimizer.startup)
+    start = startup_rows(study, opts.columns, opts.period_s, opts.duty)
+    rows = np.vstack([start, rows])
     prog = Programme(
         deviation=np.vstack([deviation, rows]) if rows.size else deviation,
         limit_hz=study.limit_hz,
@@ -282,13 +284,15 @@ def _build(
         highest=np.where(closed, 0.0, largest[opts.job]) if closed.any() else None,
     )
     names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
+    if start.size:
+        names += [(f"{m} start-up", a) for m, a in names]
     return _Problem(case, study, opts, deviation, prog, names, pl, tuple(cap_names))
 
 
 def _startup_row_count(p: _Problem) -> int:
-    """Rows of ``optimize --startup`` at the end of the programme (0 without it)."""
+    """Rows of ``optimize --startup``, right after the deviation rows (0 without it)."""
     k, o, _, _ = p.study.shape
-    return p.programme.deviation.shape[0] - k * o - len(p.capacity_names)
+    return len(p.row_names) - k * o
 
 
 def _relaxation(p: _Problem) -> Programme:
@@ -312,9 +316,13 @@ def _relaxation(p: _Problem) -> Programme:
             )
             cells = grid.size - 1
             # the capacity rows do not depend on the schedule: the column's own, per cell; the
-            # start-up rows (last) do, and 0 is a lower bound of them over any cell
+            # start-up rows (first) do, bounded below over a cell by the rule's deviation
+            # (each line's start-up bound is at least its steady line) and the least mean step
             cap = prog.deviation[k * o :, xs[:1]].repeat(cells, axis=1)
-            cap[cap.shape[0] - _startup_row_count(p) :] = 0.0
+            n_start = _startup_row_count(p)
+            if n_start:
+                least = mean_step_hz(p.study, int(v), job.requested_duty * t0 / grid[1:])
+                cap[:n_start] = c_low.reshape(k * o, -1) + least.reshape(k * o, -1)
             cols_dev.append(np.vstack([c_low.reshape(k * o, -1), cap]))
             cols_val.append(job.priority * np.minimum(1.0, theta_high))
             cols_job.append(np.full(cells, j))
@@ -1127,7 +1135,9 @@ def _optimize(
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
     thetas = p.opts.throughput[choice]
     status = st.FEASIBLE
-    if has_padding:
+    if has_padding and _startup_row_count(p):  # the refinement knows the deviation rows only
+        notes.append("with --startup the padded periods stay on their grid (not refined off it)")
+    elif has_padding:
         from .refine import refine_padding
 
         better = refine_padding(p, choice, gpus, periods, duties, upper)

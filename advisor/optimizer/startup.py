@@ -51,6 +51,7 @@ from ..smoothing import fleet_amplitudes_w
 __all__ = [
     "constraining",
     "line_transient_factor",
+    "mean_step_hz",
     "startup_coefficients_hz",
     "startup_rows",
     "step_peak_s",
@@ -127,20 +128,31 @@ def startup_coefficients_hz(study: Study, job: NDArray, period_s: NDArray, duty:
         f_hz, grid.frequency_hz[modes][..., None], grid.damping_ratio[modes][..., None]
     )
     lines = np.sum(c * factor, axis=-1)  # (K, O, X)
+    return lines + mean_step_hz(study, job, duty)
+
+
+def mean_step_hz(study: Study, job, duty) -> NDArray:
+    r"""The peak of the response to each column's mean switched on, per GPU, shape (K, O, X)
+    [Hz per GPU]: :math:`f_s |b_a b_o|\,d\,P\,m_k / (2E_\mathrm{eq})` with :math:`m_k` from
+    :func:`step_peak_s` (:math:`\Delta f = |b_o| \omega_s b_a dP m_k / (2 E_\mathrm{eq} 2\pi)`);
+    a job with power smoothing counts its full swing ``P``. ``job`` and ``duty`` broadcast
+    to (X,)."""
+    grid, fl = study.grid, study.fleet
+    job, duty = np.broadcast_arrays(np.asarray(job, dtype=int), np.asarray(duty, float))
+    job, duty = job.ravel(), duty.ravel()
     profiles = tuple(getattr(fl, "smoothing", ()) or ())
     smoothed = np.array([j < len(profiles) and profiles[j] is not None for j in job], bool)
-    mean_w = np.where(smoothed, 1.0, np.asarray(duty, float)) * fl.swing_w[job]  # (X,)
+    mean_w = np.where(smoothed, 1.0, duty) * fl.swing_w[job]  # (X,)
     weight = np.abs(
         grid.participation[:, fl.area_index[job]][:, None, :]
         * grid.participation[:, study.observed][:, :, None]
     )  # (K, O, X)
-    # Δf = |b_o| ω_s b_a P m_k / (2 E_eq 2π) = f_s |b_a b_o| P m_k / (2 E_eq)
     per_w = (
         grid.nominal_frequency_hz
         * step_peak_s(grid.frequency_hz, grid.damping_ratio)
         / (2.0 * grid.equivalent_energy_j)
     )
-    return lines + weight * per_w[:, None, None] * mean_w[None, None, :]
+    return weight * per_w[:, None, None] * mean_w[None, None, :]
 
 
 def startup_rows(study: Study, job: NDArray, period_s: NDArray, duty: NDArray) -> NDArray:
