@@ -495,10 +495,10 @@ def _print_optimize_table(result) -> None:
         _print_time_domain(con, "as planned", result.time_domain)
         stops = result.time_domain.get("stops") or []
         if stops:  # each job stopping at once in steady state, beside the start-up
-            words = ", ".join(f"{x['job']} {x['peak_mhz']:.2f}" for x in stops)
+            words = ", ".join(f"{x['job']} {x['bound_mhz']:.2f}" for x in stops)
             over = any(x["exceeds"] for x in stops)
             con.print(
-                f"  stops at once (peak after, mHz): {words}"
+                f"  stops at once (most after, mHz): {words}"
                 + (" - over the limit" if over else ""),
                 style="bold red" if over else "dim",
                 markup=False,

@@ -755,6 +755,7 @@ def _startup_and_stops_html(td: dict | None) -> list[str]:
                     "at [s]": x["stop_s"],
                     "steady peak before [mHz]": x["before_peak_mhz"],
                     "peak after the stop [mHz]": x["peak_mhz"],
+                    "most after a stop at any instant [mHz]": x["bound_mhz"],
                     "over the limit": x["exceeds"],
                 }
                 for x in stops
@@ -763,7 +764,9 @@ def _startup_and_stops_html(td: dict | None) -> list[str]:
         parts += [
             "<p>Each job stopping at once in steady state (a crash, the end of its run, a "
             "checkpoint pause: its swing and its mean load gone in one step), the others running "
-            "on; simulated exactly, at one instant of the cycles, beside the start-up above:</p>",
+            "on; simulated exactly at one instant of the cycles, and the most a stop at any "
+            "instant can give (the others' own steady peaks added to the free oscillation the "
+            "stopped job leaves), beside the start-up above:</p>",
             _table(table, {"at [s]": 1}),
         ]
         over = [x["job"] for x in stops if x["exceeds"]]

@@ -976,7 +976,40 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
 
 
 #: Columns of :func:`stop_check`.
-STOP_COLUMNS = ["job", "mode", "area", "stop_s", "peak_mhz", "before_peak_mhz", "exceeds"]
+STOP_COLUMNS = [
+    "job",
+    "mode",
+    "area",
+    "stop_s",
+    "peak_mhz",
+    "bound_mhz",
+    "before_peak_mhz",
+    "exceeds",
+]
+
+#: Instants per period at which a job's stop is sampled for :func:`stop_check`'s bound.
+STOP_SAMPLES = 512
+
+
+def _free_amplitudes(t, u, du, end_s, wk, zeta, times):
+    r"""Per instant, the amplitude of the free oscillation a stop there would leave [rad/s].
+
+    At a stop the job's forcing vanishes and its state :math:`(\delta, \dot\delta)` decays
+    freely, :math:`\dot\delta(\tau) = e^{-\sigma\tau}(v\cos\omega_d\tau
+    - \frac{\omega_k^2\delta + \sigma v}{\omega_d}\sin\omega_d\tau)`, so
+    :math:`|\dot\delta| \le \sqrt{v^2 + ((\omega_k^2\delta + \sigma v)/\omega_d)^2}`
+    (Cauchy-Schwarz). ``t, u, du`` the forcing's breakpoints, value and slope [rad/s², rad/s³].
+    """
+    edges, _, y0, v0, vp, sigma, wd = _propagate(t, u, du, end_s, wk, zeta)
+    w2 = wk * wk
+    dp0 = u / w2 - 2.0 * sigma * du / (w2 * w2)
+    i = np.clip(np.searchsorted(edges, times, side="right") - 1, 0, y0.size - 1)
+    tau = times - edges[i]
+    z0 = (v0[i] + sigma * y0[i]) + 1j * wd * y0[i]  # z = v_h - conj(p) y
+    z = np.exp(complex(-sigma, wd) * tau) * z0
+    y = z.imag / wd + dp0[i] + vp[i] * tau
+    v = z.real - sigma * (z.imag / wd) + vp[i]
+    return np.sqrt(v * v + ((w2 * y + sigma * v) / wd) ** 2)
 
 
 def stop_check(
@@ -999,8 +1032,15 @@ def stop_check(
         One row per job, mode and observed area (:data:`STOP_COLUMNS`): ``stop_s`` the instant
         [s], ``peak_mhz`` the largest :math:`|\Delta f|` from the stop to the end,
         ``before_peak_mhz`` the largest over the quarter of the run before the stop (the steady
-        state the stop leaves), and ``exceeds`` whether the peak after the stop is over the
-        limit. The stop is simulated at one instant of the jobs' cycles.
+        state the stop leaves), ``bound_mhz`` the most a stop at any instant of the cycles can
+        give, and ``exceeds`` whether that bound is over the limit.
+
+    The simulated stop is one instant of the cycles; the peak after a stop moves with it (27.4
+    to 44.8 mHz over eight instants of the zero-margin job's 1.75 s cycle). So ``bound_mhz``
+    bounds every instant: after the stop the others run on, at most their own steady peaks
+    added (:func:`steady_bound_mhz`'s triangle inequality), and the stopped job's state decays
+    freely, at most the amplitude :func:`_free_amplitudes` gives it, largest over its steady
+    cycle (sampled at :data:`STOP_SAMPLES` instants of it).
     """
     case = staggered_case(load_case(case))
     study = Study.from_case(case)
@@ -1010,6 +1050,7 @@ def stop_check(
     end = stop + (0.5 * settle if after_s is None else float(after_s))
     limit = float(case.max_deviation_mhz)
     gains = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j)
+    own, free = _own_steady(case, study, settle, ramp_s, comm_power_w)
     rows = []
     for j, job in enumerate(case.jobs):
         t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, 0.0, stops={j: stop})
@@ -1027,6 +1068,8 @@ def stop_check(
             for o in study.observed:
                 scale = abs(grid.participation[k, o]) / (2.0 * math.pi) * 1e3
                 peak = float(speeds[after].max()) * scale
+                bound = (own[:, k].sum() - own[j, k] + free[j, k]) * scale
+                bound = max(bound, peak)
                 rows.append(
                     {
                         "job": job.name,
@@ -1034,18 +1077,48 @@ def stop_check(
                         "area": grid.area_names[o],
                         "stop_s": stop,
                         "peak_mhz": peak,
+                        "bound_mhz": bound,
                         "before_peak_mhz": float(speeds[before].max()) * scale,
-                        "exceeds": peak > limit,
+                        "exceeds": bound > limit,
                     }
                 )
     return pd.DataFrame(rows, columns=STOP_COLUMNS)
 
 
+def _own_steady(case: Case, study: Study, duration_s: float, ramp_s, comm_power_w):
+    """Per job and mode, alone from t = 0: its steady speed peak (the last quarter of its run)
+    and the largest free amplitude a stop in its last cycle leaves (:func:`_free_amplitudes`),
+    both [rad/s], shape (J, K)."""
+    import dataclasses
+
+    grid, fl = study.grid, study.fleet
+    end = float(duration_s)
+    gains = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j)
+    k_n = len(grid.mode_names)
+    own, free = np.zeros((len(case.jobs), k_n)), np.zeros((len(case.jobs), k_n))
+    for j, job in enumerate(case.jobs):
+        only = {f.name: getattr(fl, f.name)[j : j + 1] for f in dataclasses.fields(fl)}
+        one = dataclasses.replace(study, fleet=Fleet(**only))
+        alone = job.model_copy(update={"start_s": 0.0, "phase_s": 0.0})
+        t, u, du = _modal_input(one, _OneJob(alone), end, ramp_s, comm_power_w, 0.0)
+        period = float(fl.iteration_period_s[j])
+        cycle = end - period * (1.0 + np.arange(STOP_SAMPLES) / STOP_SAMPLES)
+        for k in range(k_n):
+            wk = 2.0 * math.pi * grid.frequency_hz[k]
+            zeta = float(grid.damping_ratio[k])
+            a, r = gains[k] * u[:, k], gains[k] * du[:, k]
+            times, signed, segs = modal_speed(t, a, r, end, wk, zeta)
+            times, signed = _with_point(times, signed, segs, 0.75 * end)
+            own[j, k] = float(np.abs(signed[times >= 0.75 * end]).max())
+            free[j, k] = float(_free_amplitudes(t, a, r, end, wk, zeta, cycle).max())
+    return own, free
+
+
 def stops_summary(table: pd.DataFrame) -> list[dict[str, Any]]:
-    """Per job, the row of :func:`stop_check` with the largest peak after its stop (JSON)."""
+    """Per job, the row of :func:`stop_check` with the largest bound after its stop (JSON)."""
     out = []
     for _, rows in table.groupby("job", sort=False):
-        r = rows.iloc[int(rows["peak_mhz"].to_numpy().argmax())]
+        r = rows.iloc[int(rows["bound_mhz"].to_numpy().argmax())]
         out.append(
             {
                 "job": str(r["job"]),
@@ -1053,6 +1126,7 @@ def stops_summary(table: pd.DataFrame) -> list[dict[str, Any]]:
                 "area": str(r["area"]),
                 "stop_s": float(r["stop_s"]),
                 "peak_mhz": float(r["peak_mhz"]),
+                "bound_mhz": float(r["bound_mhz"]),
                 "before_peak_mhz": float(r["before_peak_mhz"]),
                 "exceeds": bool(r["exceeds"]),
             }

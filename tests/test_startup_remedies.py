@@ -300,6 +300,32 @@ def test_a_stop_in_steady_state_is_the_closed_form_transient():
     assert bool(row["exceeds"])
 
 
+@pytest.mark.parametrize("data", [zero_margin_data, two_job_data], ids=["one", "two"])
+def test_the_stop_bound_holds_at_every_instant_of_the_cycle(data):
+    """The peak after a stop moves with the instant (27.4 to 44.8 mHz over the zero-margin
+    job's cycle): the bound stays above the closed form at 16 instants of the cycle, within
+    10 % of their largest (the free oscillation's envelope over its first swing)."""
+    from advisor.simulate import stop_check
+
+    case = case_from_dict(data())
+    table = stop_check(case).set_index("job")
+    n = [j.gpus for j in case.jobs]
+    name = case.jobs[0].name
+    stop0 = table.loc[name, "stop_s"]
+    worst = 0.0
+    for m in range(16):
+        stop = stop0 + m * PERIOD_S / 16
+        end = stop + 40.0
+        jumps = job_jumps(n[0], 0.0, end, stop_s=stop)
+        if len(n) > 1:
+            jumps += job_jumps(n[1], 0.0, end)
+        times = np.arange(stop, end, DT_S)
+        worst = max(worst, float(np.abs(deviation_mhz(times, jumps)).max()))
+    bound = table.loc[name, "bound_mhz"]
+    assert worst <= bound <= 1.1 * worst
+    assert bound > table.loc[name, "peak_mhz"]  # above the one instant simulated
+
+
 def test_the_stop_of_one_of_two_jobs_is_the_closed_form_transient():
     from advisor.simulate import stop_check
 
@@ -333,7 +359,7 @@ def test_the_plan_reports_each_stop_beside_its_start_up(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(data))
     out = " ".join(runner.invoke(app, ["optimize", str(path)]).output.split())
-    assert f"stops at once (peak after, mHz): job {stops[0]['peak_mhz']:.2f}" in out
+    assert f"stops at once (most after, mHz): job {stops[0]['bound_mhz']:.2f}" in out
 
 
 def test_the_report_shows_the_start_up_its_remedies_and_the_stops(tmp_path):
@@ -349,6 +375,7 @@ def test_the_report_shows_the_start_up_its_remedies_and_the_stops(tmp_path):
     assert "the shortest soft start within the limit is" in page
     assert "the shortest start stagger within the limit is" in page
     assert "peak after the stop [mHz]" in page
+    assert "most after a stop at any instant [mHz]" in page
 
 
 # ---- item 3: optimize --startup ----------------------------------------------------------------

@@ -962,7 +962,8 @@ def _check_time_domain(result: OptimizeResult) -> None:
             "a job stopping at once in steady state (a crash, the end of its run, a checkpoint "
             "pause) takes the deviation over the limit: "
             + ", ".join(
-                f"{s['job']} {s['peak_mhz']:.2f} mHz on {s['mode']} at {s['area']}" for s in over
+                f"{s['job']} up to {s['bound_mhz']:.2f} mHz on {s['mode']} at {s['area']}"
+                for s in over
             )
             + f" against {runs['limit_mhz']:g} mHz (time_domain.stops)"
         )
