@@ -990,6 +990,10 @@ STOP_COLUMNS = [
 #: Instants per period at which a job's stop is sampled for :func:`stop_check`'s bound.
 STOP_SAMPLES = 512
 
+#: Up to this many jobs :func:`stop_check` also simulates each stop in the whole fleet (one run
+#: per job: 7.9 s for 100 jobs on the shared machine); beyond, the bound alone [jobs].
+STOP_SIMULATED_JOBS = 20
+
 
 def _free_amplitudes(t, u, du, end_s, wk, zeta, times):
     r"""Per instant, the amplitude of the free oscillation a stop there would leave [rad/s].
@@ -1040,7 +1044,9 @@ def stop_check(
     bounds every instant: after the stop the others run on, at most their own steady peaks
     added (:func:`steady_bound_mhz`'s triangle inequality), and the stopped job's state decays
     freely, at most the amplitude :func:`_free_amplitudes` gives it, largest over its steady
-    cycle (sampled at :data:`STOP_SAMPLES` instants of it).
+    cycle (sampled at :data:`STOP_SAMPLES` instants of it). With more than
+    :data:`STOP_SIMULATED_JOBS` jobs only the bound is computed (``peak_mhz`` and
+    ``before_peak_mhz`` ``nan``).
     """
     case = staggered_case(load_case(case))
     study = Study.from_case(case)
@@ -1052,24 +1058,27 @@ def stop_check(
     gains = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j)
     own, free = _own_steady(case, study, settle, ramp_s, comm_power_w)
     rows = []
+    each = len(case.jobs) <= STOP_SIMULATED_JOBS
     for j, job in enumerate(case.jobs):
-        t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, 0.0, stops={j: stop})
+        if each:
+            t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, 0.0, stops={j: stop})
         for k, mode in enumerate(grid.mode_names):
-            wk = 2.0 * math.pi * grid.frequency_hz[k]
-            zeta = float(grid.damping_ratio[k])
-            times, signed, segs = modal_speed(
-                t, gains[k] * u[:, k], gains[k] * du[:, k], end, wk, zeta
-            )
-            for at in (0.75 * stop, stop):
-                times, signed = _with_point(times, signed, segs, at)
-            speeds = np.abs(signed)
-            after = times >= stop
-            before = (times >= 0.75 * stop) & (times <= stop)
+            if each:
+                wk = 2.0 * math.pi * grid.frequency_hz[k]
+                zeta = float(grid.damping_ratio[k])
+                times, signed, segs = modal_speed(
+                    t, gains[k] * u[:, k], gains[k] * du[:, k], end, wk, zeta
+                )
+                for at in (0.75 * stop, stop):
+                    times, signed = _with_point(times, signed, segs, at)
+                speeds = np.abs(signed)
+                after = times >= stop
+                before = (times >= 0.75 * stop) & (times <= stop)
             for o in study.observed:
                 scale = abs(grid.participation[k, o]) / (2.0 * math.pi) * 1e3
-                peak = float(speeds[after].max()) * scale
+                peak = float(speeds[after].max()) * scale if each else math.nan
                 bound = (own[:, k].sum() - own[j, k] + free[j, k]) * scale
-                bound = max(bound, peak)
+                bound = max(bound, peak) if each else bound
                 rows.append(
                     {
                         "job": job.name,
@@ -1078,7 +1087,9 @@ def stop_check(
                         "stop_s": stop,
                         "peak_mhz": peak,
                         "bound_mhz": bound,
-                        "before_peak_mhz": float(speeds[before].max()) * scale,
+                        "before_peak_mhz": (
+                            float(speeds[before].max()) * scale if each else math.nan
+                        ),
                         "exceeds": bound > limit,
                     }
                 )

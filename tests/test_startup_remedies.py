@@ -524,3 +524,17 @@ def test_a_padding_job_planned_with_startup_starts_within_the_limit():
     planned = planned_case(case, res)
     assert simulate(planned).results["peak_mhz"].max() <= LIMIT_MHZ
     assert res.upper_bound is None or res.upper_bound >= res.objective
+
+
+def test_beyond_twenty_jobs_the_stop_is_the_bound_alone(monkeypatch):
+    """The per-job simulation of each stop costs one fleet run per job; past
+    STOP_SIMULATED_JOBS only the bound is computed, the same bound."""
+    import advisor.simulate as sim_mod
+
+    case = case_from_dict(two_job_data())
+    full = sim_mod.stop_check(case)
+    monkeypatch.setattr(sim_mod, "STOP_SIMULATED_JOBS", 1)
+    alone = sim_mod.stop_check(case)
+    assert alone["peak_mhz"].isna().all()
+    assert np.allclose(alone["bound_mhz"], full["bound_mhz"], rtol=1e-12)
+    assert (alone["exceeds"] == full["exceeds"]).all()
