@@ -493,6 +493,16 @@ def _print_optimize_table(result) -> None:
         con.print(f"  {note}", style="dim", markup=False)
     if result.time_domain:
         _print_time_domain(con, "as planned", result.time_domain)
+        stops = result.time_domain.get("stops") or []
+        if stops:  # each job stopping at once in steady state, beside the start-up
+            words = ", ".join(f"{x['job']} {x['bound_mhz']:.2f}" for x in stops)
+            over = any(x["exceeds"] for x in stops)
+            con.print(
+                f"  stops at once (most after, mHz): {words}"
+                + (" - over the limit" if over else ""),
+                style="bold red" if over else "dim",
+                markup=False,
+            )
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
         for col in ("job", "site", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
@@ -684,6 +694,14 @@ def optimize_command(
             "0.99), with a proven bound.",
         ),
     ] = None,
+    startup: Annotated[
+        bool,
+        typer.Option(
+            "--startup",
+            help="Also bound the start-up from rest within the limit (every job at full swing, "
+            "whatever its phase and start time; two-area modes).",
+        ),
+    ] = False,
 ) -> None:
     """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
     limit and every site's capacity.
@@ -699,8 +717,8 @@ def optimize_command(
         from .scenarios import read_scenarios
 
         loaded = load_case(case)
-        if negotiate or two_area:
-            which = "--negotiate" if negotiate else "--two-area"
+        if negotiate or two_area or startup:
+            which = "--negotiate" if negotiate else "--two-area" if two_area else "--startup"
             raise CaseError.single(which, "", "does not apply with --scenarios", True)
         result = optimize_robust(
             loaded, read_scenarios(scenarios, loaded), time_limit_s=time_limit, gap=gap,
@@ -710,7 +728,12 @@ def optimize_command(
         if share is not None:
             raise CaseError.single("--share", "", "needs --scenarios (a share of its hours)", share)
         result = optimize(
-            case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
+            case,
+            time_limit_s=time_limit,
+            two_area=two_area,
+            negotiate=negotiate,
+            gap=gap,
+            startup=startup,
         )
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")

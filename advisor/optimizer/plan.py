@@ -35,6 +35,7 @@ from scipy.optimize import linprog
 from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study, line_coefficients_hz
 from ..criterion import fleet_deviation_hz
+from ..errors import CaseError
 from ..jsonable import jsonable
 from ..remedies import request_remedies
 from ..smoothing import fleet_amplitudes_w
@@ -50,6 +51,7 @@ from .options import (
     padding_grid_s,
 )
 from .placement import Placement, capacity_rows, capacity_use, placed_case, placement
+from .startup import constraining, mean_step_hz, startup_rows
 from .tighten import rounding_start
 
 __all__ = ["PADDING_COLUMNS", "OptimizeResult", "optimize"]
@@ -121,7 +123,10 @@ class OptimizeResult:
         (:func:`advisor.remedies.request_remedies`); None when not asked for.
     time_domain : dict or None
         The plan simulated from rest (:func:`advisor.simulate.time_domain_check`, its JSON
-        form: does the start-up exceed the limit, and what fixes it); None when not checked
+        form: does the start-up exceed the limit, and what fixes it), with ``startup``
+        (:func:`advisor.simulate.startup_runs`: the case's stagger beside every job starting
+        together) and ``stops`` (:func:`advisor.simulate.stops_summary`: per job, the peak
+        after it stops at once in steady state); None when not checked
         (no plan, ``remedies=False``, or a plan on a network response).
     network : dict or None
         Planned on a network grid: the model, the operating point it was linearised about and
@@ -298,6 +303,10 @@ def _build(
         more, more_names = extra(
             case if pl is None else pl.expanded, opts.columns, opts.period_s, opts.duty
         )
+    # optimize --startup: the start-up bound's rows, named like the deviation rows and after
+    # them (and after the extra rows), before the capacities (advisor.optimizer.startup)
+    start = startup_rows(study, opts.columns, opts.period_s, opts.duty)
+    rows = np.vstack([start, rows])
     prog = Programme(
         deviation=np.vstack([deviation, more, rows]),
         limit_hz=study.limit_hz,
@@ -309,8 +318,18 @@ def _build(
         highest=np.where(closed, 0.0, largest[opts.job]) if closed.any() else None,
     )
     names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
-    return _Problem(case, study, opts, deviation, prog, names + list(more_names), pl,
-                    tuple(cap_names), extra, len(more_names))  # fmt: skip
+    own = list(names)
+    if start.size:
+        names += [(f"{m} start-up", a) for m, a in own]
+    return _Problem(case, study, opts, deviation, prog, own + list(more_names) + names[len(own):],
+                    pl, tuple(cap_names), extra, len(more_names))  # fmt: skip
+
+
+def _startup_row_count(p: _Problem) -> int:
+    """Rows of ``optimize --startup``, right after the deviation rows and the extra rows (0
+    without it)."""
+    k, o, _, _ = p.study.shape
+    return len(p.row_names) - k * o - p.n_extra
 
 
 def _relaxation(p: _Problem) -> Programme:
@@ -333,9 +352,16 @@ def _relaxation(p: _Problem) -> Programme:
                 p.study, int(v), grid[:-1], grid[1:], job.requested_duty * t0, t0
             )
             cells = grid.size - 1
-            # the capacity rows do not depend on the schedule: the column's own, per cell;
-            # an extra row (a scenario's) has no cell bound here: 0, which bounds it below
+            # the capacity rows do not depend on the schedule: the column's own, per cell; an
+            # extra row (a scenario's) has no cell bound here: 0, which bounds it below; the
+            # start-up rows (first after those) do, bounded below over a cell by the rule's
+            # deviation (each line's start-up bound is at least its steady line) and the least
+            # mean step
             cap = prog.deviation[k * o + p.n_extra :, xs[:1]].repeat(cells, axis=1)
+            n_start = _startup_row_count(p)
+            if n_start:
+                least = mean_step_hz(p.study, int(v), job.requested_duty * t0 / grid[1:])
+                cap[:n_start] = c_low.reshape(k * o, -1) + least.reshape(k * o, -1)
             cols_dev.append(np.vstack([c_low.reshape(k * o, -1), np.zeros((p.n_extra, cells)),
                                        cap]))  # fmt: skip
             cols_val.append(job.priority * np.minimum(1.0, theta_high))
@@ -789,6 +815,7 @@ def optimize(
     two_area: bool = False,
     negotiate: bool = False,
     gap: float | None = None,
+    startup: bool = False,
 ) -> OptimizeResult:
     """Choose each job's site, schedule and size for the most throughput within every mode's
     limit.
@@ -818,11 +845,30 @@ def optimize(
         search. Default :data:`~advisor.optimizer.status.MIP_REL_GAP`, the optimum; a plan
         stopped at a wider gap is ``feasible`` with its proven gap, never ``optimal``, and is not
         tie-broken among plans of equal value.
+    startup : bool
+        Also bound the start-up from rest: a row per mode and observed area whose per-GPU
+        coefficients bound each option's peak from rest at full swing, whatever the jobs'
+        phases and start times (:mod:`advisor.optimizer.startup`); two-area modes only.
 
     Returns
     -------
     OptimizeResult
     """
+    if startup:
+        loaded = load_case(case)
+        if loaded.grid is not None and not two_area:
+            raise CaseError.single(
+                loaded.source,
+                "grid",
+                "optimize --startup bounds the start-up on the two-area modes: add --two-area",
+            )
+        with constraining():
+            result = optimize(case, time_limit_s, remedies, two_area, negotiate, gap)
+        result.notes.append(
+            "the start-up from rest is bounded (--startup): every job's mean step and lines "
+            "switched on at full swing, summed, within the limit"
+        )
+        return result
     case = load_case(case)
     gap = st.MIP_REL_GAP if gap is None else float(gap)
     if not 0.0 <= gap < 1.0:
@@ -954,17 +1000,48 @@ def _check_time_domain(result: OptimizeResult) -> None:
     """Simulate the plan from rest; where it exceeds the limit, say so and add the fix
     (a soft start, :func:`~advisor.optimizer.instructions.time_domain_rows`) to the
     instructions, beside each job's own rows."""
-    from ..simulate import planned_case, simulate, time_domain_check
+    from ..simulate import (
+        planned_case,
+        simulate,
+        startup_runs,
+        stop_check,
+        stops_summary,
+        time_domain_check,
+    )
 
     if result.plan.empty or not (result.plan["n_gpu"] > 0).any():
         return
-    check = time_domain_check(simulate(planned_case(result.case, result)))
+    planned = planned_case(result.case, result)
+    sim = simulate(planned)
+    check = time_domain_check(sim)
     result.time_domain = check.to_dict()
+    runs = startup_runs(planned, sim)
+    result.time_domain["startup"] = runs
+    stops = stops_summary(stop_check(planned))
+    result.time_domain["stops"] = stops
+    over = [s for s in stops if s["exceeds"]]
+    if over:
+        result.notes.append(
+            "a job stopping at once in steady state (a crash, the end of its run, a checkpoint "
+            "pause) takes the deviation over the limit: "
+            + ", ".join(
+                f"{s['job']} up to {s['bound_mhz']:.2f} mHz on {s['mode']} at {s['area']}"
+                for s in over
+            )
+            + f" against {runs['limit_mhz']:g} mHz (time_domain.stops)"
+        )
+    if runs["together_exceeds"] and not check.exceeds:
+        result.notes.append(
+            f"started together the plan peaks at {runs['together_peak_mhz']:.2f} mHz against "
+            f"{runs['limit_mhz']:g} mHz; with the case's start times (stagger "
+            f"{runs['stagger_s']:g} s) it stays within: keep to them"
+        )
     rows = time_domain_rows(
         result.case,
         result.plan["n_gpu"].to_numpy(),
         result.plan["throughput"].to_numpy(float),
         check,
+        result.plan["iteration_period_s"].to_numpy(float),
     )
     if not rows:
         return
@@ -1125,7 +1202,9 @@ def _optimize(
     periods, duties = p.opts.period_s[choice], p.opts.duty[choice]
     thetas = p.opts.throughput[choice]
     status = st.FEASIBLE
-    if has_padding:
+    if has_padding and _startup_row_count(p):  # the refinement knows the deviation rows only
+        notes.append("with --startup the padded periods stay on their grid (not refined off it)")
+    elif has_padding:
         from .refine import refine_padding
 
         better = refine_padding(p, choice, gpus, periods, duties, upper)
