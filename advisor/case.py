@@ -41,6 +41,8 @@ __all__ = [
     "PowerSmoothing",
     "ScheduleOption",
     "Site",
+    "ValidatedOutput",
+    "Validation",
     "load_case",
     "packaged_cases",
     "read_case_data",
@@ -71,6 +73,7 @@ def _group(v: Any) -> Any:
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 OpenUnit = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
+MarginShare = Annotated[float, Field(ge=0, lt=1, allow_inf_nan=False)]
 Name = Annotated[str, Field(min_length=1)]
 
 
@@ -101,6 +104,14 @@ class Mode(_Strict):
             msg = "each of the two groups needs at least one area"
             raise ValueError(msg)
         return v
+
+    # the planning margin of this mode, in place of the case's (docs/case-format.md)
+    planning_margin_share: MarginShare | None = Field(
+        None, description="Margin kept below the limit on this mode, share of the limit [-]."
+    )
+    planning_margin_mhz: NonNegative | None = Field(
+        None, description="Margin kept below the limit on this mode [mHz]."
+    )
 
 
 class GpuModelSpec(_Strict):
@@ -339,6 +350,33 @@ class Costs(_Strict):
     )
 
 
+class ValidatedOutput(_Strict):
+    """One output of a validation study: how far the planner's model was from simulation."""
+
+    output: Name = Field(
+        description="The observed area (two-area grid) or network output (a bus, a centre of "
+        "inertia) the error was measured at."
+    )
+    mode: Name | None = Field(
+        None, description="The mode it was measured on; absent: every mode at that output."
+    )
+    error_share: MarginShare = Field(
+        description="Worst model error over the study, share of the simulated response [-]."
+    )
+    amplitude_mw: Positive = Field(description="Swing amplitude the error was measured at [MW].")
+
+
+class Validation(_Strict):
+    """The planner's model against nonlinear simulation (``advisor validate --write-case``).
+
+    Each output's ``error_share`` is the least planning margin the advisor accepts there, as a
+    share of the limit (:mod:`advisor.margin`).
+    """
+
+    outputs: list[ValidatedOutput] = Field(min_length=1)
+    source: str | None = Field(None, description="What was validated (model, command) [-].")
+
+
 class Case(_Strict):
     """A screening case (schema v1, or v2 with the placement fields)."""
 
@@ -360,6 +398,15 @@ class Case(_Strict):
     costs: Costs | None = Field(None, description="Prices the remedies are ranked by.")
     grid: NetworkGrid | None = Field(
         None, description="Screen on a dynamic network model instead of the two-area reduction."
+    )
+    planning_margin_share: MarginShare | None = Field(
+        None, description="Margin kept below the limit on every mode, share of the limit [-]."
+    )
+    planning_margin_mhz: NonNegative | None = Field(
+        None, description="Margin kept below the limit on every mode [mHz]."
+    )
+    validation: Validation | None = Field(
+        None, description="The model's validated error per output: the least margin accepted."
     )
     provenance: dict[Name, str | int | float] | None = Field(
         None,
@@ -441,6 +488,7 @@ def _reference_problems(case: Case) -> list[Problem]:
                 Problem(f"sites.{name}.bus", "a site needs its bus on a network grid model")
             )
     problems.extend(_placement_problems(case))
+    problems.extend(_margin_problems(case))
     for name, spec in case.gpu_models.items():
         if spec.idle_w > spec.tdp_w:
             problems.append(
@@ -464,6 +512,31 @@ def _reference_problems(case: Case) -> list[Problem]:
                 )
             )
     return problems
+
+
+def _margin_problems(case: Case) -> list[Problem]:
+    """Planning margins: share or mHz, not both, and each leaving some of the limit."""
+    out: list[Problem] = []
+    places = [("", case)] + [(f"modes[{i}].", m) for i, m in enumerate(case.modes)]
+    for here, spec in places:
+        share, mhz = spec.planning_margin_share, spec.planning_margin_mhz
+        if share is not None and mhz is not None:
+            out.append(
+                Problem(
+                    f"{here}planning_margin_share",
+                    f"give planning_margin_share or {here}planning_margin_mhz, not both",
+                    share,
+                )
+            )
+        if mhz is not None and mhz >= case.max_deviation_mhz:
+            out.append(
+                Problem(
+                    f"{here}planning_margin_mhz",
+                    f"must be below the limit max_deviation_mhz {case.max_deviation_mhz:g}",
+                    mhz,
+                )
+            )
+    return out
 
 
 #: The fields of schema v2 (placement), by where they sit.
@@ -624,7 +697,14 @@ def _field_path(loc: tuple[Any, ...]) -> str:
     return out
 
 
-_FRACTIONS = {"duty", "damping_ratio", "efficiency", "storage_round_trip_efficiency"}
+_FRACTIONS = {
+    "duty",
+    "damping_ratio",
+    "efficiency",
+    "storage_round_trip_efficiency",
+    "planning_margin_share",
+    "error_share",
+}
 
 
 def _looks_like_percent(value: Any) -> bool:

@@ -236,6 +236,12 @@ def _print_wide_table(con: Console, title: str, columns: list, cells: list[list]
         con.print(_table_of(f"{title} ({k} of {len(parts)})", columns, cells, keys + part))
 
 
+def _range_text(values_mhz) -> str:
+    """Margins as text: one value, or the least and the most [mHz]."""
+    lo, hi = float(min(values_mhz)), float(max(values_mhz))
+    return f"{lo:.3g}" if math.isclose(lo, hi, rel_tol=1e-9) else f"{lo:.3g}-{hi:.3g}"
+
+
 def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     con = _console()
     case = result.case
@@ -245,6 +251,16 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
         f"{case.harmonics} harmonics, limit {case.max_deviation_mhz:g} mHz, "
         f"periods scanned {scan[0]:g}-{scan[1]:g} s"
     )
+    kept = result.fleet["margin_kept_mhz"]
+    margined = bool((kept > 0).any())
+    if margined:
+        con.print(
+            f"planning margin kept below the limit: {_range_text(kept)} mHz; every verdict is "
+            "against the limit less the margin (margin mHz: what is left).",
+            markup=False,
+        )
+    for note in result.notes:
+        con.print(f"note: {note}", style="dim", markup=False)
     jobs = result.jobs
     reaches = jobs["deviation_mhz"] > 0
     hidden = int((~reaches).sum())
@@ -267,13 +283,19 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
                 _whole_gpus(r.n_star_harmonic),
                 _whole_gpus(r.n_star_min),
                 _fmt(r.deviation_mhz, 2),
+                *((_fmt(r.margin_kept_mhz, 2), _fmt(r.margin_mhz, 2)) if margined else ()),
                 _verdict_text(r.verdict),
                 bands,
                 _fmt(r.crossing_time_s, 1),
                 _fmt(r.tie_line_mw, 1),
             ]
         )
-    _print_wide_table(con, "Jobs, each alone at its requested schedule", _JOB_TABLE, cells)
+    layout = _JOB_TABLE
+    if margined:  # the margin kept and left beside the deviation
+        at = [c for c, _ in _JOB_TABLE].index("Δf mHz") + 1
+        layout = [*_JOB_TABLE[:at], ("kept mHz", "right"), ("margin mHz", "right")]
+        layout += _JOB_TABLE[at:]
+    _print_wide_table(con, "Jobs, each alone at its requested schedule", layout, cells)
     notes = []
     if hidden and not show_all:
         notes.append(
@@ -287,7 +309,8 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     for note in notes:
         con.print(note, style="dim")
     f = Table(title="Fleet, all jobs together", title_justify="left")
-    for col in ("mode", "area", "Δf mHz", "margin mHz", "verdict"):
+    cols = ("mode", "area", "Δf mHz", *(("kept mHz",) if margined else ()), "margin mHz")
+    for col in (*cols, "verdict"):
         number = col not in ("mode", "area", "verdict")
         f.add_column(col, justify="right" if number else "left", no_wrap=number, overflow="fold")
     for r in result.fleet.itertuples(index=False):
@@ -295,6 +318,7 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
             r.mode,
             r.area,
             _fmt(r.deviation_mhz, 2),
+            *((_fmt(r.margin_kept_mhz, 2),) if margined else ()),
             _fmt(r.margin_mhz, 2),
             _verdict_text(r.verdict),
         )
@@ -389,6 +413,19 @@ def _csv(result: ScreenResult, which: CsvTable) -> str:
     return buf.getvalue()
 
 
+#: ``--margin-share`` of screen, optimize and sweep (:func:`advisor.margin.with_margin_share`).
+MarginShareOption = Annotated[
+    float | None,
+    typer.Option(
+        "--margin-share",
+        metavar="SHARE",
+        help="Planning margin kept below the limit on every mode, a share of the limit in "
+        "[0, 1) (e.g. 0.1), in place of the case's margins; a validated model error in the "
+        "case still raises it.",
+    ),
+]
+
+
 @app.command("screen")
 @handles_bad_input
 def screen_command(
@@ -419,6 +456,7 @@ def screen_command(
             "--two-area", help="With a network grid in the case: screen on the two-area modes."
         ),
     ] = False,
+    margin_share: MarginShareOption = None,
 ) -> None:
     """Screen every job against every mode at every observed area, and the fleet together.
 
@@ -433,7 +471,9 @@ def screen_command(
 
     if table is not None and fmt is not Format.csv:
         raise CaseError.single("--table", "", "applies to --format csv only", table.value)
-    loaded = load_case(case)
+    from .margin import with_margin_share
+
+    loaded = with_margin_share(load_case(case), margin_share)
     if loaded.grid is not None and not two_area:
         from .network.screen import network_screen
 
@@ -493,6 +533,14 @@ def _print_optimize_table(result) -> None:
         con.print(f"  {note}", style="dim", markup=False)
     if result.time_domain:
         _print_time_domain(con, "as planned", result.time_domain)
+    kept = [r["margin_kept_mhz"] for r in result.margins]
+    if any(k > 0 for k in kept):
+        con.print(
+            f"planning margin kept below the limit of {case.max_deviation_mhz:g} mHz: "
+            f"{_range_text(kept)} mHz; least margin left beyond it "
+            f"{result.least_margin_mhz:.3f} mHz",
+            markup=False,
+        )
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
         for col in ("job", "site", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
@@ -664,6 +712,7 @@ def optimize_command(
             "forcing each site and schedule the plan does not use.",
         ),
     ] = False,
+    margin_share: MarginShareOption = None,
 ) -> None:
     """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
     limit and every site's capacity.
@@ -671,10 +720,16 @@ def optimize_command(
     Exit code 0 with a plan, 1 when no plan fits (infeasible), 2 on bad input, 3 when the
     solvers fail.
     """
+    from .margin import with_margin_share
     from .optimizer import optimize
 
+    loaded = case
+    if margin_share is not None:
+        from .case import load_case
+
+        loaded = with_margin_share(load_case(case), margin_share)
     result = optimize(
-        case, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
+        loaded, time_limit_s=time_limit, two_area=two_area, negotiate=negotiate, gap=gap
     )
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
@@ -1608,6 +1663,7 @@ def sweep_command(
             help="With --optimize: each solve's time limit, s (default: none).",
         ),
     ] = None,
+    margin_share: MarginShareOption = None,
 ) -> None:
     """Screen the case in every scenario: per job the hours in violation, the fleet per hour.
 
@@ -1623,7 +1679,9 @@ def sweep_command(
         raise CaseError.single(
             "--scenarios", "", "give exactly one of --scenarios, --monte-carlo, --inertia-decline"
         )
-    loaded = load_case(case)
+    from .margin import with_margin_share
+
+    loaded = with_margin_share(load_case(case), margin_share)
     if out is not None:
         from .files import check_out_dir
 

@@ -582,13 +582,17 @@ def _refine(
     ]
 
 
-def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[list[float]]]:
+def job_danger_bands(
+    study: Study, n_gpu: ArrayLike | None = None, limit_hz: ArrayLike | None = None
+) -> list[list[list[float]]]:
     """Danger bands of every job alone, per mode and observed area, under the case's rule.
 
     The band holds the periods T in the scan range (the case's ``scan_periods_s`` widened to hold
     every requested period, :func:`study_scan_grid_s`) at which the job, at size ``n_gpu``
     (default its request) and its own duty, exceeds the limit: eq. (10) with harmonic bands
-    included. A band that reaches an end of the scan range stops there.
+    included. A band that reaches an end of the scan range stops there. ``limit_hz``: the
+    limit per mode and observed area, shape (K, O) (default ``study.limit_hz`` on every row;
+    a planning margin's reduced limits, :mod:`advisor.margin`) [Hz].
 
     Returns
     -------
@@ -600,6 +604,9 @@ def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[
     size = fl.n_gpu if n_gpu is None else np.asarray(n_gpu, float)
     periods = study_scan_grid_s(study)
     grid_ = study.grid
+    row_limit = np.broadcast_to(
+        np.asarray(study.limit_hz if limit_hz is None else limit_hz, float), (k, o)
+    )
 
     def excess_rows(t: NDArray, km, om, jm) -> NDArray:
         _, c = line_coefficients_hz(
@@ -613,7 +620,7 @@ def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[
             fl.swing_w[jm],
             amplitude_w=fleet_amplitudes_w(fl, study.harmonics, t, fl.duty[jm], jobs=jm),
         )
-        return rule_deviation_per_gpu_hz(c, study.rule) * size[jm] - study.limit_hz
+        return rule_deviation_per_gpu_hz(c, study.rule) * size[jm] - row_limit[km, om]
 
     # Rows are scanned in blocks of jobs, and each block in chunks of periods, so that memory
     # stays bounded by about _BLOCK_ELEMENTS floats whatever the fleet and the damping.
@@ -633,7 +640,8 @@ def job_danger_bands(study: Study, n_gpu: ArrayLike | None = None) -> list[list[
             km, om, jl = np.unravel_index(r, (k, o, jb.size))
             return excess_rows(t, km, om, jb[jl])
 
-        bands = danger_bands(periods, excess, excess_at, near_hz=0.02 * study.limit_hz)
+        near = 0.02 * float(row_limit.max())
+        bands = danger_bands(periods, excess, excess_at, near_hz=near)
         for r, b in enumerate(bands):
             km, om, jl = np.unravel_index(r, (k, o, jb.size))
             out[np.ravel_multi_index((km, om, jb[jl]), (k, o, j))] = b

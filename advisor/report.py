@@ -93,6 +93,8 @@ HEADERS = {
     "n_star_min": "N*_min [GPUs]",
     "deviation_mhz": "Δf [mHz]",
     "margin_mhz": "margin [mHz]",
+    "limit_mhz": "limit [mHz]",
+    "margin_kept_mhz": "planning margin kept [mHz]",
     "verdict": "verdict (steady state)",
     "danger_bands": "danger bands of T_iter [s]",
     "crossing_time_s": "crossing time [s]",
@@ -212,6 +214,7 @@ def _summary(case: Case, jobs: pd.DataFrame, fleet: pd.DataFrame) -> pd.DataFram
                 "binding mode": worst["mode"],
                 "binding area": worst["area"],
                 "deviation_mhz": worst["deviation_mhz"],
+                **_kept(worst),
                 "margin_mhz": worst["margin_mhz"],
                 "n_star_harmonic": worst["n_star_harmonic"],
             }
@@ -224,11 +227,34 @@ def _summary(case: Case, jobs: pd.DataFrame, fleet: pd.DataFrame) -> pd.DataFram
             "binding mode": worst["mode"],
             "binding area": worst["area"],
             "deviation_mhz": worst["deviation_mhz"],
+            **_kept(worst),
             "margin_mhz": worst["margin_mhz"],
             "n_star_harmonic": math.nan,
         }
     )
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    if "margin_kept_mhz" in out and not (out["margin_kept_mhz"] > 0).any():
+        out = out.drop(columns="margin_kept_mhz")  # no planning margin: the table as before
+    return out
+
+
+def _kept(row) -> dict:
+    """The planning margin kept on a screen row, where the row has it [mHz]."""
+    return {"margin_kept_mhz": row["margin_kept_mhz"]} if "margin_kept_mhz" in row else {}
+
+
+def _margin_text(scr) -> str:
+    """The sentence on the planning margin of a screen (:mod:`advisor.margin`), or ''."""
+    kept = scr.fleet.get("margin_kept_mhz", None)
+    notes = "".join(f" {html.escape(n)}." for n in getattr(scr, "notes", ()))
+    if kept is None or not (kept > 0).any():
+        return f"<p>{notes.strip()}</p>" if notes else ""
+    lo, hi = float(kept.min()), float(kept.max())
+    span = f"{lo:.3g}" if math.isclose(lo, hi) else f"{lo:.3g}-{hi:.3g}"
+    return (
+        f"<p>Planning margin kept below the limit: {span} mHz; every verdict, the plan and "
+        f"its margins are against the limit less that margin.{notes}</p>"
+    )
 
 
 def _modal_data(case: Case) -> pd.DataFrame:
@@ -647,11 +673,18 @@ def _plan_section(case, opt, planned, place=None) -> list[str]:
             f"binding {worst['mode']} at {worst['area']}, margin {worst['margin_mhz']:.3f} mHz",
         )
     )
-    if worst["margin_mhz"] < 0.01 * case.max_deviation_mhz:
+    kept = float(worst.get("margin_kept_mhz", 0.0))
+    if worst["margin_mhz"] < 0.01 * case.max_deviation_mhz and kept <= 0:
         parts.append(
             "<p><b>Note:</b> the plan uses the limit almost exactly on its binding row "
             "(the most throughput that fits); a margin against errors in the modal "
-            "data must be asked of the limit itself.</p>"
+            "data is asked with <code>planning_margin_share</code> in the case or "
+            "<code>--margin-share</code>.</p>"
+        )
+    elif worst["margin_mhz"] < 0.01 * case.max_deviation_mhz:
+        parts.append(
+            f"<p>The plan keeps {kept:.3f} mHz of planning margin below the limit on its "
+            f"binding row, and {worst['margin_mhz']:.3f} mHz more.</p>"
         )
     parts += [
         f"<p>Optimiser status <b>{opt.status}</b>; objective {_num(opt.objective, 1)} of "
@@ -813,6 +846,7 @@ def _page(case, scr, summary, sim, opt, planned, figures, inputs, place=None) ->
         f"<p>Limit {case.max_deviation_mhz:g} mHz at {', '.join(case.observed_areas)}; rule "
         f"<code>{case.rule}</code>, {case.harmonics} harmonics. Generated "
         f"{inputs['generated_utc']} by advisor {inputs['advisor_version']}.</p>",
+        _margin_text(scr),
         verdict,
         "<h2>1. Verdict per job and for the fleet, as requested</h2>",
         "<p>Each job alone at its requested schedule, on its binding mode and area (least "

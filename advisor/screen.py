@@ -29,6 +29,7 @@ from .criterion import (
 from .forcing import harmonic_amplitude_w
 from .grid import crossing_time_s, tie_line_swing_w
 from .jsonable import jsonable
+from .margin import study_margins
 from .smoothing import fleet_amplitudes_w
 
 __all__ = [
@@ -52,6 +53,8 @@ JOB_COLUMNS = [
     "n_star_harmonic",
     "n_star_min",
     "deviation_mhz",
+    "limit_mhz",
+    "margin_kept_mhz",
     "margin_mhz",
     "verdict",
     "danger_bands",
@@ -59,7 +62,15 @@ JOB_COLUMNS = [
     "tie_line_mw",
 ]
 #: Columns of :attr:`ScreenResult.fleet`, in order.
-FLEET_COLUMNS = ["mode", "area", "deviation_mhz", "margin_mhz", "verdict"]
+FLEET_COLUMNS = [
+    "mode",
+    "area",
+    "deviation_mhz",
+    "limit_mhz",
+    "margin_kept_mhz",
+    "margin_mhz",
+    "verdict",
+]
 
 #: What the capacity table is, in the output: a site's own limit, outside the modal verdict.
 CAPACITY_NOTE = (
@@ -123,6 +134,13 @@ class ScreenResult:
     capacity : list of dict or None
         When a site has a capacity (schema v2): each site's use of it as requested
         (:func:`capacity_table`). Reported, not part of :attr:`safe` (:data:`CAPACITY_NOTE`).
+    notes : tuple of str
+        What the screen changed of what was asked (a planning margin raised to the validated
+        model error, :mod:`advisor.margin`).
+
+    Every row carries ``limit_mhz`` (the case's limit), ``margin_kept_mhz`` (the planning margin
+    kept below it, :mod:`advisor.margin`) and ``margin_mhz``: the margin left, limit less the
+    margin kept less the deviation; the verdict is ``safe`` when it is not negative.
     """
 
     case: Case
@@ -131,6 +149,7 @@ class ScreenResult:
     scan_periods_s: tuple[float, float]
     network: dict[str, Any] | None = None
     capacity: list[dict[str, Any]] | None = None
+    notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form: ``jobs`` and ``fleet`` as lists of rows, non-finite numbers as None;
@@ -138,6 +157,8 @@ class ScreenResult:
         site has a capacity, ``capacity``: ``within`` (every site within), ``note`` and
         ``sites`` (:func:`capacity_table`)."""
         extra = {} if self.network is None else {"network": jsonable(self.network)}
+        if self.notes:  # what the screen changed of what was asked (a margin raised)
+            extra["notes"] = list(self.notes)
         if self.capacity is not None:
             extra["capacity"] = {
                 "within": self.capacity_within,
@@ -187,7 +208,7 @@ def _clean(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _verdict(deviation_hz: np.ndarray, limit_hz: float) -> np.ndarray:
+def _verdict(deviation_hz: np.ndarray, limit_hz: np.ndarray | float) -> np.ndarray:
     return np.where(deviation_hz <= limit_hz, "safe", "unsafe")
 
 
@@ -217,8 +238,11 @@ def screen(case: str | Path | Case) -> ScreenResult:
     """
     case = load_case(case)
     study = Study.from_case(case)
-    grid, fl, lim = study.grid, study.fleet, study.limit_hz
+    grid, fl = study.grid, study.fleet
     k, o, j, _ = study.shape
+    margins = study_margins(case, study)
+    row_lim = margins.planning_limit_hz  # (K, O): the limit less the planning margin
+    lim = row_lim[:, :, None]
 
     f_hz, c = study.coefficients()  # (K, O, J, N)
     per_gpu = rule_deviation_per_gpu_hz(c, study.rule)  # (K, O, J)
@@ -228,7 +252,7 @@ def screen(case: str | Path | Case) -> ScreenResult:
     fk = grid.frequency_hz
     _, c_res = study.coefficients(iteration_period_s=1.0 / fk[:, None, None], harmonics=[1])
     n_star_floor = n_star_gpus(lim, c_res[..., 0])
-    bands = job_danger_bands(study)
+    bands = job_danger_bands(study, limit_hz=row_lim)
 
     zeta = grid.damping_ratio[:, None, None]
     crossing = crossing_time_s(deviation, lim, fk[:, None, None], zeta)
@@ -254,8 +278,11 @@ def screen(case: str | Path | Case) -> ScreenResult:
             "n_star_harmonic": n_star_gpus(lim, per_gpu).ravel(),
             "n_star_min": n_star_floor.ravel(),
             "deviation_mhz": deviation.ravel() * 1e3,
-            "margin_mhz": (lim - deviation.ravel()) * 1e3,
-            "verdict": _verdict(deviation.ravel(), lim),
+            "limit_mhz": np.full(deviation.size, margins.limit_hz * 1e3),
+            "margin_kept_mhz": np.broadcast_to(margins.kept_hz[:, :, None], deviation.shape).ravel()
+            * 1e3,
+            "margin_mhz": (np.broadcast_to(lim, deviation.shape) - deviation).ravel() * 1e3,
+            "verdict": _verdict(deviation, lim).ravel(),
             "danger_bands": bands,
             "crossing_time_s": crossing.ravel(),
             "tie_line_mw": tie_w.ravel() / 1e6,
@@ -274,8 +301,10 @@ def screen(case: str | Path | Case) -> ScreenResult:
             "mode": np.array(grid.mode_names, dtype=object)[km.ravel()],
             "area": np.array(grid.area_names, dtype=object)[study.observed[om.ravel()]],
             "deviation_mhz": fleet_dev.ravel() * 1e3,
-            "margin_mhz": (lim - fleet_dev.ravel()) * 1e3,
-            "verdict": _verdict(fleet_dev.ravel(), lim),
+            "limit_mhz": np.full(fleet_dev.size, margins.limit_hz * 1e3),
+            "margin_kept_mhz": margins.kept_hz.ravel() * 1e3,
+            "margin_mhz": (row_lim - fleet_dev).ravel() * 1e3,
+            "verdict": _verdict(fleet_dev, row_lim).ravel(),
         }
     )[FLEET_COLUMNS]
     scan = study_scan_grid_s(study)
@@ -285,4 +314,5 @@ def screen(case: str | Path | Case) -> ScreenResult:
         fleet=fleet,
         scan_periods_s=(float(scan[0]), float(scan[-1])),
         capacity=capacity_table(case),
+        notes=margins.notes,
     )

@@ -32,6 +32,7 @@ from .coefficients import Study
 from .criterion import fleet_deviation_many_hz, rule_deviation_per_gpu_hz, scan_range_s
 from .forcing import harmonic_amplitude_w
 from .grid import frequency_gain_hz_per_w, group_masks, participations_from_groups
+from .margin import study_margins
 from .scenarios import Scenarios
 from .smoothing import fleet_amplitudes_w
 
@@ -114,11 +115,13 @@ class SweepResult:
 
 
 def _screen_block(case: Case, scenarios: Scenarios, rows: slice) -> dict[str, NDArray]:
-    """The screen of scenarios ``rows`` (one task): per job the worst deviation [Hz] and its row
-    (k * O + o), per scenario the fleet's [Hz] and its row."""
+    """The screen of scenarios ``rows`` (one task): per job the deviation [Hz] of its worst row
+    (k * O + o, the least margin left below the row's planning limit, :mod:`advisor.margin`)
+    and that row, per scenario the fleet's [Hz] and its row."""
     study = Study.from_case(case)
     k, o, j, _ = study.shape
     fl = study.fleet
+    lim = study_margins(case, study).planning_limit_hz.reshape(k * o)
     c = scenario_coefficients_hz(study, scenarios, case, rows)  # (B, K, O, J, N)
     dev = rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu  # (B, K, O, J)
     flat = dev.reshape(dev.shape[0], k * o, j)
@@ -126,11 +129,13 @@ def _screen_block(case: Case, scenarios: Scenarios, rows: slice) -> dict[str, ND
     coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]  # (B, K)
     fd = fleet_deviation_many_hz(f_lines, c, fl.n_gpu, study.rule, coincidence)
     fd = fd.reshape(fd.shape[0], k * o)
+    job_row = (flat - lim[None, :, None]).argmax(axis=1)  # (B, J)
+    fleet_row = (fd - lim[None, :]).argmax(axis=1)  # (B,)
     return {
-        "per_job": flat.max(axis=1),
-        "job_row": flat.argmax(axis=1),
-        "fleet": fd.max(axis=1),
-        "fleet_row": fd.argmax(axis=1),
+        "per_job": np.take_along_axis(flat, job_row[:, None, :], axis=1)[:, 0],
+        "job_row": job_row,
+        "fleet": fd[np.arange(fd.shape[0]), fleet_row],
+        "fleet_row": fleet_row,
     }
 
 
@@ -174,7 +179,7 @@ def sweep_screen(
     scenarios.check_case(case)
     _, o, j, _ = study.shape
     fl = study.fleet
-    lim = study.limit_hz
+    row_lim = study_margins(case, study).planning_limit_hz.ravel()  # (K * O,)
     s_all = len(scenarios)
     parts = blocks(case, scenarios, block_floats)
     done: dict[int, dict[str, NDArray]] = {}
@@ -211,6 +216,8 @@ def sweep_screen(
     modes = np.array(study.grid.mode_names, dtype=object)
     areas = np.array([study.grid.area_names[a] for a in study.observed], dtype=object)
     hours = scenarios.hours
+    lim = row_lim[job_row]  # (S, J): the planning limit of each job's worst row
+    fleet_lim = row_lim[fleet_row]
     km, om = np.divmod(job_row, o)
     jobs = pd.DataFrame(
         {
@@ -219,8 +226,8 @@ def sweep_screen(
             "deviation_mhz": per_job.ravel() * 1e3,
             "mode": modes[km.ravel()],
             "area": areas[om.ravel()],
-            "margin_mhz": (lim - per_job.ravel()) * 1e3,
-            "verdict": _verdicts(per_job.ravel(), lim),
+            "margin_mhz": (lim - per_job).ravel() * 1e3,
+            "verdict": _verdicts(per_job.ravel(), lim.ravel()),
         }
     )
     fk, fo = np.divmod(fleet_row, o)
@@ -230,15 +237,15 @@ def sweep_screen(
             "deviation_mhz": fleet * 1e3,
             "mode": modes[fk],
             "area": areas[fo],
-            "margin_mhz": (lim - fleet) * 1e3,
-            "verdict": _verdicts(fleet, lim),
+            "margin_mhz": (fleet_lim - fleet) * 1e3,
+            "verdict": _verdicts(fleet, fleet_lim),
         }
     )
     if failed:  # a lost block's rows name no mode or area
         jobs.loc[jobs["deviation_mhz"].isna(), ["mode", "area"]] = None
         fleet_df.loc[fleet_df["deviation_mhz"].isna(), ["mode", "area"]] = None
     screened = ~np.isnan(fleet)
-    worst = np.where(np.isnan(per_job), -np.inf, per_job).argmax(axis=0)  # (J,)
+    worst = np.where(np.isnan(per_job), -np.inf, per_job - lim).argmax(axis=0)  # (J,)
     wk, wo = np.divmod(job_row[worst, np.arange(j)], o)
     none = np.isnan(per_job).all(axis=0)  # a job with no screened scenario has no worst hour
     summary = pd.DataFrame(
@@ -257,11 +264,16 @@ def sweep_screen(
     )
 
 
-def _verdicts(deviation_hz: NDArray, limit_hz: float) -> NDArray:
+def _verdicts(deviation_hz: NDArray, limit_hz: NDArray | float) -> NDArray:
     """``safe``, ``unsafe``, or ``not screened`` where the deviation is NaN (a lost block)."""
     out = np.where(deviation_hz <= limit_hz, "safe", "unsafe").astype(object)
     out[np.isnan(deviation_hz)] = "not screened"
     return out
+
+
+def _least_limit_hz(case: Case) -> float:
+    """The least planning limit of any row of the case's study (:mod:`advisor.margin`) [Hz]."""
+    return float(study_margins(case, Study.from_case(case)).planning_limit_hz.min())
 
 
 def _unscreened(rows: slice, total: int, jobs: int) -> dict[str, NDArray]:
@@ -277,9 +289,11 @@ def _unscreened(rows: slice, total: int, jobs: int) -> dict[str, NDArray]:
 
 def _window_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
     """Whether job ``job`` alone, at its requested size, is within the limit at each period in
-    each scenario of ``rows``: bool (B, P)."""
+    each scenario of ``rows``: bool (B, P). The worst row is held to the least planning limit
+    of any row (:mod:`advisor.margin`): exact without a margin or with one margin on every row,
+    conservative otherwise."""
     dev = _per_gpu_block(case, scenarios, rows, job, periods_s) * case.jobs[job].gpus
-    return dev <= case.max_deviation_mhz * 1e-3
+    return dev <= _least_limit_hz(case)
 
 
 def _per_gpu_block(case: Case, scenarios: Scenarios, rows: slice, job: int, periods_s: NDArray):
@@ -467,7 +481,8 @@ def n_star_map(
         scenarios.source,
     )
     per_gpu = _per_gpu_block(case, sub, slice(None), job, periods)
-    return sub.hours, periods, n_star_gpus(study.limit_hz, per_gpu)
+    # the worst row against the least planning limit: conservative where margins differ by row
+    return sub.hours, periods, n_star_gpus(_least_limit_hz(case), per_gpu)
 
 
 #: A request this close below the limit [relative] goes to the optimiser rather than being
@@ -541,7 +556,7 @@ def _fits_block(case: Case, scenarios: Scenarios, rows: slice) -> NDArray:
     f_lines = study.harmonics[None, :] / fl.iteration_period_s[:, None]
     coincidence = scenarios.damping_ratio[rows] * scenarios.frequency_hz[rows]
     fleet = fleet_deviation_many_hz(f_lines, c, fl.n_gpu, study.rule, coincidence)
-    room = study.limit_hz * (1 - FITS_RTOL)
+    room = study_margins(case, study).planning_limit_hz * (1 - FITS_RTOL)  # (K, O)
     return np.all(rows_hz <= room, axis=(1, 2)) & np.all(fleet <= room, axis=(1, 2))
 
 

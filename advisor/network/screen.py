@@ -25,6 +25,7 @@ from ..criterion import (
     rule_deviation_per_gpu_hz,
     scan_grid_s,
 )
+from ..margin import study_margins
 from ..screen import FLEET_COLUMNS, JOB_COLUMNS, ScreenResult, capacity_table
 from ..smoothing import fleet_amplitudes_w
 from .lines import MODE_NAME, network_study
@@ -49,7 +50,8 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
     grid, fl = study.grid, study.fleet
     out_names = list(grid.area_names)
     n = study.harmonics.astype(float)
-    lim = study.limit_hz
+    margins = study_margins(case, study)
+    lim = margins.planning_limit_hz[0]  # (O,): the limit less each output's planning margin
     o, jn = len(out_names), len(case.jobs)
     outputs = np.arange(o)[None, :]
 
@@ -79,7 +81,7 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
     c4 = np.moveaxis(c_req, 0, 1)[None]  # (1, O, J, N)
     per_gpu = rule_deviation_per_gpu_hz(c4, study.rule)  # (1, O, J)
     deviation = per_gpu * fl.n_gpu
-    fund = n_star_gpus(lim, c4[..., 0])
+    fund = n_star_gpus(lim[:, None], c4[..., 0])
 
     # scan of periods: finer than the narrowest resonance of the network's modes in the band
     f_modes, zeta = grid.resonances()
@@ -99,10 +101,11 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
             t = np.asarray(t, float)
             _, c = lines(t, np.full(t.size, fl.duty[j]), np.full(t.size, j))
             dev = rule_deviation_per_gpu_hz(c, study.rule) * fl.n_gpu[j]  # (M, O)
-            return dev[np.arange(t.size), np.asarray(rows, int)] - lim
+            rows = np.asarray(rows, int)
+            return dev[np.arange(t.size), rows] - lim[rows]
 
         excess = rule_deviation_per_gpu_hz(c_s, study.rule) * fl.n_gpu[j] - lim  # (P, O)
-        bands.extend(danger_bands(periods, excess, excess_at, near_hz=0.02 * lim))
+        bands.extend(danger_bands(periods, excess, excess_at, near_hz=0.02 * float(lim.max())))
 
     jj, oo = np.meshgrid(np.arange(jn), np.arange(o), indexing="ij")  # job, then output
     jj, oo = jj.ravel(), oo.ravel()
@@ -115,11 +118,13 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
             "iteration_period_s": fl.iteration_period_s[jj],
             "duty": fl.duty[jj],
             "n_star": fund[0, oo, jj],
-            "n_star_harmonic": n_star_gpus(lim, per_gpu[0, oo, jj]),
+            "n_star_harmonic": n_star_gpus(lim[oo], per_gpu[0, oo, jj]),
             "n_star_min": floor[0, oo, jj],
             "deviation_mhz": deviation[0, oo, jj] * 1e3,
-            "margin_mhz": (lim - deviation[0, oo, jj]) * 1e3,
-            "verdict": np.where(deviation[0, oo, jj] <= lim, "safe", "unsafe"),
+            "limit_mhz": margins.limit_hz * 1e3,
+            "margin_kept_mhz": margins.kept_hz[0, oo] * 1e3,
+            "margin_mhz": (lim[oo] - deviation[0, oo, jj]) * 1e3,
+            "verdict": np.where(deviation[0, oo, jj] <= lim[oo], "safe", "unsafe"),
             "danger_bands": bands,  # job by job, output by output
             "crossing_time_s": np.nan,
             "tie_line_mw": np.nan,
@@ -135,6 +140,8 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
             "mode": MODE_NAME,
             "area": out_names,
             "deviation_mhz": fleet_dev[0] * 1e3,
+            "limit_mhz": margins.limit_hz * 1e3,
+            "margin_kept_mhz": margins.kept_hz[0] * 1e3,
             "margin_mhz": (lim - fleet_dev[0]) * 1e3,
             "verdict": np.where(fleet_dev[0] <= lim, "safe", "unsafe"),
         }
@@ -146,4 +153,5 @@ def network_screen(case: str | Path | Case, model: NetworkModel | None = None) -
         scan_periods_s=(float(lo), float(hi)),
         network=grid.provenance,
         capacity=capacity_table(case),
+        notes=margins.notes,
     )

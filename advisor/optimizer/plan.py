@@ -36,6 +36,7 @@ from ..case import Case, PaddingSchedule, load_case
 from ..coefficients import Study, line_coefficients_hz
 from ..criterion import fleet_deviation_hz
 from ..jsonable import jsonable
+from ..margin import study_margins
 from ..remedies import request_remedies
 from ..smoothing import fleet_amplitudes_w
 from . import status as st
@@ -127,8 +128,12 @@ class OptimizeResult:
         Planned on a network grid: the model, the operating point it was linearised about and
         the outputs' machines (:func:`advisor.network.lines.network_provenance`).
     least_margin_mhz : float or None
-        The plan's least margin to the limit over the optimiser's own rows (every mode and
-        observed area, under the case's rule), on the model it was planned on [mHz].
+        The plan's least margin left over the optimiser's own rows (every mode and observed
+        area, under the case's rule), on the model it was planned on: each row's planning limit
+        (the limit less its planning margin, :mod:`advisor.margin`) less its deviation [mHz].
+    margins : list of dict
+        Per optimiser row (mode, area): ``limit_mhz``, ``margin_kept_mhz`` (the planning
+        margin), ``deviation_mhz`` of the plan, ``margin_mhz`` (what is left) [mHz].
     site_windows : dict
         Per job with candidate sites: per site (the planned one and every other candidate),
         the safe intervals of T_iter there beside the rest of the plan [s].
@@ -155,6 +160,7 @@ class OptimizeResult:
     remedies: dict[str, Any] | None = None
     time_domain: dict[str, Any] | None = None
     network: dict[str, Any] | None = None
+    margins: list[dict[str, Any]] = field(default_factory=list)
 
     def status_reason(self) -> str | None:
         """Why a plan is ``feasible`` and not ``optimal``, in one line (None otherwise).
@@ -210,6 +216,7 @@ class OptimizeResult:
                 "solve_seconds": self.solve_seconds,
                 "requested_objective": self.requested_objective,
                 "least_margin_mhz": self.least_margin_mhz,
+                "margins": self.margins,
                 "plan": self.plan.to_dict(orient="records"),
                 "instructions": self.instructions.to_dict(orient="records"),
                 "safe_windows": self.windows,
@@ -232,6 +239,13 @@ class _Problem:
     expanded fleet (one job per (job, site) column), the options carry their column, and the
     programme's rows are the deviation rows (``deviation``, ``row_names``) followed by the
     sites' capacity rows (``capacity_names``).
+
+    With a planning margin (:mod:`advisor.margin`) the programme's right-hand side
+    ``limit_hz`` (and ``study.limit_hz``) is the least planning limit of any row, and each
+    deviation row r is scaled by ``row_scale[r]`` = that limit / row r's planning limit (at
+    most 1), so that ``sum_x C_rx m_x <= limit_hz`` is row r within its own planning limit
+    (the trick of the capacity rows, :func:`~advisor.optimizer.placement.capacity_rows`).
+    ``deviation`` holds the scaled rows, as the programme does.
     """
 
     case: Case
@@ -242,6 +256,13 @@ class _Problem:
     row_names: list[tuple[str, str]]
     placement: Placement | None = None
     capacity_names: tuple[tuple[str, str], ...] = ()
+    row_scale: NDArray | None = None  # (R,), per deviation row; None: every row 1
+
+    @property
+    def row_limit_hz(self) -> NDArray:
+        """Each deviation row's planning limit, the limit less its margin, shape (R,) [Hz]."""
+        scale = np.ones(len(self.row_names)) if self.row_scale is None else self.row_scale
+        return self.programme.limit_hz / scale
 
 
 def _build(
@@ -256,7 +277,12 @@ def _build(
     )
     k, o, _, _ = study.shape
     c = option_coefficients_hz(study, opts.columns, opts.period_s, opts.duty)
-    deviation = c.reshape(k * o, -1)
+    # a planning margin per row: the rows scaled to the least planning limit (_Problem's doc)
+    row_limit = study_margins(case, study).planning_limit_hz.reshape(k * o)
+    least = float(row_limit.min())
+    row_scale = least / row_limit
+    study = replace(study, limit_hz=least)
+    deviation = c.reshape(k * o, -1) * row_scale[:, None]
     priority = np.array([j.priority for j in case.jobs])
     value = priority[opts.job] * np.minimum(1.0, opts.throughput)
     smallest = np.array([j.smallest_gpus for j in case.jobs], dtype=float)
@@ -275,7 +301,7 @@ def _build(
         highest=np.where(closed, 0.0, largest[opts.job]) if closed.any() else None,
     )
     names = [(m, study.grid.area_names[a]) for m in study.grid.mode_names for a in study.observed]
-    return _Problem(case, study, opts, deviation, prog, names, pl, tuple(cap_names))
+    return _Problem(case, study, opts, deviation, prog, names, pl, tuple(cap_names), row_scale)
 
 
 def _relaxation(p: _Problem) -> Programme:
@@ -300,7 +326,8 @@ def _relaxation(p: _Problem) -> Programme:
             cells = grid.size - 1
             # the capacity rows do not depend on the schedule: the column's own, per cell
             cap = prog.deviation[k * o :, xs[:1]].repeat(cells, axis=1)
-            cols_dev.append(np.vstack([c_low.reshape(k * o, -1), cap]))
+            c_low = c_low.reshape(k * o, -1) * _scale(p)[:, None]  # as the rows (_build)
+            cols_dev.append(np.vstack([c_low, cap]))
             cols_val.append(job.priority * np.minimum(1.0, theta_high))
             cols_job.append(np.full(cells, j))
             cols_lo.append(np.full(cells, lo_x[xs[0]]))
@@ -321,6 +348,11 @@ def _relaxation(p: _Problem) -> Programme:
         lowest=None if prog.lowest is None else np.concatenate(cols_lo),
         highest=None if prog.highest is None else np.concatenate(cols_hi),
     )
+
+
+def _scale(p: _Problem) -> NDArray:
+    """The planning margin's scale of each deviation row (:class:`_Problem`), shape (R,)."""
+    return np.ones(len(p.row_names)) if p.row_scale is None else p.row_scale
 
 
 def _move_cost(opts: Options, home: NDArray | None = None) -> NDArray:
@@ -670,7 +702,7 @@ def _passes_screen(
     if not all(u["within"] for u in capacity_use(p.case, sites, gpus)):
         return False
     k, o, _, _ = p.study.shape
-    limit = p.programme.limit_hz  # as the screen's verdict: no tolerance
+    limit = p.row_limit_hz  # each row's planning limit, as the screen's verdict: no tolerance
     c = option_coefficients_hz(p.study, jobs, periods, duties).reshape(k * o, -1)
     if np.any(c @ gpus.astype(float) > limit):
         return False
@@ -691,7 +723,7 @@ def _passes_screen(
     fleet = fleet_deviation_hz(
         f_hz, lines, gpus, p.study.rule, coincidence_hz=p.study.grid.coincidence_hz(f_hz[0, 0])
     )
-    return bool(np.all(fleet <= limit))
+    return bool(np.all(fleet <= limit.reshape(k, o)))
 
 
 def _keep_requests(p: _Problem, choice: NDArray, gpus: NDArray) -> NDArray:
@@ -972,7 +1004,7 @@ def _optimize(
     points = int(np.clip(PADDING_COLUMNS // max(1, n_pad), PADDING_GRID_POINTS, 400))
     p = _build(case, study, padding_points=points, pl=pl)
     prog = p.programme
-    notes: list[str] = []
+    notes: list[str] = list(study_margins(case, study).notes)  # a margin raised, if any
     requested = float(sum(j.priority * j.gpus for j in case.jobs))
 
     # the request is worth sum_j p_j N_j, which bounds every plan (N_j <= the request,
@@ -1140,8 +1172,22 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
         inst_df["rank"] = inst_df.groupby("job", sort=False).cumcount() + 1
     windows = safe_windows(case, p.study, opts, deviation, prog.limit_hz, choice, gpus)
     site_windows = _candidate_windows(p, origin, opts, deviation, choice, gpus, windows, study_of)
-    used = deviation[:, choice] @ np.asarray(gpus, float)
-    least = float(prog.limit_hz - used.max()) * 1e3 if used.size else None
+    # the rows are scaled by the planning margin (_build): back to Hz, each row's own limit
+    used = deviation[:, choice] @ np.asarray(gpus, float) / _scale(p)
+    left = p.row_limit_hz - used
+    least = float(left.min()) * 1e3 if used.size else None
+    limit = p.case.max_deviation_mhz
+    margins = [
+        {
+            "mode": mode,
+            "area": area,
+            "limit_mhz": limit,
+            "margin_kept_mhz": limit - float(row) * 1e3,
+            "deviation_mhz": float(u) * 1e3,
+            "margin_mhz": float(m) * 1e3,
+        }
+        for (mode, area), row, u, m in zip(p.row_names, p.row_limit_hz, used, left, strict=True)
+    ]
     return OptimizeResult(
         case=origin,
         status=status,
@@ -1156,6 +1202,7 @@ def _result(p: _Problem, choice, gpus, periods, duties, thetas, status, objectiv
         requested_objective=requested,
         least_margin_mhz=least,
         site_windows=site_windows,
+        margins=margins,
     )
 
 
@@ -1217,7 +1264,8 @@ def _with_plan_columns(p: _Problem, choice, periods, duties, thetas):
     )
     choice = choice.copy()
     choice[moved] = opts.job.size + np.arange(moved.size)
-    return new, np.concatenate([p.deviation, extra.reshape(k * o, -1)], axis=1), choice
+    extra = extra.reshape(k * o, -1) * _scale(p)[:, None]  # as the rows (_build)
+    return new, np.concatenate([p.deviation, extra], axis=1), choice
 
 
 def _plan_table(p, choice, gpus, periods, duties, thetas, origin: Case) -> pd.DataFrame:

@@ -1,0 +1,413 @@
+"""The planning margin (issue 18, items 1-3): the verdict, the plan and the validation block.
+
+References are the paper's equations written out again in :mod:`tests.paper_reference` (eq. 5
+for the modal gain, the square wave's lines of Sec. III-D), never the package's own output: a
+fleet is sized from them to sit between the planning limit and the limit.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from advisor import screen
+from advisor.case import case_from_dict
+from advisor.cli import app
+from advisor.errors import CaseError
+from advisor.margin import with_margin_share
+from tests import paper_reference as ref
+
+runner = CliRunner()
+
+LIMIT_MHZ = 50.0
+T1, T2, DUTY = 2.2, 1.3, 0.8  # two jobs off the 0.6 Hz resonance, one on each side
+
+
+def two_area(limit_mhz: float = LIMIT_MHZ, harmonics: int = 1, **top) -> dict:
+    """The paper's IEEE 39-bus reduction (Table II) with two alternative dampings and two jobs
+    at bus 12 (new_england), observed at new_england: ``envelope`` rule, ``harmonics`` lines."""
+    return {
+        "name": "margin test",
+        "max_deviation_mhz": limit_mhz,
+        "rule": "envelope",
+        "harmonics": harmonics,
+        "areas": {
+            "new_england": {"kinetic_energy_gws": ref.E1_J / 1e9},
+            "new_york": {"kinetic_energy_gws": ref.E2_J / 1e9},
+        },
+        "modes": [
+            {
+                "name": "z05",
+                "frequency_hz": ref.FK_HZ,
+                "damping_ratio": 0.05,
+                "between": [["new_england"], ["new_york"]],
+            },
+            {
+                "name": "z10",
+                "frequency_hz": ref.FK_HZ,
+                "damping_ratio": 0.10,
+                "between": [["new_england"], ["new_york"]],
+            },
+        ],
+        "observe": ["new_england"],
+        "sites": {"bus12": {"area": "new_england", "efficiency": ref.ETA}},
+        "jobs": [
+            {
+                "name": "a",
+                "site": "bus12",
+                "gpu_model": "H100",
+                "gpus": 1000,
+                "iteration_period_s": T1,
+                "duty": DUTY,
+            },
+            {
+                "name": "b",
+                "site": "bus12",
+                "gpu_model": "H100",
+                "gpus": 1000,
+                "iteration_period_s": T2,
+                "duty": DUTY,
+            },
+        ],
+        **top,
+    }
+
+
+def per_gpu_hz(period_s: float, zeta: float, harmonics: int = 1) -> float:
+    """Envelope deviation per GPU, eq. (5) times the square wave's lines, summed [Hz]."""
+    return float(ref.per_gpu_lines_hz(period_s, DUTY, harmonics, ref.FK_HZ, zeta).sum())
+
+
+def sized(data: dict, target_mhz: float, zeta: float = 0.05) -> tuple[dict, float]:
+    """The case with both jobs at one size N putting the fleet at about ``target_mhz`` on the
+    mode of damping ``zeta``; and the fleet's deviation there from the paper's equations [mHz]."""
+    c = per_gpu_hz(T1, zeta) + per_gpu_hz(T2, zeta)
+    n = math.floor(target_mhz * 1e-3 / c)
+    out = copy.deepcopy(data)
+    for job in out["jobs"]:
+        job["gpus"] = n
+    return out, n * c * 1e3
+
+
+def fleet_row(result, mode: str) -> dict:
+    rows = [r for r in result.to_dict()["fleet"] if r["mode"] == mode]
+    assert len(rows) == 1
+    return rows[0]
+
+
+def test_fleet_safe_at_the_limit_is_unsafe_with_a_margin():
+    """The fleet at 47 mHz (eq. 5): within the 50 mHz limit, over 50 * (1 - 0.1) = 45 mHz."""
+    data, expected = sized(two_area(), 47.0)
+    assert 45.0 < expected < 50.0
+    plain = screen(case_from_dict(data))
+    row = fleet_row(plain, "z05")
+    assert row["deviation_mhz"] == pytest.approx(expected, rel=1e-9)
+    assert row["verdict"] == "safe"
+    assert row["margin_kept_mhz"] == 0.0
+    assert row["margin_mhz"] == pytest.approx(LIMIT_MHZ - expected, rel=1e-9)
+
+    kept = screen(case_from_dict({**data, "planning_margin_share": 0.1}))
+    row = fleet_row(kept, "z05")
+    assert row["verdict"] == "unsafe"
+    assert row["limit_mhz"] == LIMIT_MHZ
+    assert row["margin_kept_mhz"] == pytest.approx(5.0, rel=1e-12)
+    assert row["margin_mhz"] == pytest.approx(45.0 - expected, rel=1e-9)
+    assert not kept.safe
+    # each job alone is at about half the fleet: safe either way, its margin left 45 - its own
+    for r in kept.to_dict()["jobs"]:
+        assert r["verdict"] == "safe"
+        assert r["margin_mhz"] == pytest.approx(45.0 - r["deviation_mhz"], rel=1e-9)
+    # the same margin in mHz
+    mhz = screen(case_from_dict({**data, "planning_margin_mhz": 5.0}))
+    assert fleet_row(mhz, "z05")["verdict"] == "unsafe"
+    assert fleet_row(mhz, "z05")["margin_kept_mhz"] == pytest.approx(5.0, rel=1e-12)
+
+
+def test_job_verdict_size_and_danger_bands_use_the_reduced_limit():
+    """One job alone: unsafe when eq. (5) puts it between 45 and 50 mHz; N* rule is 45 mHz over
+    its deviation per GPU; the danger band's edges are where eq. (5) gives 45 mHz."""
+    data = two_area(harmonics=1)
+    c = per_gpu_hz(T1, 0.05)
+    n = math.floor(47e-3 / c)
+    data["jobs"] = [{**data["jobs"][0], "gpus": n}]
+    kept = screen(case_from_dict({**data, "planning_margin_share": 0.1}))
+    row = next(r for r in kept.to_dict()["jobs"] if r["mode"] == "z05")
+    assert row["verdict"] == "unsafe"
+    assert row["n_star_harmonic"] == pytest.approx(45e-3 / c, rel=1e-9)
+    bands = row["danger_bands"]
+    assert bands, "a job over the planning limit at its own period has a band around it"
+    for lo, hi in bands:
+        for edge in (lo, hi):
+            if 1.0 < edge < 10.0:  # not the end of the scan
+                assert n * per_gpu_hz(edge, 0.05) * 1e3 == pytest.approx(45.0, rel=1e-6)
+    plain = screen(case_from_dict(data))
+    wide = next(r for r in plain.to_dict()["jobs"] if r["mode"] == "z05")["danger_bands"]
+    assert wide
+    assert wide[0][0] > bands[0][0]
+    assert wide[0][1] < bands[0][1]
+
+
+def test_a_mode_margin_overrides_the_cases_for_that_mode():
+    """z10's fleet deviation (eq. 5 at zeta 0.10) is about half z05's; its own 30 mHz margin
+    leaves 20 mHz, which it exceeds, while z05 keeps the case's 10 % (45 mHz)."""
+    data, expected05 = sized(two_area(planning_margin_share=0.1), 40.0)
+    n = data["jobs"][0]["gpus"]
+    expected10 = n * (per_gpu_hz(T1, 0.10) + per_gpu_hz(T2, 0.10)) * 1e3
+    assert 20.0 < expected10 < 45.0
+    data["modes"][1]["planning_margin_mhz"] = 30.0
+    result = screen(case_from_dict(data))
+    z05, z10 = fleet_row(result, "z05"), fleet_row(result, "z10")
+    assert z05["margin_kept_mhz"] == pytest.approx(5.0, rel=1e-12)
+    assert z05["verdict"] == "safe"
+    assert z05["deviation_mhz"] == pytest.approx(expected05, rel=1e-9)
+    assert z10["margin_kept_mhz"] == pytest.approx(30.0, rel=1e-12)
+    assert z10["margin_mhz"] == pytest.approx(20.0 - expected10, rel=1e-9)
+    assert z10["verdict"] == "unsafe"
+    # a mode's share, in place of the case's mHz
+    data["modes"][1].pop("planning_margin_mhz")
+    data["modes"][1]["planning_margin_share"] = 0.0
+    data.pop("planning_margin_share")
+    data["planning_margin_mhz"] = 12.0
+    result = screen(case_from_dict(data))
+    assert fleet_row(result, "z05")["margin_kept_mhz"] == pytest.approx(12.0, rel=1e-12)
+    assert fleet_row(result, "z10")["margin_kept_mhz"] == 0.0
+
+
+def write(tmp_path, data: dict) -> str:
+    path = tmp_path / "case.yaml"
+    path.write_text(json.dumps(data))  # JSON is YAML
+    return str(path)
+
+
+def test_cli_margin_share_beats_the_case(tmp_path):
+    """--margin-share replaces the case's margins, the top-level one and each mode's."""
+    data, expected = sized(two_area(planning_margin_share=0.5), 47.0)
+    data["modes"][0]["planning_margin_mhz"] = 40.0
+    path = write(tmp_path, data)
+    out = runner.invoke(app, ["screen", path, "-f", "json"])
+    assert out.exit_code == 0, out.output
+    assert fleet_row_json(out.stdout, "z05")["margin_kept_mhz"] == pytest.approx(40.0)
+    assert runner.invoke(app, ["screen", path, "--check"]).exit_code == 1
+    out = runner.invoke(app, ["screen", path, "-f", "json", "--margin-share", "0"])
+    row = fleet_row_json(out.stdout, "z05")
+    assert row["margin_kept_mhz"] == 0.0
+    assert row["verdict"] == "safe"
+    assert runner.invoke(app, ["screen", path, "--check", "--margin-share", "0"]).exit_code == 0
+    out = runner.invoke(app, ["screen", path, "-f", "json", "--margin-share", "0.1"])
+    row = fleet_row_json(out.stdout, "z05")
+    assert row["margin_kept_mhz"] == pytest.approx(5.0)
+    assert row["verdict"] == "unsafe"
+    # the table shows the margin kept and left
+    table = runner.invoke(app, ["screen", path, "--margin-share", "0.1"], env={"COLUMNS": "220"})
+    assert "kept mHz" in table.stdout
+    assert "planning margin kept below the limit: 5" in table.stdout
+    assert f"{45.0 - expected:.2f}" in table.stdout
+
+
+def fleet_row_json(text: str, mode: str) -> dict:
+    return next(r for r in json.loads(text)["fleet"] if r["mode"] == mode)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"planning_margin_share": 1.0}, "planning_margin_share"),
+        ({"planning_margin_share": -0.1}, "planning_margin_share"),
+        ({"planning_margin_share": 10}, "planning_margin_share"),
+        ({"planning_margin_mhz": -1.0}, "planning_margin_mhz"),
+        ({"planning_margin_mhz": 50.0}, "planning_margin_mhz"),
+        ({"planning_margin_mhz": "lots"}, "planning_margin_mhz"),
+    ],
+)
+def test_bad_margin_is_refused_with_its_field(tmp_path, change, field):
+    data = {**two_area(), **change}
+    with pytest.raises(CaseError, match=field):
+        case_from_dict(data, "case.yaml")
+    out = runner.invoke(app, ["screen", write(tmp_path, data)])
+    assert out.exit_code == 2
+    assert field in out.stderr
+    assert "Traceback" not in out.output
+
+
+def test_both_margins_are_refused_naming_both(tmp_path):
+    data = two_area(planning_margin_share=0.1, planning_margin_mhz=3.0)
+    out = runner.invoke(app, ["screen", write(tmp_path, data)])
+    assert out.exit_code == 2
+    assert "planning_margin_share" in out.stderr
+    assert "planning_margin_mhz" in out.stderr
+    data = two_area()
+    data["modes"][1]["planning_margin_share"] = 0.1
+    data["modes"][1]["planning_margin_mhz"] = 3.0
+    out = runner.invoke(app, ["screen", write(tmp_path, data)])
+    assert out.exit_code == 2
+    assert "modes[1].planning_margin_share" in out.stderr
+    assert "modes[1].planning_margin_mhz" in out.stderr
+    data = two_area()
+    data["modes"][0]["planning_margin_mhz"] = -2.0
+    out = runner.invoke(app, ["screen", write(tmp_path, data)])
+    assert out.exit_code == 2
+    assert "modes[0].planning_margin_mhz" in out.stderr
+
+
+@pytest.mark.parametrize("command", ["screen", "optimize"])
+@pytest.mark.parametrize("value", ["1", "-0.2", "nan"])
+def test_bad_margin_share_flag(tmp_path, command, value):
+    out = runner.invoke(app, [command, write(tmp_path, two_area()), "--margin-share", value])
+    assert out.exit_code == 2
+    assert "--margin-share" in out.stderr
+    assert "Traceback" not in out.output
+
+
+def test_with_margin_share_keeps_the_source():
+    case = case_from_dict(two_area(), "x.yaml")
+    assert with_margin_share(case, 0.2).source == "x.yaml"
+    assert with_margin_share(case, None) is case
+    kept = screen(with_margin_share(case, 0.2)).fleet["margin_kept_mhz"].to_numpy()
+    assert np.allclose(kept, 10.0, rtol=1e-12)
+
+
+def test_the_case_format_example_runs(tmp_path):
+    """docs/case-format.md's planning-margin example loads and keeps the margins it says."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "case-format.md").read_text()
+    section = text.split("## Planning margin", 1)[1]
+    example = re.search(r"```yaml\n(.*?)```", section, flags=re.S).group(1)
+    path = tmp_path / "example.yaml"
+    path.write_text(example)
+    out = runner.invoke(app, ["screen", str(path), "-f", "json"])
+    assert out.exit_code == 0, out.output
+    kept = {r["mode"]: r["margin_kept_mhz"] for r in json.loads(out.stdout)["fleet"]}
+    assert kept == pytest.approx({"z05": 5.0, "z10": 8.0})
+
+
+# ---- item 2: the optimiser plans within the planning limits ---------------------------------
+def fleet_with_options(**top) -> dict:
+    """Three jobs with a few benchmarked schedules each, 6 harmonics, on the two modes."""
+    data = two_area(harmonics=6, **top)
+    data["jobs"] = [
+        {"name": "a", "site": "bus12", "gpus": 120_000, "min_gpus": 15_000,
+         "iteration_period_s": 1.66, "duty": 0.8,
+         "schedule": {"kind": "options", "options": [
+             {"iteration_period_s": 2.4, "duty": 0.85, "throughput": 0.9},
+             {"iteration_period_s": 3.3, "duty": 0.7, "throughput": 0.8}]}},
+        {"name": "b", "site": "bus12", "gpus": 90_000, "min_gpus": 0, "priority": 2.0,
+         "iteration_period_s": 1.3, "duty": 0.6,
+         "schedule": {"kind": "options", "options": [
+             {"iteration_period_s": 5.0, "duty": 0.9, "throughput": 0.95}]}},
+        {"name": "c", "site": "bus12", "gpus": 60_000, "min_gpus": 30_000,
+         "iteration_period_s": 4.0, "duty": 0.5},
+    ]  # fmt: skip
+    return data
+
+
+def enumerated_optimum(case, row_limit_hz: np.ndarray) -> float | None:
+    """Best objective over every combination of options, sizes from an LP with every row r
+    at most ``row_limit_hz[r]``: real sizes, so it bounds the whole-GPU optimum E from above,
+    and flooring loses under one GPU per job (the pattern of tests/test_optimize.py)."""
+    import itertools
+
+    from scipy.optimize import linprog
+
+    from advisor.coefficients import Study
+    from advisor.optimizer.options import fleet_options, option_coefficients_hz
+
+    study = Study.from_case(case)
+    opts = fleet_options(case)
+    k, o, _, _ = study.shape
+    dev = option_coefficients_hz(study, opts.job, opts.period_s, opts.duty).reshape(k * o, -1)
+    best = None
+    for combo in itertools.product(*[opts.of(j) for j in range(len(case.jobs))]):
+        combo = np.array(combo)
+        value = [
+            job.priority * min(1.0, opts.throughput[x])
+            for job, x in zip(case.jobs, combo, strict=True)
+        ]
+        res = linprog(
+            -np.array(value),
+            A_ub=dev[:, combo] / row_limit_hz[:, None],  # rows in units of their own limit
+            b_ub=np.ones(k * o),
+            bounds=[(job.smallest_gpus, job.gpus) for job in case.jobs],
+            method="highs",
+        )
+        if res.status == 0 and (best is None or -res.fun > best):
+            best = -res.fun
+    return best
+
+
+def test_plan_against_enumeration_at_the_reduced_limits():
+    """Per-mode margins: 10 % of 50 mHz on z05, 20 mHz on z10. The plan lands within one GPU
+    per job of the enumerated optimum at 45 / 30 mHz, keeps each row's margin, and is worth
+    less than the plan without margins (so the margins bind)."""
+    from advisor import optimize
+
+    data = fleet_with_options(planning_margin_share=0.1)
+    data["modes"][1]["planning_margin_mhz"] = 20.0
+    case = case_from_dict(data)
+    limits = np.array([45e-3, 30e-3])  # rows (mode, new_england): z05, z10
+    best = enumerated_optimum(case, limits)
+    result = optimize(case, remedies=False)
+    assert result.status == "optimal"
+    slack = sum(j.priority for j in case.jobs)
+    assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-7)
+    kept = {r["mode"]: r for r in result.margins}
+    assert kept["z05"]["margin_kept_mhz"] == pytest.approx(5.0, rel=1e-9)
+    assert kept["z10"]["margin_kept_mhz"] == pytest.approx(20.0, rel=1e-9)
+    for r in result.margins:
+        # the plan's distance to the limit is at least the margin asked
+        assert r["limit_mhz"] - r["deviation_mhz"] >= r["margin_kept_mhz"] - 1e-9
+        assert r["margin_mhz"] == pytest.approx(r["limit_mhz"] - r["margin_kept_mhz"]
+                                                - r["deviation_mhz"], abs=1e-9)  # fmt: skip
+    assert result.least_margin_mhz == pytest.approx(min(r["margin_mhz"] for r in result.margins))
+    assert result.least_margin_mhz >= -1e-9
+    # the plan, screened with the case's margins, is safe on every row
+    planned = planned_case(case, result)
+    assert screen(planned).safe
+    free = optimize(case_from_dict(fleet_with_options()), remedies=False)
+    assert free.objective > result.objective * (1 + 1e-3)
+    # z10's own margin binds: at the case's 45 mHz on both rows the optimum is more
+    assert enumerated_optimum(case, np.array([45e-3, 45e-3])) > best * (1 + 1e-3)
+    assert min(kept["z10"]["margin_mhz"], kept["z05"]["margin_mhz"]) < 1e-3 * LIMIT_MHZ
+
+
+def planned_case(case, result):
+    """The case with every job at its planned schedule and size (the deferred left out)."""
+    jobs = []
+    for job, row in zip(case.jobs, result.plan.itertuples(index=False), strict=True):
+        if row.n_gpu == 0:
+            continue
+        jobs.append(
+            job.model_copy(
+                update={
+                    "gpus": int(row.n_gpu),
+                    "iteration_period_s": float(row.iteration_period_s),
+                    "duty": float(row.duty),
+                    "schedule": None,
+                    "min_gpus": None,
+                }
+            )
+        )
+    return case.model_copy(update={"jobs": jobs})
+
+
+def test_uniform_margin_plan_matches_the_enumeration_and_the_cli(tmp_path):
+    """--margin-share 0.2 on optimize: the plan of the enumeration at 40 mHz on both rows, the
+    JSON's margins 10 mHz kept on each."""
+    data = fleet_with_options()
+    best = enumerated_optimum(case_from_dict(data), np.array([40e-3, 40e-3]))
+    out = runner.invoke(
+        app, ["optimize", write(tmp_path, data), "-f", "json", "--margin-share", "0.2"]
+    )
+    assert out.exit_code == 0, out.output
+    res = json.loads(out.stdout)
+    slack = sum(j.get("priority", 1.0) for j in data["jobs"])
+    assert best - slack - 1e-6 <= res["objective"] <= best * (1 + 1e-7)
+    for r in res["margins"]:
+        assert r["margin_kept_mhz"] == pytest.approx(10.0, rel=1e-9)
+        assert r["limit_mhz"] - r["deviation_mhz"] >= 10.0 - 1e-9
