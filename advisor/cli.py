@@ -1436,6 +1436,15 @@ def validate_command(
             "planned site and size, about the plan's operating point.",
         ),
     ] = None,
+    write_case: Annotated[
+        str | None,
+        typer.Option(
+            "--write-case",
+            metavar="FILE",
+            help="Write the case with a validation block (each output's worst model error and "
+            "the swing it was measured at): the least planning margin the advisor accepts.",
+        ),
+    ] = None,
 ) -> None:
     """Simulate jobs' square waves at their buses in ANDES and compare with the screens.
 
@@ -1465,6 +1474,8 @@ def validate_command(
     check_periods(values, duration, settle, "--periods", texts)
     if out is not None:
         check_out_dir(out, VALIDATION_FILES)  # before hours of simulation
+    if write_case is not None:
+        _check_writable(write_case)  # before hours of simulation
     subject = case
     if plan is not None:
         from .case import load_case
@@ -1487,6 +1498,11 @@ def validate_command(
     }
     if out is not None:
         _write_validation(out, result, data)
+    if write_case is not None:
+        from .network.validate import validation_block
+
+        what = f"advisor validate {case} --job {' --job '.join(jobs)} --periods " + ",".join(texts)
+        _write_validated_case(case, write_case, validation_block(result, what))
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         return
@@ -1529,6 +1545,30 @@ def validate_command(
             f"{far['ratio']:.3f} (line {int(far['harmonic'])}, {far['job']}, "
             f"T {far['iteration_period_s']:g} s, {far['output']})"
         )
+
+
+def _check_writable(path: str) -> None:
+    """A file the command may write: its folder exists and it is not a folder."""
+    from pathlib import Path
+
+    target = Path(path)
+    if target.is_dir() or not target.parent.is_dir():
+        raise CaseError.single(path, "", "cannot write the case there (no such folder)")
+
+
+def _write_validated_case(case: str, path: str, block: dict) -> None:
+    """The case's own data with ``validation: block``, checked as a case, written to ``path``."""
+    from pathlib import Path
+
+    import yaml
+
+    from .case import case_from_dict, read_case_data
+
+    data, _ = read_case_data(case)
+    data = {**data, "validation": block}
+    case_from_dict(data, path)  # what is written loads
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+    Path(path).write_text(text, encoding="utf-8")
 
 
 def _write_validation(out: str, result, data: dict) -> None:

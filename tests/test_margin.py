@@ -411,3 +411,176 @@ def test_uniform_margin_plan_matches_the_enumeration_and_the_cli(tmp_path):
     for r in res["margins"]:
         assert r["margin_kept_mhz"] == pytest.approx(10.0, rel=1e-9)
         assert r["limit_mhz"] - r["deviation_mhz"] >= 10.0 - 1e-9
+
+
+# ---- item 3: the validation block ------------------------------------------------------------
+def study_result(rows: list[dict], swing_w: dict):
+    """A validation study's result as :func:`advisor.network.validate.validation` returns it,
+    with the summary rows given (the lines and curves are not read by the block)."""
+    import pandas as pd
+
+    from advisor.network.validate import SUMMARY_COLUMNS, Validation
+
+    full = [
+        {"bus": 12, "two_area_mhz": float("nan"), "two_area_ratio": float("nan"), **r,
+         "ratio": r["simulated_mhz"] / r["network_mhz"] if r["network_mhz"] else float("nan")}
+        for r in rows
+    ]  # fmt: skip
+    summary = pd.DataFrame(full)[SUMMARY_COLUMNS]
+    return Validation(pd.DataFrame(), summary, swing_w, {}, pd.DataFrame(), "study")
+
+
+def test_validation_block_is_each_outputs_worst_error():
+    """Errors by hand: |10 - 9.7| / 10 = 3 %, |5 - 5.2| / 5 = 4 % at new_england (job b's
+    80 MW swing); 1 % at bus 16; an output with no response carries none."""
+    from advisor.network.validate import validation_block
+
+    rows = [
+        {"job": "a", "iteration_period_s": 2.0, "output": "new_england",
+         "simulated_mhz": 10.0, "network_mhz": 9.7},
+        {"job": "b", "iteration_period_s": 3.0, "output": "new_england",
+         "simulated_mhz": 5.0, "network_mhz": 5.2},
+        {"job": "a", "iteration_period_s": 2.0, "output": "bus 16",
+         "simulated_mhz": 2.0, "network_mhz": 2.02},
+        {"job": "a", "iteration_period_s": 2.0, "output": "quiet",
+         "simulated_mhz": 0.0, "network_mhz": 0.0},
+    ]  # fmt: skip
+    block = validation_block(study_result(rows, {"a": 60e6, "b": 80e6}), "by hand")
+    by = {o["output"]: o for o in block["outputs"]}
+    assert set(by) == {"new_england", "bus 16"}
+    assert by["new_england"]["error_share"] == pytest.approx(0.04, rel=1e-12)
+    assert by["new_england"]["amplitude_mw"] == pytest.approx(80.0, rel=1e-12)
+    assert by["bus 16"]["error_share"] == pytest.approx(0.01, rel=1e-12)
+    assert block["source"] == "by hand"
+
+
+def test_validation_block_round_trips_and_raises_a_smaller_margin(tmp_path):
+    """Written into the case file, read back, applied: the 4 % error at new_england is 2 mHz of
+    the 50 mHz limit, above the 0.5 mHz (1 %) asked, so the margin is raised, with a note; the
+    fleet at 47.5-49 mHz (eq. 5) is then unsafe, safe without the block."""
+    import yaml
+
+    from advisor.cli import _write_validated_case
+    from advisor.network.validate import validation_block
+
+    rows = [{"job": "a", "iteration_period_s": 2.0, "output": "new_england",
+             "simulated_mhz": 5.0, "network_mhz": 5.2}]  # fmt: skip
+    block = validation_block(study_result(rows, {"a": 80e6}))
+    data, expected = sized(two_area(planning_margin_share=0.01), 48.5)
+    assert 48.0 < expected < 49.5
+    source = write(tmp_path, data)
+    target = tmp_path / "validated.yaml"
+    _write_validated_case(source, str(target), block)
+    written = yaml.safe_load(target.read_text())
+    assert written["validation"] == block
+    assert written["jobs"] == data["jobs"]
+    before = screen(case_from_dict(data))
+    assert before.safe
+    result = screen(str(target))
+    for mode in ("z05", "z10"):
+        assert fleet_row(result, mode)["margin_kept_mhz"] == pytest.approx(2.0, rel=1e-12)
+    assert fleet_row(result, "z05")["verdict"] == "unsafe"
+    assert len(result.notes) == 2
+    assert all("raised from 0.500 to 2.000 mHz" in n for n in result.notes)
+    assert result.to_dict()["notes"] == list(result.notes)
+    out = runner.invoke(app, ["screen", str(target)], env={"COLUMNS": "200"})
+    assert "raised from 0.500 to 2.000 mHz" in out.stdout
+    # a larger margin asked stands, with no note; --margin-share below the error is raised too
+    more = screen(with_margin_share(case_from_dict(written), 0.1))
+    assert fleet_row(more, "z05")["margin_kept_mhz"] == pytest.approx(5.0, rel=1e-12)
+    assert more.notes == ()
+    less = screen(with_margin_share(case_from_dict(written), 0.0))
+    assert fleet_row(less, "z05")["margin_kept_mhz"] == pytest.approx(2.0, rel=1e-12)
+
+
+def test_validation_per_mode_and_unmatched_outputs():
+    """An entry naming a mode raises that mode only; an output not screened is named in a note."""
+    data = two_area()
+    data["validation"] = {
+        "outputs": [
+            {"output": "new_england", "mode": "z10", "error_share": 0.06, "amplitude_mw": 100},
+            {"output": "bus 99", "error_share": 0.02, "amplitude_mw": 100},
+        ]
+    }
+    result = screen(case_from_dict(data))
+    assert fleet_row(result, "z05")["margin_kept_mhz"] == 0.0
+    assert fleet_row(result, "z10")["margin_kept_mhz"] == pytest.approx(3.0, rel=1e-12)
+    assert any("bus 99" in n and "not screened" in n for n in result.notes)
+
+
+@pytest.mark.parametrize(
+    ("entry", "field"),
+    [
+        ({"error_share": 1.2, "amplitude_mw": 10}, "validation.outputs[0].error_share"),
+        ({"error_share": 0.1, "amplitude_mw": 0}, "validation.outputs[0].amplitude_mw"),
+        ({"error_share": 0.1}, "validation.outputs[0].amplitude_mw"),
+        ({"error_share": 0.1, "amplitude_mw": 10, "note": 1}, "validation.outputs[0].note"),
+    ],
+)
+def test_bad_validation_block(entry, field):
+    data = {**two_area(), "validation": {"outputs": [{"output": "new_england", **entry}]}}
+    with pytest.raises(CaseError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        case_from_dict(data, "case.yaml")
+
+
+def test_optimize_plans_within_the_validated_margin(tmp_path):
+    """The plan of a case whose validation raises the margin to 20 % keeps 10 mHz on each row
+    and says so; the enumeration at 40 mHz bounds it."""
+    from advisor import optimize
+
+    data = fleet_with_options()
+    data["validation"] = {
+        "outputs": [{"output": "new_england", "error_share": 0.2, "amplitude_mw": 100}]
+    }
+    case = case_from_dict(data)
+    best = enumerated_optimum(case, np.array([40e-3, 40e-3]))
+    result = optimize(case, remedies=False)
+    slack = sum(j.priority for j in case.jobs)
+    assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-7)
+    assert all(r["margin_kept_mhz"] == pytest.approx(10.0) for r in result.margins)
+    assert any("raised from 0.000 to 10.000 mHz" in n for n in result.notes)
+
+
+@pytest.mark.slow  # an ANDES validation study (one period, about 40 s): in CI's second step
+def test_validate_writes_the_block_and_the_network_screen_applies_it(tmp_path):
+    """``advisor validate --write-case`` on the packaged IEEE 39-bus network case: the block
+    holds, per output, |simulated - network| / simulated of the study's own summary and the
+    job's 100 MW swing; the network screen of the written case keeps that share of the limit
+    at each output, with a note."""
+    pytest.importorskip("andes")
+    from pathlib import Path
+
+    import yaml
+
+    case = str(Path(__file__).resolve().parents[1] / "cases" / "ieee39-network.yaml")
+    target = tmp_path / "validated.yaml"
+    out = runner.invoke(
+        app,
+        ["validate", case, "--job", "frontier", "--periods", "2.0", "-f", "json",
+         "--duration", "45", "--settle", "25", "--harmonics", "3",
+         "--write-case", str(target)],
+    )  # fmt: skip
+    assert out.exit_code == 0, out.output
+    study = json.loads(out.stdout)
+    block = yaml.safe_load(target.read_text())["validation"]
+    by = {o["output"]: o for o in block["outputs"]}
+    for row in study["summary"]:
+        sim, net = row["simulated_mhz"], row["network_mhz"]
+        assert by[row["output"]]["error_share"] == pytest.approx(abs(sim - net) / sim, rel=1e-9)
+        assert by[row["output"]]["amplitude_mw"] == pytest.approx(
+            study["jobs"]["frontier"]["swing_w"] / 1e6, rel=1e-12
+        )
+    screened = runner.invoke(app, ["screen", str(target), "-f", "json"])
+    assert screened.exit_code == 0, screened.output
+    got = json.loads(screened.stdout)
+    for row in got["fleet"]:
+        assert row["margin_kept_mhz"] == pytest.approx(
+            by[row["area"]]["error_share"] * got["max_deviation_mhz"], rel=1e-9
+        )
+    assert len(got["notes"]) == len(by)
+    bad = runner.invoke(
+        app, ["validate", case, "--job", "frontier", "--periods", "2", "--write-case",
+              str(tmp_path / "no" / "such.yaml")],
+    )  # fmt: skip
+    assert bad.exit_code == 2
+    assert "--write-case" in bad.stderr or "no such folder" in bad.stderr

@@ -70,6 +70,7 @@ __all__ = [
     "check_periods",
     "simulate_lines",
     "validation",
+    "validation_block",
 ]
 
 #: Fixed integration step [s] (1/32 s converges; 1/30 s and 0.01 s can end on a zero-length step).
@@ -484,6 +485,53 @@ def validation(
         case.name,
         network_provenance(case, model, observed),
     )
+
+
+def validation_block(result: Validation, source: str | None = None) -> dict:
+    r"""The ``validation:`` block of a case from a study (``advisor validate --write-case``).
+
+    Per output of the network screen, the study's worst model error: over every job and
+    period simulated, :math:`|D_\mathrm{sim} - D_\mathrm{net}| / D_\mathrm{sim}`, the
+    deviation under the case's rule from the simulated lines against the network response's
+    (``summary``), as a share of the simulated response; and the amplitude it was measured at,
+    the grid-side swing of that job's square wave (its full step, compute to communication)
+    [MW]. :mod:`advisor.margin` makes each error the least planning margin there, as a share
+    of the limit. Rows without a simulated response (0 mHz) carry no error.
+
+    Raises
+    ------
+    CaseError
+        When the study has no output with a response, or the model is off by the whole
+        response somewhere (no margin below the limit could cover it).
+    """
+    rows = []
+    summary = result.summary
+    for output, g in summary.groupby("output", sort=False):
+        sim = g["simulated_mhz"].to_numpy(float)
+        net = g["network_mhz"].to_numpy(float)
+        ok = np.flatnonzero(sim > 0)
+        if ok.size == 0:
+            continue
+        error = np.abs(sim[ok] - net[ok]) / sim[ok]
+        worst = ok[int(np.argmax(error))]
+        share = float(error.max())
+        if not share < 1.0:
+            raise CaseError.single(
+                "--write-case", "", f"the model is off by {100 * share:.0f} % at {output}", share
+            )
+        rows.append(
+            {
+                "output": str(output),
+                "error_share": share,
+                "amplitude_mw": float(result.swing_w[g["job"].iloc[worst]]) / 1e6,
+            }
+        )
+    if not rows:
+        raise CaseError.single("--write-case", "", "no output of the study has a response")
+    block: dict = {"outputs": rows}
+    if source:
+        block["source"] = source
+    return block
 
 
 def check_periods(
