@@ -584,3 +584,26 @@ def test_validate_writes_the_block_and_the_network_screen_applies_it(tmp_path):
     )  # fmt: skip
     assert bad.exit_code == 2
     assert "--write-case" in bad.stderr or "no such folder" in bad.stderr
+
+
+def test_sweep_verdicts_use_each_rows_planning_limit():
+    """Per scenario, the sweep's worst row is the screen's row of least margin left, against
+    that row's planning limit (the screen of the case at that scenario is the reference)."""
+    from advisor.scenarios import monte_carlo
+    from advisor.sweep import sweep_screen
+
+    data, _ = sized(two_area(planning_margin_share=0.1), 44.0)
+    data["modes"][1]["planning_margin_mhz"] = 15.0
+    case = case_from_dict(data)
+    table = monte_carlo(case, 12, seed=3, damping_sigma=0.3, frequency_sigma=0.05)
+    result = sweep_screen(case, table)
+    verdicts = set()
+    for s, hour in enumerate(table.hours):
+        ref = screen(table.case_at(case, s)).fleet
+        worst = ref.loc[ref["margin_mhz"].idxmin()]
+        got = result.fleet[result.fleet["hour"] == hour].iloc[0]
+        assert got["mode"] == worst["mode"]
+        assert got["margin_mhz"] == pytest.approx(worst["margin_mhz"], rel=1e-9, abs=1e-9)
+        assert got["verdict"] == worst["verdict"]
+        verdicts.add(got["verdict"])
+    assert verdicts == {"safe", "unsafe"}, "the draws should put some hours on each side"
