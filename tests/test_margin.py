@@ -607,3 +607,20 @@ def test_sweep_verdicts_use_each_rows_planning_limit():
         assert got["verdict"] == worst["verdict"]
         verdicts.add(got["verdict"])
     assert verdicts == {"safe", "unsafe"}, "the draws should put some hours on each side"
+
+
+def test_report_states_the_margin_kept(tmp_path):
+    """The compliance report: the margin in words, a column of it, and the plan's binding row
+    with the margin it keeps rather than the advice to ask for one."""
+    from advisor.report import report
+
+    data = fleet_with_options(planning_margin_share=0.1)
+    data["modes"][1]["planning_margin_mhz"] = 20.0  # binds the plan (the enumeration test)
+    out = report(case_from_dict(data, "margin.yaml"), tmp_path / "r", plan=True)
+    page = (out / "report.html").read_text()
+    assert "Planning margin kept below the limit: 5-20 mHz" in page
+    assert "planning margin kept [mHz]" in page
+    assert "must be asked of the limit" not in page
+    assert "keeps 20.000 mHz of planning margin below the limit on its binding row" in page
+    got = json.loads((out / "report.json").read_text())["optimize"]["margins"]
+    assert {r["mode"]: r["margin_kept_mhz"] for r in got} == pytest.approx({"z05": 5, "z10": 20})
