@@ -1442,7 +1442,8 @@ def validate_command(
             "--write-case",
             metavar="FILE",
             help="Write the case with a validation block (each output's worst model error and "
-            "the swing it was measured at): the least planning margin the advisor accepts.",
+            "the swing it was measured at): the least planning margin the advisor accepts. A "
+            "block already in the case keeps its studies at other swings.",
         ),
     ] = None,
 ) -> None:
@@ -1565,6 +1566,22 @@ def _write_validated_case(case: str, path: str, block: dict) -> None:
     from .case import case_from_dict, read_case_data
 
     data, _ = read_case_data(case)
+    old = data.get("validation") if isinstance(data, dict) else None
+    if isinstance(old, dict) and isinstance(old.get("outputs"), list):
+        # a study at another amplitude is kept beside this one (the error's growth with the
+        # swing, advisor.margin.validated_error_share); one at the same amplitude is replaced
+        new = {(e["output"], e.get("mode"), e["amplitude_mw"]) for e in block["outputs"]}
+        kept = [
+            e
+            for e in old["outputs"]
+            if not isinstance(e, dict)
+            or (e.get("output"), e.get("mode"), e.get("amplitude_mw")) not in new
+        ]
+        sources = [x for x in (old.get("source"), block.get("source")) if x]
+        block = {
+            "outputs": kept + block["outputs"],
+            **({"source": "; ".join(sources)} if sources else {}),
+        }
     data = {**data, "validation": block}
     case_from_dict(data, path)  # what is written loads
     text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)

@@ -29,7 +29,13 @@ from numpy.typing import NDArray
 
 from .case import Case
 
-__all__ = ["Margins", "row_margins", "with_margin_share"]
+__all__ = [
+    "Margins",
+    "largest_site_swing_mw",
+    "row_margins",
+    "validated_error_share",
+    "with_margin_share",
+]
 
 
 @dataclass(frozen=True)
@@ -100,19 +106,24 @@ def row_margins(case: Case, mode_names, output_names) -> Margins:
     outputs = {o: i for i, o in enumerate(output_names)}
     modes = {k: i for i, k in enumerate(mode_names)}
     unmatched = []
-    for v in case.validation.outputs:
-        o = outputs.get(v.output)
-        ks = list(range(len(mode_names))) if v.mode is None else [modes.get(v.mode)]
+    swing_mw = largest_site_swing_mw(case)
+    groups: dict[tuple[str, str | None], list] = {}
+    for v in case.validation.outputs:  # the entries of one output (and mode), every amplitude
+        groups.setdefault((v.output, v.mode), []).append(v)
+    for (output, mode), entries in groups.items():
+        o = outputs.get(output)
+        ks = list(range(len(mode_names))) if mode is None else [modes.get(mode)]
         if o is None or ks == [None]:
-            unmatched.append(v.output if v.mode is None else f"{v.mode}/{v.output}")
+            unmatched.append(output if mode is None else f"{mode}/{output}")
             continue
-        floor = v.error_share * limit
+        share, why = validated_error_share(entries, swing_mw)
+        floor = share * limit
         for k in ks:
             if kept[k, o] < floor:
                 notes.append(
-                    f"planning margin on {mode_names[k]} at {v.output} raised from "
+                    f"planning margin on {mode_names[k]} at {output} raised from "
                     f"{kept[k, o] * 1e3:.3f} to {floor * 1e3:.3f} mHz: the validated model "
-                    f"error there is {100 * v.error_share:.2f} % (at {v.amplitude_mw:g} MW)"
+                    f"error there is {100 * share:.2f} % ({why})"
                 )
                 kept[k, o] = floor
     if unmatched:
@@ -120,6 +131,69 @@ def row_margins(case: Case, mode_names, output_names) -> Margins:
             "validation outputs not screened here, their error not applied: " + ", ".join(unmatched)
         )
     return Margins(limit, kept, tuple(notes))
+
+
+def largest_site_swing_mw(case: Case) -> float:
+    """The largest swing of any site: its jobs' grid-side swings N (P_TDP - P_idle) / eta
+    added, each job at its requested size at every site it may run at [MW]."""
+    from .forcing import swing_power_w
+
+    per_site: dict[str, float] = {}
+    for job in case.jobs:
+        gpu = case.gpu(job.gpu_model)
+        for name in job.candidate_sites:
+            eff = case.sites[name].efficiency
+            w = float(swing_power_w(job.gpus, gpu.tdp_w, gpu.idle_w, eff))
+            per_site[name] = per_site.get(name, 0.0) + w
+    return max(per_site.values(), default=0.0) / 1e6
+
+
+def validated_error_share(entries, swing_mw: float) -> tuple[float, str]:
+    r"""The model error to plan for at one output, from its validation entries [-], and why.
+
+    One amplitude: its error (the worst of its entries), whatever the swing. Two or more
+    (issue 18, item 5): the linear model loses accuracy as the swing grows (measured on the
+    IEEE 39-bus at bus 12, T = 2 s, the outputs' errors 0.5-1.9 % at 100 MW, 1.0-4.1 % at
+    200 MW, 1.3-6.6 % at 300 MW), so the error is taken at the largest site swing :math:`A` of
+    the case (:func:`largest_site_swing_mw`), with :math:`e_i` the worst error validated at
+    amplitude :math:`A_i`:
+
+    - :math:`A \le A_1`: :math:`e_1`;
+    - :math:`A_i < A \le A_{i+1}`: :math:`\max_{l \le i+1} e_l`, the error of the next amplitude
+      validated above (safe for an error that grows with the swing; the chord between the two
+      would not be: at bus 3 it gives 0.95 % at 200 MW, where ANDES shows 0.97 %);
+    - beyond the largest: that error grown along the line through the two largest amplitudes,
+      :math:`e_n + \max(0, (e_n - e_{n-1})/(A_n - A_{n-1}))\,(A - A_n)`, extrapolated (said in
+      ``why``: validate at that swing to know it).
+
+    Each site's share of a deviation is at most the deviation itself, so
+    :math:`e(A_\max)\,\Delta f_\max` bounds :math:`\sum_s e(A_s)\,\Delta f_s` at the limit: the
+    per-site margin growing with the site's swing, held as a margin on the limit that does not
+    depend on the plan.
+    """
+    by_amp: dict[float, float] = {}
+    for v in entries:
+        by_amp[v.amplitude_mw] = max(by_amp.get(v.amplitude_mw, 0.0), v.error_share)
+    amps = sorted(by_amp)
+    errors = np.maximum.accumulate([by_amp[a] for a in amps])  # the worst up to each amplitude
+    if len(amps) == 1:
+        return float(errors[0]), f"at {amps[0]:g} MW"
+    rate = max(0.0, (errors[-1] - errors[-2]) / (amps[-1] - amps[-2]))  # per MW
+    if swing_mw <= amps[-1]:
+        i = int(np.searchsorted(amps, swing_mw))  # the first amplitude >= the swing
+        share = float(errors[i])
+        why = f"validated at {amps[i]:g} MW, at or above the largest site swing {swing_mw:g} MW"
+    else:
+        share = float(errors[-1] + rate * (swing_mw - amps[-1]))
+        why = (
+            f"extrapolated to the largest site swing {swing_mw:g} MW from {amps[-2]:g} and "
+            f"{amps[-1]:g} MW, {100 * rate * 100:.2f} % per 100 MW; validate at that swing"
+        )
+    return min(share, MAX_ERROR_SHARE), why
+
+
+#: The most error a margin is raised to, so that some of the limit is left [-].
+MAX_ERROR_SHARE = 0.99
 
 
 def study_margins(case: Case, study) -> Margins:

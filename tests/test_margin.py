@@ -624,3 +624,101 @@ def test_report_states_the_margin_kept(tmp_path):
     assert "keeps 20.000 mHz of planning margin below the limit on its binding row" in page
     got = json.loads((out / "report.json").read_text())["optimize"]["margins"]
     assert {r["mode"]: r["margin_kept_mhz"] for r in got} == pytest.approx({"z05": 5, "z10": 20})
+
+
+# ---- item 4 (issue item 5): the error grows with the site's swing ----------------------------
+def entry(output: str, share: float, mw: float) -> dict:
+    return {"output": output, "error_share": share, "amplitude_mw": mw}
+
+
+def test_error_at_the_largest_site_swing():
+    """2 % at 100 MW and 6 % at 300 MW. A site swinging N (700 - 100) / 0.9 W: 75 000 GPUs are
+    50 MW (2 %), 300 000 are 200 MW (6 %: the next amplitude validated above), 600 000 are
+    400 MW (6 % + 2 % per 100 MW beyond 300 MW = 8 %, extrapolated); two jobs at one site add
+    their swings (2 x 150 000 GPUs: 200 MW)."""
+    data = two_area()
+    data["validation"] = {
+        "outputs": [entry("new_england", 0.02, 100.0), entry("new_england", 0.06, 300.0)]
+    }
+    for gpus, share, word in [
+        ([75_000], 0.02, "validated at 100 MW"),
+        ([300_000], 0.06, "validated at 300 MW"),
+        ([600_000], 0.08, "extrapolated to the largest site swing 400 MW"),
+        ([150_000, 150_000], 0.06, "validated at 300 MW"),
+    ]:
+        case = dict(data)
+        case["jobs"] = [{**data["jobs"][0], "name": f"j{i}", "gpus": n} for i, n in enumerate(gpus)]
+        result = screen(case_from_dict(case))
+        for mode in ("z05", "z10"):
+            kept = fleet_row(result, mode)["margin_kept_mhz"]
+            assert kept == pytest.approx(share * LIMIT_MHZ, rel=1e-9), (gpus, mode)
+        assert all(word in n for n in result.notes), (gpus, result.notes)
+
+
+def test_write_case_keeps_studies_at_other_swings(tmp_path):
+    """A second --write-case at another amplitude adds to the block; at the same one, replaces."""
+    import yaml
+
+    from advisor.cli import _write_validated_case
+
+    source = write(tmp_path, two_area())
+    target = str(tmp_path / "v.yaml")
+    _write_validated_case(source, target, {"outputs": [entry("new_england", 0.02, 100.0)]})
+    _write_validated_case(target, target, {"outputs": [entry("new_england", 0.06, 300.0)]})
+    got = yaml.safe_load((tmp_path / "v.yaml").read_text())["validation"]["outputs"]
+    assert sorted((e["amplitude_mw"], e["error_share"]) for e in got) == [(100, 0.02), (300, 0.06)]
+    _write_validated_case(target, target, {"outputs": [entry("new_england", 0.05, 300.0)]})
+    got = yaml.safe_load((tmp_path / "v.yaml").read_text())["validation"]["outputs"]
+    assert sorted((e["amplitude_mw"], e["error_share"]) for e in got) == [(100, 0.02), (300, 0.05)]
+
+
+@pytest.mark.slow  # three ANDES validation studies (one period each, about 40 s apiece)
+def test_swing_margin_against_validate_at_two_amplitudes(tmp_path):
+    """``advisor validate --write-case`` at 100 MW and then 300 MW of swing at bus 12 (150 000
+    and 450 000 GPUs) leaves both studies in the block; a case whose largest site swings
+    200 MW then keeps, at every output of the network screen, at least the share of the limit
+    by which ANDES's simulation at 200 MW exceeds the network response there."""
+    pytest.importorskip("andes")
+    from pathlib import Path
+
+    import yaml
+
+    base = yaml.safe_load(
+        (Path(__file__).resolve().parents[1] / "cases" / "ieee39-network.yaml").read_text()
+    )
+    quick = ["--job", "frontier", "--periods", "2.0", "-f", "json", "--duration", "45",
+             "--settle", "25", "--harmonics", "3"]  # fmt: skip
+
+    def at(gpus: int, data: dict) -> dict:
+        out = copy.deepcopy(data)
+        for job in out["jobs"]:
+            if job["name"] == "frontier":
+                job["gpus"] = gpus
+        return out
+
+    target = tmp_path / "validated.yaml"
+    for gpus, name in [(150_000, "a.yaml"), (450_000, "b.yaml")]:
+        data = at(gpus, yaml.safe_load(target.read_text()) if target.exists() else base)
+        path = tmp_path / name
+        path.write_text(yaml.safe_dump(data))
+        res = runner.invoke(app, ["validate", str(path), *quick, "--write-case", str(target)])
+        assert res.exit_code == 0, res.output
+    block = yaml.safe_load(target.read_text())["validation"]["outputs"]
+    amps = {}
+    for e in block:
+        amps.setdefault(e["output"], set()).add(e["amplitude_mw"])
+    assert all(a == {100.0, 300.0} for a in amps.values())
+
+    middle = tmp_path / "middle.yaml"
+    middle.write_text(yaml.safe_dump(at(300_000, yaml.safe_load(target.read_text()))))
+    res = runner.invoke(app, ["validate", str(middle), *quick])
+    assert res.exit_code == 0, res.output
+    study = json.loads(res.stdout)
+    assert study["jobs"]["frontier"]["swing_w"] == pytest.approx(200e6, rel=1e-12)
+    screened = json.loads(runner.invoke(app, ["screen", str(middle), "-f", "json"]).stdout)
+    kept = {r["area"]: r["margin_kept_mhz"] for r in screened["fleet"]}
+    limit = screened["max_deviation_mhz"]
+    for row in study["summary"]:
+        sim, net = row["simulated_mhz"], row["network_mhz"]
+        needed = max(0.0, (sim - net) / sim) * limit  # at the limit, the model's shortfall
+        assert kept[row["output"]] >= needed, row["output"]
