@@ -236,6 +236,12 @@ def _print_wide_table(con: Console, title: str, columns: list, cells: list[list]
         con.print(_table_of(f"{title} ({k} of {len(parts)})", columns, cells, keys + part))
 
 
+def _range_text(values_mhz) -> str:
+    """Margins as text: one value, or the least and the most [mHz]."""
+    lo, hi = float(min(values_mhz)), float(max(values_mhz))
+    return f"{lo:.3g}" if math.isclose(lo, hi, rel_tol=1e-9) else f"{lo:.3g}-{hi:.3g}"
+
+
 def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     con = _console()
     case = result.case
@@ -245,6 +251,16 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
         f"{case.harmonics} harmonics, limit {case.max_deviation_mhz:g} mHz, "
         f"periods scanned {scan[0]:g}-{scan[1]:g} s"
     )
+    kept = result.fleet["margin_kept_mhz"]
+    margined = bool((kept > 0).any())
+    if margined:
+        con.print(
+            f"planning margin kept below the limit: {_range_text(kept)} mHz; every verdict is "
+            "against the limit less the margin (margin mHz: what is left).",
+            markup=False,
+        )
+    for note in result.notes:
+        con.print(f"note: {note}", style="dim", markup=False)
     jobs = result.jobs
     reaches = jobs["deviation_mhz"] > 0
     hidden = int((~reaches).sum())
@@ -267,13 +283,19 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
                 _whole_gpus(r.n_star_harmonic),
                 _whole_gpus(r.n_star_min),
                 _fmt(r.deviation_mhz, 2),
+                *((_fmt(r.margin_kept_mhz, 2), _fmt(r.margin_mhz, 2)) if margined else ()),
                 _verdict_text(r.verdict),
                 bands,
                 _fmt(r.crossing_time_s, 1),
                 _fmt(r.tie_line_mw, 1),
             ]
         )
-    _print_wide_table(con, "Jobs, each alone at its requested schedule", _JOB_TABLE, cells)
+    layout = _JOB_TABLE
+    if margined:  # the margin kept and left beside the deviation
+        at = [c for c, _ in _JOB_TABLE].index("Δf mHz") + 1
+        layout = [*_JOB_TABLE[:at], ("kept mHz", "right"), ("margin mHz", "right")]
+        layout += _JOB_TABLE[at:]
+    _print_wide_table(con, "Jobs, each alone at its requested schedule", layout, cells)
     notes = []
     if hidden and not show_all:
         notes.append(
@@ -287,7 +309,8 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
     for note in notes:
         con.print(note, style="dim")
     f = Table(title="Fleet, all jobs together", title_justify="left")
-    for col in ("mode", "area", "Δf mHz", "margin mHz", "verdict"):
+    cols = ("mode", "area", "Δf mHz", *(("kept mHz",) if margined else ()), "margin mHz")
+    for col in (*cols, "verdict"):
         number = col not in ("mode", "area", "verdict")
         f.add_column(col, justify="right" if number else "left", no_wrap=number, overflow="fold")
     for r in result.fleet.itertuples(index=False):
@@ -295,6 +318,7 @@ def _print_screen_table(result: ScreenResult, show_all: bool) -> None:
             r.mode,
             r.area,
             _fmt(r.deviation_mhz, 2),
+            *((_fmt(r.margin_kept_mhz, 2),) if margined else ()),
             _fmt(r.margin_mhz, 2),
             _verdict_text(r.verdict),
         )
@@ -389,6 +413,19 @@ def _csv(result: ScreenResult, which: CsvTable) -> str:
     return buf.getvalue()
 
 
+#: ``--margin-share`` of screen, optimize and sweep (:func:`advisor.margin.with_margin_share`).
+MarginShareOption = Annotated[
+    float | None,
+    typer.Option(
+        "--margin-share",
+        metavar="SHARE",
+        help="Planning margin kept below the limit on every mode, a share of the limit in "
+        "[0, 1) (e.g. 0.1), in place of the case's margins; a validated model error in the "
+        "case still raises it.",
+    ),
+]
+
+
 @app.command("screen")
 @handles_bad_input
 def screen_command(
@@ -419,6 +456,7 @@ def screen_command(
             "--two-area", help="With a network grid in the case: screen on the two-area modes."
         ),
     ] = False,
+    margin_share: MarginShareOption = None,
 ) -> None:
     """Screen every job against every mode at every observed area, and the fleet together.
 
@@ -433,7 +471,9 @@ def screen_command(
 
     if table is not None and fmt is not Format.csv:
         raise CaseError.single("--table", "", "applies to --format csv only", table.value)
-    loaded = load_case(case)
+    from .margin import with_margin_share
+
+    loaded = with_margin_share(load_case(case), margin_share)
     if loaded.grid is not None and not two_area:
         from .network.screen import network_screen
 
@@ -503,6 +543,14 @@ def _print_optimize_table(result) -> None:
                 style="bold red" if over else "dim",
                 markup=False,
             )
+    kept = [r["margin_kept_mhz"] for r in result.margins]
+    if any(k > 0 for k in kept):
+        con.print(
+            f"planning margin kept below the limit of {case.max_deviation_mhz:g} mHz: "
+            f"{_range_text(kept)} mHz; least margin left beyond it "
+            f"{result.least_margin_mhz:.3f} mHz",
+            markup=False,
+        )
     if not result.plan.empty:
         t = Table(title="Plan", title_justify="left")
         for col in ("job", "site", "GPUs", "of", "T_iter s", "duty", "θ", "steps", "changed"):
@@ -702,6 +750,7 @@ def optimize_command(
             "whatever its phase and start time; two-area modes).",
         ),
     ] = False,
+    margin_share: MarginShareOption = None,
 ) -> None:
     """Plan the fleet: sites, schedules and sizes with the most throughput within every mode's
     limit and every site's capacity.
@@ -709,14 +758,20 @@ def optimize_command(
     Exit code 0 with a plan, 1 when no plan fits (infeasible), 2 on bad input, 3 when the
     solvers fail.
     """
+    from .margin import with_margin_share
     from .optimizer import optimize
 
+    loaded = case
+    if margin_share is not None:
+        from .case import load_case
+
+        loaded = with_margin_share(load_case(case), margin_share)
     if scenarios is not None:
         from .case import load_case
         from .optimizer.robust import optimize_robust
         from .scenarios import read_scenarios
 
-        loaded = load_case(case)
+        loaded = load_case(loaded)
         if negotiate or two_area or startup:
             which = "--negotiate" if negotiate else "--two-area" if two_area else "--startup"
             raise CaseError.single(which, "", "does not apply with --scenarios", True)
@@ -728,7 +783,7 @@ def optimize_command(
         if share is not None:
             raise CaseError.single("--share", "", "needs --scenarios (a share of its hours)", share)
         result = optimize(
-            case,
+            loaded,
             time_limit_s=time_limit,
             two_area=two_area,
             negotiate=negotiate,
@@ -1459,6 +1514,16 @@ def validate_command(
             "planned site and size, about the plan's operating point.",
         ),
     ] = None,
+    write_case: Annotated[
+        str | None,
+        typer.Option(
+            "--write-case",
+            metavar="FILE",
+            help="Write the case with a validation block (each output's worst model error and "
+            "the swing it was measured at): the least planning margin the advisor accepts. A "
+            "block already in the case keeps its studies at other swings.",
+        ),
+    ] = None,
 ) -> None:
     """Simulate jobs' square waves at their buses in ANDES and compare with the screens.
 
@@ -1488,6 +1553,8 @@ def validate_command(
     check_periods(values, duration, settle, "--periods", texts)
     if out is not None:
         check_out_dir(out, VALIDATION_FILES)  # before hours of simulation
+    if write_case is not None:
+        _check_writable(write_case)  # before hours of simulation
     subject = case
     if plan is not None:
         from .case import load_case
@@ -1510,6 +1577,11 @@ def validate_command(
     }
     if out is not None:
         _write_validation(out, result, data)
+    if write_case is not None:
+        from .network.validate import validation_block
+
+        what = f"advisor validate {case} --job {' --job '.join(jobs)} --periods " + ",".join(texts)
+        _write_validated_case(case, write_case, validation_block(result, what))
     if fmt is OptFormat.json:
         sys.stdout.write(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
         return
@@ -1552,6 +1624,46 @@ def validate_command(
             f"{far['ratio']:.3f} (line {int(far['harmonic'])}, {far['job']}, "
             f"T {far['iteration_period_s']:g} s, {far['output']})"
         )
+
+
+def _check_writable(path: str) -> None:
+    """A file the command may write: its folder exists and it is not a folder."""
+    from pathlib import Path
+
+    target = Path(path)
+    if target.is_dir() or not target.parent.is_dir():
+        raise CaseError.single(path, "", "cannot write the case there (no such folder)")
+
+
+def _write_validated_case(case: str, path: str, block: dict) -> None:
+    """The case's own data with ``validation: block``, checked as a case, written to ``path``."""
+    from pathlib import Path
+
+    import yaml
+
+    from .case import case_from_dict, read_case_data
+
+    data, _ = read_case_data(case)
+    old = data.get("validation") if isinstance(data, dict) else None
+    if isinstance(old, dict) and isinstance(old.get("outputs"), list):
+        # a study at another amplitude is kept beside this one (the error's growth with the
+        # swing, advisor.margin.validated_error_share); one at the same amplitude is replaced
+        new = {(e["output"], e.get("mode"), e["amplitude_mw"]) for e in block["outputs"]}
+        kept = [
+            e
+            for e in old["outputs"]
+            if not isinstance(e, dict)
+            or (e.get("output"), e.get("mode"), e.get("amplitude_mw")) not in new
+        ]
+        sources = [x for x in (old.get("source"), block.get("source")) if x]
+        block = {
+            "outputs": kept + block["outputs"],
+            **({"source": "; ".join(sources)} if sources else {}),
+        }
+    data = {**data, "validation": block}
+    case_from_dict(data, path)  # what is written loads
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+    Path(path).write_text(text, encoding="utf-8")
 
 
 def _write_validation(out: str, result, data: dict) -> None:
@@ -1686,6 +1798,7 @@ def sweep_command(
             help="With --optimize: each solve's time limit, s (default: none).",
         ),
     ] = None,
+    margin_share: MarginShareOption = None,
 ) -> None:
     """Screen the case in every scenario: per job the hours in violation, the fleet per hour.
 
@@ -1701,7 +1814,9 @@ def sweep_command(
         raise CaseError.single(
             "--scenarios", "", "give exactly one of --scenarios, --monte-carlo, --inertia-decline"
         )
-    loaded = load_case(case)
+    from .margin import with_margin_share
+
+    loaded = with_margin_share(load_case(case), margin_share)
     if out is not None:
         from .files import check_out_dir
 

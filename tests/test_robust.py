@@ -301,3 +301,20 @@ def test_a_plan_for_a_share_of_the_hours_is_bracketed_by_the_enumerated_optimum(
     # on these two fleets the plan safe everywhere binds on some hour: removing it pays
     assert result.robust["hours_removed"] >= 1
     assert result.objective > every.objective
+
+
+def test_the_hours_keep_the_planning_margin():
+    """With ``planning_margin_share`` (issue 18, item 1) every hour's rows are held within the
+    limit less the margin: the screen (which applies the margin) finds the plan safe in every
+    hour, and no hour's deviation is above 0.8 of the limit."""
+    data = fleet(1)
+    data["planning_margin_share"] = 0.2
+    case = case_from_dict(data)
+    scenarios = hours_of(case, 1)
+    result = optimize_robust(case, scenarios, remedies=False)
+    assert result.status == "optimal"
+    assert_safe_in_every_hour(case, result, scenarios)
+    assert result.hours["deviation_mhz"].max() <= 0.8 * case.max_deviation_mhz * (1 + 1e-9)
+    assert result.hours["margin_mhz"].min() >= 0.0
+    plain = optimize_robust(case_from_dict(fleet(1)), scenarios, remedies=False)
+    assert result.objective < plain.objective  # the margin costs throughput here

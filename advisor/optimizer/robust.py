@@ -279,11 +279,20 @@ def optimize_robust(
     return result
 
 
+def row_limits_hz(case: Case) -> NDArray:
+    """Each row's planning limit (the limit less its planning margin, :mod:`advisor.margin`),
+    per mode and observed area, shape (K * O,) [Hz]: what every hour's row is held within."""
+    from ..margin import study_margins
+
+    study = Study.from_case(case)
+    return study_margins(case, study).planning_limit_hz.reshape(-1)
+
+
 def _loop(case, study, distinct, keep, time_limit_s, start, remedies, gap_asked, max_rounds,
           warm=None):  # fmt: skip
     """The cutting-plane loop (module doc) over the distinct hours where ``keep``: the result,
     the hours entered (indices of ``distinct``) and the rounds."""
-    limit = study.limit_hz
+    limit = row_limits_hz(case)[None, :]
     rows, fleet = hour_rows_hz(case, distinct)
     over = ((rows > limit) | (fleet > limit)) & keep[:, None]
     active = _worst_hours(over, np.maximum(rows, fleet) - limit, set())
@@ -361,7 +370,7 @@ def _with_share(case, study, pl, distinct, of_hour, share, result, loop, summary
     weight = np.bincount(of_hour, minlength=len(distinct))
     budget = int(np.floor((1.0 - share) * s_listed + 1e-9))
     need = int(np.ceil(share * s_listed - 1e-9))
-    limit = study.limit_hz
+    limit = row_limits_hz(case)[None, :]
     ranked = result
     if result.plan.empty or not st.has_solution(result.status):
         # no plan is safe in every hour: the hours ranked by the plan at the case's modes alone
@@ -369,7 +378,7 @@ def _with_share(case, study, pl, distinct, of_hour, share, result, loop, summary
     if ranked.plan.empty or not st.has_solution(ranked.status):
         return result, summary  # not even the case's own modes admit a plan
     rows, fleet = _plan_rows(case, ranked, distinct)
-    margins = limit - np.maximum(rows, fleet).max(axis=1)
+    margins = (limit - np.maximum(rows, fleet)).min(axis=1)
     # the bound (docstring)
     base = _build(case, study, pl=pl)
     top = _relaxation(base).vertex().bound
@@ -400,10 +409,11 @@ def _with_share(case, study, pl, distinct, of_hour, share, result, loop, summary
         planless = best.plan.empty or not st.has_solution(best.status)
         if not planless:
             rows, fleet = _plan_rows(case, best, distinct)
-            margins = limit - np.maximum(rows, fleet).max(axis=1)
+            margins = (limit - np.maximum(rows, fleet)).min(axis=1)
         # with a plan, the hours it binds on; without one, the hardest for the case's own plan
+        tight = BINDS * float(limit.min())
         binding = [int(s) for s in np.argsort(margins, kind="stable")
-                   if not removed[s] and (planless or margins[s] <= BINDS * limit)]  # fmt: skip
+                   if not removed[s] and (planless or margins[s] <= tight)]  # fmt: skip
         picked = []
         for s in binding:
             if spent + weight[s] <= budget:
@@ -457,16 +467,17 @@ def _plan_rows(case: Case, result: OptimizeResult, scenarios: Scenarios):
 def _hours_table(
     case: Case, result: OptimizeResult, distinct: Scenarios, of_hour: NDArray, listed: Scenarios
 ) -> pd.DataFrame:
-    """Per listed hour: the plan's least margin [mHz] and the mode and area it is on."""
+    """Per listed hour: the plan's least margin left [mHz] (each row's planning limit less its
+    deviation), and the row it is on, with its deviation [mHz]."""
     rows, fleet = _plan_rows(case, result, distinct)
     worst = np.maximum(rows, fleet)  # (S_distinct, K * O)
-    limit = Study.from_case(case).limit_hz
-    r = worst.argmax(axis=1)
+    left = row_limits_hz(case)[None, :] - worst  # the margin left on each row
+    r = left.argmin(axis=1)
     names = [(m.name, a) for m in case.modes for a in case.observed_areas]
     per_distinct = pd.DataFrame(
         {
-            "deviation_mhz": worst.max(axis=1) * 1e3,
-            "margin_mhz": (limit - worst.max(axis=1)) * 1e3,
+            "deviation_mhz": worst[np.arange(r.size), r] * 1e3,
+            "margin_mhz": left.min(axis=1) * 1e3,
             "mode": [names[i][0] for i in r],
             "area": [names[i][1] for i in r],
         }
