@@ -472,6 +472,21 @@ def steady_bound_mhz(
     )
 
 
+def planning_limit_mhz(case: Case) -> float:
+    """The limit the time-domain checks hold a run to: the case's, less the largest planning
+    margin any mode and observed area keeps (:mod:`advisor.margin`) [mHz].
+
+    A run's peak is checked against one limit over every mode and area, so the least planning
+    limit holds each of them; with no margin it is ``max_deviation_mhz`` itself.
+    """
+    from .margin import study_margins
+
+    margins = study_margins(case, Study.from_case(case))
+    if not margins.any:
+        return float(case.max_deviation_mhz)
+    return float(case.max_deviation_mhz) - float(np.max(margins.kept_hz)) * 1e3
+
+
 def simulate(
     case: str | Path | Case,
     duration_s: float | None = None,
@@ -530,7 +545,8 @@ def simulate(
     end = float(duration_s)
     t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, soft_start_s)
     rows, traces = [], {}
-    limit = study.limit_hz
+    # the least planning limit (planning_limit_mhz); exactly the study's with no margin
+    limit = study.limit_hz - (float(case.max_deviation_mhz) - planning_limit_mhz(case)) * 1e-3
     for k, mode in enumerate(grid.mode_names):
         wk = 2.0 * math.pi * grid.frequency_hz[k]
         zeta = float(grid.damping_ratio[k])
@@ -682,7 +698,7 @@ def shortest_soft_start_s(
         run = simulate(case, duration_s + soft, False, ramp_s, comm_power_w, soft, _bound=False)
         return run.results["peak_mhz"].to_numpy(float)
 
-    return _shortest(peaks_of, float(case.max_deviation_mhz), 0.0, 5.0 * tau, REMEDY_MAX_TAUS * tau)
+    return _shortest(peaks_of, planning_limit_mhz(case), 0.0, 5.0 * tau, REMEDY_MAX_TAUS * tau)
 
 
 def shortest_stagger_s(
@@ -730,7 +746,7 @@ def shortest_stagger_s(
         return np.max(peaks, axis=0)
 
     first = max(2.0 * given, tau)
-    return _shortest(peaks_of, float(case.max_deviation_mhz), given, first, REMEDY_MAX_TAUS * tau)
+    return _shortest(peaks_of, planning_limit_mhz(case), given, first, REMEDY_MAX_TAUS * tau)
 
 
 def soft_start_lost_s(period_s: float, soft_start_s: float) -> float:
@@ -950,7 +966,7 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
     Every place that states a verdict (the report's banners and assumptions, the optimiser's
     instructions, ``advisor simulate`` and ``advisor optimize``) words it from this.
     """
-    limit_mhz = float(sim.case.max_deviation_mhz)
+    limit_mhz = planning_limit_mhz(sim.case)
     res = sim.results
     i = int(res["peak_mhz"].to_numpy().argmax())
     worst = res.iloc[i]
@@ -1057,7 +1073,7 @@ def stop_check(
     settle = default_duration_s(case)
     stop = max(j.start_s for j in case.jobs) + settle
     end = stop + (0.5 * settle if after_s is None else float(after_s))
-    limit = float(case.max_deviation_mhz)
+    limit = planning_limit_mhz(case)
     gains = 2.0 * math.pi * grid.nominal_frequency_hz / (2.0 * grid.equivalent_energy_j)
     own, free = _own_steady(case, study, settle, ramp_s, comm_power_w)
     rows = []
@@ -1156,7 +1172,7 @@ def startup_runs(case: Case, sim: SimulationResult) -> dict[str, Any]:
     (``sim``'s largest peak), ``together_peak_mhz`` (the run with every job at t = 0: ``sim``
     itself where no job starts late), ``together_exceeds`` and ``limit_mhz``.
     """
-    limit = float(case.max_deviation_mhz)
+    limit = planning_limit_mhz(case)
     staggered = case.startup is not None and case.startup.stagger_s > 0
     late = staggered or any(j.start_s > 0 for j in case.jobs)
     peak = float(sim.results["peak_mhz"].max())

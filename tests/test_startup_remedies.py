@@ -538,3 +538,26 @@ def test_beyond_twenty_jobs_the_stop_is_the_bound_alone(monkeypatch):
     assert alone["peak_mhz"].isna().all()
     assert np.allclose(alone["bound_mhz"], full["bound_mhz"], rtol=1e-12)
     assert (alone["exceeds"] == full["exceeds"]).all()
+
+
+def test_a_planning_margin_holds_the_start_up_to_the_planning_limit():
+    """Issue 18, items 1 and 4 together: with a planning margin the start-up is checked, and its
+    soft start computed, against the limit less the margin. The zero-margin job at 90 % of its
+    size peaks from rest below the 40 mHz limit but above a 36 mHz planning limit (the closed
+    form); its steady state is within both."""
+    data = zero_margin_data()
+    data["jobs"][0]["gpus"] = round(0.9 * data["jobs"][0]["gpus"])
+    data["planning_margin_mhz"] = 4.0
+    case = case_from_dict(data)
+    n = case.jobs[0].gpus
+    steady = ref.steady_peak_fourier_hz(PERIOD_S, DUTY, n, FK_HZ, ZETA) * 1e3
+    start = peak_mhz(job_jumps(n, 0.0, 120.0), 120.0)
+    assert steady <= 36.0 < start < LIMIT_MHZ
+    check = time_domain_check(simulate(case))
+    assert check.limit_mhz == pytest.approx(36.0, abs=1e-12)
+    assert check.startup_exceeds
+    s = check.soft_start_s
+    end = 150.0 + s
+    at = peak_mhz(job_jumps(n, 0.0, end, soft_s=s), end)
+    shorter = peak_mhz(job_jumps(n, 0.0, end, soft_s=s - 0.1), end)
+    assert at <= 36.0 < shorter
