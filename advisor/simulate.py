@@ -796,6 +796,9 @@ class TimeDomainCheck:
         The shortest stagger between consecutive jobs' starts that keeps the run within the
         limit, and the run's peak with it [mHz] (``nan``: not sought; see
         :attr:`SimulationResult.stagger_s`).
+    at_midpoint : bool
+        The case has uncertain modes (intervals): the run is at their midpoints, and a run within
+        the limit there says nothing of the rest of the box, which the screen holds.
     """
 
     limit_mhz: float
@@ -813,6 +816,7 @@ class TimeDomainCheck:
     steady_bound_area: str = ""
     stagger_s: float = math.nan
     stagger_peak_mhz: float = math.nan
+    at_midpoint: bool = False
 
     @property
     def exceeds(self) -> bool:
@@ -897,6 +901,15 @@ class TimeDomainCheck:
 
     def sentence(self) -> str:
         """The time-domain verdict in one sentence, the same in the report and the terminal."""
+        said = self._sentence()
+        if self.at_midpoint:
+            said += (
+                " (simulated at the midpoint of the uncertain modes; the screen and the plan "
+                "hold the whole box)"
+            )
+        return said
+
+    def _sentence(self) -> str:
         where = (
             f"{self.peak_mhz:.2f} mHz against {self.limit_mhz:g} mHz on {self.mode} at "
             f"{self.area}"
@@ -991,6 +1004,7 @@ def time_domain_check(sim: SimulationResult) -> TimeDomainCheck:
         steady_bound_area=str(bound_row["area"]),
         stagger_s=float(sim.stagger_s),
         stagger_peak_mhz=float(sim.stagger_peak_mhz),
+        at_midpoint=any(getattr(m, "uncertain", False) for m in sim.case.modes),
     )
 
 

@@ -501,3 +501,17 @@ def test_report_states_the_box_of_an_uncertain_mode():
     tau = table["time constant [s]"][0]
     assert tau == "4.823–13.72"
     assert table["time constant [s]"][1] == pytest.approx(1 / (0.08 * 2 * np.pi * 0.3), rel=1e-12)
+
+
+def test_the_time_domain_sentence_says_the_run_is_at_the_midpoint():
+    """A run from rest of an uncertain case is at the box's midpoint: its verdict says so, so
+    that "within the limit" there is not read as the box's (the screen's is)."""
+    from advisor.case import load_case
+    from advisor.simulate import simulate, time_domain_check
+
+    check = time_domain_check(simulate(load_case("uncertain")))
+    assert check.at_midpoint
+    assert "midpoint of the uncertain modes" in check.sentence()
+    plain = time_domain_check(simulate(load_case("fleet")))
+    assert not plain.at_midpoint
+    assert "midpoint" not in plain.sentence()
