@@ -202,3 +202,24 @@ def test_restrict_keeps_the_options_it_is_told_to_at_their_full_sizes():
     full_lo, full_hi = prog.sizes()
     np.testing.assert_array_equal(lo, full_lo[cols])
     np.testing.assert_array_equal(hi, full_hi[cols])
+
+
+def test_a_hull_relaxation_clarabel_fails_falls_back_to_the_one_hot_form(monkeypatch):
+    """Where Clarabel does not solve the hull form (seen on a network case's padding cells),
+    the one-hot form gives the same optimum and a valid bound; a failure is never a bound."""
+    import cvxpy as cp
+
+    prog = small_programme(1)
+    want = linked_relaxation_optimum(prog)
+
+    def failing(self):
+        raise cp.SolverError("Solver 'CLARABEL' failed.")
+
+    monkeypatch.setattr(Programme, "_hull", failing)
+    relax = prog.relax()
+    assert relax.status == st.OPTIMAL
+    assert relax.objective == pytest.approx(want, rel=1e-6)
+    assert relax.bound >= every_plan(prog)[2].max()
+    monkeypatch.setattr(Programme, "_linked", failing)
+    assert prog.relax().status == st.FAILED
+    assert prog.relax().bound is None

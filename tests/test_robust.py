@@ -261,7 +261,7 @@ def subset_optimum(case, scenarios: Scenarios, keep: np.ndarray) -> float | None
     return whole_programme_optimum(case, sub)
 
 
-@pytest.mark.parametrize("seed", [2, 3])
+@pytest.mark.parametrize("seed", [pytest.param(2, marks=pytest.mark.slow), 3])
 def test_a_plan_for_a_share_of_the_hours_is_bracketed_by_the_enumerated_optimum(seed):
     """``share``: safe in at least q of the listed hours. Reference: every subset of the six
     hours with at least q * 6 of them, each solved whole by scipy's milp; the best of those is

@@ -186,6 +186,7 @@ def test_the_soft_start_is_the_shortest_the_closed_form_allows():
     assert 0 < s < 45.0
 
 
+@pytest.mark.slow  # 10-40 s: the stagger's bisection at eight phases, and the closed form
 def test_the_stagger_is_the_shortest_the_closed_form_allows_at_every_phase():
     """Two jobs at 49 % of the zero-margin size each: together from rest 41.5 mHz; started a
     stagger s apart (the second at each of eight phases of its cycle) within the limit, and at
@@ -300,7 +301,11 @@ def test_a_stop_in_steady_state_is_the_closed_form_transient():
     assert bool(row["exceeds"])
 
 
-@pytest.mark.parametrize("data", [zero_margin_data, two_job_data], ids=["one", "two"])
+@pytest.mark.parametrize(
+    "data",
+    [zero_margin_data, pytest.param(two_job_data, marks=pytest.mark.slow)],
+    ids=["one", "two"],
+)
 def test_the_stop_bound_holds_at_every_instant_of_the_cycle(data):
     """The peak after a stop moves with the instant (27.4 to 44.8 mHz over the zero-margin
     job's cycle): the bound stays above the closed form at 16 instants of the cycle, within
@@ -362,6 +367,7 @@ def test_the_plan_reports_each_stop_beside_its_start_up(tmp_path):
     assert f"stops at once (most after, mHz): job {stops[0]['bound_mhz']:.2f}" in out
 
 
+@pytest.mark.slow  # a whole report (7 s); the JSON and terminal forms are in the default run
 def test_the_report_shows_the_start_up_its_remedies_and_the_stops(tmp_path):
     import html
 

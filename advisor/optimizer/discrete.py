@@ -462,12 +462,45 @@ class Programme:
             return None
         return float(-dual) * self.value_scale
 
+    def _linked(self):
+        """The one-hot model's LP relaxation as written (``z`` in [0, 1], ``sum z = 1`` per
+        job, ``lo z <= m <= hi z``): the same optimum as :meth:`_hull` in more rows, the
+        fallback when an interior-point solve of the hull does not end optimal."""
+        x = self.job.size
+        z = cp.Variable(x, name="z", nonneg=True)
+        m = cp.Variable(x, name="m", nonneg=True)
+        assign = sp.csr_matrix((np.ones(x), (self.job, np.arange(x))), shape=(self.n_jobs, x))
+        lo, hi = self.sizes()
+        rows = self._rows()
+        cons = [assign @ z == 1, m >= cp.multiply(lo, z), m <= cp.multiply(hi, z), z <= 1]
+        if rows.size:
+            cons.append((self.deviation[rows] / self.limit_hz) @ m <= 1.0)
+        return z, m, cons
+
     def relax(self) -> Solution:
-        """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`."""
-        (a, b), m, cons = self._hull()
-        problem = cp.Problem(cp.Maximize((self.value / self.value_scale) @ m), cons)
+        """Solve the convex (LP) relaxation with Clarabel: an upper bound of :meth:`solve`.
+
+        The hull form (:meth:`_hull`) first; where Clarabel does not end it optimal (seen on a
+        network case's padding cells: 1 615 near-identical columns, "solver failed"), the
+        one-hot form (:meth:`_linked`), whose optimum is the same. Either way the bound is the
+        Lagrangian one at the solve's multipliers (:meth:`lagrangian_bound`).
+        """
+        first = self._relax_with(hull=True)
+        if first.status == st.OPTIMAL or first.status == st.INFEASIBLE:
+            return first
+        second = self._relax_with(hull=False)
+        if second.status == st.OPTIMAL:
+            return replace(second, seconds=first.seconds + second.seconds)
+        return first
+
+    def _relax_with(self, hull: bool) -> Solution:
         start = time.perf_counter()
         try:
+            if hull:
+                (a, b), m, cons = self._hull()
+            else:
+                z_var, m, cons = self._linked()
+            problem = cp.Problem(cp.Maximize((self.value / self.value_scale) @ m), cons)
             with quiet_stdout():
                 problem.solve(solver=cp.CLARABEL)
         except (cp.SolverError, ValueError, ArithmeticError) as err:
@@ -484,7 +517,7 @@ class Programme:
         dual = cons[-1].dual_value if rows.size else np.zeros(0)
         y = np.zeros(0) if dual is None else np.asarray(dual) * self.value_scale
         bound = self.lagrangian_bound(y)
-        z = np.clip(a.value + b.value, 0.0, 1.0)
+        z = np.clip(a.value + b.value, 0.0, 1.0) if hull else np.clip(z_var.value, 0.0, 1.0)
         return Solution(
             status, value, bound, z, np.asarray(m.value), seconds, str(problem.status), y
         )
