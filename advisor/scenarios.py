@@ -69,6 +69,19 @@ class Scenarios:
     def __len__(self) -> int:
         return int(self.hours.size)
 
+    def take(self, index, source: str | None = None) -> Scenarios:
+        """The scenarios at ``index`` (integers or a mask), in that order; ``source`` says
+        where they came from (default this table's)."""
+        return Scenarios(
+            hours=self.hours[index],
+            frequency_hz=self.frequency_hz[index],
+            damping_ratio=self.damping_ratio[index],
+            kinetic_energy_j=self.kinetic_energy_j[index],
+            mode_names=self.mode_names,
+            area_names=self.area_names,
+            source=self.source if source is None else source,
+        )
+
     @classmethod
     def of_case(cls, case: Case, hours, source: str = "the case") -> Scenarios:
         """The case's own operating point, repeated for each of ``hours``."""

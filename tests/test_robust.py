@@ -57,15 +57,9 @@ def hours_of(case, seed: int, n: int = 24) -> Scenarios:
     """``n`` hours drawn about the case's modes, the first two repeated at the end."""
     sc = monte_carlo(case, n, seed, damping_sigma=0.25, frequency_sigma=0.05, energy_sigma=0.1)
     pick = np.r_[np.arange(n), 0, 1]
-    return Scenarios(
-        hours=np.arange(pick.size, dtype=float),
-        frequency_hz=sc.frequency_hz[pick],
-        damping_ratio=sc.damping_ratio[pick],
-        kinetic_energy_j=sc.kinetic_energy_j[pick],
-        mode_names=sc.mode_names,
-        area_names=sc.area_names,
-        source="test",
-    )
+    out = sc.take(pick, source="test")
+    return Scenarios(np.arange(pick.size, dtype=float), out.frequency_hz, out.damping_ratio,
+                     out.kinetic_energy_j, out.mode_names, out.area_names, "test")  # fmt: skip
 
 
 def whole_programme_optimum(case, scenarios: Scenarios) -> float | None:
@@ -171,6 +165,20 @@ def test_a_loop_that_adds_no_hour_is_caught(monkeypatch):
     assert result.plan.empty
 
 
+def write_hours(case, scenarios: Scenarios, path, energies: bool = True) -> None:
+    """The hours as a scenario table file (the sweep's columns)."""
+    import pandas as pd
+
+    cols = {"hour": scenarios.hours}
+    for k, m in enumerate(case.modes):
+        cols[f"{m.name}.frequency_hz"] = scenarios.frequency_hz[:, k]
+        cols[f"{m.name}.damping_ratio"] = scenarios.damping_ratio[:, k]
+    if energies:
+        for a, name in enumerate(case.areas):
+            cols[f"{name}.kinetic_energy_gws"] = scenarios.kinetic_energy_j[:, a] / 1e9
+    pd.DataFrame(cols).to_csv(path, index=False)
+
+
 def test_the_command_plans_over_a_scenario_file(tmp_path):
     data = fleet(2)
     path = tmp_path / "fleet.yaml"
@@ -178,15 +186,7 @@ def test_the_command_plans_over_a_scenario_file(tmp_path):
     case = case_from_dict(data)
     scenarios = hours_of(case, 2, n=8)
     table = tmp_path / "hours.csv"
-    cols = {"hour": scenarios.hours}
-    for k, m in enumerate(case.modes):
-        cols[f"{m.name}.frequency_hz"] = scenarios.frequency_hz[:, k]
-        cols[f"{m.name}.damping_ratio"] = scenarios.damping_ratio[:, k]
-    for a, name in enumerate(case.areas):
-        cols[f"{name}.kinetic_energy_gws"] = scenarios.kinetic_energy_j[:, a] / 1e9
-    import pandas as pd
-
-    pd.DataFrame(cols).to_csv(table, index=False)
+    write_hours(case, scenarios, table)
     res = runner.invoke(app, ["optimize", str(path), "--scenarios", str(table), "-f", "json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
@@ -221,13 +221,7 @@ def test_the_report_shows_the_margin_over_the_hours(tmp_path):
     case = case_from_dict(data)
     scenarios = hours_of(case, 3, n=6)
     table = tmp_path / "hours.csv"
-    cols = {"hour": scenarios.hours}
-    for k, m in enumerate(case.modes):
-        cols[f"{m.name}.frequency_hz"] = scenarios.frequency_hz[:, k]
-        cols[f"{m.name}.damping_ratio"] = scenarios.damping_ratio[:, k]
-    import pandas as pd
-
-    pd.DataFrame(cols).to_csv(table, index=False)
+    write_hours(case, scenarios, table, energies=False)
     out = tmp_path / "rep"
     res = runner.invoke(
         app, ["report", str(path), "--plan", "--scenarios", str(table), "--out", str(out)]
@@ -248,16 +242,7 @@ def test_the_report_shows_the_margin_over_the_hours(tmp_path):
 
 def subset_optimum(case, scenarios: Scenarios, keep: np.ndarray) -> float | None:
     """The whole programme's optimum over the hours where ``keep`` (scipy's milp)."""
-    idx = np.flatnonzero(keep)
-    sub = Scenarios(
-        hours=scenarios.hours[idx],
-        frequency_hz=scenarios.frequency_hz[idx],
-        damping_ratio=scenarios.damping_ratio[idx],
-        kinetic_energy_j=scenarios.kinetic_energy_j[idx],
-        mode_names=scenarios.mode_names,
-        area_names=scenarios.area_names,
-        source="subset",
-    )
+    sub = scenarios.take(np.flatnonzero(keep), source="subset")
     return whole_programme_optimum(case, sub)
 
 

@@ -79,15 +79,7 @@ def merge_hours(scenarios: Scenarios) -> tuple[Scenarios, NDArray]:
     rank = np.empty(first.size, int)
     rank[order] = np.arange(first.size)
     first = first[order]
-    distinct = Scenarios(
-        hours=scenarios.hours[first],
-        frequency_hz=scenarios.frequency_hz[first],
-        damping_ratio=scenarios.damping_ratio[first],
-        kinetic_energy_j=scenarios.kinetic_energy_j[first],
-        mode_names=scenarios.mode_names,
-        area_names=scenarios.area_names,
-        source=scenarios.source,
-    )
+    distinct = scenarios.take(first)
     return distinct, rank[inverse.ravel()]
 
 
