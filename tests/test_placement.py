@@ -199,11 +199,9 @@ def test_placement_matches_an_enumeration(seed):
     assert all(plan.loc[plan["site"] != plan["requested_site"], "changed"])
 
 
-def test_a_resonant_job_moves_to_the_area_outside_the_mode():
-    """Job atlas at sc sits on m2's resonance (T = 1/0.6 s; sc's area c is in m2 and not in m1);
-    area a takes part only in m1 (0.3 Hz), far below atlas's lines, so moving it to sa keeps its
-    full size and schedule, worth more than any reschedule (θ 0.8). Moving is its one change:
-    the instruction says where, and prices the GPUs away at costs.move_per_gpu_day."""
+def moving_atlas_data() -> dict:
+    """Job atlas at sc on m2's resonance (T = 1/0.6 s), free to move to sa (capacity 100 000
+    GPUs), with a slower schedule worth θ 0.8 and costs (a move 0.5 per GPU-day)."""
     data = placement_data(limit_mhz=20.0)
     data["sites"]["sa"]["capacity_gpus"] = 100_000
     data["costs"] = {"lost_throughput_per_gpu_hour": 2.0, "move_per_gpu_day": 0.5}
@@ -211,6 +209,15 @@ def test_a_resonant_job_moves_to_the_area_outside_the_mode():
         _job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5, 0,
              [{"iteration_period_s": 4.7, "duty": 0.5, "throughput": 0.8}]),
     ]  # fmt: skip
+    return data
+
+
+def test_a_resonant_job_moves_to_the_area_outside_the_mode():
+    """Job atlas at sc sits on m2's resonance (T = 1/0.6 s; sc's area c is in m2 and not in m1);
+    area a takes part only in m1 (0.3 Hz), far below atlas's lines, so moving it to sa keeps its
+    full size and schedule, worth more than any reschedule (θ 0.8). Moving is its one change:
+    the instruction says where, and prices the GPUs away at costs.move_per_gpu_day."""
+    data = moving_atlas_data()
     stay = copy.deepcopy(data)
     stay["jobs"][0]["sites"] = ["sc"]
     pinned = optimize(case_from_dict(stay), remedies=False)

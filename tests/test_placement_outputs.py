@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 from advisor import screen
 from advisor.case import case_from_dict
 from advisor.cli import app
-from tests.test_placement import _job, placement_data
+from tests.test_placement import _job, moving_atlas_data, placement_data
 
 runner = CliRunner()
 
@@ -157,14 +157,7 @@ def test_the_network_screen_reports_capacity_too():
 def _moving() -> dict:
     """tests/test_placement.py's resonant atlas at sc (m2's resonance, T = 1/0.6 s), free to move
     to sa (capacity 100 000 GPUs): the plan moves it whole (that test proves it)."""
-    data = placement_data(limit_mhz=20.0)
-    data["sites"]["sa"]["capacity_gpus"] = 100_000
-    data["costs"] = {"lost_throughput_per_gpu_hour": 2.0, "move_per_gpu_day": 0.5}
-    data["jobs"] = [
-        _job("atlas", "sc", ["sc", "sa"], 40_000, 1 / 0.6, 0.5, 0,
-             [{"iteration_period_s": 4.7, "duty": 0.5, "throughput": 0.8}]),
-    ]  # fmt: skip
-    return data
+    return moving_atlas_data()
 
 
 def test_the_optimize_table_shows_the_planned_site_and_the_capacity_use(tmp_path):

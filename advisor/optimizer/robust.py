@@ -223,9 +223,11 @@ def optimize_robust(
     pl = _placing(case)
     study = Study.from_case(_expanded(case, pl))
     keep = np.ones(len(distinct), bool)
+    request = hour_rows_hz(case, distinct)  # once: every loop starts from it
     loop = lambda keep, warm=None: _loop(  # noqa: E731
-        case, study, distinct, keep, time_limit_s, start, remedies, gap_asked, max_rounds, warm
-    )
+        case, study, distinct, keep, time_limit_s, start, remedies, gap_asked, max_rounds,
+        request, warm,
+    )  # fmt: skip
     result, active, rounds = loop(keep)
     summary: dict[str, Any] = {
         "hours_listed": len(scenarios),
@@ -281,11 +283,12 @@ def row_limits_hz(case: Case) -> NDArray:
 
 
 def _loop(case, study, distinct, keep, time_limit_s, start, remedies, gap_asked, max_rounds,
-          warm=None):  # fmt: skip
+          request, warm=None):  # fmt: skip
     """The cutting-plane loop (module doc) over the distinct hours where ``keep``: the result,
-    the hours entered (indices of ``distinct``) and the rounds."""
+    the hours entered (indices of ``distinct``) and the rounds. ``request``: the request's
+    rows in every distinct hour (:func:`hour_rows_hz`), which pick the first hours."""
     limit = row_limits_hz(case)[None, :]
-    rows, fleet = hour_rows_hz(case, distinct)
+    rows, fleet = request
     over = ((rows > limit) | (fleet > limit)) & keep[:, None]
     active = _worst_hours(over, np.maximum(rows, fleet) - limit, set())
     rounds, result = 0, None
@@ -450,10 +453,17 @@ def _with_share(case, study, pl, distinct, of_hour, share, result, loop, summary
 
 
 def _plan_rows(case: Case, result: OptimizeResult, scenarios: Scenarios):
-    """The plan's rows in every hour (:func:`hour_rows_hz` of the planned case)."""
+    """The plan's rows in every hour (:func:`hour_rows_hz` of the planned case), computed once
+    per result and table (the loop's check, the share's ranking and the hours' table all read
+    them: about 1.2 s each at 8 760 hours)."""
     from ..simulate import planned_case
 
-    return hour_rows_hz(planned_case(case, result), scenarios)
+    cached = getattr(result, "_hour_rows", None)
+    if cached is not None and cached[0] is scenarios:
+        return cached[1], cached[2]
+    rows, fleet = hour_rows_hz(planned_case(case, result), scenarios)
+    result._hour_rows = (scenarios, rows, fleet)
+    return rows, fleet
 
 
 def _hours_table(
