@@ -1,0 +1,368 @@
+"""A decision inside one transaction: the fleet locked, the request screened against the fleet
+running now, the job reserved and the decision recorded, or nothing.
+
+:func:`admit` (``POST /v1/admissions``), :func:`resize` (``PATCH /v1/jobs/{id}``),
+:func:`release` (``DELETE``) and :func:`set_scenario` (``PUT /v1/grid/scenario``) are the only
+writers of the fleet. Each takes the fleet's lock first (:func:`advisor.service.db.lock_fleet`)
+and re-reads the running jobs inside it, so two requests racing for the last margin are screened
+one after the other: margins of lines at different frequencies do not simply add, so nothing short
+of a screen of the whole fleet with the new job in it can say whether it fits.
+
+The physics is the library's (:mod:`advisor.admission`); this module only keeps the books.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from .. import __version__
+from ..case import Case, Job, case_from_dict
+from ..errors import CaseError
+from ..jsonable import jsonable
+from . import audit
+from .auth import Actor
+from .db import DecisionRow, JobRow, lock_fleet, utc_now
+
+__all__ = [
+    "AdmitError",
+    "admit",
+    "case_data",
+    "checked_job",
+    "release",
+    "resize",
+    "running_jobs",
+    "scenario_case",
+    "set_scenario",
+]
+
+
+@dataclass
+class AdmitError(Exception):
+    """A request that cannot be decided: ``status`` is the HTTP status (404, 409, 422) and
+    ``detail`` FastAPI's error body (a string, or a list of ``{"loc", "msg", "type"}``)."""
+
+    status: int
+    detail: Any = field(default="")
+
+    def __str__(self) -> str:
+        return f"{self.status}: {self.detail}"
+
+
+# ---- the library's admission (one place) ------------------------------------------------------
+def _library():
+    """The library's admission functions: ``decide``, ``fleet_margins``, ``case_hash`` and
+    ``with_scenario``."""
+    from . import _provisional as admission  # PROVISIONAL: advisor.admission once on main
+
+    return admission
+
+
+# ---- the case and the jobs as data ---------------------------------------------------------------
+_CASE_DATA: dict[int, tuple[Case, dict[str, Any]]] = {}
+
+
+def case_data(case: Case) -> dict[str, Any]:
+    """The case as plain data (its jobs included), computed once per case object."""
+    cached = _CASE_DATA.get(id(case))
+    if cached is None or cached[0] is not case:
+        cached = (case, case.model_dump(mode="json", exclude_none=True))
+        _CASE_DATA[id(case)] = cached
+    return cached[1]
+
+
+def job_data(job: Job) -> dict[str, Any]:
+    """A job as the plain data of a case file."""
+    return job.model_dump(mode="json", exclude_none=True)
+
+
+_PATH_PART = re.compile(r"\.?([^.\[\]]+)|\[(\d+)\]")
+
+
+def _loc(field_path: str, prefix: tuple[str, ...]) -> list[str | int]:
+    """A case error's field path (``jobs[0].schedule.steps``) as FastAPI's ``loc`` under
+    ``prefix`` (``("body", "job")``)."""
+    path = field_path
+    if path.startswith("jobs[0]"):
+        path = path[len("jobs[0]") :]
+    out: list[str | int] = list(prefix)
+    for name, index in _PATH_PART.findall(path):
+        out.append(int(index) if index else name)
+    return out
+
+
+def case_error_detail(err: CaseError, prefix: tuple[str, ...]) -> list[dict[str, Any]]:
+    """A :class:`CaseError` as FastAPI's 422 ``detail``: one entry per problem, with its path."""
+    out = []
+    for p in err.problems:
+        entry: dict[str, Any] = {"loc": _loc(p.field, prefix), "msg": p.message, "type": "value"}
+        if p.value is not getattr(type(p), "value", object()):
+            entry["input"] = jsonable(p.value) if _plain(p.value) else repr(p.value)
+        out.append(entry)
+    return out
+
+
+def _plain(value: Any) -> bool:
+    try:
+        json.dumps(jsonable(value))
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def checked_job(case: Case, job: dict[str, Any], prefix: tuple[str, ...] = ("body", "job")) -> Job:
+    """A job checked as a case file's job is: the schema, its site, sites and GPU model in the
+    case, its schedule fields against its knob.
+
+    Raises
+    ------
+    AdmitError
+        422, naming each field under ``prefix``.
+    """
+    data = dict(case_data(case))
+    data["jobs"] = [job]
+    try:
+        one = case_from_dict(data, source="request")
+    except CaseError as err:
+        raise AdmitError(422, case_error_detail(err, prefix)) from None
+    return one.jobs[0]
+
+
+def running_jobs(session: Session) -> list[tuple[JobRow, Job]]:
+    """The running fleet: each row with its job, in the order admitted."""
+    rows = session.execute(select(JobRow).order_by(JobRow.admitted_at, JobRow.job_id)).scalars()
+    return [(row, Job.model_validate(row.job)) for row in rows]
+
+
+def scenario_case(case: Case, scenario: dict[str, Any]) -> Case:
+    """The case at the grid's hour of now (``with_scenario``), or the case itself."""
+    values = (scenario or {}).get("values") or {}
+    if not values:
+        return case
+    return _library().with_scenario(case, values)
+
+
+def request_sha256(body: dict[str, Any]) -> str:
+    """SHA-256 of a request body's canonical JSON (sorted keys, no spaces)."""
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _response(row: DecisionRow, replayed: bool) -> dict[str, Any]:
+    out = dict(row.response)
+    out["replayed"] = replayed
+    return out
+
+
+def _decision_body(decision, case_hash: str) -> dict[str, Any]:
+    d = jsonable(decision.to_json())
+    job = d.get("job")
+    return {
+        "outcome": d["outcome"],
+        "job_id": job["name"] if job else None,
+        "job": job,
+        "instruction": d.get("instruction"),
+        "reason": d.get("reason", ""),
+        "margins": d.get("margins", []),
+        "binding": d.get("binding"),
+        "safe_windows_s": d.get("safe_windows_s", []),
+        "change": d.get("change"),
+        "case_hash": case_hash,
+        "advisor_version": __version__,
+    }
+
+
+def _record(
+    session: Session,
+    kind: str,
+    body: dict[str, Any],
+    response: dict[str, Any],
+    actor: Actor,
+    key: str | None = None,
+) -> DecisionRow:
+    now = utc_now()
+    row = DecisionRow(
+        kind=kind,
+        idempotency_key=key,
+        request_sha256=request_sha256(body),
+        request=body,
+        job_id=response.get("job_id"),
+        outcome=response["outcome"],
+        response={},
+        margins=response.get("margins", []),
+        case_hash=response["case_hash"],
+        advisor_version=response["advisor_version"],
+        actor=actor.name,
+        created_at=now,
+    )
+    session.add(row)
+    session.flush()  # its id
+    row.response = {
+        "decision_id": row.id,
+        **response,
+        "created_at": audit.iso(now),
+    }
+    return row
+
+
+def _refresh_margins(session: Session, fleet, case: Case, jobs: list[Job]) -> None:
+    fleet.margins = jsonable(_library().fleet_margins(case, jobs))
+    fleet.version += 1
+    fleet.updated_at = utc_now()
+
+
+# ---- the writers ---------------------------------------------------------------------------------
+def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -> dict[str, Any]:
+    """Decide a job's admission against the fleet running now, and reserve it if admitted.
+
+    Parameters
+    ----------
+    session : Session
+        A writing transaction (:meth:`advisor.service.db.Database.write`); committed by the
+        caller.
+    case : Case
+        The service's case: the grid, the sites, the limit (its own ``jobs`` are not the fleet).
+    request : dict
+        ``{"idempotency_key": str, "job": {case-file job}}`` as posted.
+    actor : Actor
+        Who asked (recorded).
+
+    Returns
+    -------
+    dict
+        The decision's response body (``replayed`` true when the key was seen before).
+
+    Raises
+    ------
+    AdmitError
+        409 for a key seen with another body or a job name already running, 422 for a job the
+        case's schema refuses.
+    """
+    key = request["idempotency_key"]
+    job = checked_job(case, request["job"])
+    fleet = lock_fleet(session)
+    seen = session.execute(
+        select(DecisionRow).where(DecisionRow.idempotency_key == key)
+    ).scalar_one_or_none()
+    if seen is not None:
+        if seen.request_sha256 != request_sha256(request):
+            raise AdmitError(
+                409,
+                f"idempotency_key {key!r} was used with another request body "
+                f"(decision {seen.id}); use a new key for a new request",
+            )
+        return _response(seen, replayed=True)
+    running = running_jobs(session)
+    if any(row.job_id == job.name for row, _ in running):
+        raise AdmitError(409, f"job {job.name!r} is already running; release it first")
+    lib = _library()
+    now_case = scenario_case(case, fleet.scenario)
+    decision = lib.decide(now_case, [j for _, j in running], job)
+    response = _decision_body(decision, lib.case_hash(case))
+    row = _record(session, "admission", request, response, actor, key)
+    if decision.job is not None:
+        session.add(
+            JobRow(
+                job_id=decision.job.name,
+                job=job_data(decision.job),
+                request=request["job"],
+                decision_id=row.id,
+                admitted_at=row.created_at,
+            )
+        )
+        _refresh_margins(session, fleet, now_case, [j for _, j in running] + [decision.job])
+    return _response(row, replayed=False)
+
+
+def resize(
+    session: Session, case: Case, job_id: str, gpus: int, actor: Actor
+) -> dict[str, Any]:
+    """Screen a running job at a new size against the rest of the fleet; resize it if it fits,
+    else leave it as it is (``defer``).
+
+    Raises
+    ------
+    AdmitError
+        404 for a job not running, 422 for a size the schema refuses.
+    """
+    fleet = lock_fleet(session)
+    running = running_jobs(session)
+    mine = [(row, j) for row, j in running if row.job_id == job_id]
+    if not mine:
+        raise AdmitError(404, f"no running job {job_id!r}")
+    row, job = mine[0]
+    asked = job_data(job)
+    asked["gpus"] = gpus
+    asked.pop("min_gpus", None)
+    resized = checked_job(case, asked, prefix=("body",))
+    others = [j for r, j in running if r.job_id != job_id]
+    lib = _library()
+    now_case = scenario_case(case, fleet.scenario)
+    decision = lib.decide(now_case, others, lib.fixed_job(resized))
+    response = _decision_body(decision, lib.case_hash(case))
+    response["job_id"] = job_id
+    body = {"job_id": job_id, "gpus": gpus}
+    drow = _record(session, "resize", body, response, actor)
+    if decision.job is not None:
+        row.job = job_data(decision.job)
+        row.decision_id = drow.id
+        _refresh_margins(session, fleet, now_case, [*others, decision.job])
+    return _response(drow, replayed=False)
+
+
+def release(session: Session, case: Case, job_id: str, actor: Actor) -> dict[str, Any]:
+    """Release a running job (its lines no longer reserved); recorded as a ``released``
+    decision.
+
+    Raises
+    ------
+    AdmitError
+        404 for a job not running.
+    """
+    fleet = lock_fleet(session)
+    running = running_jobs(session)
+    mine = [row for row, _ in running if row.job_id == job_id]
+    if not mine:
+        raise AdmitError(404, f"no running job {job_id!r}")
+    session.delete(mine[0])
+    rest = [j for r, j in running if r.job_id != job_id]
+    lib = _library()
+    now_case = scenario_case(case, fleet.scenario)
+    _refresh_margins(session, fleet, now_case, rest)
+    response = {
+        "outcome": "released",
+        "job_id": job_id,
+        "margins": fleet.margins,
+        "case_hash": lib.case_hash(case),
+        "advisor_version": __version__,
+    }
+    _record(session, "release", {"job_id": job_id}, response, actor)
+    return {"job_id": job_id, "released": True}
+
+
+def set_scenario(
+    session: Session, case: Case, body: dict[str, Any], actor: Actor
+) -> dict[str, Any]:
+    """Set the grid's hour of now (``{"hour": str|None, "values": {column: float}}``); the
+    running fleet's margins are re-screened at it. Admissions after it screen against it.
+
+    Raises
+    ------
+    AdmitError
+        422 for a column the case has no mode or area for, or a value its schema refuses.
+    """
+    fleet = lock_fleet(session)
+    scenario = {"hour": body.get("hour"), "values": dict(body.get("values") or {})}
+    try:
+        now_case = scenario_case(case, scenario)
+    except CaseError as err:
+        raise AdmitError(422, case_error_detail(err, ("body", "values"))) from None
+    fleet.scenario = scenario
+    _refresh_margins(session, fleet, now_case, [j for _, j in running_jobs(session)])
+    return {"scenario": scenario, "margins": fleet.margins, "set_by": actor.name}

@@ -1,0 +1,78 @@
+"""Bearer tokens and roles.
+
+A token is ``secrets.token_urlsafe(32)`` (32 random bytes), shown once when created and stored
+only as its SHA-256; a request's token is hashed and compared with :func:`hmac.compare_digest`.
+Roles: ``viewer`` reads; ``scheduler`` admits, releases, resizes and reads; ``admin`` may do
+everything (the grid's scenario too). The token's text is never logged: it is read from the
+``Authorization`` header only, and no message here carries it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from .db import TokenRow, utc_now
+
+__all__ = ["ROLES", "Actor", "create_token", "hash_token", "may", "verify_token"]
+
+#: The roles, each with what it may do.
+ROLES: dict[str, frozenset[str]] = {
+    "viewer": frozenset({"read"}),
+    "scheduler": frozenset({"read", "schedule"}),
+    "admin": frozenset({"read", "schedule", "admin"}),
+}
+
+#: Random bytes in a token.
+TOKEN_BYTES = 32
+
+
+@dataclass(frozen=True)
+class Actor:
+    """Who asked: the token's name and role."""
+
+    name: str
+    role: str
+
+
+def hash_token(token: str) -> str:
+    """The SHA-256 hex digest of a token's text."""
+    return hashlib.sha256(token.encode("utf-8")).hexdigest()
+
+
+def may(role: str, right: str) -> bool:
+    """Whether ``role`` has ``right`` (``read``, ``schedule`` or ``admin``)."""
+    return right in ROLES.get(role, frozenset())
+
+
+def create_token(session: Session, role: str, name: str | None = None) -> str:
+    """Store a new token of ``role`` (its hash only) and return its text, the one time it is
+    known.
+
+    Raises
+    ------
+    ValueError
+        For a role not in :data:`ROLES`.
+    """
+    if role not in ROLES:
+        msg = f"unknown role {role!r}; expected one of {', '.join(ROLES)}"
+        raise ValueError(msg)
+    token = secrets.token_urlsafe(TOKEN_BYTES)
+    row = TokenRow(name=name or role, role=role, sha256=hash_token(token), created_at=utc_now())
+    session.add(row)
+    session.flush()
+    return token
+
+
+def verify_token(session: Session, token: str) -> Actor | None:
+    """The actor of a token, or None for a token not issued here."""
+    digest = hash_token(token)
+    row = session.execute(select(TokenRow).where(TokenRow.sha256 == digest)).scalar()
+    if row is None or not hmac.compare_digest(row.sha256, digest):
+        return None
+    return Actor(row.name, row.role)
