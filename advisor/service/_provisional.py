@@ -72,7 +72,9 @@ class Decision:
     def to_json(self) -> dict[str, Any]:
         return {
             "outcome": self.outcome,
-            "job": None if self.job is None else self.job.model_dump(mode="json", exclude_none=True),
+            "job": None
+            if self.job is None
+            else self.job.model_dump(mode="json", exclude_none=True),
             "instruction": self.instruction,
             "reason": self.reason,
             "margins": self.margins,

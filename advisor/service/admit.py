@@ -280,9 +280,7 @@ def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -
     return _response(row, replayed=False)
 
 
-def resize(
-    session: Session, case: Case, job_id: str, gpus: int, actor: Actor
-) -> dict[str, Any]:
+def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -> dict[str, Any]:
     """Screen a running job at a new size against the rest of the fleet; resize it if it fits,
     else leave it as it is (``defer``).
 

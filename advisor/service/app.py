@@ -381,4 +381,3 @@ def app_from_env() -> FastAPI:
         k8s_webhook_open=_flag(ENV_K8S_OPEN),
         migrate=False,  # the command migrated before starting the workers
     )
-

@@ -37,11 +37,11 @@ from sqlalchemy.types import TypeDecorator
 __all__ = [
     "DEFAULT_DB_URL",
     "Base",
+    "Database",
     "DecisionRow",
     "FleetRow",
     "JobRow",
     "TokenRow",
-    "Database",
     "fleet_row",
     "lock_fleet",
     "utc_now",

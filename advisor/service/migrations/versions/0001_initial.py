@@ -62,7 +62,9 @@ def upgrade() -> None:
         sa.Column("created_at", TIME, nullable=False),
     )
     now = dt.datetime.now(dt.timezone.utc)
-    op.bulk_insert(fleet, [{"id": 1, "scenario": {}, "margins": [], "version": 0, "updated_at": now}])
+    op.bulk_insert(
+        fleet, [{"id": 1, "scenario": {}, "margins": [], "version": 0, "updated_at": now}]
+    )
 
 
 def downgrade() -> None:

@@ -1,0 +1,329 @@
+"""``advisor serve``'s HTTP API through FastAPI's TestClient, on an SQLite file in tmp_path:
+tokens and roles, validation by the case schema, idempotency, the audit, metrics, health, the
+status page."""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+
+import pytest
+
+pytest.importorskip("fastapi")
+
+from fastapi.testclient import TestClient
+from prometheus_client.parser import text_string_to_metric_families
+from sqlalchemy import select
+
+from advisor import __version__
+from advisor.service import migrations
+from advisor.service.app import create_app
+from advisor.service.db import DecisionRow, JobRow, TokenRow
+from tests import service_helpers as sh
+
+
+@pytest.fixture
+def service(tmp_path):
+    app = create_app(sh.CASE, f"sqlite:///{tmp_path / 'serve.db'}")
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        yield app, client, tokens
+    app.state.db.dispose()
+
+
+def post(client, tokens, key="k1", role="scheduler", **fields):
+    return client.post("/v1/admissions", json=sh.body(key, **fields), headers=tokens.header(role))
+
+
+# ---- tokens and roles ----
+def test_tokens_are_stored_as_their_sha256_only(service):
+    app, _, tokens = service
+    with app.state.db.read() as s:
+        rows = s.execute(select(TokenRow)).scalars().all()
+    stored = {r.role: r.sha256 for r in rows}
+    for role in ("viewer", "scheduler", "admin"):
+        text = getattr(tokens, role)
+        assert len(text) >= 43  # token_urlsafe(32): 32 bytes in base64 without padding
+        assert stored[role] == hashlib.sha256(text.encode()).hexdigest()
+        assert all(text not in (r.sha256, r.name) for r in rows)
+
+
+def test_no_token_or_a_wrong_one_is_401_and_a_role_outside_is_403(service):
+    _, client, tokens = service
+    r = client.post("/v1/admissions", json=sh.body("k"))
+    assert r.status_code == 401
+    assert r.headers["www-authenticate"] == "Bearer"
+    bad = {"Authorization": "Bearer " + tokens.scheduler[:-2] + "xx"}
+    assert client.post("/v1/admissions", json=sh.body("k"), headers=bad).status_code == 401
+    assert post(client, tokens, role="viewer").status_code == 403
+    assert client.get("/v1/jobs").status_code == 401
+    for role in ("viewer", "scheduler", "admin"):
+        assert client.get("/v1/jobs", headers=tokens.header(role)).status_code == 200
+    scenario = {"hour": "h0", "values": {}}
+    for role, status in (("viewer", 403), ("scheduler", 403), ("admin", 200)):
+        r = client.put("/v1/grid/scenario", json=scenario, headers=tokens.header(role))
+        assert r.status_code == status, role
+    # admin may do everything, scheduler admits
+    assert post(client, tokens, key="a", role="admin", name="by-admin").status_code == 200
+    assert post(client, tokens, key="s", role="scheduler", name="by-sched").status_code == 200
+
+
+def test_the_token_is_never_logged(service, caplog):
+    _, client, tokens = service
+    caplog.set_level(logging.DEBUG)
+    post(client, tokens, key="k1")
+    post(client, tokens, key="k1")
+    client.get("/v1/fleet", headers=tokens.header("viewer"))
+    client.post("/v1/admissions", json=sh.body("k2"), headers={"Authorization": "Bearer nope"})
+    client.get("/v1/decisions", headers=tokens.header("admin"))
+    assert caplog.records, "nothing was logged: the check would be empty"
+    for text in (tokens.viewer, tokens.scheduler, tokens.admin, "nope"):
+        assert text not in caplog.text
+
+
+# ---- validation by the case schema ----
+def test_a_job_the_case_schema_refuses_is_422_with_its_field_path(service):
+    _, client, tokens = service
+    r = post(client, tokens, duty=1.2)
+    assert r.status_code == 422
+    assert ["body", "job", "duty"] in [e["loc"] for e in r.json()["detail"]]
+    r = post(client, tokens, gpus=0)
+    assert ["body", "job", "gpus"] in [e["loc"] for e in r.json()["detail"]]
+    r = post(client, tokens, colour="blue")  # not a field of advisor.case.Job
+    assert r.status_code == 422
+    assert ["body", "job", "colour"] in [e["loc"] for e in r.json()["detail"]]
+    # the case's own checks: the site, the GPU model, min_gpus against gpus
+    r = post(client, tokens, site="atlantis")
+    assert r.status_code == 422
+    (entry,) = r.json()["detail"]
+    assert entry["loc"] == ["body", "job", "site"]
+    assert "no such site" in entry["msg"]
+    assert entry["input"] == "atlantis"
+    r = post(client, tokens, min_gpus=9000)
+    assert [e["loc"] for e in r.json()["detail"]] == [["body", "job", "min_gpus"]]
+    r = client.post("/v1/admissions", json={"job": sh.job()}, headers=tokens.header("scheduler"))
+    assert ["body", "idempotency_key"] in [e["loc"] for e in r.json()["detail"]]
+
+
+# ---- admissions, idempotency, the fleet ----
+def test_an_admission_reserves_the_job_and_answers_the_contract(service):
+    _, client, tokens = service
+    r = post(client, tokens, key="k1", name="slurm-42")
+    assert r.status_code == 200
+    d = r.json()
+    assert d["outcome"] == "admit"
+    assert d["job_id"] == "slurm-42"
+    assert d["job"]["gpus"] == 5000
+    assert d["replayed"] is False
+    assert d["advisor_version"] == __version__
+    assert len(d["case_hash"]) == 64
+    assert d["created_at"].endswith("+00:00")
+    # 2 modes x 4 observed areas of cases/fleet.yaml
+    assert {(m["mode"], m["area"]) for m in d["margins"]} == {
+        (mode, area)
+        for mode in ("north-south", "coastal")
+        for area in ("north", "central", "south", "coastal")
+    }
+    for m in d["margins"]:
+        assert m["margin_mhz"] == pytest.approx(m["limit_mhz"] - m["deviation_mhz"], abs=1e-9)
+    jobs = client.get("/v1/jobs", headers=tokens.header("viewer")).json()
+    assert [j["job_id"] for j in jobs] == ["slurm-42"]
+    fleet = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
+    assert fleet["margins"] == d["margins"]
+    # a second job of the same name while it runs
+    r = post(client, tokens, key="k2", name="slurm-42")
+    assert r.status_code == 409
+    assert "already running" in r.json()["detail"]
+
+
+def test_the_same_key_replays_the_decision_and_reserves_nothing_twice(service):
+    app, client, tokens = service
+    first = post(client, tokens, key="k1").json()
+    again = post(client, tokens, key="k1")
+    assert again.status_code == 200
+    assert again.json() == {**first, "replayed": True}
+    with app.state.db.read() as s:
+        assert len(s.execute(select(JobRow)).scalars().all()) == 1
+        assert len(s.execute(select(DecisionRow)).scalars().all()) == 1
+    other = post(client, tokens, key="k1", gpus=4000)
+    assert other.status_code == 409
+    assert "another request body" in other.json()["detail"]
+
+
+def test_a_deferred_request_reserves_nothing_and_replays_as_deferred(service):
+    _, client, tokens = service
+    # 10**6 GPUs: far over the 36 mHz limit (one 5 000-GPU job deviates 0.43 mHz on coastal)
+    big = post(client, tokens, key="big", gpus=1_000_000).json()
+    assert big["outcome"] == "defer"
+    assert big["job"] is None
+    assert big["binding"]["margin_mhz"] < 0
+    assert (
+        post(client, tokens, key="big", gpus=1_000_000).json()["decision_id"] == big["decision_id"]
+    )
+    assert client.get("/v1/jobs", headers=tokens.header("viewer")).json() == []
+
+
+def test_release_and_resize(service):
+    _, client, tokens = service
+    post(client, tokens, key="k1", name="ns/pod-a")
+    h = tokens.header("scheduler")
+    r = client.patch("/v1/jobs/ns/pod-a", json={"gpus": 6000}, headers=h)
+    assert r.status_code == 200
+    assert r.json()["outcome"] == "admit"
+    assert client.get("/v1/jobs/ns/pod-a", headers=h).json()["job"]["gpus"] == 6000
+    r = client.patch("/v1/jobs/ns/pod-a", json={"gpus": 10**9}, headers=h)
+    assert r.json()["outcome"] == "defer"
+    assert client.get("/v1/jobs/ns/pod-a", headers=h).json()["job"]["gpus"] == 6000
+    assert client.patch("/v1/jobs/nobody", json={"gpus": 1}, headers=h).status_code == 404
+    assert client.patch("/v1/jobs/ns/pod-a", json={"gpus": 0}, headers=h).status_code == 422
+    r = client.delete("/v1/jobs/ns/pod-a", headers=h)
+    assert r.json() == {"job_id": "ns/pod-a", "released": True}
+    assert client.delete("/v1/jobs/ns/pod-a", headers=h).status_code == 404
+    fleet = client.get("/v1/fleet", headers=h).json()
+    assert fleet["jobs"] == []
+    assert all(m["deviation_mhz"] == 0 for m in fleet["margins"])
+
+
+def test_a_scenario_hour_changes_the_screen(service):
+    _, client, tokens = service
+    post(client, tokens, key="k1")
+    before = client.get("/v1/fleet", headers=tokens.header("viewer")).json()["margins"]
+    # less inertia at coastal: the same job deviates more there (eq. 5: the gain falls with E)
+    values = {"coastal.kinetic_energy_gws": 4.5}
+    r = client.put(
+        "/v1/grid/scenario", json={"hour": "h7", "values": values}, headers=tokens.header("admin")
+    )
+    assert r.status_code == 200
+    after = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
+    assert after["scenario"] == {"hour": "h7", "values": values}
+    key = ("coastal", "coastal")
+    dev = {(m["mode"], m["area"]): m["deviation_mhz"] for m in before}
+    dev_after = {(m["mode"], m["area"]): m["deviation_mhz"] for m in after["margins"]}
+    assert dev_after[key] > dev[key]
+    r = client.put(
+        "/v1/grid/scenario",
+        json={"values": {"atlantis.kinetic_energy_gws": 1.0}},
+        headers=tokens.header("admin"),
+    )
+    assert r.status_code == 422
+
+
+# ---- the audit ----
+def test_every_decision_is_recorded_with_its_inputs_and_who_asked(service):
+    _, client, tokens = service
+    d = post(client, tokens, key="k1", name="a").json()
+    post(client, tokens, key="k2", name="b", role="admin")
+    client.delete("/v1/jobs/a", headers=tokens.header("scheduler"))
+    rows = client.get("/v1/decisions", headers=tokens.header("viewer")).json()
+    assert [(r["kind"], r["outcome"], r["actor"]) for r in rows] == [
+        ("admission", "admit", "slurm-1"),
+        ("admission", "admit", "ops-1"),
+        ("release", "released", "slurm-1"),
+    ]
+    first = rows[0]
+    assert first["request"] == sh.body("k1", name="a")
+    assert first["case_hash"] == d["case_hash"]
+    assert first["advisor_version"] == __version__
+    assert first["margins"] == d["margins"]
+    assert first["idempotency_key"] == "k1"
+    since = rows[1]["created_at"]
+    later = client.get("/v1/decisions", params={"since": since}, headers=tokens.header("viewer"))
+    assert [r["decision_id"] for r in later.json()] == [
+        rows[1]["decision_id"],
+        rows[2]["decision_id"],
+    ]
+    r = client.get("/v1/decisions", params={"since": "noon"}, headers=tokens.header("viewer"))
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["query", "since"]
+
+
+# ---- operations ----
+def _metrics(client) -> dict[str, list]:
+    text = client.get("/metrics").text
+    return {f.name: f.samples for f in text_string_to_metric_families(text)}
+
+
+def test_metrics_count_decisions_by_outcome_and_gauge_the_margins(service):
+    _, client, tokens = service
+    post(client, tokens, key="k1", name="a")
+    post(client, tokens, key="k2", name="b")
+    post(client, tokens, key="k3", name="c", gpus=1_000_000)
+    m = _metrics(client)
+    counts = {
+        (s.labels["kind"], s.labels["outcome"]): s.value
+        for s in m["advisor_decisions"]
+        if s.name == "advisor_decisions_total"
+    }
+    assert counts == {("admission", "admit"): 2, ("admission", "defer"): 1}
+    hist = {
+        s.labels["kind"]: s.value
+        for s in m["advisor_decision_latency_seconds"]
+        if s.name == "advisor_decision_latency_seconds_count"
+    }
+    assert hist == {"admission": 3}
+    fleet = client.get("/v1/fleet", headers=tokens.header("viewer")).json()["margins"]
+    gauges = {(s.labels["mode"], s.labels["area"]): s.value for s in m["advisor_fleet_margin_mhz"]}
+    assert gauges == {(r["mode"], r["area"]): pytest.approx(r["margin_mhz"]) for r in fleet}
+    assert m["advisor_running_jobs"][0].value == 2
+
+
+def test_health_and_readiness(service, tmp_path):
+    app, client, _ = service
+    assert client.get("/healthz").json() == {"status": "ok"}
+    r = client.get("/readyz")
+    assert r.status_code == 200
+    assert r.json()["revision"] == r.json()["head"] == migrations.head_revision(app.state.db.engine)
+    # a database behind the migrations' head is not ready
+    from alembic import command
+
+    command.downgrade(migrations.config(app.state.db.engine), "base")
+    r = client.get("/readyz")
+    assert r.status_code == 503
+    assert r.json()["revision"] is None
+
+
+def test_the_status_page_shows_margins_jobs_and_decisions(service):
+    _, client, tokens = service
+    post(client, tokens, key="k1", name="slurm-<7>")
+    page = client.get("/")
+    assert page.status_code == 200
+    html = page.text
+    assert "slurm-&lt;7&gt;" in html  # escaped
+    assert "<7>" not in html
+    assert html.count("<tr class=") == 8  # one row per mode and observed area
+    assert "north-south" in html
+    assert "coastal" in html
+
+
+def test_a_private_status_page_asks_for_a_token(tmp_path):
+    app = create_app(sh.CASE, f"sqlite:///{tmp_path / 'p.db'}", private=True)
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        assert client.get("/").status_code == 401
+        assert client.get("/", headers=tokens.header("viewer")).status_code == 200
+    app.state.db.dispose()
+
+
+def test_openapi_is_served_with_the_case_schema(service):
+    _, client, _ = service
+    spec = client.get("/openapi.json").json()
+    assert "/v1/admissions" in spec["paths"]
+    assert "Job" in spec["components"]["schemas"]
+    assert "iteration_period_s" in spec["components"]["schemas"]["Job"]["properties"]
+    assert client.get("/docs").status_code == 200
+
+
+def test_the_fleet_survives_a_restart_in_the_database(tmp_path):
+    url = f"sqlite:///{tmp_path / 'serve.db'}"
+    app = create_app(sh.CASE, url)
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        first = post(client, tokens, key="k1").json()
+    app.state.db.dispose()
+    again = create_app(sh.CASE, url)
+    with TestClient(again) as client:
+        replay = post(client, tokens, key="k1").json()
+        assert replay == {**first, "replayed": True}
+        fleet = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
+        assert [j["job_id"] for j in fleet["jobs"]] == ["j1"]
+    again.state.db.dispose()
