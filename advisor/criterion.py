@@ -25,6 +25,7 @@ References
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,11 +37,13 @@ from .smoothing import fleet_amplitudes_w
 __all__ = [
     "BAND_XTOL_S",
     "RULES",
+    "LineTerms",
     "danger_bands",
     "fleet_deviation_hz",
     "fleet_deviation_many_hz",
     "fleet_rows_hz",
     "job_danger_bands",
+    "line_terms",
     "n_star",
     "n_star_gpus",
     "n_star_min",
@@ -341,6 +344,93 @@ def _line_fleet_of_mode(
                 -1, *best.shape[1:]
             )
         out[b] = total.max(axis=0)
+    return out
+
+
+@dataclass(frozen=True)
+class LineTerms:
+    r"""The ``line`` rule's fleet deviation taken apart by anchor line, for one mode.
+
+    Around anchor line a (of job :math:`J(a)`) the rule adds to its own amplitude the largest
+    coinciding line of every other job: :math:`S_a = A_a + \sum_{j \ne J(a)} b_{a j}`, and the
+    deviation is :math:`\max_a S_a` (:func:`fleet_deviation_hz`). Only the pairs (a, j) with a
+    coinciding line are held, as groups.
+
+    Attributes
+    ----------
+    own : numpy.ndarray
+        :math:`A_a`, shape (O, L) [Hz].
+    anchor, other : numpy.ndarray of int
+        Each group's anchor line and other job, shape (G,).
+    best : numpy.ndarray
+        :math:`b_{a j}` of each group, shape (O, G) [Hz].
+    """
+
+    own: NDArray
+    anchor: NDArray
+    other: NDArray
+    best: NDArray
+
+    def sums(self, leave_out: int | None = None) -> NDArray:
+        """:math:`S_a` per observed output and anchor, shape (O, L) [Hz]; with ``leave_out``,
+        without the terms of that other job."""
+        out = self.own.copy()
+        keep = slice(None) if leave_out is None else self.other != leave_out
+        for q in range(out.shape[0]):
+            out[q] += np.bincount(
+                self.anchor[keep], weights=self.best[q, keep], minlength=out.shape[1]
+            )
+        return out
+
+
+def line_terms(
+    f_hz: ArrayLike, amp_hz: ArrayLike, coincidence_hz: ArrayLike = 0.0
+) -> list[LineTerms]:
+    r"""Per mode, the ``line`` rule's terms (:class:`LineTerms`) of lines of amplitude ``amp_hz``.
+
+    The same coincidence test as :func:`fleet_deviation_hz` (:math:`|f_a - f_q| \le w_a`, the
+    anchor's window, at least :data:`COINCIDENT_RTOL` of its frequency, other jobs only), found
+    from the sorted frequencies instead of an (L, J, N) array, so the cost grows with the pairs
+    that coincide rather than with the square of the lines. The largest :meth:`LineTerms.sums`
+    of mode k is :func:`fleet_deviation_hz`'s row k (to rounding: the sums run in another order).
+
+    Parameters
+    ----------
+    f_hz : array_like
+        Line frequencies, shape (J, N) [Hz].
+    amp_hz : array_like
+        Line deviations at the jobs' sizes, shape (K, O, J, N) [Hz].
+    coincidence_hz : array_like
+        As in :func:`fleet_deviation_hz` [Hz].
+    """
+    amp = np.asarray(amp_hz, float)
+    k, o, j, n = amp.shape
+    lines = j * n
+    flat = np.asarray(f_hz, float).reshape(lines)
+    owner = np.repeat(np.arange(j), n)
+    tol = _windows(coincidence_hz, k, lines)
+    order = np.argsort(flat, kind="stable")
+    sorted_f = flat[order]
+    out = []
+    for m in range(k):
+        window = np.maximum(tol[m], COINCIDENT_RTOL * flat)
+        reach = window * (1 + 1e-9) + 1e-300  # a hair wide; the exact test follows
+        lo = np.searchsorted(sorted_f, flat - reach, side="left")
+        hi = np.searchsorted(sorted_f, flat + reach, side="right")
+        count = hi - lo
+        anchor = np.repeat(np.arange(lines), count)
+        start = np.repeat(lo - np.cumsum(count) + count, count)
+        q = order[np.arange(anchor.size) + start]
+        keep = (np.abs(flat[anchor] - flat[q]) <= window[anchor]) & (owner[anchor] != owner[q])
+        anchor, q = anchor[keep], q[keep]
+        a = amp[m].reshape(o, lines)
+        key = anchor * j + owner[q]
+        by = np.argsort(key, kind="stable")
+        key, q = key[by], q[by]
+        first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]]) if key.size else key
+        best = np.maximum.reduceat(a[:, q], first, axis=1) if key.size else np.zeros((o, 0))
+        group = key[first]
+        out.append(LineTerms(a.copy(), group // j, group % j, best))
     return out
 
 
