@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -201,6 +202,11 @@ class Database:
         self._writer = sessionmaker(
             self.engine.execution_options(immediate=True), expire_on_commit=False
         )
+        # SQLite: this process's writers queue on a lock of their own (first come, first
+        # served) before asking SQLite's write lock, whose busy handler makes a waiting writer
+        # sleep and poll (up to 100 ms a try), so that under a burst some wait seconds
+        # while others go by. Other processes on the same file still wait on SQLite's lock.
+        self._local_writer = threading.Lock() if self.dialect == "sqlite" else None
 
     @contextlib.contextmanager
     def read(self) -> Iterator[Session]:
@@ -212,7 +218,8 @@ class Database:
     def write(self) -> Iterator[Session]:
         """A transaction that changes the fleet: committed on leaving without error, rolled
         back on an error. On SQLite it holds the write lock from its first statement."""
-        with self._writer() as session, session.begin():
+        lock = self._local_writer or contextlib.nullcontext()
+        with lock, self._writer() as session, session.begin():
             yield session
 
     def dispose(self) -> None:
