@@ -1,0 +1,294 @@
+r"""Load benchmark of ``advisor serve``: admissions per second and their latency beside a
+100-job running fleet, against ``/healthz`` in the same run.
+
+What is measured
+----------------
+``advisor serve fleet`` is started as its own process on a free port of 127.0.0.1, on an SQLite
+file in a temporary folder (or ``--db URL``, e.g. a PostgreSQL database), with a scheduler's
+token. Then, in order:
+
+1. *fleet*: ``--fleet`` jobs (default 100, each 100 H100 at ohio, T = 2 s, d = 0.8, fixed,
+   ``min_gpus = gpus``) are admitted one after the other; every one must be admitted (not timed).
+2. *burst*: ``--admissions`` requests (default 600) from ``--concurrency`` client threads
+   (default 8), each thread with its own HTTP/1.1 keep-alive connection. Every request is a
+   fixed-schedule admission with a new idempotency key; every ``--defer-every``-th one (default
+   0: none) asks for 10⁶ GPUs with ``min_gpus = gpus``, which the grid cannot hold, so it is
+   deferred; the others ask for 100 GPUs and are admitted. After each admission the thread
+   releases one running job (``DELETE /v1/jobs/{id}``, the oldest of the fleet first), so the
+   fleet stays at ``--fleet`` jobs ± the threads in flight. Each request's latency is the wall
+   time from sending it to its whole answer (``time.perf_counter`` around ``httpx``'s call).
+3. *baseline*: the same number of ``GET /healthz`` from the same threads: the server's and the
+   client's own cost per request on this machine now (the admission's work is the difference).
+
+*Admissions per second* is the count of admission answers over the burst's wall time (the
+releases between them included: the rate a scheduler sees while the fleet turns over); the
+latency percentiles (p50, p90, p99, max) are over the admissions alone, by outcome too. The
+goal (issue 19, item 7) is at least ``--goal-rate`` (default 200) admissions per second with a
+p99 of at most ``--goal-p99-ms`` (default 50 ms) on SQLite for a 100-job fleet. The machine has
+2 cores shared with other work (the client threads among it): the load average is recorded
+before and after the run, and the ratio of the burst's rate to the baseline's, which the
+machine's load moves less than either figure.
+
+Any answer other than 200 (or a deferred admission where an admit was meant, or the reverse)
+stops the benchmark with an error before anything is written.
+
+How to run
+----------
+From the repository root, in the venv with ``advisor[serve]``::
+
+    python benchmarks/bench_serve.py
+    python benchmarks/bench_serve.py --defer-every 10 --out /tmp/serve-defer.json
+    python benchmarks/bench_serve.py --db postgresql+psycopg://postgres@127.0.0.1:55432/advisor
+
+Options: ``--fleet`` (100), ``--admissions`` (600), ``--concurrency`` (8), ``--defer-every``
+(0), ``--workers`` (1, uvicorn's worker processes), ``--db`` (an SQLite file in a temporary
+folder), ``--goal-rate`` (200 /s), ``--goal-p99-ms`` (50 ms), ``--out`` (default
+``benchmarks/results/serve.json``). A table is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(ROOT))
+
+from machine import machine_facts  # noqa: E402
+
+from tests import service_helpers as sh  # noqa: E402
+from tests import service_procs as sp  # noqa: E402
+
+#: The size of a job that fits (admitted) and one the grid cannot hold (deferred) [GPUs].
+FITS_GPUS = 100
+TOO_LARGE_GPUS = 10**6
+
+
+def _admission(key: str, name: str, gpus: int) -> dict[str, Any]:
+    return sh.body(key, name=name, gpus=gpus, min_gpus=gpus)
+
+
+def percentiles_ms(latencies_s: list[float]) -> dict[str, float | int]:
+    """p50, p90, p99 and max of latencies [s], in ms, with their count (nearest rank)."""
+    if not latencies_s:
+        return {"count": 0}
+    ordered = sorted(latencies_s)
+
+    def rank(q: float) -> float:
+        index = max(0, min(len(ordered) - 1, round(q * len(ordered) + 0.5) - 1))
+        return ordered[index] * 1e3
+
+    return {
+        "count": len(ordered),
+        "p50_ms": rank(0.50),
+        "p90_ms": rank(0.90),
+        "p99_ms": rank(0.99),
+        "max_ms": ordered[-1] * 1e3,
+        "mean_ms": statistics.fmean(ordered) * 1e3,
+    }
+
+
+def fill_fleet(server: sp.Server, n: int) -> list[str]:
+    """Admit ``n`` jobs one after the other; their names, oldest first."""
+    names = []
+    with server.client() as c:
+        for i in range(n):
+            name = f"fleet-{i:04d}"
+            r = c.post("/v1/admissions", json=_admission(f"fleet-{i}", name, FITS_GPUS))
+            if r.status_code != 200 or r.json()["outcome"] != "admit":
+                msg = f"fleet job {i} not admitted: {r.status_code} {r.text[:300]}"
+                raise RuntimeError(msg)
+            names.append(name)
+    return names
+
+
+def burst(
+    server: sp.Server, fleet: list[str], n: int, concurrency: int, defer_every: int
+) -> dict[str, Any]:
+    """The burst of admissions (each admitted one followed by a release); latencies [s]."""
+    running = deque(fleet)
+    lock = threading.Lock()
+    next_index = iter(range(n))
+    admit_lat: list[tuple[str, float]] = []
+    release_lat: list[float] = []
+    errors: list[str] = []
+    start_gate = threading.Barrier(concurrency + 1)
+
+    def worker() -> None:
+        with server.client() as c:
+            c.get("/healthz")  # the connection opened before the clock starts
+            start_gate.wait()
+            while not errors:
+                with lock:
+                    i = next(next_index, None)
+                if i is None:
+                    return
+                defer = defer_every > 0 and i % defer_every == defer_every - 1
+                gpus = TOO_LARGE_GPUS if defer else FITS_GPUS
+                name = f"burst-{i:05d}"
+                t0 = time.perf_counter()
+                r = c.post("/v1/admissions", json=_admission(f"burst-{i}", name, gpus))
+                t1 = time.perf_counter()
+                outcome = r.json().get("outcome") if r.status_code == 200 else None
+                if outcome != ("defer" if defer else "admit"):
+                    errors.append(f"request {i}: {r.status_code} {r.text[:300]}")
+                    return
+                with lock:
+                    admit_lat.append((outcome, t1 - t0))
+                    if outcome == "admit":
+                        running.append(name)
+                    old = running.popleft() if outcome == "admit" else None
+                if old is not None:
+                    t0 = time.perf_counter()
+                    r = c.delete(f"/v1/jobs/{old}")
+                    t1 = time.perf_counter()
+                    if r.status_code != 200:
+                        errors.append(f"release {old}: {r.status_code} {r.text[:300]}")
+                        return
+                    with lock:
+                        release_lat.append(t1 - t0)
+
+    threads = [threading.Thread(target=worker) for _ in range(concurrency)]
+    for t in threads:
+        t.start()
+    start_gate.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    wall_s = time.perf_counter() - t0
+    if errors:
+        raise RuntimeError("; ".join(errors[:5]))
+    by_outcome: dict[str, list[float]] = {}
+    for outcome, lat in admit_lat:
+        by_outcome.setdefault(outcome, []).append(lat)
+    return {
+        "admissions": len(admit_lat),
+        "releases": len(release_lat),
+        "wall_s": wall_s,
+        "admissions_per_s": len(admit_lat) / wall_s,
+        "requests_per_s": (len(admit_lat) + len(release_lat)) / wall_s,
+        "admission_latency": percentiles_ms([lat for _, lat in admit_lat]),
+        "admission_latency_by_outcome": {k: percentiles_ms(v) for k, v in by_outcome.items()},
+        "release_latency": percentiles_ms(release_lat),
+        "fleet_after": len(running),
+    }
+
+
+def baseline(server: sp.Server, n: int, concurrency: int) -> dict[str, Any]:
+    """``n`` ``GET /healthz`` from ``concurrency`` threads: the floor of a request here."""
+    lat: list[float] = []
+    lock = threading.Lock()
+    left = iter(range(n))
+    gate = threading.Barrier(concurrency + 1)
+
+    def worker() -> None:
+        with server.client() as c:
+            c.get("/healthz")
+            gate.wait()
+            while True:
+                with lock:
+                    if next(left, None) is None:
+                        return
+                t0 = time.perf_counter()
+                r = c.get("/healthz")
+                t1 = time.perf_counter()
+                r.raise_for_status()
+                with lock:
+                    lat.append(t1 - t0)
+
+    threads = [threading.Thread(target=worker) for _ in range(concurrency)]
+    for t in threads:
+        t.start()
+    gate.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    wall_s = time.perf_counter() - t0
+    return {"requests": len(lat), "wall_s": wall_s, "requests_per_s": len(lat) / wall_s} | {
+        "latency": percentiles_ms(lat)
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--fleet", type=int, default=100)
+    p.add_argument("--admissions", type=int, default=600)
+    p.add_argument("--concurrency", type=int, default=8)
+    p.add_argument("--defer-every", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--db", default=None)
+    p.add_argument("--goal-rate", type=float, default=200.0)
+    p.add_argument("--goal-p99-ms", type=float, default=50.0)
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "serve.json")
+    args = p.parse_args(argv)
+
+    facts = machine_facts()
+    with tempfile.TemporaryDirectory(prefix="bench-serve-") as tmp:
+        db_url = args.db or f"sqlite:///{Path(tmp) / 'serve.db'}"
+        tokens = sp.prepare_database(db_url)
+        server = sp.Server(db_url, tokens, Path(tmp) / "server.log", workers=args.workers)
+        server.start()
+        try:
+            fleet = fill_fleet(server, args.fleet)
+            load_before = list(os.getloadavg())
+            result = burst(server, fleet, args.admissions, args.concurrency, args.defer_every)
+            base = baseline(server, args.admissions, args.concurrency)
+            load_after = list(os.getloadavg())
+        finally:
+            server.stop()
+    lat = result["admission_latency"]
+    met = result["admissions_per_s"] >= args.goal_rate and lat["p99_ms"] <= args.goal_p99_ms
+    out = {
+        "benchmark": "bench_serve",
+        "when": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": facts,
+        "settings": {
+            "database": db_url.split(":", 1)[0] if args.db else "sqlite (temporary file)",
+            "fleet_jobs": args.fleet,
+            "admissions": args.admissions,
+            "concurrency": args.concurrency,
+            "defer_every": args.defer_every,
+            "workers": args.workers,
+            "goal_admissions_per_s": args.goal_rate,
+            "goal_p99_ms": args.goal_p99_ms,
+        },
+        "load_average_before_burst": load_before,
+        "load_average_after_baseline": load_after,
+        "burst": result,
+        "baseline_healthz": base,
+        "admissions_per_s_over_healthz_per_s": result["admissions_per_s"] / base["requests_per_s"],
+        "goal_met": met,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"fleet {args.fleet} jobs, {args.admissions} admissions, {args.concurrency} threads")
+    print(f"load average before/after: {load_before[0]:.2f} / {load_after[0]:.2f}")
+    print(
+        f"admissions: {result['admissions_per_s']:.1f} /s (with {result['releases']} releases),"
+        f" p50 {lat['p50_ms']:.1f} ms, p99 {lat['p99_ms']:.1f} ms, max {lat['max_ms']:.1f} ms"
+    )
+    for outcome, stats in result["admission_latency_by_outcome"].items():
+        print(f"  {outcome}: {stats['count']}, p50 {stats['p50_ms']:.1f} ms")
+    bl = base["latency"]
+    print(
+        f"/healthz: {base['requests_per_s']:.1f} /s, p50 {bl['p50_ms']:.1f} ms, "
+        f"p99 {bl['p99_ms']:.1f} ms; ratio {out['admissions_per_s_over_healthz_per_s']:.3f}"
+    )
+    print(f"goal (>= {args.goal_rate:g} /s, p99 <= {args.goal_p99_ms:g} ms): {met}")
+    print(f"written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
