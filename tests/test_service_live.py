@@ -1,0 +1,187 @@
+"""``advisor serve`` as it is deployed: the command started in its own process on a free local
+port (uvicorn), asked by many threads at once, and its status page read by a real browser
+(Playwright driving Debian's chromium). Marked ``service``: a run of their own
+(``pytest -m service``), outside the default run."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("fastapi")
+httpx = pytest.importorskip("httpx")
+
+from advisor.service import migrations  # noqa: E402
+from advisor.service.db import Database  # noqa: E402
+from tests import service_helpers as sh  # noqa: E402
+
+pytestmark = pytest.mark.service
+
+#: Most seconds to wait for the server to answer /healthz after it is started.
+START_TIMEOUT_S = 60.0
+#: Each request's timeout [s]: 50 writers queue on one lock, each a screen of a few ms.
+REQUEST_TIMEOUT_S = 60.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class LiveService:
+    """``advisor serve CASE`` in a subprocess on 127.0.0.1, with a token of each role; on an
+    SQLite file in ``tmp_path`` unless ``db_url`` is given, with ``workers`` processes."""
+
+    def __init__(self, tmp_path: Path, db_url: str | None = None, workers: int = 1) -> None:
+        self.url_db = db_url or f"sqlite:///{tmp_path / 'live.db'}"
+        db = Database(self.url_db)
+        migrations.upgrade(db.engine)
+        self.tokens = sh.make_tokens(db)
+        db.dispose()
+        self.port = _free_port()
+        self.base = f"http://127.0.0.1:{self.port}"
+        root = str(Path(__file__).resolve().parents[1])
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]),
+        }
+        code = "from advisor.service.cli import serve_app; serve_app(prog_name='advisor serve')"
+        args = [sys.executable, "-c", code, sh.CASE, "--db", self.url_db, "--port", str(self.port)]
+        args += ["--workers", str(workers)]
+        self.log = (tmp_path / "server.log").open("w")
+        self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            if self.proc.poll() is not None:
+                msg = f"the server exited with {self.proc.returncode}: {self._log_text()}"
+                raise RuntimeError(msg)
+            try:
+                if httpx.get(f"{self.base}/healthz", timeout=1.0).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                self.close()
+                msg = f"the server did not answer in {START_TIMEOUT_S} s: {self._log_text()}"
+                raise RuntimeError(msg)
+            time.sleep(0.1)
+
+    def _log_text(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()[-2000:]
+
+    def client(self, role: str = "scheduler") -> httpx.Client:
+        return httpx.Client(
+            base_url=self.base, headers=self.tokens.header(role), timeout=REQUEST_TIMEOUT_S
+        )
+
+    def close(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.log.close()
+
+
+@pytest.fixture
+def live(tmp_path):
+    service = LiveService(tmp_path)
+    yield service
+    service.close()
+
+
+def _fire(client: httpx.Client, bodies: list[dict]) -> list[httpx.Response]:
+    """POST every body at once, each from its own thread, released together by a barrier."""
+    barrier = threading.Barrier(len(bodies))
+
+    def one(body: dict) -> httpx.Response:
+        barrier.wait()
+        return client.post("/v1/admissions", json=body)
+
+    with ThreadPoolExecutor(max_workers=len(bodies)) as pool:
+        return list(pool.map(one, bodies))
+
+
+def test_fifty_racing_requests_for_the_last_margin_admit_exactly_k(live):
+    # 40 000 H100 at ohio, T = 2 s, d = 0.8, fixed, min_gpus = gpus: one such job deviates
+    # d1 per mode and area (its screen), n of them n*d1 under the envelope rule, so exactly
+    # k = floor(limit / d1) fit on the binding row (service_helpers.envelope_fit)
+    request = sh.job("x", gpus=40_000, min_gpus=40_000)
+    k, tie = sh.envelope_fit(request)
+    assert 1 <= k < 50
+    assert tie > 1e-3  # limit / d1 is not a whole number: the k-th fits, the (k+1)-th does not
+    bodies = [
+        {"idempotency_key": f"race-{i}", "job": {**request, "name": f"race-{i}"}} for i in range(50)
+    ]
+    with live.client() as client:
+        responses = _fire(client, bodies)
+        assert [r.status_code for r in responses] == [200] * 50
+        outcomes = Counter(r.json()["outcome"] for r in responses)
+        assert outcomes == {"admit": k, "defer": 50 - k}
+        jobs = client.get("/v1/jobs").json()
+        assert len(jobs) == k
+        admitted = {r.json()["job_id"] for r in responses if r.json()["outcome"] == "admit"}
+        assert {j["job_id"] for j in jobs} == admitted
+        fleet = client.get("/v1/fleet").json()
+        assert min(m["margin_mhz"] for m in fleet["margins"]) >= 0
+        decisions = client.get("/v1/decisions").json()
+        assert len(decisions) == 50
+
+
+def test_racing_retries_of_one_key_make_one_decision(live):
+    body = sh.body("retry-1", name="retried")
+    with live.client() as client:
+        responses = _fire(client, [body] * 20)
+        assert [r.status_code for r in responses] == [200] * 20
+        ids = {r.json()["decision_id"] for r in responses}
+        assert len(ids) == 1
+        assert sum(not r.json()["replayed"] for r in responses) == 1
+        assert [j["job_id"] for j in client.get("/v1/jobs").json()] == ["retried"]
+        assert len(client.get("/v1/decisions").json()) == 1
+
+
+def test_the_status_page_in_a_browser(live):
+    sync = pytest.importorskip("playwright.sync_api")
+    chromium = Path("/usr/bin/chromium")
+    if not chromium.exists():
+        pytest.skip("needs /usr/bin/chromium (apt-get install chromium)")
+    with live.client() as client:
+        assert client.post("/v1/admissions", json=sh.body("p1", name="pod-a")).status_code == 200
+        big = sh.body("p2", name="pod-b", gpus=1_000_000)
+        assert client.post("/v1/admissions", json=big).json()["outcome"] == "defer"
+        margins = client.get("/v1/fleet").json()["margins"]
+    with sync.sync_playwright() as p:
+        quiet = ["--disable-background-networking", "--disable-component-update"]
+        quiet += ["--disable-sync", "--no-first-run", "--disable-quic"]
+        browser = p.chromium.launch(executable_path=str(chromium), args=quiet)
+        try:
+            page = browser.new_page(viewport={"width": 1024, "height": 900})
+            page.goto(f"{live.base}/")
+            assert "advisor serve" in page.title()
+            rows = page.locator("#margins tbody tr")
+            assert rows.count() == len(margins) == 8
+            cells = [rows.nth(i).locator("td").all_inner_texts() for i in range(rows.count())]
+            assert [(c[0], c[1]) for c in cells] == [(m["mode"], m["area"]) for m in margins]
+            worst = min(margins, key=lambda m: m["margin_mhz"])
+            bold = page.locator("#margins tr.binding td").all_inner_texts()
+            assert bold[:2] == [worst["mode"], worst["area"]]
+            assert page.locator("#jobs tbody tr td").first.inner_text() == "pod-a"
+            outcomes = page.locator("#decisions tbody tr td:nth-child(4)").all_inner_texts()
+            assert outcomes == ["admit", "defer"]
+            # nothing wider than the screen
+            width = page.evaluate("document.documentElement.scrollWidth")
+            assert width <= 1024
+        finally:
+            browser.close()
