@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import socket
+import ssl
 import subprocess
 import sys
 import threading
@@ -42,14 +43,25 @@ class LiveService:
     """``advisor serve CASE`` in a subprocess on 127.0.0.1, with a token of each role; on an
     SQLite file in ``tmp_path`` unless ``db_url`` is given, with ``workers`` processes."""
 
-    def __init__(self, tmp_path: Path, db_url: str | None = None, workers: int = 1) -> None:
+    def __init__(
+        self,
+        tmp_path: Path,
+        db_url: str | None = None,
+        workers: int = 1,
+        tls: tuple[Path, Path, Path] | None = None,
+    ) -> None:
         self.url_db = db_url or f"sqlite:///{tmp_path / 'live.db'}"
         db = Database(self.url_db)
         migrations.upgrade(db.engine)
         self.tokens = sh.make_tokens(db)
         db.dispose()
         self.port = _free_port()
+        self.verify: bool | ssl.SSLContext = True
         self.base = f"http://127.0.0.1:{self.port}"
+        if tls is not None:
+            self.base = f"https://localhost:{self.port}"
+            # trust the CA that signed the server's certificate
+            self.verify = ssl.create_default_context(cafile=str(tls[2]))
         root = str(Path(__file__).resolve().parents[1])
         env = {
             **os.environ,
@@ -58,20 +70,29 @@ class LiveService:
         code = "from advisor.service.cli import serve_app; serve_app(prog_name='advisor serve')"
         args = [sys.executable, "-c", code, sh.CASE, "--db", self.url_db, "--port", str(self.port)]
         args += ["--workers", str(workers)]
+        if tls is not None:
+            args += ["--tls-cert", str(tls[0]), "--tls-key", str(tls[1])]
         self.log = (tmp_path / "server.log").open("w")
         self.proc = subprocess.Popen(args, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        try:
+            self._wait()
+        except BaseException:
+            self.close()
+            raise
+
+    def _wait(self) -> None:
         deadline = time.monotonic() + START_TIMEOUT_S
         while True:
             if self.proc.poll() is not None:
                 msg = f"the server exited with {self.proc.returncode}: {self._log_text()}"
                 raise RuntimeError(msg)
             try:
-                if httpx.get(f"{self.base}/healthz", timeout=1.0).status_code == 200:
-                    break
+                health = httpx.get(f"{self.base}/healthz", timeout=1.0, verify=self.verify)
+                if health.status_code == 200:
+                    return
             except httpx.TransportError:
                 pass
             if time.monotonic() > deadline:
-                self.close()
                 msg = f"the server did not answer in {START_TIMEOUT_S} s: {self._log_text()}"
                 raise RuntimeError(msg)
             time.sleep(0.1)
@@ -82,10 +103,15 @@ class LiveService:
 
     def client(self, role: str = "scheduler") -> httpx.Client:
         return httpx.Client(
-            base_url=self.base, headers=self.tokens.header(role), timeout=REQUEST_TIMEOUT_S
+            base_url=self.base,
+            headers=self.tokens.header(role),
+            timeout=REQUEST_TIMEOUT_S,
+            verify=self.verify,
         )
 
     def close(self) -> None:
+        if self.log.closed:
+            return
         self.proc.terminate()
         try:
             self.proc.wait(timeout=20)
@@ -185,3 +211,49 @@ def test_the_status_page_in_a_browser(live):
             assert width <= 1024
         finally:
             browser.close()
+
+
+def test_https_with_a_certificate_of_our_own_ca(tmp_path):
+    # webhooks need HTTPS: advisor serve --tls-cert --tls-key, a client verifying against the CA
+    trustme = pytest.importorskip("trustme")
+    ca = trustme.CA()
+    issued = ca.issue_cert("localhost", "127.0.0.1")
+    cert, key, ca_file = tmp_path / "cert.pem", tmp_path / "key.pem", tmp_path / "ca.pem"
+    issued.private_key_pem.write_to_path(str(key))
+    cert.write_bytes(b"".join(pem.bytes() for pem in issued.cert_chain_pems))
+    ca.cert_pem.write_to_path(str(ca_file))
+    live = LiveService(tmp_path, tls=(cert, key, ca_file))
+    try:
+        with live.client() as client:
+            r = client.post("/v1/admissions", json=sh.body("tls-1", name="tls"))
+            assert r.status_code == 200
+            assert r.json()["outcome"] == "admit"
+        with pytest.raises(httpx.ConnectError):  # a client that does not trust the CA
+            httpx.get(f"{live.base}/healthz", timeout=5.0)
+    finally:
+        live.close()
+
+
+def test_the_plan_and_the_report_of_the_running_fleet(live):
+    with live.client() as client:
+        assert client.get("/v1/plan").status_code == 409  # nothing running
+        padded = sh.job(
+            "a", min_gpus=1000, schedule={"kind": "padding", "max_iteration_period_s": 4.0}
+        )
+        assert (
+            client.post("/v1/admissions", json={"idempotency_key": "a", "job": padded}).json()[
+                "outcome"
+            ]
+            == "admit"
+        )
+        assert client.patch("/v1/jobs/a", json={"gpus": 6000}).json()["outcome"] == "admit"
+        plan = client.get("/v1/plan", headers=live.tokens.header("viewer")).json()
+        assert plan["status"] == "optimal"
+        (row,) = plan["plan"]
+        # re-planned from the request (its knob) at the size it runs at
+        assert (row["job"], row["requested_gpus"], row["n_gpu"]) == ("a", 6000, 6000)
+        report = client.get("/v1/report")
+        assert report.status_code == 200
+        assert report.headers["content-type"].startswith("text/html")
+        assert "<html" in report.text[:500].lower()
+        assert ">a<" in report.text  # the running job in the report's tables

@@ -90,6 +90,17 @@ def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
     return case_from_dict(data, source=f"{case.source} (running fleet)")
 
 
+def _planned(row: JobRow) -> dict[str, Any]:
+    """A running job as the optimiser re-plans it: its request (the owner's knob, candidate
+    sites) at the size it runs at (a resize moves it), its ``min_gpus`` no larger."""
+    job = dict(row.request)
+    gpus = row.job["gpus"]
+    job["gpus"] = gpus
+    if job.get("min_gpus") is not None:
+        job["min_gpus"] = min(job["min_gpus"], gpus)
+    return job
+
+
 def create_app(
     case: Case | str | Path,
     db_url: str = DEFAULT_DB_URL,
@@ -269,7 +280,7 @@ def create_app(
         if not rows:
             raise HTTPException(409, "no job is running: nothing to plan or report")
         now_case = admission.scenario_case(case, scenario)
-        return _case_with_jobs(now_case, [r.request if use_requests else r.job for r in rows])
+        return _case_with_jobs(now_case, [_planned(r) if use_requests else r.job for r in rows])
 
     @app.get("/v1/plan", tags=["fleet"])
     def get_plan(actor: Actor = reader) -> dict[str, Any]:
