@@ -542,8 +542,14 @@ def _windows(case: Case, running: Sequence[Job], request: Job) -> list[list[floa
     p = _build(fleet, study, padding_points=2)
     choice = np.array([int(p.opts.of(j)[0]) for j in range(len(jobs))])
     gpus = np.array([float(j.gpus) for j in jobs])
-    windows = safe_windows(fleet, p.study, p.opts, p.deviation, p.programme.limit_hz, choice, gpus)
-    return [[float(a), float(b)] for a, b in windows[-1]]
+    # only the request's own windows: a case of the request alone standing for the plan's last
+    # job (``of``), beside the budgets the running fleet leaves it
+    alone = case.model_copy(update={"jobs": [jobs[-1]]})
+    windows = safe_windows(
+        alone, g.study_of(alone), p.opts, p.deviation, p.programme.limit_hz, choice, gpus,
+        of=np.array([len(jobs) - 1]),
+    )  # fmt: skip
+    return [[float(a), float(b)] for a, b in windows[0]]
 
 
 def decide(case: Case, running: Sequence[Job], request: Job, windows: bool = True) -> Decision:
