@@ -163,6 +163,23 @@ def test_a_deferred_request_reserves_nothing_and_replays_as_deferred(service):
     assert client.get("/v1/jobs", headers=tokens.header("viewer")).json() == []
 
 
+def test_an_admission_changed_reserves_the_job_as_it_will_run(service):
+    _, client, tokens = service
+    # 10**6 GPUs do not fit; the owner accepts as few as 1 000: the largest size that fits is
+    # admitted (advisor.admission: exact largest size), and that is what the fleet holds
+    d = post(client, tokens, key="k1", name="big", gpus=1_000_000, min_gpus=1000).json()
+    assert d["outcome"] == "admit_changed"
+    assert 1000 <= d["job"]["gpus"] < 1_000_000
+    assert d["instruction"]
+    assert d["binding"]["margin_mhz"] >= 0
+    (running,) = client.get("/v1/jobs", headers=tokens.header("viewer")).json()
+    assert running["job"]["gpus"] == d["job"]["gpus"]
+    assert running["request"]["gpus"] == 1_000_000  # the request kept beside it, for re-plans
+    # one GPU more than admitted would not have fitted: a fixed request of that size defers
+    more = post(client, tokens, key="k2", name="more", gpus=1)
+    assert more.json()["outcome"] == "defer"
+
+
 def test_release_and_resize(service):
     _, client, tokens = service
     post(client, tokens, key="k1", name="ns/pod-a")
@@ -206,6 +223,7 @@ def test_a_scenario_hour_changes_the_screen(service):
         headers=tokens.header("admin"),
     )
     assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "values", "atlantis.kinetic_energy_gws"]
 
 
 # ---- the audit ----

@@ -23,8 +23,8 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from .. import __version__
-from ..case import Case, Job, case_from_dict
-from ..errors import CaseError
+from ..case import Case, Job
+from ..errors import _NO_VALUE, CaseError
 from ..jsonable import jsonable
 from . import audit
 from .auth import Actor
@@ -57,9 +57,9 @@ class AdmitError(Exception):
 
 # ---- the library's admission (one place) ------------------------------------------------------
 def _library():
-    """The library's admission functions: ``decide``, ``fleet_margins``, ``case_hash`` and
-    ``with_scenario``."""
-    from . import _provisional as admission  # PROVISIONAL: advisor.admission once on main
+    """The library's admission (:mod:`advisor.admission`): ``decide``, ``fleet_margins``,
+    ``fixed_job``, ``case_hash``, ``validate_request``, ``with_scenario``."""
+    from .. import admission
 
     return admission
 
@@ -86,11 +86,10 @@ _PATH_PART = re.compile(r"\.?([^.\[\]]+)|\[(\d+)\]")
 
 
 def _loc(field_path: str, prefix: tuple[str, ...]) -> list[str | int]:
-    """A case error's field path (``jobs[0].schedule.steps``) as FastAPI's ``loc`` under
-    ``prefix`` (``("body", "job")``)."""
-    path = field_path
-    if path.startswith("jobs[0]"):
-        path = path[len("jobs[0]") :]
+    """A request error's field path (``job.schedule.steps``, as
+    :func:`advisor.admission.validate_request` names it) as FastAPI's ``loc`` under ``prefix``
+    (``("body", "job")``)."""
+    path = field_path.removeprefix("job")
     out: list[str | int] = list(prefix)
     for name, index in _PATH_PART.findall(path):
         out.append(int(index) if index else name)
@@ -101,8 +100,12 @@ def case_error_detail(err: CaseError, prefix: tuple[str, ...]) -> list[dict[str,
     """A :class:`CaseError` as FastAPI's 422 ``detail``: one entry per problem, with its path."""
     out = []
     for p in err.problems:
-        entry: dict[str, Any] = {"loc": _loc(p.field, prefix), "msg": p.message, "type": "value"}
-        if p.value is not getattr(type(p), "value", object()):
+        if p.field.startswith("values."):  # a scenario column: its name holds a dot
+            loc: list[str | int] = [*prefix, "values", p.field.removeprefix("values.")]
+        else:
+            loc = _loc(p.field, prefix)
+        entry: dict[str, Any] = {"loc": loc, "msg": p.message, "type": "value_error"}
+        if p.value is not _NO_VALUE:
             entry["input"] = jsonable(p.value) if _plain(p.value) else repr(p.value)
         out.append(entry)
     return out
@@ -117,21 +120,18 @@ def _plain(value: Any) -> bool:
 
 
 def checked_job(case: Case, job: dict[str, Any], prefix: tuple[str, ...] = ("body", "job")) -> Job:
-    """A job checked as a case file's job is: the schema, its site, sites and GPU model in the
-    case, its schedule fields against its knob.
+    """A job checked as a case file's job is (:func:`advisor.admission.validate_request`: the
+    schema, its site, sites and GPU model in the case, its schedule fields against its knob).
 
     Raises
     ------
     AdmitError
         422, naming each field under ``prefix``.
     """
-    data = dict(case_data(case))
-    data["jobs"] = [job]
     try:
-        one = case_from_dict(data, source="request")
+        return _library().validate_request(case, job, source="request", field="job")
     except CaseError as err:
         raise AdmitError(422, case_error_detail(err, prefix)) from None
-    return one.jobs[0]
 
 
 def running_jobs(session: Session) -> list[tuple[JobRow, Job]]:
@@ -161,7 +161,7 @@ def _response(row: DecisionRow, replayed: bool) -> dict[str, Any]:
 
 
 def _decision_body(decision, case_hash: str) -> dict[str, Any]:
-    d = jsonable(decision.to_json())
+    d = decision.to_json()
     job = d.get("job")
     return {
         "outcome": d["outcome"],
@@ -360,7 +360,7 @@ def set_scenario(
     try:
         now_case = scenario_case(case, scenario)
     except CaseError as err:
-        raise AdmitError(422, case_error_detail(err, ("body", "values"))) from None
+        raise AdmitError(422, case_error_detail(err, ("body",))) from None
     fleet.scenario = scenario
     _refresh_margins(session, fleet, now_case, [j for _, j in running_jobs(session)])
     return {"scenario": scenario, "margins": fleet.margins, "set_by": actor.name}
