@@ -93,6 +93,10 @@ class Server:
 
     def start(self) -> Server:
         """Start the server and wait for its ``/healthz`` (at most :data:`START_TIMEOUT_S`)."""
+        return self.launch().wait_ready()
+
+    def launch(self) -> Server:
+        """Start the server's process (not waiting for it: :meth:`wait_ready`)."""
         env = {
             **os.environ,
             "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
@@ -110,6 +114,11 @@ class Server:
                 start_new_session=True,
                 cwd=self.log_path.parent,
             )
+        return self
+
+    def wait_ready(self) -> Server:
+        """Wait for the started server's ``/healthz`` (at most :data:`START_TIMEOUT_S`)."""
+        assert self.proc is not None, "not launched"
         deadline = time.monotonic() + START_TIMEOUT_S
         while True:
             if self.proc.poll() is not None:
