@@ -1,0 +1,126 @@
+"""``advisor modes``: the electromechanical modes of a dynamic network case."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from ..errors import CaseError
+from .common import OptFormat, _console, handles_bad_input
+
+
+@handles_bad_input
+def modes_command(
+    case: Annotated[
+        str,
+        typer.Argument(
+            metavar="CASE", help="Dynamic case file (ANDES xlsx/json, PSS/E raw) or ANDES name."
+        ),
+    ],
+    dyr: Annotated[
+        str | None, typer.Option("--dyr", metavar="FILE", help="PSS/E dyr file beside a raw file.")
+    ] = None,
+    fmt: Annotated[
+        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+    ] = OptFormat.table,
+    write_case: Annotated[
+        str | None,
+        typer.Option(
+            "--write-case",
+            metavar="FILE",
+            help="Write the inter-area modes as the areas and modes of a case file (YAML).",
+        ),
+    ] = None,
+    template: Annotated[
+        str | None,
+        typer.Option(
+            "--template",
+            metavar="CASE",
+            help="With --write-case: a case without areas and modes, whose other fields "
+            "(sites, jobs, limits) the written case keeps.",
+        ),
+    ] = None,
+    local: Annotated[
+        bool, typer.Option("--local", help="With --write-case: write the local modes too.")
+    ] = False,
+) -> None:
+    """Electromechanical modes of a dynamic network case: frequency, damping, coherent groups.
+
+    Needs the optional extra (ANDES):
+
+    \b
+      pip install 'advisor[network]'
+    """
+    import yaml
+
+    from ..files import write_text_atomic
+    from ..network import electromechanical_modes, load_network
+    from ..network.casefile import case_fragment
+
+    for name, value in (("--template", template), ("--local", local or None)):
+        if value is not None and write_case is None:
+            raise CaseError.single(name, "", "applies to --write-case only", value)
+    model = load_network(case, dyr)
+    modes = electromechanical_modes(model)
+    rows = [
+        {
+            "mode": i,
+            "frequency_hz": m.frequency_hz,
+            "damping_ratio": m.damping_ratio,
+            "kind": m.kind,
+            "electromechanical_share": m.electromechanical_share,
+            "group_1_buses": [str(b) for b in model.machine_bus[m.groups[0]]],
+            "group_2_buses": [str(b) for b in model.machine_bus[m.groups[1]]],
+            "group_1_energy_gws": m.group_energy_j[0] / 1e9,
+            "group_2_energy_gws": m.group_energy_j[1] / 1e9,
+            "equivalent_energy_gws": m.equivalent_energy_j / 1e9,
+            "participation_b": m.participation_b,
+            "shape": [[float(abs(z)), float(np.degrees(np.angle(z)))] for z in m.shape],
+        }
+        for i, m in enumerate(modes)
+    ]
+    if write_case is not None:
+        chosen = [m for m in modes if local or m.kind == "inter-area"]
+        if not chosen:
+            raise CaseError.single(model.source, "", "no inter-area mode to write (try --local)")
+        data = case_fragment(model, chosen)
+        if template is not None:
+            from ..network.casefile import merge_template
+
+            data = merge_template(model, chosen, template, data)
+        write_text_atomic(write_case, yaml.safe_dump(data, sort_keys=False))
+    if fmt is OptFormat.json:
+        out = {"model": model.source, "sha256": model.sha256, "modes": rows}
+        out["machines"] = list(model.machine_names)
+        out["machine_buses"] = [str(b) for b in model.machine_bus]
+        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        return
+    con = _console()
+    con.print(f"[bold]{model.source}[/]  sha256 {model.sha256 or '—'}")
+    op = model.operating_point
+    con.print(
+        f"  {len(model.machine_names)} machines, load {op['load_mw']:,.1f} MW, power flow in "
+        f"{op['power_flow_iterations']} iterations (ANDES {op['andes']}); E on each "
+        "machine's own rating"
+    )
+    t = Table(title="Electromechanical modes", title_justify="left")
+    for col in ("f Hz", "ζ", "kind", "group 1 (largest swing)", "group 2", "E1 GW s", "E2 GW s"):
+        t.add_column(col, justify="left" if col.startswith(("kind", "group")) else "right")
+    for r in rows:
+        t.add_row(
+            f"{r['frequency_hz']:.3f}",
+            f"{r['damping_ratio']:.3f}",
+            r["kind"],
+            " ".join(r["group_1_buses"]),
+            " ".join(r["group_2_buses"]),
+            f"{r['group_1_energy_gws']:.2f}",
+            f"{r['group_2_energy_gws']:.2f}",
+        )
+    con.print(t)
+    if write_case is not None:
+        con.print(f"  wrote {write_case}")
