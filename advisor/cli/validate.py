@@ -190,34 +190,11 @@ def _check_writable(path: str) -> None:
 
 
 def _write_validated_case(case: str, path: str, block: dict) -> None:
-    """The case's own data with ``validation: block``, checked as a case, written to ``path``."""
-    from pathlib import Path
+    """The case's own data with ``validation: block`` merged in, checked as a case, written to
+    ``path`` (:func:`advisor.network.validate.write_validated_case`)."""
+    from ..network.validate import write_validated_case
 
-    import yaml
-
-    from ..case import case_from_dict, read_case_data
-
-    data, _ = read_case_data(case)
-    old = data.get("validation") if isinstance(data, dict) else None
-    if isinstance(old, dict) and isinstance(old.get("outputs"), list):
-        # a study at another amplitude is kept beside this one (the error's growth with the
-        # swing, advisor.margin.validated_error_share); one at the same amplitude is replaced
-        new = {(e["output"], e.get("mode"), e["amplitude_mw"]) for e in block["outputs"]}
-        kept = [
-            e
-            for e in old["outputs"]
-            if not isinstance(e, dict)
-            or (e.get("output"), e.get("mode"), e.get("amplitude_mw")) not in new
-        ]
-        sources = [x for x in (old.get("source"), block.get("source")) if x]
-        block = {
-            "outputs": kept + block["outputs"],
-            **({"source": "; ".join(sources)} if sources else {}),
-        }
-    data = {**data, "validation": block}
-    case_from_dict(data, path)  # what is written loads
-    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
-    Path(path).write_text(text, encoding="utf-8")
+    write_validated_case(case, path, block)
 
 
 def _write_validation(out: str, result, data: dict) -> None:

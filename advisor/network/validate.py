@@ -68,9 +68,11 @@ __all__ = [
     "VALIDATION_FILES",
     "Validation",
     "check_periods",
+    "merged_validation",
     "simulate_lines",
     "validation",
     "validation_block",
+    "write_validated_case",
 ]
 
 #: Fixed integration step [s] (1/32 s converges; 1/30 s and 0.01 s can end on a zero-length step).
@@ -532,6 +534,54 @@ def validation_block(result: Validation, source: str | None = None) -> dict:
     if source:
         block["source"] = source
     return block
+
+
+def merged_validation(old: object, block: dict) -> dict:
+    """The ``validation:`` block to write in place of ``old`` (what the case holds, if anything).
+
+    A study at another amplitude is kept beside the new one (the error grows with the swing:
+    :func:`advisor.margin.validated_error_share` reads the entries of every amplitude); an entry
+    of ``old`` for the same output, mode and amplitude as one of ``block`` is replaced by it.
+    Both sources are kept, joined by ``"; "``. Without an ``old`` block of entries, ``block``.
+    """
+    if not (isinstance(old, dict) and isinstance(old.get("outputs"), list)):
+        return block
+    new = {(e["output"], e.get("mode"), e["amplitude_mw"]) for e in block["outputs"]}
+    kept = [
+        e
+        for e in old["outputs"]
+        if not isinstance(e, dict)
+        or (e.get("output"), e.get("mode"), e.get("amplitude_mw")) not in new
+    ]
+    sources = [x for x in (old.get("source"), block.get("source")) if x]
+    return {
+        "outputs": kept + block["outputs"],
+        **({"source": "; ".join(sources)} if sources else {}),
+    }
+
+
+def write_validated_case(case: str | Path, path: str | Path, block: dict) -> Path:
+    """Write the case's own data with its ``validation:`` block merged with ``block``
+    (:func:`merged_validation`) to ``path`` as YAML, whole or not at all
+    (``advisor validate --write-case``).
+
+    Raises
+    ------
+    CaseError
+        When the case cannot be read, or the case written would not load (checked before it is
+        written), naming ``path``.
+    """
+    import yaml
+
+    from ..case import case_from_dict, read_case_data
+    from ..files import write_text_atomic
+
+    data, _ = read_case_data(case)
+    old = data.get("validation") if isinstance(data, dict) else None
+    data = {**data, "validation": merged_validation(old, block)}
+    case_from_dict(data, str(path))  # what is written loads
+    text = yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+    return write_text_atomic(path, text)
 
 
 def check_periods(
