@@ -6,7 +6,6 @@ import json
 import sys
 from typing import Annotated
 
-import numpy as np
 import typer
 from rich.table import Table
 
@@ -61,29 +60,14 @@ def modes_command(
     from ..files import write_text_atomic
     from ..network import electromechanical_modes, load_network
     from ..network.casefile import case_fragment
+    from ..network.modes import modes_record
 
     for name, value in (("--template", template), ("--local", local or None)):
         if value is not None and write_case is None:
             raise CaseError.single(name, "", "applies to --write-case only", value)
     model = load_network(case, dyr)
     modes = electromechanical_modes(model)
-    rows = [
-        {
-            "mode": i,
-            "frequency_hz": m.frequency_hz,
-            "damping_ratio": m.damping_ratio,
-            "kind": m.kind,
-            "electromechanical_share": m.electromechanical_share,
-            "group_1_buses": [str(b) for b in model.machine_bus[m.groups[0]]],
-            "group_2_buses": [str(b) for b in model.machine_bus[m.groups[1]]],
-            "group_1_energy_gws": m.group_energy_j[0] / 1e9,
-            "group_2_energy_gws": m.group_energy_j[1] / 1e9,
-            "equivalent_energy_gws": m.equivalent_energy_j / 1e9,
-            "participation_b": m.participation_b,
-            "shape": [[float(abs(z)), float(np.degrees(np.angle(z)))] for z in m.shape],
-        }
-        for i, m in enumerate(modes)
-    ]
+    record = modes_record(model, modes)
     if write_case is not None:
         chosen = [m for m in modes if local or m.kind == "inter-area"]
         if not chosen:
@@ -95,10 +79,7 @@ def modes_command(
             data = merge_template(model, chosen, template, data)
         write_text_atomic(write_case, yaml.safe_dump(data, sort_keys=False))
     if fmt is OptFormat.json:
-        out = {"model": model.source, "sha256": model.sha256, "modes": rows}
-        out["machines"] = list(model.machine_names)
-        out["machine_buses"] = [str(b) for b in model.machine_bus]
-        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        sys.stdout.write(json.dumps(record, indent=2) + "\n")
         return
     con = _console()
     con.print(f"[bold]{model.source}[/]  sha256 {model.sha256 or '—'}")
@@ -111,7 +92,7 @@ def modes_command(
     t = Table(title="Electromechanical modes", title_justify="left")
     for col in ("f Hz", "ζ", "kind", "group 1 (largest swing)", "group 2", "E1 GW s", "E2 GW s"):
         t.add_column(col, justify="left" if col.startswith(("kind", "group")) else "right")
-    for r in rows:
+    for r in record["modes"]:
         t.add_row(
             f"{r['frequency_hz']:.3f}",
             f"{r['damping_ratio']:.3f}",

@@ -177,6 +177,7 @@ __all__ = [
     "coherent_regions",
     "eigen",
     "electromechanical_modes",
+    "modes_record",
     "region_count",
     "region_share",
 ]
@@ -474,3 +475,43 @@ def electromechanical_modes(
             )
         )
     return out
+
+
+def modes_record(model: NetworkModel, modes: list[NetworkMode]) -> dict:
+    """The modes of ``model`` as plain JSON values (``advisor modes --format json``).
+
+    Returns
+    -------
+    dict
+        ``model`` (its source), ``sha256``, ``modes``, ``machines`` (names) and
+        ``machine_buses``. Each mode: its index ``mode``, ``frequency_hz``, ``damping_ratio``,
+        ``kind``, ``electromechanical_share``, the buses of the machines of each coherent group
+        (``group_1_buses``, ``group_2_buses``), their energies and the two-group equivalent's
+        [GW s] (``group_1_energy_gws``, ``group_2_energy_gws``, ``equivalent_energy_gws``),
+        ``participation_b`` and the rotor-speed ``shape``, per machine its magnitude [-] and
+        phase [degrees].
+    """
+    rows = [
+        {
+            "mode": i,
+            "frequency_hz": m.frequency_hz,
+            "damping_ratio": m.damping_ratio,
+            "kind": m.kind,
+            "electromechanical_share": m.electromechanical_share,
+            "group_1_buses": [str(b) for b in model.machine_bus[m.groups[0]]],
+            "group_2_buses": [str(b) for b in model.machine_bus[m.groups[1]]],
+            "group_1_energy_gws": m.group_energy_j[0] / 1e9,
+            "group_2_energy_gws": m.group_energy_j[1] / 1e9,
+            "equivalent_energy_gws": m.equivalent_energy_j / 1e9,
+            "participation_b": m.participation_b,
+            "shape": [[float(abs(z)), float(np.degrees(np.angle(z)))] for z in m.shape],
+        }
+        for i, m in enumerate(modes)
+    ]
+    return {
+        "model": model.source,
+        "sha256": model.sha256,
+        "modes": rows,
+        "machines": list(model.machine_names),
+        "machine_buses": [str(b) for b in model.machine_bus],
+    }
