@@ -1,9 +1,10 @@
 """The screen: every job against every mode at every observed area, and the fleet together.
 
-``advisor.screen(case)`` and ``advisor screen CASE`` are the same thing. The job table has one row
-per job × mode × observed area, the fleet table one row per mode × observed area; both are
-pandas DataFrames, and :meth:`ScreenResult.to_dict` gives the JSON form (``inf`` and ``nan`` as
-``null``).
+``advisor.screen(case)`` and ``advisor screen CASE`` are the same thing on a case's areas and
+modes; :func:`screen_case` is the command's choice for any case (a network model's own response
+where the case has one). The job table has one row per job × mode × observed area, the fleet
+table one row per mode × observed area; both are pandas DataFrames, and
+:meth:`ScreenResult.to_dict` gives the JSON form (``inf`` and ``nan`` as ``null``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ __all__ = [
     "ScreenResult",
     "capacity_table",
     "screen",
+    "screen_case",
 ]
 
 #: Columns of :attr:`ScreenResult.jobs`, in order.
@@ -320,3 +322,22 @@ def screen(case: str | Path | Case) -> ScreenResult:
         capacity=capacity_table(case),
         notes=margins.notes,
     )
+
+
+def screen_case(case: str | Path | Case, two_area: bool = False) -> ScreenResult:
+    """The screen a case's grid asks for (``advisor screen``): on its network model's own
+    frequency response where it has one (``grid: {model: network}``,
+    :func:`advisor.network.screen.network_screen`, which needs the extra ``advisor[network]``),
+    else, or with ``two_area``, on its areas and modes (:func:`screen`).
+
+    Raises
+    ------
+    CaseError
+        If the case cannot be loaded, or its network model cannot be screened.
+    """
+    loaded = load_case(case)
+    if loaded.grid is not None and not two_area:
+        from .network.screen import network_screen
+
+        return network_screen(loaded)
+    return screen(loaded)

@@ -266,16 +266,9 @@ def screen_command(
     if table is not None and fmt is not Format.csv:
         raise CaseError.single("--table", "", "applies to --format csv only", table.value)
     from ..margin import with_margin_share
+    from ..screen import screen_case
 
-    loaded = with_margin_share(load_case(case), margin_share)
-    if loaded.grid is not None and not two_area:
-        from ..network.screen import network_screen
-
-        result = network_screen(loaded)
-    else:
-        from ..screen import screen
-
-        result = screen(loaded)
+    result = screen_case(with_margin_share(load_case(case), margin_share), two_area)
     if fmt is Format.json:
         sys.stdout.write(result.to_json() + "\n")
     elif fmt is Format.csv:
