@@ -144,14 +144,12 @@ app = typer.Typer(
 )
 
 
+#: Exit code of bad input (a :class:`~advisor.errors.CaseError`).
 EXIT_BAD_INPUT = 2
-
-
+#: The packaged case a command screens, simulates or draws without a CASE.
 DEFAULT_CASE = "ieee39"
-
-
+#: The packaged case ``advisor optimize`` plans without a CASE.
 DEFAULT_FLEET = "fleet"
-
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -221,8 +219,6 @@ def _windows_text(windows: list[list[float]]) -> str:
 
 #: A job table wider than the terminal is printed in parts, each repeating the row's names.
 _ROW_NAMES = ("job", "mode", "area")
-
-
 #: The narrowest a column of names may be made before it folds [characters].
 NAME_COLUMN_MIN = 12
 

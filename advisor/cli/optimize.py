@@ -24,9 +24,9 @@ from .common import (
     handles_bad_input,
 )
 
+#: Exit code when no plan fits.
 EXIT_INFEASIBLE = 1
-
-
+#: Exit code when the solvers fail.
 EXIT_FAILED = 3
 
 

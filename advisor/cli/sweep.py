@@ -17,8 +17,6 @@ from .common import MarginShareOption, OptFormat, _console, _windows_text, handl
 
 #: What ``advisor sweep --out`` writes.
 SWEEP_TABLES = ("jobs", "fleet", "summary", "plans", "plan_jobs", "plan_summary")
-
-
 SWEEP_FILES = (
     *(f"{t}.{ext}" for t in SWEEP_TABLES for ext in ("csv", "parquet")),
     "scenarios.csv",
