@@ -18,6 +18,7 @@ Settings come from arguments or, for the Slurm scripts, the environment: ``ADVIS
 from __future__ import annotations
 
 import os
+import ssl
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,11 +128,14 @@ class AdvisorClient:
         headers = {"Accept": "application/json"}
         if settings.token:
             headers["Authorization"] = f"Bearer {settings.token}"
+        verify: bool | ssl.SSLContext = settings.verify is not False
+        if isinstance(settings.verify, str):
+            verify = ssl.create_default_context(cafile=settings.verify)
         self._http = httpx.Client(
             base_url=settings.url.rstrip("/"),
             headers=headers,
             timeout=httpx.Timeout(settings.timeout_s),
-            verify=settings.verify,
+            verify=verify,
         )
 
     def close(self) -> None:
