@@ -343,3 +343,19 @@ def test_the_webhook_over_https_with_a_self_signed_certificate(tmp_path):
         server.should_exit = True
         thread.join(timeout=10)
         sock.close()
+
+
+def test_the_webhook_in_its_own_process_asks_the_service_over_http():
+    from advisor.integrations.client import Settings
+    from advisor.integrations.kubernetes import client_admit
+    from tests.test_integrations_double import TOKEN, FakeService
+
+    with FakeService() as service:
+        admit, release = client_admit(Settings(service.url, TOKEN, timeout_s=2))
+        client = client_for(admit)
+        assert response_of(client, "/k8s/validate", pod_review())["allowed"] is True
+        assert service.requests[0]["body"]["idempotency_key"] == "k8s-ml-trainer-0"
+        assert "ml/trainer-0" in service.running
+        release("ml/trainer-0")
+        assert service.requests[-1]["path"] == "/v1/jobs/ml%2Ftrainer-0"
+        assert service.running == {}

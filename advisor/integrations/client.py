@@ -175,8 +175,9 @@ class AdvisorClient:
         except (ValueError, AttributeError):
             return response.text
 
-    def admit(self, idempotency_key: str, job: Mapping[str, Any]) -> dict[str, Any]:
-        """``POST /v1/admissions``: the decision for ``job`` (a case-file job).
+    def admit(self, job: Mapping[str, Any], idempotency_key: str) -> dict[str, Any]:
+        """``POST /v1/admissions``: the decision for ``job`` (a case-file job), asked under
+        ``idempotency_key`` (the argument order of the webhooks' ``admit(job, key)``).
 
         Returns
         -------

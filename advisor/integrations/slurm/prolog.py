@@ -185,7 +185,7 @@ def run(
 
     with AdvisorClient(settings) as client:
         try:
-            decision = client.admit(idempotency_key(env), job)
+            decision = client.admit(job, idempotency_key(env))
         except NoAnswer as exc:
             if settings.on_no_answer == "admit":
                 say(stdout, f"started unscreened (ADVISOR_ON_NO_ANSWER=admit): {exc}")
