@@ -359,3 +359,21 @@ def test_the_webhook_in_its_own_process_asks_the_service_over_http():
         release("ml/trainer-0")
         assert service.requests[-1]["path"] == "/v1/jobs/ml%2Ftrainer-0"
         assert service.running == {}
+
+
+def test_a_pod_of_generate_name_gets_its_jobs_name_written_on_it():
+    admit = FakeAdmit()
+    client = client_for(admit)
+    unnamed = copy.deepcopy(POD)
+    del unnamed["metadata"]["name"]
+    unnamed["metadata"]["generateName"] = "trainer-"
+    response = response_of(client, "/k8s/mutate", pod_review(unnamed))
+    after = patched(unnamed, response)
+    assert after["metadata"]["annotations"]["advisor.grid/job"] == "trainer-705ab4f5"
+    # the validating webhook sees the mutated pod, under another request uid: the same job
+    again = pod_review(after, uid="another-request-uid")
+    assert client.post("/k8s/validate", json=again).json()["response"]["allowed"] is True
+    assert [key for _, key in admit.calls] == ["k8s-ml-trainer-705ab4f5"] * 2
+    gone = pod_review(operation="DELETE", object=None, oldObject=after)
+    response_of(client, "/k8s/validate", gone)
+    assert admit.released == ["ml/trainer-705ab4f5"]

@@ -50,8 +50,12 @@ What the answers do:
   ``failurePolicy: Fail`` hold the pod when the webhook itself does not answer.
 - ``dryRun`` requests reserve nothing (the webhook is declared ``sideEffects: NoneOnDryRun``):
   allowed, with a warning that a dry run is not screened.
-- ``DELETE`` of a pod that is its own job (no ``advisor.grid/job``) releases it, if the router
-  was given ``release``.
+- ``DELETE`` of a pod that is its own job (its size its own: no ``advisor.grid/gpus``) releases
+  it, if the router was given ``release``.
+- a pod of ``generateName`` has no name at admission: its job is named
+  ``<generateName><8 characters of the request uid>``, and the mutating webhook writes that name
+  as ``advisor.grid/job`` on the pod, so that the validating webhook and the pod's ``DELETE``
+  find the same job.
 """
 
 from __future__ import annotations
@@ -346,7 +350,8 @@ def make_router(
         job, key = found
         operation = request.get("operation")
         if operation == "DELETE":
-            own = JOB_ANNOTATION not in (
+            # a pod is its own job when its size is its own (no job total declared)
+            own = ANNOTATIONS["gpus"] not in (
                 ((request.get("oldObject") or {}).get("metadata") or {}).get("annotations") or {}
             )
             if own and not request.get("dryRun"):
@@ -398,6 +403,19 @@ def make_router(
             note = await free(job["name"])
             extra = f" ({note})" if note else ""
             return _refused(uid, f"advisor: {exc}; {instruction}{extra}")
+        metadata = pod.get("metadata") or {}
+        if not (request.get("name") or metadata.get("name")) and JOB_ANNOTATION not in (
+            metadata.get("annotations") or {}
+        ):
+            # a pod of generateName has no name yet: its job's name is written on it, so that
+            # the validating webhook (and the pod's DELETE) find the same job
+            ops.append(
+                {
+                    "op": "add",
+                    "path": _pointer("metadata", "annotations", JOB_ANNOTATION),
+                    "value": job["name"].split("/", 1)[1],
+                }
+            )
         patch = base64.b64encode(json.dumps(ops).encode()).decode()
         return _review(uid, True, patchType="JSONPatch", patch=patch)
 
