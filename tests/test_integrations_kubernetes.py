@@ -32,6 +32,7 @@ from advisor.integrations.client import NoAnswer  # noqa: E402
 from advisor.integrations.kubernetes import make_router  # noqa: E402
 
 UID = "705ab4f5-6393-11e8-b7cc-42010a800002"  # the docs' example request uid
+KEY = f"k8s-ml-trainer-0-{UID}"
 
 USER = {
     "username": "admin",
@@ -184,8 +185,9 @@ def test_an_admitted_pod_is_asked_with_its_job_and_key_and_annotated():
     after = patched(POD, response)
     assert after["metadata"]["annotations"]["advisor.grid/decision"] == "7"
     assert after["spec"] == POD["spec"]
-    job, key = admit.calls[0]
-    assert key == "k8s-ml-trainer-0"
+    assert after["metadata"]["annotations"]["advisor.grid/admission-key"] == KEY
+    assert [key for _, key in admit.calls] == [KEY, KEY]
+    job, _ = admit.calls[0]
     assert job == {
         "name": "ml/trainer-0",
         "site": "north",
@@ -233,7 +235,7 @@ def test_admit_changed_resizes_a_one_pod_job_and_refuses_a_many_pod_one():
     assert response["allowed"] is False
     assert "32 GPUs in all" in response["status"]["message"]
     assert admit.calls[0][0]["gpus"] == 64
-    assert admit.calls[0][1] == "k8s-ml-llm"
+    assert admit.calls[0][1] == f"k8s-ml-llm-{UID}"
     assert admit.released == ["ml/llm"]
 
 
@@ -354,7 +356,7 @@ def test_the_webhook_in_its_own_process_asks_the_service_over_http():
         admit, release = client_admit(Settings(service.url, TOKEN, timeout_s=2))
         client = client_for(admit)
         assert response_of(client, "/k8s/validate", pod_review())["allowed"] is True
-        assert service.requests[0]["body"]["idempotency_key"] == "k8s-ml-trainer-0"
+        assert service.requests[0]["body"]["idempotency_key"] == KEY
         assert "ml/trainer-0" in service.running
         release("ml/trainer-0")
         assert service.requests[-1]["path"] == "/v1/jobs/ml%2Ftrainer-0"
@@ -373,7 +375,33 @@ def test_a_pod_of_generate_name_gets_its_jobs_name_written_on_it():
     # the validating webhook sees the mutated pod, under another request uid: the same job
     again = pod_review(after, uid="another-request-uid")
     assert client.post("/k8s/validate", json=again).json()["response"]["allowed"] is True
-    assert [key for _, key in admit.calls] == ["k8s-ml-trainer-705ab4f5"] * 2
+    assert [key for _, key in admit.calls] == [f"k8s-ml-trainer-705ab4f5-{UID}"] * 2
     gone = pod_review(operation="DELETE", object=None, oldObject=after)
     response_of(client, "/k8s/validate", gone)
     assert admit.released == ["ml/trainer-705ab4f5"]
+
+
+def test_a_pod_made_again_under_its_old_name_is_asked_afresh_and_a_forged_key_is_replaced():
+    admit = FakeAdmit()
+    client = client_for(admit)
+    response_of(client, "/k8s/mutate", pod_review())
+    forged = copy.deepcopy(POD)
+    forged["metadata"]["annotations"]["advisor.grid/admission-key"] = KEY
+    later = pod_review(forged, uid="a-later-request")
+    after = patched(forged, client.post("/k8s/mutate", json=later).json()["response"])
+    assert after["metadata"]["annotations"]["advisor.grid/admission-key"] == (
+        "k8s-ml-trainer-0-a-later-request"
+    )
+    assert [key for _, key in admit.calls] == [KEY, "k8s-ml-trainer-0-a-later-request"]
+
+
+def test_without_an_answer_from_a_service_over_http_the_pod_is_held():
+    from advisor.integrations.client import Settings
+    from advisor.integrations.kubernetes import client_admit
+    from tests.test_integrations_double import silent_server
+
+    with silent_server() as url:
+        admit, _ = client_admit(Settings(url, timeout_s=0.3))
+        response = response_of(client_for(admit, timeout_s=5), "/k8s/mutate", pod_review())
+    assert response["allowed"] is False
+    assert "did not answer POST /v1/admissions within 0.3 s" in response["status"]["message"]

@@ -24,8 +24,12 @@ pod's own ``resources.limits["nvidia.com/gpu"]`` summed over its containers),
 ``advisor.grid/min-gpus``, ``advisor.grid/knob`` (``pad:<s>``), ``advisor.grid/site`` (else the
 router's ``default_site``), ``advisor.grid/gpu-model``, ``advisor.grid/job`` (the job's name
 when several pods make one job: they share one decision; else the pod is the job). The job's
-name in the service is ``<namespace>/<job>``, its idempotency key ``k8s-<namespace>-<job>``, so
-the mutating and the validating webhook, and every pod of one job, see one decision.
+name in the service is ``<namespace>/<job>``. Its idempotency key is
+``k8s-<namespace>-<job>-<request uid>``, made by the mutating webhook and written on the pod as
+``advisor.grid/admission-key`` (overwriting any the owner set), so that the validating webhook
+asks under the same key and sees the same decision, while a pod created again under an old name
+(a StatefulSet's, a manifest applied again) is screened afresh: a replayed key reserves nothing.
+The other pods of a job of several pods find its name running (409) and are allowed.
 
 A pod that declares nothing is allowed and left untouched; so is any object not a pod.
 
@@ -93,6 +97,7 @@ GPU_RESOURCE = "nvidia.com/gpu"
 JOB_ANNOTATION = "advisor.grid/job"
 CONTAINER_ANNOTATION = "advisor.grid/container"
 DECISION_ANNOTATION = "advisor.grid/decision"
+KEY_ANNOTATION = "advisor.grid/admission-key"
 ENV_PERIOD = "ADVISOR_ITERATION_PERIOD_S"
 ENV_DUTY = "ADVISOR_DUTY"
 
@@ -141,7 +146,9 @@ def admission_job(
     Returns
     -------
     (dict, str) or None
-        The case-file job (its ``name`` is ``<namespace>/<job>``) and ``k8s-<namespace>-<job>``;
+        The case-file job (its ``name`` is ``<namespace>/<job>``) and the idempotency key:
+        the pod's ``advisor.grid/admission-key`` if it carries one, else
+        ``k8s-<namespace>-<job>-<request uid>``;
         None for an object that is not a pod or a pod that declares nothing.
 
     Raises
@@ -166,7 +173,8 @@ def admission_job(
     containers = (pod.get("spec") or {}).get("containers") or []
     gpus = sum(_gpus_of(c) for c in containers) or None
     out = decl.job(f"{namespace}/{job}", site=default_site, gpus=gpus)
-    return out, f"k8s-{namespace}-{job}"
+    key = (metadata.get("annotations") or {}).get(KEY_ANNOTATION)
+    return out, key or f"k8s-{namespace}-{job}-{request.get('uid', '')}"
 
 
 def mutation_patch(
@@ -305,13 +313,18 @@ def make_router(
     """
     router = APIRouter(dependencies=list(dependencies or []))
 
-    async def decide(job: dict[str, Any], key: str) -> dict[str, Any] | None:
-        """The decision, or None when there was no answer in time."""
+    async def decide(job: dict[str, Any], key: str) -> tuple[dict[str, Any] | None, str]:
+        """The decision, or None and why there was no answer.
+
+        A decision that comes after the timeout is kept by the service under ``key``."""
         try:
             with anyio.fail_after(timeout_s):
-                return await anyio.to_thread.run_sync(admit, job, key, abandon_on_cancel=True)
-        except (TimeoutError, NoAnswer):
-            return None
+                answer = await anyio.to_thread.run_sync(admit, job, key, abandon_on_cancel=True)
+        except TimeoutError:
+            return None, f"the admission service did not answer within {timeout_s:g} s"
+        except NoAnswer as exc:
+            return None, str(exc)
+        return answer, ""
 
     async def free(name: str) -> str | None:
         """Release ``name``; None when done (or no ``release``), else what went wrong."""
@@ -349,6 +362,8 @@ def make_router(
             return _review(uid, True)
         job, key = found
         operation = request.get("operation")
+        if mutate and operation == "CREATE":
+            key = f"k8s-{job['name'].replace('/', '-', 1)}-{uid}"
         if operation == "DELETE":
             # a pod is its own job when its size is its own (no job total declared)
             own = ANNOTATIONS["gpus"] not in (
@@ -363,13 +378,13 @@ def make_router(
         if request.get("dryRun"):
             return _review(uid, True, warnings=["advisor: a dry run is not screened"])
         try:
-            decision = await decide(job, key)
+            decision, why = await decide(job, key)
         except ServiceRefused as exc:
             if exc.status == 409:
                 return _review(uid, True, warnings=[f"advisor: {job['name']} already runs"])
             return _refused(uid, f"advisor: {exc}")
         if decision is None:
-            note = f"advisor: the admission service did not answer within {timeout_s:g} s"
+            note = f"advisor: {why}"
             if on_no_answer == "admit":
                 return _review(uid, True, warnings=[f"{note}; started unscreened"])
             return _refused(uid, f"{note}; held (on_no_answer=hold)")
@@ -403,6 +418,9 @@ def make_router(
             note = await free(job["name"])
             extra = f" ({note})" if note else ""
             return _refused(uid, f"advisor: {exc}; {instruction}{extra}")
+        ops.append(
+            {"op": "add", "path": _pointer("metadata", "annotations", KEY_ANNOTATION), "value": key}
+        )
         metadata = pod.get("metadata") or {}
         if not (request.get("name") or metadata.get("name")) and JOB_ANNOTATION not in (
             metadata.get("annotations") or {}
