@@ -124,9 +124,12 @@ class FakeAdmit:
         self.change = change or {}
         self.calls: list[tuple[dict[str, Any], str]] = []
         self.released: list[str] = []
+        self.actors: list[str] = []
 
-    def __call__(self, job: dict[str, Any], key: str) -> dict[str, Any]:
+    def __call__(self, body: dict[str, Any], actor: str) -> dict[str, Any]:
+        job, key = body["job"], body["idempotency_key"]
         self.calls.append((job, key))
+        self.actors.append(actor)
         fixed = {**job, **self.change} if self.outcome != "defer" else None
         return {
             "decision_id": 7,
@@ -187,6 +190,7 @@ def test_an_admitted_pod_is_asked_with_its_job_and_key_and_annotated():
     assert after["spec"] == POD["spec"]
     assert after["metadata"]["annotations"]["advisor.grid/admission-key"] == KEY
     assert [key for _, key in admit.calls] == [KEY, KEY]
+    assert admit.actors == ["k8s-webhook:admin"] * 2
     job, _ = admit.calls[0]
     assert job == {
         "name": "ml/trainer-0",
@@ -277,7 +281,7 @@ def test_a_dry_run_reserves_nothing_and_a_delete_releases():
 def test_without_an_answer_the_pod_is_held_by_default_or_admitted_if_told():
     stop = threading.Event()
 
-    def silent(job, key):
+    def silent(body, actor):
         stop.wait(5)
         raise NoAnswer("never")
 
@@ -293,7 +297,7 @@ def test_without_an_answer_the_pod_is_held_by_default_or_admitted_if_told():
     finally:
         stop.set()
 
-    def unreachable(job, key):
+    def unreachable(body, actor):
         raise NoAnswer("connection refused")
 
     assert response_of(client_for(unreachable), "/k8s/mutate", pod_review())["allowed"] is False
@@ -405,3 +409,22 @@ def test_without_an_answer_from_a_service_over_http_the_pod_is_held():
         response = response_of(client_for(admit, timeout_s=5), "/k8s/mutate", pod_review())
     assert response["allowed"] is False
     assert "did not answer POST /v1/admissions within 0.3 s" in response["status"]["message"]
+
+
+def test_a_refusal_with_a_status_refuses_the_pod_and_a_409_allows_it():
+    class Refusal(Exception):
+        def __init__(self, status, detail):
+            self.status, self.detail = status, detail
+
+    def refuse(status):
+        def admit(body, actor):
+            raise Refusal(status, "the detail")
+
+        return admit
+
+    response = response_of(client_for(refuse(422)), "/k8s/validate", pod_review())
+    assert response["allowed"] is False
+    assert "(422): the detail" in response["status"]["message"]
+    response = response_of(client_for(refuse(409)), "/k8s/validate", pod_review())
+    assert response["allowed"] is True
+    assert "already decided: the detail" in response["warnings"][0]

@@ -4,9 +4,11 @@ is created, and ``admit_changed`` is applied to it as a JSONPatch.
 ``make_router(admit)`` gives a FastAPI router with ``POST /k8s/validate`` (for a
 ``ValidatingWebhookConfiguration``) and ``POST /k8s/mutate`` (for a
 ``MutatingWebhookConfiguration``), which ``advisor serve`` includes (its ``--tls-cert`` /
-``--tls-key`` serve them over HTTPS, which the API server requires). ``admit(job,
-idempotency_key)`` is the service's admission (the contract's ``POST /v1/admissions`` body and
-answer, as plain dicts); :func:`client_admit` makes one that asks a service over HTTP instead.
+``--tls-key`` serve them over HTTPS, which the API server requires). ``admit(body, actor)`` is
+the service's admission: ``body`` the contract's ``POST /v1/admissions`` body
+(``{"idempotency_key", "job"}``), ``actor`` who asked, the answer the decision, as plain dicts;
+a refusal is an exception with an HTTP ``status`` (and ``detail``). :func:`client_admit` makes
+one that asks a service over HTTP instead.
 
 The format (kube-apiserver Admission v1, https://kubernetes.io/docs/reference/config-api/
 apiserver-admission.v1/, and "Dynamic Admission Control", https://kubernetes.io/docs/reference/
@@ -101,6 +103,8 @@ KEY_ANNOTATION = "advisor.grid/admission-key"
 ENV_PERIOD = "ADVISOR_ITERATION_PERIOD_S"
 ENV_DUTY = "ADVISOR_DUTY"
 
+#: ``admit(body, actor) -> decision``: ``body`` is ``POST /v1/admissions``'s (``idempotency_key``,
+#: ``job``), ``actor`` the name recorded as who asked (``k8s-webhook:<the pod's creator>``)
 Admit = Callable[[dict[str, Any], str], dict[str, Any]]
 Release = Callable[[str], Any]
 
@@ -270,9 +274,15 @@ def _matches(asked: Mapping[str, Any], fixed: Mapping[str, Any]) -> bool:
 
 
 def client_admit(settings: Settings) -> tuple[Admit, Release]:
-    """``admit`` and ``release`` that ask a service over HTTP (the webhook in its own process)."""
+    """``admit`` and ``release`` that ask a service over HTTP (the webhook in its own process;
+    the actor is then the token's, and the argument dropped)."""
     client = AdvisorClient(settings)
-    return client.admit, client.release
+
+    def admit(body: dict[str, Any], actor: str) -> dict[str, Any]:
+        del actor
+        return client.admit(body["job"], body["idempotency_key"])
+
+    return admit, client.release
 
 
 def _review(uid: str, allowed: bool, **fields: Any) -> dict[str, Any]:
@@ -299,7 +309,8 @@ def make_router(
     Parameters
     ----------
     admit : callable
-        ``admit(job, idempotency_key) -> decision`` (the contract's ``POST /v1/admissions``).
+        ``admit(body, actor) -> decision`` (the contract's ``POST /v1/admissions`` body and
+        answer; a refusal raised with an HTTP ``status``).
     release : callable, optional
         ``release(job_id)``, called on the ``DELETE`` of a pod that is its own job.
     default_site : str, optional
@@ -313,13 +324,16 @@ def make_router(
     """
     router = APIRouter(dependencies=list(dependencies or []))
 
-    async def decide(job: dict[str, Any], key: str) -> tuple[dict[str, Any] | None, str]:
+    async def decide(
+        job: dict[str, Any], key: str, actor: str
+    ) -> tuple[dict[str, Any] | None, str]:
         """The decision, or None and why there was no answer.
 
         A decision that comes after the timeout is kept by the service under ``key``."""
         try:
             with anyio.fail_after(timeout_s):
-                answer = await anyio.to_thread.run_sync(admit, job, key, abandon_on_cancel=True)
+                body = {"idempotency_key": key, "job": job}
+                answer = await anyio.to_thread.run_sync(admit, body, actor, abandon_on_cancel=True)
         except TimeoutError:
             return None, f"the admission service did not answer within {timeout_s:g} s"
         except NoAnswer as exc:
@@ -378,11 +392,20 @@ def make_router(
         if request.get("dryRun"):
             return _review(uid, True, warnings=["advisor: a dry run is not screened"])
         try:
-            decision, why = await decide(job, key)
-        except ServiceRefused as exc:
-            if exc.status == 409:
-                return _review(uid, True, warnings=[f"advisor: {job['name']} already runs"])
-            return _refused(uid, f"advisor: {exc}")
+            user = (request.get("userInfo") or {}).get("username")
+            decision, why = await decide(job, key, f"k8s-webhook:{user}" if user else "k8s-webhook")
+        except Exception as exc:
+            # the service's refusals (ServiceRefused over HTTP; the service's own AdmitError in
+            # process) carry an HTTP status; a 409 is a decision already made for this job or
+            # key: the job's name running (another pod of its job), or this request's key
+            # asked again by the validating webhook with the pod as the mutation made it
+            status = getattr(exc, "status", None)
+            if not isinstance(status, int):
+                raise
+            detail = getattr(exc, "detail", exc)
+            if status == 409:
+                return _review(uid, True, warnings=[f"advisor: already decided: {detail}"])
+            return _refused(uid, f"advisor: the service refused the request ({status}): {detail}")
         if decision is None:
             note = f"advisor: {why}"
             if on_no_answer == "admit":
