@@ -249,13 +249,13 @@ def test_gpus_from_scontrol_reads_alloc_tres_typed_or_not():
 
 def test_prolog_holds_a_deferred_job_with_the_reason(tmp_path):
     def defer(job):
-        return "defer", None, None, {"gpus": 4}
+        return "defer", None, None, {"gpus": 4, "text": "run 4 GPUs of 8"}
 
     with FakeService(defer) as service:
         rc, _, err = run_prolog(slurm_env(service.url, tmp_path))
         assert rc == 1
         assert "deferred: defer by the test double" in err
-        assert "{'gpus': 4}" in err
+        assert "the change that would fit: run 4 GPUs of 8" in err
         assert service.running == {}
 
 

@@ -17,6 +17,7 @@ Settings come from arguments or, for the Slurm scripts, the environment: ``ADVIS
 
 from __future__ import annotations
 
+import json
 import os
 import ssl
 from collections.abc import Mapping
@@ -34,6 +35,7 @@ __all__ = [
     "NoAnswerPolicy",
     "ServiceRefused",
     "Settings",
+    "change_text",
 ]
 
 #: What an integration does when the service does not answer: hold the job, or admit it.
@@ -41,6 +43,16 @@ NoAnswerPolicy = Literal["hold", "admit"]
 
 #: Default timeout of one call to the service [s].
 DEFAULT_TIMEOUT_S = 5.0
+
+
+def change_text(change: Any) -> str:
+    """A deferred decision's ``change`` in words: its ``text`` (the service's wording, e.g.
+    ``run 16,992 GPUs of 450,000``), else its JSON; ``""`` for none."""
+    if not change:
+        return ""
+    if isinstance(change, Mapping) and isinstance(change.get("text"), str):
+        return change["text"]
+    return json.dumps(change)
 
 
 class NoAnswer(RuntimeError):

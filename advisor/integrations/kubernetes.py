@@ -81,6 +81,7 @@ from advisor.integrations.client import (
     NoAnswerPolicy,
     ServiceRefused,
     Settings,
+    change_text,
 )
 from advisor.integrations.declaration import ANNOTATIONS, DeclarationError, from_annotations
 
@@ -415,7 +416,7 @@ def make_router(
         reason = decision.get("reason") or ""
         if outcome == "defer":
             change = decision.get("change")
-            extra = f"; the change that would fit: {json.dumps(change)}" if change else ""
+            extra = f"; the change that would fit: {change_text(change)}" if change else ""
             return _refused(uid, f"advisor: deferred: {reason}{extra}")
         if outcome not in ("admit", "admit_changed"):
             return _refused(uid, f"advisor: unknown outcome {outcome!r}")

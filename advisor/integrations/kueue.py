@@ -50,7 +50,6 @@ Run as ``python -m advisor.integrations.kueue`` (in-cluster, or ``KUBECONFIG``),
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import sys
@@ -65,6 +64,7 @@ from advisor.integrations.client import (
     NoAnswerPolicy,
     ServiceRefused,
     Settings,
+    change_text,
 )
 from advisor.integrations.declaration import DeclarationError, from_annotations
 from advisor.integrations.kubernetes import GPU_RESOURCE
@@ -247,7 +247,7 @@ class Controller:
             return "Ready", f"advisor: admitted: {reason}", None, updates
         if outcome == "defer":
             change = decision.get("change")
-            extra = f"; the change that would fit: {json.dumps(change)}" if change else ""
+            extra = f"; the change that would fit: {change_text(change)}" if change else ""
             return "Retry", f"advisor: deferred: {reason}{extra}", self.retry_after_s, None
         if outcome != "admit_changed":
             return "Retry", f"advisor: unknown outcome {outcome!r}", self.no_answer_retry_s, None

@@ -51,7 +51,13 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any, TextIO
 
-from advisor.integrations.client import AdvisorClient, NoAnswer, ServiceRefused, Settings
+from advisor.integrations.client import (
+    AdvisorClient,
+    NoAnswer,
+    ServiceRefused,
+    Settings,
+    change_text,
+)
 from advisor.integrations.declaration import (
     PREFIX,
     Declaration,
@@ -206,7 +212,7 @@ def run(
             return START
         if outcome == "defer":
             change = decision.get("change")
-            extra = f"; the change that would fit: {change}" if change else ""
+            extra = f"; the change that would fit: {change_text(change)}" if change else ""
             say(stderr, f"deferred: {reason}{extra}")
             return HOLD
         if outcome != "admit_changed":
