@@ -352,12 +352,12 @@ def test_the_webhook_over_https_with_a_self_signed_certificate(tmp_path):
 
 
 def test_the_webhook_in_its_own_process_asks_the_service_over_http():
-    from advisor.integrations.client import Settings
+    from advisor.integrations.client import AdvisorClient, Settings
     from advisor.integrations.kubernetes import client_admit
     from tests.test_integrations_double import TOKEN, FakeService
 
-    with FakeService() as service:
-        admit, release = client_admit(Settings(service.url, TOKEN, timeout_s=2))
+    with FakeService() as service, AdvisorClient(Settings(service.url, TOKEN, timeout_s=2)) as http:
+        admit, release = client_admit(http)
         client = client_for(admit)
         assert response_of(client, "/k8s/validate", pod_review())["allowed"] is True
         assert service.requests[0]["body"]["idempotency_key"] == KEY
@@ -400,12 +400,12 @@ def test_a_pod_made_again_under_its_old_name_is_asked_afresh_and_a_forged_key_is
 
 
 def test_without_an_answer_from_a_service_over_http_the_pod_is_held():
-    from advisor.integrations.client import Settings
+    from advisor.integrations.client import AdvisorClient, Settings
     from advisor.integrations.kubernetes import client_admit
     from tests.test_integrations_double import silent_server
 
-    with silent_server() as url:
-        admit, _ = client_admit(Settings(url, timeout_s=0.3))
+    with silent_server() as url, AdvisorClient(Settings(url, timeout_s=0.3)) as http:
+        admit, _ = client_admit(http)
         response = response_of(client_for(admit, timeout_s=5), "/k8s/mutate", pod_review())
     assert response["allowed"] is False
     assert "did not answer POST /v1/admissions within 0.3 s" in response["status"]["message"]

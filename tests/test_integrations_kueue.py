@@ -206,8 +206,20 @@ def custom_objects(url: str) -> Any:
     return kubernetes.client.CustomObjectsApi(kubernetes.client.ApiClient(configuration))
 
 
+#: The service clients the tests made, closed after each test.
+CLIENTS: list[AdvisorClient] = []
+
+
+@pytest.fixture(autouse=True)
+def _close_clients():
+    yield
+    while CLIENTS:
+        CLIENTS.pop().close()
+
+
 def controller(api_url: str, service_url: str, **options: Any) -> Controller:
     service = AdvisorClient(Settings(service_url, TOKEN, timeout_s=0.5))
+    CLIENTS.append(service)
     return Controller(
         custom_objects(api_url), service.admit, service.release, default_site="north", **options
     )

@@ -80,7 +80,6 @@ from advisor.integrations.client import (
     NoAnswer,
     NoAnswerPolicy,
     ServiceRefused,
-    Settings,
     change_text,
 )
 from advisor.integrations.declaration import ANNOTATIONS, DeclarationError, from_annotations
@@ -274,10 +273,10 @@ def _matches(asked: Mapping[str, Any], fixed: Mapping[str, Any]) -> bool:
     )
 
 
-def client_admit(settings: Settings) -> tuple[Admit, Release]:
-    """``admit`` and ``release`` that ask a service over HTTP (the webhook in its own process;
-    the actor is then the token's, and the argument dropped)."""
-    client = AdvisorClient(settings)
+def client_admit(client: AdvisorClient) -> tuple[Admit, Release]:
+    """``admit`` and ``release`` that ask a service over HTTP through ``client`` (the webhook in
+    its own process; the actor is then the token's, and the argument dropped). The caller
+    closes ``client``."""
 
     def admit(body: dict[str, Any], actor: str) -> dict[str, Any]:
         del actor
