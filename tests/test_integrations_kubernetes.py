@@ -428,3 +428,23 @@ def test_a_refusal_with_a_status_refuses_the_pod_and_a_409_allows_it():
     response = response_of(client_for(refuse(409)), "/k8s/validate", pod_review())
     assert response["allowed"] is True
     assert "already decided: the detail" in response["warnings"][0]
+
+
+def test_a_release_refused_is_said_and_an_unknown_job_is_no_error():
+    class Refusal(Exception):
+        def __init__(self, status):
+            self.status, self.detail = status, "no"
+
+    def releaser(status):
+        def release(job_id):
+            raise Refusal(status)
+
+        return release
+
+    gone = pod_review(operation="DELETE", object=None, oldObject=copy.deepcopy(POD))
+    for status, warned in ((404, False), (403, True)):
+        app = fastapi.FastAPI()
+        app.include_router(make_router(FakeAdmit(), release=releaser(status)))
+        response = response_of(TestClient(app), "/k8s/validate", gone)
+        assert response["allowed"] is True
+        assert ("warnings" in response) is warned

@@ -79,7 +79,6 @@ from advisor.integrations.client import (
     AdvisorClient,
     NoAnswer,
     NoAnswerPolicy,
-    ServiceRefused,
     change_text,
 )
 from advisor.integrations.declaration import ANNOTATIONS, DeclarationError, from_annotations
@@ -347,8 +346,14 @@ def make_router(
         try:
             with anyio.fail_after(timeout_s):
                 await anyio.to_thread.run_sync(release, name, abandon_on_cancel=True)
-        except (TimeoutError, NoAnswer, ServiceRefused) as exc:
+        except (TimeoutError, NoAnswer) as exc:
             return f"advisor: {name} could not be released, its lines stay reserved: {exc}"
+        except Exception as exc:  # a refusal with an HTTP status (404: nothing held)
+            status = getattr(exc, "status", None)
+            if not isinstance(status, int):
+                raise
+            if status != 404:
+                return f"advisor: {name} could not be released ({status}): {exc}"
         return None
 
     def _request_of(review: Any) -> dict[str, Any]:
