@@ -444,7 +444,11 @@ def test_a_release_refused_is_said_and_an_unknown_job_is_no_error():
     gone = pod_review(operation="DELETE", object=None, oldObject=copy.deepcopy(POD))
     for status, warned in ((404, False), (403, True)):
         app = fastapi.FastAPI()
-        app.include_router(make_router(FakeAdmit(), release=releaser(status)))
+        app.include_router(make_router(FakeAdmit(), release=releaser(status), default_site="x"))
         response = response_of(TestClient(app), "/k8s/validate", gone)
         assert response["allowed"] is True
         assert ("warnings" in response) is warned
+    # a deletion is never refused, even of a pod whose declaration is wrong (no site here)
+    app = fastapi.FastAPI()
+    app.include_router(make_router(FakeAdmit(), release=releaser(404)))
+    assert response_of(TestClient(app), "/k8s/validate", gone)["allowed"] is True

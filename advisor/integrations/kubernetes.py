@@ -373,14 +373,18 @@ def make_router(
     async def handle(review: Any, mutate: bool) -> dict[str, Any]:
         request = _request_of(review)
         uid = str(request["uid"])
+        operation = request.get("operation")
+        if operation not in ("CREATE", "DELETE"):
+            return _review(uid, True)
         try:
             found = admission_job(request, default_site)
         except DeclarationError as exc:
+            if operation == "DELETE":  # a deletion is never refused
+                return _review(uid, True)
             return _refused(uid, f"advisor: {exc.message}")
         if found is None:
             return _review(uid, True)
         job, key = found
-        operation = request.get("operation")
         if mutate and operation == "CREATE":
             key = f"k8s-{job['name'].replace('/', '-', 1)}-{uid}"
         if operation == "DELETE":
@@ -391,8 +395,6 @@ def make_router(
             if own and not request.get("dryRun"):
                 note = await free(job["name"])
                 return _review(uid, True, warnings=[note] if note else None)
-            return _review(uid, True)
-        if operation != "CREATE":
             return _review(uid, True)
         if request.get("dryRun"):
             return _review(uid, True, warnings=["advisor: a dry run is not screened"])
