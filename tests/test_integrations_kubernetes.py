@@ -323,6 +323,11 @@ def test_the_webhook_over_https_with_a_self_signed_certificate(tmp_path):
 
     app = fastapi.FastAPI()
     app.include_router(make_router(FakeAdmit("defer"), default_site="north"))
+
+    @app.post("/v1/admissions")
+    def admissions(body: dict) -> dict:  # the contract's route, for the client's TLS settings
+        return FakeAdmit()(body, "test")
+
     sock = socket.socket()
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
@@ -345,6 +350,19 @@ def test_the_webhook_over_https_with_a_self_signed_certificate(tmp_path):
         assert answer.json()["response"]["allowed"] is False
         with pytest.raises(httpx.ConnectError, match="CERTIFICATE_VERIFY_FAILED"):
             httpx.post(url, json=pod_review(), timeout=10)  # the system's roots do not know it
+        # the schedulers' client: ADVISOR_CA verifies the service; without it, no answer (held)
+        from advisor.integrations.client import AdvisorClient, NoAnswer, Settings
+
+        base = f"https://127.0.0.1:{port}"
+        job = {"name": "j", "site": "north", "gpus": 8, "iteration_period_s": 2.0, "duty": 0.5}
+        settings = Settings.from_env({"ADVISOR_URL": base, "ADVISOR_CA": str(ca_file)})
+        with AdvisorClient(settings) as client:
+            assert client.admit(job, "k1")["outcome"] == "admit"
+        with (
+            AdvisorClient(Settings.from_env({"ADVISOR_URL": base})) as client,
+            pytest.raises(NoAnswer, match="CERTIFICATE_VERIFY_FAILED"),
+        ):
+            client.admit(job, "k2")
     finally:
         server.should_exit = True
         thread.join(timeout=10)
