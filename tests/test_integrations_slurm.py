@@ -407,3 +407,24 @@ def test_the_shell_wrapper_runs_the_prolog_with_its_settings_file(tmp_path):
         assert done.returncode == 0, done.stderr
         assert "admitted" in done.stdout
         assert service.requests[0]["body"]["job"]["site"] == "north"
+
+
+def test_settings_from_the_environment_and_their_errors(tmp_path):
+    from advisor.integrations.client import Settings
+
+    token = tmp_path / "token"
+    token.write_text("secret-token\n", encoding="utf-8")
+    env = {"ADVISOR_URL": "https://a:8750", "ADVISOR_TOKEN_FILE": str(token)}
+    settings = Settings.from_env(env)
+    assert (settings.token, settings.timeout_s, settings.on_no_answer) == (
+        "secret-token",
+        5.0,
+        "hold",
+    )
+    with pytest.raises(ValueError, match="ADVISOR_URL is not set"):
+        Settings.from_env({})
+    with pytest.raises(ValueError, match="ADVISOR_ON_NO_ANSWER='maybe'"):
+        Settings.from_env({**env, "ADVISOR_ON_NO_ANSWER": "maybe"})
+    with pytest.raises(ValueError, match="ADVISOR_TIMEOUT_S='-1'"):
+        Settings.from_env({**env, "ADVISOR_TIMEOUT_S": "-1"})
+    assert "secret-token" not in repr(settings)  # a logged Settings shows no token

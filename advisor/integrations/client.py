@@ -21,7 +21,7 @@ import json
 import os
 import ssl
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import quote
@@ -87,7 +87,7 @@ class Settings:
     """
 
     url: str
-    token: str | None = None
+    token: str | None = field(default=None, repr=False)  # never in a log line
     timeout_s: float = DEFAULT_TIMEOUT_S
     on_no_answer: NoAnswerPolicy = "hold"
     verify: bool | str = True
