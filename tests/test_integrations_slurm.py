@@ -245,6 +245,7 @@ def test_gpus_from_scontrol_reads_alloc_tres_typed_or_not():
     assert prolog.gpus_from_scontrol("AllocTRES=gres/gpu:a100=2,gres/gpu:h100=6") == 8
     assert prolog.gpus_from_scontrol("AllocTRES= ReqTRES=cpu=1,gres/gpu=3") == 3
     assert prolog.gpus_from_scontrol("AllocTRES=cpu=8,mem=1G") is None
+    assert prolog.gpus_from_scontrol("AllocTRES=cpu=8,gres/gpu=x,gres/gpu:h100=2") == 2
 
 
 def test_prolog_holds_a_deferred_job_with_the_reason(tmp_path):

@@ -95,10 +95,15 @@ def gpus_from_scontrol(text: str) -> int | None:
         match = re.search(rf"\b{field}=(\S*)", text)
         if not match or not match.group(1) or match.group(1) == "(null)":
             continue
-        entries = dict(item.partition("=")[::2] for item in match.group(1).split(","))
+        entries = {}
+        for item in match.group(1).split(","):
+            key, _, value = item.partition("=")
+            count = re.match(r"\d+", value)
+            if count:
+                entries[key] = int(count.group())
         if "gres/gpu" in entries:
-            return int(entries["gres/gpu"])
-        typed = [int(v) for k, v in entries.items() if k.startswith("gres/gpu:")]
+            return entries["gres/gpu"]
+        typed = [v for k, v in entries.items() if k.startswith("gres/gpu:")]
         if typed:
             return sum(typed)
     return None
