@@ -213,6 +213,10 @@ def test_a_scenario_hour_changes_the_screen(service):
     assert r.status_code == 200
     after = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
     assert after["scenario"] == {"hour": "h7", "values": values}
+    d = post(client, tokens, key="k2", name="j2").json()
+    assert d["scenario"] == {"hour": "h7", "values": values}  # recorded with the decision
+    audit = client.get("/v1/decisions", headers=tokens.header("viewer")).json()
+    assert [r["scenario"] for r in audit] == [{}, {"hour": "h7", "values": values}]
     key = ("coastal", "coastal")
     dev = {(m["mode"], m["area"]): m["deviation_mhz"] for m in before}
     dev_after = {(m["mode"], m["area"]): m["deviation_mhz"] for m in after["margins"]}

@@ -122,8 +122,8 @@ class LiveService:
 
 
 @pytest.fixture
-def live(tmp_path):
-    service = LiveService(tmp_path)
+def live(tmp_path, request):
+    service = LiveService(tmp_path, workers=getattr(request, "param", 1))
     yield service
     service.close()
 
@@ -140,6 +140,7 @@ def _fire(client: httpx.Client, bodies: list[dict]) -> list[httpx.Response]:
         return list(pool.map(one, bodies))
 
 
+@pytest.mark.parametrize("live", [1, 2], indirect=True, ids=["one-worker", "two-workers"])
 def test_fifty_racing_requests_for_the_last_margin_admit_exactly_k(live):
     # 40 000 H100 at ohio, T = 2 s, d = 0.8, fixed, min_gpus = gpus: one such job deviates
     # d1 per mode and area (its screen), n of them n*d1 under the envelope rule, so exactly

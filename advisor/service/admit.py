@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -140,12 +141,52 @@ def running_jobs(session: Session) -> list[tuple[JobRow, Job]]:
     return [(row, Job.model_validate(row.job)) for row in rows]
 
 
+#: Cases at a scenario, kept by (case, values): the library keeps its per-case work (the grid,
+#: each job's lines) by the case object, so the same hour must give the same object.
+_SCENARIO_CASES: OrderedDict[tuple[int, str], tuple[Case, Case]] = OrderedDict()
+_SCENARIO_CASES_KEPT = 4
+
+
+#: The running fleet's jobs as of one state of the fleet row (the database's URL, the row's
+#: version and time, read under the lock), so an admission does not re-read and re-validate
+#: every running job: any change of the fleet bumps the version in the same transaction.
+_FLEET_JOBS: dict[str, tuple[tuple[int, Any], list[Job]]] = {}
+
+
+def fleet_jobs(session: Session, fleet) -> list[Job]:
+    """The running jobs at the locked ``fleet`` row's state, in the order admitted."""
+    where = str(session.get_bind().url)
+    state = (fleet.version, fleet.updated_at)
+    kept = _FLEET_JOBS.get(where)
+    if kept is not None and kept[0] == state:
+        return list(kept[1])
+    jobs = [j for _, j in running_jobs(session)]
+    _FLEET_JOBS[where] = (state, jobs)
+    return list(jobs)
+
+
 def scenario_case(case: Case, scenario: dict[str, Any]) -> Case:
-    """The case at the grid's hour of now (``with_scenario``), or the case itself."""
+    """The case at the grid's hour of now (``with_scenario``), or the case itself; the same
+    object for the same values (the last few kept).
+
+    Raises
+    ------
+    CaseError
+        For a column the case has no mode or area for, or a value out of range.
+    """
     values = (scenario or {}).get("values") or {}
     if not values:
         return case
-    return _library().with_scenario(case, values)
+    key = (id(case), json.dumps(values, sort_keys=True))
+    kept = _SCENARIO_CASES.get(key)
+    if kept is not None and kept[0] is case:
+        _SCENARIO_CASES.move_to_end(key)
+        return kept[1]
+    out = _library().with_scenario(case, values)
+    _SCENARIO_CASES[key] = (case, out)
+    while len(_SCENARIO_CASES) > _SCENARIO_CASES_KEPT:
+        _SCENARIO_CASES.popitem(last=False)
+    return out
 
 
 def request_sha256(body: dict[str, Any]) -> str:
@@ -160,7 +201,7 @@ def _response(row: DecisionRow, replayed: bool) -> dict[str, Any]:
     return out
 
 
-def _decision_body(decision, case_hash: str) -> dict[str, Any]:
+def _decision_body(decision, case_hash: str, scenario: dict[str, Any]) -> dict[str, Any]:
     d = decision.to_json()
     job = d.get("job")
     return {
@@ -175,6 +216,7 @@ def _decision_body(decision, case_hash: str) -> dict[str, Any]:
         "change": d.get("change"),
         "case_hash": case_hash,
         "advisor_version": __version__,
+        "scenario": scenario or {},  # the grid's hour it was decided at (empty: the case's)
     }
 
 
@@ -212,9 +254,13 @@ def _record(
 
 
 def _refresh_margins(session: Session, fleet, case: Case, jobs: list[Job]) -> None:
+    """The fleet row after a change: the margins of ``jobs`` (the fleet as it now runs), a new
+    version; ``jobs`` kept for the next admission under the new state (a state that is never
+    committed is never read back, so never hit)."""
     fleet.margins = jsonable(_library().fleet_margins(case, jobs))
     fleet.version += 1
     fleet.updated_at = utc_now()
+    _FLEET_JOBS[str(session.get_bind().url)] = ((fleet.version, fleet.updated_at), list(jobs))
 
 
 # ---- the writers ---------------------------------------------------------------------------------
@@ -258,13 +304,13 @@ def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -
                 f"(decision {seen.id}); use a new key for a new request",
             )
         return _response(seen, replayed=True)
-    running = running_jobs(session)
-    if any(row.job_id == job.name for row, _ in running):
+    if session.get(JobRow, job.name) is not None:
         raise AdmitError(409, f"job {job.name!r} is already running; release it first")
+    running = fleet_jobs(session, fleet)
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
-    decision = lib.decide(now_case, [j for _, j in running], job)
-    response = _decision_body(decision, lib.case_hash(case))
+    decision = lib.decide(now_case, running, job)
+    response = _decision_body(decision, lib.case_hash(case), fleet.scenario)
     row = _record(session, "admission", request, response, actor, key)
     if decision.job is not None:
         session.add(
@@ -276,7 +322,7 @@ def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -
                 admitted_at=row.created_at,
             )
         )
-        _refresh_margins(session, fleet, now_case, [j for _, j in running] + [decision.job])
+        _refresh_margins(session, fleet, now_case, [*running, decision.job])
     return _response(row, replayed=False)
 
 
@@ -303,14 +349,15 @@ def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
     decision = lib.decide(now_case, others, lib.fixed_job(resized))
-    response = _decision_body(decision, lib.case_hash(case))
+    response = _decision_body(decision, lib.case_hash(case), fleet.scenario)
     response["job_id"] = job_id
     body = {"job_id": job_id, "gpus": gpus}
     drow = _record(session, "resize", body, response, actor)
     if decision.job is not None:
         row.job = job_data(decision.job)
         row.decision_id = drow.id
-        _refresh_margins(session, fleet, now_case, [*others, decision.job])
+        now_running = [decision.job if r.job_id == job_id else j for r, j in running]
+        _refresh_margins(session, fleet, now_case, now_running)
     return _response(drow, replayed=False)
 
 

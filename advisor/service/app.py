@@ -356,14 +356,15 @@ def create_app(
         """The status page: margins per mode and area, the jobs, the last decisions."""
         return HTMLResponse(render_status(status_data(db, case.name, case_hash)))
 
-    _include_k8s(app, do_admit, scheduler, open_=k8s_webhook_open)
+    _include_k8s(app, db, case, do_admit, scheduler, open_=k8s_webhook_open)
     return app
 
 
-def _include_k8s(app: FastAPI, do_admit, scheduler, open_: bool) -> None:
+def _include_k8s(app: FastAPI, db: Database, case: Case, do_admit, scheduler, open_: bool) -> None:
     """The Kubernetes webhooks (``advisor.integrations.kubernetes``, where it is installed):
-    ``make_router(admit)`` with ``admit(body, actor_name) -> decision``; the scheduler role's
-    token is asked unless ``open_``."""
+    ``make_router(admit, release=..., dependencies=...)`` with ``admit(job, idempotency_key)``
+    and ``release(job_id)``; the scheduler role's token is asked unless ``open_``. The webhooks'
+    decisions are recorded with the actor ``kubernetes-webhook``."""
     if (
         importlib.util.find_spec("advisor.integrations") is None
         or importlib.util.find_spec("advisor.integrations.kubernetes") is None
@@ -371,11 +372,17 @@ def _include_k8s(app: FastAPI, do_admit, scheduler, open_: bool) -> None:
         return
     from ..integrations.kubernetes import make_router
 
-    def admit(body: dict[str, Any], actor_name: str) -> dict[str, Any]:
-        return do_admit(body, Actor(actor_name, "scheduler"))
+    actor = Actor("kubernetes-webhook", "scheduler")
+
+    def admit(job: dict[str, Any], idempotency_key: str) -> dict[str, Any]:
+        return do_admit({"idempotency_key": idempotency_key, "job": job}, actor)
+
+    def release(job_id: str) -> dict[str, Any]:
+        with db.write() as s:
+            return admission.release(s, case, job_id, actor)
 
     deps = [] if open_ else [scheduler]
-    app.include_router(make_router(admit), dependencies=deps)
+    app.include_router(make_router(admit, release=release, dependencies=deps))
 
 
 def _flag(name: str) -> bool:

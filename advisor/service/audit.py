@@ -35,6 +35,7 @@ CSV_COLUMNS = [
     "case_hash",
     "advisor_version",
     "idempotency_key",
+    "scenario_json",
     "binding_mode",
     "binding_area",
     "binding_margin_mhz",
@@ -82,6 +83,7 @@ def decision_json(row: DecisionRow) -> dict[str, Any]:
         "request": row.request,
         "margins": row.margins,
         "binding": row.response.get("binding"),
+        "scenario": row.response.get("scenario") or {},
         "reason": row.response.get("reason"),
     }
 
@@ -110,6 +112,7 @@ def _csv_row(d: dict[str, Any]) -> dict[str, Any]:
         "binding_margin_mhz": binding.get("margin_mhz", float("nan")),
         "request_json": json.dumps(d["request"], sort_keys=True),
         "margins_json": json.dumps(d["margins"], sort_keys=True),
+        "scenario_json": json.dumps(d["scenario"], sort_keys=True),
         "job_id": d["job_id"] or "",
         "idempotency_key": d["idempotency_key"] or "",
     }
