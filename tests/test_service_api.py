@@ -180,6 +180,38 @@ def test_an_admission_changed_reserves_the_job_as_it_will_run(service):
     assert more.json()["outcome"] == "defer"
 
 
+def test_a_fleet_changed_by_another_process_is_screened_as_it_is(service):
+    # the admission keeps the running jobs per state of the fleet row; another worker's change
+    # (here written straight into the database, as another process would) moves the state,
+    # so the next admission reads the fleet again
+    app, client, tokens = service
+    assert post(client, tokens, key="k1", name="small").json()["outcome"] == "admit"
+    # 400 000 GPUs take about 34 of the 36 mHz on the binding row (one 40 000-GPU copy about
+    # 3.4: service_helpers.envelope_fit gives k = 10 copies)
+    big = sh.job("big", gpus=400_000, min_gpus=400_000)
+    from advisor.service.db import DecisionRow, FleetRow, utc_now
+
+    with app.state.db.write() as s:
+        fleet = s.get(FleetRow, 1)
+        row = DecisionRow(
+            kind="admission", idempotency_key="other", request_sha256="0" * 64, request={},
+            job_id="big", outcome="admit", response={}, margins=[], case_hash="x",
+            advisor_version="x", actor="other-worker", created_at=utc_now(),
+        )  # fmt: skip
+        s.add(row)
+        s.flush()
+        s.add(JobRow(job_id="big", job=big, request=big, decision_id=row.id,
+                     admitted_at=utc_now()))  # fmt: skip
+        fleet.version += 1
+        fleet.updated_at = utc_now()
+    d = post(client, tokens, key="k2", name="x", gpus=40_000, min_gpus=40_000).json()
+    assert d["outcome"] == "defer"
+    # and alone beside the small job it would have fitted
+    client.delete("/v1/jobs/big", headers=tokens.header("scheduler"))
+    d = post(client, tokens, key="k3", name="x", gpus=40_000, min_gpus=40_000).json()
+    assert d["outcome"] == "admit"
+
+
 def test_release_and_resize(service):
     _, client, tokens = service
     post(client, tokens, key="k1", name="ns/pod-a")

@@ -362,9 +362,10 @@ def create_app(
 
 def _include_k8s(app: FastAPI, db: Database, case: Case, do_admit, scheduler, open_: bool) -> None:
     """The Kubernetes webhooks (``advisor.integrations.kubernetes``, where it is installed):
-    ``make_router(admit, release=..., dependencies=...)`` with ``admit(job, idempotency_key)``
-    and ``release(job_id)``; the scheduler role's token is asked unless ``open_``. The webhooks'
-    decisions are recorded with the actor ``kubernetes-webhook``."""
+    ``make_router(admit, release=..., dependencies=...)`` with ``admit(body, actor)`` (``body``
+    as ``POST /v1/admissions``'s, ``actor`` the name recorded as who asked) and
+    ``release(job_id)``; refusals raise :class:`advisor.service.admit.AdmitError` (``status``,
+    ``detail``). The scheduler role's token is asked unless ``open_``."""
     if (
         importlib.util.find_spec("advisor.integrations") is None
         or importlib.util.find_spec("advisor.integrations.kubernetes") is None
@@ -372,14 +373,12 @@ def _include_k8s(app: FastAPI, db: Database, case: Case, do_admit, scheduler, op
         return
     from ..integrations.kubernetes import make_router
 
-    actor = Actor("kubernetes-webhook", "scheduler")
-
-    def admit(job: dict[str, Any], idempotency_key: str) -> dict[str, Any]:
-        return do_admit({"idempotency_key": idempotency_key, "job": job}, actor)
+    def admit(body: dict[str, Any], actor: str) -> dict[str, Any]:
+        return do_admit(body, Actor(actor, "scheduler"))
 
     def release(job_id: str) -> dict[str, Any]:
         with db.write() as s:
-            return admission.release(s, case, job_id, actor)
+            return admission.release(s, case, job_id, Actor("k8s-webhook", "scheduler"))
 
     deps = [] if open_ else [scheduler]
     app.include_router(make_router(admit, release=release, dependencies=deps))
