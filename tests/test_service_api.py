@@ -381,3 +381,21 @@ def test_the_fleet_survives_a_restart_in_the_database(tmp_path):
         fleet = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
         assert [j["job_id"] for j in fleet["jobs"]] == ["j1"]
     again.state.db.dispose()
+
+
+def test_a_restart_on_a_case_without_a_running_jobs_site_is_refused(tmp_path):
+    from advisor.case import case_from_dict, load_case
+    from advisor.errors import CaseError
+
+    url = f"sqlite:///{tmp_path / 'serve.db'}"
+    app = create_app(sh.CASE, url)
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        assert post(client, tokens, key="k1", name="at-harbor", site="harbor").status_code == 200
+    app.state.db.dispose()
+    data = load_case(sh.CASE).model_dump(mode="json", exclude_none=True)
+    del data["sites"]["harbor"]
+    data["jobs"] = [j for j in data["jobs"] if j["site"] != "harbor"]
+    other = case_from_dict(data, "other.yaml")
+    with pytest.raises(CaseError, match=r"running job 'at-harbor': job\.site: no such site"):
+        create_app(other, url)

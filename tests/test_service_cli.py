@@ -173,3 +173,52 @@ def test_the_rest_of_advisor_imports_without_the_web_stack():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
     )
     assert out.stdout.strip() == ""
+
+
+def test_registered_under_the_main_command_the_case_form_still_works(
+    tmp_path, monkeypatch, uvicorn_calls
+):
+    import typer
+
+    monkeypatch.chdir(tmp_path)
+    main = typer.Typer()
+
+    @main.command()
+    def screen() -> None:
+        """A sibling command, as advisor's own."""
+
+    main.add_typer(cli.serve_app, name="serve")
+    res = runner.invoke(main, ["serve", "fleet", "--port", "9100"])
+    assert res.exit_code == 0, res.output
+    assert [c["port"] for c in uvicorn_calls] == [9100]
+    res = runner.invoke(main, ["serve", "token", "create", "--role", "viewer"])
+    assert res.exit_code == 0
+    assert len(res.stdout.strip()) >= 43
+
+
+def test_serving_a_case_the_running_jobs_do_not_fit_is_exit_2(tmp_path, monkeypatch, uvicorn_calls):
+    import yaml
+    from fastapi.testclient import TestClient
+
+    from advisor.case import load_case
+
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    app = create_app(sh.CASE, url)
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        body = sh.body("k1", name="h", site="harbor")
+        assert (
+            client.post("/v1/admissions", json=body, headers=tokens.header("admin")).json()[
+                "outcome"
+            ]
+            == "admit"
+        )
+    app.state.db.dispose()
+    data = load_case(sh.CASE).model_dump(mode="json", exclude_none=True)
+    del data["sites"]["harbor"]
+    data["jobs"] = [j for j in data["jobs"] if j["site"] != "harbor"]
+    (tmp_path / "other.yaml").write_text(yaml.safe_dump(data))
+    res = runner.invoke(cli.serve_app, [str(tmp_path / "other.yaml"), "--db", url])
+    assert res.exit_code == 2
+    assert "running job 'h': job.site: no such site" in res.stderr
+    assert uvicorn_calls == []

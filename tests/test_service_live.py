@@ -97,6 +97,10 @@ class LiveService:
                 raise RuntimeError(msg)
             time.sleep(0.1)
 
+    def _log_text_all(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()
+
     def _log_text(self) -> str:
         self.log.flush()
         return Path(self.log.name).read_text()[-2000:]
@@ -165,6 +169,9 @@ def test_fifty_racing_requests_for_the_last_margin_admit_exactly_k(live):
         assert min(m["margin_mhz"] for m in fleet["margins"]) >= 0
         decisions = client.get("/v1/decisions").json()
         assert len(decisions) == 50
+    log = live._log_text_all()
+    assert "POST /v1/admissions" in log  # the access log is on, and carries no token
+    assert all(t not in log for t in (live.tokens.viewer, live.tokens.scheduler))
 
 
 def test_racing_retries_of_one_key_make_one_decision(live):

@@ -159,6 +159,10 @@ def run(
             raise CaseError.single(flag, "", "no such file", str(path))
     loaded = load_case(case)
     database = _database(db)
+    with database.read() as s:  # the running jobs still fit this case (before any worker)
+        from .admit import running_jobs
+
+        service_app._check_running(loaded, db, [row.job for row, _ in running_jobs(s)])
     database.dispose()
     source = Path(case)
     os.environ[service_app.ENV_CASE] = str(source.resolve()) if source.is_file() else case
