@@ -347,6 +347,14 @@ def test_the_status_page_shows_margins_jobs_and_decisions(service):
     assert html.count("<tr class=") == 8  # one row per mode and observed area
     assert "north-south" in html
     assert "coastal" in html
+    assert "grid: the case's modes" in html
+    r = client.put(
+        "/v1/grid/scenario",
+        json={"hour": "2026-07-01T14", "values": {"coastal.kinetic_energy_gws": 8.0}},
+        headers=tokens.header("admin"),
+    )
+    assert r.status_code == 200
+    assert "grid: hour 2026-07-01T14 (1 value set)" in client.get("/").text
 
 
 def test_a_private_status_page_asks_for_a_token(tmp_path):

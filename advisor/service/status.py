@@ -29,11 +29,17 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
+def _short(when: str) -> str:
+    """An ISO 8601 UTC time to the second, for the page (``2026-12-25 06:53:48``)."""
+    return when[:19].replace("T", " ")
+
+
 @cache
 def _template() -> jinja2.Template:
     text = (resources.files(__package__) / "templates" / "status.html").read_text("utf-8")
     env = jinja2.Environment(autoescape=True, keep_trailing_newline=True)
     env.globals["fmt"] = _fmt
+    env.globals["short"] = _short
     return env.from_string(text)
 
 
@@ -58,7 +64,8 @@ def status_data(db: Database, case_name: str, case_hash: str) -> dict[str, Any]:
         "case_hash": case_hash,
         "version": __version__,
         "fleet_version": version,
-        "scenario": {"hour": scenario.get("hour"), "values": scenario.get("values") or {}},
+        "scenario_hour": scenario.get("hour"),
+        "scenario_values": scenario.get("values") or {},
         "margins": margins,
         "binding_index": binding,
         "jobs": jobs,
