@@ -222,3 +222,21 @@ def test_serving_a_case_the_running_jobs_do_not_fit_is_exit_2(tmp_path, monkeypa
     assert res.exit_code == 2
     assert "running job 'h': job.site: no such site" in res.stderr
     assert uvicorn_calls == []
+
+
+def test_as_advisors_lazy_sub_app_the_three_forms_work(tmp_path, monkeypatch, uvicorn_calls):
+    # the main command registers serve_app as a lazy sub-app (advisor.cli.common.add_lazy_typer)
+    from advisor.cli import app, common
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(
+        common.LAZY_APPS, "serve", common.LazyApp("advisor.service.cli:serve_app", "serve")
+    )
+    res = runner.invoke(app, ["serve", "fleet", "--port", "9200"])
+    assert res.exit_code == 0, res.output
+    assert [c["port"] for c in uvicorn_calls] == [9200]
+    res = runner.invoke(app, ["serve", "token", "create", "--role", "admin"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["serve", "export", "--csv", str(tmp_path / "d.csv")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "d.csv").read_text().startswith("decision_id,created_at,")
