@@ -76,7 +76,8 @@ def test_the_token_is_never_logged(service, caplog):
     client.get("/v1/fleet", headers=tokens.header("viewer"))
     client.post("/v1/admissions", json=sh.body("k2"), headers={"Authorization": "Bearer nope"})
     client.get("/v1/decisions", headers=tokens.header("admin"))
-    assert caplog.records, "nothing was logged: the check would be empty"
+    assert "decision 1: admit j1 by slurm-1" in caplog.text  # the decision is logged
+    assert "decision 1 (replayed): admit j1 by slurm-1" in caplog.text
     for text in (tokens.viewer, tokens.scheduler, tokens.admin, "nope"):
         assert text not in caplog.text
 
@@ -334,6 +335,20 @@ def test_health_and_readiness(service, tmp_path):
     r = client.get("/readyz")
     assert r.status_code == 503
     assert r.json()["revision"] is None
+
+
+def test_readiness_says_when_the_database_does_not_answer(service, monkeypatch):
+    app, client, _ = service
+    from sqlalchemy.exc import OperationalError
+
+    def down():
+        raise OperationalError("SELECT 1", {}, ConnectionRefusedError("refused"))
+
+    monkeypatch.setattr(app.state.db, "read", down)
+    r = client.get("/readyz")
+    assert r.status_code == 503
+    assert r.json()["status"] == "unavailable"
+    assert client.get("/healthz").status_code == 200  # the process still answers
 
 
 def test_the_status_page_shows_margins_jobs_and_decisions(service):

@@ -91,6 +91,22 @@ def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
     return case_from_dict(data, source=f"{case.source} (running fleet)")
 
 
+def _log_decision(out: dict[str, Any], actor: Actor) -> None:
+    """One line per decision (its id, outcome, job and who asked; never a token)."""
+    binding = out.get("binding") or {}
+    log.info(
+        "decision %s%s: %s %s by %s (binding %s at %s, margin %s mHz)",
+        out.get("decision_id"),
+        " (replayed)" if out.get("replayed") else "",
+        out.get("outcome"),
+        out.get("job_id") or "-",
+        actor.name,
+        binding.get("mode"),
+        binding.get("area"),
+        binding.get("margin_mhz"),
+    )
+
+
 def _planned(row: JobRow) -> dict[str, Any]:
     """A running job as the optimiser re-plans it: its request (the owner's knob, candidate
     sites) at the size it runs at (a resize moves it), its ``min_gpus`` no larger."""
@@ -223,7 +239,9 @@ def create_app(
 
     def do_admit(body: dict[str, Any], actor: Actor) -> dict[str, Any]:
         with db.write() as s:
-            return admission.admit(s, case, body, actor)
+            out = admission.admit(s, case, body, actor)
+        _log_decision(out, actor)
+        return out
 
     # ---- admissions and the running fleet ---------------------------------------------------
     @app.post("/v1/admissions", tags=["admission"])
@@ -241,7 +259,9 @@ def create_app(
 
         def run() -> dict[str, Any]:
             with db.write() as s:
-                return admission.release(s, case, job_id, actor)
+                out = admission.release(s, case, job_id, actor)
+            log.info("released %s by %s", job_id, actor.name)
+            return out
 
         return timed("release", run)
 
@@ -251,7 +271,9 @@ def create_app(
 
         def run() -> dict[str, Any]:
             with db.write() as s:
-                return admission.resize(s, case, job_id, body.gpus, actor)
+                out = admission.resize(s, case, job_id, body.gpus, actor)
+            _log_decision(out, actor)
+            return out
 
         return timed("resize", run)
 
@@ -410,7 +432,12 @@ def _flag(name: str) -> bool:
 
 def app_from_env() -> FastAPI:
     """The application of the settings ``advisor serve`` puts in the environment (a factory
-    for uvicorn's workers)."""
+    for uvicorn's workers); its decisions logged at INFO on stderr beside uvicorn's lines."""
+    if not log.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s:     %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
     return create_app(
         os.environ[ENV_CASE],
         os.environ.get(ENV_DB, DEFAULT_DB_URL),

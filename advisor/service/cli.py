@@ -172,6 +172,8 @@ def run(
     scheme = "https" if tls_cert else "http"
     print(f"advisor serve: case {loaded.name!r}, database {_shown(db)}", file=sys.stderr)
     print(f"advisor serve: {scheme}://{host}:{port}/ (API docs at /docs)", file=sys.stderr)
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"advisor serve: listening on {host}, not only this machine", file=sys.stderr)
     uvicorn.run(
         "advisor.service.app:app_from_env",
         factory=True,
