@@ -4,9 +4,10 @@ running now, the job reserved and the decision recorded, or nothing.
 :func:`admit` (``POST /v1/admissions``), :func:`resize` (``PATCH /v1/jobs/{id}``),
 :func:`release` (``DELETE``) and :func:`set_scenario` (``PUT /v1/grid/scenario``) are the only
 writers of the fleet. Each takes the fleet's lock first (:func:`advisor.service.db.lock_fleet`)
-and re-reads the running jobs inside it, so two requests racing for the last margin are screened
-one after the other: margins of lines at different frequencies do not simply add, so nothing short
-of a screen of the whole fleet with the new job in it can say whether it fits.
+and reads the running fleet inside it (as of the fleet row's state, :func:`fleet_jobs`), so two
+requests racing for the last margin are screened one after the other: margins of lines at
+different frequencies do not simply add, so nothing short of a screen of the whole fleet with the
+new job in it can say whether it fits.
 
 The physics is the library's (:mod:`advisor.admission`); this module only keeps the books.
 """
@@ -34,7 +35,6 @@ from .db import DecisionRow, JobRow, lock_fleet, utc_now
 __all__ = [
     "AdmitError",
     "admit",
-    "case_data",
     "checked_job",
     "release",
     "resize",
@@ -66,18 +66,6 @@ def _library():
 
 
 # ---- the case and the jobs as data ---------------------------------------------------------------
-_CASE_DATA: dict[int, tuple[Case, dict[str, Any]]] = {}
-
-
-def case_data(case: Case) -> dict[str, Any]:
-    """The case as plain data (its jobs included), computed once per case object."""
-    cached = _CASE_DATA.get(id(case))
-    if cached is None or cached[0] is not case:
-        cached = (case, case.model_dump(mode="json", exclude_none=True))
-        _CASE_DATA[id(case)] = cached
-    return cached[1]
-
-
 def job_data(job: Job) -> dict[str, Any]:
     """A job as the plain data of a case file."""
     return job.model_dump(mode="json", exclude_none=True)

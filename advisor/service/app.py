@@ -86,7 +86,7 @@ _bearer = HTTPBearer(auto_error=False, description="A token from `advisor serve 
 
 
 def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
-    data = dict(admission.case_data(case))
+    data = case.model_dump(mode="json", exclude_none=True)
     data["jobs"] = jobs
     return case_from_dict(data, source=f"{case.source} (running fleet)")
 
