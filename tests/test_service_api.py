@@ -76,7 +76,8 @@ def test_the_token_is_never_logged(service, caplog):
     client.get("/v1/fleet", headers=tokens.header("viewer"))
     client.post("/v1/admissions", json=sh.body("k2"), headers={"Authorization": "Bearer nope"})
     client.get("/v1/decisions", headers=tokens.header("admin"))
-    assert caplog.records, "nothing was logged: the check would be empty"
+    assert "decision 1: admit j1 by slurm-1" in caplog.text  # the decision is logged
+    assert "decision 1 (replayed): admit j1 by slurm-1" in caplog.text
     for text in (tokens.viewer, tokens.scheduler, tokens.admin, "nope"):
         assert text not in caplog.text
 
@@ -180,6 +181,38 @@ def test_an_admission_changed_reserves_the_job_as_it_will_run(service):
     assert more.json()["outcome"] == "defer"
 
 
+def test_a_fleet_changed_by_another_process_is_screened_as_it_is(service):
+    # the admission keeps the running jobs per state of the fleet row; another worker's change
+    # (here written straight into the database, as another process would) moves the state,
+    # so the next admission reads the fleet again
+    app, client, tokens = service
+    assert post(client, tokens, key="k1", name="small").json()["outcome"] == "admit"
+    # 400 000 GPUs take about 34 of the 36 mHz on the binding row (one 40 000-GPU copy about
+    # 3.4: service_helpers.envelope_fit gives k = 10 copies)
+    big = sh.job("big", gpus=400_000, min_gpus=400_000)
+    from advisor.service.db import DecisionRow, FleetRow, utc_now
+
+    with app.state.db.write() as s:
+        fleet = s.get(FleetRow, 1)
+        row = DecisionRow(
+            kind="admission", idempotency_key="other", request_sha256="0" * 64, request={},
+            job_id="big", outcome="admit", response={}, margins=[], case_hash="x",
+            advisor_version="x", actor="other-worker", created_at=utc_now(),
+        )  # fmt: skip
+        s.add(row)
+        s.flush()
+        s.add(JobRow(job_id="big", job=big, request=big, decision_id=row.id,
+                     admitted_at=utc_now()))  # fmt: skip
+        fleet.version += 1
+        fleet.updated_at = utc_now()
+    d = post(client, tokens, key="k2", name="x", gpus=40_000, min_gpus=40_000).json()
+    assert d["outcome"] == "defer"
+    # and alone beside the small job it would have fitted
+    client.delete("/v1/jobs/big", headers=tokens.header("scheduler"))
+    d = post(client, tokens, key="k3", name="x", gpus=40_000, min_gpus=40_000).json()
+    assert d["outcome"] == "admit"
+
+
 def test_release_and_resize(service):
     _, client, tokens = service
     post(client, tokens, key="k1", name="ns/pod-a")
@@ -213,6 +246,10 @@ def test_a_scenario_hour_changes_the_screen(service):
     assert r.status_code == 200
     after = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
     assert after["scenario"] == {"hour": "h7", "values": values}
+    d = post(client, tokens, key="k2", name="j2").json()
+    assert d["scenario"] == {"hour": "h7", "values": values}  # recorded with the decision
+    audit = client.get("/v1/decisions", headers=tokens.header("viewer")).json()
+    assert [r["scenario"] for r in audit] == [{}, {"hour": "h7", "values": values}]
     key = ("coastal", "coastal")
     dev = {(m["mode"], m["area"]): m["deviation_mhz"] for m in before}
     dev_after = {(m["mode"], m["area"]): m["deviation_mhz"] for m in after["margins"]}
@@ -300,6 +337,20 @@ def test_health_and_readiness(service, tmp_path):
     assert r.json()["revision"] is None
 
 
+def test_readiness_says_when_the_database_does_not_answer(service, monkeypatch):
+    app, client, _ = service
+    from sqlalchemy.exc import OperationalError
+
+    def down():
+        raise OperationalError("SELECT 1", {}, ConnectionRefusedError("refused"))
+
+    monkeypatch.setattr(app.state.db, "read", down)
+    r = client.get("/readyz")
+    assert r.status_code == 503
+    assert r.json()["status"] == "unavailable"
+    assert client.get("/healthz").status_code == 200  # the process still answers
+
+
 def test_the_status_page_shows_margins_jobs_and_decisions(service):
     _, client, tokens = service
     post(client, tokens, key="k1", name="slurm-<7>")
@@ -311,6 +362,14 @@ def test_the_status_page_shows_margins_jobs_and_decisions(service):
     assert html.count("<tr class=") == 8  # one row per mode and observed area
     assert "north-south" in html
     assert "coastal" in html
+    assert "grid: the case's modes" in html
+    r = client.put(
+        "/v1/grid/scenario",
+        json={"hour": "2026-07-01T14", "values": {"coastal.kinetic_energy_gws": 8.0}},
+        headers=tokens.header("admin"),
+    )
+    assert r.status_code == 200
+    assert "grid: hour 2026-07-01T14 (1 value set)" in client.get("/").text
 
 
 def test_a_private_status_page_asks_for_a_token(tmp_path):
@@ -345,3 +404,21 @@ def test_the_fleet_survives_a_restart_in_the_database(tmp_path):
         fleet = client.get("/v1/fleet", headers=tokens.header("viewer")).json()
         assert [j["job_id"] for j in fleet["jobs"]] == ["j1"]
     again.state.db.dispose()
+
+
+def test_a_restart_on_a_case_without_a_running_jobs_site_is_refused(tmp_path):
+    from advisor.case import case_from_dict, load_case
+    from advisor.errors import CaseError
+
+    url = f"sqlite:///{tmp_path / 'serve.db'}"
+    app = create_app(sh.CASE, url)
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        assert post(client, tokens, key="k1", name="at-harbor", site="harbor").status_code == 200
+    app.state.db.dispose()
+    data = load_case(sh.CASE).model_dump(mode="json", exclude_none=True)
+    del data["sites"]["harbor"]
+    data["jobs"] = [j for j in data["jobs"] if j["site"] != "harbor"]
+    other = case_from_dict(data, "other.yaml")
+    with pytest.raises(CaseError, match=r"running job 'at-harbor': job\.site: no such site"):
+        create_app(other, url)

@@ -97,6 +97,10 @@ class LiveService:
                 raise RuntimeError(msg)
             time.sleep(0.1)
 
+    def _log_text_all(self) -> str:
+        self.log.flush()
+        return Path(self.log.name).read_text()
+
     def _log_text(self) -> str:
         self.log.flush()
         return Path(self.log.name).read_text()[-2000:]
@@ -122,8 +126,8 @@ class LiveService:
 
 
 @pytest.fixture
-def live(tmp_path):
-    service = LiveService(tmp_path)
+def live(tmp_path, request):
+    service = LiveService(tmp_path, workers=getattr(request, "param", 1))
     yield service
     service.close()
 
@@ -140,6 +144,7 @@ def _fire(client: httpx.Client, bodies: list[dict]) -> list[httpx.Response]:
         return list(pool.map(one, bodies))
 
 
+@pytest.mark.parametrize("live", [1, 2], indirect=True, ids=["one-worker", "two-workers"])
 def test_fifty_racing_requests_for_the_last_margin_admit_exactly_k(live):
     # 40 000 H100 at ohio, T = 2 s, d = 0.8, fixed, min_gpus = gpus: one such job deviates
     # d1 per mode and area (its screen), n of them n*d1 under the envelope rule, so exactly
@@ -164,6 +169,10 @@ def test_fifty_racing_requests_for_the_last_margin_admit_exactly_k(live):
         assert min(m["margin_mhz"] for m in fleet["margins"]) >= 0
         decisions = client.get("/v1/decisions").json()
         assert len(decisions) == 50
+    log = live._log_text_all()
+    assert "POST /v1/admissions" in log  # the access log is on, and carries no token
+    assert log.count("by slurm-1 (binding") == 50  # one line per decision
+    assert all(t not in log for t in (live.tokens.viewer, live.tokens.scheduler))
 
 
 def test_racing_retries_of_one_key_make_one_decision(live):

@@ -14,6 +14,7 @@ import os
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -85,9 +86,25 @@ _bearer = HTTPBearer(auto_error=False, description="A token from `advisor serve 
 
 
 def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
-    data = dict(admission.case_data(case))
+    data = case.model_dump(mode="json", exclude_none=True)
     data["jobs"] = jobs
     return case_from_dict(data, source=f"{case.source} (running fleet)")
+
+
+def _log_decision(out: dict[str, Any], actor: Actor) -> None:
+    """One line per decision (its id, outcome, job and who asked; never a token)."""
+    binding = out.get("binding") or {}
+    log.info(
+        "decision %s%s: %s %s by %s (binding %s at %s, margin %s mHz)",
+        out.get("decision_id"),
+        " (replayed)" if out.get("replayed") else "",
+        out.get("outcome"),
+        out.get("job_id") or "-",
+        actor.name,
+        binding.get("mode"),
+        binding.get("area"),
+        binding.get("margin_mhz"),
+    )
 
 
 def _planned(row: JobRow) -> dict[str, Any]:
@@ -99,6 +116,26 @@ def _planned(row: JobRow) -> dict[str, Any]:
     if job.get("min_gpus") is not None:
         job["min_gpus"] = min(job["min_gpus"], gpus)
     return job
+
+
+def _check_running(case: Case, db_url: str, jobs: list[dict[str, Any]]) -> None:
+    """The running jobs in the database still fit the case (their sites and GPU models exist):
+    a service restarted on another case must not screen jobs it cannot place.
+
+    Raises
+    ------
+    CaseError
+        Naming the database and each job the case refuses.
+    """
+    problems = []
+    for job in jobs:
+        try:
+            admission._library().validate_request(case, job, source=db_url, field="job")
+        except CaseError as err:
+            name = job.get("name", "?")
+            problems += [replace(p, field=f"running job {name!r}: {p.field}") for p in err.problems]
+    if problems:
+        raise CaseError(case.source, problems)
 
 
 def create_app(
@@ -138,11 +175,10 @@ def create_app(
         migrations.upgrade(db.engine)
     with db.write() as s:  # the margins of the fleet as it stands, under this case
         fleet = lock_fleet(s)
+        running = admission.running_jobs(s)
+        _check_running(case, db_url, [row.job for row, _ in running])
         admission._refresh_margins(
-            s,
-            fleet,
-            admission.scenario_case(case, fleet.scenario),
-            [j for _, j in admission.running_jobs(s)],
+            s, fleet, admission.scenario_case(case, fleet.scenario), [j for _, j in running]
         )
     metrics = Metrics(db)
 
@@ -203,7 +239,9 @@ def create_app(
 
     def do_admit(body: dict[str, Any], actor: Actor) -> dict[str, Any]:
         with db.write() as s:
-            return admission.admit(s, case, body, actor)
+            out = admission.admit(s, case, body, actor)
+        _log_decision(out, actor)
+        return out
 
     # ---- admissions and the running fleet ---------------------------------------------------
     @app.post("/v1/admissions", tags=["admission"])
@@ -221,7 +259,9 @@ def create_app(
 
         def run() -> dict[str, Any]:
             with db.write() as s:
-                return admission.release(s, case, job_id, actor)
+                out = admission.release(s, case, job_id, actor)
+            log.info("released %s by %s", job_id, actor.name)
+            return out
 
         return timed("release", run)
 
@@ -231,7 +271,9 @@ def create_app(
 
         def run() -> dict[str, Any]:
             with db.write() as s:
-                return admission.resize(s, case, job_id, body.gpus, actor)
+                out = admission.resize(s, case, job_id, body.gpus, actor)
+            _log_decision(out, actor)
+            return out
 
         return timed("resize", run)
 
@@ -356,14 +398,16 @@ def create_app(
         """The status page: margins per mode and area, the jobs, the last decisions."""
         return HTMLResponse(render_status(status_data(db, case.name, case_hash)))
 
-    _include_k8s(app, do_admit, scheduler, open_=k8s_webhook_open)
+    _include_k8s(app, db, case, do_admit, scheduler, open_=k8s_webhook_open)
     return app
 
 
-def _include_k8s(app: FastAPI, do_admit, scheduler, open_: bool) -> None:
+def _include_k8s(app: FastAPI, db: Database, case: Case, do_admit, scheduler, open_: bool) -> None:
     """The Kubernetes webhooks (``advisor.integrations.kubernetes``, where it is installed):
-    ``make_router(admit)`` with ``admit(body, actor_name) -> decision``; the scheduler role's
-    token is asked unless ``open_``."""
+    ``make_router(admit, release=..., dependencies=...)`` with ``admit(body, actor)`` (``body``
+    as ``POST /v1/admissions``'s, ``actor`` the name recorded as who asked) and
+    ``release(job_id)``; refusals raise :class:`advisor.service.admit.AdmitError` (``status``,
+    ``detail``). The scheduler role's token is asked unless ``open_``."""
     if (
         importlib.util.find_spec("advisor.integrations") is None
         or importlib.util.find_spec("advisor.integrations.kubernetes") is None
@@ -371,11 +415,15 @@ def _include_k8s(app: FastAPI, do_admit, scheduler, open_: bool) -> None:
         return
     from ..integrations.kubernetes import make_router
 
-    def admit(body: dict[str, Any], actor_name: str) -> dict[str, Any]:
-        return do_admit(body, Actor(actor_name, "scheduler"))
+    def admit(body: dict[str, Any], actor: str) -> dict[str, Any]:
+        return do_admit(body, Actor(actor, "scheduler"))
+
+    def release(job_id: str) -> dict[str, Any]:
+        with db.write() as s:
+            return admission.release(s, case, job_id, Actor("k8s-webhook", "scheduler"))
 
     deps = [] if open_ else [scheduler]
-    app.include_router(make_router(admit), dependencies=deps)
+    app.include_router(make_router(admit, release=release, dependencies=deps))
 
 
 def _flag(name: str) -> bool:
@@ -384,7 +432,12 @@ def _flag(name: str) -> bool:
 
 def app_from_env() -> FastAPI:
     """The application of the settings ``advisor serve`` puts in the environment (a factory
-    for uvicorn's workers)."""
+    for uvicorn's workers); its decisions logged at INFO on stderr beside uvicorn's lines."""
+    if not log.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s:     %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
     return create_app(
         os.environ[ENV_CASE],
         os.environ.get(ENV_DB, DEFAULT_DB_URL),

@@ -159,6 +159,10 @@ def run(
             raise CaseError.single(flag, "", "no such file", str(path))
     loaded = load_case(case)
     database = _database(db)
+    with database.read() as s:  # the running jobs still fit this case (before any worker)
+        from .admit import running_jobs
+
+        service_app._check_running(loaded, db, [row.job for row, _ in running_jobs(s)])
     database.dispose()
     source = Path(case)
     os.environ[service_app.ENV_CASE] = str(source.resolve()) if source.is_file() else case
@@ -168,6 +172,8 @@ def run(
     scheme = "https" if tls_cert else "http"
     print(f"advisor serve: case {loaded.name!r}, database {_shown(db)}", file=sys.stderr)
     print(f"advisor serve: {scheme}://{host}:{port}/ (API docs at /docs)", file=sys.stderr)
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"advisor serve: listening on {host}, not only this machine", file=sys.stderr)
     uvicorn.run(
         "advisor.service.app:app_from_env",
         factory=True,
