@@ -67,6 +67,8 @@ def test_the_served_openapi_has_the_contracts_operations(live_api):
         "GET /v1/fleet",
         "PUT /v1/grid/scenario",
         "GET /v1/decisions",
+        "POST /k8s/validate",
+        "POST /k8s/mutate",
     ):
         assert label in labels, sorted(labels)
 
