@@ -32,14 +32,11 @@ RACERS = 50
 SCRAPES = 60
 
 
-@pytest.fixture(scope="module")
-def two_workers(tmp_path_factory):
-    """One server with two workers for the module (its start is the costly part); the race
-    runs first (file order), on an empty fleet."""
-    folder: Path = tmp_path_factory.mktemp("pg-workers")
-    db_url = sp.database_url("postgresql", folder)
+@pytest.fixture
+def two_workers(tmp_path: Path):
+    db_url = sp.database_url("postgresql", tmp_path)
     tokens = sp.prepare_database(db_url)
-    server = sp.Server(db_url, tokens, folder / "server.log", workers=2).start()
+    server = sp.Server(db_url, tokens, tmp_path / "server.log", workers=2).start()
     yield server
     server.stop()
 
@@ -109,7 +106,7 @@ def check_exactly_k(responses: list[httpx.Response], k: int, server: sp.Server) 
     assert implied == table == sorted(admitted)
 
 
-def test_fifty_racing_requests_over_two_workers_admit_exactly_k(two_workers):
+def test_over_two_workers_fifty_racers_admit_exactly_k_and_racing_retries_decide_once(two_workers):
     request, k = racing_request()
     bodies = [
         {"idempotency_key": f"race-{i}", "job": {**request, "name": f"race-{i}"}}
@@ -124,8 +121,7 @@ def test_fifty_racing_requests_over_two_workers_admit_exactly_k(two_workers):
         f"one worker answered every admission (counts seen: {dict(counts)})"
     )
 
-
-def test_racing_retries_of_one_key_over_two_workers_make_one_decision(two_workers):
+    # then 20 racing retries of one key over both workers: one decision, 19 replays
     before = sp.database_state(two_workers.db_url)
     body = sh.body("retry-1", name="retried", gpus=10, min_gpus=10)
     responses = fire([two_workers], [body] * 20)
