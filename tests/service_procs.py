@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import fcntl
 import functools
 import os
 import shutil
@@ -34,6 +35,8 @@ START_TIMEOUT_S = 90.0
 REQUEST_TIMEOUT_S = 60.0
 #: The environment variable that names a PostgreSQL server to use instead of starting one.
 ENV_PG_URL = "ADVISOR_PG_URL"
+#: The lock file that lets one test process at a time start a PostgreSQL server.
+PG_START_LOCK = "/tmp/advisor-pg-start.lock"
 
 
 def free_port() -> int:
@@ -222,18 +225,22 @@ def postgres_server() -> tuple[str | None, str]:
     script = ROOT / ".ci" / "postgres.sh"
     if not script.is_file():
         return None, f"no {script}"
-    port = free_port()
-    try:
-        done = subprocess.run(
-            ["bash", str(script)],
-            env={**os.environ, "ADVISOR_PG_PORT": str(port)},
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        return None, ".ci/postgres.sh did not finish in 300 s"
+    # one start at a time on this machine: pytest-xdist's workers each start their own server,
+    # and the first may be installing Debian's package (dpkg takes one installer at a time)
+    with open(PG_START_LOCK, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        port = free_port()
+        try:
+            done = subprocess.run(
+                ["bash", str(script)],
+                env={**os.environ, "ADVISOR_PG_PORT": str(port)},
+                capture_output=True,
+                text=True,
+                timeout=600,
+                check=False,
+            )
+        except subprocess.TimeoutExpired:
+            return None, ".ci/postgres.sh did not finish in 600 s"
     if done.returncode != 0:
         return None, f".ci/postgres.sh failed ({done.returncode}): {done.stderr[-500:]}"
     atexit.register(_stop_postgres, port)
