@@ -48,6 +48,11 @@ ENV_PRIVATE = "ADVISOR_SERVE_PRIVATE"
 ENV_K8S_OPEN = "ADVISOR_SERVE_K8S_WEBHOOK_OPEN"
 
 
+#: Wall-time limit of the mixed-integer solve of ``GET /v1/plan`` [s]: past it the best plan
+#: found is returned as ``feasible`` with its gap (a request is not held for long).
+PLAN_TIME_LIMIT_S = 30.0
+
+
 class AdmissionRequest(BaseModel):
     """``POST /v1/admissions``: a job as a case file declares it, and the client's key."""
 
@@ -326,10 +331,11 @@ def create_app(
 
     @app.get("/v1/plan", tags=["fleet"])
     def get_plan(actor: Actor = reader) -> dict[str, Any]:
-        """The optimiser's re-plan of the running fleet (each job with its owner's knob)."""
+        """The optimiser's re-plan of the running fleet (each job with its owner's knob), its
+        mixed-integer solve within ``PLAN_TIME_LIMIT_S`` (30 s)."""
         from ..optimizer import optimize
 
-        return optimize(fleet_case(use_requests=True)).to_dict()
+        return optimize(fleet_case(use_requests=True), time_limit_s=PLAN_TIME_LIMIT_S).to_dict()
 
     @app.get("/v1/report", tags=["fleet"], response_class=HTMLResponse)
     def get_report(actor: Actor = reader) -> HTMLResponse:
