@@ -26,15 +26,15 @@ pytest.importorskip("uvicorn")
 
 import httpx
 import uvicorn
-from advisor.service.app import create_app
-from advisor.service.db import Database
 from fastapi.testclient import TestClient
-from tests.service_helpers import CASE, make_tokens, one_job_deviation_mhz
 
 from advisor.case import load_case
 from advisor.integrations.client import AdvisorClient, Settings
 from advisor.integrations.kueue import Controller
 from advisor.integrations.slurm import epilog, prolog
+from advisor.service.app import create_app
+from advisor.service.db import Database
+from tests.service_helpers import CASE, make_tokens, one_job_deviation_mhz
 from tests.test_integrations_kubernetes import POD, pod_review
 from tests.test_integrations_kueue import ApiServer, custom_objects, workload
 
