@@ -422,3 +422,59 @@ def test_a_restart_on_a_case_without_a_running_jobs_site_is_refused(tmp_path):
     other = case_from_dict(data, "other.yaml")
     with pytest.raises(CaseError, match=r"running job 'at-harbor': job\.site: no such site"):
         create_app(other, url)
+
+
+def _pod_review(uid: str) -> dict:
+    """An AdmissionReview v1 of a pod's CREATE declaring its job (advisor.integrations'
+    annotations), 8 GPUs at ohio."""
+    annotations = {
+        "advisor.grid/iteration-period-s": "2.0",
+        "advisor.grid/duty": "0.8",
+        "advisor.grid/site": "ohio",
+        "advisor.grid/gpu-model": "H100",
+    }
+    pod = {
+        "apiVersion": "v1",
+        "kind": "Pod",
+        "metadata": {"name": "trainer-0", "namespace": "ml", "annotations": annotations},
+        "spec": {
+            "containers": [
+                {"name": "train", "image": "t", "resources": {"limits": {"nvidia.com/gpu": "8"}}}
+            ]
+        },
+    }
+    request = {
+        "uid": uid,
+        "kind": {"group": "", "version": "v1", "kind": "Pod"},
+        "resource": {"group": "", "version": "v1", "resource": "pods"},
+        "name": "trainer-0",
+        "namespace": "ml",
+        "operation": "CREATE",
+        "userInfo": {"username": "alice"},
+        "object": pod,
+        "oldObject": None,
+        "dryRun": False,
+    }
+    return {"apiVersion": "admission.k8s.io/v1", "kind": "AdmissionReview", "request": request}
+
+
+@pytest.mark.parametrize("open_", [False, True], ids=["token", "open"])
+def test_the_kubernetes_webhooks_ask_a_token_unless_open(tmp_path, open_):
+    pytest.importorskip("advisor.integrations.kubernetes")
+    app = create_app(sh.CASE, f"sqlite:///{tmp_path / 'k.db'}", k8s_webhook_open=open_)
+    tokens = sh.make_tokens(app.state.db)
+    with TestClient(app) as client:
+        r = client.post("/k8s/validate", json=_pod_review("u1"))
+        assert r.status_code == (200 if open_ else 401)
+        r = client.post("/k8s/validate", json=_pod_review("u2"), headers=tokens.header("scheduler"))
+        assert r.status_code == 200
+        assert r.json()["response"]["allowed"] is True
+        assert client.post(
+            "/k8s/validate", json=_pod_review("u3"), headers=tokens.header("viewer")
+        ).status_code == (200 if open_ else 403)
+        (job,) = client.get("/v1/jobs", headers=tokens.header("viewer")).json()
+        assert job["job_id"] == "ml/trainer-0"
+        assert job["job"]["gpus"] == 8
+        audit = client.get("/v1/decisions", headers=tokens.header("viewer")).json()
+        assert audit[0]["actor"] == "k8s-webhook:alice"
+    app.state.db.dispose()
