@@ -123,19 +123,19 @@ def _planned(row: JobRow) -> dict[str, Any]:
     return job
 
 
-def _check_running(case: Case, db_url: str, jobs: list[dict[str, Any]]) -> None:
+def _check_running(case: Case, jobs: list[dict[str, Any]]) -> None:
     """The running jobs in the database still fit the case (their sites and GPU models exist):
     a service restarted on another case must not screen jobs it cannot place.
 
     Raises
     ------
     CaseError
-        Naming the database and each job the case refuses.
+        Naming the case and each running job it refuses.
     """
     problems = []
     for job in jobs:
         try:
-            admission._library().validate_request(case, job, source=db_url, field="job")
+            admission._library().validate_request(case, job, source="database", field="job")
         except CaseError as err:
             name = job.get("name", "?")
             problems += [replace(p, field=f"running job {name!r}: {p.field}") for p in err.problems]
@@ -181,7 +181,7 @@ def create_app(
     with db.write() as s:  # the margins of the fleet as it stands, under this case
         fleet = lock_fleet(s)
         running = admission.running_jobs(s)
-        _check_running(case, db_url, [row.job for row, _ in running])
+        _check_running(case, [row.job for row, _ in running])
         admission._refresh_margins(
             s, fleet, admission.scenario_case(case, fleet.scenario), [j for _, j in running]
         )

@@ -162,7 +162,7 @@ def run(
     with database.read() as s:  # the running jobs still fit this case (before any worker)
         from .admit import running_jobs
 
-        service_app._check_running(loaded, db, [row.job for row, _ in running_jobs(s)])
+        service_app._check_running(loaded, [row.job for row, _ in running_jobs(s)])
     database.dispose()
     source = Path(case)
     os.environ[service_app.ENV_CASE] = str(source.resolve()) if source.is_file() else case
