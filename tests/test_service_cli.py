@@ -84,6 +84,8 @@ def test_serve_case_with_options(tmp_path, monkeypatch, uvicorn_calls):
         (["fleet", "--tls-cert", "c.pem"], "--tls-cert: needs both --tls-cert and --tls-key"),
         (["fleet", "--db", "nonsense://"], "--db:"),
         (["fleet", "--db", "sqlite:///no/such/dir/x.db"], "--db: no such folder"),
+        # nothing listens on port 1 of this machine; the password is not shown
+        (["fleet", "--db", "postgresql+psycopg://u:pw@127.0.0.1:1/x"], "u:***@127.0.0.1:1/x"),
     ],
 )
 def test_bad_input_is_one_message_and_exit_2(tmp_path, monkeypatch, uvicorn_calls, args, message):

@@ -111,9 +111,9 @@ def _database(url: str):
     except (ArgumentError, ValueError) as err:
         raise CaseError.single("--db", "", str(err), url) from None
     except OperationalError as err:
-        raise CaseError.single(
-            "--db", "", f"cannot open the database: {str(err.orig).splitlines()[0]}", url
-        ) from None
+        why = str(err.orig).splitlines()[0]
+        shown = _shown(url)  # without its password
+        raise CaseError.single("--db", "", f"cannot open the database: {why}", shown) from None
     return db
 
 
