@@ -48,6 +48,11 @@ ENV_PRIVATE = "ADVISOR_SERVE_PRIVATE"
 ENV_K8S_OPEN = "ADVISOR_SERVE_K8S_WEBHOOK_OPEN"
 
 
+#: Wall-time limit of the mixed-integer solve of ``GET /v1/plan`` [s]: past it the best plan
+#: found is returned as ``feasible`` with its gap (a request is not held for long).
+PLAN_TIME_LIMIT_S = 30.0
+
+
 class AdmissionRequest(BaseModel):
     """``POST /v1/admissions``: a job as a case file declares it, and the client's key."""
 
@@ -118,19 +123,19 @@ def _planned(row: JobRow) -> dict[str, Any]:
     return job
 
 
-def _check_running(case: Case, db_url: str, jobs: list[dict[str, Any]]) -> None:
+def _check_running(case: Case, jobs: list[dict[str, Any]]) -> None:
     """The running jobs in the database still fit the case (their sites and GPU models exist):
     a service restarted on another case must not screen jobs it cannot place.
 
     Raises
     ------
     CaseError
-        Naming the database and each job the case refuses.
+        Naming the case and each running job it refuses.
     """
     problems = []
     for job in jobs:
         try:
-            admission._library().validate_request(case, job, source=db_url, field="job")
+            admission._library().validate_request(case, job, source="database", field="job")
         except CaseError as err:
             name = job.get("name", "?")
             problems += [replace(p, field=f"running job {name!r}: {p.field}") for p in err.problems]
@@ -176,7 +181,7 @@ def create_app(
     with db.write() as s:  # the margins of the fleet as it stands, under this case
         fleet = lock_fleet(s)
         running = admission.running_jobs(s)
-        _check_running(case, db_url, [row.job for row, _ in running])
+        _check_running(case, [row.job for row, _ in running])
         admission._refresh_margins(
             s, fleet, admission.scenario_case(case, fleet.scenario), [j for _, j in running]
         )
@@ -326,10 +331,11 @@ def create_app(
 
     @app.get("/v1/plan", tags=["fleet"])
     def get_plan(actor: Actor = reader) -> dict[str, Any]:
-        """The optimiser's re-plan of the running fleet (each job with its owner's knob)."""
+        """The optimiser's re-plan of the running fleet (each job with its owner's knob), its
+        mixed-integer solve within ``PLAN_TIME_LIMIT_S`` (30 s)."""
         from ..optimizer import optimize
 
-        return optimize(fleet_case(use_requests=True)).to_dict()
+        return optimize(fleet_case(use_requests=True), time_limit_s=PLAN_TIME_LIMIT_S).to_dict()
 
     @app.get("/v1/report", tags=["fleet"], response_class=HTMLResponse)
     def get_report(actor: Actor = reader) -> HTMLResponse:

@@ -111,9 +111,9 @@ def _database(url: str):
     except (ArgumentError, ValueError) as err:
         raise CaseError.single("--db", "", str(err), url) from None
     except OperationalError as err:
-        raise CaseError.single(
-            "--db", "", f"cannot open the database: {str(err.orig).splitlines()[0]}", url
-        ) from None
+        why = str(err.orig).splitlines()[0]
+        shown = _shown(url)  # without its password
+        raise CaseError.single("--db", "", f"cannot open the database: {why}", shown) from None
     return db
 
 
@@ -162,7 +162,7 @@ def run(
     with database.read() as s:  # the running jobs still fit this case (before any worker)
         from .admit import running_jobs
 
-        service_app._check_running(loaded, db, [row.job for row, _ in running_jobs(s)])
+        service_app._check_running(loaded, [row.job for row, _ in running_jobs(s)])
     database.dispose()
     source = Path(case)
     os.environ[service_app.ENV_CASE] = str(source.resolve()) if source.is_file() else case
