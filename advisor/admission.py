@@ -308,7 +308,7 @@ def _rows(case: Case, deviation_hz: NDArray) -> list[dict[str, Any]]:
                     "mode": mode,
                     "area": area,
                     "deviation_mhz": dev * 1e3,
-                    "limit_mhz": g.limit_hz * 1e3,
+                    "limit_mhz": float(case.max_deviation_mhz),
                     "margin_kept_mhz": float(g.kept_hz[k, o]) * 1e3,
                     "margin_mhz": (lim - dev) * 1e3,
                     "verdict": "safe" if dev <= lim else "unsafe",

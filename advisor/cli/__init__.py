@@ -57,7 +57,11 @@ for _name, _callback in COMMANDS:
     app.command(_name, cls=_Command)(_callback)
 
 # Sub-apps whose dependencies are an extra, imported only when run (listed after the commands):
-# add_lazy_typer("serve", "advisor.service.cli:serve_app", "Run the admission service ...")
+add_lazy_typer(
+    "serve",
+    "advisor.service.cli:serve_app",
+    "The admission service schedulers ask before a job starts (extra advisor[serve]).",
+)
 
 
 def main() -> None:
