@@ -359,12 +359,12 @@ def release(session: Session, case: Case, job_id: str, actor: Actor) -> dict[str
         404 for a job not running.
     """
     fleet = lock_fleet(session)
-    running = running_jobs(session)
-    mine = [row for row, _ in running if row.job_id == job_id]
-    if not mine:
+    row = session.get(JobRow, job_id)
+    if row is None:
         raise AdmitError(404, f"no running job {job_id!r}")
-    session.delete(mine[0])
-    rest = [j for r, j in running if r.job_id != job_id]
+    # the rest of the fleet as kept for this state of the fleet row (each job's name is its id)
+    rest = [j for j in fleet_jobs(session, fleet) if j.name != job_id]
+    session.delete(row)
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
     _refresh_margins(session, fleet, now_case, rest)
