@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import sqlite3
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -32,6 +33,7 @@ from sqlalchemy import (
     select,
 )
 from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.types import TypeDecorator
 
@@ -202,10 +204,11 @@ class Database:
         self._writer = sessionmaker(
             self.engine.execution_options(immediate=True), expire_on_commit=False
         )
-        # SQLite: this process's writers queue on a lock of their own (first come, first
-        # served) before asking SQLite's write lock, whose busy handler makes a waiting writer
+        # SQLite: this process's writers wait on a lock of their own (woken when it is
+        # released) before asking SQLite's write lock, whose busy handler makes a waiting writer
         # sleep and poll (up to 100 ms a try), so that under a burst some wait seconds
         # while others go by. Other processes on the same file still wait on SQLite's lock.
+        # The wait is bounded as SQLite's is (:data:`SQLITE_BUSY_TIMEOUT_MS`).
         self._local_writer = threading.Lock() if self.dialect == "sqlite" else None
 
     @contextlib.contextmanager
@@ -218,9 +221,35 @@ class Database:
     def write(self) -> Iterator[Session]:
         """A transaction that changes the fleet: committed on leaving without error, rolled
         back on an error. On SQLite it holds the write lock from its first statement."""
-        lock = self._local_writer or contextlib.nullcontext()
-        with lock, self._writer() as session, session.begin():
+        with self._local_write_turn(), self._writer() as session, session.begin():
             yield session
+
+    @contextlib.contextmanager
+    def _local_write_turn(self) -> Iterator[None]:
+        """This process's turn to write (SQLite), waited for at most the busy timeout.
+
+        Raises
+        ------
+        sqlalchemy.exc.OperationalError
+            When the turn does not come in time (the service answers 503, as for SQLite's own
+            "database is locked").
+        """
+        lock = self._local_writer
+        if lock is None:
+            yield
+            return
+        if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
+            raise OperationalError(
+                "BEGIN IMMEDIATE",
+                None,
+                sqlite3.OperationalError(
+                    f"database is locked: no turn to write in {SQLITE_BUSY_TIMEOUT_MS} ms"
+                ),
+            )
+        try:
+            yield
+        finally:
+            lock.release()
 
     def dispose(self) -> None:
         """Close the engine's connections."""
