@@ -229,3 +229,43 @@ def test_a_killed_server_keeps_every_acknowledged_decision_and_replays_the_unack
     assert implied == table
     admitted_keys = [d["key"] for d in after["decisions"].values() if d["kind"] == "admission"]
     assert len(admitted_keys) == len(set(admitted_keys))
+
+
+def test_a_writer_that_gets_no_turn_is_answered_503_not_held_forever(tmp_path: Path, monkeypatch):
+    # SQLite: a process's writers wait for their turn on a lock of their own before SQLite's;
+    # that wait is bounded as SQLite's busy timeout is, and ends as a 503 ("retry with the same
+    # key"), never a request held without end
+    from fastapi.testclient import TestClient
+
+    from advisor.service import db as service_db
+    from advisor.service.app import create_app
+
+    monkeypatch.setattr(service_db, "SQLITE_BUSY_TIMEOUT_MS", 200)
+    app = create_app(sh.CASE, f"sqlite:///{tmp_path / 'serve.db'}")
+    tokens = sh.make_tokens(app.state.db)
+    turn = app.state.db._local_writer
+    with TestClient(app) as client:
+        answers: list = []
+
+        def ask() -> None:
+            answers.append(
+                client.post("/v1/admissions", json=sh.body("k1"), headers=tokens.header("admin"))
+            )
+
+        assert turn.acquire(timeout=5)  # another writer of this process holds the turn
+        asking = threading.Thread(target=ask)
+        try:
+            asking.start()
+            asking.join(timeout=WAIT_S)
+            answered_while_held = bool(answers)
+        finally:
+            turn.release()
+            asking.join(timeout=WAIT_S)
+        assert answered_while_held, f"the request was still held after {WAIT_S} s"
+        r = answers[0]
+        assert r.status_code == 503
+        assert "retry with the same key" in r.json()["detail"]
+        r = client.post("/v1/admissions", json=sh.body("k1"), headers=tokens.header("admin"))
+        assert r.status_code == 200
+        assert r.json()["replayed"] is False  # the refused request had decided nothing
+    app.state.db.dispose()
