@@ -251,13 +251,23 @@ def test_optimiser_matches_enumeration(kind):
         case = case_from_dict(fleet_data(specs, rule, limit_mhz))
         best = enumerate_optimum(case)
         result = optimize(case, remedies=False)
-        if best is not None and enumerate_optimum(case, inside=1e-6) is None:
+        inside = None if best is None else enumerate_optimum(case, inside=1e-6)
+        if best is not None and inside is None:
             # plans exist only on the limit itself, within 1e-6 of it (beyond the LP's own
             # tolerance; hypothesis shrinks to such knife edges): the screen's own sums decide
             # to the last bit (one such fleet, 4e-16 mHz over by the screen, is infeasible for
             # the optimiser as for the screen)
             assert result.status in ("infeasible", "optimal")
             return  # not counted among the kinds drawn: it is no example of any
+        if best is not None and inside < best:
+            # the optimum itself is on the limit (one fleet: 625 GPUs at a margin of exactly
+            # 0.0 mHz, 624 within it): the optimiser keeps its rows 1e-9 inside the limit
+            # (discrete.ROW_MARGIN; "optimal" is proven among the plans that keep that share,
+            # docs/architecture.md), so its plan is the best inside, within the flooring slack
+            assert result.objective >= inside - sum(j.priority for j in case.jobs) - 1e-6
+            assert result.status in ("optimal", "feasible")
+            assert plan_passes_screen(case, result)
+            return  # not counted among the kinds drawn: a knife edge
         seen[reached] += 1
         if reached == "infeasible":
             assert best is None
