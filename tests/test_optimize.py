@@ -244,7 +244,9 @@ def test_optimiser_matches_enumeration(kind):
     strategy cannot make the test trivial (it once drew 37 of 40 fleets whose request fits)."""
     seen: Counter = Counter()
 
-    @settings(max_examples=6, deadline=None)
+    # no example database: the kinds are counted over the examples of one run, which replayed
+    # knife edges (not counted) would crowd out; a failure prints its blob to reproduce it
+    @settings(max_examples=6, deadline=None, database=None, print_blob=True)
     @given(fleets(kind))
     def check(fleet):
         specs, rule, limit_mhz, reached = fleet
