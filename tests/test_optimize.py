@@ -261,15 +261,6 @@ def test_optimiser_matches_enumeration(kind):
             # the optimiser as for the screen)
             assert result.status in ("infeasible", "optimal")
             return  # not counted among the kinds drawn: it is no example of any
-        if best is not None and inside < best:
-            # the optimum itself is on the limit (one fleet: 625 GPUs at a margin of exactly
-            # 0.0 mHz, 624 within it): the optimiser keeps its rows 1e-9 inside the limit
-            # (discrete.ROW_MARGIN; "optimal" is proven among the plans that keep that share,
-            # docs/architecture.md), so its plan is the best inside, within the flooring slack
-            assert result.objective >= inside - sum(j.priority for j in case.jobs) - 1e-6
-            assert result.status in ("optimal", "feasible")
-            assert plan_passes_screen(case, result)
-            return  # not counted among the kinds drawn: a knife edge
         seen[reached] += 1
         if reached == "infeasible":
             assert best is None
@@ -279,7 +270,12 @@ def test_optimiser_matches_enumeration(kind):
             assert result.diagnosis["binding"]
             return
         slack = sum(j.priority for j in case.jobs)  # less than one GPU per job lost to flooring
-        assert result.status == "optimal"
+        # an optimum only on the limit itself (hypothesis found 625 GPUs at a margin of exactly
+        # 0 mHz, 624 inside): the optimiser keeps its rows 1e-9 inside the limit
+        # (discrete.ROW_MARGIN; "optimal" is proven among the plans that keep that share), so
+        # it may stop short of proving it, and says "feasible"
+        on_edge = inside < best * (1 - 1e-7) - 1e-9
+        assert result.status == "optimal" or (on_edge and result.status == "feasible")
         assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
         # the bound is a true bound, and the plan passes the screening core
         assert result.upper_bound >= result.objective
