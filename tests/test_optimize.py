@@ -244,14 +244,17 @@ def test_optimiser_matches_enumeration(kind):
     strategy cannot make the test trivial (it once drew 37 of 40 fleets whose request fits)."""
     seen: Counter = Counter()
 
-    @settings(max_examples=6, deadline=None)
+    # no example database: the kinds are counted over the examples of one run, which replayed
+    # knife edges (not counted) would crowd out; a failure prints its blob to reproduce it
+    @settings(max_examples=6, deadline=None, database=None, print_blob=True)
     @given(fleets(kind))
     def check(fleet):
         specs, rule, limit_mhz, reached = fleet
         case = case_from_dict(fleet_data(specs, rule, limit_mhz))
         best = enumerate_optimum(case)
         result = optimize(case, remedies=False)
-        if best is not None and enumerate_optimum(case, inside=1e-6) is None:
+        inside = None if best is None else enumerate_optimum(case, inside=1e-6)
+        if best is not None and inside is None:
             # plans exist only on the limit itself, within 1e-6 of it (beyond the LP's own
             # tolerance; hypothesis shrinks to such knife edges): the screen's own sums decide
             # to the last bit (one such fleet, 4e-16 mHz over by the screen, is infeasible for
@@ -267,7 +270,12 @@ def test_optimiser_matches_enumeration(kind):
             assert result.diagnosis["binding"]
             return
         slack = sum(j.priority for j in case.jobs)  # less than one GPU per job lost to flooring
-        assert result.status == "optimal"
+        # an optimum only on the limit itself (hypothesis found 625 GPUs at a margin of exactly
+        # 0 mHz, 624 inside): the optimiser keeps its rows 1e-9 inside the limit
+        # (discrete.ROW_MARGIN; "optimal" is proven among the plans that keep that share), so
+        # it may stop short of proving it, and says "feasible"
+        on_edge = inside < best * (1 - 1e-7) - 1e-9
+        assert result.status == "optimal" or (on_edge and result.status == "feasible")
         assert best - slack - 1e-6 <= result.objective <= best * (1 + 1e-9) + 1e-6
         # the bound is a true bound, and the plan passes the screening core
         assert result.upper_bound >= result.objective
