@@ -151,7 +151,7 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -195,6 +195,13 @@ EDGE_LAGS = 16
 EDGE_REFINE = 4
 #: Edges per block for the standard error of the ramp count (:func:`edge_model`).
 EDGE_BLOCK = 16
+#: The edges' figure evaluates its location bound at the response's own instants wherever the
+#: sum with the bound interpolated from 32 points a mode period comes within this fraction of
+#: its largest (sound while the interpolation's error is below half of it, as it is by far:
+#: the bound is a sum of smooth ringings at the mode's frequency, between whose points a
+#: straight line errs by about (2 pi / 32)^2 / 8 = 0.5 % of the bound, itself a fraction of
+#: the sum).
+EDGE_RECHECK = 0.02
 
 
 def speed_transfer_s(
@@ -361,6 +368,9 @@ class EdgeModel:
         +1 for a rise, -1 for a fall.
     sd_s : numpy.ndarray
         Standard deviation allowed for each midpoint's error [s].
+    half_s : numpy.ndarray
+        Half-width of the interval the midpoint of an edge without a sample on its ramp lies
+        in, about :attr:`mid_s` (which is the interval's middle); 0 for an edge with one [s].
     correlation : numpy.ndarray
         Bound of the correlation of two edges' errors, shape (EDGE_LAGS, 2): row k - 1 for
         edges k apart, column 0 where the first is a rise, 1 a fall [-].
@@ -379,6 +389,7 @@ class EdgeModel:
     mid_s: NDArray
     sign: NDArray
     sd_s: NDArray
+    half_s: NDArray
     correlation: NDArray
     ramp_s: float
     ramp_low_s: float
@@ -455,7 +466,7 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     u = (p - lo) / width
     inside = (u > RAMP_BAND) & (u < 1.0 - RAMP_BAND)
     claimed = np.zeros(t.size, bool)
-    bounds, counts, levels, kept = [], [], [], []
+    bounds, counts, levels, kept, ends = [], [], [], [], []
     for c, s in zip(cross, sign, strict=True):
         k = int(np.clip(np.searchsorted(t, c), 1, t.size - 1))
         a, b = k - 1, k
@@ -476,6 +487,7 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
         claimed[on] = True
         kept.append(s)
         bounds.append((t[a], t[b]))
+        ends.append((start, end))
         counts.append(on.size)
         levels.append((t[on], progress))
     sign = np.asarray(kept, float)
@@ -495,20 +507,69 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     blocks = count[: n_edges - n_edges % EDGE_BLOCK].reshape(-1, EDGE_BLOCK).mean(axis=1)
     se = float(blocks.std(ddof=1)) / math.sqrt(blocks.size)
     r_lo = max(0.0, float(count.mean()) - 2.0 * se) * per_count
-    mid, sd = np.empty(n_edges), np.empty(n_edges)
-    for i, ((ta, tb), (ts, prog)) in enumerate(zip(bounds, levels, strict=True)):
+    mid, sd, half = np.empty(n_edges), np.empty(n_edges), np.zeros(n_edges)
+    # an edge without a sample in the middle of its swing: what its two samples at the levels
+    # show of its progress, to within three standard deviations of the meter's noise at the
+    # levels, places its midpoint (module doc, "the edges' figure")
+    slack = 3.0 * _level_noise(u, RAMP_BAND)
+    r_hi = 2.0 * r_hat - r_lo
+    for i, ((ta, tb), (ts, prog), (u_a, u_b)) in enumerate(zip(bounds, levels, ends, strict=True)):
         room = r_lo * (0.5 - RAMP_BAND)
         if ts.size:
             est = ts + (0.5 - prog) * r_hat
             mid[i] = float(np.clip(est.mean(), ta + room, tb - room))
             sd[i] = float(np.abs(0.5 - prog).max()) * (r_hat - r_lo) + r_hat * noise_sd / width
         else:
-            mid[i] = 0.5 * (ta + tb)
+            early, late = _midpoint_interval(ta, tb, u_a, 1.0 - u_b, slack, r_lo, r_hi)
+            mid[i] = 0.5 * (early + late)
+            half[i] = 0.5 * (late - early)
             sd[i] = max(0.0, 0.5 * (tb - ta) - room) / math.sqrt(3.0)
     corr = _phase_correlation(mid, sign, sd, step)
     if corr is None or corr[1::2].max() > PHASE_WALK_CORRELATION:
         return None
-    return EdgeModel(mid, sign, sd, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+    return EdgeModel(mid, sign, sd, half, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+
+
+def _level_noise(u: NDArray, band: float) -> float:
+    """Standard deviation of the meter's white noise at the levels, over the swing [-]: from
+    the median of the second differences of three samples in a row at one level (within
+    ``band`` of it: the samples of an edge, which inflate the second differences of the whole
+    record, are left out); ``band`` itself with fewer than eight such triples."""
+    low, high = u <= band, u >= 1.0 - band
+    same = (low[:-2] & low[1:-1] & low[2:]) | (high[:-2] & high[1:-1] & high[2:])
+    d2 = np.diff(u, 2)[same]
+    if d2.size < 8:
+        return band
+    return 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0)
+
+
+def _midpoint_interval(ta, tb, done_a, left_b, slack, r_lo, r_hi):
+    r"""Where the midpoint of an edge without a sample in the middle of its swing lies:
+    ``(earliest, latest)`` [s].
+
+    The edge has done :math:`p_a` of its swing at its last sample at the old level,
+    :math:`t_a`, and has :math:`p_b` of it left at its first at the new one, :math:`t_b`; as
+    read (``done_a``, ``left_b``) each is within ``slack`` (three noise standard deviations,
+    over the swing) of the truth, and at most :data:`RAMP_BAND`. A linear ramp of r has its
+    midpoint at :math:`t_a + r(1/2 - p_a) = t_b - r(1/2 - p_b)`, r within
+    :math:`[r_\mathrm{lo}, r_\mathrm{hi}]`: so at least :math:`t_a + r_\mathrm{lo}(1/2 -
+    p_a^+)` and at most :math:`t_b - r_\mathrm{lo}(1/2 - p_b^+)`; where the reading proves the
+    ramp under way at :math:`t_a` (:math:`p_a^- > 0`), also at most :math:`t_a +
+    r_\mathrm{hi}(1/2 - p_a^-)`, and where it proves it not done at :math:`t_b`, at least
+    :math:`t_b - r_\mathrm{hi}(1/2 - p_b^-)` (:math:`p^\pm` the reading plus or less the
+    slack, clipped to :math:`[0, q]`). Where the bounds cross (the statistical ramps or slack
+    too narrow for this edge) both are their middle."""
+    a_lo, a_hi = (min(RAMP_BAND, max(0.0, done_a + d * slack)) for d in (-1.0, 1.0))
+    b_lo, b_hi = (min(RAMP_BAND, max(0.0, left_b + d * slack)) for d in (-1.0, 1.0))
+    early = ta + r_lo * (0.5 - a_hi)
+    late = tb - r_lo * (0.5 - b_hi)
+    if a_lo > 0.0:
+        late = min(late, ta + r_hi * (0.5 - a_lo))
+    if b_lo > 0.0:
+        early = max(early, tb - r_hi * (0.5 - b_lo))
+    if late < early:
+        early = late = 0.5 * (early + late)
+    return early, late
 
 
 def _phase_correlation(mid, sign, sd, step):
@@ -599,6 +660,98 @@ def edge_error_var(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> N
     return out
 
 
+#: Points over an edge's interval at which its response is evaluated for the location bound
+#: (:func:`edge_location_bound`), ends included.
+LOCATION_POINTS = 9
+
+
+def _ramp_response(u_s: NDArray, fk: float, zeta: float, ramp_s: float) -> NDArray:
+    r"""The modal speed after a unit step spread linearly over ``ramp_s`` about u = 0 [s] (per
+    unit forcing): :math:`R(u) = (Q(u + r/2) - Q(u - r/2))/r`, :math:`Q(w) = (1 -
+    e^{-\sigma w}(\cos\omega_d w + (\sigma/\omega_d)\sin\omega_d w))/\omega_k^2` the integral
+    of the step's speed :math:`e^{-\sigma w}\sin(\omega_d w)/\omega_d` (0 before 0); the
+    step's speed itself where ``ramp_s`` is 0."""
+    wk = 2.0 * math.pi * fk
+    sigma, wd = zeta * wk, wk * math.sqrt(1.0 - zeta**2)
+
+    def step(w):
+        ww = np.maximum(w, 0.0)
+        return np.exp(-sigma * ww) * np.sin(wd * ww) / wd
+
+    def integral(w):
+        ww = np.maximum(w, 0.0)
+        return (1.0 - np.exp(-sigma * ww) * (np.cos(wd * ww) + sigma / wd * np.sin(wd * ww))) / (
+            wk * wk
+        )
+
+    if ramp_s <= 1e-9:
+        return step(u_s)
+    return (integral(u_s + 0.5 * ramp_s) - integral(u_s - 0.5 * ramp_s)) / ramp_s
+
+
+def edge_location_bound(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> NDArray:
+    r"""The most the edges without a sample on their ramps can move the response at instants
+    ``at_s``, wherever in their intervals they lie [W s per unit forcing] (module doc, "the
+    edges' figure").
+
+    Edge i (height J, a linear ramp of :math:`\hat r`, its midpoint in :math:`m_i \pm h_i`,
+    :attr:`EdgeModel.half_s`) puts :math:`\pm J R(t - m_i - \delta_i)` into the response
+    (:func:`_ramp_response`). The response is a sum over the edges, each term a function of
+    its own :math:`\delta_i` only, so over every placement of the edges in their intervals
+    its largest departure from the rebuilt wave's at t is exactly
+
+    .. math::
+
+        \sum_i \max_{|\delta_i| \le h_i} J\,|R(t - m_i - \delta_i) - R(t - m_i)|
+
+    (an upper bound of the departure's magnitude; each edge taken at its own worst place
+    for that instant). Each maximum is taken over :data:`LOCATION_POINTS` points of the
+    interval, spacing d, plus what lies between them: :math:`(d^2/8)\,J\max|R''|` where the
+    ramp's window is past the edge for every :math:`\delta_i` (:math:`R'' = (h(u + r/2) -
+    h(u - r/2))/r`, at most :math:`\omega_k^2/\omega_d\,e^{-\sigma u_-}`, :math:`u_-` the
+    window's nearest point), else :math:`(d/2)\,J\max|R'|`, :math:`|R'| \le
+    \max|h_k| \le \omega_k/\omega_d` (the edge itself within reach of t). Edges more than
+    :data:`WARMUP_TIME_CONSTANTS` time constants back are left out (their response below
+    :math:`e^{-8}` of an edge's).
+    """
+    width = model.high_w - model.low_w
+    at = np.asarray(at_s, float)
+    wk = 2.0 * math.pi * fk
+    sigma, wd = zeta * wk, wk * math.sqrt(1.0 - zeta**2)
+    reach = WARMUP_TIME_CONSTANTS / sigma
+    free = model.half_s > 0
+    mid, half = model.mid_s[free], model.half_s[free]
+    ramp = model.ramp_s
+    out = np.zeros(at.size)
+    if mid.size == 0:
+        return out
+    frac = np.linspace(-1.0, 1.0, LOCATION_POINTS)
+    spacing = 2.0 * half / (LOCATION_POINTS - 1)
+    order = np.argsort(at)
+    for lo in range(0, at.size, 256):
+        pick = order[lo : lo + 256]
+        chunk = at[pick]
+        first = int(np.searchsorted(mid, chunk.min() - reach))
+        last = int(np.searchsorted(mid, chunk.max() + half.max() + ramp))
+        m, h, d = mid[first:last], half[first:last], spacing[first:last]
+        u = chunk[:, None] - m[None, :]
+        base = _ramp_response(u, fk, zeta, ramp)
+        most = np.zeros(u.shape)
+        for c in frac:
+            moved = _ramp_response(u - c * h[None, :], fk, zeta, ramp)
+            most = np.maximum(most, np.abs(moved - base))
+        nearest = u - h[None, :] - 0.5 * ramp
+        between = np.where(
+            nearest > 0.0,
+            d[None, :] ** 2 / 8.0 * wk * wk / wd * np.exp(-sigma * np.maximum(nearest, 0.0)),
+            0.5 * d[None, :] * wk / wd,
+        )
+        between = np.where(u + h[None, :] + 0.5 * ramp < 0.0, 0.0, between)  # not begun
+        bound = (most + between) * (u <= reach)
+        out[pick] = width * bound.sum(axis=1)
+    return out
+
+
 def _cell_means(model: EdgeModel, start_s: float, step_s: float, size: int) -> NDArray:
     """Means of the rebuilt power over cells ``[start + i step, start + (i+1) step)`` [W]
     (exact: the integral of a piecewise-linear function is piecewise quadratic)."""
@@ -641,6 +794,9 @@ def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
         residual, grid_step, fk, zeta, tau, period_s, 0.0, 0.3, swing_w, model.ramp_low_s
     )
     width = max(float(swing_w), model.high_w - model.low_w)
+    # the edges with a sample on their ramps keep a statistical error (the meter's noise, the
+    # ramp's count); those without one are bounded for sure (edge_location_bound)
+    sampled = replace(model, sd_s=np.where(model.half_s > 0, 0.0, model.sd_s))
     central = np.full(fk.size, np.nan)
     upper = np.full(fk.size, np.nan)
     for m in range(fk.size):
@@ -649,13 +805,21 @@ def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
         rec, _, _ = _mode_response(z, step_f, fk[m], zeta[m], tau[m], period_s, box_s=step_f)
         t_rec = np.arange(rec.size) * (step_f / UPSAMPLE)
         coarse = np.arange(0.0, t_rec[-1] + 1.0 / (32.0 * fk[m]), 1.0 / (32.0 * fk[m]))
-        var_e = np.interp(t_rec, coarse, edge_error_var(model, fk[m], zeta[m], grid[0] + coarse))
+        var_e = np.interp(t_rec, coarse, edge_error_var(sampled, fk[m], zeta[m], grid[0] + coarse))
+        moved = np.interp(
+            t_rec, coarse, edge_location_bound(model, fk[m], zeta[m], grid[0] + coarse)
+        )
         band = DISTURBANCE_SIGMAS * np.sqrt(res_sd[m] ** 2 + var_e)
         sigma = zeta[m] * 2.0 * math.pi * fk[m]
         start = width * np.exp(-sigma * t_rec) / (sigma * math.sqrt(1.0 - zeta[m] ** 2))
         late = t_rec >= SETTLE_TIME_CONSTANTS * tau[m]
+        total = rec + band + np.where(late, start, 0.0)
+        # the location bound between the coarse instants is interpolated; where the sum comes
+        # within EDGE_RECHECK of its largest it is evaluated at the response's own instants
+        near = np.flatnonzero(total + moved >= (1.0 - EDGE_RECHECK) * float((total + moved).max()))
+        moved[near] = edge_location_bound(model, fk[m], zeta[m], grid[0] + t_rec[near])
         central[m] = float(rec.max())
-        upper[m] = max(float((rec + band).max()), float((rec + start + band)[late].max()))
+        upper[m] = float((total + moved).max())
     return central, upper
 
 

@@ -77,27 +77,43 @@ def _telegraph(flips_per_s, amplitude, start_s, seed):
     return lambda at: amplitude * SWING_W * (np.searchsorted(flips, at) % 2 - 0.5)
 
 
-def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ramp_s=0.05,
-              telegraph=None):  # fmt: skip
-    """A held-out trace judged by verify: ``(result, exact response [mHz], mean period [s])``;
-    ``telegraph`` = (flips per second, amplitude over the swing) adds random telegraph power,
-    part of the power the mode sees; edges of less than 0.02 s are simulated on a 1 ms grid."""
+def _record(period_s, jitter, rate_hz, zeta, seed, noise=0.01, ramp_s=0.05, telegraph=None):
+    """The held-out wave and its samples: ``(times, levels, rises, warm, t, p, extra)``, the
+    wave's breakpoints (levels 0 or 1) and rises [s], the warm-up before the record [s], the
+    meter's instants [s] and readings [W], and the telegraph power (a function of time [W]) or
+    None; the random draws in the order :func:`_held_out` has always made them."""
     rng = np.random.default_rng(seed)
     warm = 10.0 / (zeta * 2 * math.pi * F_K)
     times, levels, rises = _wave(period_s, jitter, ramp_s, -warm, DURATION_S, rng)
     extra = _telegraph(*telegraph, -warm, seed) if telegraph else None
-    exact = _exact_mhz(times, levels, zeta, -warm, 1e-3 if ramp_s < 0.02 else 5e-3, extra)
     step = 1.0 / rate_hz
     t = np.arange(0.0, DURATION_S - step, step) + rng.uniform(0.0, step)
     p = FLOOR_W + SWING_W * np.interp(t, times, levels)
     if extra is not None:
         p = p + extra(t)
     p = p + noise * SWING_W * rng.standard_normal(t.size)
+    return times, levels, rises, warm, t, p, extra
+
+
+def _judge(t, p, period_s, zeta, rule="line"):
+    """verify's result for the readings ``p`` [W] at instants ``t`` [s] of the held-out job."""
     data = two_area_data(rule=rule)
     data["modes"][0].update(frequency_hz=F_K, damping_ratio=zeta)
     data["jobs"][0].update(iteration_period_s=period_s, duty=DUTY)
     csv = io.StringIO(pd.DataFrame({"time_s": t, "power_w": p}).to_csv(index=False))
-    res = verify(csv, case_from_dict(data), "job")
+    return verify(csv, case_from_dict(data), "job")
+
+
+def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ramp_s=0.05,
+              telegraph=None):  # fmt: skip
+    """A held-out trace judged by verify: ``(result, exact response [mHz], mean period [s])``;
+    ``telegraph`` = (flips per second, amplitude over the swing) adds random telegraph power,
+    part of the power the mode sees; edges of less than 0.02 s are simulated on a 1 ms grid."""
+    times, levels, rises, warm, t, p, extra = _record(
+        period_s, jitter, rate_hz, zeta, seed, noise, ramp_s, telegraph
+    )
+    exact = _exact_mhz(times, levels, zeta, -warm, 1e-3 if ramp_s < 0.02 else 5e-3, extra)
+    res = _judge(t, p, period_s, zeta, rule)
     inside = rises[(rises >= t[0]) & (rises <= t[-1])]
     true_period = float(np.diff(inside).mean())  # the record's own mean period
     return res, exact, true_period
