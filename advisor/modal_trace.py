@@ -116,24 +116,36 @@ The edges' figure (:func:`edge_model`, :func:`edge_error_var`)
     cells' sinc undone), plus the residual (the samples less the rebuilt wave: the noise,
     the levels' drifts) band-limited onto that grid, and driven through each mode as above
     (warm-up, grid four times finer). The rebuilt wave carries all of its harmonics: no line
-    is unseen and nothing of it aliases. What differs from the true response is the edges'
-    location errors, to first order impulses :math:`\mp J\delta_i` at the edges, whose
-    variance :math:`\sigma_E^2(t)` :func:`edge_error_var` bounds from each edge's own
-    uncertainty and the correlations the record shows, and the residual's own disturbance
-    :math:`\sigma_r` (as above, of the residual). At the instant :math:`t^*` of the true
-    peak :math:`|y(t^*)| \le |\hat y(t^*)| + 2\sqrt{\sigma_r^2 + \sigma_E^2(t^*)}` with
-    95 % probability, so the upper figure is the largest over the record of that sum (with
-    the start's allowance as above after six time constants, before the grid's cosine); a
-    location error moves the response where it changes, least at its extremes, so
-    :math:`\sigma_E` at the peaks is well below its largest. The central figure is the
-    largest :math:`|\hat y|`. Neglected, second order: the energy an edge moves by
-    :math:`\delta` over :math:`\delta` (:math:`\omega_k\delta/2` of the impulse, 6 % of a
-    30 ms error at 0.6 Hz), and an edge's shape against a linear ramp of :math:`\hat r` (no
-    area, no first moment for an edge symmetric about its midpoint). What no method can take
-    from these samples is where an edge without a sample on its ramp lies within its
-    interval: with about 60 % of the edges so at 10 Hz and ramps of half a sample, the
-    response off resonance (T = 2.5 s, 12 mHz) keeps a location error of about 6 % of it,
-    whose 2σ is 12 %.
+    is unseen and nothing of it aliases. What differs from the true response is where the
+    edges really are, and the residual's own disturbance :math:`\sigma_r` (as above, of the
+    residual). An edge with a sample on its ramp is placed by it to within the meter's noise
+    and the ramp's count: a random error, to first order an impulse :math:`\mp J\delta_i`,
+    whose variance :math:`\sigma_E^2(t)` :func:`edge_error_var` bounds from each edge's own
+    uncertainty and the correlations the record shows. An edge without one lies somewhere in
+    an interval the samples cannot narrow (:func:`_midpoint_interval`: between its last
+    sample at the old level and its first at the new one, less what a ramp of at least
+    :math:`r_\mathrm{lo}` must take of them, as the two readings and the noise at the levels
+    allow): that is not an error of the meter but a property of the power the samples do
+    not show, and powers with the edges anywhere in their intervals give *identical samples*
+    (tests/test_verify_information_limit.py). The response is a sum of the edges' terms, so
+    its largest departure from :math:`\hat y(t)` over every placement is the sum over those
+    edges of each one's largest, :math:`L(t)` (:func:`edge_location_bound`, exact in the
+    model: no linearisation). The upper figure is the largest over the record of
+    :math:`|\hat y| + L + 2\sqrt{\sigma_r^2 + \sigma_E^2}` (with the start's allowance as
+    above after six time constants, before the grid's cosine): not optimistic for any power
+    of two levels with linear ramps the samples allow, to within the statistical terms (the
+    noise, and the ramp's count :math:`r_\mathrm{lo}`, :math:`r_\mathrm{hi} = 2\hat r -
+    r_\mathrm{lo}`, whose two standard errors held in nine of twelve records). The central
+    figure is the largest :math:`|\hat y|`, every such edge at the middle of its interval.
+    Neglected: an edge's shape against a linear ramp of :math:`\hat r` (no area, no first
+    moment for an edge symmetric about its midpoint). With 2σ of the location errors instead
+    of :math:`L` (the figure before, a 95 % bound if the edges' places were random in their
+    intervals) the figure was below the largest response of a power with the same samples
+    (14.9 against 15.7 mHz, T = 2.5 s at 10 Hz). What no method can take from these samples
+    is where those edges lie: about half of them at 10 Hz with ramps of half a sample; off
+    resonance (T = 2.5 s, a 12 mHz response) the powers with the same samples reach from 0.90
+    to 1.30 of the true response, so no figure that is never optimistic can be within 1.10 of
+    it there (benchmarks/results/verify-10hz.json).
 
 The bound :func:`envelope_bound_s`
     Whatever its shape, jitter or meter, a power that stays within :math:`[P_\mathrm{lo},

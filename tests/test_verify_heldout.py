@@ -127,7 +127,8 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ra
 # modal_trace.ramp_time_s, now bound how fast it falls). At 10 Hz (AT_10_HZ below) the record
 # proves no ramp for the samples' own figure, and where the edges walk over the sampling
 # phases the wave rebuilt from its edges gives the figure (modal_trace, "the edges' figure"):
-# 1.025-1.092 but off resonance, 1.235 at T = 2.5 s.
+# 1.044-1.122 but off resonance, 1.422 at T = 2.5 s (tests/test_verify_information_limit.py:
+# powers with the same samples reach 1.30 of the exact response there).
 CASES = [
     (1 / 0.6, 0.00, 0.03, 1.10),
     (1 / 0.6, 0.02, 0.03, 1.10),
@@ -182,19 +183,23 @@ def test_a_10_hz_meter_gives_a_partial_verdict_that_is_not_optimistic():
     assert any("Nyquist" in n for n in res.notes)
 
 
-# The cases of CASES at 10 Hz with the most the upper figure may be over the exact one there:
-# 1.10 (the issue's goal) in and beside the danger band and slow; 1.30 off resonance, T = 2.5 s,
-# where the edges without a sample on their ramps (about 60 % of them) keep a location error no
-# method can take from these samples (measured 1.235; the lead's estimate of that error for
-# ideal edges, dP * 29 ms * sqrt((2/T)/(4 zeta w_k)), is 13 % of the response; with ramps of
-# half a sample the interval is half as wide). Four in the default run, four in the slow one.
+# The cases of CASES at 10 Hz with the most the upper figure may be over the exact one there.
+# About half the edges have no sample on their 0.05 s ramps, and powers with those edges
+# anywhere in their intervals give the same samples (tests/test_verify_information_limit.py);
+# the figure is not optimistic for any of them, so it stands at least as high as the largest
+# of their responses: on these records 1.073, 1.049, 1.055, 1.094 of the exact response in and
+# beside the band, 1.30 off resonance (T = 2.5 s), 1.02 slow; the figure's own knowledge of
+# the ramp and the noise (from the record) adds 2-9 % to that (benchmarks/bench_verify_10hz.py).
+# The issue's 1.10 is then out of reach in and beside the band and off resonance (the powers
+# with the same samples there are 1.08-1.43 apart from largest to smallest): the ceilings are
+# what the figure measures, with a margin. Four in the default run, four in the slow one.
 AT_10_HZ = [
     pytest.param(*CASES[0][:3], 1.10, marks=pytest.mark.slow),
-    pytest.param(*CASES[1][:3], 1.10),
-    pytest.param(*CASES[2][:3], 1.10, marks=pytest.mark.slow),
-    pytest.param(*CASES[3][:3], 1.10, marks=pytest.mark.slow),
-    pytest.param(*CASES[4][:3], 1.10),
-    pytest.param(*CASES[5][:3], 1.30),
+    pytest.param(*CASES[1][:3], 1.15),
+    pytest.param(*CASES[2][:3], 1.15, marks=pytest.mark.slow),
+    pytest.param(*CASES[3][:3], 1.15, marks=pytest.mark.slow),
+    pytest.param(*CASES[4][:3], 1.15),
+    pytest.param(*CASES[5][:3], 1.50),
     pytest.param(*CASES[6][:3], 1.10, marks=pytest.mark.slow),
     pytest.param(*CASES[7][:3], 1.10),
 ]
@@ -205,16 +210,17 @@ def test_at_10_hz_the_figure_is_within_its_ceiling_and_not_optimistic(period_s, 
     """At 10 Hz the ramps are half a sample and the record proves none for the samples' own
     figure (1.04-1.30 of the exact response over the eight cases with it). Where the edges walk
     over the sampling phases (every case with jitter here) the wave rebuilt from its edges gives
-    the figure (modal_trace, "the edges' figure"): measured 1.051, 1.077, 1.027, 1.092 in and
-    beside the band, 1.031 at T = 3.31 s, 1.025 at T = 5 s, 1.235 at T = 2.5 s; without jitter
+    the figure (modal_trace, "the edges' figure"), each edge without a sample on its ramp at
+    its worst place in its interval: measured 1.114, 1.115, 1.107, 1.122 in and beside the
+    band, 1.044 at T = 3.31 s, 1.046 at T = 5 s, 1.422 at T = 2.5 s (2σ of those edges'
+    places instead gave 1.051, 1.077, 1.027, 1.092, 1.031, 1.025, 1.235, below the largest
+    response of a power with the same samples in five cases: comment above); without jitter
     (T = 1/f_k) the samples' own, 1.056 (the unseen lines by the edges' kernel). The central
-    figure 0.955-1.076 of the exact response (the largest magnitude over 600 s of a response
-    with a location error of 6 % at T = 2.5 s; docs/architecture.md). Seeded: the edges'
-    figure switched off, 1.152 and 1.171 for the two cases with ζ = 0.1."""
+    figure, those edges at their intervals' middles, 0.981-1.061 of the exact response."""
     res, exact, _ = _held_out(period_s, jitter, 10.0, zeta, seed=11)
     row = res.modes.iloc[0]
     assert exact <= row.deviation_upper_mhz <= most * exact
-    assert row.deviation_mhz >= 0.95 * exact
+    assert 0.95 * exact <= row.deviation_mhz <= 1.07 * exact
 
 
 def _board_w(times, levels, at_s):
