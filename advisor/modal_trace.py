@@ -830,7 +830,11 @@ def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
         # within EDGE_RECHECK of its largest it is evaluated at the response's own instants
         near = np.flatnonzero(total + moved >= (1.0 - EDGE_RECHECK) * float((total + moved).max()))
         moved[near] = edge_location_bound(model, fk[m], zeta[m], grid[0] + t_rec[near])
-        central[m] = float(rec.max())
+        # the central figure from the record the prefix no longer shapes: a first period
+        # repeated exactly drives a harmonic on the mode harder than the jittered past did
+        # (T = 5 s, its third harmonic on a 0.6 Hz mode: 1.07 of the exact response at the
+        # record's start, 1.00 after six time constants)
+        central[m] = float(rec[late].max())
         upper[m] = float((total + moved).max())
     return central, upper
 
