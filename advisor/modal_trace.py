@@ -128,10 +128,11 @@ The edges' figure (:func:`edge_model`, :func:`edge_error_var`)
     allow): that is not an error of the meter but a property of the power the samples do
     not show, and powers with the edges anywhere in their intervals give *identical samples*
     (tests/test_verify_information_limit.py). The response is a sum of the edges' terms, so
-    its largest departure from :math:`\hat y(t)` over every placement is the sum over those
-    edges of each one's largest, :math:`L(t)` (:func:`edge_location_bound`, exact in the
-    model: no linearisation). The upper figure is the largest over the record of
-    :math:`|\hat y| + L + 2\sqrt{\sigma_r^2 + \sigma_E^2}` (with the start's allowance as
+    over every placement its departure from :math:`\hat y(t)` reaches from the sum over those
+    edges of each one's least, :math:`L_-(t)`, to the sum of each one's most, :math:`L_+(t)`
+    (:func:`edge_location_range`, exact in the model: no linearisation), and :math:`|y| \le
+    \max(\hat y + L_+, -\hat y - L_-)`. The upper figure is the largest over the record of
+    that plus :math:`2\sqrt{\sigma_r^2 + \sigma_E^2}` (with the start's allowance as
     above after six time constants, before the grid's cosine): not optimistic for any power
     of two levels with linear ramps the samples allow, to within the statistical terms (the
     noise, and the ramp's count :math:`r_\mathrm{lo}`, :math:`r_\mathrm{hi} = 2\hat r -
@@ -172,6 +173,7 @@ __all__ = [
     "EdgeModel",
     "TracePeaks",
     "edge_error_var",
+    "edge_location_range",
     "edge_model",
     "envelope_bound_s",
     "level_crossings",
@@ -673,7 +675,7 @@ def edge_error_var(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> N
 
 
 #: Points over an edge's interval at which its response is evaluated for the location bound
-#: (:func:`edge_location_bound`), ends included.
+#: (:func:`edge_location_range`), ends included.
 LOCATION_POINTS = 9
 
 
@@ -701,30 +703,28 @@ def _ramp_response(u_s: NDArray, fk: float, zeta: float, ramp_s: float) -> NDArr
     return (integral(u_s + 0.5 * ramp_s) - integral(u_s - 0.5 * ramp_s)) / ramp_s
 
 
-def edge_location_bound(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> NDArray:
-    r"""The most the edges without a sample on their ramps can move the response at instants
-    ``at_s``, wherever in their intervals they lie [W s per unit forcing] (module doc, "the
-    edges' figure").
+def edge_location_range(
+    model: EdgeModel, fk: float, zeta: float, at_s: NDArray
+) -> tuple[NDArray, NDArray]:
+    r"""The least and the most the edges without a sample on their ramps can move the
+    response at instants ``at_s`` from the rebuilt wave's, wherever in their intervals they
+    lie: ``(least, most)`` [W s per unit forcing] (module doc, "the edges' figure").
 
-    Edge i (height J, a linear ramp of :math:`\hat r`, its midpoint in :math:`m_i \pm h_i`,
-    :attr:`EdgeModel.half_s`) puts :math:`\pm J R(t - m_i - \delta_i)` into the response
-    (:func:`_ramp_response`). The response is a sum over the edges, each term a function of
-    its own :math:`\delta_i` only, so over every placement of the edges in their intervals
-    its largest departure from the rebuilt wave's at t is exactly
-
-    .. math::
-
-        \sum_i \max_{|\delta_i| \le h_i} J\,|R(t - m_i - \delta_i) - R(t - m_i)|
-
-    (an upper bound of the departure's magnitude; each edge taken at its own worst place
-    for that instant). Each maximum is taken over :data:`LOCATION_POINTS` points of the
-    interval, spacing d, plus what lies between them: :math:`(d^2/8)\,J\max|R''|` where the
-    ramp's window is past the edge for every :math:`\delta_i` (:math:`R'' = (h(u + r/2) -
-    h(u - r/2))/r`, at most :math:`\omega_k^2/\omega_d\,e^{-\sigma u_-}`, :math:`u_-` the
-    window's nearest point), else :math:`(d/2)\,J\max|R'|`, :math:`|R'| \le
-    \max|h_k| \le \omega_k/\omega_d` (the edge itself within reach of t). Edges more than
-    :data:`WARMUP_TIME_CONSTANTS` time constants back are left out (their response below
-    :math:`e^{-8}` of an edge's).
+    Edge i (height :math:`\pm J`, a linear ramp of :math:`\hat r`, its midpoint in
+    :math:`m_i \pm h_i`, :attr:`EdgeModel.half_s`) puts :math:`\pm J R(t - m_i - \delta_i)`
+    into the response (:func:`_ramp_response`). The response is a sum over the edges, each
+    term a function of its own :math:`\delta_i` only, so over every placement of the edges in
+    their intervals its departure at t from the rebuilt wave's (every :math:`\delta_i = 0`)
+    reaches exactly from :math:`\sum_i \min_{\delta_i} d_i` to :math:`\sum_i
+    \max_{\delta_i} d_i`, :math:`d_i = \pm J (R(t - m_i - \delta_i) - R(t - m_i))` (each edge
+    at its own worst place for that instant; no linearisation). Each extreme is taken over
+    :data:`LOCATION_POINTS` points of the interval, spacing d, widened by what lies between
+    them: :math:`(d^2/8)\,J\max|R''|` where the ramp's window is past the edge for every
+    :math:`\delta_i` (:math:`R'' = (h(u + r/2) - h(u - r/2))/r`, at most
+    :math:`\omega_k^2/\omega_d\,e^{-\sigma u_-}`, :math:`u_-` the window's nearest point), else
+    :math:`(d/2)\,J\max|R'|`, :math:`|R'| \le \max|h_k| \le \omega_k/\omega_d` (the edge itself
+    within reach of t). Edges more than :data:`WARMUP_TIME_CONSTANTS` time constants back are
+    left out (their response below :math:`e^{-8}` of an edge's).
     """
     width = model.high_w - model.low_w
     at = np.asarray(at_s, float)
@@ -732,11 +732,11 @@ def edge_location_bound(model: EdgeModel, fk: float, zeta: float, at_s: NDArray)
     sigma, wd = zeta * wk, wk * math.sqrt(1.0 - zeta**2)
     reach = WARMUP_TIME_CONSTANTS / sigma
     free = model.half_s > 0
-    mid, half = model.mid_s[free], model.half_s[free]
+    mid, half, sign = model.mid_s[free], model.half_s[free], model.sign[free]
     ramp = model.ramp_s
-    out = np.zeros(at.size)
+    least, most = np.zeros(at.size), np.zeros(at.size)
     if mid.size == 0:
-        return out
+        return least, most
     frac = np.linspace(-1.0, 1.0, LOCATION_POINTS)
     spacing = 2.0 * half / (LOCATION_POINTS - 1)
     order = np.argsort(at)
@@ -745,13 +745,13 @@ def edge_location_bound(model: EdgeModel, fk: float, zeta: float, at_s: NDArray)
         chunk = at[pick]
         first = int(np.searchsorted(mid, chunk.min() - reach))
         last = int(np.searchsorted(mid, chunk.max() + half.max() + ramp))
-        m, h, d = mid[first:last], half[first:last], spacing[first:last]
+        m, h, d, j = mid[first:last], half[first:last], spacing[first:last], sign[first:last]
         u = chunk[:, None] - m[None, :]
         base = _ramp_response(u, fk, zeta, ramp)
-        most = np.zeros(u.shape)
+        low, high = np.zeros(u.shape), np.zeros(u.shape)
         for c in frac:
-            moved = _ramp_response(u - c * h[None, :], fk, zeta, ramp)
-            most = np.maximum(most, np.abs(moved - base))
+            dep = j[None, :] * (_ramp_response(u - c * h[None, :], fk, zeta, ramp) - base)
+            low, high = np.minimum(low, dep), np.maximum(high, dep)
         nearest = u - h[None, :] - 0.5 * ramp
         between = np.where(
             nearest > 0.0,
@@ -759,9 +759,10 @@ def edge_location_bound(model: EdgeModel, fk: float, zeta: float, at_s: NDArray)
             0.5 * d[None, :] * wk / wd,
         )
         between = np.where(u + h[None, :] + 0.5 * ramp < 0.0, 0.0, between)  # not begun
-        bound = (most + between) * (u <= reach)
-        out[pick] = width * bound.sum(axis=1)
-    return out
+        keep = u <= reach
+        least[pick] = width * ((low - between) * keep).sum(axis=1)
+        most[pick] = width * ((high + between) * keep).sum(axis=1)
+    return least, most
 
 
 def _cell_means(model: EdgeModel, start_s: float, step_s: float, size: int) -> NDArray:
@@ -807,20 +808,24 @@ def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
     )
     width = max(float(swing_w), model.high_w - model.low_w)
     # the edges with a sample on their ramps keep a statistical error (the meter's noise, the
-    # ramp's count); those without one are bounded for sure (edge_location_bound)
+    # ramp's count); those without one are bounded for sure (edge_location_range)
     sampled = replace(model, sd_s=np.where(model.half_s > 0, 0.0, model.sd_s))
     central = np.full(fk.size, np.nan)
     upper = np.full(fk.size, np.nan)
     for m in range(fk.size):
         if not np.isfinite(res_sd[m]):
             continue
-        rec, _, _ = _mode_response(z, step_f, fk[m], zeta[m], tau[m], period_s, box_s=step_f)
+        y, _, _ = _mode_response(
+            z, step_f, fk[m], zeta[m], tau[m], period_s, box_s=step_f, signed=True
+        )
+        rec = np.abs(y)
         t_rec = np.arange(rec.size) * (step_f / UPSAMPLE)
         coarse = np.arange(0.0, t_rec[-1] + 1.0 / (32.0 * fk[m]), 1.0 / (32.0 * fk[m]))
         var_e = np.interp(t_rec, coarse, edge_error_var(sampled, fk[m], zeta[m], grid[0] + coarse))
-        moved = np.interp(
-            t_rec, coarse, edge_location_bound(model, fk[m], zeta[m], grid[0] + coarse)
-        )
+        least, most = edge_location_range(model, fk[m], zeta[m], grid[0] + coarse)
+        # |y| at most the larger of y + most and -(y + least)
+        moved = np.maximum(y + np.interp(t_rec, coarse, most), -y - np.interp(t_rec, coarse, least))
+        moved = moved - rec
         band = DISTURBANCE_SIGMAS * np.sqrt(res_sd[m] ** 2 + var_e)
         sigma = zeta[m] * 2.0 * math.pi * fk[m]
         start = width * np.exp(-sigma * t_rec) / (sigma * math.sqrt(1.0 - zeta[m] ** 2))
@@ -829,7 +834,8 @@ def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
         # the location bound between the coarse instants is interpolated; where the sum comes
         # within EDGE_RECHECK of its largest it is evaluated at the response's own instants
         near = np.flatnonzero(total + moved >= (1.0 - EDGE_RECHECK) * float((total + moved).max()))
-        moved[near] = edge_location_bound(model, fk[m], zeta[m], grid[0] + t_rec[near])
+        least, most = edge_location_range(model, fk[m], zeta[m], grid[0] + t_rec[near])
+        moved[near] = np.maximum(y[near] + most, -y[near] - least) - rec[near]
         # the central figure from the record the prefix no longer shapes: a first period
         # repeated exactly drives a harmonic on the mode harder than the jittered past did
         # (T = 5 s, its third harmonic on a 0.6 Hz mode: 1.07 of the exact response at the
@@ -1050,12 +1056,14 @@ def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w, r
     return peaks, sure, sds
 
 
-def _mode_response(x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0.3, box_s=0.0):
-    """|Response| of one mode to the uniform record ``x`` on a grid :data:`UPSAMPLE` times
-    finer (module doc: the record preceded by its first period repeated back over
-    :data:`WARMUP_TIME_CONSTANTS` time constants), the transfer used per bin and the length of
-    the record so extended. ``box_s``: the samples are means over cells of that width, whose
-    sinc is undone."""
+def _mode_response(
+    x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0.3, box_s=0.0, signed=False
+):
+    """|Response| (``signed``: the response) of one mode to the uniform record ``x`` on a grid
+    :data:`UPSAMPLE` times finer (module doc: the record preceded by its first period repeated
+    back over :data:`WARMUP_TIME_CONSTANTS` time constants), the transfer used per bin and the
+    length of the record so extended. ``box_s``: the samples are means over cells of that
+    width, whose sinc is undone."""
     # the first period repeated back at exactly the period (samples of it interpolated at the
     # grid's instants before the record: a block of whole samples would repeat at a slightly
     # different frequency, off a lightly damped mode's peak, and one of several periods would
@@ -1077,7 +1085,8 @@ def _mode_response(x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0
     h = np.where(seen, speed_transfer_s(f, fk, zeta) / np.where(seen, gain, 1.0), 0.0)
     y = np.fft.irfft(h * np.fft.rfft(z), n=UPSAMPLE * z.size) * UPSAMPLE
     first = UPSAMPLE * n_pre
-    return np.abs(y[first : first + UPSAMPLE * x.size]), h, z.size
+    y = y[first : first + UPSAMPLE * x.size]
+    return (y if signed else np.abs(y)), h, z.size
 
 
 def _hidden(f_hz, step, averaging_s, min_gain, spread):

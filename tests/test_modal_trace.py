@@ -14,8 +14,10 @@ import pytest
 from scipy import integrate, signal
 
 from advisor.modal_trace import (
+    EdgeModel,
     _unseen_bound,
     edge_error_var,
+    edge_location_range,
     edge_model,
     envelope_bound_s,
     level_crossings,
@@ -268,3 +270,60 @@ def test_the_edges_location_errors_are_within_their_allowance_over_clock_phases(
     ratios = np.concatenate(ratios)
     assert math.sqrt(np.mean(ratios**2)) <= 1.0
     assert np.abs(ratios).max() <= 3.0
+
+
+def test_the_edges_location_range_is_what_their_intervals_allow():
+    """:func:`advisor.modal_trace.edge_location_range` at an instant is the least and the
+    most the response can depart from the rebuilt wave's with each unsampled edge anywhere in
+    its interval. Reference: lsim (1 ms) of the two-level power with linear ramps. The power is
+    a sum of one ramp per edge and the mode is linear, so the departure is the sum of each
+    edge's own (checked on random placements); each edge's own extremes are taken over 41
+    places in its interval (not only its ends: where the mode's response to the edge passes
+    through zero within the interval its departure is quadratic and peaks inside). The range
+    must hold the reference and reach it to within 1 % of the largest departure (measured
+    within 0.65 %). Seeded: each edge taken at its interval's ends only, without the margin for
+    between them, 8.7 % and 10.6 % below the reference at two of the six instants."""
+    fk, zeta, ramp, swing = 0.6, 0.05, 0.05, 1.0e6
+    mids = np.array([10.2, 11.8, 12.7, 14.3, 15.2, 16.8])
+    signs = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+    halves = np.array([0.025, 0.028, 0.0, 0.02, 0.025, 0.03])  # the third has a sample on it
+    model = EdgeModel(
+        mids, signs, np.zeros(6), halves, np.ones((16, 2)), ramp, ramp, 0.0, swing, 0.1, 0.0
+    )
+    at = np.array([12.72, 13.05, 15.6, 17.4, 19.9, 23.3])
+    wk = 2 * math.pi * fk
+    grid = np.arange(0.0, 25.0, 1e-3)
+
+    def response(shifts):
+        knots = np.stack([mids + shifts - ramp / 2, mids + shifts + ramp / 2], axis=1).ravel()
+        up = signs > 0
+        level = np.stack([np.where(up, 0.0, 1.0), np.where(up, 1.0, 0.0)], axis=1).ravel()
+        power = swing * np.interp(grid, knots, level)
+        _, y, _ = signal.lsim(([1.0, 0.0], [1.0, 2 * zeta * wk, wk * wk]), power, grid)
+        return np.interp(at, grid, y)
+
+    base = response(np.zeros(6))
+    free = np.flatnonzero(halves > 0)
+    low, high = np.zeros(at.size), np.zeros(at.size)
+    own = {}
+    for i in free:
+        deps = []
+        for c in np.linspace(-1.0, 1.0, 41):
+            shifts = np.zeros(6)
+            shifts[i] = c * halves[i]
+            deps.append(response(shifts) - base)
+        own[i] = np.array(deps)
+        low, high = low + own[i].min(axis=0), high + own[i].max(axis=0)
+    rng = np.random.default_rng(3)
+    for _ in range(3):  # the departures add
+        pick = rng.integers(0, 41, free.size)
+        shifts = np.zeros(6)
+        shifts[free] = np.linspace(-1.0, 1.0, 41)[pick] * halves[free]
+        total = sum(own[i][k] for i, k in zip(free, pick, strict=True))
+        assert response(shifts) - base == pytest.approx(total, abs=1e-3 * np.abs(high).max())
+    least, most = edge_location_range(model, fk, zeta, at)
+    scale = np.maximum(np.abs(low), np.abs(high))
+    assert np.all(least <= low)
+    assert np.all(most >= high)
+    assert np.all(most - high <= 0.01 * scale)
+    assert np.all(low - least <= 0.01 * scale)

@@ -179,7 +179,7 @@ def _limit(period_s, jitter, rate_hz, zeta, seed):
 def test_at_10_hz_two_powers_with_the_same_samples_differ_by_more_than_the_goal():
     """Off resonance (T = 2.5 s, 2 % jitter, ζ = 0.03, the held-out 10 Hz record, seed 11):
     226 of its ramps have no sample on them. Measured: exact 12.04 mHz, the largest consistent
-    power 15.65 (1.300 of it), the smallest 10.86 (0.902); max/min = 1.44 > 1.10, so the goal
+    power 15.65 (1.300 of it), the smallest 10.93 (0.907); max/min = 1.43 > 1.10, so the goal
     cannot be met on this record by any figure that is never optimistic; and max/exact = 1.30
     alone says that such a figure is at least 1.30 times the truth here. verify's upper figure
     (the edges' figure, each unsampled edge at its worst place in its interval) is 17.1 mHz,
@@ -194,7 +194,7 @@ def test_at_10_hz_two_powers_with_the_same_samples_differ_by_more_than_the_goal(
     # (b) the true power is one of the consistent ones; the extremes are over 1.10 apart
     assert low <= exact <= high
     assert high / low > 1.10
-    assert high / low > 1.40  # measured 1.44
+    assert high / low > 1.40  # measured 1.43
     assert high / exact > 1.25  # measured 1.30
     # (c) verify's upper figure on the record is never optimistic, for either power
     assert upper >= high
