@@ -127,7 +127,7 @@ def _held_out(period_s, jitter, rate_hz, zeta, seed, rule="line", noise=0.01, ra
 # modal_trace.ramp_time_s, now bound how fast it falls). At 10 Hz (AT_10_HZ below) the record
 # proves no ramp for the samples' own figure, and where the edges walk over the sampling
 # phases the wave rebuilt from its edges gives the figure (modal_trace, "the edges' figure"):
-# 1.044-1.122 but off resonance, 1.422 at T = 2.5 s (tests/test_verify_information_limit.py:
+# 1.033-1.116 but off resonance, 1.399 at T = 2.5 s (tests/test_verify_information_limit.py:
 # powers with the same samples reach 1.30 of the exact response there).
 CASES = [
     (1 / 0.6, 0.00, 0.03, 1.10),
@@ -189,7 +189,7 @@ def test_a_10_hz_meter_gives_a_partial_verdict_that_is_not_optimistic():
 # the figure is not optimistic for any of them, so it stands at least as high as the largest
 # of their responses: on these records 1.073, 1.049, 1.055, 1.094 of the exact response in and
 # beside the band, 1.30 off resonance (T = 2.5 s), 1.02 slow; the figure's own knowledge of
-# the ramp and the noise (from the record) adds 2-9 % to that (benchmarks/bench_verify_10hz.py).
+# the ramp and the noise (from the record) adds 1-8 % to that (benchmarks/bench_verify_10hz.py).
 # The issue's 1.10 is then out of reach in and beside the band and off resonance (the powers
 # with the same samples there are 1.08-1.43 apart from largest to smallest): the ceilings are
 # what the figure measures, with a margin. Four in the default run, four in the slow one.
@@ -211,8 +211,8 @@ def test_at_10_hz_the_figure_is_within_its_ceiling_and_not_optimistic(period_s, 
     figure (1.04-1.30 of the exact response over the eight cases with it). Where the edges walk
     over the sampling phases (every case with jitter here) the wave rebuilt from its edges gives
     the figure (modal_trace, "the edges' figure"), each edge without a sample on its ramp at
-    its worst place in its interval: measured 1.114, 1.115, 1.107, 1.122 in and beside the
-    band, 1.044 at T = 3.31 s, 1.046 at T = 5 s, 1.422 at T = 2.5 s (2σ of those edges'
+    its worst place in its interval: measured 1.105, 1.088, 1.097, 1.116 in and beside the
+    band, 1.034 at T = 3.31 s, 1.033 at T = 5 s, 1.399 at T = 2.5 s (2σ of those edges'
     places instead gave 1.051, 1.077, 1.027, 1.092, 1.031, 1.025, 1.235, below the largest
     response of a power with the same samples in five cases: comment above); without jitter
     (T = 1/f_k) the samples' own, 1.056 (the unseen lines by the edges' kernel). The central

@@ -182,8 +182,8 @@ def test_at_10_hz_two_powers_with_the_same_samples_differ_by_more_than_the_goal(
     power 15.65 (1.300 of it), the smallest 10.93 (0.907); max/min = 1.43 > 1.10, so the goal
     cannot be met on this record by any figure that is never optimistic; and max/exact = 1.30
     alone says that such a figure is at least 1.30 times the truth here. verify's upper figure
-    (the edges' figure, each unsampled edge at its worst place in its interval) is 17.1 mHz,
-    1.09 of the largest consistent response (it knows the ramp and the noise only from the
+    (the edges' figure, each unsampled edge at its worst place in its interval) is 16.8 mHz,
+    1.08 of the largest consistent response (it knows the ramp and the noise only from the
     record); the statistical figure before it (2σ of the location errors) gave 14.87, below
     the consistent 15.65 (seeded: that figure restored fails (c))."""
     samples, exact, high, low, upper, free = _limit(2.5, 0.02, 10.0, 0.03, seed=11)
