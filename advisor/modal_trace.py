@@ -381,7 +381,9 @@ class EdgeModel:
     sign : numpy.ndarray
         +1 for a rise, -1 for a fall.
     sd_s : numpy.ndarray
-        Standard deviation allowed for each midpoint's error [s].
+        Standard deviation allowed for each midpoint's error [s] (for an edge without a sample
+        on its ramp, of a place uniform over its widest interval: for the correlations; the
+        edges' figure bounds its place by :attr:`half_s` instead).
     half_s : numpy.ndarray
         Half-width of the interval the midpoint of an edge without a sample on its ramp lies
         in, about :attr:`mid_s` (which is the interval's middle); 0 for an edge with one [s].
@@ -447,9 +449,12 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     its swing has its midpoint at :math:`t_s + (1/2 - u) r`: it is taken at :math:`\hat r`
     (the mean over its samples), with a standard deviation :math:`|1/2 - u|\,(\hat r -
     r_\mathrm{lo}) + \hat r\,\sigma_n/W`. An edge without one has its midpoint somewhere in
-    :math:`[t_a + r(1/2 - q),\ t_b - r(1/2 - q)]`, uniformly where the sampling phase is
-    uniform; it is taken at the middle, with the standard deviation of the widest interval,
-    :math:`r = r_\mathrm{lo}`: half-width over :math:`\sqrt 3`.
+    the interval :func:`_midpoint_interval` gives (within :math:`[t_a + r(1/2 - q),\ t_b -
+    r(1/2 - q)]`, narrowed by what the two readings at the levels show); it is taken at the
+    interval's middle, its half-width :attr:`EdgeModel.half_s`, which the edges' figure
+    bounds for sure (:func:`edge_location_range`). For the correlations below its standard
+    deviation is that of a place uniform over the widest interval, :math:`r = r_\mathrm{lo}`,
+    :math:`q`: half-width over :math:`\sqrt 3`.
 
     Correlations: an edge's error is a function g of its sampling phase :math:`\phi`; two
     edges a time d apart with d's random part Gaussian of standard deviation s have
