@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 from scipy import integrate, signal
+from scipy.linalg import block_diag
 
 from advisor.modal_trace import (
     EdgeModel,
@@ -292,35 +293,46 @@ def test_the_edges_location_range_is_what_their_intervals_allow():
     )
     at = np.array([12.72, 13.05, 15.6, 17.4, 19.9, 23.3])
     wk = 2 * math.pi * fk
-    grid = np.arange(0.0, 25.0, 1e-3)
+    grid = np.arange(10.0, 23.4, 1e-3)  # the power is 0 before 10.1 s: the mode at rest
+    places = np.linspace(-1.0, 1.0, 41)
+    one = signal.StateSpace([[0.0, 1.0], [-wk * wk, -2 * zeta * wk]], [[0.0], [1.0]],
+                            [[0.0, 1.0]], [[0.0]])  # fmt: skip
 
-    def response(shifts):
+    def power(shifts):
         knots = np.stack([mids + shifts - ramp / 2, mids + shifts + ramp / 2], axis=1).ravel()
         up = signs > 0
         level = np.stack([np.where(up, 0.0, 1.0), np.where(up, 1.0, 0.0)], axis=1).ravel()
-        power = swing * np.interp(grid, knots, level)
-        _, y, _ = signal.lsim(([1.0, 0.0], [1.0, 2 * zeta * wk, wk * wk]), power, grid)
-        return np.interp(at, grid, y)
+        return swing * np.interp(grid, knots, level)
 
-    base = response(np.zeros(6))
+    def responses(shift_sets):
+        """The speed at ``at`` for each set of shifts: one lsim of as many copies of the mode."""
+        k = len(shift_sets)
+        copies = signal.StateSpace(
+            block_diag(*[one.A] * k), block_diag(*[one.B] * k), block_diag(*[one.C] * k),
+            np.zeros((k, k)),
+        )  # fmt: skip
+        _, y, _ = signal.lsim(copies, np.stack([power(x) for x in shift_sets], axis=1), grid)
+        return np.array([np.interp(at, grid, y[:, c]) for c in range(k)])
+
     free = np.flatnonzero(halves > 0)
     low, high = np.zeros(at.size), np.zeros(at.size)
     own = {}
     for i in free:
-        deps = []
-        for c in np.linspace(-1.0, 1.0, 41):
-            shifts = np.zeros(6)
-            shifts[i] = c * halves[i]
-            deps.append(response(shifts) - base)
-        own[i] = np.array(deps)
+        sets = [np.zeros(6)] + [np.eye(6)[i] * c * halves[i] for c in places]
+        ys = responses(sets)
+        own[i] = ys[1:] - ys[0]
         low, high = low + own[i].min(axis=0), high + own[i].max(axis=0)
     rng = np.random.default_rng(3)
-    for _ in range(3):  # the departures add
-        pick = rng.integers(0, 41, free.size)
+    picks = rng.integers(0, places.size, (3, free.size))
+    sets = [np.zeros(6)]
+    for pick in picks:  # the departures add
         shifts = np.zeros(6)
-        shifts[free] = np.linspace(-1.0, 1.0, 41)[pick] * halves[free]
+        shifts[free] = places[pick] * halves[free]
+        sets.append(shifts)
+    ys = responses(sets)
+    for pick, y in zip(picks, ys[1:], strict=True):
         total = sum(own[i][k] for i, k in zip(free, pick, strict=True))
-        assert response(shifts) - base == pytest.approx(total, abs=1e-3 * np.abs(high).max())
+        assert y - ys[0] == pytest.approx(total, abs=1e-3 * np.abs(high).max())
     least, most = edge_location_range(model, fk, zeta, at)
     scale = np.maximum(np.abs(low), np.abs(high))
     assert np.all(least <= low)

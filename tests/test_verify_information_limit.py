@@ -202,14 +202,19 @@ def test_at_10_hz_two_powers_with_the_same_samples_differ_by_more_than_the_goal(
 
 def test_at_20_hz_the_samples_leave_the_edges_no_room():
     """At 20 Hz (the held-out 20 Hz record, T = 2.5 s, seed 7) the sample interval equals the
-    ramp: every ramp holds a sample, so no edge can move and the consistent powers' responses
-    coincide (ratio 1.000): the goal is attainable there, and met (verify's upper figure 1.07
-    of the exact response, tests/test_verify_heldout.py)."""
-    samples, exact, high, low, upper, free = _limit(2.5, 0.02, 20.0, 0.03, seed=7)
-    assert free == 0
-    assert high / low == 1.0
-    assert exact <= upper <= 1.10 * exact
-    assert np.abs(samples[1] - samples[0]).max() <= 1e-12 * SWING_W
+    ramp: every ramp inside the record holds a sample, so no edge can move, the two extremes
+    are the true power and their ratio is 1.000: the goal is attainable there, and met
+    (verify's upper figure 1.071 of the exact response on this record,
+    tests/test_verify_heldout.py::test_the_figure_of_a_held_out_trace_is_not_optimistic)."""
+    times, levels, _, warm, t, _, _ = _record(2.5, 0.02, 20.0, 0.03, seed=7)
+    free, _, _ = _free_edges(times, t)
+    inside = (times[0::2] > t[0]) & (times[0::2] + RAMP_S < t[-1])
+    assert inside.sum() > 400
+    assert not free.any()
+    times_high, times_low, moved = consistent_extremes(times, levels, t, 0.03, warm)
+    assert moved == 0
+    assert np.array_equal(times_high, times)
+    assert np.array_equal(times_low, times)
 
 
 def test_the_floor_level_samples_are_unchanged_by_the_moves():
