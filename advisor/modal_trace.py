@@ -116,24 +116,37 @@ The edges' figure (:func:`edge_model`, :func:`edge_error_var`)
     cells' sinc undone), plus the residual (the samples less the rebuilt wave: the noise,
     the levels' drifts) band-limited onto that grid, and driven through each mode as above
     (warm-up, grid four times finer). The rebuilt wave carries all of its harmonics: no line
-    is unseen and nothing of it aliases. What differs from the true response is the edges'
-    location errors, to first order impulses :math:`\mp J\delta_i` at the edges, whose
-    variance :math:`\sigma_E^2(t)` :func:`edge_error_var` bounds from each edge's own
-    uncertainty and the correlations the record shows, and the residual's own disturbance
-    :math:`\sigma_r` (as above, of the residual). At the instant :math:`t^*` of the true
-    peak :math:`|y(t^*)| \le |\hat y(t^*)| + 2\sqrt{\sigma_r^2 + \sigma_E^2(t^*)}` with
-    95 % probability, so the upper figure is the largest over the record of that sum (with
-    the start's allowance as above after six time constants, before the grid's cosine); a
-    location error moves the response where it changes, least at its extremes, so
-    :math:`\sigma_E` at the peaks is well below its largest. The central figure is the
-    largest :math:`|\hat y|`. Neglected, second order: the energy an edge moves by
-    :math:`\delta` over :math:`\delta` (:math:`\omega_k\delta/2` of the impulse, 6 % of a
-    30 ms error at 0.6 Hz), and an edge's shape against a linear ramp of :math:`\hat r` (no
-    area, no first moment for an edge symmetric about its midpoint). What no method can take
-    from these samples is where an edge without a sample on its ramp lies within its
-    interval: with about 60 % of the edges so at 10 Hz and ramps of half a sample, the
-    response off resonance (T = 2.5 s, 12 mHz) keeps a location error of about 6 % of it,
-    whose 2σ is 12 %.
+    is unseen and nothing of it aliases. What differs from the true response is where the
+    edges really are, and the residual's own disturbance :math:`\sigma_r` (as above, of the
+    residual). An edge with a sample on its ramp is placed by it to within the meter's noise
+    and the ramp's count: a random error, to first order an impulse :math:`\mp J\delta_i`,
+    whose variance :math:`\sigma_E^2(t)` :func:`edge_error_var` bounds from each edge's own
+    uncertainty and the correlations the record shows. An edge without one lies somewhere in
+    an interval the samples cannot narrow (:func:`_midpoint_interval`: between its last
+    sample at the old level and its first at the new one, less what a ramp of at least
+    :math:`r_\mathrm{lo}` must take of them, as the two readings and the noise at the levels
+    allow): that is not an error of the meter but a property of the power the samples do
+    not show, and powers with the edges anywhere in their intervals give *identical samples*
+    (tests/test_verify_information_limit.py). The response is a sum of the edges' terms, so
+    over every placement its departure from :math:`\hat y(t)` reaches from the sum over those
+    edges of each one's least, :math:`L_-(t)`, to the sum of each one's most, :math:`L_+(t)`
+    (:func:`edge_location_range`, exact in the model: no linearisation), and :math:`|y| \le
+    \max(\hat y + L_+, -\hat y - L_-)`. The upper figure is the largest over the record of
+    that plus :math:`2\sqrt{\sigma_r^2 + \sigma_E^2}` (with the start's allowance as
+    above after six time constants, before the grid's cosine): not optimistic for any power
+    of two levels with linear ramps the samples allow, to within the statistical terms (the
+    noise, and the ramp's count :math:`r_\mathrm{lo}`, :math:`r_\mathrm{hi} = 2\hat r -
+    r_\mathrm{lo}`, whose two standard errors held in nine of twelve records). The central
+    figure is the largest :math:`|\hat y|`, every such edge at the middle of its interval.
+    Neglected: an edge's shape against a linear ramp of :math:`\hat r` (no area, no first
+    moment for an edge symmetric about its midpoint). With 2σ of the location errors instead
+    of :math:`L` (the figure before, a 95 % bound if the edges' places were random in their
+    intervals) the figure was below the largest response of a power with the same samples
+    (14.9 against 15.7 mHz, T = 2.5 s at 10 Hz). What no method can take from these samples
+    is where those edges lie: about half of them at 10 Hz with ramps of half a sample; off
+    resonance (T = 2.5 s, a 12 mHz response) the powers with the same samples reach from 0.90
+    to 1.30 of the true response, so no figure that is never optimistic can be within 1.10 of
+    it there (benchmarks/results/verify-10hz.json).
 
 The bound :func:`envelope_bound_s`
     Whatever its shape, jitter or meter, a power that stays within :math:`[P_\mathrm{lo},
@@ -151,7 +164,7 @@ References
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -160,6 +173,7 @@ __all__ = [
     "EdgeModel",
     "TracePeaks",
     "edge_error_var",
+    "edge_location_range",
     "edge_model",
     "envelope_bound_s",
     "level_crossings",
@@ -195,6 +209,13 @@ EDGE_LAGS = 16
 EDGE_REFINE = 4
 #: Edges per block for the standard error of the ramp count (:func:`edge_model`).
 EDGE_BLOCK = 16
+#: The edges' figure evaluates its location bound at the response's own instants wherever the
+#: sum with the bound interpolated from 32 points a mode period comes within this fraction of
+#: its largest (sound while the interpolation's error is below half of it, as it is by far:
+#: the bound is a sum of smooth ringings at the mode's frequency, between whose points a
+#: straight line errs by about (2 pi / 32)^2 / 8 = 0.5 % of the bound, itself a fraction of
+#: the sum).
+EDGE_RECHECK = 0.02
 
 
 def speed_transfer_s(
@@ -360,7 +381,12 @@ class EdgeModel:
     sign : numpy.ndarray
         +1 for a rise, -1 for a fall.
     sd_s : numpy.ndarray
-        Standard deviation allowed for each midpoint's error [s].
+        Standard deviation allowed for each midpoint's error [s] (for an edge without a sample
+        on its ramp, of a place uniform over its widest interval: for the correlations; the
+        edges' figure bounds its place by :attr:`half_s` instead).
+    half_s : numpy.ndarray
+        Half-width of the interval the midpoint of an edge without a sample on its ramp lies
+        in, about :attr:`mid_s` (which is the interval's middle); 0 for an edge with one [s].
     correlation : numpy.ndarray
         Bound of the correlation of two edges' errors, shape (EDGE_LAGS, 2): row k - 1 for
         edges k apart, column 0 where the first is a rise, 1 a fall [-].
@@ -379,6 +405,7 @@ class EdgeModel:
     mid_s: NDArray
     sign: NDArray
     sd_s: NDArray
+    half_s: NDArray
     correlation: NDArray
     ramp_s: float
     ramp_low_s: float
@@ -422,9 +449,12 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     its swing has its midpoint at :math:`t_s + (1/2 - u) r`: it is taken at :math:`\hat r`
     (the mean over its samples), with a standard deviation :math:`|1/2 - u|\,(\hat r -
     r_\mathrm{lo}) + \hat r\,\sigma_n/W`. An edge without one has its midpoint somewhere in
-    :math:`[t_a + r(1/2 - q),\ t_b - r(1/2 - q)]`, uniformly where the sampling phase is
-    uniform; it is taken at the middle, with the standard deviation of the widest interval,
-    :math:`r = r_\mathrm{lo}`: half-width over :math:`\sqrt 3`.
+    the interval :func:`_midpoint_interval` gives (within :math:`[t_a + r(1/2 - q),\ t_b -
+    r(1/2 - q)]`, narrowed by what the two readings at the levels show); it is taken at the
+    interval's middle, its half-width :attr:`EdgeModel.half_s`, which the edges' figure
+    bounds for sure (:func:`edge_location_range`). For the correlations below its standard
+    deviation is that of a place uniform over the widest interval, :math:`r = r_\mathrm{lo}`,
+    :math:`q`: half-width over :math:`\sqrt 3`.
 
     Correlations: an edge's error is a function g of its sampling phase :math:`\phi`; two
     edges a time d apart with d's random part Gaussian of standard deviation s have
@@ -455,7 +485,7 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     u = (p - lo) / width
     inside = (u > RAMP_BAND) & (u < 1.0 - RAMP_BAND)
     claimed = np.zeros(t.size, bool)
-    bounds, counts, levels, kept = [], [], [], []
+    bounds, counts, levels, kept, ends = [], [], [], [], []
     for c, s in zip(cross, sign, strict=True):
         k = int(np.clip(np.searchsorted(t, c), 1, t.size - 1))
         a, b = k - 1, k
@@ -476,6 +506,7 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
         claimed[on] = True
         kept.append(s)
         bounds.append((t[a], t[b]))
+        ends.append((start, end))
         counts.append(on.size)
         levels.append((t[on], progress))
     sign = np.asarray(kept, float)
@@ -495,20 +526,69 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     blocks = count[: n_edges - n_edges % EDGE_BLOCK].reshape(-1, EDGE_BLOCK).mean(axis=1)
     se = float(blocks.std(ddof=1)) / math.sqrt(blocks.size)
     r_lo = max(0.0, float(count.mean()) - 2.0 * se) * per_count
-    mid, sd = np.empty(n_edges), np.empty(n_edges)
-    for i, ((ta, tb), (ts, prog)) in enumerate(zip(bounds, levels, strict=True)):
+    mid, sd, half = np.empty(n_edges), np.empty(n_edges), np.zeros(n_edges)
+    # an edge without a sample in the middle of its swing: what its two samples at the levels
+    # show of its progress, to within three standard deviations of the meter's noise at the
+    # levels, places its midpoint (module doc, "the edges' figure")
+    slack = 3.0 * _level_noise(u, RAMP_BAND)
+    r_hi = 2.0 * r_hat - r_lo
+    for i, ((ta, tb), (ts, prog), (u_a, u_b)) in enumerate(zip(bounds, levels, ends, strict=True)):
         room = r_lo * (0.5 - RAMP_BAND)
         if ts.size:
             est = ts + (0.5 - prog) * r_hat
             mid[i] = float(np.clip(est.mean(), ta + room, tb - room))
             sd[i] = float(np.abs(0.5 - prog).max()) * (r_hat - r_lo) + r_hat * noise_sd / width
         else:
-            mid[i] = 0.5 * (ta + tb)
+            early, late = _midpoint_interval(ta, tb, u_a, 1.0 - u_b, slack, r_lo, r_hi)
+            mid[i] = 0.5 * (early + late)
+            half[i] = 0.5 * (late - early)
             sd[i] = max(0.0, 0.5 * (tb - ta) - room) / math.sqrt(3.0)
     corr = _phase_correlation(mid, sign, sd, step)
     if corr is None or corr[1::2].max() > PHASE_WALK_CORRELATION:
         return None
-    return EdgeModel(mid, sign, sd, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+    return EdgeModel(mid, sign, sd, half, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+
+
+def _level_noise(u: NDArray, band: float) -> float:
+    """Standard deviation of the meter's white noise at the levels, over the swing [-]: from
+    the median of the second differences of three samples in a row at one level (within
+    ``band`` of it: the samples of an edge, which inflate the second differences of the whole
+    record, are left out); ``band`` itself with fewer than eight such triples."""
+    low, high = u <= band, u >= 1.0 - band
+    same = (low[:-2] & low[1:-1] & low[2:]) | (high[:-2] & high[1:-1] & high[2:])
+    d2 = np.diff(u, 2)[same]
+    if d2.size < 8:
+        return band
+    return 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0)
+
+
+def _midpoint_interval(ta, tb, done_a, left_b, slack, r_lo, r_hi):
+    r"""Where the midpoint of an edge without a sample in the middle of its swing lies:
+    ``(earliest, latest)`` [s].
+
+    The edge has done :math:`p_a` of its swing at its last sample at the old level,
+    :math:`t_a`, and has :math:`p_b` of it left at its first at the new one, :math:`t_b`; as
+    read (``done_a``, ``left_b``) each is within ``slack`` (three noise standard deviations,
+    over the swing) of the truth, and at most :data:`RAMP_BAND`. A linear ramp of r has its
+    midpoint at :math:`t_a + r(1/2 - p_a) = t_b - r(1/2 - p_b)`, r within
+    :math:`[r_\mathrm{lo}, r_\mathrm{hi}]`: so at least :math:`t_a + r_\mathrm{lo}(1/2 -
+    p_a^+)` and at most :math:`t_b - r_\mathrm{lo}(1/2 - p_b^+)`; where the reading proves the
+    ramp under way at :math:`t_a` (:math:`p_a^- > 0`), also at most :math:`t_a +
+    r_\mathrm{hi}(1/2 - p_a^-)`, and where it proves it not done at :math:`t_b`, at least
+    :math:`t_b - r_\mathrm{hi}(1/2 - p_b^-)` (:math:`p^\pm` the reading plus or less the
+    slack, clipped to :math:`[0, q]`). Where the bounds cross (the statistical ramps or slack
+    too narrow for this edge) both are their middle."""
+    a_lo, a_hi = (min(RAMP_BAND, max(0.0, done_a + d * slack)) for d in (-1.0, 1.0))
+    b_lo, b_hi = (min(RAMP_BAND, max(0.0, left_b + d * slack)) for d in (-1.0, 1.0))
+    early = ta + r_lo * (0.5 - a_hi)
+    late = tb - r_lo * (0.5 - b_hi)
+    if a_lo > 0.0:
+        late = min(late, ta + r_hi * (0.5 - a_lo))
+    if b_lo > 0.0:
+        early = max(early, tb - r_hi * (0.5 - b_lo))
+    if late < early:
+        early = late = 0.5 * (early + late)
+    return early, late
 
 
 def _phase_correlation(mid, sign, sd, step):
@@ -599,6 +679,97 @@ def edge_error_var(model: EdgeModel, fk: float, zeta: float, at_s: NDArray) -> N
     return out
 
 
+#: Points over an edge's interval at which its response is evaluated for the location bound
+#: (:func:`edge_location_range`), ends included.
+LOCATION_POINTS = 9
+
+
+def _ramp_response(u_s: NDArray, fk: float, zeta: float, ramp_s: float) -> NDArray:
+    r"""The modal speed after a unit step spread linearly over ``ramp_s`` about u = 0 [s] (per
+    unit forcing): :math:`R(u) = (Q(u + r/2) - Q(u - r/2))/r`, :math:`Q(w) = (1 -
+    e^{-\sigma w}(\cos\omega_d w + (\sigma/\omega_d)\sin\omega_d w))/\omega_k^2` the integral
+    of the step's speed :math:`e^{-\sigma w}\sin(\omega_d w)/\omega_d` (0 before 0); the
+    step's speed itself where ``ramp_s`` is 0."""
+    wk = 2.0 * math.pi * fk
+    sigma, wd = zeta * wk, wk * math.sqrt(1.0 - zeta**2)
+
+    def step(w):
+        ww = np.maximum(w, 0.0)
+        return np.exp(-sigma * ww) * np.sin(wd * ww) / wd
+
+    def integral(w):
+        ww = np.maximum(w, 0.0)
+        return (1.0 - np.exp(-sigma * ww) * (np.cos(wd * ww) + sigma / wd * np.sin(wd * ww))) / (
+            wk * wk
+        )
+
+    if ramp_s <= 1e-9:
+        return step(u_s)
+    return (integral(u_s + 0.5 * ramp_s) - integral(u_s - 0.5 * ramp_s)) / ramp_s
+
+
+def edge_location_range(
+    model: EdgeModel, fk: float, zeta: float, at_s: NDArray
+) -> tuple[NDArray, NDArray]:
+    r"""The least and the most the edges without a sample on their ramps can move the
+    response at instants ``at_s`` from the rebuilt wave's, wherever in their intervals they
+    lie: ``(least, most)`` [W s per unit forcing] (module doc, "the edges' figure").
+
+    Edge i (height :math:`\pm J`, a linear ramp of :math:`\hat r`, its midpoint in
+    :math:`m_i \pm h_i`, :attr:`EdgeModel.half_s`) puts :math:`\pm J R(t - m_i - \delta_i)`
+    into the response (:func:`_ramp_response`). The response is a sum over the edges, each
+    term a function of its own :math:`\delta_i` only, so over every placement of the edges in
+    their intervals its departure at t from the rebuilt wave's (every :math:`\delta_i = 0`)
+    reaches exactly from :math:`\sum_i \min_{\delta_i} d_i` to :math:`\sum_i
+    \max_{\delta_i} d_i`, :math:`d_i = \pm J (R(t - m_i - \delta_i) - R(t - m_i))` (each edge
+    at its own worst place for that instant; no linearisation). Each extreme is taken over
+    :data:`LOCATION_POINTS` points of the interval, spacing d, widened by what lies between
+    them: :math:`(d^2/8)\,J\max|R''|` where the ramp's window is past the edge for every
+    :math:`\delta_i` (:math:`R'' = (h(u + r/2) - h(u - r/2))/r`, at most
+    :math:`\omega_k^2/\omega_d\,e^{-\sigma u_-}`, :math:`u_-` the window's nearest point), else
+    :math:`(d/2)\,J\max|R'|`, :math:`|R'| \le \max|h_k| \le \omega_k/\omega_d` (the edge itself
+    within reach of t). Edges more than :data:`WARMUP_TIME_CONSTANTS` time constants back are
+    left out (their response below :math:`e^{-8}` of an edge's).
+    """
+    width = model.high_w - model.low_w
+    at = np.asarray(at_s, float)
+    wk = 2.0 * math.pi * fk
+    sigma, wd = zeta * wk, wk * math.sqrt(1.0 - zeta**2)
+    reach = WARMUP_TIME_CONSTANTS / sigma
+    free = model.half_s > 0
+    mid, half, sign = model.mid_s[free], model.half_s[free], model.sign[free]
+    ramp = model.ramp_s
+    least, most = np.zeros(at.size), np.zeros(at.size)
+    if mid.size == 0:
+        return least, most
+    frac = np.linspace(-1.0, 1.0, LOCATION_POINTS)
+    spacing = 2.0 * half / (LOCATION_POINTS - 1)
+    order = np.argsort(at)
+    for lo in range(0, at.size, 256):
+        pick = order[lo : lo + 256]
+        chunk = at[pick]
+        first = int(np.searchsorted(mid, chunk.min() - reach))
+        last = int(np.searchsorted(mid, chunk.max() + half.max() + ramp))
+        m, h, d, j = mid[first:last], half[first:last], spacing[first:last], sign[first:last]
+        u = chunk[:, None] - m[None, :]
+        base = _ramp_response(u, fk, zeta, ramp)
+        low, high = np.zeros(u.shape), np.zeros(u.shape)
+        for c in frac:
+            dep = j[None, :] * (_ramp_response(u - c * h[None, :], fk, zeta, ramp) - base)
+            low, high = np.minimum(low, dep), np.maximum(high, dep)
+        nearest = u - h[None, :] - 0.5 * ramp
+        between = np.where(
+            nearest > 0.0,
+            d[None, :] ** 2 / 8.0 * wk * wk / wd * np.exp(-sigma * np.maximum(nearest, 0.0)),
+            0.5 * d[None, :] * wk / wd,
+        )
+        between = np.where(u + h[None, :] + 0.5 * ramp < 0.0, 0.0, between)  # not begun
+        keep = u <= reach
+        least[pick] = width * ((low - between) * keep).sum(axis=1)
+        most[pick] = width * ((high + between) * keep).sum(axis=1)
+    return least, most
+
+
 def _cell_means(model: EdgeModel, start_s: float, step_s: float, size: int) -> NDArray:
     """Means of the rebuilt power over cells ``[start + i step, start + (i+1) step)`` [W]
     (exact: the integral of a piecewise-linear function is piecewise quadratic)."""
@@ -641,21 +812,41 @@ def _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_w, grid_step):
         residual, grid_step, fk, zeta, tau, period_s, 0.0, 0.3, swing_w, model.ramp_low_s
     )
     width = max(float(swing_w), model.high_w - model.low_w)
+    # the edges with a sample on their ramps keep a statistical error (the meter's noise, the
+    # ramp's count); those without one are bounded for sure (edge_location_range)
+    sampled = replace(model, sd_s=np.where(model.half_s > 0, 0.0, model.sd_s))
     central = np.full(fk.size, np.nan)
     upper = np.full(fk.size, np.nan)
     for m in range(fk.size):
         if not np.isfinite(res_sd[m]):
             continue
-        rec, _, _ = _mode_response(z, step_f, fk[m], zeta[m], tau[m], period_s, box_s=step_f)
+        y, _, _ = _mode_response(
+            z, step_f, fk[m], zeta[m], tau[m], period_s, box_s=step_f, signed=True
+        )
+        rec = np.abs(y)
         t_rec = np.arange(rec.size) * (step_f / UPSAMPLE)
         coarse = np.arange(0.0, t_rec[-1] + 1.0 / (32.0 * fk[m]), 1.0 / (32.0 * fk[m]))
-        var_e = np.interp(t_rec, coarse, edge_error_var(model, fk[m], zeta[m], grid[0] + coarse))
+        var_e = np.interp(t_rec, coarse, edge_error_var(sampled, fk[m], zeta[m], grid[0] + coarse))
+        least, most = edge_location_range(model, fk[m], zeta[m], grid[0] + coarse)
+        # |y| at most the larger of y + most and -(y + least)
+        moved = np.maximum(y + np.interp(t_rec, coarse, most), -y - np.interp(t_rec, coarse, least))
+        moved = moved - rec
         band = DISTURBANCE_SIGMAS * np.sqrt(res_sd[m] ** 2 + var_e)
         sigma = zeta[m] * 2.0 * math.pi * fk[m]
         start = width * np.exp(-sigma * t_rec) / (sigma * math.sqrt(1.0 - zeta[m] ** 2))
         late = t_rec >= SETTLE_TIME_CONSTANTS * tau[m]
-        central[m] = float(rec.max())
-        upper[m] = max(float((rec + band).max()), float((rec + start + band)[late].max()))
+        total = rec + band + np.where(late, start, 0.0)
+        # the location bound between the coarse instants is interpolated; where the sum comes
+        # within EDGE_RECHECK of its largest it is evaluated at the response's own instants
+        near = np.flatnonzero(total + moved >= (1.0 - EDGE_RECHECK) * float((total + moved).max()))
+        least, most = edge_location_range(model, fk[m], zeta[m], grid[0] + t_rec[near])
+        moved[near] = np.maximum(y[near] + most, -y[near] - least) - rec[near]
+        # the central figure from the record the prefix no longer shapes: a first period
+        # repeated exactly drives a harmonic on the mode harder than the jittered past did
+        # (T = 5 s, its third harmonic on a 0.6 Hz mode: 1.07 of the exact response at the
+        # record's start, 1.00 after six time constants)
+        central[m] = float(rec[late].max())
+        upper[m] = float((total + moved).max())
     return central, upper
 
 
@@ -870,12 +1061,14 @@ def _stretch(x, step, fk, zeta, tau, period_s, averaging_s, min_gain, swing_w, r
     return peaks, sure, sds
 
 
-def _mode_response(x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0.3, box_s=0.0):
-    """|Response| of one mode to the uniform record ``x`` on a grid :data:`UPSAMPLE` times
-    finer (module doc: the record preceded by its first period repeated back over
-    :data:`WARMUP_TIME_CONSTANTS` time constants), the transfer used per bin and the length of
-    the record so extended. ``box_s``: the samples are means over cells of that width, whose
-    sinc is undone."""
+def _mode_response(
+    x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0.3, box_s=0.0, signed=False
+):
+    """|Response| (``signed``: the response) of one mode to the uniform record ``x`` on a grid
+    :data:`UPSAMPLE` times finer (module doc: the record preceded by its first period repeated
+    back over :data:`WARMUP_TIME_CONSTANTS` time constants), the transfer used per bin and the
+    length of the record so extended. ``box_s``: the samples are means over cells of that
+    width, whose sinc is undone."""
     # the first period repeated back at exactly the period (samples of it interpolated at the
     # grid's instants before the record: a block of whole samples would repeat at a slightly
     # different frequency, off a lightly damped mode's peak, and one of several periods would
@@ -897,7 +1090,8 @@ def _mode_response(x, step, fk, zeta, tau, period_s, averaging_s=0.0, min_gain=0
     h = np.where(seen, speed_transfer_s(f, fk, zeta) / np.where(seen, gain, 1.0), 0.0)
     y = np.fft.irfft(h * np.fft.rfft(z), n=UPSAMPLE * z.size) * UPSAMPLE
     first = UPSAMPLE * n_pre
-    return np.abs(y[first : first + UPSAMPLE * x.size]), h, z.size
+    y = y[first : first + UPSAMPLE * x.size]
+    return (y if signed else np.abs(y)), h, z.size
 
 
 def _hidden(f_hz, step, averaging_s, min_gain, spread):
