@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes
 import fcntl
 import functools
 import os
@@ -35,6 +36,8 @@ START_TIMEOUT_S = 90.0
 REQUEST_TIMEOUT_S = 60.0
 #: The environment variable that names a PostgreSQL server to use instead of starting one.
 ENV_PG_URL = "ADVISOR_PG_URL"
+#: Linux's prctl option: the signal a process gets when its parent (thread) ends.
+PR_SET_PDEATHSIG = 1
 #: The lock file that lets one test process at a time start a PostgreSQL server.
 PG_START_LOCK = "/tmp/advisor-pg-start.lock"
 
@@ -93,6 +96,7 @@ class Server:
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None
+        self.watchdog: subprocess.Popen | None = None
 
     def start(self) -> Server:
         """Start the server and wait for its ``/healthz`` (at most :data:`START_TIMEOUT_S`)."""
@@ -114,9 +118,16 @@ class Server:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
-                start_new_session=True,
+                preexec_fn=_own_group_dying_with_parent,
                 cwd=self.log_path.parent,
             )
+        # uvicorn's workers outlive their parent: a watchdog ends the whole group when this
+        # (test) process ends without stopping the server
+        self.watchdog = subprocess.Popen(
+            [sys.executable, "-c", _WATCHDOG, str(self.proc.pid)],
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_term_with_parent,
+        )
         return self
 
     def wait_ready(self) -> Server:
@@ -163,6 +174,13 @@ class Server:
         deadline = time.monotonic() + 30
         while _group_alive(self.proc.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
+        self._end_watchdog()
+
+    def _end_watchdog(self) -> None:
+        if self.watchdog is not None and self.watchdog.poll() is None:
+            self.watchdog.kill()
+        if self.watchdog is not None:
+            self.watchdog.wait(timeout=30)
 
     def stop(self) -> None:
         """SIGTERM the server (uvicorn's graceful shutdown), SIGKILL after 20 s."""
@@ -175,6 +193,7 @@ class Server:
             self.kill()
         if _group_alive(self.proc.pid):
             self.kill()
+        self._end_watchdog()
 
     def pids(self) -> list[int]:
         """The server's processes (its group): the parent and uvicorn's workers."""
@@ -187,6 +206,43 @@ class Server:
             check=False,
         )
         return [int(p) for p in out.stdout.split()]
+
+
+def _own_group_dying_with_parent() -> None:
+    """In the server's process before it runs: a process group of its own (so that
+    :meth:`Server.kill` reaches uvicorn's workers), and SIGKILL when the thread that started it
+    ends (Linux's ``PR_SET_PDEATHSIG``), so that a test process killed by a time-out leaves no
+    server behind. Servers are started from the test's main thread for that reason."""
+    os.setsid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def _term_with_parent() -> None:
+    """In the watchdog before it runs: SIGTERM when the thread that started it ends."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+#: The watchdog of a server's process group (its id the one argument): SIGKILL to the group on
+#: SIGTERM (its parent, the test process, ended); it ends by itself once the group is gone.
+_WATCHDOG = """
+import os, signal, sys, time
+group = int(sys.argv[1])
+def end(*_):
+    try:
+        os.killpg(group, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    os._exit(0)
+signal.signal(signal.SIGTERM, end)
+while True:
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        os._exit(0)
+    time.sleep(0.5)
+"""
 
 
 def _group_alive(pgid: int) -> bool:
