@@ -219,7 +219,10 @@ def _own_group_dying_with_parent() -> None:
 
 
 def _term_with_parent() -> None:
-    """In the watchdog before it runs: SIGTERM when the thread that started it ends."""
+    """In a watchdog before it runs: SIGTERM when the thread that started it ends, blocked
+    until the watchdog waits for it (so that one sent while its interpreter starts is kept
+    pending, not lost)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
@@ -236,6 +239,7 @@ def end(*_):
         pass
     os._exit(0)
 signal.signal(signal.SIGTERM, end)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
 while True:
     try:
         os.killpg(group, 0)
@@ -256,7 +260,9 @@ def _group_alive(pgid: int) -> bool:
 
 
 # ---- PostgreSQL --------------------------------------------------------------------------------
-def _stop_postgres(port: int) -> None:
+def _stop_postgres(port: int, watchdog: subprocess.Popen | None = None) -> None:
+    """Stop the PostgreSQL server started here on ``port`` (and remove its folder), and its
+    watchdog."""
     for pid_file in Path("/tmp").glob("advisor-pg.*/data/postmaster.pid"):
         lines = pid_file.read_text().splitlines()
         if len(lines) > 3 and lines[3].strip() == str(port):
@@ -266,6 +272,9 @@ def _stop_postgres(port: int) -> None:
                 capture_output=True,
             )
             shutil.rmtree(pid_file.parent.parent, ignore_errors=True)
+    if watchdog is not None and watchdog.poll() is None:
+        watchdog.kill()
+        watchdog.wait(timeout=30)
 
 
 @functools.lru_cache(maxsize=1)
@@ -299,8 +308,30 @@ def postgres_server() -> tuple[str | None, str]:
             return None, ".ci/postgres.sh did not finish in 600 s"
     if done.returncode != 0:
         return None, f".ci/postgres.sh failed ({done.returncode}): {done.stderr[-500:]}"
-    atexit.register(_stop_postgres, port)
+    # stopped when this process exits; should it be killed before its exit handlers run, a
+    # watchdog stops it
+    watchdog = subprocess.Popen(
+        [sys.executable, "-c", _PG_WATCHDOG, str(port), str(ROOT / ".ci" / "postgres.sh")],
+        stdin=subprocess.DEVNULL,
+        preexec_fn=_term_with_parent,
+    )
+    atexit.register(_stop_postgres, port, watchdog)
     return done.stdout.strip().splitlines()[-1], ""
+
+
+#: The watchdog of a PostgreSQL server started here (its port the one argument): stops it on
+#: SIGTERM (the test process ended, :func:`_term_with_parent`).
+_PG_WATCHDOG = """
+import signal
+signal.sigwait({signal.SIGTERM})  # blocked since before this started (_term_with_parent)
+import glob, os, shutil, subprocess, sys
+for pid_file in glob.glob("/tmp/advisor-pg.*/data/postmaster.pid"):
+    lines = open(pid_file).read().splitlines()
+    if len(lines) > 3 and lines[3].strip() == sys.argv[1]:
+        data = os.path.dirname(pid_file)
+        subprocess.run(["bash", sys.argv[2], "stop", data], capture_output=True, check=False)
+        shutil.rmtree(os.path.dirname(data), ignore_errors=True)
+"""
 
 
 def fresh_postgres_database(server_url: str) -> str:
