@@ -54,7 +54,8 @@ def test_help_lists_the_sub_app_without_importing_it(demo):
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     rows = [line for line in lines[lines.index("Commands:") + 1 :] if re.match(r"  \S", line)]
-    assert [row.split()[0] for row in rows][-2:] == ["cases", "demo"]  # after the commands
+    # after the commands and the sub-apps registered before it (advisor serve)
+    assert [row.split()[0] for row in rows][-3:] == ["cases", "serve", "demo"]
     assert " ".join(rows[-1].split()[1:]) == "A demo sub-app, imported when run."
     assert MODULE not in sys.modules
     assert runner.invoke(app, ["cases"]).exit_code == 0  # another command: still not imported
