@@ -424,7 +424,7 @@ class EdgeModel:
         return self.low_w + (self.high_w - self.low_w) * np.interp(at_s, knots, levels)
 
 
-def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
+def edge_model(time_s: NDArray, power_w: NDArray, *, in_step: bool = False) -> EdgeModel | None:
     r"""The trace as a two-level wave with linear edges, each located from its samples, and
     the error allowed for each location; None where the record does not show such a wave
     whose edges walk over the sampling phases (module doc, "the edges' figure").
@@ -464,6 +464,13 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
     whole periods, :math:`k'` (so a slow drift of the period does not count as random):
     :math:`s^2 = \mathrm{var}(d_{i+k'} - d_i)/2` less the variance the errors themselves add.
     A meter in step with the wave sees every edge at the same phases: s = 0, correlation 1.
+
+    With ``in_step`` such a record (the correlations above the bound, or too few intervals to
+    tell) still gives a model, one that rests on no walk of the phases (module doc, "a meter
+    in step"): the ramp is then not proven (:attr:`EdgeModel.ramp_low_s` 0), every edge,
+    with a sample on its ramp or not, lies in the interval :func:`_midpoint_interval_any_ramp`
+    leaves for a linear ramp of any duration its samples allow, and no error is statistical
+    (:attr:`EdgeModel.sd_s` 0): :func:`edge_location_range` bounds them all.
     """
     t = np.asarray(time_s, float)
     p = np.asarray(power_w, float)
@@ -544,9 +551,21 @@ def edge_model(time_s: NDArray, power_w: NDArray) -> EdgeModel | None:
             half[i] = 0.5 * (late - early)
             sd[i] = max(0.0, 0.5 * (tb - ta) - room) / math.sqrt(3.0)
     corr = _phase_correlation(mid, sign, sd, step)
-    if corr is None or corr[1::2].max() > PHASE_WALK_CORRELATION:
+    if corr is not None and corr[1::2].max() <= PHASE_WALK_CORRELATION:
+        return EdgeModel(mid, sign, sd, half, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+    if not in_step:
         return None
-    return EdgeModel(mid, sign, sd, half, corr, r_hat, r_lo, lo, hi, step, noise_sd)
+    # in step: no ramp proven, every edge in the interval its samples leave for any ramp
+    for i, ((ta, tb), (ts, prog), (u_a, u_b)) in enumerate(zip(bounds, levels, ends, strict=True)):
+        early, late = _midpoint_interval_any_ramp(ta, tb, ts, prog, u_a, 1.0 - u_b, slack)
+        if ts.size:  # about the samples' own place (the rebuilt wave then meets them)
+            mid[i] = float(np.clip(np.mean(ts + (0.5 - prog) * r_hat), early, late))
+        else:
+            mid[i] = 0.5 * (early + late)
+        half[i] = max(mid[i] - early, late - mid[i])
+    zero = np.zeros(n_edges)
+    return EdgeModel(mid, sign, zero, half, np.ones((EDGE_LAGS, 2)), r_hat, 0.0, lo, hi, step,
+                     noise_sd)  # fmt: skip
 
 
 def _level_noise(u: NDArray, band: float) -> float:
@@ -589,6 +608,47 @@ def _midpoint_interval(ta, tb, done_a, left_b, slack, r_lo, r_hi):
     if late < early:
         early = late = 0.5 * (early + late)
     return early, late
+
+
+#: Ramp durations tried per edge by :func:`_midpoint_interval_any_ramp`.
+RAMP_GRID = 257
+
+
+def _midpoint_interval_any_ramp(ta, tb, ts, prog, done_a, left_b, slack):
+    r"""Where the midpoint of an edge lies for a linear ramp of any duration r its samples
+    allow (a meter in step with the wave proves none): ``(earliest, latest)`` [s].
+
+    With midpoint m the ramp's progress at t is :math:`(t - m)/r + 1/2` (clipped to [0, 1]).
+    Each reading bounds it to within ``slack`` (three noise standard deviations, over the
+    swing): at the last sample at the old level :math:`t_a`, :math:`p_a \le p_a^+` (and
+    :math:`\ge p_a^- > 0` where the reading proves the ramp under way), so :math:`m \ge t_a
+    + r(1/2 - p_a^+)` (and :math:`\le t_a + r(1/2 - p_a^-)`); at the first at the new one,
+    :math:`t_b`, the same mirrored; at each sample ``ts`` on the ramp at progress ``prog``
+    (u), :math:`m \in t_s + r\,[1/2 - u - \mathrm{slack},\ 1/2 - u + \mathrm{slack}]`. The
+    first two bound r by :math:`(t_b - t_a)/(1 - p_a^+ - p_b^+)`. For each of
+    :data:`RAMP_GRID` durations from 0 to that bound the constraints give an interval of m
+    (linear in r: its ends move by at most half the grid's spacing between durations); the
+    union over those where it is not empty, widened by one spacing, is returned (the widest,
+    :math:`[t_a, t_b]`, if none is)."""
+    a_lo, a_hi = (min(RAMP_BAND, max(0.0, done_a + d * slack)) for d in (-1.0, 1.0))
+    b_lo, b_hi = (min(RAMP_BAND, max(0.0, left_b + d * slack)) for d in (-1.0, 1.0))
+    r_cap = (tb - ta) / (1.0 - a_hi - b_hi)
+    r = np.linspace(0.0, r_cap, RAMP_GRID)
+    lower = [ta + r * (0.5 - a_hi)]
+    upper = [tb - r * (0.5 - b_hi)]
+    if a_lo > 0.0:
+        upper.append(ta + r * (0.5 - a_lo))
+    if b_lo > 0.0:
+        lower.append(tb - r * (0.5 - b_lo))
+    for s, u in zip(np.atleast_1d(ts), np.atleast_1d(prog), strict=True):
+        lower.append(s + r * (0.5 - u - slack))
+        upper.append(s + r * (0.5 - u + slack))
+    low, high = np.max(lower, axis=0), np.min(upper, axis=0)
+    ok = low <= high
+    if not ok.any():
+        return float(ta), float(tb)
+    pad = r_cap / (RAMP_GRID - 1)
+    return float(max(ta, low[ok].min() - pad)), float(min(tb, high[ok].max() + pad))
 
 
 def _phase_correlation(mid, sign, sd, step):
@@ -985,7 +1045,7 @@ def trace_mode_peaks(
     # the edges' figure where the record proves no ramp for the samples' own figure but shows
     # a two-level wave whose edges walk over the sampling phases (module doc)
     plain = averaging_s <= 0 and cuts.size == 0 and used and ramp == 0
-    model = edge_model(t, p) if plain else None
+    model = edge_model(t, p, in_step=True) if plain else None
     if model is None:
         return TracePeaks(central, dist, unseen, upper, used, ramp)
     central_e, upper_e = _edge_figure(t, p, model, fk, zeta, tau, period_s, swing_bound_w, step)

@@ -91,10 +91,11 @@ def _response_mhz(times, levels, zeta, warm_s, grid_s=5e-3):
     return grid[late], 1e3 * y[late]
 
 
-def _kernel_mhz_per_s(times, levels, zeta, at_s, which):
+def _kernel_mhz_per_s(times, levels, zeta, at_s, which, ramp_s=RAMP_S):
     """d(response at ``at_s``)/d(shift of ramp k), k in ``which`` [mHz/s]: the ramp's response
     is J (Q(u) - Q(u - r))/r, Q(u) = ∫S the integral of the speed S(u) = e^(-σu) sin(ω_d u)/ω_d
-    after a unit step, so its derivative in the ramp's start is J (S(u - r) - S(u))/r."""
+    after a unit step, so its derivative in the ramp's start is J (S(u - r) - S(u))/r
+    (r = ``ramp_s`` [s])."""
     wk = 2 * math.pi * F_K
     sigma, wd = zeta * wk, wk * math.sqrt(1 - zeta**2)
 
@@ -105,14 +106,34 @@ def _kernel_mhz_per_s(times, levels, zeta, at_s, which):
     start = times[0::2][which]
     jump = SWING_W * (levels[1::2][which] - levels[0::2][which])
     lag = np.asarray(at_s)[:, None] - start[None, :]
-    return 1e3 * GAIN_HZ_PER_W_S * jump / RAMP_S * (speed(lag - RAMP_S) - speed(lag))
+    return 1e3 * GAIN_HZ_PER_W_S * jump / ramp_s * (speed(lag - ramp_s) - speed(lag))
 
 
-def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5):
+def shortest_ramps(times, t, ramp_s=RAMP_S, short_s=1e-3):
+    """The wave's breakpoints with every ramp shortened to ``short_s`` [s] keeping every sample
+    (a meter in step with the wave proves no ramp: the powers its samples allow have ramps as
+    short as the data allow, module doc of ``advisor.modal_trace``): a ramp with a sample at
+    progress u on it starts ``u * short_s`` before that sample; one without keeps its start
+    (which stays between its bracketing samples). Raises where a ramp holds two samples (its
+    duration is then proven)."""
+    starts = times[0::2]
+    k = np.searchsorted(t, starts, side="right")
+    on = (k < t.size) & (t[np.clip(k, 0, t.size - 1)] < starts + ramp_s)
+    second = (k + 1 < t.size) & (t[np.clip(k + 1, 0, t.size - 1)] < starts + ramp_s)
+    if np.any(second):
+        raise ValueError("a ramp holds two samples: its duration is proven")
+    ts = t[np.clip(k, 0, t.size - 1)]
+    new = np.where(on, ts - (ts - starts) / ramp_s * short_s, starts)
+    out = times.copy()
+    out[0::2], out[1::2] = new, new + short_s
+    return out
+
+
+def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5, ramp_s=RAMP_S):
     """The two powers of the module doc: ``(times_high, times_low, free)``, the breakpoints of
     the wave whose response peaks highest and lowest (the levels unchanged), and how many ramps
-    were free to move."""
-    free, low, high = _free_edges(times, t)
+    were free to move (the wave's ramps all of ``ramp_s`` [s])."""
+    free, low, high = _free_edges(times, t, ramp_s)
     which = np.flatnonzero(free)
     if which.size == 0:
         return times, times, 0
@@ -124,7 +145,9 @@ def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5):
     best, pick = -1.0, middle
     for lo in range(0, coarse.size, 2000):  # the first-order largest departure at each instant
         part = slice(lo, lo + 2000)
-        kern = _kernel_mhz_per_s(_shifted(times, middle), levels, zeta, coarse[part], which)
+        kern = _kernel_mhz_per_s(
+            _shifted(times, middle), levels, zeta, coarse[part], which, ramp_s
+        )
         reach = np.abs(y_c[part]) + np.abs(kern) @ half[which]
         j = int(np.argmax(reach))
         if reach[j] > best:
@@ -134,7 +157,9 @@ def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5):
     for _ in range(4):  # at the new peak until it stays
         at, y = _response_mhz(_shifted(times, pick), levels, zeta, warm_s)
         j = int(np.argmax(np.abs(y)))
-        kern = _kernel_mhz_per_s(_shifted(times, pick), levels, zeta, at[j : j + 1], which)[0]
+        kern = _kernel_mhz_per_s(
+            _shifted(times, pick), levels, zeta, at[j : j + 1], which, ramp_s
+        )[0]
         new = pick.copy()
         new[which] = np.where(np.sign(y[j]) * kern > 0, high[which], low[which])
         if np.array_equal(new, pick):
@@ -152,7 +177,7 @@ def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5):
             lowest, times_low = top, moved
         crests, _ = signal.find_peaks(np.abs(y))
         rows = np.union1d(rows, np.round(at[crests[np.abs(y[crests]) > 0.6 * top]], 3))
-        kern = _kernel_mhz_per_s(moved, levels, zeta, rows, which)
+        kern = _kernel_mhz_per_s(moved, levels, zeta, rows, which, ramp_s)
         y0 = np.interp(rows, at, y) - kern @ delta[which]
         n = which.size
         a_ub = np.block([[kern, -np.ones((rows.size, 1))], [-kern, -np.ones((rows.size, 1))]])
@@ -231,3 +256,33 @@ def test_the_floor_level_samples_are_unchanged_by_the_moves():
     over[np.flatnonzero(free)[0]] += 2e-3
     moved = SWING_W * np.interp(t, _shifted(times, over), levels)
     assert np.abs(moved - SWING_W * np.interp(t, times, levels)).max() > 1e-3 * SWING_W
+
+
+@pytest.mark.slow  # 30 s: two searches of the largest consistent response, lsim runs of 600 s
+def test_in_step_at_10_hz_verify_is_not_below_any_power_with_the_same_samples():
+    """A meter in step with a jitter-free wave (T = 1/f_k, ζ = 0.03, the held-out 10 Hz
+    record, seed 11: 16.7 samples a period, the edges at three sampling phases): the phases do
+    not walk, so the record proves no ramp, and the powers its samples allow include those
+    whose ramps are as short as the data allow (every ramp 1 ms here, a sampled one still
+    through its sample) with each unsampled edge anywhere between its bracketing samples,
+    besides those with the generator's 0.05 s ramps. verify's upper figure must be at least
+    the largest response of either family. Measured: exact 75.06 mHz; the largest consistent
+    with 0.05 s ramps 82.00, with 1 ms ramps 87.53; verify 90.65 (1.036 of the larger). Before
+    (the samples' own figure, the edges' one refused in step) verify gave 79.25, below both
+    (seeded: ``edge_model(..., in_step=False)`` in ``trace_mode_peaks`` fails this)."""
+    times, levels, _, warm, t, p, _ = _record(1 / F_K, 0.0, 10.0, 0.03, seed=11)
+    short = shortest_ramps(times, t)
+    base = SWING_W * np.interp(t, times, levels)
+    assert np.abs(SWING_W * np.interp(t, short, levels) - base).max() <= 1e-9 * SWING_W
+    high_t, _, free = consistent_extremes(times, levels, t, 0.03, warm, min_rounds=1)
+    high_s, _, free_s = consistent_extremes(short, levels, t, 0.03, warm, min_rounds=1,
+                                            ramp_s=1e-3)  # fmt: skip
+    assert free_s >= free > 150
+    for x in (high_t, high_s):  # the same samples
+        assert np.abs(SWING_W * np.interp(t, x, levels) - base).max() <= 1e-9 * SWING_W
+    exact = _exact_mhz(times, levels, 0.03, -warm)
+    high = max(_exact_mhz(x, levels, 0.03, -warm) for x in (high_t, high_s))
+    assert high > 1.05 * exact  # the samples leave room above the truth
+    upper = _judge(t, p, 1 / F_K, 0.03).modes.iloc[0].deviation_upper_mhz
+    assert upper >= high
+    assert upper <= 1.15 * high  # and it gives little away
