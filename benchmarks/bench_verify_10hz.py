@@ -19,7 +19,14 @@ response) cannot be met on that record by any figure that is never optimistic;
 powers, and how far above the largest it stands says how much it gives away by knowing the ramp
 and the noise only from the record. Written to ``--out`` (default
 ``benchmarks/results/verify-10hz.json``): every record's numbers and each case's range. Run from
-the repository's root: ``python benchmarks/bench_verify_10hz.py`` (about 15 s a record).
+the repository's root: ``python benchmarks/bench_verify_10hz.py`` (about 15 s a record);
+``--rows 0`` measures the first case only and replaces its row in an existing ``--out``.
+
+A case without jitter (a meter in step with the wave: its sampling phases do not walk) proves
+no ramp, so the powers its samples allow include those with ramps as short as the data allow:
+there the largest and smallest consistent responses are taken over both families, the
+generator's 0.05 s ramps and 1 ms ones, each sampled ramp still through its sample
+(``tests/test_verify_information_limit.py::shortest_ramps``).
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the tests' gener
 from machine import machine_facts
 
 from tests.test_verify_heldout import _exact_mhz, _judge, _record
-from tests.test_verify_information_limit import consistent_extremes
+from tests.test_verify_information_limit import consistent_extremes, shortest_ramps
 
 RESULTS = Path(__file__).resolve().parent / "results" / "verify-10hz.json"
 #: (period [s], jitter [-], damping ratio [-]): the held-out cases (tests/test_verify_heldout.py)
@@ -53,6 +60,8 @@ CASES = [
     (5.0, 0.03, 0.03),
 ]
 RATE_HZ = 10.0
+#: Ramps of the in-step family of consistent powers [s] (module doc).
+SHORT_RAMP_S = 1e-3
 
 
 def measure(period_s: float, jitter: float, zeta: float, seed: int) -> dict[str, float]:
@@ -60,6 +69,11 @@ def measure(period_s: float, jitter: float, zeta: float, seed: int) -> dict[str,
     times, levels, _, warm, t, p, _ = _record(period_s, jitter, RATE_HZ, zeta, seed)
     high_t, low_t, free = consistent_extremes(times, levels, t, zeta, warm)
     exact, high, low = (_exact_mhz(x, levels, zeta, -warm) for x in (times, high_t, low_t))
+    if jitter == 0.0:  # in step: no ramp proven, the shortest ramps the data allow too
+        short = shortest_ramps(times, t, short_s=SHORT_RAMP_S)
+        high_s, low_s, _ = consistent_extremes(short, levels, t, zeta, warm, ramp_s=SHORT_RAMP_S)
+        high = max(high, _exact_mhz(high_s, levels, zeta, -warm))
+        low = min(low, _exact_mhz(low_s, levels, zeta, -warm))
     row = _judge(t, p, period_s, zeta).modes.iloc[0]
     upper, central = float(row.deviation_upper_mhz), float(row.deviation_mhz)
     return {
@@ -82,9 +96,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--records", type=int, default=7, help="records per case (default 7)")
     p.add_argument("--out", type=Path, default=RESULTS, help="JSON file to write")
+    p.add_argument(
+        "--rows",
+        type=int,
+        nargs="+",
+        default=None,
+        help="indexes of the cases to measure (default all); the others' rows are kept from "
+        "an existing --out",
+    )
     args = p.parse_args(argv)
     if args.records < 1:
         p.error("--records must be at least 1")
+    if args.rows is not None and any(not 0 <= r < len(CASES) for r in args.rows):
+        p.error(f"--rows must be between 0 and {len(CASES) - 1}, got {args.rows}")
     return args
 
 
@@ -92,8 +116,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Measure every case, write the JSON, print the table."""
     args = parse_args(argv)
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
-    cases = []
-    for period_s, jitter, zeta in CASES:
+    rows = range(len(CASES)) if args.rows is None else sorted(set(args.rows))
+    kept: list = [None] * len(CASES)
+    if args.rows is not None:
+        if not args.out.is_file():
+            print(f"--rows needs the earlier results in {args.out}", file=sys.stderr)
+            return 2
+        old = json.loads(args.out.read_text(encoding="utf-8"))
+        if len(old.get("cases", [])) != len(CASES):
+            print(f"{args.out}: cases do not match this benchmark's", file=sys.stderr)
+            return 2
+        kept = old["cases"]
+    cases = list(kept)
+    for index in rows:
+        period_s, jitter, zeta = CASES[index]
         records = [measure(period_s, jitter, zeta, 11 + k) for k in range(args.records)]
         span = {
             key: [min(r[key] for r in records), max(r[key] for r in records)]
@@ -101,7 +137,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             if key.endswith(("_over_exact", "_over_max_consistent", "_over_min"))
         }
         case = {"period_s": period_s, "jitter": jitter, "damping_ratio": zeta}
-        cases.append({**case, "range": span, "records": records})
+        cases[index] = {
+            **case,
+            "range": span,
+            "records": records,
+            "measured_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        }
         print(
             f"T={period_s:.3f} s jitter={jitter:.0%} zeta={zeta}: "
             + ", ".join(f"{k} {lo:.3f}-{hi:.3f}" for k, (lo, hi) in span.items()),
@@ -120,6 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "generator": "tests/test_verify_heldout.py::_record (0.05 s ramps, 1 % noise, 600 s)",
             "reference": "tests/test_verify_heldout.py::_exact_mhz (lsim, 5 ms)",
             "consistent_powers": "tests/test_verify_information_limit.py::consistent_extremes",
+            "consistent_in_step": "also shortest_ramps, 1 ms ramps (cases without jitter)",
+            "rows_measured": list(rows),
             "load_average_before": list(os.getloadavg()),
         },
         "cases": cases,

@@ -64,15 +64,26 @@ def test_ideal_trace_at_the_declared_schedule_matches_the_screen(tmp_path):
     )
     # what the mode sees is every line together: the periodic steady peak of the ideal wave
     # (the Fourier series of tests/paper_reference.py), within 3 % (the meter samples an
-    # ideal wave with instantaneous edges at 20 Hz: its harmonics above 10 Hz fold back)
+    # ideal wave with instantaneous edges at 20 Hz: its harmonics above 10 Hz fold back).
+    # The meter is in step (33.3 samples a period, the edges at three phases), so the record
+    # proves no ramp and each edge may lie anywhere in its 50 ms between samples: a power with
+    # these samples, every rise just before its first high sample and every fall just after
+    # its last one, drives the ζ = 0.03 mode 1.121 times as hard as the edges at their
+    # intervals' middles (lsim of both, measured when verify's in-step figure was made to
+    # bound it; issue 15), 1.112 and 1.098 at ζ = 0.05 and 0.1. The upper figure must cover
+    # it: 1.138 of the exact response measured, so the ceiling is 1.16 (1.10 before, when the
+    # in-step figure was the samples' own and could be below such a power's response)
     for row, m in zip(res.modes.itertuples(), load_case("ieee39").modes, strict=True):
         exact = 1e3 * ref_paper.steady_peak_fourier_hz(T_DECL, D, 100_000, 0.6, m.damping_ratio)
         assert row.deviation_trace_mhz == pytest.approx(exact, rel=0.03)
-        assert exact <= row.deviation_upper_mhz <= 1.10 * exact
+        assert exact <= row.deviation_upper_mhz <= 1.16 * exact
     assert res.modes["declared_deviation_mhz"].to_numpy() == pytest.approx(
         ref["deviation_mhz"].to_numpy(), rel=1e-12
     )
-    assert list(res.modes["verdict"]) == ["unsafe", "safe", "safe"]  # 74.8, 44.9, 22.4 mHz
+    # 74.8, 44.9, 22.4 mHz by the rule; the ζ = 0.05 mode sees 45.5 mHz, but the power above
+    # with the same samples drives it to 50.7 (1.112 times), over the 50 mHz limit: these
+    # samples cannot prove it safe (it was "safe" before, an optimistic verdict in step)
+    assert list(res.modes["verdict"]) == ["unsafe", "inconclusive", "safe"]
     assert not res.safe
     assert res.verdict == "conforms, unsafe"
     # 33.3 samples a period: the edges fall at three phases only, lines to 0.3 % of the first

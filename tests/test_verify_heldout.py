@@ -192,9 +192,14 @@ def test_a_10_hz_meter_gives_a_partial_verdict_that_is_not_optimistic():
 # the ramp and the noise (from the record) adds 1-8 % to that (benchmarks/bench_verify_10hz.py).
 # The issue's 1.10 is then out of reach in and beside the band and off resonance (the powers
 # with the same samples there are 1.08-1.43 apart from largest to smallest): the ceilings are
-# what the figure measures, with a margin. Four in the default run, four in the slow one.
+# what the figure measures, with a margin. Without jitter (T = 1/f_k) the meter is in step:
+# its phases do not walk, the record proves no ramp, and the powers with the same samples
+# include those with ramps as short as the data allow, each unsampled edge anywhere between
+# its samples: 1.166 of the exact response on this record (tests/test_verify_information_
+# limit.py), so the ceiling is 1.25 there (1.10 before, when the figure, 1.056, was below that
+# power's response). Four in the default run, four in the slow one.
 AT_10_HZ = [
-    pytest.param(*CASES[0][:3], 1.10, marks=pytest.mark.slow),
+    pytest.param(*CASES[0][:3], 1.25, marks=pytest.mark.slow),
     pytest.param(*CASES[1][:3], 1.15),
     pytest.param(*CASES[2][:3], 1.15, marks=pytest.mark.slow),
     pytest.param(*CASES[3][:3], 1.15, marks=pytest.mark.slow),
@@ -215,8 +220,10 @@ def test_at_10_hz_the_figure_is_within_its_ceiling_and_not_optimistic(period_s, 
     band, 1.034 at T = 3.31 s, 1.033 at T = 5 s, 1.399 at T = 2.5 s (2σ of those edges'
     places instead gave 1.051, 1.077, 1.027, 1.092, 1.031, 1.025, 1.235, below the largest
     response of a power with the same samples in five cases: comment above); without jitter
-    (T = 1/f_k) the samples' own, 1.056 (the unseen lines by the edges' kernel). The central
-    figure, those edges at their intervals' middles, 0.981-1.061 of the exact response."""
+    (T = 1/f_k, a meter in step) the edges' figure for any ramp the samples allow, 1.208
+    (the samples' own before, 1.056, below the 1.166 of a power with the same samples). The
+    central figure, those edges at their intervals' middles, 0.981-1.061 of the exact
+    response."""
     res, exact, _ = _held_out(period_s, jitter, 10.0, zeta, seed=11)
     row = res.modes.iloc[0]
     assert exact <= row.deviation_upper_mhz <= most * exact
