@@ -148,6 +148,25 @@ The edges' figure (:func:`edge_model`, :func:`edge_error_var`)
     to 1.30 of the true response, so no figure that is never optimistic can be within 1.10 of
     it there (benchmarks/results/verify-10hz.json).
 
+A meter in step (:func:`edge_model` with ``in_step``)
+    A record whose edges do not walk over the sampling phases (no jitter, a period a rational
+    number of samples: the correlations above :data:`PHASE_WALK_CORRELATION`) proves no ramp:
+    its count of samples on the edges depends on the few phases it sees, not on the ramp. The
+    powers its samples allow then include ramps as short as the data allow (0 where nothing
+    proves more), so every edge is given the interval :func:`_midpoint_interval_any_ramp`
+    leaves for a linear ramp of any duration its own readings allow: an edge without a sample
+    on its ramp anywhere between its last sample at one level and its first at the other (as
+    its two readings allow), one with a sample at progress u within :math:`t_s + (1/2 - u)
+    [0, r_\mathrm{max}]` (the ramp no longer than its readings at the levels allow). The
+    rebuilt wave places such an edge where its sample puts a ramp of :math:`\hat r` (so the
+    residual stays the noise) and bounds it over the interval about that place, widened to be
+    symmetric. No location error is then statistical (every edge by
+    :func:`edge_location_range`), and the residual's aliases fall as :math:`1/f^2` (no ramp
+    proven). Measured (benchmarks/results/verify-10hz.json, T = 1/f_k at 10 Hz, 7 records):
+    1.036-1.095 of the largest response of a power with the same samples (0.951-1.048
+    before, with the samples' own figure), 1.19-1.22 of the exact response, which the powers
+    with the same samples reach to 1.09-1.17 of.
+
 The bound :func:`envelope_bound_s`
     Whatever its shape, jitter or meter, a power that stays within :math:`[P_\mathrm{lo},
     P_\mathrm{hi}]` drives the mode's speed by at most :math:`(\Delta P/2)\int_0^\infty

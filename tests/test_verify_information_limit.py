@@ -145,9 +145,7 @@ def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5, ramp_s=RAM
     best, pick = -1.0, middle
     for lo in range(0, coarse.size, 2000):  # the first-order largest departure at each instant
         part = slice(lo, lo + 2000)
-        kern = _kernel_mhz_per_s(
-            _shifted(times, middle), levels, zeta, coarse[part], which, ramp_s
-        )
+        kern = _kernel_mhz_per_s(_shifted(times, middle), levels, zeta, coarse[part], which, ramp_s)
         reach = np.abs(y_c[part]) + np.abs(kern) @ half[which]
         j = int(np.argmax(reach))
         if reach[j] > best:
@@ -157,9 +155,8 @@ def consistent_extremes(times, levels, t, zeta, warm_s, min_rounds=5, ramp_s=RAM
     for _ in range(4):  # at the new peak until it stays
         at, y = _response_mhz(_shifted(times, pick), levels, zeta, warm_s)
         j = int(np.argmax(np.abs(y)))
-        kern = _kernel_mhz_per_s(
-            _shifted(times, pick), levels, zeta, at[j : j + 1], which, ramp_s
-        )[0]
+        moved = _shifted(times, pick)
+        kern = _kernel_mhz_per_s(moved, levels, zeta, at[j : j + 1], which, ramp_s)[0]
         new = pick.copy()
         new[which] = np.where(np.sign(y[j]) * kern > 0, high[which], low[which])
         if np.array_equal(new, pick):
