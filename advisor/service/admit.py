@@ -21,7 +21,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from .. import __version__
@@ -30,7 +30,7 @@ from ..errors import _NO_VALUE, CaseError
 from ..jsonable import jsonable
 from . import audit
 from .auth import Actor
-from .db import DecisionRow, JobRow, lock_fleet, utc_now
+from .db import DecisionRow, JobRow, Refusal, lock_fleet, utc_now
 
 __all__ = [
     "AdmitError",
@@ -45,9 +45,12 @@ __all__ = [
 
 
 @dataclass
-class AdmitError(Exception):
+class AdmitError(Refusal):
     """A request that cannot be decided: ``status`` is the HTTP status (404, 409, 422) and
-    ``detail`` FastAPI's error body (a string, or a list of ``{"loc", "msg", "type"}``)."""
+    ``detail`` FastAPI's error body (a string, or a list of ``{"loc", "msg", "type"}``).
+
+    The writers raise it only before they have written anything (a :class:`Refusal`: the other
+    writes of its batch stand)."""
 
     status: int
     detail: Any = field(default="")
@@ -184,9 +187,13 @@ def request_sha256(body: dict[str, Any]) -> str:
 
 
 def _response(row: DecisionRow, replayed: bool) -> dict[str, Any]:
-    out = dict(row.response)
-    out["replayed"] = replayed
-    return out
+    """A recorded decision's response body: its stored body with its id and time."""
+    return {
+        "decision_id": row.id,
+        **row.response,
+        "created_at": audit.iso(row.created_at),
+        "replayed": replayed,
+    }
 
 
 def _decision_body(decision, case_hash: str, scenario: dict[str, Any]) -> dict[str, Any]:
@@ -208,6 +215,10 @@ def _decision_body(decision, case_hash: str, scenario: dict[str, Any]) -> dict[s
     }
 
 
+_DECISIONS = DecisionRow.__table__
+_JOBS = JobRow.__table__
+
+
 def _record(
     session: Session,
     kind: str,
@@ -215,44 +226,76 @@ def _record(
     response: dict[str, Any],
     actor: Actor,
     key: str | None = None,
-) -> DecisionRow:
+) -> dict[str, Any]:
+    """Insert the decision's row (one Core ``INSERT ... RETURNING``, no ORM object); its
+    response body, with its id and time (the stored body holds neither: they are the row's own
+    columns)."""
     now = utc_now()
-    row = DecisionRow(
-        kind=kind,
-        idempotency_key=key,
-        request_sha256=request_sha256(body),
-        request=body,
-        job_id=response.get("job_id"),
-        outcome=response["outcome"],
-        response={},
-        margins=response.get("margins", []),
-        case_hash=response["case_hash"],
-        advisor_version=response["advisor_version"],
-        actor=actor.name,
-        created_at=now,
+    decision_id = (
+        session.connection()
+        .execute(
+            insert(_DECISIONS).returning(_DECISIONS.c.id),
+            {
+                "kind": kind,
+                "idempotency_key": key,
+                "request_sha256": request_sha256(body),
+                "request": body,
+                "job_id": response.get("job_id"),
+                "outcome": response["outcome"],
+                "response": response,
+                "margins": response.get("margins", []),
+                "case_hash": response["case_hash"],
+                "advisor_version": response["advisor_version"],
+                "actor": actor.name,
+                "created_at": now,
+            },
+        )
+        .scalar_one()
     )
-    session.add(row)
-    session.flush()  # its id
-    row.response = {
-        "decision_id": row.id,
-        **response,
-        "created_at": audit.iso(now),
-    }
-    return row
+    return {"decision_id": decision_id, **response, "created_at": audit.iso(now), "_at": now}
 
 
-def _refresh_margins(session: Session, fleet, case: Case, jobs: list[Job]) -> None:
-    """The fleet row after a change: the margins of ``jobs`` (the fleet as it now runs), a new
-    version; ``jobs`` kept for the next admission under the new state (a state that is never
-    committed is never read back, so never hit)."""
-    fleet.margins = jsonable(_library().fleet_margins(case, jobs))
+def _refresh_margins(
+    session: Session,
+    fleet,
+    case: Case,
+    jobs: list[Job],
+    margins: list[dict[str, Any]] | None = None,
+) -> None:
+    """The fleet row after a change: the margins of ``jobs`` (the fleet as it now runs; or
+    ``margins`` when the decision already screened exactly that fleet), a new version; ``jobs``
+    kept for the next write under the new state (a state that is never committed is never read
+    back, so never hit). The row is written when the transaction flushes (once for a batch)."""
+    if margins is None:
+        margins = jsonable(_library().fleet_margins(case, jobs))
+    fleet.margins = margins
     fleet.version += 1
     fleet.updated_at = utc_now()
     _FLEET_JOBS[str(session.get_bind().url)] = ((fleet.version, fleet.updated_at), list(jobs))
 
 
+def _answer(recorded: dict[str, Any]) -> dict[str, Any]:
+    out = {k: v for k, v in recorded.items() if k != "_at"}
+    out["replayed"] = False
+    return out
+
+
+def _running(running: list[Job], job_id: str) -> Job:
+    """The running job named ``job_id`` (a running job's row is keyed by its name)."""
+    for job in running:
+        if job.name == job_id:
+            return job
+    raise AdmitError(404, f"no running job {job_id!r}")
+
+
 # ---- the writers ---------------------------------------------------------------------------------
-def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -> dict[str, Any]:
+def admit(
+    session: Session,
+    case: Case,
+    request: dict[str, Any],
+    actor: Actor,
+    job: Job | None = None,
+) -> dict[str, Any]:
     """Decide a job's admission against the fleet running now, and reserve it if admitted.
 
     Parameters
@@ -266,6 +309,9 @@ def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -
         ``{"idempotency_key": str, "job": {case-file job}}`` as posted.
     actor : Actor
         Who asked (recorded).
+    job : Job, optional
+        ``request["job"]`` as :func:`checked_job` gave it, when the caller checked it before
+        taking the fleet's lock (checked here otherwise).
 
     Returns
     -------
@@ -279,11 +325,18 @@ def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -
         case's schema refuses.
     """
     key = request["idempotency_key"]
-    job = checked_job(case, request["job"])
+    if job is None:
+        job = checked_job(case, request["job"])
     fleet = lock_fleet(session)
-    seen = session.execute(
-        select(DecisionRow).where(DecisionRow.idempotency_key == key)
-    ).scalar_one_or_none()
+    seen = (
+        session.connection()
+        .execute(
+            select(_DECISIONS.c.id, _DECISIONS.c.request_sha256).where(
+                _DECISIONS.c.idempotency_key == key
+            )
+        )
+        .first()
+    )
     if seen is not None:
         if seen.request_sha256 != request_sha256(request):
             raise AdmitError(
@@ -291,27 +344,31 @@ def admit(session: Session, case: Case, request: dict[str, Any], actor: Actor) -
                 f"idempotency_key {key!r} was used with another request body "
                 f"(decision {seen.id}); use a new key for a new request",
             )
-        return _response(seen, replayed=True)
-    if session.get(JobRow, job.name) is not None:
-        raise AdmitError(409, f"job {job.name!r} is already running; release it first")
+        return _response(session.get(DecisionRow, seen.id), replayed=True)
     running = fleet_jobs(session, fleet)
+    if any(j.name == job.name for j in running):
+        raise AdmitError(409, f"job {job.name!r} is already running; release it first")
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
     decision = lib.decide(now_case, running, job)
     response = _decision_body(decision, lib.case_hash(case), fleet.scenario)
-    row = _record(session, "admission", request, response, actor, key)
+    recorded = _record(session, "admission", request, response, actor, key)
     if decision.job is not None:
-        session.add(
-            JobRow(
-                job_id=decision.job.name,
-                job=job_data(decision.job),
-                request=request["job"],
-                decision_id=row.id,
-                admitted_at=row.created_at,
-            )
+        session.connection().execute(
+            insert(_JOBS),
+            {
+                "job_id": decision.job.name,
+                "job": response["job"],
+                "request": request["job"],
+                "decision_id": recorded["decision_id"],
+                "admitted_at": recorded["_at"],
+            },
         )
-        _refresh_margins(session, fleet, now_case, [*running, decision.job])
-    return _response(row, replayed=False)
+        # the decision screened the fleet with the job in it: its rows are the fleet's now
+        _refresh_margins(
+            session, fleet, now_case, [*running, decision.job], margins=response["margins"]
+        )
+    return _answer(recorded)
 
 
 def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -> dict[str, Any]:
@@ -324,29 +381,28 @@ def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -
         404 for a job not running, 422 for a size the schema refuses.
     """
     fleet = lock_fleet(session)
-    running = running_jobs(session)
-    mine = [(row, j) for row, j in running if row.job_id == job_id]
-    if not mine:
-        raise AdmitError(404, f"no running job {job_id!r}")
-    row, job = mine[0]
-    asked = job_data(job)
+    running = fleet_jobs(session, fleet)
+    asked = job_data(_running(running, job_id))
     asked["gpus"] = gpus
     asked.pop("min_gpus", None)
     resized = checked_job(case, asked, prefix=("body",))
-    others = [j for r, j in running if r.job_id != job_id]
+    others = [j for j in running if j.name != job_id]
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
     decision = lib.decide(now_case, others, lib.fixed_job(resized))
     response = _decision_body(decision, lib.case_hash(case), fleet.scenario)
     response["job_id"] = job_id
     body = {"job_id": job_id, "gpus": gpus}
-    drow = _record(session, "resize", body, response, actor)
+    recorded = _record(session, "resize", body, response, actor)
     if decision.job is not None:
-        row.job = job_data(decision.job)
-        row.decision_id = drow.id
-        now_running = [decision.job if r.job_id == job_id else j for r, j in running]
-        _refresh_margins(session, fleet, now_case, now_running)
-    return _response(drow, replayed=False)
+        session.connection().execute(
+            update(_JOBS)
+            .where(_JOBS.c.job_id == job_id)
+            .values(job=job_data(decision.job), decision_id=recorded["decision_id"])
+        )
+        now_running = [decision.job if j.name == job_id else j for j in running]
+        _refresh_margins(session, fleet, now_case, now_running, margins=response["margins"])
+    return _answer(recorded)
 
 
 def release(session: Session, case: Case, job_id: str, actor: Actor) -> dict[str, Any]:
@@ -359,12 +415,10 @@ def release(session: Session, case: Case, job_id: str, actor: Actor) -> dict[str
         404 for a job not running.
     """
     fleet = lock_fleet(session)
-    running = running_jobs(session)
-    mine = [row for row, _ in running if row.job_id == job_id]
-    if not mine:
-        raise AdmitError(404, f"no running job {job_id!r}")
-    session.delete(mine[0])
-    rest = [j for r, j in running if r.job_id != job_id]
+    running = fleet_jobs(session, fleet)
+    _running(running, job_id)
+    session.connection().execute(delete(_JOBS).where(_JOBS.c.job_id == job_id))
+    rest = [j for j in running if j.name != job_id]
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
     _refresh_margins(session, fleet, now_case, rest)

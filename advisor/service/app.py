@@ -32,7 +32,7 @@ from ..case import Case, Job, case_from_dict, load_case
 from ..errors import CaseError
 from . import admit as admission
 from . import audit, migrations
-from .auth import Actor, may, verify_token
+from .auth import Actor, TokenCache, may, verify_token
 from .db import DEFAULT_DB_URL, Database, JobRow, fleet_row, lock_fleet
 from .metrics import Metrics
 from .status import render_status, status_data
@@ -197,13 +197,18 @@ def create_app(
     app.state.case = case
     app.state.metrics = metrics
 
+    def read_token(token: str) -> Actor | None:
+        with db.read() as s:
+            return verify_token(s, token)
+
+    tokens = TokenCache(read_token)  # a token found is trusted for TOKEN_CACHE_S (10 s)
+
     def actor_of(creds: HTTPAuthorizationCredentials | None) -> Actor:
         if creds is None or creds.scheme.lower() != "bearer" or not creds.credentials:
             raise HTTPException(
                 401, "a bearer token is required", headers={"WWW-Authenticate": "Bearer"}
             )
-        with db.read() as s:
-            actor = verify_token(s, creds.credentials)
+        actor = tokens.actor(creds.credentials)
         if actor is None:
             raise HTTPException(401, "invalid token", headers={"WWW-Authenticate": "Bearer"})
         return actor
@@ -243,8 +248,8 @@ def create_app(
             metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
 
     def do_admit(body: dict[str, Any], actor: Actor) -> dict[str, Any]:
-        with db.write() as s:
-            out = admission.admit(s, case, body, actor)
+        job = admission.checked_job(case, body["job"])  # before the lock: it reads no fleet
+        out = db.batched(lambda s: admission.admit(s, case, body, actor, job=job))
         _log_decision(out, actor)
         return out
 
@@ -263,8 +268,7 @@ def create_app(
         """Release a running job."""
 
         def run() -> dict[str, Any]:
-            with db.write() as s:
-                out = admission.release(s, case, job_id, actor)
+            out = db.batched(lambda s: admission.release(s, case, job_id, actor))
             log.info("released %s by %s", job_id, actor.name)
             return out
 
@@ -275,8 +279,7 @@ def create_app(
         """Resize a running job if the fleet holds it at the new size (else it stays)."""
 
         def run() -> dict[str, Any]:
-            with db.write() as s:
-                out = admission.resize(s, case, job_id, body.gpus, actor)
+            out = db.batched(lambda s: admission.resize(s, case, job_id, body.gpus, actor))
             _log_decision(out, actor)
             return out
 
@@ -425,8 +428,8 @@ def _include_k8s(app: FastAPI, db: Database, case: Case, do_admit, scheduler, op
         return do_admit(body, Actor(actor, "scheduler"))
 
     def release(job_id: str) -> dict[str, Any]:
-        with db.write() as s:
-            return admission.release(s, case, job_id, Actor("k8s-webhook", "scheduler"))
+        actor = Actor("k8s-webhook", "scheduler")
+        return db.batched(lambda s: admission.release(s, case, job_id, actor))
 
     deps = [] if open_ else [scheduler]
     app.include_router(make_router(admit, release=release, dependencies=deps))

@@ -12,6 +12,9 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
+import threading
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from sqlalchemy import select
@@ -19,7 +22,16 @@ from sqlalchemy.orm import Session
 
 from .db import TokenRow, utc_now
 
-__all__ = ["ROLES", "Actor", "create_token", "hash_token", "may", "verify_token"]
+__all__ = [
+    "ROLES",
+    "TOKEN_CACHE_S",
+    "Actor",
+    "TokenCache",
+    "create_token",
+    "hash_token",
+    "may",
+    "verify_token",
+]
 
 #: The roles, each with what it may do.
 ROLES: dict[str, frozenset[str]] = {
@@ -30,6 +42,14 @@ ROLES: dict[str, frozenset[str]] = {
 
 #: Random bytes in a token.
 TOKEN_BYTES = 32
+
+#: How long a process trusts a token it found in the database without reading it again [s]:
+#: a token row deleted from the database is still accepted for at most this long by a process
+#: that checked it just before. Tokens not found are never kept (a new token works at once).
+TOKEN_CACHE_S = 10.0
+
+#: Tokens a process keeps at most (beyond it the oldest are forgotten first).
+TOKEN_CACHE_SIZE = 1024
 
 
 @dataclass(frozen=True)
@@ -76,3 +96,50 @@ def verify_token(session: Session, token: str) -> Actor | None:
     if row is None or not hmac.compare_digest(row.sha256, digest):
         return None
     return Actor(row.name, row.role)
+
+
+class TokenCache:
+    """A process's tokens found recently (by their SHA-256, never their text), each trusted
+    for ``ttl_s`` seconds after it was read from the database.
+
+    Parameters
+    ----------
+    lookup : callable
+        ``lookup(token) -> Actor | None``: the database's answer (:func:`verify_token` in a
+        read session).
+    ttl_s : float
+        How long a token found is trusted without reading it again [s].
+    clock : callable
+        A monotonic clock [s] (:func:`time.monotonic`).
+    """
+
+    def __init__(
+        self,
+        lookup: Callable[[str], Actor | None],
+        ttl_s: float = TOKEN_CACHE_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.lookup = lookup
+        self.ttl_s = ttl_s
+        self.clock = clock
+        self._kept: dict[str, tuple[float, Actor]] = {}
+        self._lock = threading.Lock()
+
+    def actor(self, token: str) -> Actor | None:
+        """The actor of ``token``, from what was kept if read less than ``ttl_s`` ago, else
+        from the database (and kept if found)."""
+        digest = hash_token(token)
+        now = self.clock()
+        with self._lock:
+            kept = self._kept.get(digest)
+        if kept is not None and now < kept[0]:
+            return kept[1]
+        actor = self.lookup(token)
+        with self._lock:
+            if actor is None:
+                self._kept.pop(digest, None)
+            else:
+                self._kept[digest] = (now + self.ttl_s, actor)
+                while len(self._kept) > TOKEN_CACHE_SIZE:
+                    self._kept.pop(next(iter(self._kept)))
+        return actor

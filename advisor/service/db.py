@@ -10,6 +10,12 @@ Reservations serialise on the fleet: on SQLite every writing transaction starts 
 inside it sees the fleet no one else is changing); on PostgreSQL :func:`lock_fleet` takes
 ``SELECT ... FOR UPDATE`` on the fleet row. Either way two requests racing for the last margin
 are screened one after the other.
+
+Group commit (:meth:`Database.batched`): the writes of one process queue; whichever request
+thread holds the process's writer lock takes every write pending, locks the fleet once, runs
+them one after the other in one transaction, commits once and only then hands each its answer.
+One commit (one ``fsync``) is shared by the batch; no answer is given before the commit that
+holds it.
 """
 
 from __future__ import annotations
@@ -17,9 +23,9 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy import (
     JSON,
@@ -35,6 +41,8 @@ from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.types import TypeDecorator
 
+T = TypeVar("T")
+
 __all__ = [
     "DEFAULT_DB_URL",
     "Base",
@@ -42,6 +50,7 @@ __all__ = [
     "DecisionRow",
     "FleetRow",
     "JobRow",
+    "Refusal",
     "TokenRow",
     "fleet_row",
     "lock_fleet",
@@ -202,11 +211,14 @@ class Database:
         self._writer = sessionmaker(
             self.engine.execution_options(immediate=True), expire_on_commit=False
         )
-        # SQLite: this process's writers queue on a lock of their own (first come, first
-        # served) before asking SQLite's write lock, whose busy handler makes a waiting writer
-        # sleep and poll (up to 100 ms a try), so that under a burst some wait seconds
-        # while others go by. Other processes on the same file still wait on SQLite's lock.
-        self._local_writer = threading.Lock() if self.dialect == "sqlite" else None
+        # This process's writers queue on a lock of their own before asking the database's
+        # (SQLite's write lock, whose busy handler makes a waiting writer sleep and poll up to
+        # 100 ms a try; PostgreSQL's lock of the fleet row): one transaction of this process
+        # at a time, which :meth:`batched` fills with every write pending. Other processes on
+        # the same database still wait on the database's lock.
+        self._local_writer = threading.Lock()
+        self._pending_lock = threading.Lock()
+        self._pending: list[_Pending] = []
 
     @contextlib.contextmanager
     def read(self) -> Iterator[Session]:
@@ -222,18 +234,95 @@ class Database:
         with lock, self._writer() as session, session.begin():
             yield session
 
+    def batched(self, op: Callable[[Session], T]) -> T:
+        """Run ``op(session)`` in a writing transaction shared with the other writes pending in
+        this process (group commit), and return its value once that transaction is committed.
+
+        The writes of a batch run one after the other, in the order they came, each seeing the
+        database (and the fleet kept in memory) as the earlier ones left it. A write that
+        refuses raises :class:`Refusal` before it has written anything, so the others stand;
+        any other error rolls the batch back and each of its writes is run again alone, so a
+        fault fails only the request that met it.
+
+        Raises
+        ------
+        Exception
+            What ``op`` raised (a :class:`Refusal`: 404, 409, 422), or what its transaction's
+            commit raised (then nothing of it was made).
+        """
+        mine = _Pending(op)
+        with self._pending_lock:
+            self._pending.append(mine)
+        with self._local_writer:
+            if not mine.done:  # no other thread took it: this one commits what is pending
+                with self._pending_lock:
+                    batch, self._pending = self._pending, []
+                self._commit(batch)
+        return mine.outcome()
+
+    def _commit(self, batch: list[_Pending]) -> None:
+        """One transaction for ``batch``, one commit; every entry marked done (with its value
+        or its error) whatever happens."""
+        try:
+            with self._writer() as session, session.begin():
+                lock_fleet(session)  # once for the batch
+                for entry in batch:
+                    try:
+                        entry.value = entry.op(session)
+                    except Refusal as err:  # nothing written: the others go on
+                        entry.error = err
+        except Exception as err:
+            if len(batch) == 1:
+                batch[0].value, batch[0].error = None, err
+            else:  # rolled back: each again in a transaction of its own
+                for entry in batch:
+                    entry.value, entry.error = None, None
+                    self._commit([entry])
+        finally:
+            for entry in batch:
+                entry.done = True
+
     def dispose(self) -> None:
         """Close the engine's connections."""
         self.engine.dispose()
 
 
+class Refusal(Exception):
+    """A write that refuses its request, raised before it has written anything (so a batch's
+    other writes stand: :meth:`Database.batched`)."""
+
+
+class _Pending:
+    """A write waiting for its batch: the operation, then its value or its error."""
+
+    __slots__ = ("done", "error", "op", "value")
+
+    def __init__(self, op: Callable[[Session], Any]) -> None:
+        self.op = op
+        self.value: Any = None
+        self.error: BaseException | None = None
+        self.done = False
+
+    def outcome(self) -> Any:
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
 def lock_fleet(session: Session) -> FleetRow:
-    """The fleet row, locked for this transaction (the first migration inserts it).
+    """The fleet row, locked for this transaction (the first migration inserts it); read once
+    per transaction (a batch of writes locks it once).
 
     PostgreSQL: ``SELECT ... FOR UPDATE`` (a racing reservation waits here until this one
     commits). SQLite: the transaction already holds the write lock (``BEGIN IMMEDIATE``).
     """
-    return session.execute(select(FleetRow).where(FleetRow.id == 1).with_for_update()).scalar_one()
+    transaction = session.get_transaction()
+    kept = session.info.get("locked_fleet")
+    if kept is not None and kept[0] is transaction and kept[1] in session:
+        return kept[1]
+    row = session.execute(select(FleetRow).where(FleetRow.id == 1).with_for_update()).scalar_one()
+    session.info["locked_fleet"] = (transaction, row)
+    return row
 
 
 def fleet_row(session: Session) -> FleetRow:
