@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -203,21 +204,24 @@ def create_app(
 
     tokens = TokenCache(read_token)  # a token found is trusted for TOKEN_CACHE_S (10 s)
 
-    def actor_of(creds: HTTPAuthorizationCredentials | None) -> Actor:
+    async def actor_of(creds: HTTPAuthorizationCredentials | None) -> Actor:
         if creds is None or creds.scheme.lower() != "bearer" or not creds.credentials:
             raise HTTPException(
                 401, "a bearer token is required", headers={"WWW-Authenticate": "Bearer"}
             )
-        actor = tokens.actor(creds.credentials)
+        # a token kept is checked on the event loop; one to read, in the thread pool
+        actor = tokens.kept(creds.credentials)
+        if actor is None:
+            actor = await run_in_threadpool(tokens.actor, creds.credentials)
         if actor is None:
             raise HTTPException(401, "invalid token", headers={"WWW-Authenticate": "Bearer"})
         return actor
 
-    def needs(right: str) -> Callable[..., Actor]:
-        def dependency(
+    def needs(right: str) -> Callable[..., Any]:
+        async def dependency(
             creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
         ) -> Actor:
-            actor = actor_of(creds)
+            actor = await actor_of(creds)
             if not may(actor.role, right):
                 raise HTTPException(403, f"role {actor.role!r} may not {right}")
             return actor
@@ -240,10 +244,13 @@ def create_app(
             status_code=503,
         )
 
-    def timed(kind: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    def timed(kind: str, fn: Callable[[], dict[str, Any]]) -> Any:
+        """``fn()``'s body as the response, its time observed; the body is plain JSON already
+        (the decision's), so it is sent as it is, not re-validated against the route's
+        ``dict[str, Any]``."""
         start = time.perf_counter()
         try:
-            return fn()
+            return JSONResponse(fn())
         finally:
             metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
 

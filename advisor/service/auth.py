@@ -125,15 +125,23 @@ class TokenCache:
         self._kept: dict[str, tuple[float, Actor]] = {}
         self._lock = threading.Lock()
 
+    def kept(self, token: str) -> Actor | None:
+        """The actor of ``token`` if it was read from the database less than ``ttl_s`` ago,
+        else None (nothing is read)."""
+        with self._lock:
+            kept = self._kept.get(hash_token(token))
+        if kept is not None and self.clock() < kept[0]:
+            return kept[1]
+        return None
+
     def actor(self, token: str) -> Actor | None:
         """The actor of ``token``, from what was kept if read less than ``ttl_s`` ago, else
         from the database (and kept if found)."""
+        kept = self.kept(token)
+        if kept is not None:
+            return kept
         digest = hash_token(token)
         now = self.clock()
-        with self._lock:
-            kept = self._kept.get(digest)
-        if kept is not None and now < kept[0]:
-            return kept[1]
         actor = self.lookup(token)
         with self._lock:
             if actor is None:

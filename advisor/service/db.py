@@ -24,6 +24,7 @@ import contextlib
 import datetime as dt
 import threading
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -36,6 +37,7 @@ from sqlalchemy import (
     create_engine,
     event,
     select,
+    update,
 )
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
@@ -49,6 +51,7 @@ __all__ = [
     "Database",
     "DecisionRow",
     "FleetRow",
+    "FleetState",
     "JobRow",
     "Refusal",
     "TokenRow",
@@ -219,6 +222,10 @@ class Database:
         self._local_writer = threading.Lock()
         self._pending_lock = threading.Lock()
         self._pending: list[_Pending] = []
+        #: Transactions :meth:`batched` committed or rolled back, and the writes they held
+        #: (their ratio is the mean batch; ``/metrics`` shows both).
+        self.batches = 0
+        self.batched_writes = 0
 
     @contextlib.contextmanager
     def read(self) -> Iterator[Session]:
@@ -257,6 +264,8 @@ class Database:
             if not mine.done:  # no other thread took it: this one commits what is pending
                 with self._pending_lock:
                     batch, self._pending = self._pending, []
+                self.batches += 1
+                self.batched_writes += len(batch)
                 self._commit(batch)
         return mine.outcome()
 
@@ -309,20 +318,79 @@ class _Pending:
         return self.value
 
 
-def lock_fleet(session: Session) -> FleetRow:
+@dataclass
+class FleetState:
+    """The fleet row as a writing transaction holds it (:func:`lock_fleet`): read once with
+    Core, changed in memory by each write of a batch, written back once before the commit
+    (one ``UPDATE``, only if its version moved)."""
+
+    scenario: dict[str, Any]
+    margins: list[dict[str, Any]]
+    version: int
+    updated_at: dt.datetime
+    read_version: int = -1
+
+
+_FLEET = FleetRow.__table__
+
+
+def lock_fleet(session: Session) -> FleetState:
     """The fleet row, locked for this transaction (the first migration inserts it); read once
-    per transaction (a batch of writes locks it once).
+    per transaction (a batch of writes locks it once), written back before its commit.
 
     PostgreSQL: ``SELECT ... FOR UPDATE`` (a racing reservation waits here until this one
     commits). SQLite: the transaction already holds the write lock (``BEGIN IMMEDIATE``).
     """
     transaction = session.get_transaction()
     kept = session.info.get("locked_fleet")
-    if kept is not None and kept[0] is transaction and kept[1] in session:
+    if kept is not None and kept[0] is transaction:
         return kept[1]
-    row = session.execute(select(FleetRow).where(FleetRow.id == 1).with_for_update()).scalar_one()
-    session.info["locked_fleet"] = (transaction, row)
-    return row
+    row = (
+        session.connection()
+        .execute(
+            select(_FLEET.c.scenario, _FLEET.c.margins, _FLEET.c.version, _FLEET.c.updated_at)
+            .where(_FLEET.c.id == 1)
+            .with_for_update()
+        )
+        .one()
+    )
+    state = FleetState(
+        scenario=row.scenario or {},
+        margins=row.margins or [],
+        version=row.version,
+        updated_at=row.updated_at,
+        read_version=row.version,
+    )
+    session.info["locked_fleet"] = (transaction, state)
+    return state
+
+
+@event.listens_for(Session, "before_commit")
+def _save_fleet(session: Session) -> None:
+    """Write the locked fleet back (once per transaction) if a write changed it."""
+    kept = session.info.get("locked_fleet")
+    if kept is None or kept[0] is not session.get_transaction():
+        return
+    state = kept[1]
+    if state.version != state.read_version:
+        session.connection().execute(
+            update(_FLEET)
+            .where(_FLEET.c.id == 1)
+            .values(
+                scenario=state.scenario,
+                margins=state.margins,
+                version=state.version,
+                updated_at=state.updated_at,
+            )
+        )
+        state.read_version = state.version
+
+
+@event.listens_for(Session, "after_soft_rollback")
+def _forget_fleet(session: Session, previous_transaction) -> None:
+    """A rolled-back transaction's fleet is not kept."""
+    if not session.in_transaction():
+        session.info.pop("locked_fleet", None)
 
 
 def fleet_row(session: Session) -> FleetRow:

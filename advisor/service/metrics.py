@@ -5,7 +5,9 @@
 - ``advisor_decision_latency_seconds{kind}``: a histogram of this process's decision times [s];
 - ``advisor_fleet_margin_mhz{mode, area}``, ``advisor_fleet_deviation_mhz{mode, area}``: the
   running fleet's margin and deviation per mode and observed area, as last screened [mHz];
-- ``advisor_running_jobs``: jobs in the fleet.
+- ``advisor_running_jobs``: jobs in the fleet;
+- ``advisor_write_batches_total``, ``advisor_batched_writes_total``: this process's group
+  commit, its transactions and the writes they held (the ratio is the mean batch).
 
 Each application has its own registry (no global state shared between apps in one process).
 """
@@ -62,7 +64,17 @@ class _FleetCollector(Collector):
             margin.add_metric([r["mode"], r["area"]], _num(r.get("margin_mhz")))
             deviation.add_metric([r["mode"], r["area"]], _num(r.get("deviation_mhz")))
         jobs.add_metric([], n_jobs)
-        yield from (decided, margin, deviation, jobs)
+        batches = CounterMetricFamily(
+            "advisor_write_batches",
+            "Transactions of this process's group commit (each one commit)",
+            value=self.db.batches,
+        )
+        writes = CounterMetricFamily(
+            "advisor_batched_writes",
+            "Writes (admissions, releases, resizes) this process committed in those batches",
+            value=self.db.batched_writes,
+        )
+        yield from (decided, margin, deviation, jobs, batches, writes)
 
 
 def _num(value) -> float:
