@@ -187,7 +187,7 @@ def request_sha256(body: dict[str, Any]) -> str:
 
 
 def _response(row: DecisionRow, replayed: bool) -> dict[str, Any]:
-    """A recorded decision's response body: its stored body with its id and time."""
+    """A recorded decision's response body as first given (with its id and time)."""
     return {
         "decision_id": row.id,
         **row.response,
@@ -227,32 +227,31 @@ def _record(
     actor: Actor,
     key: str | None = None,
 ) -> dict[str, Any]:
-    """Insert the decision's row (one Core ``INSERT ... RETURNING``, no ORM object); its
-    response body, with its id and time (the stored body holds neither: they are the row's own
-    columns)."""
+    """Insert the decision's row (Core ``INSERT ... RETURNING`` and the stored response with
+    its id, no ORM object); its response body, with its id and time."""
     now = utc_now()
-    decision_id = (
-        session.connection()
-        .execute(
-            insert(_DECISIONS).returning(_DECISIONS.c.id),
-            {
-                "kind": kind,
-                "idempotency_key": key,
-                "request_sha256": request_sha256(body),
-                "request": body,
-                "job_id": response.get("job_id"),
-                "outcome": response["outcome"],
-                "response": response,
-                "margins": response.get("margins", []),
-                "case_hash": response["case_hash"],
-                "advisor_version": response["advisor_version"],
-                "actor": actor.name,
-                "created_at": now,
-            },
-        )
-        .scalar_one()
-    )
-    return {"decision_id": decision_id, **response, "created_at": audit.iso(now), "_at": now}
+    conn = session.connection()
+    decision_id = conn.execute(
+        insert(_DECISIONS).returning(_DECISIONS.c.id),
+        {
+            "kind": kind,
+            "idempotency_key": key,
+            "request_sha256": request_sha256(body),
+            "request": body,
+            "job_id": response.get("job_id"),
+            "outcome": response["outcome"],
+            "response": {},
+            "margins": response.get("margins", []),
+            "case_hash": response["case_hash"],
+            "advisor_version": response["advisor_version"],
+            "actor": actor.name,
+            "created_at": now,
+        },
+    ).scalar_one()
+    out = {"decision_id": decision_id, **response, "created_at": audit.iso(now)}
+    # the response as first given, its id in it (the id is the row's, known once inserted)
+    conn.execute(update(_DECISIONS).where(_DECISIONS.c.id == decision_id).values(response=out))
+    return {**out, "_at": now}
 
 
 def _refresh_margins(
