@@ -21,7 +21,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy import delete, insert, select, update
+from sqlalchemy import bindparam, delete, insert, select, update
 from sqlalchemy.orm import Session
 
 from .. import __version__
@@ -218,6 +218,20 @@ def _decision_body(decision, case_hash: str, scenario: dict[str, Any]) -> dict[s
 _DECISIONS = DecisionRow.__table__
 _JOBS = JobRow.__table__
 
+# The hot statements, built once (SQLAlchemy then neither builds them nor their cache key per
+# request); their values are bound at execution.
+_SEEN_KEY = select(_DECISIONS.c.id, _DECISIONS.c.request_sha256).where(
+    _DECISIONS.c.idempotency_key == bindparam("b_key")
+)
+_INSERT_DECISION = insert(_DECISIONS).returning(_DECISIONS.c.id)
+_SET_RESPONSE = (
+    update(_DECISIONS)
+    .where(_DECISIONS.c.id == bindparam("b_id"))
+    .values(response=bindparam("b_response"))
+)
+_INSERT_JOB = insert(_JOBS)
+_DELETE_JOB = delete(_JOBS).where(_JOBS.c.job_id == bindparam("b_job_id"))
+
 
 def _record(
     session: Session,
@@ -232,7 +246,7 @@ def _record(
     now = utc_now()
     conn = session.connection()
     decision_id = conn.execute(
-        insert(_DECISIONS).returning(_DECISIONS.c.id),
+        _INSERT_DECISION,
         {
             "kind": kind,
             "idempotency_key": key,
@@ -250,7 +264,7 @@ def _record(
     ).scalar_one()
     out = {"decision_id": decision_id, **response, "created_at": audit.iso(now)}
     # the response as first given, its id in it (the id is the row's, known once inserted)
-    conn.execute(update(_DECISIONS).where(_DECISIONS.c.id == decision_id).values(response=out))
+    conn.execute(_SET_RESPONSE, {"b_id": decision_id, "b_response": out})
     return {**out, "_at": now}
 
 
@@ -327,15 +341,7 @@ def admit(
     if job is None:
         job = checked_job(case, request["job"])
     fleet = lock_fleet(session)
-    seen = (
-        session.connection()
-        .execute(
-            select(_DECISIONS.c.id, _DECISIONS.c.request_sha256).where(
-                _DECISIONS.c.idempotency_key == key
-            )
-        )
-        .first()
-    )
+    seen = session.connection().execute(_SEEN_KEY, {"b_key": key}).first()
     if seen is not None:
         if seen.request_sha256 != request_sha256(request):
             raise AdmitError(
@@ -354,7 +360,7 @@ def admit(
     recorded = _record(session, "admission", request, response, actor, key)
     if decision.job is not None:
         session.connection().execute(
-            insert(_JOBS),
+            _INSERT_JOB,
             {
                 "job_id": decision.job.name,
                 "job": response["job"],
@@ -416,7 +422,7 @@ def release(session: Session, case: Case, job_id: str, actor: Actor) -> dict[str
     fleet = lock_fleet(session)
     running = fleet_jobs(session, fleet)
     _running(running, job_id)
-    session.connection().execute(delete(_JOBS).where(_JOBS.c.job_id == job_id))
+    session.connection().execute(_DELETE_JOB, {"b_job_id": job_id})
     rest = [j for j in running if j.name != job_id]
     lib = _library()
     now_case = scenario_case(case, fleet.scenario)
