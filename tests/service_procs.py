@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import ctypes
+import fcntl
 import functools
 import os
 import shutil
@@ -34,6 +36,10 @@ START_TIMEOUT_S = 90.0
 REQUEST_TIMEOUT_S = 60.0
 #: The environment variable that names a PostgreSQL server to use instead of starting one.
 ENV_PG_URL = "ADVISOR_PG_URL"
+#: Linux's prctl option: the signal a process gets when its parent (thread) ends.
+PR_SET_PDEATHSIG = 1
+#: The lock file that lets one test process at a time start a PostgreSQL server.
+PG_START_LOCK = "/tmp/advisor-pg-start.lock"
 
 
 def free_port() -> int:
@@ -90,6 +96,7 @@ class Server:
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None
+        self.watchdog: subprocess.Popen | None = None
 
     def start(self) -> Server:
         """Start the server and wait for its ``/healthz`` (at most :data:`START_TIMEOUT_S`)."""
@@ -111,9 +118,16 @@ class Server:
                 stdout=log,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
-                start_new_session=True,
+                preexec_fn=_own_group_dying_with_parent,
                 cwd=self.log_path.parent,
             )
+        # uvicorn's workers outlive their parent: a watchdog ends the whole group when this
+        # (test) process ends without stopping the server
+        self.watchdog = subprocess.Popen(
+            [sys.executable, "-c", _WATCHDOG, str(self.proc.pid)],
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_term_with_parent,
+        )
         return self
 
     def wait_ready(self) -> Server:
@@ -160,6 +174,13 @@ class Server:
         deadline = time.monotonic() + 30
         while _group_alive(self.proc.pid) and time.monotonic() < deadline:
             time.sleep(0.05)
+        self._end_watchdog()
+
+    def _end_watchdog(self) -> None:
+        if self.watchdog is not None and self.watchdog.poll() is None:
+            self.watchdog.kill()
+        if self.watchdog is not None:
+            self.watchdog.wait(timeout=30)
 
     def stop(self) -> None:
         """SIGTERM the server (uvicorn's graceful shutdown), SIGKILL after 20 s."""
@@ -172,6 +193,7 @@ class Server:
             self.kill()
         if _group_alive(self.proc.pid):
             self.kill()
+        self._end_watchdog()
 
     def pids(self) -> list[int]:
         """The server's processes (its group): the parent and uvicorn's workers."""
@@ -186,6 +208,47 @@ class Server:
         return [int(p) for p in out.stdout.split()]
 
 
+def _own_group_dying_with_parent() -> None:
+    """In the server's process before it runs: a process group of its own (so that
+    :meth:`Server.kill` reaches uvicorn's workers), and SIGKILL when the thread that started it
+    ends (Linux's ``PR_SET_PDEATHSIG``), so that a test process killed by a time-out leaves no
+    server behind. Servers are started from the test's main thread for that reason."""
+    os.setsid()
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def _term_with_parent() -> None:
+    """In a watchdog before it runs: SIGTERM when the thread that started it ends, blocked
+    until the watchdog waits for it (so that one sent while its interpreter starts is kept
+    pending, not lost)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+#: The watchdog of a server's process group (its id the one argument): SIGKILL to the group on
+#: SIGTERM (its parent, the test process, ended); it ends by itself once the group is gone.
+_WATCHDOG = """
+import os, signal, sys, time
+group = int(sys.argv[1])
+def end(*_):
+    try:
+        os.killpg(group, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    os._exit(0)
+signal.signal(signal.SIGTERM, end)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
+while True:
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        os._exit(0)
+    time.sleep(0.5)
+"""
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)
@@ -197,7 +260,9 @@ def _group_alive(pgid: int) -> bool:
 
 
 # ---- PostgreSQL --------------------------------------------------------------------------------
-def _stop_postgres(port: int) -> None:
+def _stop_postgres(port: int, watchdog: subprocess.Popen | None = None) -> None:
+    """Stop the PostgreSQL server started here on ``port`` (and remove its folder), and its
+    watchdog."""
     for pid_file in Path("/tmp").glob("advisor-pg.*/data/postmaster.pid"):
         lines = pid_file.read_text().splitlines()
         if len(lines) > 3 and lines[3].strip() == str(port):
@@ -207,6 +272,9 @@ def _stop_postgres(port: int) -> None:
                 capture_output=True,
             )
             shutil.rmtree(pid_file.parent.parent, ignore_errors=True)
+    if watchdog is not None and watchdog.poll() is None:
+        watchdog.kill()
+        watchdog.wait(timeout=30)
 
 
 @functools.lru_cache(maxsize=1)
@@ -222,22 +290,48 @@ def postgres_server() -> tuple[str | None, str]:
     script = ROOT / ".ci" / "postgres.sh"
     if not script.is_file():
         return None, f"no {script}"
-    port = free_port()
-    try:
-        done = subprocess.run(
-            ["bash", str(script)],
-            env={**os.environ, "ADVISOR_PG_PORT": str(port)},
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        return None, ".ci/postgres.sh did not finish in 300 s"
+    # one start at a time on this machine: pytest-xdist's workers each start their own server,
+    # and the first may be installing Debian's package (dpkg takes one installer at a time)
+    with open(PG_START_LOCK, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        port = free_port()
+        try:
+            done = subprocess.run(
+                ["bash", str(script)],
+                env={**os.environ, "ADVISOR_PG_PORT": str(port)},
+                capture_output=True,
+                text=True,
+                timeout=600,
+                check=False,
+            )
+        except subprocess.TimeoutExpired:
+            return None, ".ci/postgres.sh did not finish in 600 s"
     if done.returncode != 0:
         return None, f".ci/postgres.sh failed ({done.returncode}): {done.stderr[-500:]}"
-    atexit.register(_stop_postgres, port)
+    # stopped when this process exits; should it be killed before its exit handlers run, a
+    # watchdog stops it
+    watchdog = subprocess.Popen(
+        [sys.executable, "-c", _PG_WATCHDOG, str(port), str(ROOT / ".ci" / "postgres.sh")],
+        stdin=subprocess.DEVNULL,
+        preexec_fn=_term_with_parent,
+    )
+    atexit.register(_stop_postgres, port, watchdog)
     return done.stdout.strip().splitlines()[-1], ""
+
+
+#: The watchdog of a PostgreSQL server started here (its port the one argument): stops it on
+#: SIGTERM (the test process ended, :func:`_term_with_parent`).
+_PG_WATCHDOG = """
+import signal
+signal.sigwait({signal.SIGTERM})  # blocked since before this started (_term_with_parent)
+import glob, os, shutil, subprocess, sys
+for pid_file in glob.glob("/tmp/advisor-pg.*/data/postmaster.pid"):
+    lines = open(pid_file).read().splitlines()
+    if len(lines) > 3 and lines[3].strip() == sys.argv[1]:
+        data = os.path.dirname(pid_file)
+        subprocess.run(["bash", sys.argv[2], "stop", data], capture_output=True, check=False)
+        shutil.rmtree(os.path.dirname(data), ignore_errors=True)
+"""
 
 
 def fresh_postgres_database(server_url: str) -> str:

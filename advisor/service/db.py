@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import sqlite3
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from sqlalchemy import (
     update,
 )
 from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.types import TypeDecorator
 
@@ -218,7 +220,8 @@ class Database:
         # (SQLite's write lock, whose busy handler makes a waiting writer sleep and poll up to
         # 100 ms a try; PostgreSQL's lock of the fleet row): one transaction of this process
         # at a time, which :meth:`batched` fills with every write pending. Other processes on
-        # the same database still wait on the database's lock.
+        # the same database still wait on the database's lock. The wait is bounded as
+        # SQLite's is (:data:`SQLITE_BUSY_TIMEOUT_MS`).
         self._local_writer = threading.Lock()
         self._pending_lock = threading.Lock()
         self._pending: list[_Pending] = []
@@ -237,9 +240,29 @@ class Database:
     def write(self) -> Iterator[Session]:
         """A transaction that changes the fleet: committed on leaving without error, rolled
         back on an error. On SQLite it holds the write lock from its first statement."""
-        lock = self._local_writer or contextlib.nullcontext()
-        with lock, self._writer() as session, session.begin():
+        with self._local_write_turn(), self._writer() as session, session.begin():
             yield session
+
+    @contextlib.contextmanager
+    def _local_write_turn(self) -> Iterator[None]:
+        """This process's turn to write, waited for at most the busy timeout.
+
+        Raises
+        ------
+        sqlalchemy.exc.OperationalError
+            When the turn does not come in time (the service answers 503, as for SQLite's own
+            "database is locked").
+        """
+        lock = self._local_writer
+        if lock is None:
+            yield
+            return
+        if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
+            raise _no_turn()
+        try:
+            yield
+        finally:
+            lock.release()
 
     def batched(self, op: Callable[[Session], T]) -> T:
         """Run ``op(session)`` in a writing transaction shared with the other writes pending in
@@ -260,13 +283,22 @@ class Database:
         mine = _Pending(op)
         with self._pending_lock:
             self._pending.append(mine)
-        with self._local_writer:
+        lock = self._local_writer
+        if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
+            with self._pending_lock:
+                if any(entry is mine for entry in self._pending):  # not taken: withdrawn
+                    self._pending = [entry for entry in self._pending if entry is not mine]
+                    raise _no_turn()
+            lock.acquire()  # a batch under way holds it: its answer comes as that batch ends
+        try:
             if not mine.done:  # no other thread took it: this one commits what is pending
                 with self._pending_lock:
                     batch, self._pending = self._pending, []
                 self.batches += 1
                 self.batched_writes += len(batch)
                 self._commit(batch)
+        finally:
+            lock.release()
         return mine.outcome()
 
     def _commit(self, batch: list[_Pending]) -> None:
@@ -294,6 +326,18 @@ class Database:
     def dispose(self) -> None:
         """Close the engine's connections."""
         self.engine.dispose()
+
+
+def _no_turn() -> OperationalError:
+    """The error of a writer whose turn did not come within the busy timeout (the service
+    answers 503, as for SQLite's own "database is locked")."""
+    return OperationalError(
+        "BEGIN IMMEDIATE",
+        None,
+        sqlite3.OperationalError(
+            f"database is locked: no turn to write in {SQLITE_BUSY_TIMEOUT_MS} ms"
+        ),
+    )
 
 
 class Refusal(Exception):
