@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -32,7 +33,7 @@ from ..case import Case, Job, case_from_dict, load_case
 from ..errors import CaseError
 from . import admit as admission
 from . import audit, migrations
-from .auth import Actor, may, verify_token
+from .auth import Actor, TokenCache, may, verify_token
 from .db import DEFAULT_DB_URL, Database, JobRow, fleet_row, lock_fleet
 from .metrics import Metrics
 from .status import render_status, status_data
@@ -197,22 +198,30 @@ def create_app(
     app.state.case = case
     app.state.metrics = metrics
 
-    def actor_of(creds: HTTPAuthorizationCredentials | None) -> Actor:
+    def read_token(token: str) -> Actor | None:
+        with db.read() as s:
+            return verify_token(s, token)
+
+    tokens = TokenCache(read_token)  # a token found is trusted for TOKEN_CACHE_S (10 s)
+
+    async def actor_of(creds: HTTPAuthorizationCredentials | None) -> Actor:
         if creds is None or creds.scheme.lower() != "bearer" or not creds.credentials:
             raise HTTPException(
                 401, "a bearer token is required", headers={"WWW-Authenticate": "Bearer"}
             )
-        with db.read() as s:
-            actor = verify_token(s, creds.credentials)
+        # a token kept is checked on the event loop; one to read, in the thread pool
+        actor = tokens.kept(creds.credentials)
+        if actor is None:
+            actor = await run_in_threadpool(tokens.actor, creds.credentials)
         if actor is None:
             raise HTTPException(401, "invalid token", headers={"WWW-Authenticate": "Bearer"})
         return actor
 
-    def needs(right: str) -> Callable[..., Actor]:
-        def dependency(
+    def needs(right: str) -> Callable[..., Any]:
+        async def dependency(
             creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
         ) -> Actor:
-            actor = actor_of(creds)
+            actor = await actor_of(creds)
             if not may(actor.role, right):
                 raise HTTPException(403, f"role {actor.role!r} may not {right}")
             return actor
@@ -235,16 +244,19 @@ def create_app(
             status_code=503,
         )
 
-    def timed(kind: str, fn: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    def timed(kind: str, fn: Callable[[], dict[str, Any]]) -> Any:
+        """``fn()``'s body as the response, its time observed; the body is plain JSON already
+        (the decision's), so it is sent as it is, not re-validated against the route's
+        ``dict[str, Any]``."""
         start = time.perf_counter()
         try:
-            return fn()
+            return JSONResponse(fn())
         finally:
             metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
 
     def do_admit(body: dict[str, Any], actor: Actor) -> dict[str, Any]:
-        with db.write() as s:
-            out = admission.admit(s, case, body, actor)
+        job = admission.checked_job(case, body["job"])  # before the lock: it reads no fleet
+        out = db.batched(lambda s: admission.admit(s, case, body, actor, job=job))
         _log_decision(out, actor)
         return out
 
@@ -263,8 +275,7 @@ def create_app(
         """Release a running job."""
 
         def run() -> dict[str, Any]:
-            with db.write() as s:
-                out = admission.release(s, case, job_id, actor)
+            out = db.batched(lambda s: admission.release(s, case, job_id, actor))
             log.info("released %s by %s", job_id, actor.name)
             return out
 
@@ -275,8 +286,7 @@ def create_app(
         """Resize a running job if the fleet holds it at the new size (else it stays)."""
 
         def run() -> dict[str, Any]:
-            with db.write() as s:
-                out = admission.resize(s, case, job_id, body.gpus, actor)
+            out = db.batched(lambda s: admission.resize(s, case, job_id, body.gpus, actor))
             _log_decision(out, actor)
             return out
 
@@ -425,8 +435,8 @@ def _include_k8s(app: FastAPI, db: Database, case: Case, do_admit, scheduler, op
         return do_admit(body, Actor(actor, "scheduler"))
 
     def release(job_id: str) -> dict[str, Any]:
-        with db.write() as s:
-            return admission.release(s, case, job_id, Actor("k8s-webhook", "scheduler"))
+        actor = Actor("k8s-webhook", "scheduler")
+        return db.batched(lambda s: admission.release(s, case, job_id, actor))
 
     deps = [] if open_ else [scheduler]
     app.include_router(make_router(admit, release=release, dependencies=deps))

@@ -10,6 +10,12 @@ Reservations serialise on the fleet: on SQLite every writing transaction starts 
 inside it sees the fleet no one else is changing); on PostgreSQL :func:`lock_fleet` takes
 ``SELECT ... FOR UPDATE`` on the fleet row. Either way two requests racing for the last margin
 are screened one after the other.
+
+Group commit (:meth:`Database.batched`): the writes of one process queue; whichever request
+thread holds the process's writer lock takes every write pending, locks the fleet once, runs
+them one after the other in one transaction, commits once and only then hands each its answer.
+One commit (one ``fsync``) is shared by the batch; no answer is given before the commit that
+holds it.
 """
 
 from __future__ import annotations
@@ -18,9 +24,10 @@ import contextlib
 import datetime as dt
 import sqlite3
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy import (
     JSON,
@@ -31,11 +38,14 @@ from sqlalchemy import (
     create_engine,
     event,
     select,
+    update,
 )
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 from sqlalchemy.types import TypeDecorator
+
+T = TypeVar("T")
 
 __all__ = [
     "DEFAULT_DB_URL",
@@ -43,7 +53,9 @@ __all__ = [
     "Database",
     "DecisionRow",
     "FleetRow",
+    "FleetState",
     "JobRow",
+    "Refusal",
     "TokenRow",
     "fleet_row",
     "lock_fleet",
@@ -204,12 +216,19 @@ class Database:
         self._writer = sessionmaker(
             self.engine.execution_options(immediate=True), expire_on_commit=False
         )
-        # SQLite: this process's writers wait on a lock of their own (woken when it is
-        # released) before asking SQLite's write lock, whose busy handler makes a waiting writer
-        # sleep and poll (up to 100 ms a try), so that under a burst some wait seconds
-        # while others go by. Other processes on the same file still wait on SQLite's lock.
-        # The wait is bounded as SQLite's is (:data:`SQLITE_BUSY_TIMEOUT_MS`).
-        self._local_writer = threading.Lock() if self.dialect == "sqlite" else None
+        # This process's writers queue on a lock of their own before asking the database's
+        # (SQLite's write lock, whose busy handler makes a waiting writer sleep and poll up to
+        # 100 ms a try; PostgreSQL's lock of the fleet row): one transaction of this process
+        # at a time, which :meth:`batched` fills with every write pending. Other processes on
+        # the same database still wait on the database's lock. The wait is bounded as
+        # SQLite's is (:data:`SQLITE_BUSY_TIMEOUT_MS`).
+        self._local_writer = threading.Lock()
+        self._pending_lock = threading.Lock()
+        self._pending: list[_Pending] = []
+        #: Transactions :meth:`batched` committed or rolled back, and the writes they held
+        #: (their ratio is the mean batch; ``/metrics`` shows both).
+        self.batches = 0
+        self.batched_writes = 0
 
     @contextlib.contextmanager
     def read(self) -> Iterator[Session]:
@@ -226,7 +245,7 @@ class Database:
 
     @contextlib.contextmanager
     def _local_write_turn(self) -> Iterator[None]:
-        """This process's turn to write (SQLite), waited for at most the busy timeout.
+        """This process's turn to write, waited for at most the busy timeout.
 
         Raises
         ------
@@ -239,30 +258,183 @@ class Database:
             yield
             return
         if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
-            raise OperationalError(
-                "BEGIN IMMEDIATE",
-                None,
-                sqlite3.OperationalError(
-                    f"database is locked: no turn to write in {SQLITE_BUSY_TIMEOUT_MS} ms"
-                ),
-            )
+            raise _no_turn()
         try:
             yield
         finally:
             lock.release()
+
+    def batched(self, op: Callable[[Session], T]) -> T:
+        """Run ``op(session)`` in a writing transaction shared with the other writes pending in
+        this process (group commit), and return its value once that transaction is committed.
+
+        The writes of a batch run one after the other, in the order they came, each seeing the
+        database (and the fleet kept in memory) as the earlier ones left it. A write that
+        refuses raises :class:`Refusal` before it has written anything, so the others stand;
+        any other error rolls the batch back and each of its writes is run again alone, so a
+        fault fails only the request that met it.
+
+        Raises
+        ------
+        Exception
+            What ``op`` raised (a :class:`Refusal`: 404, 409, 422), or what its transaction's
+            commit raised (then nothing of it was made).
+        """
+        mine = _Pending(op)
+        with self._pending_lock:
+            self._pending.append(mine)
+        lock = self._local_writer
+        if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
+            with self._pending_lock:
+                if any(entry is mine for entry in self._pending):  # not taken: withdrawn
+                    self._pending = [entry for entry in self._pending if entry is not mine]
+                    raise _no_turn()
+            lock.acquire()  # a batch under way holds it: its answer comes as that batch ends
+        try:
+            if not mine.done:  # no other thread took it: this one commits what is pending
+                with self._pending_lock:
+                    batch, self._pending = self._pending, []
+                self.batches += 1
+                self.batched_writes += len(batch)
+                self._commit(batch)
+        finally:
+            lock.release()
+        return mine.outcome()
+
+    def _commit(self, batch: list[_Pending]) -> None:
+        """One transaction for ``batch``, one commit; every entry marked done (with its value
+        or its error) whatever happens."""
+        try:
+            with self._writer() as session, session.begin():
+                lock_fleet(session)  # once for the batch
+                for entry in batch:
+                    try:
+                        entry.value = entry.op(session)
+                    except Refusal as err:  # nothing written: the others go on
+                        entry.error = err
+        except Exception as err:
+            if len(batch) == 1:
+                batch[0].value, batch[0].error = None, err
+            else:  # rolled back: each again in a transaction of its own
+                for entry in batch:
+                    entry.value, entry.error = None, None
+                    self._commit([entry])
+        finally:
+            for entry in batch:
+                entry.done = True
 
     def dispose(self) -> None:
         """Close the engine's connections."""
         self.engine.dispose()
 
 
-def lock_fleet(session: Session) -> FleetRow:
-    """The fleet row, locked for this transaction (the first migration inserts it).
+def _no_turn() -> OperationalError:
+    """The error of a writer whose turn did not come within the busy timeout (the service
+    answers 503, as for SQLite's own "database is locked")."""
+    return OperationalError(
+        "BEGIN IMMEDIATE",
+        None,
+        sqlite3.OperationalError(
+            f"database is locked: no turn to write in {SQLITE_BUSY_TIMEOUT_MS} ms"
+        ),
+    )
+
+
+class Refusal(Exception):
+    """A write that refuses its request, raised before it has written anything (so a batch's
+    other writes stand: :meth:`Database.batched`)."""
+
+
+class _Pending:
+    """A write waiting for its batch: the operation, then its value or its error."""
+
+    __slots__ = ("done", "error", "op", "value")
+
+    def __init__(self, op: Callable[[Session], Any]) -> None:
+        self.op = op
+        self.value: Any = None
+        self.error: BaseException | None = None
+        self.done = False
+
+    def outcome(self) -> Any:
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
+@dataclass
+class FleetState:
+    """The fleet row as a writing transaction holds it (:func:`lock_fleet`): read once with
+    Core, changed in memory by each write of a batch, written back once before the commit
+    (one ``UPDATE``, only if its version moved)."""
+
+    scenario: dict[str, Any]
+    margins: list[dict[str, Any]]
+    version: int
+    updated_at: dt.datetime
+    read_version: int = -1
+
+
+_FLEET = FleetRow.__table__
+
+
+def lock_fleet(session: Session) -> FleetState:
+    """The fleet row, locked for this transaction (the first migration inserts it); read once
+    per transaction (a batch of writes locks it once), written back before its commit.
 
     PostgreSQL: ``SELECT ... FOR UPDATE`` (a racing reservation waits here until this one
     commits). SQLite: the transaction already holds the write lock (``BEGIN IMMEDIATE``).
     """
-    return session.execute(select(FleetRow).where(FleetRow.id == 1).with_for_update()).scalar_one()
+    transaction = session.get_transaction()
+    kept = session.info.get("locked_fleet")
+    if kept is not None and kept[0] is transaction:
+        return kept[1]
+    row = (
+        session.connection()
+        .execute(
+            select(_FLEET.c.scenario, _FLEET.c.margins, _FLEET.c.version, _FLEET.c.updated_at)
+            .where(_FLEET.c.id == 1)
+            .with_for_update()
+        )
+        .one()
+    )
+    state = FleetState(
+        scenario=row.scenario or {},
+        margins=row.margins or [],
+        version=row.version,
+        updated_at=row.updated_at,
+        read_version=row.version,
+    )
+    session.info["locked_fleet"] = (transaction, state)
+    return state
+
+
+@event.listens_for(Session, "before_commit")
+def _save_fleet(session: Session) -> None:
+    """Write the locked fleet back (once per transaction) if a write changed it."""
+    kept = session.info.get("locked_fleet")
+    if kept is None or kept[0] is not session.get_transaction():
+        return
+    state = kept[1]
+    if state.version != state.read_version:
+        session.connection().execute(
+            update(_FLEET)
+            .where(_FLEET.c.id == 1)
+            .values(
+                scenario=state.scenario,
+                margins=state.margins,
+                version=state.version,
+                updated_at=state.updated_at,
+            )
+        )
+        state.read_version = state.version
+
+
+@event.listens_for(Session, "after_soft_rollback")
+def _forget_fleet(session: Session, previous_transaction) -> None:
+    """A rolled-back transaction's fleet is not kept."""
+    if not session.in_transaction():
+        session.info.pop("locked_fleet", None)
 
 
 def fleet_row(session: Session) -> FleetRow:
