@@ -15,17 +15,16 @@ command as ``advisor serve``.
 from __future__ import annotations
 
 import enum
-import functools
 import os
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated
 
 import click
 import typer
 from typer.core import TyperGroup
 
+from ..cli.common import handles_bad_input
 from ..errors import CaseError
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "serve_app"]
@@ -33,9 +32,6 @@ __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "serve_app"]
 #: Where the service listens unless ``--host`` says otherwise: this machine only.
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8750
-EXIT_BAD_INPUT = 2
-
-F = TypeVar("F", bound=Callable[..., Any])
 
 
 class _CaseOrCommand(TyperGroup):
@@ -83,21 +79,6 @@ class Role(str, enum.Enum):
     admin = "admin"
 
 
-def _bad_input(func: F) -> F:
-    """Bad input (a case, a URL, a file) as one message on stderr and exit code 2."""
-
-    @functools.wraps(func)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return func(*args, **kwargs)
-        except CaseError as err:
-            for line in str(err).splitlines():
-                print(f"error: {line}", file=sys.stderr)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
-
-    return wrapper  # type: ignore[return-value]
-
-
 def _database(url: str):
     """The database of ``--db``, migrated to the head revision."""
     from sqlalchemy.exc import ArgumentError, OperationalError
@@ -124,7 +105,7 @@ def _default_db() -> str:
 
 
 @serve_app.command("run", hidden=True)
-@_bad_input
+@handles_bad_input
 def run(
     case: Annotated[str, typer.Argument(help="Case file or packaged case name: grid and sites.")],
     db: DbOption = "",
@@ -193,7 +174,7 @@ def _shown(url: str) -> str:
 
 
 @token_app.command("create")
-@_bad_input
+@handles_bad_input
 def token_create(
     role: Annotated[Role, typer.Option(help="viewer reads; scheduler admits; admin all.")],
     name: Annotated[
@@ -216,7 +197,7 @@ def token_create(
 
 
 @serve_app.command("export")
-@_bad_input
+@handles_bad_input
 def export(
     csv: Annotated[Path, typer.Option("--csv", help="CSV file to write (whole or not at all).")],
     since: Annotated[
