@@ -113,6 +113,19 @@ def fill_fleet(server: sp.Server, n: int) -> list[str]:
     return names
 
 
+def _timed_threads(worker, concurrency: int, gate: threading.Barrier) -> float:
+    """Run ``concurrency`` threads of ``worker``, timed from ``gate`` (every thread ready, its
+    connection open) to the last one's end [s]."""
+    threads = [threading.Thread(target=worker) for _ in range(concurrency)]
+    for t in threads:
+        t.start()
+    gate.wait()
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join()
+    return time.perf_counter() - t0
+
+
 def burst(
     server: sp.Server, fleet: list[str], n: int, concurrency: int, defer_every: int
 ) -> dict[str, Any]:
@@ -159,14 +172,7 @@ def burst(
                     with lock:
                         release_lat.append(t1 - t0)
 
-    threads = [threading.Thread(target=worker) for _ in range(concurrency)]
-    for t in threads:
-        t.start()
-    start_gate.wait()
-    t0 = time.perf_counter()
-    for t in threads:
-        t.join()
-    wall_s = time.perf_counter() - t0
+    wall_s = _timed_threads(worker, concurrency, start_gate)
     if errors:
         raise RuntimeError("; ".join(errors[:5]))
     by_outcome: dict[str, list[float]] = {}
@@ -207,14 +213,7 @@ def baseline(server: sp.Server, n: int, concurrency: int) -> dict[str, Any]:
                 with lock:
                     lat.append(t1 - t0)
 
-    threads = [threading.Thread(target=worker) for _ in range(concurrency)]
-    for t in threads:
-        t.start()
-    gate.wait()
-    t0 = time.perf_counter()
-    for t in threads:
-        t.join()
-    wall_s = time.perf_counter() - t0
+    wall_s = _timed_threads(worker, concurrency, gate)
     return {"requests": len(lat), "wall_s": wall_s, "requests_per_s": len(lat) / wall_s} | {
         "latency": percentiles_ms(lat)
     }

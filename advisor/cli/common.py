@@ -167,6 +167,12 @@ def _console(stderr: bool = False) -> Console:
     return Console(file=file, width=width, soft_wrap=False)
 
 
+#: The CASE argument of the commands that read a case (each gives its own default).
+CaseArgument = Annotated[
+    str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
+]
+
+
 def handles_bad_input(func: F) -> F:
     """Turn the library's :class:`CaseError` into its message on stderr and exit code 2."""
 

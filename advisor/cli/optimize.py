@@ -13,6 +13,7 @@ from rich.text import Text
 from ..errors import CaseError
 from .common import (
     DEFAULT_FLEET,
+    CaseArgument,
     MarginShareOption,
     OptFormat,
     _console,
@@ -196,9 +197,7 @@ def _print_optimize_table(result) -> None:
 
 @handles_bad_input
 def optimize_command(
-    case: Annotated[
-        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
-    ] = DEFAULT_FLEET,
+    case: CaseArgument = DEFAULT_FLEET,
     fmt: Annotated[
         OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
     ] = OptFormat.table,

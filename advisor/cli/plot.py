@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from .common import DEFAULT_CASE, _check_figure_path, handles_bad_input
+from .common import DEFAULT_CASE, CaseArgument, _check_figure_path, handles_bad_input
 
 
 class PlotKind(str, enum.Enum):
@@ -19,9 +19,7 @@ class PlotKind(str, enum.Enum):
 @handles_bad_input
 def plot_command(
     kind: Annotated[PlotKind, typer.Argument(metavar="KIND", help="map, floor or response.")],
-    case: Annotated[
-        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
-    ] = DEFAULT_CASE,
+    case: CaseArgument = DEFAULT_CASE,
     out: Annotated[
         str, typer.Option("--out", "-o", metavar="FILE", help="Figure file, .png or .svg.")
     ] = "",

@@ -7,14 +7,12 @@ from typing import Annotated
 import typer
 
 from ..errors import CaseError
-from .common import DEFAULT_CASE, handles_bad_input
+from .common import DEFAULT_CASE, CaseArgument, handles_bad_input
 
 
 @handles_bad_input
 def report_command(
-    case: Annotated[
-        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
-    ] = DEFAULT_CASE,
+    case: CaseArgument = DEFAULT_CASE,
     out: Annotated[
         str, typer.Option("--out", "-o", metavar="DIR", help="Folder to write (replaced whole).")
     ] = "",

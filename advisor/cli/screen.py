@@ -18,6 +18,7 @@ from rich.text import Text
 from ..errors import CaseError
 from .common import (
     DEFAULT_CASE,
+    CaseArgument,
     Format,
     MarginShareOption,
     _console,
@@ -223,9 +224,7 @@ def _csv(result: ScreenResult, which: CsvTable) -> str:
 
 @handles_bad_input
 def screen_command(
-    case: Annotated[
-        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
-    ] = DEFAULT_CASE,
+    case: CaseArgument = DEFAULT_CASE,
     fmt: Annotated[
         Format, typer.Option("--format", "-f", metavar="[table|json|csv]", help="Output format.")
     ] = Format.table,

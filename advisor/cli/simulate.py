@@ -13,6 +13,7 @@ from rich.text import Text
 from ..errors import CaseError
 from .common import (
     DEFAULT_CASE,
+    CaseArgument,
     OptFormat,
     _check_figure_path,
     _console,
@@ -24,9 +25,7 @@ from .common import (
 
 @handles_bad_input
 def simulate_command(
-    case: Annotated[
-        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
-    ] = DEFAULT_CASE,
+    case: CaseArgument = DEFAULT_CASE,
     plan: Annotated[
         bool, typer.Option("--plan", help="Simulate the optimiser's plan, not the request.")
     ] = False,

@@ -13,7 +13,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..errors import CaseError
-from .common import MarginShareOption, OptFormat, _console, _windows_text, handles_bad_input
+from .common import (
+    CaseArgument,
+    MarginShareOption,
+    OptFormat,
+    _console,
+    _windows_text,
+    handles_bad_input,
+)
 
 #: What ``advisor sweep --out`` writes.
 SWEEP_TABLES = ("jobs", "fleet", "summary", "plans", "plan_jobs", "plan_summary")
@@ -27,9 +34,7 @@ SWEEP_FILES = (
 
 @handles_bad_input
 def sweep_command(
-    case: Annotated[
-        str, typer.Argument(metavar="CASE", help="Case file (YAML) or packaged case name.")
-    ],
+    case: CaseArgument,
     scenarios: Annotated[
         str | None,
         typer.Option(
