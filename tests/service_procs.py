@@ -78,6 +78,8 @@ class Server:
         uvicorn's worker processes.
     case : str
         The served case (packaged name or file).
+    extra_args : tuple of str
+        More options of ``advisor serve`` (``--keep-alive``, ...).
     """
 
     def __init__(
@@ -87,12 +89,14 @@ class Server:
         log_path: Path,
         workers: int = 1,
         case: str = sh.CASE,
+        extra_args: tuple[str, ...] = (),
     ) -> None:
         self.db_url = db_url
         self.tokens = tokens
         self.log_path = log_path
         self.workers = workers
         self.case = case
+        self.extra_args = extra_args
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen | None = None
@@ -110,7 +114,7 @@ class Server:
         }
         code = "from advisor.service.cli import serve_app; serve_app(prog_name='advisor serve')"
         args = [sys.executable, "-c", code, self.case, "--db", self.db_url]
-        args += ["--port", str(self.port), "--workers", str(self.workers)]
+        args += ["--port", str(self.port), "--workers", str(self.workers), *self.extra_args]
         with self.log_path.open("a") as log:
             self.proc = subprocess.Popen(
                 args,

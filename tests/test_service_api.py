@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import os
 
 import pytest
 
@@ -320,6 +321,9 @@ def test_metrics_count_decisions_by_outcome_and_gauge_the_margins(service):
     gauges = {(s.labels["mode"], s.labels["area"]): s.value for s in m["advisor_fleet_margin_mhz"]}
     assert gauges == {(r["mode"], r["area"]): pytest.approx(r["margin_mhz"]) for r in fleet}
     assert m["advisor_running_jobs"][0].value == 2
+    assert [(s.labels, s.value) for s in m["advisor_process_info"]] == [
+        ({"pid": str(os.getpid())}, 1)  # the app runs in this process
+    ]
 
 
 def test_health_and_readiness(service, tmp_path):

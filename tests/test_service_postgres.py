@@ -9,7 +9,7 @@ Marked ``service``: a run of its own (``pytest -m service``)."""
 from __future__ import annotations
 
 import threading
-from collections import Counter
+from collections import Counter, defaultdict
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -28,17 +28,66 @@ pytestmark = pytest.mark.service
 
 #: Racing requests.
 RACERS = 50
-#: Scrapes of /metrics, each on a new connection, to see both workers' counts.
-SCRAPES = 60
+#: Kept-alive connections held to each worker for a race.
+PER_WORKER = 8
+#: New connections opened, at most, to find :data:`PER_WORKER` on each worker.
+CONNECT_ATTEMPTS = 400
 
 
 @pytest.fixture
 def two_workers(tmp_path: Path):
     db_url = sp.database_url("postgresql", tmp_path)
     tokens = sp.prepare_database(db_url)
-    server = sp.Server(db_url, tokens, tmp_path / "server.log", workers=2).start()
+    # idle connections kept a minute, so that the pinned ones below outlive any pause
+    server = sp.Server(
+        db_url, tokens, tmp_path / "server.log", workers=2, extra_args=("--keep-alive", "60")
+    ).start()
     yield server
     server.stop()
+
+
+def scrape(client: httpx.Client) -> tuple[str, int]:
+    """The pid of the worker that answered ``/metrics`` on ``client``'s connection, and the
+    admissions that worker decided (its own latency histogram's count)."""
+    pid, count = "", 0
+    for family in text_string_to_metric_families(client.get("/metrics").text):
+        for sample in family.samples:
+            if sample.name == "advisor_process_info":
+                pid = sample.labels["pid"]
+            if (
+                sample.name == "advisor_decision_latency_seconds_count"
+                and sample.labels.get("kind") == "admission"
+            ):
+                count = int(sample.value)
+    assert pid, "no advisor_process_info in /metrics"
+    return pid, count
+
+
+def pinned_clients(server: sp.Server, workers: int = 2) -> dict[str, list[httpx.Client]]:
+    """:data:`PER_WORKER` clients per worker process, each holding one kept-alive connection
+    that the worker accepted, keyed by the worker's pid.
+
+    Which worker accepts a new connection is the kernel's and the event loops' choice (one
+    woken loop accepts every pending connection at once), so a burst of new connections may all
+    land on one worker. Connections are therefore opened one at a time, each asked which
+    process holds it, and kept while that process still needs some.
+    """
+    by_pid: dict[str, list[httpx.Client]] = defaultdict(list)
+    limits = httpx.Limits(max_connections=1, max_keepalive_connections=1)
+    for _ in range(CONNECT_ATTEMPTS):
+        client = server.client(limits=limits)
+        pid, _ = scrape(client)
+        if len(by_pid[pid]) < PER_WORKER:
+            by_pid[pid].append(client)
+        else:
+            client.close()
+        if len(by_pid) == workers and all(len(c) == PER_WORKER for c in by_pid.values()):
+            return dict(by_pid)
+    held = {pid: len(c) for pid, c in by_pid.items()}
+    for clients in by_pid.values():
+        for client in clients:
+            client.close()
+    pytest.fail(f"{CONNECT_ATTEMPTS} new connections did not reach {workers} workers: {held}")
 
 
 def fire(servers: list[sp.Server], bodies: list[dict]) -> list[httpx.Response]:
@@ -56,6 +105,28 @@ def fire(servers: list[sp.Server], bodies: list[dict]) -> list[httpx.Response]:
         return list(pool.map(one, range(len(bodies))))
 
 
+def fire_pinned(
+    by_pid: dict[str, list[httpx.Client]], bodies: list[dict]
+) -> tuple[list[httpx.Response], Counter]:
+    """POST the bodies over the pinned connections, body i on connection i mod their number,
+    every connection's thread released together by a barrier; the responses in the bodies'
+    order, and how many bodies each worker (pid) was sent."""
+    lanes = [(pid, c) for pid, clients in by_pid.items() for c in clients]
+    barrier = threading.Barrier(len(lanes))
+    responses: list[httpx.Response | None] = [None] * len(bodies)
+
+    def lane(j: int) -> None:
+        client = lanes[j][1]
+        barrier.wait()
+        for i in range(j, len(bodies), len(lanes)):
+            responses[i] = client.post("/v1/admissions", json=bodies[i])
+
+    with ThreadPoolExecutor(max_workers=len(lanes)) as pool:
+        list(pool.map(lane, range(len(lanes))))
+    sent = Counter(lanes[i % len(lanes)][0] for i in range(len(bodies)))
+    return responses, sent
+
+
 def racing_request() -> tuple[dict, int]:
     """The racers' job and k, how many of it fit.
 
@@ -71,24 +142,6 @@ def racing_request() -> tuple[dict, int]:
     assert 1 <= k < RACERS
     assert tie > 1e-3
     return request, k
-
-
-def admission_counts(server: sp.Server) -> Counter:
-    """How many admissions each worker answered, as seen over :data:`SCRAPES` scrapes of
-    ``/metrics`` (each worker keeps its own latency histogram; a scrape reaches one)."""
-    seen: Counter = Counter()
-    for _ in range(SCRAPES):
-        text = httpx.get(f"{server.base}/metrics", timeout=30).text
-        count = 0
-        for family in text_string_to_metric_families(text):
-            for sample in family.samples:
-                if (
-                    sample.name == "advisor_decision_latency_seconds_count"
-                    and sample.labels.get("kind") == "admission"
-                ):
-                    count = int(sample.value)
-        seen[count] += 1
-    return seen
 
 
 def check_exactly_k(responses: list[httpx.Response], k: int, server: sp.Server) -> None:
@@ -113,18 +166,24 @@ def test_over_two_workers_fifty_racers_admit_exactly_k_and_racing_retries_decide
         for i in range(RACERS)
     ]
     assert len(two_workers.pids()) >= 3  # uvicorn's parent and its two workers
-    responses = fire([two_workers], bodies)
-    check_exactly_k(responses, k, two_workers)
-    # both workers decided some: their own counts, seen by scrapes, add up to the 50
-    counts = admission_counts(two_workers)
-    assert any(a > 0 and b > 0 and a + b == RACERS for a in counts for b in counts), (
-        f"one worker answered every admission (counts seen: {dict(counts)})"
-    )
+    by_pid = pinned_clients(two_workers)
+    try:
+        responses, sent = fire_pinned(by_pid, bodies)
+        check_exactly_k(responses, k, two_workers)
+        # both workers decided: each one's own count is what its connections were sent
+        assert min(sent.values()) >= RACERS // 3
+        for pid, clients in by_pid.items():
+            assert scrape(clients[0]) == (pid, sent[pid])
 
-    # then 20 racing retries of one key over both workers: one decision, 19 replays
-    before = sp.database_state(two_workers.db_url)
-    body = sh.body("retry-1", name="retried", gpus=10, min_gpus=10)
-    responses = fire([two_workers], [body] * 20)
+        # then 20 racing retries of one key over both workers: one decision, 19 replays
+        before = sp.database_state(two_workers.db_url)
+        body = sh.body("retry-1", name="retried", gpus=10, min_gpus=10)
+        responses, sent = fire_pinned(by_pid, [body] * 20)
+        assert len(sent) == 2
+    finally:
+        for clients in by_pid.values():
+            for client in clients:
+                client.close()
     assert [r.status_code for r in responses] == [200] * 20
     assert len({r.json()["decision_id"] for r in responses}) == 1
     assert sum(not r.json()["replayed"] for r in responses) == 1

@@ -3,7 +3,7 @@
 ::
 
     advisor serve CASE [--db URL] [--host 127.0.0.1] [--port 8750] [--tls-cert F --tls-key F]
-                       [--workers N] [--private] [--k8s-webhook-open]
+                       [--workers N] [--keep-alive S] [--private] [--k8s-webhook-open]
     advisor serve token create --role R [--name N] [--db URL]
     advisor serve export --csv FILE [--since ISO] [--db URL]
 
@@ -118,6 +118,14 @@ def run(
     ] = None,
     tls_key: Annotated[Path | None, typer.Option(help="TLS private key (PEM).")] = None,
     workers: Annotated[int, typer.Option(help="Worker processes (uvicorn).", min=1)] = 1,
+    keep_alive: Annotated[
+        int,
+        typer.Option(
+            help="Seconds an idle connection is kept open; behind a load balancer, more than "
+            "its idle timeout.",
+            min=1,
+        ),
+    ] = 5,
     private: Annotated[
         bool, typer.Option(help="The status page at / asks for a viewer token too.")
     ] = False,
@@ -161,6 +169,7 @@ def run(
         host=host,
         port=port,
         workers=workers,
+        timeout_keep_alive=keep_alive,
         ssl_certfile=str(tls_cert) if tls_cert else None,
         ssl_keyfile=str(tls_key) if tls_key else None,
     )

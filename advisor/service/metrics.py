@@ -7,13 +7,16 @@
   running fleet's margin and deviation per mode and observed area, as last screened [mHz];
 - ``advisor_running_jobs``: jobs in the fleet;
 - ``advisor_write_batches_total``, ``advisor_batched_writes_total``: this process's group
-  commit, its transactions and the writes they held (the ratio is the mean batch).
+  commit, its transactions and the writes they held (the ratio is the mean batch);
+- ``advisor_process_info{pid}``: always 1, naming the process that answered the scrape, so that
+  the per-process series above can be told apart behind several workers or replicas.
 
 Each application has its own registry (no global state shared between apps in one process).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 from prometheus_client import CollectorRegistry, Histogram, generate_latest
@@ -74,7 +77,11 @@ class _FleetCollector(Collector):
             "Writes (admissions, releases, resizes) this process committed in those batches",
             value=self.db.batched_writes,
         )
-        yield from (decided, margin, deviation, jobs, batches, writes)
+        process = GaugeMetricFamily(
+            "advisor_process_info", "The process answering this scrape (1)", labels=["pid"]
+        )
+        process.add_metric([str(os.getpid())], 1)
+        yield from (decided, margin, deviation, jobs, batches, writes, process)
 
 
 def _num(value) -> float:
