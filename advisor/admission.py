@@ -129,9 +129,31 @@ def _grid(case: Case) -> _Grid:
     return got
 
 
+#: Each job's line key, by the job object (:func:`_line_key`): the job is kept in its entry, so
+#: its ``id`` cannot be reused by another object while the entry lives.
+_LINE_KEYS: OrderedDict[int, tuple[Job, tuple]] = OrderedDict()
+_LINE_KEYS_KEPT = 16_384
+
+
 def _line_key(job: Job) -> tuple:
+    """What a job's lines depend on: its site, GPU model, requested period and duty, and power
+    smoothing (not its size, name or knob).
+
+    Kept by the job object. That is exact, not a cache that can go stale: a :class:`Job` is
+    frozen (pydantic ``frozen=True``, as its schedule and smoothing are), so none of the fields
+    the key reads can be assigned after validation; a changed job (``model_copy(update=...)``)
+    is a new object with its own entry. The key's inputs are all scalars (no list a caller
+    could change in place).
+    """
+    got = _LINE_KEYS.get(id(job))
+    if got is not None and got[0] is job:
+        return got[1]
     smoothing = None if job.power_smoothing is None else job.power_smoothing.model_dump_json()
-    return (job.site, job.gpu_model, job.requested_period_s, job.requested_duty, smoothing)
+    key = (job.site, job.gpu_model, job.requested_period_s, job.requested_duty, smoothing)
+    _LINE_KEYS[id(job)] = (job, key)
+    if len(_LINE_KEYS) > _LINE_KEYS_KEPT:
+        _LINE_KEYS.popitem(last=False)
+    return key
 
 
 def job_lines(case: Case, jobs: Sequence[Job]) -> tuple[NDArray, NDArray]:
@@ -159,8 +181,12 @@ def job_lines(case: Case, jobs: Sequence[Job]) -> tuple[NDArray, NDArray]:
     if not jobs:
         n = case.harmonics
         return np.zeros((0, n)), np.zeros((k_, o_, 0, n))
-    f = np.stack([g.lines[k][0] for k in keys])
-    c = np.stack([g.lines[k][1] for k in keys], axis=2)
+    # each distinct key's lines once, then gathered (a fleet holds few distinct schedules)
+    index: dict[tuple, int] = {}
+    where = np.array([index.setdefault(k, len(index)) for k in keys])
+    distinct = list(index)
+    f = np.stack([g.lines[k][0] for k in distinct])[where]
+    c = np.stack([g.lines[k][1] for k in distinct], axis=2)[:, :, where]
     return f, c
 
 
@@ -287,7 +313,7 @@ def _deviation_hz(case: Case, jobs: Sequence[Job]) -> NDArray:
         amp = c * n[:, None]
         terms = line_terms(f, amp, coincidence_hz=_coincidence(case, f))
         return np.stack([t.sums().max(axis=1) for t in terms])
-    return fleet_deviation_hz(f, c, n, case.rule, coincidence_hz=_coincidence(case, f))
+    return fleet_deviation_hz(f, c, n, case.rule)  # envelope: every line adds, no windows
 
 
 def fleet_margins(case: Case, running: Sequence[Job]) -> list[dict[str, Any]]:
@@ -470,17 +496,15 @@ class _Choice:
     room: int  # the most GPUs the rows and capacities leave it
 
 
-def _choices(
-    case: Case, running: Sequence[Job], request: Job, only_request: bool = False
-) -> tuple[list[_Choice], Any, Case]:
-    """Every choice of the request's knob at every candidate site (or only the request itself),
-    each with the most GPUs the rows and capacities leave it."""
+def _choices(case: Case, running: Sequence[Job], request: Job) -> tuple[list[_Choice], Any, Case]:
+    """Every choice of the request's knob at every candidate site, each with the most GPUs the
+    rows and capacities leave it."""
     one = case.model_copy(update={"jobs": [request]})
     opts = fleet_options(one, PADDING_GRID_POINTS)
     cand: list[Job] = []
     meta: list[tuple[str, int]] = []
-    for site in request.candidate_sites[:1] if only_request else request.candidate_sites:
-        for x in range(1 if only_request else opts.job.size):
+    for site in request.candidate_sites:
+        for x in range(opts.job.size):
             cand.append(
                 fixed_job(request, site, float(opts.period_s[x]), float(opts.duty[x]), gpus=1)
             )
@@ -574,16 +598,15 @@ def decide(case: Case, running: Sequence[Job], request: Job, windows: bool = Tru
     """
     g = _grid(case)
     as_requested = fixed_job(request)
-    (request_choice,), _, _ = _choices(case, running, request, only_request=True)
-    if request_choice.room >= request.gpus:
-        settled = _settle(case, running, as_requested)
-        if settled is not None and settled[0].gpus == request.gpus:
-            admitted, dev = settled
-            rows = _rows(case, dev)
-            return Decision(
-                "admit", admitted, None, "the fleet with the job as requested is within every "
-                "row's planning limit", rows, _binding(rows), [], None, g.hash,
-            )  # fmt: skip
+    # admitted as requested exactly when the screen's own sums find the fleet with it within
+    # every row and its site within its capacities
+    dev = _fits(case, running, as_requested)
+    if dev is not None:
+        rows = _rows(case, dev)
+        return Decision(
+            "admit", as_requested, None, "the fleet with the job as requested is within every "
+            "row's planning limit", rows, _binding(rows), [], None, g.hash,
+        )  # fmt: skip
     smallest = max(1, request.smallest_gpus)
     priority = request.priority
 

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import http.client
 import json
 import os
 import statistics
@@ -79,6 +80,79 @@ def _admission(key: str, name: str, gpus: int) -> dict[str, Any]:
     return sh.body(key, name=name, gpus=gpus, min_gpus=gpus)
 
 
+class _Reply:
+    """An answer's status and body, as the benchmark reads them (``httpx.Response``'s names)."""
+
+    def __init__(self, status_code: int, content: bytes) -> None:
+        self.status_code = status_code
+        self.content = content
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", "replace")
+
+    def json(self) -> Any:
+        return json.loads(self.content)
+
+    def raise_for_status(self) -> None:
+        if self.status_code != 200:
+            raise RuntimeError(f"HTTP {self.status_code}: {self.text[:300]}")
+
+
+class LeanClient:
+    """One HTTP/1.1 keep-alive connection through the standard library's ``http.client``, with
+    the scheduler's token: the load generator (``--client stdlib``, the default).
+
+    The clients share the machine's 2 cores with the server; ``httpx`` spends about 2 ms of
+    CPU per request here, which the server's own rate then pays for. ``http.client`` spends a
+    fraction of that, so the figure is more nearly the service's (``--client httpx`` measures
+    with httpx, as the tests' clients are).
+    """
+
+    def __init__(self, server: sp.Server) -> None:
+        self.conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=60)
+        self.headers = {**server.tokens.header("scheduler"), "Content-Type": "application/json"}
+
+    def _call(self, method: str, path: str, body: Any = None) -> _Reply:
+        data = None if body is None else json.dumps(body).encode("utf-8")
+        self.conn.request(method, path, body=data, headers=self.headers)
+        answer = self.conn.getresponse()
+        return _Reply(answer.status, answer.read())
+
+    def get(self, path: str) -> _Reply:
+        return self._call("GET", path)
+
+    def post(self, path: str, json: Any) -> _Reply:
+        return self._call("POST", path, json)
+
+    def delete(self, path: str) -> _Reply:
+        return self._call("DELETE", path)
+
+    def __enter__(self) -> LeanClient:
+        return self
+
+    def __exit__(self, *_: Any) -> None:
+        self.conn.close()
+
+
+def server_cpu_s(server: sp.Server) -> float:
+    """CPU time [s] the server's processes (uvicorn's workers too) have used so far, user and
+    system, from ``/proc/PID/stat``."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in server.pids():
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except FileNotFoundError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return total
+
+
+#: The load generators: a connection of one, by ``--client``.
+CLIENTS = {"stdlib": LeanClient, "httpx": lambda server: server.client()}
+
+
 def percentiles_ms(latencies_s: list[float]) -> dict[str, float | int]:
     """p50, p90, p99 and max of latencies [s], in ms, with their count (nearest rank)."""
     if not latencies_s:
@@ -99,10 +173,10 @@ def percentiles_ms(latencies_s: list[float]) -> dict[str, float | int]:
     }
 
 
-def fill_fleet(server: sp.Server, n: int) -> list[str]:
+def fill_fleet(server: sp.Server, n: int, client: str = "stdlib") -> list[str]:
     """Admit ``n`` jobs one after the other; their names, oldest first."""
     names = []
-    with server.client() as c:
+    with CLIENTS[client](server) as c:
         for i in range(n):
             name = f"fleet-{i:04d}"
             r = c.post("/v1/admissions", json=_admission(f"fleet-{i}", name, FITS_GPUS))
@@ -127,19 +201,26 @@ def _timed_threads(worker, concurrency: int, gate: threading.Barrier) -> float:
 
 
 def burst(
-    server: sp.Server, fleet: list[str], n: int, concurrency: int, defer_every: int
+    server: sp.Server,
+    running: deque,
+    n: int,
+    concurrency: int,
+    defer_every: int,
+    client: str = "stdlib",
+    first: int = 0,
 ) -> dict[str, Any]:
-    """The burst of admissions (each admitted one followed by a release); latencies [s]."""
-    running = deque(fleet)
+    """The burst of admissions (each admitted one followed by a release), requests ``first``
+    to ``first + n - 1``; latencies [s]. ``running`` (the fleet's names, oldest first) is
+    turned over in place."""
     lock = threading.Lock()
-    next_index = iter(range(n))
+    next_index = iter(range(first, first + n))
     admit_lat: list[tuple[str, float]] = []
     release_lat: list[float] = []
     errors: list[str] = []
     start_gate = threading.Barrier(concurrency + 1)
 
     def worker() -> None:
-        with server.client() as c:
+        with CLIENTS[client](server) as c:
             c.get("/healthz")  # the connection opened before the clock starts
             start_gate.wait()
             while not errors:
@@ -191,7 +272,7 @@ def burst(
     }
 
 
-def baseline(server: sp.Server, n: int, concurrency: int) -> dict[str, Any]:
+def baseline(server: sp.Server, n: int, concurrency: int, client: str = "stdlib") -> dict[str, Any]:
     """``n`` ``GET /healthz`` from ``concurrency`` threads: the floor of a request here."""
     lat: list[float] = []
     lock = threading.Lock()
@@ -199,7 +280,7 @@ def baseline(server: sp.Server, n: int, concurrency: int) -> dict[str, Any]:
     gate = threading.Barrier(concurrency + 1)
 
     def worker() -> None:
-        with server.client() as c:
+        with CLIENTS[client](server) as c:
             c.get("/healthz")
             gate.wait()
             while True:
@@ -219,35 +300,73 @@ def baseline(server: sp.Server, n: int, concurrency: int) -> dict[str, Any]:
     }
 
 
+def calibration_ms() -> float:
+    """Time of a fixed pure-Python loop in this process now [ms]: how fast this machine's core
+    is at the moment (the machine is shared; its speed moves by up to 2x between minutes)."""
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(2_000_000):
+        total += i % 7
+    return (time.perf_counter() - t0) * 1e3
+
+
+def one_round(
+    server: sp.Server, running: deque, args: argparse.Namespace, first: int
+) -> dict[str, Any]:
+    """A burst and the /healthz baseline after it, with the server's CPU over the burst."""
+    cal = calibration_ms()
+    load = list(os.getloadavg())
+    cpu0 = server_cpu_s(server)
+    result = burst(
+        server, running, args.admissions, args.concurrency, args.defer_every, args.client, first
+    )
+    cpu1 = server_cpu_s(server)
+    base = baseline(server, args.admissions, args.concurrency, args.client)
+    lat = result["admission_latency"]
+    return {
+        "calibration_loop_ms": cal,
+        "load_average_before": load,
+        "burst": result,
+        "server_cpu_ms_per_admission_and_release": (cpu1 - cpu0) / result["admissions"] * 1e3,
+        "server_cpu_share_of_burst": (cpu1 - cpu0) / result["wall_s"],
+        "baseline_healthz": base,
+        "admissions_per_s_over_healthz_per_s": result["admissions_per_s"] / base["requests_per_s"],
+        "goal_met": result["admissions_per_s"] >= args.goal_rate
+        and lat["p99_ms"] <= args.goal_p99_ms,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--fleet", type=int, default=100)
     p.add_argument("--admissions", type=int, default=600)
+    p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--concurrency", type=int, default=8)
     p.add_argument("--defer-every", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--db", default=None)
+    p.add_argument("--client", choices=sorted(CLIENTS), default="stdlib")
     p.add_argument("--goal-rate", type=float, default=200.0)
     p.add_argument("--goal-p99-ms", type=float, default=50.0)
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "serve.json")
     args = p.parse_args(argv)
 
     facts = machine_facts()
+    rounds = []
     with tempfile.TemporaryDirectory(prefix="bench-serve-") as tmp:
         db_url = args.db or f"sqlite:///{Path(tmp) / 'serve.db'}"
         tokens = sp.prepare_database(db_url)
         server = sp.Server(db_url, tokens, Path(tmp) / "server.log", workers=args.workers)
         server.start()
         try:
-            fleet = fill_fleet(server, args.fleet)
-            load_before = list(os.getloadavg())
-            result = burst(server, fleet, args.admissions, args.concurrency, args.defer_every)
-            base = baseline(server, args.admissions, args.concurrency)
-            load_after = list(os.getloadavg())
+            running = deque(fill_fleet(server, args.fleet, args.client))
+            for r in range(args.rounds):
+                rounds.append(one_round(server, running, args, first=r * args.admissions))
         finally:
             server.stop()
-    lat = result["admission_latency"]
-    met = result["admissions_per_s"] >= args.goal_rate and lat["p99_ms"] <= args.goal_p99_ms
+    # the round of median rate judges the goal (a round's p99 with its own rate)
+    by_rate = sorted(rounds, key=lambda r: r["burst"]["admissions_per_s"])
+    median = by_rate[len(by_rate) // 2]
     out = {
         "benchmark": "bench_serve",
         "when": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
@@ -255,36 +374,41 @@ def main(argv: list[str] | None = None) -> int:
         "settings": {
             "database": db_url.split(":", 1)[0] if args.db else "sqlite (temporary file)",
             "fleet_jobs": args.fleet,
-            "admissions": args.admissions,
+            "admissions_per_round": args.admissions,
+            "rounds": args.rounds,
             "concurrency": args.concurrency,
             "defer_every": args.defer_every,
             "workers": args.workers,
+            "client": args.client,
             "goal_admissions_per_s": args.goal_rate,
             "goal_p99_ms": args.goal_p99_ms,
         },
-        "load_average_before_burst": load_before,
-        "load_average_after_baseline": load_after,
-        "burst": result,
-        "baseline_healthz": base,
-        "admissions_per_s_over_healthz_per_s": result["admissions_per_s"] / base["requests_per_s"],
-        "goal_met": met,
+        "median_round": rounds.index(median),
+        "rounds_meeting_goal": sum(r["goal_met"] for r in rounds),
+        "goal_met": median["goal_met"],
+        "rounds": rounds,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"fleet {args.fleet} jobs, {args.admissions} admissions, {args.concurrency} threads")
-    print(f"load average before/after: {load_before[0]:.2f} / {load_after[0]:.2f}")
     print(
-        f"admissions: {result['admissions_per_s']:.1f} /s (with {result['releases']} releases),"
-        f" p50 {lat['p50_ms']:.1f} ms, p99 {lat['p99_ms']:.1f} ms, max {lat['max_ms']:.1f} ms"
+        f"fleet {args.fleet} jobs, {args.rounds} rounds of {args.admissions} admissions (each"
+        f" with a release), {args.concurrency} threads, client {args.client}"
     )
-    for outcome, stats in result["admission_latency_by_outcome"].items():
-        print(f"  {outcome}: {stats['count']}, p50 {stats['p50_ms']:.1f} ms")
-    bl = base["latency"]
+    print("round  admissions/s  p50 ms  p99 ms  server ms/pair  /healthz/s  ratio  loop ms")
+    for i, r in enumerate(rounds):
+        lat = r["burst"]["admission_latency"]
+        mark = " *" if r is median else ""
+        print(
+            f"{i:5d}  {r['burst']['admissions_per_s']:12.1f}  {lat['p50_ms']:6.1f}  "
+            f"{lat['p99_ms']:6.1f}  {r['server_cpu_ms_per_admission_and_release']:14.2f}  "
+            f"{r['baseline_healthz']['requests_per_s']:10.1f}  "
+            f"{r['admissions_per_s_over_healthz_per_s']:5.3f}  "
+            f"{r['calibration_loop_ms']:7.1f}{mark}"
+        )
     print(
-        f"/healthz: {base['requests_per_s']:.1f} /s, p50 {bl['p50_ms']:.1f} ms, "
-        f"p99 {bl['p99_ms']:.1f} ms; ratio {out['admissions_per_s_over_healthz_per_s']:.3f}"
+        f"goal (>= {args.goal_rate:g} /s, p99 <= {args.goal_p99_ms:g} ms) on the median round (*):"
+        f" {out['goal_met']}; met by {out['rounds_meeting_goal']} of {args.rounds} rounds"
     )
-    print(f"goal (>= {args.goal_rate:g} /s, p99 <= {args.goal_p99_ms:g} ms): {met}")
     print(f"written to {args.out}")
     return 0
 

@@ -354,9 +354,14 @@ def fresh_postgres_database(server_url: str) -> str:
 
 # ---- what the database holds ---------------------------------------------------------------------
 def database_state(db_url: str) -> dict[str, Any]:
-    """The decisions (by id: kind, key, job, outcome, response) and the running jobs' names."""
+    """The decisions (by id: kind, key, job, outcome, response) and the running jobs' names.
+
+    A decision's ``response`` is the body as first given: the stored response with the row's
+    ``id`` and ``created_at`` columns as its ``decision_id`` and ``created_at`` (the row keeps
+    them once, in those columns)."""
     from sqlalchemy import select
 
+    from advisor.service.audit import iso
     from advisor.service.db import Database, DecisionRow, JobRow
 
     db = Database(db_url)
@@ -368,7 +373,11 @@ def database_state(db_url: str) -> dict[str, Any]:
                     "key": row.idempotency_key,
                     "job_id": row.job_id,
                     "outcome": row.outcome,
-                    "response": row.response,
+                    "response": {
+                        "decision_id": row.id,
+                        **row.response,
+                        "created_at": iso(row.created_at),
+                    },
                 }
                 for row in s.execute(select(DecisionRow)).scalars()
             }

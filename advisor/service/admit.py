@@ -187,7 +187,9 @@ def request_sha256(body: dict[str, Any]) -> str:
 
 
 def _response(row: DecisionRow, replayed: bool) -> dict[str, Any]:
-    """A recorded decision's response body as first given (with its id and time)."""
+    """A recorded decision's response body as first given: the stored response with the row's
+    id and time put back in their places (:func:`_record`; rows written before kept them in
+    the response itself, the same values)."""
     return {
         "decision_id": row.id,
         **row.response,
@@ -224,11 +226,6 @@ _SEEN_KEY = select(_DECISIONS.c.id, _DECISIONS.c.request_sha256).where(
     _DECISIONS.c.idempotency_key == bindparam("b_key")
 )
 _INSERT_DECISION = insert(_DECISIONS).returning(_DECISIONS.c.id)
-_SET_RESPONSE = (
-    update(_DECISIONS)
-    .where(_DECISIONS.c.id == bindparam("b_id"))
-    .values(response=bindparam("b_response"))
-)
 _INSERT_JOB = insert(_JOBS)
 _DELETE_JOB = delete(_JOBS).where(_JOBS.c.job_id == bindparam("b_job_id"))
 
@@ -241,30 +238,36 @@ def _record(
     actor: Actor,
     key: str | None = None,
 ) -> dict[str, Any]:
-    """Insert the decision's row (Core ``INSERT ... RETURNING`` and the stored response with
-    its id, no ORM object); its response body, with its id and time."""
+    """Insert the decision's row (one Core ``INSERT ... RETURNING``, no ORM object); its
+    response body, with its id and time.
+
+    The row keeps the response as given less its ``decision_id`` and ``created_at``, which are
+    the row's own ``id`` and ``created_at`` columns (:func:`_response` puts them back in their
+    places), so the row is written once, its id unknown until then.
+    """
     now = utc_now()
-    conn = session.connection()
-    decision_id = conn.execute(
-        _INSERT_DECISION,
-        {
-            "kind": kind,
-            "idempotency_key": key,
-            "request_sha256": request_sha256(body),
-            "request": body,
-            "job_id": response.get("job_id"),
-            "outcome": response["outcome"],
-            "response": {},
-            "margins": response.get("margins", []),
-            "case_hash": response["case_hash"],
-            "advisor_version": response["advisor_version"],
-            "actor": actor.name,
-            "created_at": now,
-        },
-    ).scalar_one()
+    decision_id = (
+        session.connection()
+        .execute(
+            _INSERT_DECISION,
+            {
+                "kind": kind,
+                "idempotency_key": key,
+                "request_sha256": request_sha256(body),
+                "request": body,
+                "job_id": response.get("job_id"),
+                "outcome": response["outcome"],
+                "response": response,
+                "margins": response.get("margins", []),
+                "case_hash": response["case_hash"],
+                "advisor_version": response["advisor_version"],
+                "actor": actor.name,
+                "created_at": now,
+            },
+        )
+        .scalar_one()
+    )
     out = {"decision_id": decision_id, **response, "created_at": audit.iso(now)}
-    # the response as first given, its id in it (the id is the row's, known once inserted)
-    conn.execute(_SET_RESPONSE, {"b_id": decision_id, "b_response": out})
     return {**out, "_at": now}
 
 

@@ -35,6 +35,7 @@ from sqlalchemy import (
     ForeignKey,
     Integer,
     String,
+    bindparam,
     create_engine,
     event,
     select,
@@ -145,7 +146,8 @@ class DecisionRow(Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     job_id: Mapped[str | None] = mapped_column(String(255), nullable=True, index=True)
     outcome: Mapped[str] = mapped_column(String(16), index=True)
-    #: The response body as first given (``replayed`` false).
+    #: The response body as first given (``replayed`` false), less its ``decision_id`` and
+    #: ``created_at``: this row's ``id`` and ``created_at`` (``admit._response`` joins them).
     response: Mapped[dict[str, Any]] = mapped_column(JSON)
     margins: Mapped[list[dict[str, Any]]] = mapped_column(JSON, default=list)
     case_hash: Mapped[str] = mapped_column(String(64))
@@ -376,6 +378,22 @@ class FleetState:
 
 
 _FLEET = FleetRow.__table__
+# built once (neither the statement nor its cache key per transaction)
+_LOCK_FLEET = (
+    select(_FLEET.c.scenario, _FLEET.c.margins, _FLEET.c.version, _FLEET.c.updated_at)
+    .where(_FLEET.c.id == 1)
+    .with_for_update()
+)
+_SAVE_FLEET = (
+    update(_FLEET)
+    .where(_FLEET.c.id == 1)
+    .values(
+        scenario=bindparam("b_scenario"),
+        margins=bindparam("b_margins"),
+        version=bindparam("b_version"),
+        updated_at=bindparam("b_updated_at"),
+    )
+)
 
 
 def lock_fleet(session: Session) -> FleetState:
@@ -389,15 +407,7 @@ def lock_fleet(session: Session) -> FleetState:
     kept = session.info.get("locked_fleet")
     if kept is not None and kept[0] is transaction:
         return kept[1]
-    row = (
-        session.connection()
-        .execute(
-            select(_FLEET.c.scenario, _FLEET.c.margins, _FLEET.c.version, _FLEET.c.updated_at)
-            .where(_FLEET.c.id == 1)
-            .with_for_update()
-        )
-        .one()
-    )
+    row = session.connection().execute(_LOCK_FLEET).one()
     state = FleetState(
         scenario=row.scenario or {},
         margins=row.margins or [],
@@ -418,14 +428,13 @@ def _save_fleet(session: Session) -> None:
     state = kept[1]
     if state.version != state.read_version:
         session.connection().execute(
-            update(_FLEET)
-            .where(_FLEET.c.id == 1)
-            .values(
-                scenario=state.scenario,
-                margins=state.margins,
-                version=state.version,
-                updated_at=state.updated_at,
-            )
+            _SAVE_FLEET,
+            {
+                "b_scenario": state.scenario,
+                "b_margins": state.margins,
+                "b_version": state.version,
+                "b_updated_at": state.updated_at,
+            },
         )
         state.read_version = state.version
 
