@@ -253,7 +253,13 @@ def burst(
                     with lock:
                         release_lat.append(t1 - t0)
 
-    wall_s = _timed_threads(worker, concurrency, start_gate)
+    def guarded() -> None:
+        try:
+            worker()
+        except Exception as err:  # a client thread's fault stops the burst, named
+            errors.append(f"client thread: {type(err).__name__}: {err}")
+
+    wall_s = _timed_threads(guarded, concurrency, start_gate)
     if errors:
         raise RuntimeError("; ".join(errors[:5]))
     by_outcome: dict[str, list[float]] = {}

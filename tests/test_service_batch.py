@@ -6,15 +6,20 @@ so that what one transaction holds does not depend on the threads' timing.
 
 from __future__ import annotations
 
+import asyncio
+import threading
 from collections import Counter
 
 import pytest
 
 pytest.importorskip("fastapi")
 
-from sqlalchemy import func, select
+from sqlalchemy import event, func, select
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.orm import Session
 
 from advisor.service import admit as admission
+from advisor.service import db as dbmod
 from advisor.service.app import create_app
 from advisor.service.auth import Actor, TokenCache
 from advisor.service.db import DecisionRow, JobRow, _Pending
@@ -157,3 +162,104 @@ def test_a_token_found_is_kept_for_its_time_and_one_not_found_never():
     known["bad"] = Actor("late", "viewer")  # created after a miss: works at once
     assert cache.actor("bad") == known["bad"]
     assert asked == ["good", "good", "bad", "bad"]
+
+
+# ---- Database.abatched: the coroutines' group commit ------------------------------------------
+def _admit_op(case, body):
+    job = admission.checked_job(case, body["job"])
+    return lambda s: admission.admit(s, case, body, ACTOR, job=job)
+
+
+async def _queued(db, n, timeout_polls=500):
+    """Wait (by polling the queue, not the clock) until ``n`` writes are pending."""
+    for _ in range(timeout_polls):
+        if len(db._pending) >= n:
+            return
+        await asyncio.sleep(0.01)
+    raise AssertionError(f"only {len(db._pending)} of {n} writes queued")
+
+
+def test_coroutines_queued_together_share_one_transaction_and_answer_after_its_commit(service):
+    db, case = service
+    events: list[str] = []
+
+    @event.listens_for(Session, "after_commit")
+    def _committed(session):
+        events.append("commit")
+
+    async def one(i):
+        out = await db.abatched(_admit_op(case, sh.body(f"k{i}", name=f"j{i}", gpus=10)))
+        events.append("answer")
+        return out
+
+    async def main():
+        db._local_writer.acquire()  # a batch under way: the 30 queue behind it
+        try:
+            tasks = [asyncio.create_task(one(i)) for i in range(30)]
+            await _queued(db, 30)
+        finally:
+            db._local_writer.release()
+        return await asyncio.gather(*tasks)
+
+    before = (db.batches, db.batched_writes)
+    try:
+        outs = asyncio.run(main())
+    finally:
+        event.remove(Session, "after_commit", _committed)
+    assert [o["outcome"] for o in outs] == ["admit"] * 30
+    assert (db.batches, db.batched_writes) == (before[0] + 1, before[1] + 30)
+    assert events == ["commit"] + ["answer"] * 30  # no answer before the commit that holds it
+    ids = [o["decision_id"] for o in outs]
+    assert ids == sorted(ids)  # decided in the order they came
+    assert _count(db, JobRow) == 30
+
+
+def test_threads_and_coroutines_racing_for_the_last_margin_admit_exactly_k(service):
+    # the exact-k race of test_fifty_racing_requests_in_one_batch_admit_exactly_k, half of it
+    # through batched() from threads and half through abatched() from coroutines, on one queue
+    db, case = service
+    request = sh.job("x", gpus=40_000, min_gpus=40_000)
+    k, tie = sh.envelope_fit(request)
+    assert 1 <= k < 50
+    assert tie > 1e-3
+    bodies = [
+        {"idempotency_key": f"race-{i}", "job": {**request, "name": f"r{i}"}} for i in range(50)
+    ]
+    results: list = []
+    lock = threading.Lock()
+
+    def thread(body):
+        out = db.batched(_admit_op(case, body))
+        with lock:
+            results.append(out["outcome"])
+
+    async def main():
+        threads = [threading.Thread(target=thread, args=(b,)) for b in bodies[:25]]
+        for t in threads:
+            t.start()
+        outs = await asyncio.gather(*(db.abatched(_admit_op(case, b)) for b in bodies[25:]))
+        for t in threads:
+            t.join()
+        return [o["outcome"] for o in outs]
+
+    results += asyncio.run(main())
+    assert Counter(results) == {"admit": k, "defer": 50 - k}
+    assert _count(db, JobRow) == k
+    assert _count(db, DecisionRow) == 50
+
+
+def test_a_coroutine_without_a_turn_gets_the_busy_error_and_writes_nothing(service, monkeypatch):
+    db, case = service
+    monkeypatch.setattr(dbmod, "SQLITE_BUSY_TIMEOUT_MS", 50)
+
+    async def main():
+        db._local_writer.acquire()  # held by a batch that does not end in time
+        try:
+            with pytest.raises(OperationalError, match="no turn to write"):
+                await db.abatched(_admit_op(case, sh.body("late", name="late")))
+        finally:
+            db._local_writer.release()
+
+    asyncio.run(main())
+    assert db._pending == []
+    assert _count(db, DecisionRow) == 0

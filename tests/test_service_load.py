@@ -13,6 +13,7 @@ Marked ``service``: a run of its own (``pytest -m service``)."""
 from __future__ import annotations
 
 import sys
+from collections import deque
 from pathlib import Path
 
 import pytest
@@ -39,7 +40,7 @@ def test_a_burst_under_load_keeps_every_books(backend, tmp_path):
     tokens = sp.prepare_database(db_url)
     server = sp.Server(db_url, tokens, tmp_path / "serve.log").start()
     try:
-        fleet = bench_serve.fill_fleet(server, FLEET)
+        fleet = deque(bench_serve.fill_fleet(server, FLEET))
         got = bench_serve.burst(server, fleet, ADMISSIONS, THREADS, DEFER_EVERY)
     finally:
         server.stop()

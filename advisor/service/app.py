@@ -13,7 +13,7 @@ import logging
 import os
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
@@ -260,26 +260,43 @@ def create_app(
         _log_decision(out, actor)
         return out
 
+    async def timed_async(kind: str, fn: Callable[[], Awaitable[dict[str, Any]]]) -> Any:
+        """:func:`timed` for a coroutine's body."""
+        start = time.perf_counter()
+        try:
+            return JSONResponse(await fn())
+        finally:
+            metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
+
     # ---- admissions and the running fleet ---------------------------------------------------
+    # The two writes a scheduler makes most run on the event loop and wait for their batch's
+    # commit without a thread each (Database.abatched); the screen runs in the writer thread.
     @app.post("/v1/admissions", tags=["admission"])
-    def post_admission(body: AdmissionRequest, actor: Actor = scheduler) -> dict[str, Any]:
+    async def post_admission(body: AdmissionRequest, actor: Actor = scheduler) -> dict[str, Any]:
         """Decide a job's admission now: admit, admit_changed or defer; reserved if admitted."""
         data = {
             "idempotency_key": body.idempotency_key,
             "job": body.job.model_dump(mode="json", exclude_unset=True),
         }
-        return timed("admission", lambda: do_admit(data, actor))
+
+        async def run() -> dict[str, Any]:
+            job = admission.checked_job(case, data["job"])  # before the lock: no fleet read
+            out = await db.abatched(lambda s: admission.admit(s, case, data, actor, job=job))
+            _log_decision(out, actor)
+            return out
+
+        return await timed_async("admission", run)
 
     @app.delete("/v1/jobs/{job_id:path}", tags=["admission"])
-    def delete_job(job_id: str, actor: Actor = scheduler) -> dict[str, Any]:
+    async def delete_job(job_id: str, actor: Actor = scheduler) -> dict[str, Any]:
         """Release a running job."""
 
-        def run() -> dict[str, Any]:
-            out = db.batched(lambda s: admission.release(s, case, job_id, actor))
+        async def run() -> dict[str, Any]:
+            out = await db.abatched(lambda s: admission.release(s, case, job_id, actor))
             log.info("released %s by %s", job_id, actor.name)
             return out
 
-        return timed("release", run)
+        return await timed_async("release", run)
 
     @app.patch("/v1/jobs/{job_id:path}", tags=["admission"])
     def patch_job(job_id: str, body: ResizeRequest, actor: Actor = scheduler) -> dict[str, Any]:

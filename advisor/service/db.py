@@ -15,16 +15,20 @@ Group commit (:meth:`Database.batched`): the writes of one process queue; whiche
 thread holds the process's writer lock takes every write pending, locks the fleet once, runs
 them one after the other in one transaction, commits once and only then hands each its answer.
 One commit (one ``fsync``) is shared by the batch; no answer is given before the commit that
-holds it.
+holds it. :meth:`Database.abatched` is the same for a coroutine: its write joins the same
+queue, and one writer thread of the process commits the batches while the event loop goes on
+reading requests (no thread per waiting request).
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import datetime as dt
 import sqlite3
 import threading
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -231,6 +235,9 @@ class Database:
         #: (their ratio is the mean batch; ``/metrics`` shows both).
         self.batches = 0
         self.batched_writes = 0
+        # abatched's one writer thread (made on first use) and whether a drain is queued on it
+        self._drainer: ThreadPoolExecutor | None = None
+        self._drain_queued = False
 
     @contextlib.contextmanager
     def read(self) -> Iterator[Session]:
@@ -303,6 +310,63 @@ class Database:
             lock.release()
         return mine.outcome()
 
+    async def abatched(self, op: Callable[[Session], T]) -> T:
+        """:meth:`batched` for a coroutine: ``op(session)`` joins the pending writes, and this
+        coroutine waits for the commit that holds it without holding a thread.
+
+        The batches are committed by one writer thread of this process (or by a request
+        thread of :meth:`batched` that takes its turn first: both take every write pending,
+        in the order they came), so the event loop reads further requests meanwhile, and the
+        writes that arrive during one batch's transaction form the next.
+
+        Raises
+        ------
+        Exception
+            As :meth:`batched`; an ``OperationalError`` when the writer's turn does not come
+            within the busy timeout.
+        """
+        loop = asyncio.get_running_loop()
+        done = loop.create_future()
+
+        def wake() -> None:
+            loop.call_soon_threadsafe(_resolve, done)
+
+        mine = _Pending(op, on_done=wake)
+        with self._pending_lock:
+            self._pending.append(mine)
+            queue = not self._drain_queued
+            self._drain_queued = True
+            if self._drainer is None:
+                self._drainer = ThreadPoolExecutor(1, thread_name_prefix="advisor-writer")
+            drainer = self._drainer
+        if queue:
+            drainer.submit(self._drain)
+        await done
+        return mine.outcome()
+
+    def _drain(self) -> None:
+        """The writer thread's turn: commit every write pending, in one transaction."""
+        lock = self._local_writer
+        if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
+            with self._pending_lock:  # no turn: the coroutines' writes fail, the rest wait on
+                waiting = [e for e in self._pending if e.on_done is not None]
+                self._pending = [e for e in self._pending if e.on_done is None]
+                self._drain_queued = False
+            for entry in waiting:
+                entry.error, entry.done = _no_turn(), True
+                entry.on_done()
+            return
+        try:
+            with self._pending_lock:
+                batch, self._pending = self._pending, []
+                self._drain_queued = False
+            if batch:
+                self.batches += 1
+                self.batched_writes += len(batch)
+                self._commit(batch)
+        finally:
+            lock.release()
+
     def _commit(self, batch: list[_Pending]) -> None:
         """One transaction for ``batch``, one commit; every entry marked done (with its value
         or its error) whatever happens."""
@@ -324,9 +388,14 @@ class Database:
         finally:
             for entry in batch:
                 entry.done = True
+                if entry.on_done is not None:
+                    entry.on_done()
 
     def dispose(self) -> None:
-        """Close the engine's connections."""
+        """Close the engine's connections (and the writer thread, once its batch is done)."""
+        if self._drainer is not None:
+            self._drainer.shutdown(wait=True)
+            self._drainer = None
         self.engine.dispose()
 
 
@@ -342,21 +411,31 @@ def _no_turn() -> OperationalError:
     )
 
 
+def _resolve(done: asyncio.Future) -> None:
+    """Wake the coroutine waiting on ``done`` (unless it was cancelled meanwhile)."""
+    if not done.done():
+        done.set_result(None)
+
+
 class Refusal(Exception):
     """A write that refuses its request, raised before it has written anything (so a batch's
     other writes stand: :meth:`Database.batched`)."""
 
 
 class _Pending:
-    """A write waiting for its batch: the operation, then its value or its error."""
+    """A write waiting for its batch: the operation, then its value or its error; ``on_done``
+    (a coroutine's waiter) is called once it is done."""
 
-    __slots__ = ("done", "error", "op", "value")
+    __slots__ = ("done", "error", "on_done", "op", "value")
 
-    def __init__(self, op: Callable[[Session], Any]) -> None:
+    def __init__(
+        self, op: Callable[[Session], Any], on_done: Callable[[], None] | None = None
+    ) -> None:
         self.op = op
         self.value: Any = None
         self.error: BaseException | None = None
         self.done = False
+        self.on_done = on_done
 
     def outcome(self) -> Any:
         if self.error is not None:
