@@ -56,19 +56,27 @@ def _count(db, what):
         return s.execute(select(func.count()).select_from(what)).scalar_one()
 
 
+def _racers(n: int = 50) -> tuple[list[dict], int]:
+    """``n`` identical 40 000-GPU fixed requests (own keys and names) and k, how many of them
+    fit: k = floor(limit / d1) under the envelope rule (service_helpers.envelope_fit), with the
+    ratio clear of a whole number so that rounding cannot move k."""
+    request = sh.job("x", gpus=40_000, min_gpus=40_000)
+    k, tie = sh.envelope_fit(request)
+    assert 1 <= k < n
+    assert tie > 1e-3
+    bodies = [
+        {"idempotency_key": f"race-{i}", "job": {**request, "name": f"r{i}"}} for i in range(n)
+    ]
+    return bodies, k
+
+
 def test_fifty_racing_requests_in_one_batch_admit_exactly_k(service):
     # the race of tests/test_service_live.py inside one transaction: each write is decided
     # against the fleet as the earlier ones of its batch left it (kept in memory), so exactly
-    # k = floor(limit / d1) of the 40 000-GPU jobs fit (service_helpers.envelope_fit)
+    # k of the 50 fit
     db, case = service
-    request = sh.job("x", gpus=40_000, min_gpus=40_000)
-    k, tie = sh.envelope_fit(request)
-    assert 1 <= k < 50
-    assert tie > 1e-3
-    batch = [
-        _admission(case, {"idempotency_key": f"race-{i}", "job": {**request, "name": f"r{i}"}})
-        for i in range(50)
-    ]
+    bodies, k = _racers()
+    batch = [_admission(case, body) for body in bodies]
     before = db.batches
     db._commit(batch)
     assert db.batches == before  # _commit itself is one transaction; batched() counts
@@ -218,13 +226,7 @@ def test_threads_and_coroutines_racing_for_the_last_margin_admit_exactly_k(servi
     # the exact-k race of test_fifty_racing_requests_in_one_batch_admit_exactly_k, half of it
     # through batched() from threads and half through abatched() from coroutines, on one queue
     db, case = service
-    request = sh.job("x", gpus=40_000, min_gpus=40_000)
-    k, tie = sh.envelope_fit(request)
-    assert 1 <= k < 50
-    assert tie > 1e-3
-    bodies = [
-        {"idempotency_key": f"race-{i}", "job": {**request, "name": f"r{i}"}} for i in range(50)
-    ]
+    bodies, k = _racers()
     results: list = []
     lock = threading.Lock()
 
