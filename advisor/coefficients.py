@@ -214,7 +214,7 @@ class Study:
             fleet=fleet,
             observed=np.array([area_index[a] for a in case.observed_areas], dtype=int),
             harmonics=harmonic_orders(case.harmonics),
-            limit_hz=case.max_deviation_mhz * 1e-3,
+            limit_hz=case.max_deviation_mhz / 1e3,  # mHz to Hz, correctly rounded
             rule=case.rule,
             scan_periods_s=(case.scan_periods_s[0], case.scan_periods_s[1]),
         )

@@ -70,7 +70,7 @@ class Margins:
 def _asked_hz(spec, limit_hz: float) -> float | None:
     """The margin a case or mode asks for [Hz], None when it gives none."""
     if spec.planning_margin_mhz is not None:
-        return spec.planning_margin_mhz * 1e-3
+        return spec.planning_margin_mhz / 1e3
     if spec.planning_margin_share is not None:
         return spec.planning_margin_share * limit_hz
     return None
@@ -95,7 +95,7 @@ def row_margins(case: Case, mode_names, output_names) -> Margins:
         Per row, the margin asked (the mode's, else the case's, else 0), raised to the
         validation's error at that output where that is more.
     """
-    limit = case.max_deviation_mhz * 1e-3
+    limit = case.max_deviation_mhz / 1e3  # mHz to Hz, correctly rounded (36 * 1e-3 is 1 ulp above)
     top = _asked_hz(case, limit) or 0.0
     per_mode = {m.name: _asked_hz(m, limit) for m in case.modes}
     asked = np.array([top if per_mode.get(k) is None else per_mode[k] for k in mode_names])
