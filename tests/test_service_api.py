@@ -482,3 +482,152 @@ def test_the_kubernetes_webhooks_ask_a_token_unless_open(tmp_path, open_):
         audit = client.get("/v1/decisions", headers=tokens.header("viewer")).json()
         assert audit[0]["actor"] == "k8s-webhook:alice"
     app.state.db.dispose()
+
+
+# ---- PATCH with an idempotency key ----
+def _decisions(app) -> list[DecisionRow]:
+    with app.state.db.read() as s:
+        return s.execute(select(DecisionRow).order_by(DecisionRow.id)).scalars().all()
+
+
+def test_a_keyed_resize_replays_its_decision_and_changes_nothing(service):
+    app, client, tokens = service
+    h = tokens.header("scheduler")
+    assert post(client, tokens, key="k1", name="a").json()["outcome"] == "admit"
+    first = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": "r1"}, headers=h)
+    assert first.status_code == 200
+    assert first.json()["outcome"] == "admit"
+    assert first.json()["replayed"] is False
+    # the job moves on (a resize without a key), then the first resize is retried
+    assert client.patch("/v1/jobs/a", json={"gpus": 7000}, headers=h).json()["outcome"] == "admit"
+    again = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": "r1"}, headers=h)
+    assert again.status_code == 200
+    assert again.json() == {**first.json(), "replayed": True}
+    assert client.get("/v1/jobs/a", headers=h).json()["job"]["gpus"] == 7000  # unchanged
+    rows = _decisions(app)
+    assert [(r.kind, r.idempotency_key) for r in rows] == [
+        ("admission", "k1"),
+        ("resize", "r1"),
+        ("resize", None),
+    ]
+    assert rows[1].request == {"job_id": "a", "gpus": 6000, "idempotency_key": "r1"}
+    # released since: the retry still gets the decision it made
+    client.delete("/v1/jobs/a", headers=h)
+    late = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": "r1"}, headers=h)
+    assert late.status_code == 200
+    assert late.json()["decision_id"] == first.json()["decision_id"]
+    assert len(_decisions(app)) == 4  # the release only
+
+
+def test_a_resize_key_with_another_request_is_409_naming_the_decision(service):
+    app, client, tokens = service
+    h = tokens.header("scheduler")
+    post(client, tokens, key="k1", name="a")
+    post(client, tokens, key="k2", name="b")
+    d = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": "r1"}, headers=h).json()
+    n = len(_decisions(app))
+    other_size = client.patch("/v1/jobs/a", json={"gpus": 6500, "idempotency_key": "r1"}, headers=h)
+    other_job = client.patch("/v1/jobs/b", json={"gpus": 6000, "idempotency_key": "r1"}, headers=h)
+    for r in (other_size, other_job):
+        assert r.status_code == 409
+        assert f"decision {d['decision_id']}, a resize of job 'a'" in r.json()["detail"]
+    # keys are shared with the admissions, both ways
+    admitted = _decisions(app)[0]
+    r = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": "k1"}, headers=h)
+    assert r.status_code == 409
+    assert f"decision {admitted.id}, an admission of job 'a'" in r.json()["detail"]
+    r = post(client, tokens, key="r1", name="c")
+    assert r.status_code == 409
+    assert f"decision {d['decision_id']}" in r.json()["detail"]
+    assert len(_decisions(app)) == n  # nothing recorded by a refusal
+    assert client.get("/v1/jobs/b", headers=h).json()["job"]["gpus"] == 5000
+
+
+def test_a_resize_without_a_key_is_decided_each_time_and_a_bad_key_is_422(service):
+    app, client, tokens = service
+    h = tokens.header("scheduler")
+    post(client, tokens, key="k1", name="a")
+    ids = [
+        client.patch("/v1/jobs/a", json={"gpus": 6000}, headers=h).json()["decision_id"]
+        for _ in range(2)
+    ]
+    assert ids[0] != ids[1]
+    assert [r.kind for r in _decisions(app)] == ["admission", "resize", "resize"]
+    for key in ("", "x" * 256, 12):
+        r = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": key}, headers=h)
+        assert r.status_code == 422, key
+        assert [e["loc"] for e in r.json()["detail"]] == [["body", "idempotency_key"]]
+    ok = client.patch("/v1/jobs/a", json={"gpus": 6000, "idempotency_key": "x" * 255}, headers=h)
+    assert ok.status_code == 200
+    spec = client.get("/openapi.json").json()["components"]["schemas"]
+    assert spec["ResizeRequest"]["properties"]["idempotency_key"]["anyOf"][0]["maxLength"] == 255
+
+
+# ---- 422 answers with the case loader's messages ----
+def test_a_bad_job_gets_the_case_loaders_messages(service):
+    # the messages advisor.case._pydantic_problems gives a case file's job, under body.job
+    from advisor.service.admit import AdmitError, checked_job
+
+    app, client, tokens = service
+    cases = {
+        "duty 80": ({"duty": 80}, ["body", "job", "duty"], "duty is a fraction, so 80 % is 0.8"),
+        "unknown key": (
+            {"colour": "blue"},
+            ["body", "job", "colour"],
+            "unknown key (not in the case schema)",
+        ),
+        # the key left out (None drops it below): case._missing_schedule_fields' message
+        "no period": (
+            {"iteration_period_s": None},
+            ["body", "job", "iteration_period_s"],
+            "required field is missing",
+        ),
+    }
+    for what, (fields, loc, hint) in cases.items():
+        job = {k: v for k, v in sh.job(**fields).items() if v is not None}
+        r = client.post(
+            "/v1/admissions",
+            json={"idempotency_key": "k", "job": job},
+            headers=tokens.header("scheduler"),
+        )
+        assert r.status_code == 422, what
+        detail = r.json()["detail"]
+        assert all(e["loc"][:2] == ["body", "job"] for e in detail), what
+        with pytest.raises(AdmitError) as refused:
+            checked_job(app.state.case, job)
+        loader = refused.value.detail  # the loader's own entries
+        assert [(e["loc"], e["msg"]) for e in detail] == [(e["loc"], e["msg"]) for e in loader]
+        assert loc in [e["loc"] for e in detail], what
+        assert any(hint in e["msg"] for e in detail), what
+    # pydantic's error type kept where it names the same field
+    r = post(client, tokens, duty=80)
+    assert r.json()["detail"][0]["type"] == "less_than"
+    assert r.json()["detail"][0]["input"] == 80
+
+
+def test_the_loaders_messages_replace_only_the_jobs_errors(service):
+    _, client, tokens = service
+    h = tokens.header("scheduler")
+    # a bad key beside a bad job: the key's error stays FastAPI's, the job's is the loader's
+    r = client.post(
+        "/v1/admissions", json={"idempotency_key": "", "job": sh.job(duty=80)}, headers=h
+    )
+    detail = {tuple(e["loc"]): e for e in r.json()["detail"]}
+    assert set(detail) == {("body", "idempotency_key"), ("body", "job", "duty")}
+    assert detail["body", "idempotency_key"]["type"] == "string_too_short"
+    assert "80 % is 0.8" in detail["body", "job", "duty"]["msg"]
+    # no job at all, a body that is no object: FastAPI's own
+    r = client.post("/v1/admissions", json={"idempotency_key": "k"}, headers=h)
+    assert r.json()["detail"][0]["loc"] == ["body", "job"]
+    assert r.json()["detail"][0]["type"] == "missing"
+    r = client.post("/v1/admissions", json=[1, 2], headers=h)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"][0] == "body"
+    # another route's 422 is FastAPI's (PATCH is strict: a string is not a size)
+    post(client, tokens, key="k1", name="a")
+    r = client.patch("/v1/jobs/a", json={"gpus": "80"}, headers=h)
+    assert r.status_code == 422
+    assert r.json()["detail"] == [
+        {"type": "int_type", "loc": ["body", "gpus"], "msg": "Input should be a valid integer",
+         "input": "80"}
+    ]  # fmt: skip

@@ -379,16 +379,60 @@ def admit(
     return _answer(recorded)
 
 
-def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -> dict[str, Any]:
+def resize(
+    session: Session,
+    case: Case,
+    job_id: str,
+    gpus: int,
+    actor: Actor,
+    key: str | None = None,
+) -> dict[str, Any]:
     """Screen a running job at a new size against the rest of the fleet; resize it if it fits,
     else leave it as it is (``defer``).
+
+    Parameters
+    ----------
+    session : Session
+        A writing transaction (:meth:`advisor.service.db.Database.write`); committed by the
+        caller.
+    case : Case
+        The service's case.
+    job_id : str
+        The running job's name.
+    gpus : int
+        The new size [GPUs].
+    actor : Actor
+        Who asked (recorded).
+    key : str, optional
+        The client's idempotency key. With it, the same key returns the resize decision it
+        made (``replayed`` true, nothing changed), whether or not the job still runs. The key
+        shares the decisions' unique ``idempotency_key`` column with the admissions; a key
+        is the same request only if the row it names is a ``resize`` whose request hash is
+        this one's. The hash (:func:`request_sha256`) is of the body recorded,
+        ``{"idempotency_key", "job_id", "gpus"}``: the job id is in it, so the same key for
+        another job or size is another request, and an admission's body
+        (``{"idempotency_key", "job"}``) never hashes the same; the row's ``kind`` is
+        compared as well, so a key an admission used is refused by its kind, not only by its
+        hash. Without it, every resize is decided and recorded (a retry decides again).
+
+    Returns
+    -------
+    dict
+        The decision's response body.
 
     Raises
     ------
     AdmitError
-        404 for a job not running, 422 for a size the schema refuses.
+        404 for a job not running, 409 for a key seen with another request (its decision
+        named), 422 for a size the schema refuses.
     """
     fleet = lock_fleet(session)
+    body: dict[str, Any] = {"job_id": job_id, "gpus": gpus}
+    if key is not None:
+        body["idempotency_key"] = key
+        seen = _seen_resize(session, key, body)
+        if seen is not None:
+            return seen
     running = fleet_jobs(session, fleet)
     asked = job_data(_running(running, job_id))
     asked["gpus"] = gpus
@@ -400,8 +444,7 @@ def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -
     decision = lib.decide(now_case, others, lib.fixed_job(resized))
     response = _decision_body(decision, lib.case_hash(case), fleet.scenario)
     response["job_id"] = job_id
-    body = {"job_id": job_id, "gpus": gpus}
-    recorded = _record(session, "resize", body, response, actor)
+    recorded = _record(session, "resize", body, response, actor, key)
     if decision.job is not None:
         session.connection().execute(
             update(_JOBS)
@@ -411,6 +454,36 @@ def resize(session: Session, case: Case, job_id: str, gpus: int, actor: Actor) -
         now_running = [decision.job if j.name == job_id else j for j in running]
         _refresh_margins(session, fleet, now_case, now_running, margins=response["margins"])
     return _answer(recorded)
+
+
+#: A key's decision with its kind and job (built once; the value bound at execution).
+_SEEN_KEY_OF = select(
+    _DECISIONS.c.id, _DECISIONS.c.kind, _DECISIONS.c.job_id, _DECISIONS.c.request_sha256
+).where(_DECISIONS.c.idempotency_key == bindparam("b_key"))
+
+
+def _seen_resize(session: Session, key: str, body: dict[str, Any]) -> dict[str, Any] | None:
+    """The recorded response of a resize keyed ``key`` with this ``body`` (``replayed``), or
+    None for a key not seen; read inside the fleet's lock, so racing retries decide once.
+
+    Raises
+    ------
+    AdmitError
+        409 for a key seen with another request: another job or size, or an admission's key.
+    """
+    seen = session.connection().execute(_SEEN_KEY_OF, {"b_key": key}).first()
+    if seen is None:
+        return None
+    if seen.kind != "resize" or seen.request_sha256 != request_sha256(body):
+        what = f"{'an' if seen.kind == 'admission' else 'a'} {seen.kind}"
+        if seen.job_id is not None:  # a deferred admission's row names no job
+            what += f" of job {seen.job_id!r}"
+        raise AdmitError(
+            409,
+            f"idempotency_key {key!r} was used with another request body (decision {seen.id}, "
+            f"{what}); use a new key for a new request",
+        )
+    return _response(session.get(DecisionRow, seen.id), replayed=True)
 
 
 def release(session: Session, case: Case, job_id: str, actor: Actor) -> dict[str, Any]:

@@ -20,6 +20,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
+from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -68,11 +69,18 @@ class AdmissionRequest(BaseModel):
 
 
 class ResizeRequest(BaseModel):
-    """``PATCH /v1/jobs/{job_id}``: the job's new size."""
+    """``PATCH /v1/jobs/{job_id}``: the job's new size, and the client's key if it has one."""
 
     model_config = ConfigDict(extra="forbid", strict=True)
 
     gpus: int = Field(ge=1, le=10**9, description="The new size [GPUs].")
+    idempotency_key: str | None = Field(
+        None,
+        min_length=1,
+        max_length=255,
+        description="The client's key, optional: the same key returns the same decision (a "
+        "retry); keys are shared with the admissions'. Without it every resize is decided.",
+    )
 
 
 class ScenarioRequest(BaseModel):
@@ -86,6 +94,46 @@ class ScenarioRequest(BaseModel):
         description="`<mode>.frequency_hz` [Hz], `<mode>.damping_ratio` [-], "
         "`<area>.kinetic_energy_gws` [GW s]; empty: the case's own modes.",
     )
+
+
+#: The route whose body's ``job`` is a case file's job: its 422 answers carry the case loader's
+#: messages (:func:`validation_detail`).
+ADMISSIONS_PATH = "/v1/admissions"
+_JOB_LOC = ("body", "job")
+
+
+def validation_detail(
+    case: Case, route_path: str | None, err: RequestValidationError
+) -> list[dict[str, Any]]:
+    """A 422 ``detail``: FastAPI's own, except that under ``POST /v1/admissions`` the errors of
+    the body's ``job`` are the case loader's (:func:`advisor.service.admit.checked_job`, the
+    messages ``advisor screen`` gives for a case file's job, with their hints: a duty of 80 is
+    "a fraction, so 80 % is 0.8", an unknown key is "not in the case schema").
+
+    FastAPI validates the body before the route runs, so without this its raw pydantic messages
+    would be the answer. Each loader entry keeps ``loc`` (under ``["body", "job"]``), ``msg``
+    and ``input``; its ``type`` is pydantic's where FastAPI's error has the same ``loc``
+    (``less_than``, ``extra_forbidden``), ``value_error`` otherwise. The body's other errors
+    (``idempotency_key``, a body that is no JSON object, a body without a ``job``) stay
+    FastAPI's, and so do the job's if the loader takes the job (not seen: the schema is the
+    same model).
+    """
+    errors = jsonable_encoder(err.errors())
+    body = err.body
+    on_job = [e for e in errors if tuple(e.get("loc", ())[:2]) == _JOB_LOC]
+    if route_path != ADMISSIONS_PATH or not on_job or not isinstance(body, dict):
+        return errors
+    if "job" not in body:  # no job at all: FastAPI's "Field required" says it
+        return errors
+    try:
+        admission.checked_job(case, body["job"])
+    except admission.AdmitError as refused:
+        loader = refused.detail
+    else:
+        return errors
+    types = {tuple(e["loc"]): e["type"] for e in on_job}
+    rest = [e for e in errors if tuple(e.get("loc", ())[:2]) != _JOB_LOC]
+    return rest + [{**e, "type": types.get(tuple(e["loc"]), e["type"])} for e in loader]
 
 
 _bearer = HTTPBearer(auto_error=False, description="A token from `advisor serve token create`.")
@@ -236,6 +284,13 @@ def create_app(
     def _admit_error(request: Request, err: admission.AdmitError) -> JSONResponse:
         return JSONResponse({"detail": err.detail}, status_code=err.status)
 
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(request: Request, err: RequestValidationError) -> JSONResponse:
+        route = getattr(request.scope.get("route"), "path", None)
+        # the loader validates a case (about 10 ms): off the event loop
+        detail = await run_in_threadpool(validation_detail, case, route, err)
+        return JSONResponse({"detail": detail}, status_code=422)
+
     @app.exception_handler(OperationalError)
     def _db_error(request: Request, err: OperationalError) -> JSONResponse:
         log.warning("database unavailable: %s", type(err.orig).__name__)
@@ -283,10 +338,12 @@ def create_app(
 
     @app.patch("/v1/jobs/{job_id:path}", tags=["admission"])
     def patch_job(job_id: str, body: ResizeRequest, actor: Actor = scheduler) -> dict[str, Any]:
-        """Resize a running job if the fleet holds it at the new size (else it stays)."""
+        """Resize a running job if the fleet holds it at the new size (else it stays); with an
+        ``idempotency_key``, a retry returns the decision made (``replayed``)."""
+        key = body.idempotency_key
 
         def run() -> dict[str, Any]:
-            out = db.batched(lambda s: admission.resize(s, case, job_id, body.gpus, actor))
+            out = db.batched(lambda s: admission.resize(s, case, job_id, body.gpus, actor, key))
             _log_decision(out, actor)
             return out
 
