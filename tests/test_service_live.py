@@ -266,3 +266,28 @@ def test_the_plan_and_the_report_of_the_running_fleet(live):
         assert report.headers["content-type"].startswith("text/html")
         assert "<html" in report.text[:500].lower()
         assert ">a<" in report.text  # the running job in the report's tables
+
+
+@pytest.mark.parametrize("live", [1, 2], indirect=True, ids=["one-worker", "two-workers"])
+def test_racing_retries_of_one_resize_key_make_one_decision(live):
+    # 20 copies of one keyed PATCH at once (each from its own thread, released by a barrier):
+    # the key is checked inside the fleet's lock, so exactly one resize is decided and the
+    # others replay it; without the check each would record a decision of its own
+    with live.client() as client:
+        assert client.post("/v1/admissions", json=sh.body("a1", name="a")).status_code == 200
+        body = {"gpus": 6000, "idempotency_key": "resize-a-1"}
+        barrier = threading.Barrier(20)
+
+        def one(_: int) -> httpx.Response:
+            barrier.wait()
+            return client.patch("/v1/jobs/a", json=body)
+
+        with ThreadPoolExecutor(max_workers=20) as pool:
+            responses = list(pool.map(one, range(20)))
+        assert [r.status_code for r in responses] == [200] * 20
+        assert len({r.json()["decision_id"] for r in responses}) == 1
+        assert sum(not r.json()["replayed"] for r in responses) == 1
+        assert {r.json()["outcome"] for r in responses} == {"admit"}
+        assert client.get("/v1/jobs/a").json()["job"]["gpus"] == 6000
+        kinds = [d["kind"] for d in client.get("/v1/decisions").json()]
+        assert kinds == ["admission", "resize"]
