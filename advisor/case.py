@@ -698,6 +698,8 @@ def _missing_schedule_fields(data: dict[str, Any]) -> list[Problem]:
         for name in ("iteration_period_s", "duty"):
             if name not in job:
                 out.append(Problem(f"jobs[{i}].{name}", "required field is missing"))
+            elif job[name] is None:  # ``duty:`` with no value, or null: given as nothing
+                out.append(Problem(f"jobs[{i}].{name}", "needs a value (it is empty)", None))
     return out
 
 

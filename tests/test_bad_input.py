@@ -314,6 +314,14 @@ UNKNOWN_KEY = [
 
 MISSING = [
     bad("job-gpus", drop("jobs[0].gpus"), "jobs[0].gpus", words="required field is missing"),
+    # given empty (YAML ``iteration_period_s:`` or null) is no period either: once a traceback
+    bad(
+        "job-period-empty",
+        put("jobs[0].iteration_period_s", None),
+        "jobs[0].iteration_period_s",
+        words="needs a value",
+    ),
+    bad("job-duty-empty", put("jobs[0].duty", None), "jobs[0].duty", words="needs a value"),
     bad(
         "mode-frequency",
         drop("modes[0].frequency_hz"),

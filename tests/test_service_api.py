@@ -631,3 +631,19 @@ def test_the_loaders_messages_replace_only_the_jobs_errors(service):
         {"type": "int_type", "loc": ["body", "gpus"], "msg": "Input should be a valid integer",
          "input": "80"}
     ]  # fmt: skip
+
+
+def test_an_empty_period_is_a_422_naming_it_not_a_500(service):
+    # a job given ``"iteration_period_s": null`` passes the schema (the field is optional for
+    # an accumulation knob) and was once screened, failing inside; the loader refuses it
+    _, client, tokens = service
+    job = sh.job("nul", iteration_period_s=None)
+    r = client.post(
+        "/v1/admissions",
+        json={"idempotency_key": "nul", "job": job},
+        headers=tokens.header("scheduler"),
+    )
+    assert r.status_code == 422, r.text
+    (entry,) = r.json()["detail"]
+    assert entry["loc"] == ["body", "job", "iteration_period_s"]
+    assert "needs a value" in entry["msg"]

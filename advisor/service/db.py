@@ -143,7 +143,8 @@ class DecisionRow(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     #: ``admission``, ``resize`` or ``release``.
     kind: Mapped[str] = mapped_column(String(16))
-    #: The client's key (admissions); unique, so a retry finds the decision it made.
+    #: The client's key (admissions, and resizes given one); unique, so a retry finds the
+    #: decision it made.
     idempotency_key: Mapped[str | None] = mapped_column(String(255), unique=True, nullable=True)
     #: SHA-256 of the request body's canonical JSON: the same key with another body is refused.
     request_sha256: Mapped[str] = mapped_column(String(64))
