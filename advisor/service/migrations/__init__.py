@@ -120,8 +120,8 @@ def lock_file(engine: Engine) -> Path | None:
     if url.get_backend_name() != "sqlite":
         return None
     database = url.database or ""
-    if database.startswith("file:"):  # a URI filename (``?uri=true``)
-        if "mode=memory" in database:
+    if database.startswith("file:"):  # a URI filename (``?uri=true``), its query in url.query
+        if url.query.get("mode") == "memory":
             return None
         database = database.removeprefix("file:").split("?", 1)[0]
     if database in ("", ":memory:"):
