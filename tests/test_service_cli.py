@@ -245,3 +245,17 @@ def test_as_advisors_lazy_sub_app_the_three_forms_work(tmp_path, monkeypatch, uv
     res = runner.invoke(app, ["serve", "export", "--csv", str(tmp_path / "d.csv")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "d.csv").read_text().startswith("decision_id,created_at,")
+
+
+def test_the_case_commands_usage_names_advisor_serve_not_its_hidden_run():
+    # `advisor serve CASE` is the hidden `run` command behind the group; its usage line (in
+    # --help and in a usage error) once read "advisor serve run [OPTIONS] {case}"
+    res = runner.invoke(cli.serve_app, ["fleet", "--help"], prog_name="advisor serve")
+    assert res.exit_code == 0, res.output
+    first = res.output.splitlines()[0]
+    assert first.startswith("Usage: advisor serve [OPTIONS]"), first
+    assert "CASE" in first
+    assert " run " not in first
+    res = runner.invoke(cli.serve_app, ["fleet", "--port", "x"], prog_name="advisor serve")
+    assert res.exit_code == 2
+    assert "Usage: advisor serve [OPTIONS]" in res.output

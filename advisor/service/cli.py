@@ -22,7 +22,7 @@ from typing import Annotated
 
 import click
 import typer
-from typer.core import TyperGroup
+from typer.core import TyperCommand, TyperGroup
 
 from ..cli.common import handles_bad_input
 from ..errors import CaseError
@@ -41,6 +41,14 @@ class _CaseOrCommand(TyperGroup):
         if args and args[0] not in self.commands and args[0] not in ctx.help_option_names:
             args = ["run", *args]
         return super().parse_args(ctx, args)
+
+
+class _RunCommand(TyperCommand):
+    """``advisor serve CASE``: the hidden ``run`` command's usage line names the group only."""
+
+    def format_usage(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        path = ctx.parent.command_path if ctx.parent is not None else ctx.command_path
+        formatter.write_usage(path, " ".join(self.collect_usage_pieces(ctx)))
 
 
 serve_app = typer.Typer(
@@ -89,8 +97,8 @@ def _database(url: str):
     try:
         db = Database(url)
         migrations.upgrade(db.engine)
-    except (ArgumentError, ValueError) as err:
-        raise CaseError.single("--db", "", str(err), url) from None
+    except (ArgumentError, ValueError) as err:  # a bad URL, or the migration lock not had
+        raise CaseError.single("--db", "", str(err), _shown(url)) from None
     except OperationalError as err:
         why = str(err.orig).splitlines()[0]
         shown = _shown(url)  # without its password
@@ -104,10 +112,13 @@ def _default_db() -> str:
     return DEFAULT_DB_URL
 
 
-@serve_app.command("run", hidden=True)
+@serve_app.command("run", hidden=True, cls=_RunCommand)
 @handles_bad_input
 def run(
-    case: Annotated[str, typer.Argument(help="Case file or packaged case name: grid and sites.")],
+    case: Annotated[
+        str,
+        typer.Argument(metavar="CASE", help="Case file or packaged case name: grid and sites."),
+    ],
     db: DbOption = "",
     host: Annotated[
         str, typer.Option(help="Address to listen on (another than 127.0.0.1 exposes it).")
