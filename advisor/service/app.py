@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
+import orjson
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.encoders import jsonable_encoder
@@ -137,6 +138,12 @@ def validation_detail(
 
 
 _bearer = HTTPBearer(auto_error=False, description="A token from `advisor serve token create`.")
+
+
+def _json(body: Any, status_code: int = 200) -> Response:
+    """A decision's answer as JSON, encoded by orjson (its values are plain JSON already:
+    ``jsonable``'s, non-finite numbers as null)."""
+    return Response(orjson.dumps(body), status_code=status_code, media_type="application/json")
 
 
 def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
@@ -305,7 +312,7 @@ def create_app(
         ``dict[str, Any]``."""
         start = time.perf_counter()
         try:
-            return JSONResponse(fn())
+            return _json(fn())
         finally:
             metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
 
@@ -319,7 +326,7 @@ def create_app(
         """:func:`timed` for a coroutine's body."""
         start = time.perf_counter()
         try:
-            return JSONResponse(await fn())
+            return _json(await fn())
         finally:
             metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
 
