@@ -265,3 +265,25 @@ def test_a_coroutine_without_a_turn_gets_the_busy_error_and_writes_nothing(servi
     asyncio.run(main())
     assert db._pending == []
     assert _count(db, DecisionRow) == 0
+
+
+def test_json_columns_round_trip_and_read_rows_with_the_old_encoders_nan(tmp_path):
+    # the JSON columns are written by orjson; a value the standard library wrote with NaN (as
+    # an older version could) is still read back, as NaN
+    import math
+
+    from sqlalchemy import text
+
+    from advisor.service import migrations
+    from advisor.service.db import Database
+
+    db = Database(f"sqlite:///{tmp_path / 'j.db'}")
+    migrations.upgrade(db.engine)
+    value = {"a": [1, 2.5, None, "x"], "b": {"c": True}}
+    assert dbmod._json_value(dbmod._json_text(value)) == value
+    with db.write() as s:
+        s.execute(text("UPDATE fleet SET margins = :m WHERE id = 1"), {"m": '[{"x": NaN}]'})
+    with db.read() as s:
+        (row,) = s.execute(select(dbmod.FleetRow)).scalars()
+        assert math.isnan(row.margins[0]["x"])
+    db.dispose()

@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import datetime as dt
+import json
 import sqlite3
 import threading
 from collections.abc import Callable, Iterator
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+import orjson
 from sqlalchemy import (
     JSON,
     DateTime,
@@ -192,6 +194,24 @@ def _sqlite_pragmas(engine: Engine) -> None:
         conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
+def _json_text(value: Any) -> str:
+    """A JSON column's text (orjson: compact, the same values as the standard library's)."""
+    return orjson.dumps(value).decode("utf-8")
+
+
+def _json_value(text: str) -> Any:
+    """A JSON column's value; a row an older version wrote with a ``NaN`` token (the standard
+    library's encoder allows it, JSON does not) is still read, by the standard library."""
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
+
+
+#: The JSON columns' encoder and decoder (every row of the audit holds several).
+_JSON_CODEC = {"json_serializer": _json_text, "json_deserializer": _json_value}
+
+
 class Database:
     """The engine of a database URL and its sessions.
 
@@ -215,10 +235,12 @@ class Database:
             if not folder.is_dir():
                 msg = f"no such folder for the database file: {folder}"
                 raise ValueError(msg)
-            self.engine = create_engine(url, connect_args={"check_same_thread": False})
+            self.engine = create_engine(
+                url, connect_args={"check_same_thread": False}, **_JSON_CODEC
+            )
             _sqlite_pragmas(self.engine)
         else:
-            self.engine = create_engine(url, pool_pre_ping=True)
+            self.engine = create_engine(url, pool_pre_ping=True, **_JSON_CODEC)
         self._reader = sessionmaker(self.engine, expire_on_commit=False)
         self._writer = sessionmaker(
             self.engine.execution_options(immediate=True), expire_on_commit=False
