@@ -50,6 +50,7 @@ def test_serve_case_listens_on_localhost_by_default(tmp_path, monkeypatch, uvico
     assert call["port"] == 8750
     assert call["workers"] == 1
     assert call["timeout_keep_alive"] == 5  # uvicorn's own default
+    assert call["access_log"] is False  # each decision is logged once, and audited
     assert call["ssl_certfile"] is None
     assert call["app"] == "advisor.service.app:app_from_env"
     # one command, no set-up: the default database is a file here, migrated
@@ -65,12 +66,13 @@ def test_serve_case_with_options(tmp_path, monkeypatch, uvicorn_calls):
     db = f"sqlite:///{tmp_path / 'x.db'}"
     args = [str(sh.case_path()), "--db", db, "--host", "0.0.0.0", "--port", "9001"]
     args += ["--tls-cert", str(cert), "--tls-key", str(key), "--workers", "2", "--private"]
-    args += ["--keep-alive", "75"]
+    args += ["--keep-alive", "75", "--access-log"]
     res = runner.invoke(cli.serve_app, args)
     assert res.exit_code == 0, res.output
     (call,) = uvicorn_calls
     assert (call["host"], call["port"], call["workers"]) == ("0.0.0.0", 9001, 2)
     assert call["timeout_keep_alive"] == 75
+    assert call["access_log"] is True
     assert (call["ssl_certfile"], call["ssl_keyfile"]) == (str(cert), str(key))
     # what the workers' factory reads
     import os

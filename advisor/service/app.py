@@ -155,6 +155,7 @@ def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
 def _log_decision(out: dict[str, Any], actor: Actor) -> None:
     """One line per decision (its id, outcome, job and who asked; never a token)."""
     binding = out.get("binding") or {}
+    margin = binding.get("margin_mhz")
     log.info(
         "decision %s%s: %s %s by %s (binding %s at %s, margin %s mHz)",
         out.get("decision_id"),
@@ -164,7 +165,7 @@ def _log_decision(out: dict[str, Any], actor: Actor) -> None:
         actor.name,
         binding.get("mode"),
         binding.get("area"),
-        binding.get("margin_mhz"),
+        "-" if margin is None else f"{margin:.4g}",
     )
 
 

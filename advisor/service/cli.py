@@ -4,6 +4,7 @@
 
     advisor serve CASE [--db URL] [--host 127.0.0.1] [--port 8750] [--tls-cert F --tls-key F]
                        [--workers N] [--keep-alive S] [--private] [--k8s-webhook-open]
+                       [--access-log]
     advisor serve token create --role R [--name N] [--db URL]
     advisor serve export --csv FILE [--since ISO] [--db URL]
 
@@ -143,6 +144,13 @@ def run(
     k8s_webhook_open: Annotated[
         bool, typer.Option(help="The Kubernetes webhooks take requests without a token.")
     ] = False,
+    access_log: Annotated[
+        bool,
+        typer.Option(
+            help="Log every request (uvicorn's access log). Off by default: each decision is "
+            "logged once and recorded in the audit."
+        ),
+    ] = False,
 ) -> None:
     """Serve CASE's grid: admissions, releases, the fleet, the audit."""
     import uvicorn
@@ -181,6 +189,7 @@ def run(
         port=port,
         workers=workers,
         timeout_keep_alive=keep_alive,
+        access_log=access_log,
         ssl_certfile=str(tls_cert) if tls_cert else None,
         ssl_keyfile=str(tls_key) if tls_key else None,
     )
