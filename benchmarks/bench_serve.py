@@ -9,25 +9,33 @@ token. Then, in order:
 
 1. *fleet*: ``--fleet`` jobs (default 100, each 100 H100 at ohio, T = 2 s, d = 0.8, fixed,
    ``min_gpus = gpus``) are admitted one after the other; every one must be admitted (not timed).
-2. *burst*: ``--admissions`` requests (default 600) from ``--concurrency`` client threads
-   (default 8), each thread with its own HTTP/1.1 keep-alive connection. Every request is a
-   fixed-schedule admission with a new idempotency key; every ``--defer-every``-th one (default
-   0: none) asks for 10⁶ GPUs with ``min_gpus = gpus``, which the grid cannot hold, so it is
-   deferred; the others ask for 100 GPUs and are admitted. After each admission the thread
-   releases one running job (``DELETE /v1/jobs/{id}``, the oldest of the fleet first), so the
-   fleet stays at ``--fleet`` jobs ± the threads in flight. Each request's latency is the wall
-   time from sending it to its whole answer (``time.perf_counter`` around ``httpx``'s call).
-3. *baseline*: the same number of ``GET /healthz`` from the same threads: the server's and the
-   client's own cost per request on this machine now (the admission's work is the difference).
+2. *rounds*: ``--rounds`` times (default 5), a burst and its baseline:
+
+   - *burst*: ``--admissions`` requests (default 600) from ``--concurrency`` client threads
+     (default 8), each thread with its own HTTP/1.1 keep-alive connection (the standard
+     library's ``http.client``, lighter on the shared cores than ``httpx``: ``--client``).
+     Every request is a fixed-schedule admission with a new idempotency key; every
+     ``--defer-every``-th one (default 0: none) asks for 10⁶ GPUs with ``min_gpus = gpus``,
+     which the grid cannot hold, so it is deferred; the others ask for 100 GPUs and are
+     admitted. After each admission the thread releases one running job (``DELETE
+     /v1/jobs/{id}``, the oldest of the fleet first), so the fleet stays at ``--fleet`` jobs ±
+     the threads in flight. Each request's latency is the wall time from sending it to its
+     whole answer (``time.perf_counter`` around the call). The server's CPU time (user and
+     system, all its processes, from ``/proc``) is read around the burst.
+   - *baseline*: the same number of ``GET /healthz`` from the same threads: the server's and
+     the client's own cost per request on this machine now.
+   - Before the burst, a fixed pure-Python loop is timed in the benchmark's process
+     (``calibration_loop_ms``): the speed of a core at that moment. These machines are shared;
+     that speed moves by up to 2x from one minute to the next, and the rates with it.
 
 *Admissions per second* is the count of admission answers over the burst's wall time (the
 releases between them included: the rate a scheduler sees while the fleet turns over); the
 latency percentiles (p50, p90, p99, max) are over the admissions alone, by outcome too. The
 goal (issue 19, item 7) is at least ``--goal-rate`` (default 200) admissions per second with a
-p99 of at most ``--goal-p99-ms`` (default 50 ms) on SQLite for a 100-job fleet. The machine has
-2 cores shared with other work (the client threads among it): the load average is recorded
-before and after the run, and the ratio of the burst's rate to the baseline's, which the
-machine's load moves less than either figure.
+p99 of at most ``--goal-p99-ms`` (default 50 ms) on SQLite for a 100-job fleet; it is judged on
+the round of median rate, and the rounds that meet it are counted. Beside the rates: the
+server's CPU milliseconds per admission and release (the figure the machine's load moves
+least), the ratio of the burst's rate to the baseline's, and the load average.
 
 Any answer other than 200 (or a deferred admission where an admit was meant, or the reverse)
 stops the benchmark with an error before anything is written.
@@ -40,10 +48,12 @@ From the repository root, in the venv with ``advisor[serve]``::
     python benchmarks/bench_serve.py --defer-every 10 --out /tmp/serve-defer.json
     python benchmarks/bench_serve.py --db postgresql+psycopg://postgres@127.0.0.1:55432/advisor
 
-Options: ``--fleet`` (100), ``--admissions`` (600), ``--concurrency`` (8), ``--defer-every``
-(0), ``--workers`` (1, uvicorn's worker processes), ``--db`` (an SQLite file in a temporary
-folder), ``--goal-rate`` (200 /s), ``--goal-p99-ms`` (50 ms), ``--out`` (default
-``benchmarks/results/serve.json``). A table is printed.
+Options: ``--fleet`` (100), ``--admissions`` (600 a round), ``--rounds`` (5),
+``--concurrency`` (8), ``--defer-every`` (0), ``--workers`` (1, uvicorn's worker processes),
+``--db`` (an SQLite file in a temporary folder), ``--client`` (``stdlib``: http.client;
+``httpx``), ``--access-log`` (the server's, off), ``--goal-rate`` (200 /s), ``--goal-p99-ms``
+(50 ms), ``--out`` (default ``benchmarks/results/serve.json``). A table is printed, a row a
+round; the goal is judged on the round of median rate.
 """
 
 from __future__ import annotations
@@ -352,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--db", default=None)
     p.add_argument("--client", choices=sorted(CLIENTS), default="stdlib")
+    p.add_argument("--access-log", action="store_true", help="the server's access log on")
     p.add_argument("--goal-rate", type=float, default=200.0)
     p.add_argument("--goal-p99-ms", type=float, default=50.0)
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "serve.json")
@@ -362,7 +373,13 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-serve-") as tmp:
         db_url = args.db or f"sqlite:///{Path(tmp) / 'serve.db'}"
         tokens = sp.prepare_database(db_url)
-        server = sp.Server(db_url, tokens, Path(tmp) / "server.log", workers=args.workers)
+        server = sp.Server(
+            db_url,
+            tokens,
+            Path(tmp) / "server.log",
+            workers=args.workers,
+            extra_args=("--access-log",) if args.access_log else (),
+        )
         server.start()
         try:
             running = deque(fill_fleet(server, args.fleet, args.client))
@@ -386,6 +403,7 @@ def main(argv: list[str] | None = None) -> int:
             "defer_every": args.defer_every,
             "workers": args.workers,
             "client": args.client,
+            "access_log": args.access_log,
             "goal_admissions_per_s": args.goal_rate,
             "goal_p99_ms": args.goal_p99_ms,
         },
