@@ -132,7 +132,7 @@ def _grid(case: Case) -> _Grid:
 #: Each job's line key, by the job object (:func:`_line_key`): the job is kept in its entry, so
 #: its ``id`` cannot be reused by another object while the entry lives.
 _LINE_KEYS: OrderedDict[int, tuple[Job, tuple]] = OrderedDict()
-_LINE_KEYS_KEPT = 16_384
+_LINE_KEYS_KEPT = 4096
 
 
 def _line_key(job: Job) -> tuple:
@@ -147,6 +147,7 @@ def _line_key(job: Job) -> tuple:
     """
     got = _LINE_KEYS.get(id(job))
     if got is not None and got[0] is job:
+        _LINE_KEYS.move_to_end(id(job))  # the running fleet's jobs stay, the trials age out
         return got[1]
     smoothing = None if job.power_smoothing is None else job.power_smoothing.model_dump_json()
     key = (job.site, job.gpu_model, job.requested_period_s, job.requested_duty, smoothing)

@@ -546,7 +546,7 @@ def simulate(
     t, u, du = _modal_input(study, case, end, ramp_s, comm_power_w, soft_start_s)
     rows, traces = [], {}
     # the least planning limit (planning_limit_mhz); exactly the study's with no margin
-    limit = study.limit_hz - (float(case.max_deviation_mhz) - planning_limit_mhz(case)) * 1e-3
+    limit = study.limit_hz - (float(case.max_deviation_mhz) - planning_limit_mhz(case)) / 1e3
     for k, mode in enumerate(grid.mode_names):
         wk = 2.0 * math.pi * grid.frequency_hz[k]
         zeta = float(grid.damping_ratio[k])

@@ -7,6 +7,8 @@ so that what one transaction holds does not depend on the threads' timing.
 from __future__ import annotations
 
 import asyncio
+import json
+import logging
 import threading
 from collections import Counter
 
@@ -236,15 +238,24 @@ def test_threads_and_coroutines_racing_for_the_last_margin_admit_exactly_k(servi
             results.append(out["outcome"])
 
     async def main():
-        threads = [threading.Thread(target=thread, args=(b,)) for b in bodies[:25]]
-        for t in threads:
-            t.start()
-        outs = await asyncio.gather(*(db.abatched(_admit_op(case, b)) for b in bodies[25:]))
+        db._local_writer.acquire()  # a batch under way: all 50 queue behind it, then one batch
+        try:
+            threads = [threading.Thread(target=thread, args=(b,)) for b in bodies[:25]]
+            for t in threads:
+                t.start()
+            tasks = [asyncio.create_task(db.abatched(_admit_op(case, b))) for b in bodies[25:]]
+            await _queued(db, 50)
+        finally:
+            db._local_writer.release()
+        outs = await asyncio.gather(*tasks)
         for t in threads:
             t.join()
         return [o["outcome"] for o in outs]
 
+    before = (db.batches, db.batched_writes)
     results += asyncio.run(main())
+    # one transaction held the threads' and the coroutines' writes together
+    assert (db.batches, db.batched_writes) == (before[0] + 1, before[1] + 50)
     assert Counter(results) == {"admit": k, "defer": 50 - k}
     assert _count(db, JobRow) == k
     assert _count(db, DecisionRow) == 50
@@ -287,3 +298,102 @@ def test_json_columns_round_trip_and_read_rows_with_the_old_encoders_nan(tmp_pat
         (row,) = s.execute(select(dbmod.FleetRow)).scalars()
         assert math.isnan(row.margins[0]["x"])
     db.dispose()
+
+
+def test_an_abandoned_coroutine_withdraws_its_write_unless_a_batch_has_taken_it(service, caplog):
+    db, case = service
+    caplog.set_level(logging.INFO, logger="advisor.service")
+
+    async def main():
+        db._local_writer.acquire()
+        try:
+            early = asyncio.create_task(db.abatched(_admit_op(case, sh.body("w", name="w"))))
+            await _queued(db, 1)
+            early.cancel()  # still queued: withdrawn, nothing written
+            with pytest.raises(asyncio.CancelledError):
+                await early
+            assert db._pending == []
+        finally:
+            db._local_writer.release()
+        # taken by a batch, then abandoned: the batch commits it and says so in the log
+        started = threading.Event()
+        go_on = threading.Event()
+
+        def slow(s):
+            started.set()
+            go_on.wait(10)
+            return admission.admit(s, case, sh.body("t", name="t"), ACTOR)
+
+        late = asyncio.create_task(db.abatched(slow))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        late.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await late
+        go_on.set()
+        for _ in range(500):  # the batch ends in the writer thread; its log line follows
+            if "after its request was abandoned" in caplog.text:
+                break
+            await asyncio.sleep(0.01)
+
+    asyncio.run(main())
+    with db.read() as s:
+        assert [r.job_id for r in s.execute(select(JobRow)).scalars()] == ["t"]
+        assert [r.idempotency_key for r in s.execute(select(DecisionRow)).scalars()] == ["t"]
+    assert "admit t, committed after its request was abandoned" in caplog.text
+
+
+def test_a_waker_that_fails_does_not_strand_the_rest_of_its_batch(service, caplog):
+    db, case = service
+    woken: list[int] = []
+
+    def broken():
+        raise RuntimeError("event loop is closed")
+
+    batch = [_admission(case, sh.body(f"k{i}", name=f"j{i}")) for i in range(3)]
+    batch[0].on_done = broken
+    batch[1].on_done = lambda: woken.append(1)
+    batch[2].on_done = lambda: woken.append(2)
+    db._commit(batch)
+    assert all(e.done for e in batch)
+    assert woken == [1, 2]
+    assert "could not wake the request of a finished write" in caplog.text
+    assert _count(db, JobRow) == 3
+
+
+def test_no_write_is_taken_once_the_database_is_disposed(tmp_path):
+    app = create_app(sh.CASE, f"sqlite:///{tmp_path / 'd.db'}")
+    db, case = app.state.db, app.state.case
+
+    async def main():
+        out = await db.abatched(_admit_op(case, sh.body("a", name="a")))
+        db.dispose()
+        with pytest.raises(RuntimeError, match="disposed"):
+            await db.abatched(_admit_op(case, sh.body("b", name="b")))
+        return out
+
+    assert asyncio.run(main())["outcome"] == "admit"
+    assert db._pending == []
+
+
+def test_a_row_written_the_old_way_replays_the_same_answer(service):
+    # rows written before the decision row was written once kept decision_id and created_at
+    # inside the stored response too; a replay of such a row gives the answer first given
+    db, case = service
+    body = sh.body("old", name="old")
+    first = db.batched(_admit_op(case, body))
+    with db.write() as s:
+        row = s.get(DecisionRow, first["decision_id"])
+        row.response = {k: v for k, v in first.items() if k != "replayed"}  # the old layout
+    again = db.batched(_admit_op(case, body))
+    assert again == {**first, "replayed": True}
+
+
+def test_json_text_takes_what_the_standard_library_took():
+    import numpy as np
+
+    value = {"f": np.float64(1.5), "i": np.int64(3), "b": np.bool_(True), 7: "seven"}
+    assert json.loads(dbmod._json_text(value)) == {"f": 1.5, "i": 3, "b": True, "7": "seven"}
+    big = {"n": 2**70}  # beyond orjson's 64 bits: the standard library's encoder
+    assert json.loads(dbmod._json_text(big)) == big
+    assert json.loads(dbmod._json_text({"x": float("nan")})) == {"x": None}

@@ -170,7 +170,7 @@ def test_fifty_racing_requests_for_the_last_margin_admit_exactly_k(live):
         decisions = client.get("/v1/decisions").json()
         assert len(decisions) == 50
     log = live._log_text_all()
-    assert "POST /v1/admissions" in log  # the access log is on, and carries no token
+    assert "POST /v1/admissions" not in log  # uvicorn's access log is off unless --access-log
     assert log.count("by slurm-1 (binding") == 50  # one line per decision
     assert all(t not in log for t in (live.tokens.viewer, live.tokens.scheduler))
 

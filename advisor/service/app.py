@@ -18,7 +18,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
-import orjson
 from fastapi import Depends, FastAPI, HTTPException, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.encoders import jsonable_encoder
@@ -36,7 +35,7 @@ from ..errors import CaseError
 from . import admit as admission
 from . import audit, migrations
 from .auth import Actor, TokenCache, may, verify_token
-from .db import DEFAULT_DB_URL, Database, JobRow, fleet_row, lock_fleet
+from .db import DEFAULT_DB_URL, Database, JobRow, fleet_row, json_bytes, lock_fleet
 from .metrics import Metrics
 from .status import render_status, status_data
 
@@ -141,9 +140,9 @@ _bearer = HTTPBearer(auto_error=False, description="A token from `advisor serve 
 
 
 def _json(body: Any, status_code: int = 200) -> Response:
-    """A decision's answer as JSON, encoded by orjson (its values are plain JSON already:
-    ``jsonable``'s, non-finite numbers as null)."""
-    return Response(orjson.dumps(body), status_code=status_code, media_type="application/json")
+    """A decision's answer as JSON (:func:`advisor.service.db.json_bytes`: orjson; its values
+    are plain JSON already, ``jsonable``'s, non-finite numbers as null)."""
+    return Response(json_bytes(body), status_code=status_code, media_type="application/json")
 
 
 def _case_with_jobs(case: Case, jobs: list[dict[str, Any]]) -> Case:
@@ -295,7 +294,7 @@ def create_app(
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, err: RequestValidationError) -> JSONResponse:
         route = getattr(request.scope.get("route"), "path", None)
-        # the loader validates a case (about 10 ms): off the event loop
+        # the loader re-checks the job against the whole case (0.05-0.2 ms here): off the loop
         detail = await run_in_threadpool(validation_detail, case, route, err)
         return JSONResponse({"detail": detail}, status_code=422)
 

@@ -26,6 +26,7 @@ import asyncio
 import contextlib
 import datetime as dt
 import json
+import logging
 import sqlite3
 import threading
 from collections.abc import Callable, Iterator
@@ -53,6 +54,8 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 from sqlalchemy.types import TypeDecorator
 
 T = TypeVar("T")
+
+log = logging.getLogger("advisor.service")
 
 __all__ = [
     "DEFAULT_DB_URL",
@@ -194,9 +197,27 @@ def _sqlite_pragmas(engine: Engine) -> None:
         conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
 
+#: orjson's options for the columns and answers: numpy values and non-str keys as the
+#: standard library's encoder took them.
+ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
+def json_bytes(value: Any) -> bytes:
+    """``value`` as JSON (orjson, compact). Non-finite numbers are written as null (JSON has
+    none; the values here have been through ``jsonable``, which does the same); a value orjson
+    does not take (an integer beyond 64 bits, an unknown type) goes through ``jsonable`` and
+    the standard library's encoder, so nothing it wrote before is refused now."""
+    try:
+        return orjson.dumps(value, option=ORJSON_OPTIONS)
+    except TypeError:
+        from ..jsonable import jsonable
+
+        return json.dumps(jsonable(value), default=str).encode("utf-8")
+
+
 def _json_text(value: Any) -> str:
-    """A JSON column's text (orjson: compact, the same values as the standard library's)."""
-    return orjson.dumps(value).decode("utf-8")
+    """A JSON column's text (:func:`json_bytes`)."""
+    return json_bytes(value).decode("utf-8")
 
 
 def _json_value(text: str) -> Any:
@@ -261,6 +282,7 @@ class Database:
         # abatched's one writer thread (made on first use) and whether a drain is queued on it
         self._drainer: ThreadPoolExecutor | None = None
         self._drain_queued = False
+        self._closed = False
 
     @contextlib.contextmanager
     def read(self) -> Iterator[Session]:
@@ -342,11 +364,16 @@ class Database:
         in the order they came), so the event loop reads further requests meanwhile, and the
         writes that arrive during one batch's transaction form the next.
 
+        A waiter cancelled (its request abandoned, a shutdown) withdraws its write if no batch
+        has taken it yet, so nothing is written; a write a batch has taken is committed or
+        fails as its batch does, and its outcome is logged then (the audit has it, and a retry
+        with its idempotency key returns it).
+
         Raises
         ------
         Exception
             As :meth:`batched`; an ``OperationalError`` when the writer's turn does not come
-            within the busy timeout.
+            within the busy timeout; ``RuntimeError`` once the database is disposed.
         """
         loop = asyncio.get_running_loop()
         done = loop.create_future()
@@ -356,6 +383,9 @@ class Database:
 
         mine = _Pending(op, on_done=wake)
         with self._pending_lock:
+            if self._closed:
+                msg = "the database is disposed: no more writes"
+                raise RuntimeError(msg)
             self._pending.append(mine)
             queue = not self._drain_queued
             self._drain_queued = True
@@ -363,21 +393,39 @@ class Database:
                 self._drainer = ThreadPoolExecutor(1, thread_name_prefix="advisor-writer")
             drainer = self._drainer
         if queue:
-            drainer.submit(self._drain)
-        await done
+            try:
+                drainer.submit(self._drain).add_done_callback(_log_failure)
+            except RuntimeError:  # shut down meanwhile: withdrawn, the queue left drainable
+                with self._pending_lock:
+                    self._pending = [e for e in self._pending if e is not mine]
+                    self._drain_queued = False
+                raise
+        try:
+            await asyncio.shield(done)
+        except asyncio.CancelledError:
+            with self._pending_lock:
+                if any(e is mine for e in self._pending):  # not taken: withdrawn
+                    self._pending = [e for e in self._pending if e is not mine]
+                    raise
+            done.add_done_callback(lambda _: _log_orphan(mine))
+            raise
         return mine.outcome()
 
     def _drain(self) -> None:
-        """The writer thread's turn: commit every write pending, in one transaction."""
+        """The writer thread's turn: commit every write pending, in one transaction.
+
+        When the turn does not come within the busy timeout, every coroutine's write pending
+        then fails with the busy error (503, retry with the same key), also one queued a moment
+        before; the threads' writes wait on their own timeouts."""
         lock = self._local_writer
         if not lock.acquire(timeout=SQLITE_BUSY_TIMEOUT_MS / 1000):
-            with self._pending_lock:  # no turn: the coroutines' writes fail, the rest wait on
+            with self._pending_lock:
                 waiting = [e for e in self._pending if e.on_done is not None]
                 self._pending = [e for e in self._pending if e.on_done is None]
                 self._drain_queued = False
             for entry in waiting:
                 entry.error, entry.done = _no_turn(), True
-                entry.on_done()
+            _notify(waiting)
             return
         try:
             with self._pending_lock:
@@ -411,14 +459,16 @@ class Database:
         finally:
             for entry in batch:
                 entry.done = True
-                if entry.on_done is not None:
-                    entry.on_done()
+            _notify(batch)  # every entry done first: a failing waker cannot strand the rest
 
     def dispose(self) -> None:
-        """Close the engine's connections (and the writer thread, once its batch is done)."""
-        if self._drainer is not None:
-            self._drainer.shutdown(wait=True)
-            self._drainer = None
+        """Close the engine's connections, after the writer thread's last batch (no write is
+        taken after this: :meth:`abatched` raises)."""
+        with self._pending_lock:
+            self._closed = True
+            drainer, self._drainer = self._drainer, None
+        if drainer is not None:
+            drainer.shutdown(wait=True)
         self.engine.dispose()
 
 
@@ -431,6 +481,38 @@ def _no_turn() -> OperationalError:
         sqlite3.OperationalError(
             f"database is locked: no turn to write in {SQLITE_BUSY_TIMEOUT_MS} ms"
         ),
+    )
+
+
+def _notify(entries: list[_Pending]) -> None:
+    """Call each done entry's waker; one that fails (its event loop closed) is logged and the
+    others still called."""
+    for entry in entries:
+        if entry.on_done is None:
+            continue
+        try:
+            entry.on_done()
+        except Exception:
+            log.exception("could not wake the request of a finished write")
+
+
+def _log_failure(future) -> None:
+    """The writer thread's run, if it raised (else nothing): logged, never lost."""
+    if not future.cancelled() and future.exception() is not None:
+        log.error("the writer thread failed", exc_info=future.exception())
+
+
+def _log_orphan(entry: _Pending) -> None:
+    """A write whose request was abandoned after a batch took it: what became of it."""
+    if entry.error is not None:
+        log.warning("an abandoned request's write failed: %s", type(entry.error).__name__)
+        return
+    value = entry.value if isinstance(entry.value, dict) else {}
+    log.info(
+        "decision %s: %s %s, committed after its request was abandoned",
+        value.get("decision_id", "-"),
+        value.get("outcome", "released" if value.get("released") else "-"),
+        value.get("job_id") or "-",
     )
 
 
