@@ -397,3 +397,35 @@ def test_json_text_takes_what_the_standard_library_took():
     big = {"n": 2**70}  # beyond orjson's 64 bits: the standard library's encoder
     assert json.loads(dbmod._json_text(big)) == big
     assert json.loads(dbmod._json_text({"x": float("nan")})) == {"x": None}
+
+
+def test_a_fleet_changed_by_another_process_is_read_again_reusing_unchanged_jobs(service):
+    # another process (simulated by SQL on the same file) resizes one running job and bumps
+    # the fleet's version: this process reads the fleet again; the changed job is validated
+    # anew from its new data, the unchanged ones are the very Jobs it had
+    from sqlalchemy import text
+
+    from advisor.service.db import lock_fleet
+
+    db, case = service
+    for name in ("a", "b", "c"):
+        db.batched(_admit_op(case, sh.body(name, name=name, gpus=10)))
+    bump = text("UPDATE fleet SET version = version + 1 WHERE id = 1")
+    with db.write() as s:
+        s.execute(bump)  # another process wrote: this one reads the fleet (and keeps its data)
+    with db.write() as s:
+        before = admission.fleet_jobs(s, lock_fleet(s))
+    with db.write() as s:
+        row = s.get(JobRow, "b")
+        s.execute(
+            text("UPDATE jobs SET job = :j WHERE job_id = 'b'"),
+            {"j": json.dumps({**row.job, "gpus": 7, "min_gpus": 7})},
+        )
+        s.execute(bump)
+    with db.write() as s:
+        after = admission.fleet_jobs(s, lock_fleet(s))
+    assert [j.name for j in after] == ["a", "b", "c"]
+    assert [j.gpus for j in after] == [10, 7, 10]
+    assert after[0] is before[0]
+    assert after[2] is before[2]
+    assert after[1] is not before[1]

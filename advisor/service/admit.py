@@ -132,6 +132,8 @@ def running_jobs(session: Session) -> list[tuple[JobRow, Job]]:
     return [(row, Job.model_validate(row.job)) for row in rows]
 
 
+_JOBS_TABLE = JobRow.__table__
+
 #: Cases at a scenario, kept by (case, values): the library keeps its per-case work (the grid,
 #: each job's lines) by the case object, so the same hour must give the same object.
 _SCENARIO_CASES: OrderedDict[tuple[int, str], tuple[Case, Case]] = OrderedDict()
@@ -144,14 +146,38 @@ _SCENARIO_CASES_KEPT = 4
 _FLEET_JOBS: dict[str, tuple[tuple[int, Any], list[Job]]] = {}
 
 
+#: Each running job last read from a database, with the stored data it was validated from
+#: (by the database's URL, then the job's id): a job whose stored data is unchanged is the same
+#: Job, so a process that finds the fleet changed by another (a second worker, a replica)
+#: validates only the jobs that changed.
+_FLEET_SOURCES: dict[str, dict[str, tuple[dict[str, Any], Job]]] = {}
+
+_RUNNING = select(_JOBS_TABLE.c.job_id, _JOBS_TABLE.c.job).order_by(
+    _JOBS_TABLE.c.admitted_at, _JOBS_TABLE.c.job_id
+)
+
+
 def fleet_jobs(session: Session, fleet) -> list[Job]:
-    """The running jobs at the locked ``fleet`` row's state, in the order admitted."""
+    """The running jobs at the locked ``fleet`` row's state, in the order admitted.
+
+    Kept per state of the fleet row; at a new state (another process wrote) the jobs are read
+    again, and each one's stored data compared with what its Job was validated from: equal
+    data, the same Job (validation is a function of the data); other data, validated anew.
+    """
     where = str(session.get_bind().url)
     state = (fleet.version, fleet.updated_at)
     kept = _FLEET_JOBS.get(where)
     if kept is not None and kept[0] == state:
         return list(kept[1])
-    jobs = [j for _, j in running_jobs(session)]
+    known = _FLEET_SOURCES.get(where, {})
+    jobs: list[Job] = []
+    sources: dict[str, tuple[dict[str, Any], Job]] = {}
+    for job_id, data in session.connection().execute(_RUNNING):
+        got = known.get(job_id)
+        job = got[1] if got is not None and got[0] == data else Job.model_validate(data)
+        jobs.append(job)
+        sources[job_id] = (data, job)
+    _FLEET_SOURCES[where] = sources
     _FLEET_JOBS[where] = (state, jobs)
     return list(jobs)
 
