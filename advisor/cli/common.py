@@ -199,6 +199,12 @@ class OptFormat(str, enum.Enum):
     json = "json"
 
 
+#: The ``--format`` option of the commands that print a table or JSON.
+FormatOption = Annotated[
+    OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
+]
+
+
 def _fmt(value: float, digits: int = 1, thousands: bool = False) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "—"

@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from ..errors import CaseError
-from .common import OptFormat, _console, handles_bad_input
+from .common import FormatOption, OptFormat, _console, handles_bad_input
 
 
 @handles_bad_input
@@ -24,9 +24,7 @@ def modes_command(
     dyr: Annotated[
         str | None, typer.Option("--dyr", metavar="FILE", help="PSS/E dyr file beside a raw file.")
     ] = None,
-    fmt: Annotated[
-        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
-    ] = OptFormat.table,
+    fmt: FormatOption = OptFormat.table,
     write_case: Annotated[
         str | None,
         typer.Option(

@@ -14,6 +14,7 @@ from ..errors import CaseError
 from .common import (
     DEFAULT_FLEET,
     CaseArgument,
+    FormatOption,
     MarginShareOption,
     OptFormat,
     _console,
@@ -198,9 +199,7 @@ def _print_optimize_table(result) -> None:
 @handles_bad_input
 def optimize_command(
     case: CaseArgument = DEFAULT_FLEET,
-    fmt: Annotated[
-        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
-    ] = OptFormat.table,
+    fmt: FormatOption = OptFormat.table,
     time_limit: Annotated[
         float | None,
         typer.Option(

@@ -14,6 +14,7 @@ from ..errors import CaseError
 from .common import (
     DEFAULT_CASE,
     CaseArgument,
+    FormatOption,
     OptFormat,
     _check_figure_path,
     _console,
@@ -33,9 +34,7 @@ def simulate_command(
         float | None,
         typer.Option("--duration", metavar="SECONDS", min=1.0, help="Simulated time, s."),
     ] = None,
-    fmt: Annotated[
-        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
-    ] = OptFormat.table,
+    fmt: FormatOption = OptFormat.table,
     ramp: Annotated[
         float,
         typer.Option(

@@ -15,6 +15,7 @@ from rich.table import Table
 from ..errors import CaseError
 from .common import (
     CaseArgument,
+    FormatOption,
     MarginShareOption,
     OptFormat,
     _console,
@@ -78,9 +79,7 @@ def sweep_command(
             "--share", metavar="SHARE", min=0.0, help="Share of inertia replaced per step."
         ),
     ] = 0.02,
-    fmt: Annotated[
-        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
-    ] = OptFormat.table,
+    fmt: FormatOption = OptFormat.table,
     out: Annotated[
         str | None,
         typer.Option(

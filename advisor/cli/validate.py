@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from ..errors import CaseError
-from .common import OptFormat, _console, _fmt, handles_bad_input
+from .common import FormatOption, OptFormat, _console, _fmt, handles_bad_input
 
 
 @handles_bad_input
@@ -30,9 +30,7 @@ def validate_command(
             help="Iteration periods to simulate, s (1,2.5,4 or repeat).",
         ),
     ],
-    fmt: Annotated[
-        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
-    ] = OptFormat.table,
+    fmt: FormatOption = OptFormat.table,
     harmonics: Annotated[
         int | None,
         typer.Option("--harmonics", metavar="N", min=1, help="Lines compared (the case's)."),

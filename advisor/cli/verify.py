@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from .common import OptFormat, _console, _fmt, handles_bad_input
+from .common import FormatOption, OptFormat, _console, _fmt, handles_bad_input
 
 
 def _print_verify_table(result) -> None:
@@ -100,9 +100,7 @@ def verify_command(
         str, typer.Option("--case", metavar="CASE", help="Case file or packaged case name.")
     ],
     job: Annotated[str, typer.Option("--job", metavar="NAME", help="The job's name in the case.")],
-    fmt: Annotated[
-        OptFormat, typer.Option("--format", "-f", metavar="[table|json]", help="Output format.")
-    ] = OptFormat.table,
+    fmt: FormatOption = OptFormat.table,
     gpus_in_trace: Annotated[
         int | None,
         typer.Option(

@@ -39,6 +39,7 @@ __all__ = [
     "release",
     "resize",
     "running_jobs",
+    "running_rows",
     "scenario_case",
     "set_scenario",
 ]
@@ -126,10 +127,15 @@ def checked_job(case: Case, job: dict[str, Any], prefix: tuple[str, ...] = ("bod
         raise AdmitError(422, case_error_detail(err, prefix)) from None
 
 
+def running_rows(session: Session) -> list[JobRow]:
+    """The running fleet's rows, in the order admitted (for listing: no job validated)."""
+    query = select(JobRow).order_by(JobRow.admitted_at, JobRow.job_id)
+    return list(session.execute(query).scalars())
+
+
 def running_jobs(session: Session) -> list[tuple[JobRow, Job]]:
     """The running fleet: each row with its job, in the order admitted."""
-    rows = session.execute(select(JobRow).order_by(JobRow.admitted_at, JobRow.job_id)).scalars()
-    return [(row, Job.model_validate(row.job)) for row in rows]
+    return [(row, Job.model_validate(row.job)) for row in running_rows(session)]
 
 
 _JOBS_TABLE = JobRow.__table__

@@ -316,9 +316,14 @@ def create_app(
         finally:
             metrics.latency_s.labels(kind).observe(time.perf_counter() - start)
 
+    def admit_op(body: dict[str, Any], actor: Actor) -> Callable[[Any], dict[str, Any]]:
+        """The admission's write, its job checked against the schema first (before the
+        fleet's lock: it reads no fleet)."""
+        job = admission.checked_job(case, body["job"])
+        return lambda s: admission.admit(s, case, body, actor, job=job)
+
     def do_admit(body: dict[str, Any], actor: Actor) -> dict[str, Any]:
-        job = admission.checked_job(case, body["job"])  # before the lock: it reads no fleet
-        out = db.batched(lambda s: admission.admit(s, case, body, actor, job=job))
+        out = db.batched(admit_op(body, actor))
         _log_decision(out, actor)
         return out
 
@@ -342,8 +347,7 @@ def create_app(
         }
 
         async def run() -> dict[str, Any]:
-            job = admission.checked_job(case, data["job"])  # before the lock: no fleet read
-            out = await db.abatched(lambda s: admission.admit(s, case, data, actor, job=job))
+            out = await db.abatched(admit_op(data, actor))
             _log_decision(out, actor)
             return out
 
@@ -386,7 +390,7 @@ def create_app(
     def get_jobs(actor: Actor = reader) -> list[dict[str, Any]]:
         """The running jobs, as they run."""
         with db.read() as s:
-            return [job_json(row) for row, _ in admission.running_jobs(s)]
+            return [job_json(row) for row in admission.running_rows(s)]
 
     @app.get("/v1/jobs/{job_id:path}", tags=["fleet"])
     def get_job(job_id: str, actor: Actor = reader) -> dict[str, Any]:
@@ -404,7 +408,7 @@ def create_app(
             fleet = fleet_row(s)
             return {
                 "margins": fleet.margins,
-                "jobs": [job_json(row) for row, _ in admission.running_jobs(s)],
+                "jobs": [job_json(row) for row in admission.running_rows(s)],
                 "scenario": fleet.scenario or {},
                 "version": fleet.version,
                 "case_hash": case_hash,
@@ -413,7 +417,7 @@ def create_app(
     def fleet_case(use_requests: bool) -> Case:
         with db.read() as s:
             fleet = fleet_row(s)
-            rows = [row for row, _ in admission.running_jobs(s)]
+            rows = admission.running_rows(s)
             scenario = fleet.scenario
         if not rows:
             raise HTTPException(409, "no job is running: nothing to plan or report")

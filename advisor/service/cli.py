@@ -168,9 +168,9 @@ def run(
     loaded = load_case(case)
     database = _database(db)
     with database.read() as s:  # the running jobs still fit this case (before any worker)
-        from .admit import running_jobs
+        from .admit import running_rows
 
-        service_app._check_running(loaded, [row.job for row, _ in running_jobs(s)])
+        service_app._check_running(loaded, [row.job for row in running_rows(s)])
     database.dispose()
     source = Path(case)
     os.environ[service_app.ENV_CASE] = str(source.resolve()) if source.is_file() else case

@@ -346,11 +346,7 @@ class Database:
             lock.acquire()  # a batch under way holds it: its answer comes as that batch ends
         try:
             if not mine.done:  # no other thread took it: this one commits what is pending
-                with self._pending_lock:
-                    batch, self._pending = self._pending, []
-                self.batches += 1
-                self.batched_writes += len(batch)
-                self._commit(batch)
+                self._commit_pending()
         finally:
             lock.release()
         return mine.outcome()
@@ -428,15 +424,20 @@ class Database:
             _notify(waiting)
             return
         try:
-            with self._pending_lock:
-                batch, self._pending = self._pending, []
-                self._drain_queued = False
-            if batch:
-                self.batches += 1
-                self.batched_writes += len(batch)
-                self._commit(batch)
+            self._commit_pending()
         finally:
             lock.release()
+
+    def _commit_pending(self) -> None:
+        """Holding the writer's turn: every write pending, in one transaction (counted for
+        ``/metrics``); a drain queued meanwhile then finds nothing."""
+        with self._pending_lock:
+            batch, self._pending = self._pending, []
+            self._drain_queued = False
+        if batch:
+            self.batches += 1
+            self.batched_writes += len(batch)
+            self._commit(batch)
 
     def _commit(self, batch: list[_Pending]) -> None:
         """One transaction for ``batch``, one commit; every entry marked done (with its value

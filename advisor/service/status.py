@@ -45,13 +45,13 @@ def _template() -> jinja2.Template:
 
 def status_data(db: Database, case_name: str, case_hash: str) -> dict[str, Any]:
     """What the page shows, as plain data."""
-    from .admit import running_jobs
+    from .admit import running_rows
 
     with db.read() as s:
         fleet = fleet_row(s)
         jobs = [
             {"job_id": row.job_id, "job": row.job, "admitted_at": audit.iso(row.admitted_at)}
-            for row, _ in running_jobs(s)
+            for row in running_rows(s)
         ]
         last = audit.decisions(s, limit=LAST_DECISIONS)
         margins = list(fleet.margins)
